@@ -187,9 +187,10 @@ def register(subparsers) -> None:
     # ---- run
     p = subparsers.add_parser(
         "run", help="run plant, ten agents and recorder as processes over an embedded Zenoh",
-        description="Start an embedded Zenoh hub on a free localhost port, the plant, one agent "
-                    "process per generator and the MCAP recorder; run the scenario (lockstep "
-                    "by default); write logs/<run>/{run.mcap, summary.json, fig4.png}.")
+        description="Start the plant process as the run's embedded Zenoh hub on a free "
+                    "localhost port, then one agent process per generator and the MCAP "
+                    "recorder as its clients; run the scenario (lockstep by default); write "
+                    "logs/<run>/{run.mcap, summary.json, fig4.png}.")
     _add_scenario(p)
     _add_timing(p)
     p.add_argument("--run", metavar="RUN_ID", default=None,
@@ -197,7 +198,7 @@ def register(subparsers) -> None:
     p.add_argument("--logs", metavar="DIR", default="logs",
                    help="parent directory of the run's output directory (default logs)")
     p.add_argument("--port", type=int, default=None,
-                   help="hub port on 127.0.0.1 (default: a free one)")
+                   help="the hub's (the plant's) port on 127.0.0.1 (default: a free one)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-fig", action="store_true", help="do not draw fig4.png")

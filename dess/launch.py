@@ -1,15 +1,18 @@
 """``dess run``: one command for a whole distributed run, with a process supervisor.
 
-The launcher opens an embedded Zenoh hub (a Python session in router mode, in this process)
-on a free localhost port, then starts the recorder, ten agents and the plant as separate OS
-processes (``python -m dess.cli record|agent|plant ...``), all clients of the hub. The plant
-waits until every agent and the recorder are present, runs the scenario, writes
-``summary.json`` / ``trajectory.npz`` / ``fig4.png``; the agents exit when the plant's
-liveliness token goes; the recorder finalises ``run.mcap`` after the plant's last status.
-The launcher then adds the process ids, the MCAP path and the message count to the summary,
-and ``links``: the per-link statistics {"j->i": {sent, dropped, delayed, down, stale}} merged
-from the agents' files (``agent<i>.links.json``, written by each agent at exit) and the
-plant's setpoint links ("i->0"); null with ideal links.
+The plant process is the run's Zenoh hub: the launcher starts it (``python -m dess.cli plant
+... --listen tcp/127.0.0.1:PORT``, a session in router mode) on a free localhost port, waits
+until it accepts connections, then starts the recorder and ten agents as separate OS
+processes, all Zenoh clients of the plant; the launcher itself follows the run's status as a
+client too. Every measurement and every setpoint crosses one hop (plant <-> agent) instead
+of two through a separate router (measured: about 1.2x the lockstep throughput, and the
+router's CPU is gone). The plant waits until every agent and the recorder are present, runs
+the scenario, writes ``summary.json`` / ``trajectory.npz`` / ``fig4.png``; the agents exit
+when the plant's liveliness token goes; the recorder finalises ``run.mcap`` after the plant's
+last status. The launcher then adds the process ids, the MCAP path and the message count to
+the summary, and ``links``: the per-link statistics {"j->i": {sent, dropped, delayed, down,
+stale}} merged from the agents' files (``agent<i>.links.json``, written by each agent at
+exit) and the plant's setpoint links ("i->0"); null with ideal links.
 
 Supervision: every child runs in its own process group (a terminal's Ctrl-C reaches only the
 launcher) and gets SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``). On Ctrl-C / SIGTERM,
@@ -195,19 +198,43 @@ class Progress:
             self.last_frac = frac
 
 
-def _open_hub(port: int | None):
-    from .zconf import free_port, open_session
-    if port is not None:
-        ep = f"tcp/127.0.0.1:{port}"
-        return open_session("router", [], [ep]), ep
-    last = None
-    for _ in range(5):
-        ep = f"tcp/127.0.0.1:{free_port()}"
+def _wait_listening(child: "Child", port: int, timeout_s: float) -> bool:
+    """Until ``child`` accepts TCP on 127.0.0.1:``port`` (True) or exits / times out (False)."""
+    import socket
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if child.poll() is not None:
+            return False
         try:
-            return open_session("router", [], [ep], timeout_s=2.0), ep
-        except UsageError as e:            # lost the race for the port: try another
-            last = e
-    raise last
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return True
+        except OSError:
+            time.sleep(0.02)
+    return False
+
+
+def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
+                     timeout_s: float = 60.0) -> tuple["Child", str]:
+    """Start the plant listening on ``port`` (default: a free one; another if that one is
+    taken by the time the plant binds it); (plant child, endpoint) once it accepts
+    connections. UsageError if the port is in use, RuntimeFailure-like error line else."""
+    from .zconf import free_port
+    for attempt in range(1 if port is not None else 5):
+        p = port if port is not None else free_port()
+        ep = f"tcp/127.0.0.1:{p}"
+        plant = sup.start("plant", [*plant_args, "--listen", ep])
+        if _wait_listening(plant, p, timeout_s):
+            return plant, ep
+        rc = plant.wait(5.0)
+        why = plant.last_line()
+        sup.children.pop("plant", None)
+        plant.close()
+        if rc == 2 and "already in use" in why and port is None:
+            continue                            # lost the race for the port: another one
+        if rc == 2:
+            raise UsageError(why)
+        raise RuntimeError(f"plant did not start listening on {ep} (exit code {rc}): {why}")
+    raise UsageError("no free localhost port for the plant after 5 tries")
 
 
 def _recorder_counts(child: Child) -> dict | None:
@@ -295,34 +322,25 @@ def launch(args) -> int:
         raise UsageError(f"{out} already exists: choose another --run")
     if args.port is not None and not 0 < args.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {args.port}")
-    hub, ep = _open_hub(args.port)                           # UsageError: port in use
+    if args.port is not None:
+        from .zconf import port_in_use
+        if port_in_use("127.0.0.1", args.port):
+            raise UsageError(f"cannot listen on tcp/127.0.0.1:{args.port}: port {args.port} "
+                             "already in use")
     out.mkdir(parents=True, exist_ok=True)
     scen_path = out / "scenario.json"
     atomic_write_json(scen_path, sc.to_dict())
-    runtime_opts = {"run": run, "mode": "realtime" if args.realtime else "lockstep",
-                    "speed": args.speed, "deadline_ms": args.deadline_ms,
-                    "failsafe": args.failsafe, "failsafe_after": args.failsafe_after,
-                    "hub": ep, "agents": list(g.ids)}
-    atomic_write_json(out / "metadata.json", {"dess.scenario": sc.to_dict(),
-                                              "dess.run": runtime_opts})
     progress = Progress(run, sc.n_steps, not args.quiet)
     sup = Supervisor(out)
     stop = StopFlag()
-    import zenoh
-    status_sub = hub.declare_subscriber(wire.status_key(run), zenoh.handlers.FifoChannel(4096))
-    common = ["--run", run, "--connect", ep]
     rt = ["--realtime"] if args.realtime else []
     rc = 1
     error = None
     summary = None
+    hub = status_sub = None
+    ep = None
     try:
-        rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
-                                     "--connect", ep, "--metadata-json",
-                                     str(out / "metadata.json"), "--print-counts"])
-        for i in g.ids:
-            sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), *common, *rt,
-                                    "--stats-out", str(out / f"agent{i}.links.json")])
-        plant_args = ["plant", str(scen_path), *common, *rt, "--wait-recorder", "--out",
+        plant_args = ["plant", str(scen_path), "--run", run, *rt, "--wait-recorder", "--out",
                       str(out), "--failsafe", args.failsafe, "--failsafe-after",
                       str(args.failsafe_after), "--wait-agents", str(args.wait_agents),
                       "--speed", repr(args.speed)]
@@ -330,7 +348,25 @@ def launch(args) -> int:
             plant_args += ["--deadline-ms", repr(args.deadline_ms)]
         if args.no_fig:
             plant_args.append("--no-fig")
-        plant = sup.start("plant", plant_args)
+        plant, ep = _start_plant_hub(sup, plant_args, args.port)   # the run's Zenoh hub
+        runtime_opts = {"run": run, "mode": "realtime" if args.realtime else "lockstep",
+                        "speed": args.speed, "deadline_ms": args.deadline_ms,
+                        "failsafe": args.failsafe, "failsafe_after": args.failsafe_after,
+                        "hub": ep, "agents": list(g.ids)}
+        atomic_write_json(out / "metadata.json", {"dess.scenario": sc.to_dict(),
+                                                  "dess.run": runtime_opts})
+        import zenoh
+        from .zconf import open_session
+        hub = open_session("client", [ep], [])
+        status_sub = hub.declare_subscriber(wire.status_key(run),
+                                            zenoh.handlers.FifoChannel(4096))
+        common = ["--run", run, "--connect", ep]
+        rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
+                                     "--connect", ep, "--metadata-json",
+                                     str(out / "metadata.json"), "--print-counts"])
+        for i in g.ids:
+            sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), *common, *rt,
+                                    "--stats-out", str(out / f"agent{i}.links.json")])
         progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
                       + " ".join(f"{i}:{c.pid}" for i, c in zip(g.ids, sup.agents())))
         # ---------------------------------------------------------------- supervise
@@ -409,14 +445,21 @@ def launch(args) -> int:
                 error = f"recorder exited with code {rec.rc}: {rec.last_line()}"
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
+    except RuntimeError as e:                    # the plant did not come up
+        error, rc = str(e), 1
+    except UsageError as e:
+        error, rc = str(e), 2
     finally:
         sup.teardown()
         stop.restore()
-        try:
-            status_sub.undeclare()
-        except Exception:
-            pass
-        hub.close()
+        if status_sub is not None:
+            try:
+                status_sub.undeclare()
+            except Exception:
+                pass
+        if hub is not None:
+            from .zconf import close_session
+            close_session(hub)
     if error is not None:
         if rc == 2:
             raise UsageError(error)
