@@ -6,10 +6,14 @@ is over. Callbacks only queue samples; one loop does the work:
 
 * on its own meas(k): lockstep - wait (at most ``neighbour_wait_ms``) until every neighbour's
   meas(k) has arrived too, then compute; real time - compute at once with whatever has arrived.
+  The callbacks queue own and neighbour samples in one inbox and count them; in lockstep the
+  loop is woken once, when as many have arrived as it still waits for (the plant sends a step's
+  measurements as one burst), not once per sample.
   Each neighbour contributes its newest value from a step <= k (``AgentCore`` holds the last
   value heard when there is none).
-* publish setpoint(k) on ``agent/<i>/setpoint`` (with the count of rejected messages) and
-  used(k) on ``agent/<i>/used`` (which step's value of each neighbour went in).
+* publish setpoint(k) on ``agent/<i>/setpoint``, with the count of rejected messages and
+  ``used``: which step's value of each neighbour (and of its own generator) went in - one
+  message per step.
 * link impairments of the scenario (``agents.links``: drop, delay, jitter, partitions, also on
   the own link) are applied here, on the receiving side, by the same ``Receiver`` code as the
   in-process bus: every physically received message is offered once with its simulated send
@@ -41,7 +45,8 @@ from dess import wire
 from dess.errors import UsageError
 from dess.rtutil import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
 
-_MEAS, _ALIVE, _WAKE, _CTL = 0, 1, 2, 3
+_ALIVE, _WAKE, _CTL = 1, 2, 3
+_NEVER = 1 << 62
 DEFAULT_NEIGHBOUR_WAIT_MS = 200.0
 DEFAULT_WAIT_PLANT_S = 120.0
 _HISTORY = 8                      # neighbour values kept per neighbour (by step)
@@ -93,10 +98,13 @@ class Agent:
         self.wait_plant_s = wait_plant_s
         self.stop = stop
         self.warn = Warner(f"agent {i}")
-        self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.nq: collections.deque = collections.deque()     # neighbours' samples, unparsed
-        self._waiting = [False]          # main loop blocked waiting for a neighbour value
+        self.q: queue.SimpleQueue = queue.SimpleQueue()      # wake-ups, presence, links
+        self.inbox: collections.deque = collections.deque()  # (j, sample, t_arrival), unparsed
+        self._n_in = [0]                 # samples the callbacks have queued in the inbox
+        self._n_taken = 0                # ... and the loop has taken out
+        self._wake_at = [_NEVER]         # wake the loop when _n_in reaches this
         self.hist = {j: collections.deque(maxlen=_HISTORY) for j in self.neighbours}
+        self.newest = {j: -1 for j in self.neighbours}       # newest step heard per neighbour
         self.own: collections.deque = collections.deque()     # own meas waiting to be computed
         self.last_k = -1
         self.plant_seen = False
@@ -109,23 +117,31 @@ class Agent:
         self._declare()
 
     def _declare(self):
-        z, s, run, q, nq, waiting = (self._zenoh, self.session, self.run, self.q, self.nq,
-                                     self._waiting)
-        # own + neighbours, nothing else. Callbacks only queue: the own sample wakes the loop;
-        # a neighbour's only when the loop is waiting for it (fewer wake-ups per step).
+        z, s, run, q = self._zenoh, self.session, self.run, self.q
+        inbox, n_in, wake_at, clock = self.inbox, self._n_in, self._wake_at, time.perf_counter
+        wake = (_WAKE, None)
+        # own + neighbours, nothing else. Callbacks only queue and count; they wake the loop
+        # when the count reaches what it waits for (real time: on every own sample)
+
+        def on_meas(smp, j):
+            inbox.append((j, smp, clock()))
+            n_in[0] += 1
+            if n_in[0] >= wake_at[0]:
+                q.put(wake)
+
+        def on_own(smp, j=self.i):
+            inbox.append((j, smp, clock()))
+            n_in[0] += 1
+            q.put(wake)
+
         self.subs = [s.declare_subscriber(
             wire.meas_key(run, self.i),
-            z.handlers.Callback(lambda smp: q.put((_MEAS, smp)), indirect=False))]
-
-        def on_neighbour(smp, j):
-            nq.append((j, smp))
-            if waiting[0]:
-                q.put((_WAKE, None))
-
+            z.handlers.Callback(on_own if self.realtime else
+                                (lambda smp, j=self.i: on_meas(smp, j)), indirect=False))]
         for j in self.neighbours:
             self.subs.append(s.declare_subscriber(
                 wire.meas_key(run, j),
-                z.handlers.Callback(lambda smp, j=j: on_neighbour(smp, j), indirect=False)))
+                z.handlers.Callback(lambda smp, j=j: on_meas(smp, j), indirect=False)))
         self.subs.append(s.liveliness().declare_subscriber(
             wire.alive_key(run, "plant"),
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True))
@@ -133,14 +149,13 @@ class Agent:
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False)))
         self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i))
-        self.pub_used = s.declare_publisher(wire.used_key(run, self.i))
         self.token = s.liveliness().declare_token(wire.alive_key(run, f"agent/{self.i}"))
 
     def wake(self):
         self.q.put((_WAKE, None))
 
     def close(self):
-        for obj in [self.token, self.pub_sp, self.pub_used, *self.subs]:
+        for obj in [self.token, self.pub_sp, *self.subs]:
             try:
                 obj.undeclare()
             except Exception:
@@ -155,9 +170,7 @@ class Agent:
             elif self.plant_seen:
                 self.plant_gone = True
             return
-        if typ == _MEAS:
-            self._on_meas(self.i, smp)
-        elif typ == _CTL:
+        if typ == _CTL:
             self._on_links(smp)
 
     def _on_links(self, smp):
@@ -191,12 +204,13 @@ class Agent:
             self.unoffered[j] = collections.deque(
                 sorted((m for m in self.hist[j] if m["k"] > self.last_k), key=lambda m: m["k"]))
 
-    def _drain_neighbours(self):
-        nq = self.nq
-        while nq:
-            self._on_meas(*nq.popleft())
+    def _drain_inbox(self):
+        inbox = self.inbox
+        while inbox:
+            self._on_meas(*inbox.popleft())
+            self._n_taken += 1
 
-    def _on_meas(self, j, smp):
+    def _on_meas(self, j, smp, t_arr):
         try:
             m = wire.decode("meas", smp.payload.to_bytes(), run=self.run)
             if m["i"] != j:
@@ -210,16 +224,21 @@ class Agent:
                 self.stale += 1
                 self.warn("stale", f"ignoring stale meas for step {m['k']} (at {self.last_k})")
                 return
-            self.own.append((m, time.perf_counter()))
+            self.own.append((m, t_arr))
         elif j in self.hist:
             self.hist[j].append(m)
+            if m["k"] > self.newest[j]:
+                self.newest[j] = m["k"]
             if self.rx is not None:
                 self.unoffered[j].append(m)
 
     def _neighbour_value(self, j: int, k: int):
         """Newest value of neighbour j from a step <= k, or None."""
+        h = self.hist[j]
+        if h and h[-1]["k"] == self.newest[j] <= k:         # the usual case: the newest
+            return h[-1]
         best = None
-        for m in self.hist[j]:
+        for m in h:
             if m["k"] <= k and (best is None or m["k"] > best["k"]):
                 best = m
         return best
@@ -231,9 +250,22 @@ class Agent:
             return True
         own, t_arr = self.own[0]
         k = own["k"]
-        if all(any(m["k"] >= k for m in self.hist[j]) for j in self.neighbours):
-            return True
-        return time.perf_counter() - t_arr >= self.neighbour_wait_s
+        newest = self.newest
+        for j in self.neighbours:
+            if newest[j] < k:
+                return time.perf_counter() - t_arr >= self.neighbour_wait_s
+        return True
+
+    def _missing(self) -> int:
+        """How many samples the loop still waits for before it can compute (lockstep)."""
+        if self.own:
+            k, n = self.own[0][0]["k"], 0
+        else:
+            k, n = self.last_k + 1, 1
+        for j in self.neighbours:
+            if self.newest[j] < k:
+                n += 1
+        return n
 
     def _impaired_inputs(self, owns: list[dict]):
         """Through the links: every message physically received is offered once (same random
@@ -276,9 +308,8 @@ class Agent:
                 P_s, saturated, used = self.core.step(own_in, neigh, k)
         self.pub_sp.put(wire.encode("setpoint", {"run": run, "k": k, "t": t, "i": self.i,
                                                  "P_s": P_s, "saturated": saturated,
-                                                 "rejected": self.rejected}))
-        self.pub_used.put(wire.encode("used", {"run": run, "k": k, "t": t, "i": self.i,
-                                               "used": {**used, self.i: own_k}}))
+                                                 "rejected": self.rejected,
+                                                 "used": {**used, self.i: own_k}}))
         self.response.append(time.perf_counter() - t_arr)
         self.last_k = k
         self.steps += 1
@@ -310,25 +341,26 @@ class Agent:
                 t_done = now
             if t_done is not None and now - t_done > 3.0:
                 return "done"
-            self._drain_neighbours()
+            self._drain_inbox()
             while self._ready():
                 self._compute()
-            if self.own:                        # own meas(k) waits for a neighbour's
-                self._waiting[0] = True
-                self._drain_neighbours()        # one that came before the flag was set
-                if self._ready():
-                    self._waiting[0] = False
+            if not self.realtime:                # wake me when the rest of the burst is in
+                self._wake_at[0] = self._n_taken + self._missing()
+                if self._n_in[0] >= self._wake_at[0]:       # it came before the mark was set
+                    self._wake_at[0] = _NEVER
                     continue
+            if self.own:                        # own meas(k) waits for a neighbour's
                 timeout = self.neighbour_wait_s - (time.perf_counter() - self.own[0][1])
-            else:
-                timeout = 0.5
+            else:                                # also the fallback if a sample never comes
+                timeout = self.neighbour_wait_s
             item = self._get(timeout)
-            self._waiting[0] = False
+            self._wake_at[0] = _NEVER
             if item is not None:
                 self._handle(item)
-                while True:                              # everything already delivered
+                q = self.q
+                while not q.empty():                     # everything already delivered
                     try:
-                        self._handle(self.q.get_nowait())
+                        self._handle(q.get_nowait())
                     except queue.Empty:
                         break
 

@@ -11,8 +11,10 @@ For each agent i a fresh :class:`agents.core.AgentCore` is built from the scenar
 the log's metadata (record ``dess.scenario``, written by ``dess run``) and its control law
 :meth:`AgentCore.compute` is called on the recorded inputs of each step k, in step order:
 
-* own input: generator i's ``meas`` of step k (of step ``used[str(i)]`` if the agent's ``used``
-  record names its own id - an impaired own link);
+* the agent's ``used`` record of step k is the ``used`` map of its setpoint (in logs written
+  before that, a ``used`` message of its own);
+* own input: generator i's ``meas`` of step k (of step ``used[str(i)]`` if the ``used`` record
+  names its own id - an impaired own link);
 * neighbour inputs: for each neighbour j in the agent's ``used`` record of step k, in
   neighbour-id order, ``d_omega`` of generator j's ``meas`` at the step given there (``nil`` =
   not used: left out, exactly as ``AgentCore.step`` leaves it out).
@@ -20,12 +22,12 @@ the log's metadata (record ``dess.scenario``, written by ``dess run``) and its c
 The controllers have state (the PI integral, PFL's angle), so the replayed sequence must be
 the sequence of calls the agent made:
 
-* a step is *computed* by the agent iff the log holds its ``used`` or ``setpoint`` message for
-  it; only computed steps are replayed. Steps the agent did not compute (a real-time agent that
-  skipped to its newest measurement, a dead agent) are not stepped, because the agent did not
-  step either;
-* a computed step whose setpoint is missing from the log (but whose ``used`` is there) is still
-  replayed - the state after it matters - and simply not compared;
+* a step is *computed* by the agent iff the log holds its ``setpoint`` (or, in older logs, its
+  ``used``) message for it; only computed steps are replayed. Steps the agent did not compute
+  (a real-time agent that skipped to its newest measurement, a dead agent) are not stepped,
+  because the agent did not step either;
+* in older logs, a computed step whose setpoint is missing (but whose ``used`` is there) is
+  still replayed - the state after it matters - and simply not compared;
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
   controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
   step and every later step of that agent are *unchecked* (counted, with the reason);
@@ -218,7 +220,9 @@ def index_run(log: LogData, run: str) -> RunMessages:
                 rm.meas[key] = msg
         elif kind == "setpoint":
             rm.setpoints[(i, msg["k"])].append(msg)
-        elif kind == "used":
+            if "used" in msg:                    # the used map rides in the setpoint
+                rm.used.setdefault((i, msg["k"]), msg)
+        elif kind == "used":                     # older logs: a message of its own
             key = (i, msg["k"])
             if key in rm.used:
                 rm.duplicates += 1
@@ -289,7 +293,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         raise UsageError(f"{log.path}: no setpoint messages for run {run}: nothing to verify")
     nb = uses_neighbours(sc.controller)
     if nb and not rm.used:
-        raise UsageError(f"{log.path}: no used messages for run {run} (controller "
+        raise UsageError(f"{log.path}: no used records for run {run} (controller "
                          f"{sc.controller!r} needs them to know which neighbour values went in)")
     dead = _dead_steps(rm)
     agents = sorted({i for i, _k in rm.setpoints} | {i for i, _k in rm.used})

@@ -4,9 +4,12 @@ Everything that crosses a process boundary goes through this module. Keys (``<ru
 short run id, ``<i>`` a generator / agent id 1..10)::
 
     dess/<run>/gen/<i>/meas         plant -> agent i and its neighbours
-    dess/<run>/agent/<i>/setpoint   agent i -> plant
-    dess/<run>/agent/<i>/used       agent i: which step's measurement of each neighbour and of
-                                    its own generator it used at step k (for replay)
+    dess/<run>/agent/<i>/setpoint   agent i -> plant: P_s(k), and in ``used`` which step's
+                                    measurement of each neighbour and of its own generator
+                                    went into it (for replay)
+    dess/<run>/agent/<i>/used       the same ``used`` map as a message of its own: what agents
+                                    sent before it moved into the setpoint (one message per
+                                    agent and step instead of two); still read in older logs
     dess/<run>/plant/status         plant: step, misses, clips, events, done
     dess/<run>/ctl/links            runtime impairment changes
     dess/<run>/alive/<who>          liveliness tokens (who: plant, agent/<i>, recorder)
@@ -133,13 +136,15 @@ FIELDS: dict[str, list[tuple]] = {
          "storage power setpoint for [t_k, t_k + Ts), pu on the storage base"),
         ("saturated", "bool", True, None, None, "the controller clipped P_s to its limit"),
         ("rejected", "int", False, 0, MAX_STEP, "bad messages this agent rejected so far"),
-    ],
-    "used": _COMMON + [
-        _ID,
-        ("used", "used", True, None, None,
+        ("used", "used", False, None, None,
          "generator id (string) -> step of its measurement used at step k, or nil (not "
          "used). Holds every neighbour and the agent's own id (its own measurement: k unless "
          "the own link is impaired; nil: none delivered yet, so the agent output P_s = 0)"),
+    ],
+    "used": _COMMON + [              # older logs: now the setpoint's ``used`` field
+        _ID,
+        ("used", "used", True, None, None,
+         "as setpoint.used (a separate message in logs written before it moved there)"),
     ],
     "status": _COMMON + [
         ("misses", "int", True, 0, MAX_STEP, "setpoint deadline misses so far (all agents)"),
@@ -229,22 +234,29 @@ def _coerce(typ: str, value):
     return value
 
 
+_PLAIN = {"float": float, "int": int, "bool": bool, "str": str, "run": str}
+# per kind: (name, the plain type a value already has if it needs no conversion, or None)
+_ENCODE = {kind: tuple((name, typ, _PLAIN.get(typ)) for name, typ, *_r in spec)
+           for kind, spec in FIELDS.items()}
+
+
 def encode(kind: str, msg: dict) -> bytes:
     """msgpack bytes of ``msg`` for ``kind``; adds ``"v"``; coerces known fields to plain types.
 
     Does not range-check (the receiver does): a diverging plant still publishes what it has.
     """
-    spec = FIELDS.get(kind)
+    spec = _ENCODE.get(kind)
     if spec is None:
         raise WireError(f"unknown message kind {kind!r}")
     out = dict(msg)
     out["v"] = VERSION
-    for name, typ, _req, _lo, _hi, _desc in spec:
-        if name in out and out[name] is not None:
+    for name, typ, plain in spec:
+        x = out.get(name)
+        if x is not None and type(x) is not plain:      # numpy scalars, int ids, tuples ...
             try:
-                out[name] = _coerce(typ, out[name])
+                out[name] = _coerce(typ, x)
             except (TypeError, ValueError, AttributeError) as e:
-                raise WireError(f"{kind}.{name}: cannot encode {out[name]!r}: {e}") from None
+                raise WireError(f"{kind}.{name}: cannot encode {x!r}: {e}") from None
     try:
         return msgpack.packb(out, use_bin_type=True)
     except (TypeError, ValueError, OverflowError) as e:
@@ -337,16 +349,29 @@ def decode(kind: str, payload, run: str | None = None) -> dict:
     return check(kind, obj, run=run)
 
 
+_ID_STRS = frozenset(str(j) for j in range(1, N_GEN + 1))
+
+
+def _fast_used(x) -> bool:
+    """Accept-only check of a ``used`` map: ids "1".."N_GEN" -> a step number or nil."""
+    if type(x) is not dict or len(x) > N_GEN:
+        return False
+    for j, s in x.items():
+        if j not in _ID_STRS or not (s is None or (type(s) is int and 0 <= s <= MAX_STEP)):
+            return False
+    return True
+
+
 def _fast_checker(kind: str):
-    """A quick accept-only check for the flat kinds: every field present with exactly its
-    plain type and inside its range. Anything else goes to the full check (which accepts an
-    int for a float, or raises the precise WireError)."""
+    """A quick accept-only check for the flat kinds (and ``used`` maps): every field present
+    with exactly its plain type and inside its range. Anything else goes to the full check
+    (which accepts an int for a float, or raises the precise WireError)."""
     fields = []
     for name, typ, req, lo, hi, _desc in FIELDS[kind]:
-        if typ not in ("int", "float", "bool", "run"):
+        if typ not in ("int", "float", "bool", "run", "used"):
             return None
-        fields.append((name, {"int": int, "float": float, "bool": bool, "run": str}[typ],
-                       lo, hi, typ == "run", req))
+        fields.append((name, {"int": int, "float": float, "bool": bool, "run": str,
+                              "used": dict}[typ], lo, hi, typ == "run", req, typ == "used"))
     fields = tuple(fields)
     match = _RUN_RE.match
 
@@ -354,7 +379,7 @@ def _fast_checker(kind: str):
         if type(obj) is not dict:
             return None
         out = {}
-        for name, t, lo, hi, is_run, req in fields:
+        for name, t, lo, hi, is_run, req, is_used in fields:
             x = obj.get(name)
             if x is None and not req:
                 continue
@@ -363,6 +388,8 @@ def _fast_checker(kind: str):
             if lo is not None and not lo <= x <= hi:      # NaN fails too
                 return None
             if is_run and (x != run if run is not None else not match(x)):
+                return None
+            if is_used and not _fast_used(x):
                 return None
             out[name] = x
         return out

@@ -149,14 +149,13 @@ def test_mcap_channels_counts_and_values(lockstep_run):
     log = read_log(cwd / s["mcap"])
     assert log.complete, log.lost
     expected = ({wire.meas_key(run, i) for i in range(1, 11)}
-                | {wire.setpoint_key(run, i) for i in range(1, 11)}
-                | {wire.used_key(run, i) for i in range(1, 11)} | {wire.status_key(run)})
+                | {wire.setpoint_key(run, i) for i in range(1, 11)} | {wire.status_key(run)})
     assert set(log.topics()) == expected                       # one channel per key
     for topic in expected:
         ch = log.channels[topic]
         assert ch.message_encoding == "msgpack" and ch.schema_encoding == "jsonschema"
         assert log.count(topic) == (n if topic != wire.status_key(run) else n), topic
-    assert s["messages"] == len(log.messages) == 31 * n
+    assert s["messages"] == len(log.messages) == 21 * n       # 10 meas, 10 setpoint, status
     # decode back to the published values
     tr = np.load(cwd / "logs" / run / "trajectory.npz")
     rows = _rows_at_samples(tr["t"], tr["t_k"])
@@ -169,8 +168,7 @@ def test_mcap_channels_counts_and_values(lockstep_run):
             meas[(m["i"], m["k"])] = m
         elif kind == "setpoint":
             setp[(m["i"], m["k"])] = m
-        elif kind == "used":
-            used[(m["i"], m["k"])] = m
+            used[(m["i"], m["k"])] = m                         # the used map rides along
         elif kind == "status":
             status.append(m)
     assert len(meas) == len(setp) == len(used) == 10 * n
@@ -231,7 +229,7 @@ def test_lockstep_with_link_impairments_equals_in_process(tmp_path):
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
     assert np.array_equal(tr["P_s"], ref.P_s)
     log = read_log(out / "run.mcap")
-    used4 = {m["k"]: m["used"]["4"] for _, kind, m in decoded(log) if kind == "used"
+    used4 = {m["k"]: m["used"]["4"] for _, kind, m in decoded(log) if kind == "setpoint"
              and m["i"] == 4}
     assert used4[0] is None and used4[10] == 7               # own link 4 -> 4 delayed 100 ms
 

@@ -75,13 +75,13 @@ def _popen(*args, cwd):
 
 
 def _payloads(mcap) -> dict:
-    """Decoded meas / setpoint / used messages per key, in log order."""
+    """Decoded meas / setpoint messages per key, in log order."""
     log = read_log(mcap)
     assert log.complete, log.lost
     out: dict[str, list] = {}
     for topic, _, _, payload in log.messages:
         kind = wire.kind_of(topic)
-        if kind in ("meas", "setpoint", "used"):
+        if kind in ("meas", "setpoint"):
             out.setdefault(topic, []).append(wire.decode(kind, payload))
     return out
 
@@ -107,7 +107,7 @@ def test_same_seed_identical_log_other_seed_differs(seeded_runs):
                                                               if f != "run"} for m in ms]
                             for k, ms in p.items()}
     a, b, c = strip(a, "s5a"), strip(b, "s5b"), strip(c, "s6")
-    assert len(a) == 30 and all(len(v) == 60 for v in a.values())
+    assert len(a) == 20 and all(len(v) == 60 for v in a.values())
     assert a == b
     assert a != c
     assert s["s5a"]["links"] == s["s5b"]["links"] != s["s6"]["links"]
@@ -123,7 +123,7 @@ def test_scheduled_changes_same_in_process_and_lockstep(seeded_runs):
     assert s["s5a"]["links"] == ref.link_stats                  # agents' + setpoint links
     assert set(s["s5a"]["links"]) >= {"5->4", "4->5", "6->6", "3->0"}
     p = _payloads(out / "run.mcap")
-    used4 = {m["k"]: m["used"] for m in p[wire.used_key("s5a", 4)]}
+    used4 = {m["k"]: m["used"] for m in p[wire.setpoint_key("s5a", 4)]}
     # 5 -> 4 dropped from t = 1.0 s (step 30) to 1.6 s (step 48): only values sent before
     assert all(used4[k]["5"] is None or used4[k]["5"] < 30 for k in range(30, 48))
     assert any(used4[k]["5"] is not None and used4[k]["5"] >= 48 for k in range(48, 60))
@@ -189,8 +189,8 @@ def test_links_set_during_lockstep_run(tmp_path):
     assert sorted(c["at_k"] for c in summ["link_changes"]) == sorted([60, k2])
     out = tmp_path / "logs" / run
     p = _payloads(out / "run.mcap")
-    used4 = {m["k"]: m["used"] for m in p[wire.used_key(run, 4)]}
-    used6 = {m["k"]: m["used"] for m in p[wire.used_key(run, 6)]}
+    used4 = {m["k"]: m["used"] for m in p[wire.setpoint_key(run, 4)]}
+    used6 = {m["k"]: m["used"] for m in p[wire.setpoint_key(run, 6)]}
     for k in range(120):
         if k < 60:
             assert used4[k]["5"] == k

@@ -141,6 +141,8 @@ def _by_kind(log, run):
             out["status"].append(m)
         else:
             out[kind][(m["i"], m["k"])] = m
+            if kind == "setpoint":                  # the used map rides in the setpoint
+                out["used"][(m["i"], m["k"])] = m
     return out
 
 
@@ -175,12 +177,12 @@ def test_lockstep_across_namespaces_equals_in_process(lab, tmp_path):
     assert tr["delta"].shape == ref.delta.shape
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
     # every message of every step, as over loopback
-    assert len(log.messages) == 31 * n
+    assert len(log.messages) == 21 * n
     msgs = _by_kind(log, r.run)
     assert len(msgs["meas"]) == len(msgs["setpoint"]) == len(msgs["used"]) == 10 * n
     assert [m["k"] for m in msgs["status"]] == list(range(n)) and msgs["status"][-1]["done"]
     for i in IDS:                                   # per step: own + neighbours' meas in,
-        after = lab.link_stats(i)                   # setpoint + used out (>= 1 packet each)
+        after = lab.link_stats(i)                   # setpoint out (>= 1 packet each)
         assert after["rx_packets"] - before[i]["rx_packets"] >= n, (i, before[i], after)
         assert after["tx_packets"] - before[i]["tx_packets"] >= n, (i, before[i], after)
 
@@ -271,7 +273,7 @@ def test_random_loss_lockstep_exact(lab, tmp_path):
     ref = simulate(r.scenario())
     tr = np.load(tmp_path / "out" / "trajectory.npz")
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
-    assert len(log.messages) == 31 * n
+    assert len(log.messages) == 21 * n
     msgs = _by_kind(log, r.run)
     assert all(set(m["used"].values()) == {k} for (_i, k), m in msgs["used"].items())
     # a lost segment costs a retransmission timeout (>= 200 ms on Linux) or a tail loss probe

@@ -52,11 +52,13 @@ def runtime_log(tmp_path_factory):
 
 
 def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
-              drop_used=False, no_scenario=False, restart=None, restart_dead=True,
-              chunk_size=4096):
+              drop_used=False, legacy_used=False, no_scenario=False, restart=None,
+              restart_dead=True, chunk_size=4096):
     """Lockstep run in process, published as the runtime publishes it, recorded with
     McapRecorder. ``restart={i: k}``: agent i restarts (fresh AgentCore) at step k, listed dead
-    in the status of step k-1 if ``restart_dead``. Returns the plant's SimResult."""
+    in the status of step k-1 if ``restart_dead``. ``used`` rides in the setpoint, or with
+    ``legacy_used`` in a ``used`` message of its own (older logs); ``drop_used``: neither.
+    Returns the plant's SimResult."""
     from agents.core import AgentCore
     from dess.scenario import Scenario
     from plant_server.plant import Plant
@@ -89,9 +91,12 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
             P_s, sat, used = agents[i].step(by_id[i], {j: by_id[j] for j in g.neighbours(i)}, k)
             P.append(P_s)
             t = by_id[i]["t"]
-            put(wire.setpoint_key(run, i), wire.encode("setpoint", {
-                "run": run, "k": k, "t": t, "i": i, "P_s": P_s, "saturated": sat, "rejected": 0}))
-            if not drop_used:
+            sp = {"run": run, "k": k, "t": t, "i": i, "P_s": P_s, "saturated": sat,
+                  "rejected": 0}
+            if not (drop_used or legacy_used):
+                sp["used"] = used
+            put(wire.setpoint_key(run, i), wire.encode("setpoint", sp))
+            if legacy_used and not drop_used:
                 put(wire.used_key(run, i), wire.encode("used", {
                     "run": run, "k": k, "t": t, "i": i, "used": used}))
         plant.advance(P)
@@ -189,11 +194,25 @@ def test_verify_synthetic_controllers_and_restart(tmp_path, capsys):
     assert rc == 1 and r["first_mismatch"]["agent"] == 3 and r["first_mismatch"]["step"] == 22
 
 
+def test_verify_reads_older_logs_with_used_messages(tmp_path, capsys):
+    """Logs written before ``used`` moved into the setpoint: a ``used`` message per agent and
+    step on ``agent/<i>/used``; verify reads those the same way."""
+    p = tmp_path / "legacy.mcap"
+    synth_log(p, tf_s=0.8, legacy_used=True)
+    log = read_log(p)
+    assert log.count(wire.used_key("syn", 4)) == 24
+    assert all("used" not in wire.decode("setpoint", pl) for t, _l, _p, pl in log.messages
+               if t.endswith("/setpoint"))
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["checked"] == 240 and r["unchecked"] == 0, err
+
+
 def test_verify_needs_scenario_used_meas(tmp_path, capsys):
     p = tmp_path / "noused.mcap"
     synth_log(p, tf_s=0.7, drop_used=True)
     rc, out, err = _cli(capsys, "replay", p, "--verify")
-    assert rc == 2 and out == "" and "no used messages" in err and err.count("\n") == 1
+    assert rc == 2 and out == "" and "no used records" in err and err.count("\n") == 1
     p = tmp_path / "noscen.mcap"
     synth_log(p, tf_s=0.7, no_scenario=True)
     rc, _, err = _cli(capsys, "replay", p, "--verify")
@@ -319,11 +338,11 @@ def test_export_json_and_csv(synth, tmp_path, capsys):
         assert schema["$id"].endswith("/" + wire.kind_of(topic))
     assert meta["dess.scenario"] == orig.metadata["dess.scenario"] and "dess.export" in meta
     files = sorted(p.name for p in (tmp_path / "csv").iterdir())
-    assert len(files) == len(orig.channels) == 31 and "plant_status.csv" in files
-    lines = (tmp_path / "csv" / "agent_10_used.csv").read_text().splitlines()
+    assert len(files) == len(orig.channels) == 21 and "plant_status.csv" in files
+    lines = (tmp_path / "csv" / "agent_10_setpoint.csv").read_text().splitlines()
     assert lines[0].split(",") == ["log_time_ns", "publish_time_ns", "run", "k", "t", "i",
-                                   "used.1", "used.2", "used.3", "v"]
-    assert len(lines) == 1 + orig.count(wire.used_key("syn", 10))
+                                   "P_s", "saturated", "rejected", "used.1", "used.2", "used.3", "v"]
+    assert len(lines) == 1 + orig.count(wire.setpoint_key("syn", 10))
     meas = (tmp_path / "csv" / "gen_4_meas.csv").read_text().splitlines()
     hdr = meas[0].split(",")
     row = dict(zip(hdr, meas[5].split(",")))
@@ -358,7 +377,7 @@ def test_replay_publishes_on_zenoh(synth, capsys):
         sub = hub.declare_subscriber("dess/**", zenoh.handlers.FifoChannel(100_000))
         rc, out, err = _cli(capsys, "replay", src, "--max", "--connect", ep)
         assert rc == 0, err
-        assert f"published {orig.count()} of {orig.count()} messages on 31 topics" in out
+        assert f"published {orig.count()} of {orig.count()} messages on 21 topics" in out
         got = []
         t_end = time.monotonic() + 3.0
         while len(got) < orig.count() and time.monotonic() < t_end:
