@@ -3,8 +3,11 @@
     python benchmarks/bench_runtime.py                 # quick: real time for 10 s
     python benchmarks/bench_runtime.py --rt-seconds 60 # the issue's 60-s real-time figure
 
+0. the bare Zenoh loop (``zenoh_loop.py``): the same processes and messages with none of the
+   work - this machine's ceiling right now;
 1. lockstep: steps/s with 10 agent processes, p50 / p99 of one step's
-   plant -> agents -> plant round trip (the paper scenario, 10 s = 300 steps);
+   plant -> agents -> plant round trip (the paper scenario, 10 s = 300 steps; ``--lockstep-tf``
+   for a longer run), its ratio to the bare loop, and the CPU each step costs (agents, plant);
 2. total wall time of ``dess run`` for the 10-s paper scenario, process start included
    (target <= 10 s), with fig4.png;
 3. real time at 30 Hz (speed 1) for ``--rt-seconds``: deadline misses (target 0), loop
@@ -81,6 +84,17 @@ def dess_run(cwd: Path, *args) -> tuple[dict, float, dict]:
     return json.loads(out_chunks[0]), wall, rec
 
 
+def agents_cpu_s(run_dir: Path) -> float | None:
+    """Sum of the agents' CPU during their loops (their exit reports in agent<i>.log)."""
+    tot, n = 0.0, 0
+    for f in run_dir.glob("agent*.log"):
+        m = re.search(r"cpu ([0-9.]+) s", f.read_text(errors="replace"))
+        if m:
+            tot += float(m[1])
+            n += 1
+    return tot if n else None
+
+
 def mcap_writer_cost(n: int = 20000) -> float:
     from dess import wire
     from dess.record import McapRecorder
@@ -101,22 +115,37 @@ def main(argv=None):
     ap.add_argument("--rt-seconds", type=float, default=10.0,
                     help="simulated = wall seconds of the real-time run (default 10; issue: 60)")
     ap.add_argument("--repeat", type=int, default=1, help="lockstep repetitions (best kept)")
+    ap.add_argument("--lockstep-tf", type=float, default=10.0,
+                    help="simulated seconds of the lockstep run (default 10 = 300 steps)")
     a = ap.parse_args(argv)
     print(f"dess runtime benchmark: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import zenoh_loop
     with tempfile.TemporaryDirectory() as d:
         cwd = Path(d)
+        # 0. the ceiling: the bare Zenoh loop, same processes and traffic, no work
+        bare = zenoh_loop.run(3000)
+        print(f"bare Zenoh loop (plant hub + 10 agents + recorder, no work): "
+              f"{bare['steps_per_s']:.0f} steps/s, round trip p50 {bare['rtt_p50_ms']:.2f} ms")
         # 1. lockstep throughput (no figure: the loop only)
         best = None
         for _ in range(a.repeat):
-            s, wall, rec = dess_run(cwd, "--tf", "10", "--no-fig")
+            s, wall, rec = dess_run(cwd, "--tf", a.lockstep_tf, "--no-fig")
             if best is None or s["steps_per_s"] > best[0]["steps_per_s"]:
                 best = (s, wall, rec)
         s, wall, rec = best
         rt = s["round_trip_ms"]
         print(f"lockstep, 10 agent processes: {s['steps_per_s']:.0f} steps/s "
-              f"({s['steps']} steps in {s['wall_s']:.2f} s; target >= 700)")
+              f"({s['steps']} steps in {s['wall_s']:.2f} s; target >= 700); "
+              f"{s['steps_per_s'] / bare['steps_per_s']:.2f} of the bare loop")
         print(f"  round trip plant -> agents -> plant: p50 {rt['p50']:.2f} ms, p99 "
               f"{rt['p99']:.2f} ms, max {rt['max']:.2f} ms")
+        ag = agents_cpu_s(cwd / s["logs"])
+        if ag is not None and s["steps"]:
+            print(f"  CPU per step: 10 agents {ag / s['steps'] * 1e3:.2f} ms, plant "
+                  f"{s['cpu_s'] / s['steps'] * 1e3:.2f} ms (incl. the hub's routing) - on "
+                  f"{os.cpu_count()} cores at most {os.cpu_count() / ((ag + s['cpu_s']) / s['steps']):.0f} "
+                  f"steps/s before the recorder's share")
         if rec["cpu_at_start"] is not None and rec["cpu_last"] is not None and s["messages"]:
             per = (rec["cpu_last"] - rec["cpu_at_start"]) / s["messages"]
             print(f"recorder: {s['messages']} messages, process CPU {per * 1e6:.1f} us/message "

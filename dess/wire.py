@@ -23,6 +23,7 @@ newer sender can add fields without breaking an older receiver.
 """
 from __future__ import annotations
 
+import functools
 import math
 import re
 
@@ -88,7 +89,12 @@ def all_keys(run: str) -> str:
 
 def parse_key(key) -> tuple[str, str, int | None]:
     """``(run, kind, i)`` of a data key (``i`` is None for status and links); WireError else."""
-    parts = str(key).split("/")
+    return _parse_key(str(key))
+
+
+@functools.lru_cache(maxsize=4096)       # a run has a few dozen keys, parsed once each
+def _parse_key(key: str) -> tuple[str, str, int | None]:
+    parts = key.split("/")
     if len(parts) < 4 or parts[0] != "dess" or not _RUN_RE.match(parts[1]):
         raise WireError(f"not a dess data key: {key!r}")
     run, rest = parts[1], parts[2:]
