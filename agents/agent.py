@@ -100,9 +100,7 @@ class Agent:
         self.warn = Warner(f"agent {i}")
         self.q: queue.SimpleQueue = queue.SimpleQueue()      # wake-ups, presence, links
         self.inbox: collections.deque = collections.deque()  # (j, sample, t_arrival), unparsed
-        self._n_in = [0]                 # samples the callbacks have queued in the inbox
-        self._n_taken = 0                # ... and the loop has taken out
-        self._wake_at = [_NEVER]         # wake the loop when _n_in reaches this
+        self._wake_at = [_NEVER]         # wake the loop when the inbox holds this many
         self.hist = {j: collections.deque(maxlen=_HISTORY) for j in self.neighbours}
         self.newest = {j: -1 for j in self.neighbours}       # newest step heard per neighbour
         self.own: collections.deque = collections.deque()     # own meas waiting to be computed
@@ -118,20 +116,19 @@ class Agent:
 
     def _declare(self):
         z, s, run, q = self._zenoh, self.session, self.run, self.q
-        inbox, n_in, wake_at, clock = self.inbox, self._n_in, self._wake_at, time.perf_counter
+        inbox, wake_at, clock = self.inbox, self._wake_at, time.perf_counter
         wake = (_WAKE, None)
-        # own + neighbours, nothing else. Callbacks only queue and count; they wake the loop
-        # when the count reaches what it waits for (real time: on every own sample)
+        # own + neighbours, nothing else. Callbacks only queue; they wake the loop when the
+        # inbox holds as many samples as it waits for (real time: on every own sample). The
+        # loop empties the inbox before it sets the mark, so no count can get lost.
 
         def on_meas(smp, j):
             inbox.append((j, smp, clock()))
-            n_in[0] += 1
-            if n_in[0] >= wake_at[0]:
+            if len(inbox) >= wake_at[0]:
                 q.put(wake)
 
         def on_own(smp, j=self.i):
             inbox.append((j, smp, clock()))
-            n_in[0] += 1
             q.put(wake)
 
         self.subs = [s.declare_subscriber(
@@ -208,7 +205,6 @@ class Agent:
         inbox = self.inbox
         while inbox:
             self._on_meas(*inbox.popleft())
-            self._n_taken += 1
 
     def _on_meas(self, j, smp, t_arr):
         try:
@@ -345,8 +341,8 @@ class Agent:
             while self._ready():
                 self._compute()
             if not self.realtime:                # wake me when the rest of the burst is in
-                self._wake_at[0] = self._n_taken + self._missing()
-                if self._n_in[0] >= self._wake_at[0]:       # it came before the mark was set
+                self._wake_at[0] = self._missing()
+                if len(self.inbox) >= self._wake_at[0]:     # it came before the mark was set
                     self._wake_at[0] = _NEVER
                     continue
             if self.own:                        # own meas(k) waits for a neighbour's

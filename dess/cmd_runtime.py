@@ -1,8 +1,8 @@
 """Distributed runtime subcommands: ``run``, ``plant``, ``agent``, ``router``.
 
-``dess run`` is the one-command form (embedded hub, plant, ten agents, recorder as OS
-processes); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g. on other
-machines (``--connect tcp/HOST:PORT``).
+``dess run`` is the one-command form (plant - also the run's Zenoh hub -, ten agents and the
+recorder as OS processes); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g.
+on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` as the hub).
 """
 from __future__ import annotations
 

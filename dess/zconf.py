@@ -7,8 +7,9 @@ machines. Errors become :class:`dess.errors.UsageError` with one clear line: a m
 endpoint, an unreachable ``--connect`` (after ``timeout_s``, not a hang) or a ``--listen``
 port already in use.
 
-Default topology: one hub (``dess router``, or the router session embedded in ``dess run``)
-listens; plant, agents and recorder are clients of it.
+Default topology: one hub listens - ``dess router``, or in ``dess run`` the plant process itself
+(a router-mode session, so every measurement and setpoint crosses one hop) - and the other
+processes are clients of it.
 """
 from __future__ import annotations
 

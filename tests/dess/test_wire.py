@@ -110,6 +110,10 @@ def test_reject_bad_meas(changes):
     ("setpoint", {"saturated": 1}), ("setpoint", {"saturated": _DEL}),
     ("used", {"used": {"x": 1}}), ("used", {"used": {"3": -1}}), ("used", {"used": [1]}),
     ("used", {"used": {"3": 1.5}}), ("used", {"used": {"12": 1}}),
+    ("setpoint", {"used": {"x": 1}}), ("setpoint", {"used": {"3": -1}}),
+    ("setpoint", {"used": {"3": True}}), ("setpoint", {"used": {"03": 1}}),
+    ("setpoint", {"used": {3: 1}}), ("setpoint", {"used": {"3": 2**40}}),
+    ("setpoint", {"used": {str(j): 1 for j in range(1, 12)}}),
     ("status", {"misses": -1}), ("status", {"done": "no"}), ("status", {"events": "x"}),
     ("status", {"events": [1]}), ("status", {"dead": [0]}), ("status", {"dead": "7"}),
     ("links", {"changes": [1]}), ("links", {"changes": {"a": 1}}),
@@ -117,6 +121,17 @@ def test_reject_bad_meas(changes):
 def test_reject_bad_other(kind, changes):
     with pytest.raises(WireError):
         wire.decode(kind, _packed(kind, **changes), run=RUN)
+
+
+def test_setpoint_carries_used_map():
+    """The used map rides in the setpoint (optional, so a v1 receiver without it still
+    accepts the message); int ids and numpy steps are written as the schema's strings / ints."""
+    m = dict(GOOD["setpoint"], used={3: np.int64(3), 5: None, 4: 3})
+    out = wire.decode("setpoint", wire.encode("setpoint", m), run=RUN)
+    assert out["used"] == {"3": 3, "5": None, "4": 3}
+    assert "used" not in wire.decode("setpoint", wire.encode("setpoint", GOOD["setpoint"]))
+    assert "used" in wire.SCHEMAS["setpoint"]["properties"]
+    assert "used" not in wire.SCHEMAS["setpoint"]["required"]
 
 
 def test_run_filter_optional():
