@@ -198,12 +198,13 @@ class Progress:
             self.last_frac = frac
 
 
-def _wait_listening(child: "Child", port: int, timeout_s: float) -> bool:
-    """Until ``child`` accepts TCP on 127.0.0.1:``port`` (True) or exits / times out (False)."""
+def _wait_listening(child: "Child", port: int, timeout_s: float, stop=None) -> bool:
+    """Until ``child`` accepts TCP on 127.0.0.1:``port`` (True) or exits / times out / ``stop``
+    is set (False)."""
     import socket
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
-        if child.poll() is not None:
+        if child.poll() is not None or stop:
             return False
         try:
             socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
@@ -214,7 +215,7 @@ def _wait_listening(child: "Child", port: int, timeout_s: float) -> bool:
 
 
 def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
-                     timeout_s: float = 60.0) -> tuple["Child", str]:
+                     timeout_s: float = 60.0, stop=None) -> tuple["Child", str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
     taken by the time the plant binds it); (plant child, endpoint) once it accepts
     connections. UsageError if the port is in use, RuntimeFailure-like error line else."""
@@ -223,8 +224,10 @@ def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
         p = port if port is not None else free_port()
         ep = f"tcp/127.0.0.1:{p}"
         plant = sup.start("plant", [*plant_args, "--listen", ep])
-        if _wait_listening(plant, p, timeout_s):
+        if _wait_listening(plant, p, timeout_s, stop):
             return plant, ep
+        if stop:
+            raise KeyboardInterrupt
         rc = plant.wait(5.0)
         why = plant.last_line()
         sup.children.pop("plant", None)
@@ -348,7 +351,7 @@ def launch(args) -> int:
             plant_args += ["--deadline-ms", repr(args.deadline_ms)]
         if args.no_fig:
             plant_args.append("--no-fig")
-        plant, ep = _start_plant_hub(sup, plant_args, args.port)   # the run's Zenoh hub
+        plant, ep = _start_plant_hub(sup, plant_args, args.port, stop=stop)   # the hub
         runtime_opts = {"run": run, "mode": "realtime" if args.realtime else "lockstep",
                         "speed": args.speed, "deadline_ms": args.deadline_ms,
                         "failsafe": args.failsafe, "failsafe_after": args.failsafe_after,
