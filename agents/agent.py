@@ -6,9 +6,9 @@ is over. Callbacks only queue samples; one loop does the work:
 
 * on its own meas(k): lockstep - wait (at most ``neighbour_wait_ms``) until every neighbour's
   meas(k) has arrived too, then compute; real time - compute at once with whatever has arrived.
-  The callbacks queue own and neighbour samples in one inbox and count them; in lockstep the
-  loop is woken once, when as many have arrived as it still waits for (the plant sends a step's
-  measurements as one burst), not once per sample.
+  The samples go straight into the loop's queue (the callback is the queue's C ``put``); the
+  loop takes everything that has arrived each time it wakes (the plant sends a step's
+  measurements as one burst, so that is usually the whole burst).
   Each neighbour contributes its newest value from a step <= k (``AgentCore`` holds the last
   value heard when there is none).
 * publish setpoint(k) on ``agent/<i>/setpoint``, with the count of rejected messages and
@@ -46,7 +46,6 @@ from dess.errors import UsageError
 from dess.rtutil import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
-_NEVER = 1 << 62
 DEFAULT_NEIGHBOUR_WAIT_MS = 200.0
 DEFAULT_WAIT_PLANT_S = 120.0
 _HISTORY = 8                      # neighbour values kept per neighbour (by step)
@@ -98,9 +97,7 @@ class Agent:
         self.wait_plant_s = wait_plant_s
         self.stop = stop
         self.warn = Warner(f"agent {i}")
-        self.q: queue.SimpleQueue = queue.SimpleQueue()      # wake-ups, presence, links
-        self.inbox: collections.deque = collections.deque()  # (j, sample, t_arrival), unparsed
-        self._wake_at = [_NEVER]         # wake the loop when the inbox holds this many
+        self.q: queue.SimpleQueue = queue.SimpleQueue()      # samples; (kind, x): the rest
         self.hist = {j: collections.deque(maxlen=_HISTORY) for j in self.neighbours}
         self.newest = {j: -1 for j in self.neighbours}       # newest step heard per neighbour
         self.own: collections.deque = collections.deque()     # own meas waiting to be computed
@@ -116,29 +113,13 @@ class Agent:
 
     def _declare(self):
         z, s, run, q = self._zenoh, self.session, self.run, self.q
-        inbox, wake_at, clock = self.inbox, self._wake_at, time.perf_counter
-        wake = (_WAKE, None)
-        # own + neighbours, nothing else. Callbacks only queue; they wake the loop when the
-        # inbox holds as many samples as it waits for (real time: on every own sample). The
-        # loop empties the inbox before it sets the mark, so no count can get lost.
-
-        def on_meas(smp, j):
-            inbox.append((j, smp, clock()))
-            if len(inbox) >= wake_at[0]:
-                q.put(wake)
-
-        def on_own(smp, j=self.i):
-            inbox.append((j, smp, clock()))
-            q.put(wake)
-
-        self.subs = [s.declare_subscriber(
-            wire.meas_key(run, self.i),
-            z.handlers.Callback(on_own if self.realtime else
-                                (lambda smp, j=self.i: on_meas(smp, j)), indirect=False))]
-        for j in self.neighbours:
-            self.subs.append(s.declare_subscriber(
-                wire.meas_key(run, j),
-                z.handlers.Callback(lambda smp, j=j: on_meas(smp, j), indirect=False)))
+        # own + neighbours, nothing else. The samples go straight into the loop's queue: the
+        # callback is the queue's own (C) put, so no Python runs in Zenoh's thread per sample
+        ids = [self.i, *self.neighbours]
+        self._key_j = {wire.meas_key(run, j): j for j in ids}
+        self.subs = [s.declare_subscriber(wire.meas_key(run, j),
+                                          z.handlers.Callback(q.put, indirect=False))
+                     for j in ids]
         self.subs.append(s.liveliness().declare_subscriber(
             wire.alive_key(run, "plant"),
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True))
@@ -159,6 +140,15 @@ class Agent:
                 pass
 
     # ------------------------------------------------------------------ messages
+    def _take(self, item, now: float):
+        """One queued item: a measurement sample (arrived by ``now``), or (kind, x)."""
+        if type(item) is tuple:
+            self._handle(item)
+            return
+        j = self._key_j.get(str(item.key_expr))
+        if j is not None:
+            self._on_meas(j, item, now)
+
     def _handle(self, item):
         typ, smp = item
         if typ == _ALIVE:
@@ -200,11 +190,6 @@ class Agent:
         for j in self.neighbours:                  # values not used yet
             self.unoffered[j] = collections.deque(
                 sorted((m for m in self.hist[j] if m["k"] > self.last_k), key=lambda m: m["k"]))
-
-    def _drain_inbox(self):
-        inbox = self.inbox
-        while inbox:
-            self._on_meas(*inbox.popleft())
 
     def _on_meas(self, j, smp, t_arr):
         try:
@@ -251,17 +236,6 @@ class Agent:
             if newest[j] < k:
                 return time.perf_counter() - t_arr >= self.neighbour_wait_s
         return True
-
-    def _missing(self) -> int:
-        """How many samples the loop still waits for before it can compute (lockstep)."""
-        if self.own:
-            k, n = self.own[0][0]["k"], 0
-        else:
-            k, n = self.last_k + 1, 1
-        for j in self.neighbours:
-            if self.newest[j] < k:
-                n += 1
-        return n
 
     def _impaired_inputs(self, owns: list[dict]):
         """Through the links: every message physically received is offered once (same random
@@ -337,26 +311,19 @@ class Agent:
                 t_done = now
             if t_done is not None and now - t_done > 3.0:
                 return "done"
-            self._drain_inbox()
             while self._ready():
                 self._compute()
-            if not self.realtime:                # wake me when the rest of the burst is in
-                self._wake_at[0] = self._missing()
-                if len(self.inbox) >= self._wake_at[0]:     # it came before the mark was set
-                    self._wake_at[0] = _NEVER
-                    continue
             if self.own:                        # own meas(k) waits for a neighbour's
                 timeout = self.neighbour_wait_s - (time.perf_counter() - self.own[0][1])
-            else:                                # also the fallback if a sample never comes
-                timeout = self.neighbour_wait_s
+            else:
+                timeout = 0.5
             item = self._get(timeout)
-            self._wake_at[0] = _NEVER
-            if item is not None:
-                self._handle(item)
-                q = self.q
-                while not q.empty():                     # everything already delivered
+            if item is not None:                # it and everything already delivered
+                q, now = self.q, time.perf_counter()
+                self._take(item, now)
+                while not q.empty():
                     try:
-                        self._handle(q.get_nowait())
+                        self._take(q.get_nowait(), now)
                     except queue.Empty:
                         break
 

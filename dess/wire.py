@@ -371,36 +371,42 @@ def _fast_used(x) -> bool:
 def _fast_checker(kind: str):
     """A quick accept-only check for the flat kinds (and ``used`` maps): every field present
     with exactly its plain type and inside its range. Anything else goes to the full check
-    (which accepts an int for a float, or raises the precise WireError)."""
-    fields = []
-    for name, typ, req, lo, hi, _desc in FIELDS[kind]:
-        if typ not in ("int", "float", "bool", "run", "used"):
-            return None
-        fields.append((name, {"int": int, "float": float, "bool": bool, "run": str,
-                              "used": dict}[typ], lo, hi, typ == "run", req, typ == "used"))
-    fields = tuple(fields)
-    match = _RUN_RE.match
+    (which accepts an int for a float, or raises the precise WireError).
 
-    def fast(obj, run):
-        if type(obj) is not dict:
-            return None
-        out = {}
-        for name, t, lo, hi, is_run, req, is_used in fields:
-            x = obj.get(name)
-            if x is None and not req:
-                continue
-            if type(x) is not t:
-                return None
-            if lo is not None and not lo <= x <= hi:      # NaN fails too
-                return None
-            if is_run and (x != run if run is not None else not match(x)):
-                return None
-            if is_used and not _fast_used(x):
-                return None
-            out[name] = x
-        return out
-
-    return fast
+    Generated from :data:`FIELDS` as straight-line code, one test per field (the hot path of
+    every process: the agents decode each measurement they hear, the plant each setpoint)."""
+    plain = {"int": "int", "float": "float", "bool": "bool", "run": "str", "used": "dict"}
+    spec = FIELDS[kind]
+    if any(typ not in plain for _n, typ, *_r in spec):
+        return None
+    lines = ["def fast(obj, run):",
+             "    if type(obj) is not dict:",
+             "        return None",
+             "    get = obj.get"]
+    required, optional = [], []
+    for n, (name, typ, req, lo, hi, _desc) in enumerate(spec):
+        x = f"x{n}"
+        test = f"type({x}) is not {plain[typ]}"
+        if lo is not None:
+            test += f" or not {lo!r} <= {x} <= {hi!r}"             # NaN fails too
+        if typ == "run":
+            test += f" or ({x} != run if run is not None else not match({x}))"
+        if typ == "used":
+            test += f" or not used_ok({x})"
+        lines.append(f"    {x} = get({name!r})")
+        if req:
+            lines += [f"    if {test}:", "        return None"]
+            required.append(f"{name!r}: {x}")
+        else:
+            lines += [f"    if {x} is not None and ({test}):", "        return None"]
+            optional.append((name, x))
+    lines.append("    out = {" + ", ".join(required) + "}")
+    for name, x in optional:
+        lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]
+    lines.append("    return out")
+    ns = {"match": _RUN_RE.match, "used_ok": _fast_used}
+    exec(compile("\n".join(lines), f"<dess.wire fast check: {kind}>", "exec"), ns)
+    return ns["fast"]
 
 
 def check(kind: str, obj, run: str | None = None) -> dict:
