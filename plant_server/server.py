@@ -37,7 +37,6 @@ At the end the summary (``Plant.result().summary()`` + runtime counters) is writ
 """
 from __future__ import annotations
 
-import collections
 import io
 import math
 import os
@@ -127,10 +126,7 @@ class PlantServer:
         self.wait_agents_s, self.wait_recorder = wait_agents_s, wait_recorder
         self.progress = progress
         self.warn = Warner("plant")
-        self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.sq: collections.deque = collections.deque()   # setpoint samples, unparsed
-        self._n_in = [0]                 # setpoints received so far (callback side)
-        self._wake_at = [1]              # wake the loop when _n_in reaches this
+        self.q: queue.SimpleQueue = queue.SimpleQueue()    # setpoint samples; (kind, x)
         self.stop = stop
         # presence and failure state
         self.alive: set[int] = set()
@@ -166,18 +162,10 @@ class PlantServer:
         z, s, run = self._zenoh, self.session, self.run
         q = self.q
         self._alive_prefix = wire.alive_key(run, "")
-        # setpoints are queued without waking the loop until as many have arrived as it
-        # waits for (one wake-up per step instead of one per agent)
-        sq, n_in, wake_at = self.sq, self._n_in, self._wake_at
-
-        def on_setpoint(smp):
-            sq.append(smp)
-            n_in[0] += 1
-            if n_in[0] >= wake_at[0]:
-                q.put((_WAKE, None))
-
+        # setpoint samples go straight into the loop's queue (the queue's C put as the
+        # callback: no Python in Zenoh's threads), each decoded as soon as the loop has it
         self.sub_sp = s.declare_subscriber(
-            f"dess/{run}/agent/*/setpoint", z.handlers.Callback(on_setpoint, indirect=False))
+            f"dess/{run}/agent/*/setpoint", z.handlers.Callback(q.put, indirect=False))
         self.sub_alive = s.liveliness().declare_subscriber(
             f"dess/{run}/alive/**",
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True)
@@ -202,6 +190,9 @@ class PlantServer:
 
     # ------------------------------------------------------------------ message handling
     def _handle(self, item) -> None:
+        if type(item) is not tuple:                      # a setpoint sample
+            self._on_setpoint(item)
+            return
         typ, smp = item
         if typ == _SETPOINT:
             self._on_setpoint(smp)
@@ -335,10 +326,10 @@ class PlantServer:
                          "wall_s": round(time.monotonic() - getattr(self, "_t_start", 0.0), 6)})
 
     def _drain(self):
-        self._drain_setpoints()
-        while True:
+        q = self.q
+        while not q.empty():
             try:
-                item = self.q.get_nowait()
+                item = q.get_nowait()
             except queue.Empty:
                 return
             self._handle(item)
@@ -377,28 +368,18 @@ class PlantServer:
             self.pub_meas[m["i"]].put(wire.encode("meas", m))
         self.meas_sent += len(meas)
 
-    def _drain_setpoints(self):
-        sq = self.sq
-        while sq:
-            self._on_setpoint(sq.popleft())
-
     def _collect(self, t_until: float):
         """Take setpoints of the current step until all awaited agents answered or t_until."""
         got = self._got
         while True:
-            self._drain_setpoints()
+            self._drain()
             pending = [i for i in self.ids
                        if i in self.alive and i not in self.failsafe_set and i not in got]
             if not pending or self.stop:
-                self._wake_at[0] = 1 << 62
                 return
-            self._wake_at[0] = self._n_in[0] + len(pending)
-            if self.sq:                      # arrived before the mark was set
-                continue
             item = self._get(t_until - time.perf_counter())
-            if item is None:
-                self._wake_at[0] = 1 << 62
-                self._drain_setpoints()
+            if item is None:                 # the deadline
+                self._drain()
                 return
             self._handle(item)
 
