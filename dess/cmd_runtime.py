@@ -125,7 +125,7 @@ def _plant_handler(args) -> int:
                        speed=args.speed, wait_agents_s=args.wait_agents,
                        wait_recorder=args.wait_recorder, out_dir=args.out,
                        progress=args.progress, connect_timeout_s=args.connect_timeout,
-                       fig=not args.no_fig)
+                       fig=not args.no_fig, ready_file=args.ready_file)
     except RuntimeFailure as e:
         sys.stderr.write(f"dess: error: {e}\n")
         return 1
@@ -215,6 +215,9 @@ def register(subparsers) -> None:
     _add_timing(p)
     p.add_argument("--wait-recorder", action="store_true",
                    help="also wait for the recorder's liveliness token before starting")
+    p.add_argument("--ready-file", metavar="FILE", default=None,
+                   help="write FILE (JSON: pid, listen) once the Zenoh session is open, i.e. "
+                        "once this plant listens on its --listen endpoints")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="where summary.json / trajectory.npz / fig4.png go (default logs/<run>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")

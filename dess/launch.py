@@ -198,33 +198,40 @@ class Progress:
             self.last_frac = frac
 
 
-def _wait_listening(child: "Child", port: int, timeout_s: float, stop=None) -> bool:
-    """Until ``child`` accepts TCP on 127.0.0.1:``port`` (True) or exits / times out / ``stop``
-    is set (False)."""
-    import socket
+def _wait_ready(child: "Child", ready: Path, timeout_s: float, stop=None) -> bool:
+    """Until ``child`` has written its ready file (True: its session is open, so it listens -
+    a TCP probe could not tell the plant from another process on the port) or exits / times
+    out / ``stop`` is set (False)."""
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
+        if ready.exists():
+            return True
         if child.poll() is not None or stop:
             return False
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return True
-        except OSError:
-            time.sleep(0.02)
+        time.sleep(0.01)
     return False
+
+
+class PlantStartError(RuntimeError):
+    """The plant (the run's hub) exited or never listened."""
 
 
 def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
                      timeout_s: float = 60.0, stop=None) -> tuple["Child", str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
     taken by the time the plant binds it); (plant child, endpoint) once it accepts
-    connections. UsageError if the port is in use, RuntimeFailure-like error line else."""
-    from .zconf import free_port
-    for attempt in range(1 if port is not None else 5):
-        p = port if port is not None else free_port()
+    connections. UsageError for the plant's own one-line usage errors (a port in use, ...),
+    PlantStartError if it exits or does not listen within ``timeout_s``, KeyboardInterrupt if
+    ``stop`` is set meanwhile."""
+    from . import zconf
+    ready = sup.out / "plant.ready.json"
+    for _ in range(1 if port is not None else 5):
+        p = port if port is not None else zconf.free_port()
         ep = f"tcp/127.0.0.1:{p}"
-        plant = sup.start("plant", [*plant_args, "--listen", ep])
-        if _wait_listening(plant, p, timeout_s, stop):
+        ready.unlink(missing_ok=True)
+        plant = sup.start("plant", [*plant_args, "--listen", ep, "--ready-file", str(ready)])
+        if _wait_ready(plant, ready, timeout_s, stop):
+            ready.unlink(missing_ok=True)        # served its purpose
             return plant, ep
         if stop:
             raise KeyboardInterrupt
@@ -236,7 +243,7 @@ def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
             continue                            # lost the race for the port: another one
         if rc == 2:
             raise UsageError(why)
-        raise RuntimeError(f"plant did not start listening on {ep} (exit code {rc}): {why}")
+        raise PlantStartError(f"plant did not start listening on {ep} (exit code {rc}): {why}")
     raise UsageError("no free localhost port for the plant after 5 tries")
 
 
@@ -448,7 +455,7 @@ def launch(args) -> int:
                 error = f"recorder exited with code {rec.rc}: {rec.last_line()}"
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
-    except RuntimeError as e:                    # the plant did not come up
+    except PlantStartError as e:
         error, rc = str(e), 1
     except UsageError as e:
         error, rc = str(e), 2

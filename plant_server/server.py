@@ -568,7 +568,7 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
          failsafe_after: int = DEFAULT_FAILSAFE_AFTER, realtime: bool = False,
          speed: float = 1.0, wait_agents_s: float = DEFAULT_WAIT_AGENTS_S,
          wait_recorder: bool = False, out_dir=None, progress: bool = False,
-         connect_timeout_s: float = 3.0, fig: bool = True) -> dict:
+         connect_timeout_s: float = 3.0, fig: bool = True, ready_file=None) -> dict:
     """Run the plant process to the end of the scenario; returns the summary (also written to
     ``out_dir``/summary.json, default ``logs/<run>``). UsageError on bad input, RuntimeFailure
     if the agents do not show up."""
@@ -581,6 +581,9 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
     if mode is None:
         mode = "client" if connect and not listen else "router"
     session = open_session(mode, connect, listen, timeout_s=connect_timeout_s)
+    if ready_file:                               # listening now (dess run waits for this)
+        from dess.rtutil import atomic_write_json
+        atomic_write_json(ready_file, {"pid": os.getpid(), "listen": list(listen)})
     srv = None
     stop = StopFlag()
     try:

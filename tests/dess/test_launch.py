@@ -392,6 +392,64 @@ def test_port_in_use(tmp_path):
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
 
 
+def test_plant_hub_start_failures(tmp_path, monkeypatch):
+    """The plant is the run's hub: a plant that stops with its own usage error is reported as
+    that one line; one that crashes otherwise names its exit code; a port taken between the
+    free-port pick and the plant's bind is retried on another port."""
+    from dess.errors import UsageError
+    from dess.launch import PlantStartError, Supervisor, _start_plant_hub
+    sup = Supervisor(tmp_path)
+    with pytest.raises(UsageError, match="cannot read scenario|No such file|not found"):
+        _start_plant_hub(sup, ["plant", str(tmp_path / "missing.toml"), "--run", "h1"], None)
+    sup.kill_all()
+
+    class Crashed:                        # a plant that died before it listened (exit 3)
+        pid, rc = 1, 3
+
+        def poll(self):
+            return 3
+
+        def wait(self, timeout):
+            return 3
+
+        def last_line(self):
+            return "Segmentation fault"
+
+        def close(self):
+            pass
+
+    class CrashSup:
+        children: dict = {}
+        out = tmp_path
+
+        def start(self, name, args):
+            self.children[name] = Crashed()
+            return self.children[name]
+
+    with pytest.raises(PlantStartError, match=r"exit code 3\): Segmentation fault"):
+        _start_plant_hub(CrashSup(), ["plant"], None)
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    ports = iter([taken.getsockname()[1], free_port()])
+    monkeypatch.setattr("dess.zconf.free_port", lambda host="127.0.0.1": next(ports))
+    sup = Supervisor(tmp_path)
+    try:
+        sc = tmp_path / "s.toml"
+        sc.write_text("[event]\ntf_s = 1.0\n")
+        plant, ep = _start_plant_hub(sup, ["plant", str(sc), "--run", "h2", "--wait-agents",
+                                           "1", "--no-fig"], None)
+        assert plant_port(ep) != taken.getsockname()[1]         # the second port
+        assert plant.poll() is None
+    finally:
+        taken.close()
+        sup.kill_all()
+
+
+def plant_port(ep: str) -> int:
+    return int(ep.rsplit(":", 1)[1])
+
+
 def test_unreachable_connect_fails_fast(tmp_path):
     port = free_port()
     t = time.monotonic()
