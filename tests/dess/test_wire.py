@@ -177,3 +177,39 @@ def test_fast_path_agrees_with_full_check(kind):
         assert fast({**msg, "run": "zz"}, RUN) is None
         assert fast({**msg, "run": "a/b"}, None) is None
         assert fast(msg, None) == out
+
+
+def test_fast_checks_agree_with_the_full_check(monkeypatch):
+    """The generated fast checks only ever accept what the full check accepts, with the same
+    result; everything else falls through to the full check (random field mutations)."""
+    import random
+    rnd = random.Random(7)
+    odd = [None, True, False, 0, 1, -1, 2**40, 1.5, float("nan"), float("inf"), -1e9, "x", "r1",
+           [], [1], {}, {"3": 1}, {"3": None, "12": 1}, {3: 1}, b"\x00"]
+    cases = []
+    for kind in ("meas", "setpoint", "used"):
+        base = wire.check(kind, msgpack.unpackb(_packed(kind)), run=RUN)
+        names = [f[0] for f in wire.FIELDS[kind]]
+        for _ in range(400):
+            obj = dict(base)
+            for name in rnd.sample(names, rnd.randint(1, 3)):
+                if rnd.random() < 0.2:
+                    obj.pop(name, None)
+                else:
+                    obj[name] = rnd.choice(odd)
+            cases.append((kind, obj))
+        cases.append((kind, base))
+    fast_results = {}
+    for n, (kind, obj) in enumerate(cases):
+        out = wire._FAST[kind](obj, RUN)
+        if out is not None:
+            fast_results[n] = out
+    assert len(fast_results) >= 3                      # the unmutated ones at least
+    monkeypatch.setattr(wire, "_FAST", {})             # the full check alone
+    for n, (kind, obj) in enumerate(cases):
+        try:
+            full = wire.check(kind, obj, run=RUN)
+        except WireError:
+            full = None
+        if n in fast_results:
+            assert full == fast_results[n], (kind, obj)
