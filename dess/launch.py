@@ -2,7 +2,7 @@
 
 The plant process is the run's Zenoh hub: the launcher starts it (``python -m dess.cli plant
 ... --listen tcp/127.0.0.1:PORT``, a session in router mode) on a free localhost port, waits
-until it accepts connections, then starts the recorder and ten agents as separate OS
+until it listens (its ``--ready-file``), then starts the recorder and ten agents as separate OS
 processes, all Zenoh clients of the plant; the launcher itself follows the run's status as a
 client too. Every measurement and every setpoint crosses one hop (plant <-> agent) instead
 of two through a separate router (measured: about 1.2x the lockstep throughput, and the
@@ -219,8 +219,8 @@ class PlantStartError(RuntimeError):
 def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
                      timeout_s: float = 60.0, stop=None) -> tuple["Child", str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
-    taken by the time the plant binds it); (plant child, endpoint) once it accepts
-    connections. UsageError for the plant's own one-line usage errors (a port in use, ...),
+    taken by the time the plant binds it); (plant child, endpoint) once it listens (its ready
+    file). UsageError for the plant's own one-line usage errors (a port in use, ...),
     PlantStartError if it exits or does not listen within ``timeout_s``, KeyboardInterrupt if
     ``stop`` is set meanwhile."""
     from . import zconf
