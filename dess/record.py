@@ -345,6 +345,8 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
             t_start = time.monotonic()
             try:
                 sub = session.declare_subscriber(wire.all_keys(run_id), zenoh.handlers.FifoChannel(16384))
+                from .rtutil import quiet_gc
+                quiet_gc()                # setup objects out of the collector's way
                 token = session.liveliness().declare_token(wire.alive_key(run_id, "recorder"))
                 if ready_file is not None:
                     _write_ready_file(ready_file, {"pid": os.getpid(), "out": str(out),
