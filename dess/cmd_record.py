@@ -49,8 +49,10 @@ def load_metadata_json(path: str) -> dict:
 
 def _handler(args: argparse.Namespace) -> int:
     from .record import check_run_id, record_main
+    from .rtutil import check_ready_file
     from .zconf import endpoints_from_args
     check_run_id(args.run)
+    check_ready_file(args.ready_file)
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect

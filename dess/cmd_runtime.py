@@ -114,8 +114,9 @@ def _run_handler(args) -> int:
 
 def _plant_handler(args) -> int:
     from plant_server.server import main, one_line
-    from .rtutil import RuntimeFailure, to_json
+    from .rtutil import RuntimeFailure, check_ready_file, to_json
     sc = scenario_from_cli(args)
+    check_ready_file(args.ready_file)
     _check_topology(sc)
     connect, listen = _endpoints(args)
     try:
@@ -157,8 +158,9 @@ def _agent_handler(args) -> int:
 
 def _router_handler(args) -> int:
     import time
-    from .rtutil import StopFlag
+    from .rtutil import StopFlag, check_ready_file, write_ready_file
     from .zconf import DEFAULT_PORT, open_session
+    check_ready_file(args.ready_file)
     connect, listen = _endpoints(args, need=False)
     if not listen:
         listen = [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
@@ -170,9 +172,8 @@ def _router_handler(args) -> int:
                          + (f", connected to {', '.join(connect)}" if connect else "") + "\n")
         sys.stderr.flush()
         if args.ready_file:
-            from .rtutil import atomic_write_json
             import os
-            atomic_write_json(args.ready_file, {"pid": os.getpid(), "listen": listen})
+            write_ready_file(args.ready_file, {"pid": os.getpid(), "listen": listen})
         while not stop:
             stop.event.wait(0.5)
             if args.duration and time.monotonic() - t0 > args.duration:

@@ -284,14 +284,6 @@ def default_out_path(run_id: str) -> Path:
     return Path("logs") / run_id / "run.mcap"
 
 
-def _write_ready_file(path: str | os.PathLike, info: dict) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(info) + "\n")
-    os.replace(tmp, p)
-
-
 def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: str = "client",
                 connect: Sequence[str] = (), listen: Sequence[str] = (),
                 metadata: Mapping[str, Any] | None = None, ready_file: str | os.PathLike | None = None,
@@ -345,11 +337,11 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
             t_start = time.monotonic()
             try:
                 sub = session.declare_subscriber(wire.all_keys(run_id), zenoh.handlers.FifoChannel(16384))
-                from .rtutil import quiet_gc
+                from .rtutil import quiet_gc, write_ready_file
                 quiet_gc()                # setup objects out of the collector's way
                 token = session.liveliness().declare_token(wire.alive_key(run_id, "recorder"))
                 if ready_file is not None:
-                    _write_ready_file(ready_file, {"pid": os.getpid(), "out": str(out),
+                    write_ready_file(ready_file, {"pid": os.getpid(), "out": str(out),
                                                    "key": wire.all_keys(run_id)})
 
                 def _drain(limit: int = 1000) -> int:

@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from .errors import UsageError
 
 
 class RuntimeFailure(Exception):
@@ -96,6 +97,37 @@ def atomic_write_text(path, text: str) -> Path:
 
 def atomic_write_json(path, obj) -> Path:
     return atomic_write_text(path, to_json(obj, indent=2, sort_keys=True) + "\n")
+
+
+def check_ready_file(path) -> Path | None:
+    """A ``--ready-file`` checked before anything starts (its folder created): the path, None
+    if not asked for, UsageError (one line) if it cannot be written."""
+    if not path:
+        return None
+    p = Path(path)
+    why = None
+    if p.is_dir():
+        why = "it is a folder"
+    else:
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            if not os.access(p.parent, os.W_OK):
+                why = f"{p.parent} is not writable"
+        except FileExistsError:
+            why = "a part of its path is a file, not a folder"
+        except OSError as e:
+            why = e.strerror or str(e)
+    if why:
+        raise UsageError(f"cannot write ready file {p}: {why}")
+    return p
+
+
+def write_ready_file(path, info: dict) -> None:
+    """Write a ready file (JSON, atomically): the signal that a process is up."""
+    try:
+        atomic_write_json(path, info)
+    except OSError as e:
+        raise UsageError(f"cannot write ready file {path}: {e.strerror or e}") from None
 
 
 class StopFlag:

@@ -582,8 +582,8 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
         mode = "client" if connect and not listen else "router"
     session = open_session(mode, connect, listen, timeout_s=connect_timeout_s)
     if ready_file:                               # listening now (dess run waits for this)
-        from dess.rtutil import atomic_write_json
-        atomic_write_json(ready_file, {"pid": os.getpid(), "listen": list(listen)})
+        from dess.rtutil import write_ready_file
+        write_ready_file(ready_file, {"pid": os.getpid(), "listen": list(listen)})
     srv = None
     stop = StopFlag()
     try:

@@ -450,6 +450,21 @@ def plant_port(ep: str) -> int:
     return int(ep.rsplit(":", 1)[1])
 
 
+def test_unwritable_ready_file(tmp_path):
+    """plant, router and recorder check --ready-file before they start anything."""
+    (tmp_path / "afile").write_text("x")
+    bad = tmp_path / "afile" / "ready.json"
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    for args in (["plant", "--run", "rf1", "--listen", ep, "--wait-agents", "1"],
+                 ["router", "--listen", ep, "--duration", "1"],
+                 ["record", "--run", "rf1", "--connect", ep, "--out", tmp_path / "r.mcap"]):
+        _one_line_error(dess(*args, "--ready-file", bad, cwd=tmp_path),
+                        contains="cannot write ready file")
+        _one_line_error(dess(*args, "--ready-file", tmp_path, cwd=tmp_path),
+                        contains="it is a folder")
+    assert not (tmp_path / "r.mcap").exists() and not (tmp_path / "logs").exists()
+
+
 def test_unreachable_connect_fails_fast(tmp_path):
     port = free_port()
     t = time.monotonic()
