@@ -24,15 +24,11 @@ REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 
 
 def _session(mode, connect=(), listen=()):
+    """The session dess's own processes open (dess.zconf: explicit endpoints, no scouting)."""
     import zenoh
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "false")
-    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    c.insert_json5("transport/shared_memory/enabled", "false")
-    return zenoh.open(c)
+    sys.path.insert(0, REPO)
+    from dess.zconf import make_config
+    return zenoh.open(make_config(mode, connect, listen))
 
 
 def agent(i: int, neighbours: list[int], ep: str) -> None:

@@ -375,7 +375,7 @@ def _fast_checker(kind: str):
 
     Generated from :data:`FIELDS` as straight-line code, one test per field (the hot path of
     every process: the agents decode each measurement they hear, the plant each setpoint)."""
-    plain = {"int": "int", "float": "float", "bool": "bool", "run": "str", "used": "dict"}
+    plain = {typ: t.__name__ for typ, t in _PLAIN.items() if typ != "str"} | {"used": "dict"}
     spec = FIELDS[kind]
     if any(typ not in plain for _n, typ, *_r in spec):
         return None
