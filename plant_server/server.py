@@ -105,6 +105,12 @@ class PlantServer:
         self.sc, self.run, self.session = sc, run, session
         self.graph = load_graph(sc.topology)
         self.plant = make_plant(sc)
+        # compile (or load from numba's cache) the integrator's kernels now, while the agents
+        # start, not inside step 0: on a fresh install that took ~1.4 s in the first step
+        # (a stall in real time, a wrong steps/s in lockstep). A throwaway plant takes a step.
+        warm = make_plant(sc)
+        warm.measure()
+        warm.advance(np.zeros(warm.n_gen))
         self.ids = sorted(agent_ids if agent_ids is not None else self.graph.ids)
         if len(self.ids) != self.plant.n_gen or self.ids != list(range(1, self.plant.n_gen + 1)):
             raise UsageError(f"the plant needs one agent per generator 1..{self.plant.n_gen}")
