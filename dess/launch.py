@@ -239,7 +239,7 @@ def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
         why = plant.last_line()
         sup.children.pop("plant", None)
         plant.close()
-        if rc == 2 and "already in use" in why and port is None:
+        if rc == 2 and zconf.PORT_IN_USE in why and port is None:
             continue                            # lost the race for the port: another one
         if rc == 2:
             raise UsageError(why)
@@ -333,10 +333,8 @@ def launch(args) -> int:
     if args.port is not None and not 0 < args.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {args.port}")
     if args.port is not None:
-        from .zconf import port_in_use
-        if port_in_use("127.0.0.1", args.port):
-            raise UsageError(f"cannot listen on tcp/127.0.0.1:{args.port}: port {args.port} "
-                             "already in use")
+        from .zconf import check_listen_free
+        check_listen_free(f"tcp/127.0.0.1:{args.port}")        # before anything is written
     out.mkdir(parents=True, exist_ok=True)
     scen_path = out / "scenario.json"
     atomic_write_json(scen_path, sc.to_dict())

@@ -104,6 +104,16 @@ def free_port(host: str = "127.0.0.1") -> int:
         s.close()
 
 
+PORT_IN_USE = "already in use"         # in every "port taken" message (dess run retries on it)
+
+
+def check_listen_free(ep: str) -> None:
+    """UsageError (one line) if ``ep`` is a TCP endpoint whose port is taken right now."""
+    proto, host, port = parse_endpoint(ep)
+    if proto == "tcp" and port and port_in_use(host, port):
+        raise UsageError(f"cannot listen on {ep}: port {port} {PORT_IN_USE}")
+
+
 def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: float = 3.0,
                  lease_ms: int | None = None):
     """Open a Zenoh session per :func:`make_config`; UsageError (one line) on failure."""
@@ -114,9 +124,7 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
     if mode == "client" and not connect:
         raise UsageError("a Zenoh client needs --connect (e.g. tcp/127.0.0.1:7447)")
     for ep in listen:
-        proto, host, port = parse_endpoint(ep)
-        if proto == "tcp" and port and port_in_use(host, port):
-            raise UsageError(f"cannot listen on {ep}: port {port} already in use")
+        check_listen_free(ep)
     conf = make_config(mode, connect, listen, timeout_s=timeout_s, lease_ms=lease_ms)
     try:
         return zenoh.open(conf)
@@ -126,6 +134,8 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
             raise UsageError(f"cannot reach Zenoh endpoint {', '.join(connect)} within "
                              f"{timeout_s:g} s (is the router running?)") from None
         if listen:
+            if "in use" in msg.lower():        # taken between the check and the bind
+                msg = f"port {PORT_IN_USE}"
             raise UsageError(f"cannot listen on {', '.join(listen)}: {msg}") from None
         raise UsageError(f"cannot open Zenoh session: {msg}") from None
 

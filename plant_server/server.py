@@ -58,7 +58,7 @@ DEFAULT_RT_DEADLINE_FRAC = 0.75     # real time: fraction of the (wall) period
 DEFAULT_FAILSAFE_AFTER = 3
 DEFAULT_WAIT_AGENTS_S = 30.0
 
-_SETPOINT, _ALIVE, _WAKE, _CTL = 0, 1, 2, 3
+_ALIVE, _WAKE, _CTL = 1, 2, 3
 
 
 def scenario_events(sc) -> list[tuple[float, str]]:
@@ -200,9 +200,7 @@ class PlantServer:
             self._on_setpoint(item)
             return
         typ, smp = item
-        if typ == _SETPOINT:
-            self._on_setpoint(smp)
-        elif typ == _ALIVE:
+        if typ == _ALIVE:
             self._on_alive(smp)
         elif typ == _CTL:
             self._on_links(smp)
