@@ -6,8 +6,10 @@
 0. the bare Zenoh loop (``zenoh_loop.py``): the same processes and messages with none of the
    work - this machine's ceiling right now;
 1. lockstep: steps/s with 10 agent processes, p50 / p99 of one step's
-   plant -> agents -> plant round trip (the paper scenario, 10 s = 300 steps; ``--lockstep-tf``
-   for a longer run), its ratio to the bare loop, and the CPU each step costs (agents, plant);
+   plant -> agents -> plant round trip (the paper scenario run for ``--lockstep-tf`` = 40 s,
+   1200 steps, so that start-up costs weigh little in the CPU figures), its ratio to the bare
+   loop, and the CPU each step costs per role (plant with the hub, agents, recorder) beside the
+   bare loop's and the machine's budget (cores / 700 steps/s);
 2. total wall time of ``dess run`` for the 10-s paper scenario, process start included
    (target <= 10 s), with fig4.png;
 3. real time at 30 Hz (speed 1) for ``--rt-seconds``: deadline misses (target 0), loop
@@ -115,8 +117,8 @@ def main(argv=None):
     ap.add_argument("--rt-seconds", type=float, default=10.0,
                     help="simulated = wall seconds of the real-time run (default 10; issue: 60)")
     ap.add_argument("--repeat", type=int, default=1, help="lockstep repetitions (best kept)")
-    ap.add_argument("--lockstep-tf", type=float, default=10.0,
-                    help="simulated seconds of the lockstep run (default 10 = 300 steps)")
+    ap.add_argument("--lockstep-tf", type=float, default=40.0,
+                    help="simulated seconds of the lockstep run (default 40 = 1200 steps)")
     a = ap.parse_args(argv)
     print(f"dess runtime benchmark: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -127,6 +129,7 @@ def main(argv=None):
         bare = zenoh_loop.run(3000)
         print(f"bare Zenoh loop (plant hub + 10 agents + recorder, no work): "
               f"{bare['steps_per_s']:.0f} steps/s, round trip p50 {bare['rtt_p50_ms']:.2f} ms")
+        bc = bare["cpu_ms_per_step"]
         # 1. lockstep throughput (no figure: the loop only)
         best = None
         for _ in range(a.repeat):
@@ -141,15 +144,22 @@ def main(argv=None):
         print(f"  round trip plant -> agents -> plant: p50 {rt['p50']:.2f} ms, p99 "
               f"{rt['p99']:.2f} ms, max {rt['max']:.2f} ms")
         ag = agents_cpu_s(cwd / s["logs"])
-        if ag is not None and s["steps"]:
-            print(f"  CPU per step: 10 agents {ag / s['steps'] * 1e3:.2f} ms, plant "
-                  f"{s['cpu_s'] / s['steps'] * 1e3:.2f} ms (incl. the hub's routing) - on "
-                  f"{os.cpu_count()} cores at most {os.cpu_count() / ((ag + s['cpu_s']) / s['steps']):.0f} "
-                  f"steps/s before the recorder's share")
-        if rec["cpu_at_start"] is not None and rec["cpu_last"] is not None and s["messages"]:
-            per = (rec["cpu_last"] - rec["cpu_at_start"]) / s["messages"]
-            print(f"recorder: {s['messages']} messages, process CPU {per * 1e6:.1f} us/message "
-                  f"(Zenoh receive + decode t + MCAP write; 10 ms CPU-tick resolution)")
+        rec_cpu = (rec["cpu_last"] - rec["cpu_at_start"]
+                   if rec["cpu_at_start"] is not None and rec["cpu_last"] is not None else None)
+        if ag is not None and rec_cpu is not None and s["steps"]:
+            n, ms = s["steps"], 1e3
+            dc = {"plant": s["cpu_s"] / n * ms, "agents": ag / n * ms, "recorder": rec_cpu / n * ms}
+            print("  CPU per step (ms)      plant+hub  10 agents  recorder   in all")
+            for name, c in (("dess", dc), ("bare loop", bc)):
+                print(f"    {name:18s} {c['plant']:9.2f}  {c['agents']:9.2f}  "
+                      f"{c['recorder']:8.2f}  {sum(c.values()):7.2f}")
+            print(f"    budget for 700 steps/s on {os.cpu_count()} cores: "
+                  f"{os.cpu_count() / 700 * ms:.2f} ms in all; at dess's CPU per step these cores "
+                  f"allow at most {os.cpu_count() / (sum(dc.values()) / ms):.0f} steps/s, at the bare "
+                  f"loop's {os.cpu_count() / (sum(bc.values()) / ms):.0f}")
+        if rec_cpu is not None and s["messages"]:
+            print(f"recorder: {s['messages']} messages, process CPU {rec_cpu / s['messages'] * 1e6:.1f} "
+                  f"us/message (Zenoh receive + decode t + MCAP write; 10 ms CPU-tick resolution)")
         print(f"  MCAP writer alone: {mcap_writer_cost() * 1e6:.1f} us/message")
         # 2. the whole command, paper scenario, figure included
         s2, wall2, _ = dess_run(cwd, "--quiet")
@@ -166,6 +176,12 @@ def main(argv=None):
               f"{r['overruns']}, late setpoints {s3['late_setpoints']}")
         print(f"  round trip p50 {s3['round_trip_ms']['p50']:.2f} ms p99 "
               f"{s3['round_trip_ms']['p99']:.2f} ms")
+        ag3 = agents_cpu_s(cwd / s3["logs"])
+        if ag3 is not None and s3["steps"] and ag is not None:
+            print(f"  CPU per step: 10 agents {ag3 / s3['steps'] * 1e3:.2f} ms, plant "
+                  f"{s3['cpu_s'] / s3['steps'] * 1e3:.2f} ms (lockstep above: "
+                  f"{ag / s['steps'] * 1e3:.2f} / {s['cpu_s'] / s['steps'] * 1e3:.2f} ms): the same "
+                  f"work, each process woken from sleep every period")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,10 @@ everything and counts. No validation, no controller, no integration, no MCAP. ``
 lockstep figure divided by this one, measured in the same benchmark run, is the share of the
 machine's message rate that dess keeps (the machines are shared and noisy: compare ratios).
 
+Each process also reports the CPU its loop took (process time, Zenoh's threads included, from
+its first message to its last), so the CPU one step costs - per role and in all - can be set
+beside dess's and beside the machine's budget (``os.cpu_count()`` cores / steps per second).
+
     python benchmarks/zenoh_loop.py [--steps 3000] [--no-recorder]
 """
 from __future__ import annotations
@@ -43,12 +47,16 @@ def agent(i: int, neighbours: list[int], ep: str) -> None:
             f"zl/meas/{j}", zenoh.handlers.Callback(seen.append, indirect=False)))
     pub = s.declare_publisher(f"zl/sp/{i}")
     token = s.liveliness().declare_token(f"zl/alive/{i}")
+    cpu0 = None
     while True:
         m = msgpack.unpackb(q.get().payload.to_bytes())
+        if cpu0 is None:
+            cpu0 = time.process_time()
         seen.clear()
         if m["k"] < 0:
             break
         pub.put(msgpack.packb({"k": m["k"], "i": i, "P_s": 0.0}))
+    print(json.dumps({"role": "agent", "cpu_s": time.process_time() - cpu0}), flush=True)
     del subs, token
     s.close()
 
@@ -58,8 +66,11 @@ def recorder(ep: str) -> None:
     s = _session("client", [ep])
     sub = s.declare_subscriber("zl/**", zenoh.handlers.FifoChannel(16384))
     token = s.liveliness().declare_token("zl/alive/rec")
+    cpu0 = None
     while str(sub.recv().key_expr) != "zl/stop":
-        pass
+        if cpu0 is None:
+            cpu0 = time.process_time()
+    print(json.dumps({"role": "recorder", "cpu_s": time.process_time() - cpu0}), flush=True)
     del token
     s.close()
 
@@ -83,7 +94,7 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
         present.add(alive.get(timeout=max(0.01, t_end - time.monotonic())))
     time.sleep(0.3)
     rtt = []
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         ts = time.perf_counter()
         for i in range(1, 11):
@@ -94,7 +105,7 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
             if msgpack.unpackb(q.get().payload.to_bytes())["k"] == k:
                 got += 1
         rtt.append(time.perf_counter() - ts)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     for i in range(1, 11):
         pubs[i].put(msgpack.packb({"k": -1}))
     stop.put(b"")
@@ -102,12 +113,13 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
     del sub, live
     s.close()
     rtt.sort()
-    return {"steps": steps, "steps_per_s": steps / wall,
+    return {"steps": steps, "steps_per_s": steps / wall, "cpu_s": cpu,
             "rtt_p50_ms": rtt[len(rtt) // 2] * 1e3, "rtt_p99_ms": rtt[int(len(rtt) * 0.99)] * 1e3}
 
 
 def run(steps: int = 3000, with_recorder: bool = True, topology: str = "paper") -> dict:
-    """Start the loop as 11 or 12 OS processes on a free localhost port; the plant's figures.
+    """Start the loop as 11 or 12 OS processes on a free localhost port; the plant's figures,
+    and ``cpu_ms_per_step``: {"plant": (hub included), "agents": (all ten), "recorder"}.
     Agent i listens to the neighbours ``topology`` gives it (default: the paper graph)."""
     sys.path.insert(0, REPO)
     from dess.zconf import free_port
@@ -128,21 +140,30 @@ def run(steps: int = 3000, with_recorder: bool = True, topology: str = "paper") 
         except OSError:
             time.sleep(0.02)
     kids = [subprocess.Popen([py, me, "--role", "agent", "--id", str(i), "--ep", ep,
-                              "--neighbours", ",".join(map(str, g.neighbours(i)))])
+                              "--neighbours", ",".join(map(str, g.neighbours(i)))],
+                             stdout=subprocess.PIPE, text=True)
             for i in range(1, 11)]
     if with_recorder:
-        kids.append(subprocess.Popen([py, me, "--role", "recorder", "--ep", ep]))
+        kids.append(subprocess.Popen([py, me, "--role", "recorder", "--ep", ep],
+                                     stdout=subprocess.PIPE, text=True))
+    cpu = {"agents": 0.0, "recorder": 0.0}
     try:
         out, _ = pl.communicate(timeout=600)
     finally:
         for c in kids:
             try:
-                c.wait(5)
+                kid_out, _ = c.communicate(timeout=5)
+                for line in kid_out.splitlines():
+                    r = json.loads(line)
+                    cpu["agents" if r["role"] == "agent" else "recorder"] += r["cpu_s"]
             except subprocess.TimeoutExpired:
                 c.kill()
     if pl.returncode != 0:
         raise RuntimeError(f"bare Zenoh loop failed (exit {pl.returncode})")
-    return json.loads(out)
+    res = json.loads(out)
+    cpu["plant"] = res.pop("cpu_s")
+    res["cpu_ms_per_step"] = {k: v / res["steps"] * 1e3 for k, v in cpu.items()}
+    return res
 
 
 def main(argv=None):
@@ -165,6 +186,9 @@ def main(argv=None):
         print(f"bare Zenoh loop (plant hub + 10 agents{' + recorder' if not a.no_recorder else ''}"
               f", {r['steps']} steps): {r['steps_per_s']:.0f} steps/s, round trip p50 "
               f"{r['rtt_p50_ms']:.2f} ms p99 {r['rtt_p99_ms']:.2f} ms")
+        c = r["cpu_ms_per_step"]
+        print(f"  CPU per step: plant (hub) {c['plant']:.2f} ms, 10 agents {c['agents']:.2f} ms, "
+              f"recorder {c['recorder']:.2f} ms, in all {sum(c.values()):.2f} ms")
 
 
 if __name__ == "__main__":
