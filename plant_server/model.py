@@ -61,6 +61,42 @@ def zr_apply(Zre, Zim, Ire, Iim, Vre, Vim):
 
 
 @njit()
+def clip_setpoints(P, limit):
+    """Defence in depth on received setpoints, in place: a non-finite one becomes 0; if any
+    |P_i| exceeds its limit (beyond 1e-12 relative), all are clipped to [-limit, limit].
+    Returns how many exceeded. (``EventClock.clip``; one loop instead of six numpy calls.)"""
+    n = 0
+    for i in range(P.shape[0]):
+        if not np.isfinite(P[i]):
+            P[i] = 0.0
+        elif abs(P[i]) > limit[i] * (1 + 1e-12):
+            n += 1
+    if n:
+        for i in range(P.shape[0]):
+            if P[i] > limit[i]:
+                P[i] = limit[i]
+            elif P[i] < -limit[i]:
+                P[i] = -limit[i]
+    return n
+
+
+@njit()
+def spread(x):
+    """max(x) - min(x), the rotor-angle spread of the instability criterion; inf if any entry
+    is not finite (a diverged state counts as unstable)."""
+    lo = np.inf
+    hi = -np.inf
+    for v in x:
+        if not np.isfinite(v):
+            return np.inf
+        if v < lo:
+            lo = v
+        if v > hi:
+            hi = v
+    return hi - lo
+
+
+@njit()
 def _solve(delta, P_s, Emag, xdp, Zre, Zim, inject, v_floor, Vre, Vim, Pe, Ere, Eim, I0re, I0im):
     """Terminal voltages (Vre, Vim: in/out, initial guess -> solution) and P_e (out), in real
     arithmetic: E = |E| e^{j delta}; I0 = E / (j x'_d); V = Zr (I0 + I_s(V)) by fixed point."""

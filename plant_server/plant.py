@@ -17,7 +17,7 @@ import numpy as np
 
 from dess.scenario import Scenario
 from .case import Case, load_case
-from .model import MachineParams, _solve, initialise, integrate_segment
+from .model import MachineParams, _solve, clip_setpoints, initialise, integrate_segment, spread
 from .network import Network, Topology
 from .powerflow import solve_power_flow
 
@@ -115,11 +115,7 @@ class EventClock:
         P = np.array(P_s, float)
         if P.shape != (self.n_gen,):
             raise ValueError(f"P_s must have {self.n_gen} entries")
-        P[~np.isfinite(P)] = 0.0
-        n = int(np.count_nonzero(np.abs(P) > self.limit * (1 + 1e-12)))
-        if n:
-            np.clip(P, -self.limit, self.limit, out=P)
-        return P, n
+        return P, clip_setpoints(P, self.limit)
 
     def _accept(self, P_s) -> tuple[np.ndarray, int]:
         """Start of ``advance``: clip, count, hold and record the setpoints of step k."""
@@ -226,7 +222,7 @@ class Plant(EventClock):
         before = self._topo_i
         self._apply_events_at(self.t)
         self._pe_fresh = self._topo_i == before
-        if self.unstable_time is None and (self.delta.max() - self.delta.min()) > self.max_spread:
+        if self.unstable_time is None and spread(self.delta) > self.max_spread:
             self.unstable_time = self.t
         return {"clipped": n_clip}
 

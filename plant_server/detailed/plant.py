@@ -24,7 +24,7 @@ import numpy as np
 from dess.errors import UsageError
 from dess.scenario import Scenario
 from plant_server.case import DATA_DIR, Case, read_table
-from plant_server.model import OMEGA_S
+from plant_server.model import OMEGA_S, spread
 from plant_server.plant import EventClock, SimResult, _shared_network
 from .exciters import EXCITERS, fill_exciter_params, init_exciters
 from .governor import fill_governor_params, init_governor
@@ -213,8 +213,7 @@ class DetailedPlant(EventClock):
             self._t[self._row - 1] = b
         self.k += 1
         self._apply_events_at(self.t)
-        d = self.X[DELTA]
-        if self.unstable_time is None and (not np.all(np.isfinite(d)) or (d.max() - d.min()) > self.max_spread):
+        if self.unstable_time is None and spread(self.X[DELTA]) > self.max_spread:   # inf if not finite
             self.unstable_time = self.t
         return {"clipped": n_clip}
 

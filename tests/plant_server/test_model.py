@@ -86,3 +86,37 @@ def test_plant_rejects_nan_setpoint_as_zero():
     p = Plant(Scenario())
     p.advance([math.nan] + [0.0] * 9)
     assert p.P_s[0] == 0.0
+
+
+def test_clip_kernel_equals_its_numpy_definition():
+    """clip_setpoints (numba) against the numpy statement of the rule, on random setpoints with
+    NaN/inf, values just inside the 1e-12 tolerance and far outside."""
+    from plant_server.model import clip_setpoints
+    rng = np.random.default_rng(3)
+    limit = rng.uniform(0.1, 2.0, 10)
+    for _ in range(2000):
+        P = rng.normal(0, 1.5, 10) * rng.choice([0.0, 0.5, 1.0, 3.0], 10)
+        P[rng.random(10) < 0.1] = np.nan
+        P[rng.random(10) < 0.05] = np.inf * rng.choice([-1, 1])
+        edge = rng.random(10) < 0.1
+        P[edge] = limit[edge] * (1 + rng.choice([5e-13, -5e-13]))
+        ref = P.copy()
+        ref[~np.isfinite(ref)] = 0.0
+        n_ref = int(np.count_nonzero(np.abs(ref) > limit * (1 + 1e-12)))
+        if n_ref:
+            np.clip(ref, -limit, limit, out=ref)
+        got = P.copy()
+        assert clip_setpoints(got, limit) == n_ref
+        assert np.array_equal(got, ref)
+
+
+def test_spread_kernel_and_a_diverged_state_counts_as_unstable():
+    from plant_server.model import spread
+    x = np.random.default_rng(4).normal(size=10)
+    assert spread(x) == x.max() - x.min()
+    x[3] = np.nan
+    assert spread(x) == np.inf
+    p = Plant(Scenario(controller="none"))
+    p.delta[2] = np.nan                  # a NaN rotor angle: unstable at the next sample
+    p.advance([0.0] * 10)
+    assert p.unstable_time == pytest.approx(p.t)
