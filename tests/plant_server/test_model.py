@@ -99,7 +99,7 @@ def test_clip_kernel_equals_its_numpy_definition():
         P[rng.random(10) < 0.1] = np.nan
         P[rng.random(10) < 0.05] = np.inf * rng.choice([-1, 1])
         edge = rng.random(10) < 0.1
-        P[edge] = limit[edge] * (1 + rng.choice([5e-13, -5e-13]))
+        P[edge] = limit[edge] * (1 + rng.choice([5e-13, -5e-13])) * rng.choice([-1.0, 1.0], edge.sum())
         ref = P.copy()
         ref[~np.isfinite(ref)] = 0.0
         n_ref = int(np.count_nonzero(np.abs(ref) > limit * (1 + 1e-12)))
