@@ -49,7 +49,6 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 
 from dess.errors import UsageError
 
@@ -154,6 +153,7 @@ class Link:
     """One direction j -> i; decides, per message, whether and when it arrives."""
 
     def __init__(self, j: int, i: int, spec: LinkSpec, seed: int):
+        import numpy as np        # here: an agent on ideal links never needs numpy
         self.j, self.i, self.spec = j, i, spec
         self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), j, i])))
         self.bad = False

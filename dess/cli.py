@@ -3,6 +3,10 @@
 Each subcommand lives in its own module exposing ``register(subparsers)``; the module's
 handler returns an exit code. :class:`dess.errors.UsageError` becomes a one-line message on
 stderr and exit code 2, with nothing written.
+
+``dess COMMAND ...`` imports only the module that owns COMMAND (``COMMANDS``): the twelve
+processes of ``dess run`` start without the physics commands' imports (numpy, scipy), and
+``dess --help`` or an unknown command builds the whole parser.
 """
 from __future__ import annotations
 
@@ -23,13 +27,27 @@ SUBCOMMAND_MODULES = [
 ]
 
 
+# which module registers each command (tests check this against what the modules register)
+COMMANDS = {
+    "simulate": "dess.cmd_physics", "cct": "dess.cmd_physics", "eig": "dess.cmd_physics",
+    "kron": "dess.cmd_physics", "paper": "dess.cmd_physics",
+    "run": "dess.cmd_runtime", "plant": "dess.cmd_runtime", "agent": "dess.cmd_runtime",
+    "router": "dess.cmd_runtime",
+    "record": "dess.cmd_record",
+    "sweep": "dess.cmd_sweep",
+    "replay": "dess.cmd_replay", "report": "dess.cmd_replay", "export": "dess.cmd_replay",
+    "links": "dess.cmd_links",
+}
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse's default prints usage too)
         sys.stderr.write(f"dess: error: {message}\n")
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(modules: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser with the commands of ``modules`` (default: all of them)."""
     p = _Parser(prog="dess", description="dess: distributed controllers of fast energy storage for "
                 "transient stability (IEEE 39-bus), in process and over Eclipse Zenoh. Every option "
                 "defaults to the paper's scenario; see README.md.")
@@ -37,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"dess {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in SUBCOMMAND_MODULES:
+    for name in SUBCOMMAND_MODULES if modules is None else modules:
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as e:
@@ -48,8 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command_module(argv: list[str]) -> str | None:
+    """The module owning the command in ``argv`` (its first word, before any option), if known."""
+    first = argv[0] if argv else None
+    return COMMANDS.get(first) if first is not None else None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    mod = _command_module(argv)
+    parser = build_parser([mod] if mod else None)
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)

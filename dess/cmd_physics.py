@@ -7,8 +7,6 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .errors import UsageError
 from .scenario import add_scenario_arguments, scenario_from_args
 
@@ -60,6 +58,7 @@ def _prepare(args):
 
 
 def write_trajectories(res, out: Path):
+    import numpy as np
     n = res.delta.shape[1]
     buses = [int(b) for b in res.gen_buses]
     header = ["t_s"] + [f"delta_{b}_rad" for b in buses] + [f"d_omega_{b}_rad_s" for b in buses] + \
@@ -148,6 +147,7 @@ def cmd_eig(args):
 
 # ------------------------------------------------------------------------------ kron
 def kron_data():
+    import numpy as np
     from plant_server.plant import _shared_network
     case, pf, net = _shared_network(None)
     Y = net.kron_terminal()
@@ -155,6 +155,7 @@ def kron_data():
 
 
 def cmd_kron(args):
+    import numpy as np
     from topology.graph import connect_components, derive_strongest
     from .plots import fig2
     out = _check_out(args)

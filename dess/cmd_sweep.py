@@ -12,8 +12,6 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 from .cmd_physics import _check_out, _prepare, write_json
 from .errors import UsageError
 
@@ -21,6 +19,7 @@ DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
 
 
 def _values(spec: str, what: str) -> list[float]:
+    import numpy as np
     try:
         if ":" in spec:
             a, b, s = (float(x) for x in spec.split(":"))
@@ -39,6 +38,7 @@ def _one(job):
 
 
 def cmd_sweep(args):
+    import numpy as np
     from .plots import _save, plt
     from plant_server.linear import delay_margin, linearize
     from plant_server.plant import Plant

@@ -10,10 +10,12 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from dess.errors import UsageError
+
+if TYPE_CHECKING:                 # numpy is imported where it is used: agents never need it
+    import numpy as np
 
 GRAPH_DIR = Path(__file__).parent
 N_AGENTS = 10
@@ -36,12 +38,14 @@ class Graph:
 
     def adjacency(self) -> np.ndarray:
         """A_d with a[i, j] = 1 when agent i receives j (symmetric for two-way graphs)."""
+        import numpy as np        # here, not at import: agent processes load graphs, never numpy
         A = np.zeros((self.n, self.n))
         for j, i in self.links:
             A[i - 1, j - 1] = 1.0
         return A
 
     def degree(self) -> np.ndarray:
+        import numpy as np
         return np.diag(self.adjacency().sum(axis=1))
 
     def laplacian(self) -> np.ndarray:
@@ -126,6 +130,7 @@ def load_graph(name_or_path: str) -> Graph:
 def derive_strongest(absB: np.ndarray, k: int = 2) -> Graph:
     """The paper's rule (Sec. IV, Fig. 3): link each agent to the k generators with the largest
     |B_ij| of the Kron-reduced susceptance, links two-way."""
+    import numpy as np
     n = absB.shape[0]
     links = set()
     for i in range(n):
