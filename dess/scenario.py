@@ -23,6 +23,19 @@ MODELS = ("classical", "detailed")
 STORAGE_MODELS = ("terminal", "swing")
 ANTI_WINDUP = ("none", "clamp")
 INTEGRATORS = ("forward", "backward")
+# detailed model (plant_server.detailed): the names its registries use, in their order
+MACHINES = ("genrou", "twoaxis")
+EXCITERS = ("sexs", "dc1a", "none")
+PSS_TYPES = ("none", "pss4b", "pss1a")          # order = the PSS code in the parameter table
+
+
+def check_detailed_options(sc) -> None:
+    """UsageError unless machine, exciter and pss name known models (Scenario.validate and the
+    detailed plant, which may get a Scenario built without validate)."""
+    for what, value, names in (("machine model", sc.machine, MACHINES), ("exciter", sc.exciter, EXCITERS),
+                               ("pss", sc.pss, PSS_TYPES)):
+        if value not in names:
+            raise UsageError(f"unknown {what} {value!r} ({', '.join(names)})")
 
 
 @dataclass
@@ -127,12 +140,7 @@ class Scenario:
             raise UsageError(f"unknown model {self.model!r} (classical or detailed)")
         if self.controller == "pss" and self.model != "detailed":
             raise UsageError("controller 'pss' acts through the excitation system: it needs --model detailed")
-        if self.machine not in ("genrou", "twoaxis"):
-            raise UsageError(f"unknown machine model {self.machine!r} (genrou or twoaxis)")
-        if self.exciter not in ("sexs", "dc1a", "none"):
-            raise UsageError(f"unknown exciter {self.exciter!r} (sexs, dc1a or none)")
-        if self.pss not in ("none", "pss4b", "pss1a"):
-            raise UsageError(f"unknown pss {self.pss!r} (none, pss4b or pss1a)")
+        check_detailed_options(self)
         if self.pss != "none" and self.model != "detailed":
             raise UsageError("a PSS acts through the excitation system: it needs --model detailed")
         if not isinstance(self.governor, bool):

@@ -22,11 +22,10 @@ from __future__ import annotations
 import numpy as np
 
 from plant_server.case import DATA_DIR, read_table
+from dess.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
 from .layout import (EFD, P_EFD0, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA, P_TB, P_TC, P_TE, P_TF, P_TR,
                      P_VREF, P_VRMAX, P_VRMIN, VM, VR, XLL, XVF)
-
-EXCITERS = ("sexs", "dc1a", "none")
 
 
 @njit()

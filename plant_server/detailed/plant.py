@@ -22,23 +22,22 @@ from types import SimpleNamespace
 import numpy as np
 
 from dess.errors import UsageError
-from dess.scenario import Scenario
+from dess.scenario import Scenario, check_detailed_options
 from plant_server.case import DATA_DIR, Case, read_table
 from plant_server.model import OMEGA_S, spread
 from plant_server.plant import EventClock, SimResult, _shared_network
-from .exciters import EXCITERS, fill_exciter_params, init_exciters
+from .exciters import fill_exciter_params, init_exciters
 from .governor import fill_governor_params, init_governor
 from .kernel import evaluate, integrate_segment
 from .layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
 from .machines import equilibrium_states, fill_machine_params
-from .pss import PSS_TYPES, fill_pss_params
+from .pss import fill_pss_params
 
 _EPS_T = 1e-9
 # Largest RK4 step of the detailed model (s). Measured on the paper's fault, PSS off, 5 s, against h = 1/7680 s:
 # 1/120 s -> 0.26 deg, 1/240 -> 0.095, 1/480 -> 0.006, 1/960 -> 0.003 deg (the exciter limits make the error
 # first order; with the limits removed it is 4th order: 1.5e-5 deg at 1/480). The fastest modes are about -100 1/s.
 DT_MAX = 1.0 / 480.0
-MACHINES = ("genrou", "twoaxis")
 _MACH_COLS = ("H_s", "Ra_pu", "xd_pu", "xq_pu", "xdp_pu", "xqp_pu", "xdpp_pu", "xqpp_pu", "Td0p_s", "Tq0p_s",
               "Td0pp_s", "Tq0pp_s", "xl_pu")
 
@@ -74,12 +73,7 @@ class DetailedPlant(EventClock):
         overrides of pss.PSS4B; param_overrides: {layout parameter name: value or per-machine array} applied
         after the data are read (e.g. {"VRMAX": 10, "VRMIN": -10} for a higher exciter ceiling) — for
         sensitivity studies; the defaults are the documented data."""
-        if sc.machine not in MACHINES:
-            raise UsageError(f"unknown machine model {sc.machine!r} (genrou or twoaxis)")
-        if sc.exciter not in EXCITERS:
-            raise UsageError(f"unknown exciter {sc.exciter!r} ({', '.join(EXCITERS)})")
-        if sc.pss not in PSS_TYPES:
-            raise UsageError(f"unknown pss {sc.pss!r} ({', '.join(PSS_TYPES)})")
+        check_detailed_options(sc)
         self.sc = sc
         self.case, self.pf, self.net = _shared_network(case)
         c = self.case

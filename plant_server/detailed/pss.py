@@ -26,11 +26,10 @@ from __future__ import annotations
 
 import math
 
+from dess.scenario import PSS_TYPES  # the names (dess.scenario owns them)
 from plant_server.model import njit
 from .layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
                      P_TW, P_VHMAX, P_VIMAX, P_VLMAX, P_VSMAX, PSS0)
-
-PSS_TYPES = ("none", "pss4b", "pss1a")
 
 PSS4B_R = 1.2
 PSS4B = {"G": 1.0, "FL": 0.2, "KL": 30.0, "FI": 1.25, "KI": 40.0, "FH": 12.0, "KH": 160.0,
