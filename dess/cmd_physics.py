@@ -118,9 +118,7 @@ def cmd_cct(args):
     if args.json:
         _json_out(d)
     else:
-        v = "none found (unstable at every clearing time tried)" if r.cct_s is None else (
-            f">= {r.lo_s:.3f} s (stable up to the search limit)" if r.hi_s is None else f"{r.cct_s:.3f} s")
-        print(f"CCT {sc.controller}: {v}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
+        print(f"CCT {sc.controller}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
     return 0
 
 

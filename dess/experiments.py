@@ -21,19 +21,43 @@ def is_stable(sc: Scenario, case=None) -> bool:
     return bool(simulate(sc, stop_when_unstable=True, case=case).summary()["stable"])
 
 
+# what a CCT search found; only "found" carries a critical clearing time
+CCT_STATUS = ("found", "stable_to_limit", "unstable_everywhere", "islanded")
+
+
 @dataclass
 class CCTResult:
-    cct_s: float | None        # largest stable clearing time found (None: unstable at every tried)
-    lo_s: float | None
-    hi_s: float | None         # smallest unstable clearing time found (None: stable up to t_max)
+    cct_s: float | None        # the critical clearing time; None unless status == "found"
+    lo_s: float | None         # largest stable clearing time tried (None: none was stable)
+    hi_s: float | None         # smallest unstable clearing time tried (None: stable up to t_max)
     runs: int
     horizon_s: float
     criterion: str
     tol_s: float
+    t_max_s: float = 1.0       # top of the search range (clearing time)
+    status: str = "found"      # one of CCT_STATUS
+    islands: list | None = None   # bus sets of the post-fault network when the trip islands it
+
+    def describe(self) -> str:
+        """One line: the CCT, or what the search found instead."""
+        if self.status == "found":
+            return f"{self.cct_s:.3f} s"
+        if self.status == "stable_to_limit":
+            return f"stable up to t_max = {self.t_max_s:.3f} s (no CCT in the search range)"
+        if self.status == "islanded":
+            return (f"none: the trip islands the network into {len(self.islands or [])} parts "
+                    f"({'; '.join(' '.join(map(str, b)) for b in self.islands or [])})")
+        return "none found (unstable at every clearing time tried)"
 
     def to_dict(self) -> dict:
-        return {"cct_s": self.cct_s, "bracket_s": [self.lo_s, self.hi_s], "runs": self.runs,
-                "tol_s": self.tol_s, "horizon_s": self.horizon_s, "criterion": self.criterion}
+        d = {"cct_s": self.cct_s, "status": self.status, "bracket_s": [self.lo_s, self.hi_s],
+             "runs": self.runs, "tol_s": self.tol_s, "t_max_s": self.t_max_s,
+             "horizon_s": self.horizon_s, "criterion": self.criterion}
+        if self.status == "stable_to_limit":
+            d["stable_up_to_s"] = self.t_max_s
+        if self.islands is not None:
+            d["islands"] = self.islands
+        return d
 
 
 def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case=None) -> CCTResult:
@@ -85,8 +109,13 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
             else:
                 hi = mid
     crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
-    val = None if lo is None else round(lo, max(0, int(-math.floor(math.log10(tol)))))
-    return CCTResult(val, lo, hi, runs, sc.tf_s, crit, tol)
+    if lo is None:
+        status, val = "unstable_everywhere", None
+    elif hi is None:
+        status, val = "stable_to_limit", None
+    else:
+        status, val = "found", round(lo, max(0, int(-math.floor(math.log10(tol)))))
+    return CCTResult(val, lo, hi, runs, sc.tf_s, crit, tol, t_max_s=t_max, status=status)
 
 
 def stderr_progress(label: str):
