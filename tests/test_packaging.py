@@ -1,0 +1,60 @@
+"""The wheel holds the whole project: built, installed into an empty folder outside the checkout,
+every module of the project imports from there (the editable install cannot fill a gap)."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("dess", "plant_server", "agents", "topology")
+
+# run inside the empty folder: no editable finder, no checkout on sys.path; import every module
+# named on the command line and say where each came from
+_IMPORT_ALL = r"""
+import importlib, json, sys
+sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
+sys.path = [p for p in sys.path if not p.startswith(sys.argv[1])]
+sys.path.insert(0, sys.argv[2])
+files = {}
+for name in sys.argv[3:]:
+    files[name] = importlib.import_module(name).__file__
+print(json.dumps(files))
+"""
+
+
+def _modules() -> list[str]:
+    names = []
+    for pkg in PACKAGES:
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = f.relative_to(ROOT).with_suffix("").parts
+            names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return names
+
+
+def test_wheel_installs_every_module_and_data(tmp_path):
+    # build from a copy: a build/ folder left in the checkout could carry stale modules into the wheel
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "logs", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache"))
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(wheels), str(src)], check=True, capture_output=True, cwd=tmp_path)
+    (wheel,) = wheels.glob("dess-*.whl")
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target),
+                    str(wheel)], check=True, capture_output=True, cwd=tmp_path)
+    names = _modules()
+    assert "plant_server.detailed.plant" in names
+    out = subprocess.run([sys.executable, "-c", _IMPORT_ALL, str(ROOT), str(target), *names],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    files = json.loads(out.stdout)
+    outside = {n: f for n, f in files.items() if not f.startswith(str(target))}
+    assert not outside, f"imported from outside the install: {outside}"
+    # package data the model and the graphs read at run time
+    for rel in ("plant_server/data/case39_bus.csv", "plant_server/data/machines_detailed.csv",
+                "topology/paper.toml"):
+        assert (target / rel).is_file(), rel
