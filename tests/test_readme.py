@@ -1,0 +1,118 @@
+"""Every ``dess`` command line in the README's code blocks either runs here as written (those that
+finish in seconds) or is named below with the reason it does not; a new README line must be added
+to one of the two, so the README stays true."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# README lines not run here (a prefix of the line), with the reason
+NOT_RUN = {
+    "dess paper": "minutes of CCT searches; tests/dess/test_cli_physics.py runs it on a short horizon",
+    "dess sweep": "tens of CCT searches; tests/dess/test_cli_physics.py runs a small sweep",
+    "dess run [scenario.toml]": "a usage pattern, not a command line",
+    "dess run --links links.toml": "the README gives no links.toml; tests/dess/test_links_runtime.py runs one",
+    "dess router": "runs until stopped (a hub for several machines); tests/dess/test_launch.py",
+    "dess plant --run R --connect tcp/HOST": "hand launch on several machines; tests/dess/test_record.py",
+    "dess agent --id 3 --run R --connect tcp/HOST": "hand launch; tests/dess/test_record.py",
+    "dess record --run R --connect tcp/HOST": "hand launch; tests/dess/test_record.py",
+    "dess replay logs/R/run.mcap --rate": "re-publishes for the run's own duration",
+}
+
+
+def readme_commands() -> list[str]:
+    """The ``dess ...`` lines of the README's indented code blocks, without trailing comments."""
+    out = []
+    for line in (ROOT / "README.md").read_text().splitlines():
+        if line.startswith("    dess "):
+            out.append(re.sub(r"\s+#.*$", "", line.strip()))
+    return out
+
+
+def _is_not_run(cmd: str) -> bool:
+    return any(cmd.startswith(p) for p in NOT_RUN)
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _argv(cmd: str, **subst) -> list[str]:
+    words = shlex.split(cmd)
+    assert words[0] == "dess"
+    out = []
+    for w in words[1:]:
+        for k, v in subst.items():
+            w = re.sub(rf"\b{k}\b", str(v), w)
+        out.append(w)
+    return out
+
+
+def _dess(argv, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", "dess.cli", *argv], cwd=cwd, env=_env(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_readme_has_commands_and_every_not_run_entry_is_used():
+    cmds = readme_commands()
+    assert len(cmds) >= 15
+    unused = [p for p in NOT_RUN if not any(c.startswith(p) for c in cmds)]
+    assert not unused, f"NOT_RUN entries no README line uses: {unused}"
+
+
+def test_every_fast_readme_command_runs_as_written(tmp_path, monkeypatch, capsys):
+    cmds = [c for c in readme_commands() if not _is_not_run(c)]
+    # the main job first (the set-up line's `dess run`, with --json to learn the run id): the log
+    # commands below read the log it writes (logs/R/run.mcap)
+    assert "python3 -m pip install -e . && dess run\n" in (ROOT / "README.md").read_text()
+    assert not [c for c in cmds if c.startswith("dess run")]
+    r = _dess(["run", "--json"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    run_id = json.loads(r.stdout)["run"]
+    assert (tmp_path / "logs" / run_id / "run.mcap").is_file()
+
+    live = [c for c in cmds if c.startswith("dess links set")]
+    done = set(live)
+    for cmd in cmds:
+        if cmd in done:
+            continue
+        if "{" in cmd:          # a choice list: run each choice
+            head, choices, tail = re.match(r"(.*)\{([^}]*)\}(.*)", cmd).groups()
+            variants = [head + c + tail for c in choices.split(",")]
+        else:
+            variants = [cmd]
+        for v in variants:      # in this process (the same `main` the console script calls)
+            monkeypatch.chdir(tmp_path)
+            from dess.cli import main
+            rc = main(_argv(v, R=run_id, DIR="export"))
+            assert rc == 0, f"{v}: {capsys.readouterr().err}"
+        done.add(cmd)
+
+    # `dess links set` while a run goes: the README's line against a live lockstep run
+    from dess.zconf import free_port
+    for cmd in live:
+        port = free_port()
+        run = "readme-links"
+        plant = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", "--tf", "4", "--run", run,
+                                  "--port", str(port), "--no-fig", "--quiet", "--json"],
+                                 cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        try:
+            r = _dess(_argv(cmd, R=run, PORT=port) + ["--timeout", "60"], tmp_path)
+            assert r.returncode == 0, f"{cmd}: {r.stderr}"
+            assert "dess links: run readme-links" in r.stdout
+        finally:
+            out, err = plant.communicate(timeout=90)
+        assert plant.returncode == 0, err
+    missing = [c for c in cmds if c not in done and not c.startswith("dess links set")]
+    assert not missing, missing
