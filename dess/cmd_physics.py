@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -130,7 +131,8 @@ def cmd_eig(args):
     sc = _prepare(args)
     d = eig(sc, form=args.form)
     if out is not None:
-        fig6(d["open"], d["closed"], out / "fig6.png", label=sc.controller)
+        fig6(d["open"], d["closed"], out / "fig6.png", label=f"{sc.controller}, {sc.topology} graph",
+             sampled=d.get("sampled_eigs"), Ts_s=sc.Ts_s, detailed=sc.model == "detailed")
         write_json(out / "eig.json", d)
     if args.json:
         _json_out(d)
@@ -163,7 +165,7 @@ def cmd_kron(args):
     d = {"buses": buses, "abs_B": B.tolist(), "graph_strongest_2": [list(e) for e in g.edges()],
          "components": g.components(), "connected_variant_adds": [list(e) for e in added]}
     if out is not None:
-        fig2(B, buses, out / "fig2.png")
+        fig2(B, buses, out / "fig2.png", graph=g)
         write_json(out / "kron.json", d)
     if args.json:
         _json_out(d)
@@ -182,8 +184,16 @@ def cmd_paper(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
+    try:
+        tol = float(args.tol)
+    except ValueError:
+        raise UsageError(f"--tol must be a number, got {args.tol!r}") from None
+    if not (tol > 0 and math.isfinite(tol)):
+        raise UsageError(f"--tol must be a positive number, got {args.tol}")
     sc = _prepare(args)
-    report = run_paper(sc, out, tol=float(args.tol), quiet=args.quiet)
+    if sc.fault_bus is None:
+        raise UsageError("dess paper compares critical clearing times: it needs a fault (--fault-bus)")
+    report = run_paper(sc, out, tol=tol, quiet=args.quiet)
     if args.json:
         _json_out(report)
     else:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .cmd_physics import kron_data, write_json
 from .experiments import cct, clearing_sweep, eig, stderr_progress
-from .plots import fig2, fig4, fig5, fig6
+from .plots import control_text, fig2, fig4, fig5, fig6, model_text
 from .scenario import Scenario
 from .sim import simulate
 
@@ -20,20 +20,79 @@ CONFIGS = [("none", "paper", "forward"), ("local", "paper", "forward"), ("pfl", 
            ("coop", "paper", "forward"), ("coop", "paper-connected", "forward"), ("coop", "paper", "backward")]
 
 
+PAPER_SCENARIO_FIELDS = ("fault_bus", "trip", "t_fault_s", "fault_r_pu", "fault_x_pu", "tf_s", "Ts_s", "limit_frac",
+                         "k_p", "k_i", "k_cp", "k_ci", "alpha", "beta", "base_mva", "D_pu", "max_angle_deg",
+                         "freq_band_hz", "links_file", "drop", "delay_ms", "jitter_ms", "anti_windup")
+
+
+def paper_scenario_differences(sc: Scenario) -> list[str]:
+    """The fields in which sc is not the paper's scenario (Scenario() defaults: fault at bus 17 at
+    0.5 s, line 16-17 opened, 10-s horizon, the paper's gains, ideal links); [] when it is."""
+    ref = Scenario()
+    out = []
+    for f in PAPER_SCENARIO_FIELDS:
+        a, b = getattr(sc, f), getattr(ref, f)
+        if f == "trip":
+            a, b = sorted(tuple(sorted(l)) for l in a), sorted(tuple(sorted(l)) for l in b)
+        if a != b:
+            out.append(f"trip = {', '.join('-'.join(map(str, l)) for l in sc.trip) or 'none'}" if f == "trip"
+                       else f"{f} = {getattr(sc, f)}")
+    return out
+
+
 def _fmt(x, unit="s", nd=3):
     return "—" if x is None else f"{x:.{nd}f} {unit}".strip()
 
 
+def cct_cell(r: dict | None) -> str:
+    """A CCT for a table cell from CCTResult.to_dict(): a number only when the search found one."""
+    if r is None:
+        return "—"
+    st = r.get("status", "found" if r.get("cct_s") is not None else "unstable_everywhere")
+    if st == "found":
+        return _fmt(r["cct_s"])
+    if st == "stable_to_limit":
+        return f"stable up to {r.get('stable_up_to_s', r.get('t_max_s')):.3f} s (no CCT)"
+    if st == "islanded":
+        return "none (trip islands the network)"
+    return "none (unstable at every clearing time)"
+
+
+def cct_sort_key(r: dict) -> float:
+    """Order rows by CCT: stable to the search limit above every CCT, no stable time below all."""
+    st = r.get("status")
+    if st == "found":
+        return r["cct_s"]
+    if st == "stable_to_limit":
+        return r.get("t_max_s", 1.0) + 1.0
+    return -1.0
+
+
+def featured_text(sc: Scenario) -> str:
+    return (f"controller {sc.controller}, topology {sc.topology}, storage model {sc.storage_model}, "
+            f"{sc.integrator} integral")
+
+
 def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
+    """Every configuration of CONFIGS (both storage models) for the CCT tables. The scenario's
+    controller, topology, storage model and integrator choose the featured run: Fig. 4 and Fig. 6
+    show it, Fig. 5 sweeps every controller on its topology, storage model and integrator, and it
+    is added to the tables when CONFIGS does not contain it."""
     if base.model == "detailed":
         from plant_server.detailed.report import run_paper_detailed
         return run_paper_detailed(base, out, tol=tol, quiet=quiet)
     t0 = time.time()
     log = (lambda *a: None) if quiet else (lambda *a: sys.stderr.write(" ".join(map(str, a)) + "\n"))
+    log(f"dess paper: tables run every configuration; featured run (Fig. 4-6): {featured_text(base)}")
     out.mkdir(parents=True, exist_ok=True)
+    configs = list(CONFIGS)
+    feat = (base.controller, base.topology if base.controller == "coop" else "paper",
+            base.integrator if base.controller in ("coop", "local") else "forward")
+    if feat not in configs:
+        configs.append(feat)
     rows = []
     for model in ("terminal", "swing"):
-        for ctrl, topo, integ in CONFIGS:
+        for ctrl, topo, integ in configs:
             sc = base.replace(controller=ctrl, topology=topo, storage_model=model, integrator=integ)
             prog = None if quiet else stderr_progress(f"CCT {model:8s} {ctrl:5s} {topo:15s} {integ:8s}")
             r = cct(sc, tol=tol, progress=prog)
@@ -42,134 +101,188 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
             s = simulate(sc).summary()
             ev = eig(sc)
             rows.append({"storage_model": model, "controller": ctrl, "topology": topo, "integrator": integ,
-                         **r.to_dict(), "sampled_spectral_radius": ev["sampled_spectral_radius"],
+                         **r.to_dict(), "describe": r.describe(),
+                         "sampled_spectral_radius": ev["sampled_spectral_radius"],
                          "continuous_max_real": ev["closed_max_real"],
                          "at_clear_s": base.clear_s,
                          "stable_at_clear": s["stable"], "stabilization_time_s": s["stabilization_time_s"],
                          "max_freq_dev_hz": s["max_freq_dev_hz"], "final_freq_dev_hz": s["final_freq_dev_hz"],
                          "saturated_time_s": s["saturated_time_s"]})
-    # the horizon matters (D = 0: late loss of synchronism): the same CCTs over 5 s
+    # the horizon matters (D = 0: late loss of synchronism): the same CCTs over a shorter horizon
+    short_tf = min(5.0, base.tf_s / 2)
     short = {}
-    for ctrl, topo, integ in CONFIGS:
-        sc = base.replace(controller=ctrl, topology=topo, storage_model="terminal", integrator=integ,
-                          tf_s=min(5.0, base.tf_s))
-        short[(ctrl, topo, integ)] = cct(sc, tol=tol).cct_s
+    if short_tf > base.t_fault_s + tol:
+        for ctrl, topo, integ in configs:
+            sc = base.replace(controller=ctrl, topology=topo, storage_model="terminal", integrator=integ,
+                              tf_s=short_tf)
+            short[(ctrl, topo, integ)] = cct(sc, tol=tol).to_dict()
     for r in rows:
-        if r["storage_model"] == "terminal":
-            r["cct_s_5s_horizon"] = short[(r["controller"], r["topology"], r["integrator"])]
-    # Fig. 5: stabilisation time vs clearing time (terminal model, paper graph)
+        if r["storage_model"] == "terminal" and short:
+            r["cct_short_horizon"] = short[(r["controller"], r["topology"], r["integrator"])]
+    # Fig. 5: stabilisation time vs clearing time, every controller on the featured run's settings
     ccts = [r["cct_s"] for r in rows if r["cct_s"] is not None]
     hi = max(ccts + [base.clear_s]) + 0.02
     clear_times = np.round(np.arange(0.05, hi + 1e-9, 0.005), 4)
     sweeps = {}
     for ctrl in ("none", "local", "pfl", "coop"):
-        sc = base.replace(controller=ctrl, topology="paper", storage_model="terminal")
+        sc = base.replace(controller=ctrl)
         prog = None if quiet else stderr_progress(f"Fig. 5 sweep {ctrl:5s}")
         sweeps[ctrl] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
             sys.stderr.write("\n")
-    fig5(sweeps, out / "fig5.png", note="classical machines, storage at the terminal buses; runs that never "
-                                        "settle within ±0.05 Hz are omitted")
+    fig5(sweeps, out / "fig5.png", sc=base,
+         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
+              f"{base.topology} graph, {base.integrator}-Euler integral")
     res = simulate(base)
     fig4(res, out / "fig4.png")
     buses, B = kron_data()
     fig2(B, buses, out / "fig2.png")
     e = eig(base)
-    fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph")
-    report = {"cct": rows, "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable")},
+    fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph",
+         sampled=e["sampled_eigs"], Ts_s=base.Ts_s,
+         title=f"Eigenvalues of the linearised IEEE 39-bus system ({model_text(base)}), {control_text(base)}")
+    diffs = paper_scenario_differences(base)
+    report = {"cct": rows, "featured": {"controller": base.controller, "topology": base.topology,
+                                        "storage_model": base.storage_model, "integrator": base.integrator},
+              "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",
+                                        "sampled_spectral_radius")},
+              "short_horizon_s": short_tf if short else None,
               "fig5": {c: [{"clear_s": r["clear_s"], "stable": r["stable"],
                             "stabilization_time_s": r["stabilization_time_s"]} for r in v] for c, v in sweeps.items()},
-              "scenario": base.to_dict(), "paper_cct_s": PAPER_CCT_S, "wall_time_s": round(time.time() - t0, 2)}
+              "scenario": base.to_dict(), "paper_scenario": not diffs, "differs_from_paper": diffs,
+              "wall_time_s": round(time.time() - t0, 2)}
+    if not diffs:
+        report["paper_cct_s"] = PAPER_CCT_S
     write_json(out / "results.json", report)
-    atomic_write_text(out / "report.md", _markdown(rows, report, base))
+    atomic_write_text(out / "report.md", _markdown(rows, report, base, configs))
     log(f"wrote {out}/report.md, results.json, fig2.png, fig4.png, fig5.png, fig6.png")
     return report
 
 
-def _markdown(rows, report, base: Scenario) -> str:
+def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
+    from .plots import fault_text, lines_text
+
     def get(model, ctrl, topo, integ="forward"):
         return next(r for r in rows if r["storage_model"] == model and r["controller"] == ctrl
                     and r["topology"] == topo and r["integrator"] == integ)
+    paper = report.get("paper_scenario", False)
+    short_tf = report.get("short_horizon_s")
+    ft = fault_text(base, clear=False)
     lines = [
         "# dess paper — the comparison of the paper on our model",
         "",
-        f"Fault: solid three-phase at bus {base.fault_bus} at {base.t_fault_s} s, cleared by opening line(s) "
-        f"{', '.join('-'.join(map(str, l)) for l in base.trip)}. CCT criterion: max rotor-angle spread < "
+        f"Fault: {ft}. CCT criterion: max rotor-angle spread < "
         f"{base.max_angle_deg:g} deg over a {base.tf_s:g}-s horizon; search resolution {rows[0]['tol_s'] * 1e3:g} ms. "
         f"Storage limit {base.limit_frac * 100:g} % of P_m, sample period {base.Ts_s:.4f} s, gains k_p = {base.k_p:.4f}, "
         f"k_i = {base.k_i:g}, k_cp = {base.k_cp:.4f}, k_ci = {base.k_ci:g} (P_s in pu on {base.base_mva:g} MVA, Δω in rad/s); "
         f"PFL α = {base.alpha:g}, β = {base.beta:g}. Machines: classical, D = {base.D_pu:g}.",
         "",
-        "## Critical clearing time",
+        f"The tables run every configuration below. Featured run ({featured_text(base)}; set with --controller, "
+        "--topology, --storage-model, --integrator): Fig. 4 and Fig. 6 show it; Fig. 5 sweeps every controller on "
+        "its topology, storage model and integrator.",
         "",
-        "| controller | paper (Simulink, detailed machines) | ours: storage at terminal bus, paper graph | ours: terminal, connected graph | ours: older swing-equation storage model | ours: terminal, paper graph, 5-s horizon |",
-        "|---|---|---|---|---|---|",
     ]
+    if paper:
+        lines += ["This is the paper's scenario: the paper's CCTs (Sec. IV) are shown beside ours.", ""]
+    else:
+        lines += [f"Not the paper's scenario ({'; '.join(report.get('differs_from_paper', []))}): the paper's "
+                  "numbers are not shown (they are for the paper's scenario: the fault at bus 17 at 0.5 s cleared by "
+                  "opening line 16-17, a 10-s horizon, the paper's gains, ideal links).", ""]
+    short_h = f"ours: terminal, paper graph, {short_tf:g}-s horizon" if short_tf else None
+    head = ["controller"] + (["paper (Simulink, detailed machines)"] if paper else []) + \
+        ["ours: storage at terminal bus, paper graph", "ours: terminal, connected graph",
+         "ours: older swing-equation storage model"] + ([short_h] if short_h else [])
+    lines += ["## Critical clearing time", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def row(label, paper_cell, cells):
+        return "| " + " | ".join([label] + ([paper_cell] if paper else []) + cells[:len(head) - 1 - paper]) + " |"
     for ctrl, label in (("none", "open loop"), ("local", "local PI (no links)"), ("pfl", "PFL"), ("coop", "cooperative (eq. 15)")):
-        paper = PAPER_CCT_S.get(ctrl)
-        t_p = get("terminal", ctrl, "paper")["cct_s"]
-        t_c = get("terminal", ctrl, "paper-connected")["cct_s"] if ctrl == "coop" else None
-        s_p = get("swing", ctrl, "paper")["cct_s"]
-        lines.append(f"| {label} | {_fmt(paper) if paper else ('unstable at 0.1 s' if ctrl == 'none' else 'not reported')} | "
-                     f"{_fmt(t_p)} | {_fmt(t_c) if ctrl == 'coop' else '(no links)'} | {_fmt(s_p)} | "
-                     f"{_fmt(get('terminal', ctrl, 'paper').get('cct_s_5s_horizon'))} |")
-    lines.append(f"| cooperative, backward-Euler integral | {_fmt(PAPER_CCT_S['coop'])} | {_fmt(get('terminal', 'coop', 'paper', 'backward')['cct_s'])} | "
-                 f"— | {_fmt(get('swing', 'coop', 'paper', 'backward')['cct_s'])} | "
-                 f"{_fmt(get('terminal', 'coop', 'paper', 'backward').get('cct_s_5s_horizon'))} |")
-    lines.append(f"| MB-PSS | {_fmt(PAPER_CCT_S['pss'])} | needs excitation dynamics (`dess paper --model detailed`) | | | |")
-    lines += ["", f"## At the paper's clearing time ({base.clear_s * 1e3:.0f} ms), storage at the terminal bus, paper graph", "",
+        pc = PAPER_CCT_S.get(ctrl)
+        t = get("terminal", ctrl, "paper")
+        lines.append(row(label, _fmt(pc) if pc else ("unstable at 0.1 s" if ctrl == "none" else "not reported"),
+                         [cct_cell(t), cct_cell(get("terminal", ctrl, "paper-connected")) if ctrl == "coop" else "(no links)",
+                          cct_cell(get("swing", ctrl, "paper")), cct_cell(t.get("cct_short_horizon"))]))
+    t = get("terminal", "coop", "paper", "backward")
+    lines.append(row("cooperative, backward-Euler integral", _fmt(PAPER_CCT_S["coop"]),
+                     [cct_cell(t), "—", cct_cell(get("swing", "coop", "paper", "backward")),
+                      cct_cell(t.get("cct_short_horizon"))]))
+    for ctrl, topo, integ in configs:
+        if (ctrl, topo, integ) in CONFIGS:
+            continue
+        t = get("terminal", ctrl, topo, integ)
+        lines.append(row(f"featured: {ctrl}, {topo} graph, {integ} integral", "—",
+                         [cct_cell(t) + f" ({topo} graph)", "—", cct_cell(get("swing", ctrl, topo, integ)),
+                          cct_cell(t.get("cct_short_horizon"))]))
+    lines.append(row("MB-PSS", _fmt(PAPER_CCT_S["pss"]), ["needs excitation dynamics (`dess paper --model detailed`)",
+                                                          "", "", ""]))
+    if any(r.get("status") != "found" for r in rows):
+        lines += ["", "A cell without a number: the search found no CCT in its range (stable up to the largest "
+                  "clearing time tried, or unstable at every one)."]
+    lines += ["", f"## At the clearing time of the scenario ({base.clear_s * 1e3:.0f} ms), storage at the terminal bus", "",
               "| controller | stable | stabilisation time | max abs Δf | final COI Δf | storage saturated (agent-s) |", "|---|---|---|---|---|---|"]
-    for ctrl, topo, integ in CONFIGS:
+    for ctrl, topo, integ in configs:
         r = get("terminal", ctrl, topo, integ)
         lines.append(f"| {ctrl} ({topo}{', ' + integ + ' integral' if ctrl in ('coop', 'local') else ''}) | {r['stable_at_clear']} | "
-                     f"{_fmt(r['stabilization_time_s']) if r['stabilization_time_s'] is not None else 'never within ±0.05 Hz'} | "
+                     f"{_fmt(r['stabilization_time_s']) if r['stabilization_time_s'] is not None else f'never within ±{base.freq_band_hz:g} Hz'} | "
                      f"{r['max_freq_dev_hz']:.3f} Hz | {r['final_freq_dev_hz']:+.3f} Hz | {r['saturated_time_s']:.1f} |")
     e = report["eig"]
     lines += ["", "## Eigenvalues (Fig. 6) and the sampled-data loop", "",
               f"Open loop: max Re = {e['open_max_real']:.2e} 1/s (a double eigenvalue at 0 with D = 0, as the paper says). "
               f"Closed loop ({base.controller}, {base.topology} graph, continuous time as in eqs. 17-20, no saturation): max Re = "
-              f"{e['closed_max_real']:.4f} 1/s → {'asymptotically stable' if e['closed_asymptotically_stable'] else 'not asymptotically stable'}.",
-              "", "The paper checks the continuous-time A_c. The controller is sampled every 2/60 s with zero-order hold, so "
+              f"{e['closed_max_real']:.4f} 1/s → {'asymptotically stable' if e['closed_asymptotically_stable'] else 'not asymptotically stable'}; "
+              f"sampled-data spectral radius {e['sampled_spectral_radius']:.4f} (Fig. 6, right: the z-plane with the unit circle).",
+              "", f"The paper checks the continuous-time A_c. The controller is sampled every {base.Ts_s:.4f} s with zero-order hold, so "
               "we also check the sampled-data loop exactly as implemented (spectral radius of the one-period map; > 1 grows):", "",
               "| controller | continuous max Re (1/s) | sampled-data spectral radius |", "|---|---|---|"]
-    for ctrl, topo, integ in CONFIGS:
+    for ctrl, topo, integ in configs:
         r = get("terminal", ctrl, topo, integ)
         lines.append(f"| {ctrl} ({topo}{', ' + integ if ctrl in ('coop', 'local') else ''}) | {r['continuous_max_real']:.4f} | "
                      f"{r['sampled_spectral_radius']:.4f}{' (unstable)' if r['sampled_spectral_radius'] > 1 + 1e-9 else ''} |")
+    fw, bw = get("terminal", "coop", "paper", "forward"), get("terminal", "coop", "paper", "backward")
+    unstable = lambda r: r["sampled_spectral_radius"] > 1 + 1e-9   # noqa: E731
     lines += ["", "A spectral radius of exactly 1 is a neutral mode (the common rotor angle with D = 0; for the PI "
               "controllers also the redundant pair integral/angle), not growth. With the forward-Euler integral "
-              "(Simulink's default) the cooperative loop at the paper's gains is small-signal *unstable* once sampled, "
-              "although its continuous-time eigenvalues are all in the left half-plane; with the backward-Euler "
-              "integral it is not. The paper does not say which it used.",
+              f"(Simulink's default) the cooperative loop at these gains is small-signal "
+              f"{'*unstable* once sampled' if unstable(fw) else 'stable once sampled'} (ρ = {fw['sampled_spectral_radius']:.4f})"
+              f"{', although its continuous-time eigenvalues are all in the left half-plane' if unstable(fw) and fw['continuous_max_real'] < 0 else ''}; "
+              f"with the backward-Euler integral it is {'unstable too' if unstable(bw) else 'not'} "
+              f"(ρ = {bw['sampled_spectral_radius']:.4f}). The paper does not say which it used.",
               "", "## Where our model differs from the paper's Simulink model (read before comparing numbers)", "",
               "- **Machines.** Ours are classical (constant E' behind x'_d, eqs. 1-4), with no exciter, AVR, PSS or "
               "governor; the paper's Simulink 39-bus model has detailed machines with excitation systems. Field "
               "dynamics and AVRs add synchronising torque, so classical CCTs are expected to be shorter; the MB-PSS "
-              "baseline cannot exist without them (issue 5 adds them).",
-              "- **Damping.** D = 0 by default: swings do not decay by themselves and loss of synchronism can "
-              "come late, so every CCT here names its horizon; a longer horizon can only lower it.",
+              "baseline cannot exist without them (`--model detailed` adds them).",
+              f"- **Damping.** D = {base.D_pu:g}"
+              f"{': swings do not decay by themselves and loss of synchronism can come late' if base.D_pu == 0 else ''}, "
+              "so every CCT here names its horizon; a longer horizon can only lower it.",
               "- **Frequency drift.** With no governors and constant-admittance loads nothing restores the "
               "generation-load balance after the fault, so the centre-of-inertia frequency drifts (final COI Δf in "
-              "the table). Runs that are angle-stable may then never enter the ±0.05 Hz band: their stabilisation "
-              "time is reported as never (and they are missing from Fig. 5). The integral terms of local/coop fight "
-              "this drift and sit at their limits much of the time (saturated agent-seconds).",
-              "- **Storage base.** The paper gives its gains in pu without naming the power base; we use the "
-              "100 MVA system base (settable: `--base-mva`). On a per-machine base the same gains are up to ten "
+              f"the table). Runs that are angle-stable may then never enter the ±{base.freq_band_hz:g} Hz band: their "
+              "stabilisation time is reported as never (Fig. 5 marks them in the row above the curves, apart from "
+              "the runs that lose synchronism). The integral terms of local/coop fight "
+              "this drift and sit at their limits much of the time (saturated agent-seconds; Fig. 4, bottom).",
+              f"- **Storage base.** The paper gives its gains in pu without naming the power base; we use "
+              f"{base.base_mva:g} MVA (settable: `--base-mva`). On a per-machine base the same gains are up to ten "
               "times stronger in MW and would saturate even more.",
               "- **Communication graph.** Fig. 3 is missing from our copy; the rule as written (two strongest "
               "Kron couplings per agent) splits the agents into two unconnected groups ({1,2,3,8,9,10} and {4,5,6,7}, "
-              "agent i at bus 29+i). We report both the literal graph and a connected variant (adds 3-6, the "
+              "agent i at bus 29+i; Fig. 2, right). We report both the literal graph and a connected variant (adds 3-6, the "
               "strongest link between the groups).",
-              "- **Discretisation.** Controllers are sampled every 2/60 s with zero-order hold; the integral of "
-              "eq. (15) is forward Euler; no anti-windup (the paper states none; `anti_windup = \"clamp\"` is an option).",
+              f"- **Discretisation.** Controllers are sampled every {base.Ts_s:.4f} s with zero-order hold; the integral of "
+              "eq. (15) is forward Euler unless a row says backward; anti-windup "
+              f"{base.anti_windup} (the paper states none; `anti_windup = \"clamp\"` is an option).",
               "- **Integral terms and the post-fault equilibrium.** ∫k_ci e_d = k_ci L Δδ holds the *relative* rotor "
-              "angles at their pre-fault values, and ∫k_i e_l = k_i Δδ the absolute angles. After line 16-17 is opened "
-              "the post-fault equilibrium needs different angle differences, so the storage must keep injecting a steady "
-              "power to hold them: in a 30-s run of coop (backward integral) the storage settles at up to ~80 % of its "
-              "limit (`dess simulate --tf 30 --integrator backward --out DIR`, setpoints.csv). This, and the drift, "
-              "is why coop rarely settles inside the 10-s horizon here.",
+              "angles at their pre-fault values, and ∫k_i e_l = k_i Δδ the absolute angles. "
+              + (f"After line{'s' if len(base.trip) > 1 else ''} {lines_text(base.trip)} "
+                 f"{'are' if len(base.trip) > 1 else 'is'} opened the post-fault equilibrium needs different angle "
+                 "differences, so the storage must keep injecting a steady power to hold them. "
+                 if base.trip else "") +
+              "This, and the drift, is why coop rarely settles inside the horizon here "
+              "(`dess simulate --tf 30 --integrator backward --out DIR`, setpoints.csv, shows the steady storage power).",
               "- **Loads and network** are MATPOWER case39 with loads as constant admittances at their power-flow "
               "voltage; the Simulink model's load and network representation may differ.",
-              "", f"Produced by `dess paper` in {report['wall_time_s']:.1f} s. Figures: fig2.png (Kron |B|), "
-              "fig4.png (angles and speeds, coop at 100 ms), fig5.png (stabilisation vs clearing time), fig6.png (eigenvalues).", ""]
+              "", f"Produced by `dess paper` in {report['wall_time_s']:.1f} s. Figures: fig2.png (Kron |B| and the "
+              f"derived communication graph), fig4.png (angles, speeds and storage power: {featured_text(base)}, "
+              f"cleared after {base.clear_s * 1e3:.0f} ms), fig5.png (stabilisation vs clearing time), "
+              "fig6.png (eigenvalues: s-plane and the sampled-data loop in the z-plane).", ""]
     return "\n".join(lines)

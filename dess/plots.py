@@ -1,4 +1,7 @@
-"""Figures as PNG (matplotlib, Agg backend): Fig. 2, 4, 5, 6 of the paper, from our runs."""
+"""Figures as PNG (matplotlib, Agg backend): Fig. 2, 4, 5, 6 of the paper, from our runs.
+
+Every title that names the fault, the model or the controller is derived from the scenario
+(``fault_text``, ``model_text``, ``control_text``), never written out."""
 from __future__ import annotations
 
 import os
@@ -11,6 +14,46 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+CTRL_NAMES = {"none": "open loop", "local": "local PI", "pfl": "PFL", "coop": "cooperative (eq. 15)",
+              "pss": "MB-PSS"}
+
+
+def lines_text(trip) -> str:
+    return ", ".join("-".join(map(str, l)) for l in trip)
+
+
+def fault_text(sc, clear: bool = True) -> str:
+    """'three-phase fault at bus 17 at 0.5 s, cleared after 100 ms by opening line 16-17'."""
+    if sc.fault_bus is None:
+        return f"no fault{', line(s) ' + lines_text(sc.trip) + ' opened' if sc.trip else ''}"
+    solid = sc.fault_r_pu == 0 and sc.fault_x_pu == 0
+    s = f"{'solid ' if solid else ''}three-phase fault at bus {sc.fault_bus} at {sc.t_fault_s:g} s"
+    s += f", cleared after {sc.clear_s * 1e3:.0f} ms" if clear else ", cleared"
+    if sc.trip:
+        s += f" by opening line{'s' if len(sc.trip) > 1 else ''} {lines_text(sc.trip)}"
+    else:
+        s += " (no line opened)"
+    return s
+
+
+def model_text(sc) -> str:
+    if sc.model == "detailed":
+        return (f"detailed model ({sc.machine.upper()}, exciter {sc.exciter}, PSS {sc.pss}"
+                f"{', governors' if sc.governor else ''})")
+    return f"classical model (D = {sc.D_pu:g})"
+
+
+def control_text(sc) -> str:
+    name = CTRL_NAMES.get(sc.controller, sc.controller)
+    if sc.controller in ("none", "pss"):
+        return name
+    s = f"{name}, storage at the {'terminal bus' if sc.storage_model == 'terminal' else 'swing equation'}"
+    if sc.controller == "coop":
+        s += f", {sc.topology} graph"
+    if sc.controller in ("coop", "local"):
+        s += f", {sc.integrator}-Euler integral"
+    return s
+
 
 def _save(fig, path):
     path = Path(path)
@@ -22,58 +65,240 @@ def _save(fig, path):
     return path
 
 
-def fig2(abs_B: np.ndarray, buses, path):
-    fig, ax = plt.subplots(figsize=(5.2, 4.4))
-    im = ax.imshow(abs_B, cmap="viridis")
-    ax.set_xticks(range(len(buses)), [str(b) for b in buses])
-    ax.set_yticks(range(len(buses)), [str(b) for b in buses])
-    ax.set_xlabel("terminal bus"); ax.set_ylabel("terminal bus")
-    ax.set_title("|B| of the Kron-reduced IEEE 39-bus network (pu)")
-    fig.colorbar(im, ax=ax)
+def _ring_order(comp, edges):
+    """Walk along links (smallest unvisited neighbour first) so most links lie on the ring."""
+    nb = {i: sorted({b for a, b in edges if a == i} | {a for a, b in edges if b == i}) for i in comp}
+    order, seen = [comp[0]], {comp[0]}
+    while len(order) < len(comp):
+        nxt = [j for j in nb[order[-1]] if j not in seen] or [j for j in comp if j not in seen]
+        order.append(nxt[0]); seen.add(nxt[0])
+    return order
+
+
+def _group_layout(comps, n, edges):
+    """Each connected group on its own circle, the groups side by side (unconnected groups stay apart)."""
+    pos = np.zeros((n, 2))
+    m = len(comps)
+    for c, comp in enumerate(comps):
+        comp = _ring_order(comp, edges)
+        cx = (c - (m - 1) / 2) * 2.4
+        r = 0.25 + 0.12 * len(comp)
+        for k, i in enumerate(comp):
+            a = np.pi / 2 - 2 * np.pi * k / len(comp)
+            pos[i - 1] = (cx + r * np.cos(a), r * np.sin(a))
+    return pos
+
+
+def fig2(abs_B: np.ndarray, buses, path, graph=None):
+    """|B| with the colour scale set by the off-diagonal couplings (the diagonal is printed, not
+    coloured), beside the communication graph derived from it (the paper's Fig. 3 rule)."""
+    from topology.graph import derive_strongest
+    B = np.asarray(abs_B, dtype=float)
+    n = len(buses)
+    g = graph or derive_strongest(B, k=2)
+    off = B.copy()
+    np.fill_diagonal(off, np.nan)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.8), gridspec_kw={"width_ratios": [1.15, 1]})
+    cmap = matplotlib.colormaps["viridis"].copy()
+    cmap.set_bad("0.85")
+    im = a1.imshow(off, cmap=cmap, vmin=0, vmax=np.nanmax(off))
+    for i in range(n):
+        a1.text(i, i, f"{B[i, i]:.0f}", ha="center", va="center", fontsize=6.5, color="k")
+    a1.set_xticks(range(n), [str(b) for b in buses])
+    a1.set_yticks(range(n), [str(b) for b in buses])
+    a1.set_xlabel("terminal bus"); a1.set_ylabel("terminal bus")
+    a1.set_title("|B_ij| of the Kron-reduced IEEE 39-bus network (pu)\n"
+                 "colours: off-diagonal couplings; grey: diagonal |B_ii| (value printed)", fontsize=9)
+    fig.colorbar(im, ax=a1, label="|B_ij| (pu), i ≠ j", shrink=0.85)
+    # the derived graph: node = agent (its terminal bus), width ~ |B_ij|, colour = connected group
+    comps = g.components()
+    pos = _group_layout(comps, n, g.edges())
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
+    comp_of = {i: c for c, comp in enumerate(comps) for i in comp}
+    edges = g.edges()
+    wmax = max((B[a - 1, b - 1] for a, b in edges), default=1.0)
+    for a, b in edges:
+        (x0, y0), (x1, y1) = pos[a - 1], pos[b - 1]
+        a2.plot([x0, x1], [y0, y1], "-", c=colours[comp_of[a] % 5], lw=0.8 + 3.2 * B[a - 1, b - 1] / wmax,
+                alpha=0.8, zorder=1)
+        a2.text(0.5 * (x0 + x1), 0.5 * (y0 + y1), f"{B[a - 1, b - 1]:.1f}", fontsize=6, ha="center",
+                va="center", color="0.25", bbox=dict(fc="white", ec="none", pad=0.3, alpha=0.8), zorder=2)
+    for i in range(n):
+        c = colours[comp_of[i + 1] % 5]
+        a2.scatter(*pos[i], s=520, c="white", edgecolors=c, linewidths=2, zorder=3)
+        a2.text(*pos[i], f"{i + 1}\n{buses[i]}", ha="center", va="center", fontsize=7, zorder=4)
+    handles = [matplotlib.lines.Line2D([], [], c=colours[c % 5], lw=2.5,
+                                       label="{" + ",".join(map(str, comp)) + "}") for c, comp in enumerate(comps)]
+    a2.legend(handles=handles, fontsize=7, loc="lower center", bbox_to_anchor=(0.5, -0.14), ncol=len(comps),
+              title=f"{len(comps)} connected group{'s' if len(comps) > 1 else ''} (agents)", title_fontsize=7,
+              frameon=False)
+    a2.set_xlim(pos[:, 0].min() - 0.4, pos[:, 0].max() + 0.4); a2.set_ylim(pos[:, 1].min() - 0.4, pos[:, 1].max() + 0.4)
+    a2.set_aspect("equal"); a2.axis("off")
+    a2.set_title(f"Communication graph derived from |B| (Fig. 3 rule: each agent linked\nto its two strongest "
+                 f"couplings, two-way): {len(edges)} links; node: agent / bus, label: |B_ij|", fontsize=9)
     return _save(fig, path)
 
 
 def fig4(res, path, title=None):
-    """Rotor angles (relative to the centre of inertia) and speeds, with the ±0.05 Hz band."""
+    """Rotor angles (relative to the centre of inertia), speeds with the ±band, and every agent's
+    storage power as a fraction of its own limit; the fault is shaded."""
     sc = res.scenario
     H = res.inertia_s
     coi = (res.delta @ H) / H.sum()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 8.2), sharex=True,
+                                     gridspec_kw={"height_ratios": [1.1, 1, 0.9]})
+    cols = matplotlib.colormaps["tab10"].colors
+    lim = np.asarray(res.limit_pu, dtype=float)
+    Ps = np.asarray(res.P_s, dtype=float)
+    frac = np.divide(Ps, lim[None, :], out=np.zeros_like(Ps), where=lim[None, :] > 0)
+    tk = np.asarray(res.t_k, dtype=float)
     for i, b in enumerate(res.gen_buses):
-        a1.plot(res.t, np.rad2deg(res.delta[:, i] - coi), lw=1, label=f"G{i + 1} (bus {b})")
-        a2.plot(res.t, 60 + res.d_omega[:, i] / (2 * np.pi), lw=1)
+        c = cols[i % 10]
+        a1.plot(res.t, np.rad2deg(res.delta[:, i] - coi), lw=1, c=c, label=f"G{i + 1} (bus {b})")
+        a2.plot(res.t, 60 + res.d_omega[:, i] / (2 * np.pi), lw=1, c=c)
+        if len(tk):
+            a3.step(np.r_[tk, tk[-1] + sc.Ts_s], 100 * np.r_[frac[:, i], frac[-1, i]], where="post", lw=0.9, c=c)
     a1.set_ylabel("δ − δ_COI (deg)")
     a2.axhline(60 + sc.freq_band_hz, ls="--", c="k", lw=0.8)
-    a2.axhline(60 - sc.freq_band_hz, ls="--", c="k", lw=0.8)
-    a2.set_ylabel("speed (Hz)"); a2.set_xlabel("t (s)")
+    a2.axhline(60 - sc.freq_band_hz, ls="--", c="k", lw=0.8, label=f"60 ± {sc.freq_band_hz:g} Hz")
+    a2.set_ylabel("speed (Hz)")
+    for y in (100, -100):
+        a3.axhline(y, ls="--", c="k", lw=0.8)
+    a3.set_ylim(-115, 115)
+    lo, hi = (lim.min(), lim.max()) if len(lim) else (0.0, 0.0)
+    a3.set_ylabel("P_s,i / limit_i (%)")
+    a3.text(0.99, 0.03, f"limit ±{sc.limit_frac * 100:g} % of P_m,i: {lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW",
+            transform=a3.transAxes, ha="right", va="bottom", fontsize=7,
+            bbox=dict(fc="white", ec="none", alpha=0.8))
+    if sc.controller in ("none", "pss"):
+        a3.text(0.5, 0.5, "no storage control (P_s = 0)", transform=a3.transAxes, ha="center", fontsize=8)
+    a3.set_xlabel("t (s)")
+    if sc.fault_bus is not None:
+        for a in (a1, a2, a3):
+            a.axvspan(sc.t_fault_s, sc.t_clear_s, color="tab:red", alpha=0.15, lw=0)
+            a.axvline(sc.t_clear_s, c="tab:red", lw=0.7, ls=":")
+        a1.text(sc.t_clear_s, 1.0, f" fault {sc.t_fault_s:g} s → cleared {sc.t_clear_s:g} s",
+                transform=a1.get_xaxis_transform(), fontsize=7, color="tab:red", va="top")
+    elif sc.trip:
+        for a in (a1, a2, a3):
+            a.axvline(sc.t_fault_s, c="tab:red", lw=0.7, ls=":")
+    for a in (a1, a2, a3):
+        a.grid(alpha=0.25)
     s = res.summary()
     st = s["stabilization_time_s"]
-    a1.set_title(title or (f"{sc.controller}, fault bus {sc.fault_bus}, clear {sc.clear_s * 1e3:.0f} ms: "
-                           f"{'stable' if s['stable'] else 'UNSTABLE'}, "
-                           f"stabilisation {'never' if st is None else f'{st:.2f} s'}"), fontsize=9)
-    a1.legend(fontsize=6, ncol=5, loc="upper left")
+    verdict = ("stable" if s["stable"] else "LOST SYNCHRONISM") + \
+              f", stabilisation {'never (±%g Hz)' % sc.freq_band_hz if st is None else f'{st:.2f} s'}"
+    a1.set_title(title or f"{model_text(sc)}; {control_text(sc)}\n{fault_text(sc)}: {verdict}", fontsize=9)
+    a1.legend(fontsize=6, ncol=5, loc="lower left")
+    a2.legend(fontsize=6, loc="lower right")
+    fig.align_ylabels((a1, a2, a3))
     return _save(fig, path)
 
 
-def fig5(sweeps: dict, path, note=""):
-    """Stabilisation time vs clearing time per controller (unstable / never-settled omitted)."""
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for name, rows in sweeps.items():
-        x = [r["clear_s"] * 1e3 for r in rows if r["stabilization_time_s"] is not None]
-        y = [r["stabilization_time_s"] for r in rows if r["stabilization_time_s"] is not None]
-        ax.plot(x, y, "o-", ms=3, label=name)
+def fig5(sweeps: dict, path, sc=None, note=""):
+    """Stabilisation time vs clearing time per controller; runs that stay in synchronism but never
+    settle, and runs that lose synchronism, are shown as separate marker rows above."""
+    names = list(sweeps)
+    fig, (top, ax) = plt.subplots(2, 1, figsize=(7, 5.6), sharex=True,
+                                  gridspec_kw={"height_ratios": [0.22 * max(len(names), 1) + 0.3, 3]})
+    cols = matplotlib.colormaps["tab10"].colors
+    for k, name in enumerate(names):
+        rows = sweeps[name]
+        c = cols[k % 10]
+        ok = [r for r in rows if r["stabilization_time_s"] is not None]
+        ax.plot([r["clear_s"] * 1e3 for r in ok], [r["stabilization_time_s"] for r in ok], "o-", ms=3, c=c,
+                label=CTRL_NAMES.get(name, name))
+        never = [r["clear_s"] * 1e3 for r in rows if r["stable"] and r["stabilization_time_s"] is None]
+        lost = [r["clear_s"] * 1e3 for r in rows if not r["stable"]]
+        top.plot(never, [k] * len(never), "o", mfc="none", ms=4, c=c, ls="none")
+        top.plot(lost, [k] * len(lost), "x", ms=4, c=c, ls="none")
+    top.set_yticks(range(len(names)), [CTRL_NAMES.get(n, n) for n in names], fontsize=7)
+    top.set_ylim(len(names) - 0.5, -0.5)
+    top.grid(alpha=0.3, axis="x")
+    band = sc.freq_band_hz if sc is not None else 0.05
+    top.legend(handles=[matplotlib.lines.Line2D([], [], marker="o", mfc="none", c="0.3", ls="none",
+                                                label=f"in synchronism, did not settle in ±{band:g} Hz"),
+                        matplotlib.lines.Line2D([], [], marker="x", c="0.3", ls="none", label="lost synchronism")],
+               fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
     ax.set_xlabel("clearing time (ms)"); ax.set_ylabel("stabilisation time (s)")
-    ax.set_title("Three-phase fault at bus 17, line 16-17 opened" + (f"\n{note}" if note else ""), fontsize=9)
     ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    if not any(r["stabilization_time_s"] is not None for rows in sweeps.values() for r in rows):
+        ax.text(0.5, 0.5, f"no run settled within ±{band:g} Hz (see the rows above)", transform=ax.transAxes,
+                ha="center", va="center", fontsize=9, color="0.3")
+        ax.set_yticks([])
+    title = ""
+    if sc is not None:
+        title = f"{fault_text(sc, clear=False)[0].upper()}{fault_text(sc, clear=False)[1:]}; {model_text(sc)}, " \
+                f"{sc.tf_s:g}-s horizon"
+    if note:
+        title += f"\n{note}"
+    if title:
+        top.set_title(title, fontsize=9, pad=22)
     return _save(fig, path)
 
 
-def fig6(ev_open, ev_closed, path, label="coop"):
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    o = np.asarray(ev_open); c = np.asarray(ev_closed)
-    ax.plot(o[:, 0], o[:, 1], "s", mfc="none", c="tab:blue", label="open loop")
-    ax.plot(c[:, 0], c[:, 1], "x", c="tab:red", label=f"closed loop ({label})")
-    ax.axvline(0, c="k", lw=0.6)
-    ax.set_xlabel("Re (1/s)"); ax.set_ylabel("Im (rad/s)"); ax.legend(fontsize=8); ax.grid(alpha=0.3)
-    ax.set_title("Eigenvalues of the linearised IEEE 39-bus system with storage at the terminal buses", fontsize=9)
+def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detailed=False, title=None):
+    """Continuous-time eigenvalues (s-plane); on the detailed model also a view of the
+    electromechanical modes (0.1-3 Hz); and the sampled-data loop's eigenvalues in the z-plane
+    with the unit circle (its spectral radius is what decides growth as implemented)."""
+    o = np.asarray(ev_open, dtype=float).reshape(-1, 2); c = np.asarray(ev_closed, dtype=float).reshape(-1, 2)
+    n = 1 + bool(detailed) + (sampled is not None)
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.6))
+    axes = np.atleast_1d(axes)
+    views = [("all", axes[0])] + ([("em", axes[1])] if detailed else [])
+    for kind, ax in views:
+        ax.plot(o[:, 0], o[:, 1], "s", mfc="none", ms=5, c="tab:blue", label="open loop")
+        ax.plot(c[:, 0], c[:, 1], "x", ms=5, c="tab:red", label=f"closed loop ({label})")
+        ax.axvline(0, c="k", lw=0.6)
+        ax.set_xlabel("Re (1/s)"); ax.set_ylabel("Im (rad/s)"); ax.grid(alpha=0.3)
+        if kind == "all":
+            ax.set_title("continuous time (s-plane), all modes", fontsize=9)
+            ax.legend(fontsize=7, loc="upper left")
+        else:
+            w0, w1 = 2 * np.pi * 0.1, 2 * np.pi * 3.0
+            em = np.r_[o[(o[:, 1] >= w0) & (o[:, 1] <= w1)], c[(c[:, 1] >= w0) & (c[:, 1] <= w1)]]
+            re = em[:, 0] if len(em) else np.array([-1.0, 0.5])
+            pad = 0.1 * max(re.max() - re.min(), 0.2)
+            ax.set_xlim(min(re.min(), 0) - pad, max(re.max(), 0) + pad)
+            ax.set_ylim(w0, w1)
+            ax.axvspan(0, ax.get_xlim()[1], color="tab:red", alpha=0.07, lw=0)
+            npos_o = int(np.sum(o[(o[:, 1] >= w0) & (o[:, 1] <= w1), 0] > 1e-7))
+            npos_c = int(np.sum(c[(c[:, 1] >= w0) & (c[:, 1] <= w1), 0] > 1e-7))
+            ax.set_title(f"electromechanical modes (0.1-3 Hz): Re > 0 for {npos_o} open-loop, "
+                         f"{npos_c} closed-loop", fontsize=9)
+            sec = ax.secondary_yaxis("right", functions=(lambda w: w / (2 * np.pi), lambda f: f * 2 * np.pi))
+            sec.set_ylabel("f (Hz)")
+    if sampled is not None:
+        ax = axes[-1]
+        z = np.asarray(sampled, dtype=float).reshape(-1, 2)
+        th = np.linspace(0, 2 * np.pi, 400)
+        ax.plot(np.cos(th), np.sin(th), c="k", lw=0.8, label="unit circle")
+        mod = np.hypot(z[:, 0], z[:, 1])
+        out = mod > 1 + 1e-9
+        ax.plot(z[~out, 0], z[~out, 1], "o", mfc="none", ms=4, c="tab:green", label="|z| ≤ 1")
+        ax.plot(z[out, 0], z[out, 1], "o", ms=5, c="tab:red", label="|z| > 1 (grows)")
+        k = int(np.argmax(mod)) if len(mod) else None
+        if k is not None:
+            ax.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]), xytext=(-60, 18), textcoords="offset points",
+                        fontsize=8, arrowprops=dict(arrowstyle="->", lw=0.7))
+        if len(mod):        # zoom on the eigenvalues, which crowd near z = 1 for a short sample period
+            ins = ax.inset_axes([0.06, 0.34, 0.44, 0.44])
+            ins.plot(np.cos(th), np.sin(th), c="k", lw=0.8)
+            ins.plot(z[~out, 0], z[~out, 1], "o", mfc="none", ms=3, c="tab:green")
+            ins.plot(z[out, 0], z[out, 1], "o", ms=3.5, c="tab:red")
+            x0, x1, y0, y1 = z[:, 0].min(), z[:, 0].max(), z[:, 1].min(), z[:, 1].max()
+            h = 0.55 * max(x1 - x0, y1 - y0, 0.05) * 1.1
+            cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            ins.set_xlim(cx - h, cx + h); ins.set_ylim(cy - h, cy + h); ins.set_aspect("equal")
+            ins.tick_params(labelsize=6); ins.grid(alpha=0.3); ins.set_title("zoom", fontsize=7, pad=2)
+            ax.add_patch(matplotlib.patches.Rectangle((cx - h, cy - h), 2 * h, 2 * h, fill=False, ec="0.5", lw=0.7))
+        r = max(1.15, float(mod.max()) * 1.08 if len(mod) else 1.15)
+        ax.set_xlim(-r, r); ax.set_ylim(-r, r); ax.set_aspect("equal")
+        ax.axhline(0, c="0.6", lw=0.5); ax.axvline(0, c="0.6", lw=0.5)
+        ax.set_xlabel("Re z"); ax.set_ylabel("Im z"); ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left", ncol=3, columnspacing=0.8, handletextpad=0.3)
+        ts = f"every {Ts_s:.4f} s, " if Ts_s else ""
+        ax.set_title(f"sampled-data loop ({ts}ZOH, as implemented): z-plane", fontsize=9)
+    fig.suptitle(title or f"Eigenvalues of the linearised IEEE 39-bus system, {label}", fontsize=10)
+    fig.tight_layout()
     return _save(fig, path)
