@@ -140,7 +140,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     e = eig(base)
     fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph",
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s,
-         title=f"Eigenvalues of the linearised IEEE 39-bus system ({model_text(base)}), {control_text(base)}")
+         title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     diffs = paper_scenario_differences(base)
     report = {"cct": rows, "featured": {"controller": base.controller, "topology": base.topology,
                                         "storage_model": base.storage_model, "integrator": base.integrator},

@@ -99,8 +99,7 @@ def fig2(abs_B: np.ndarray, buses, path, graph=None):
     off = B.copy()
     np.fill_diagonal(off, np.nan)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.5, 4.8), gridspec_kw={"width_ratios": [1.15, 1]})
-    cmap = matplotlib.colormaps["viridis"].copy()
-    cmap.set_bad("0.85")
+    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
     im = a1.imshow(off, cmap=cmap, vmin=0, vmax=np.nanmax(off))
     for i in range(n):
         a1.text(i, i, f"{B[i, i]:.0f}", ha="center", va="center", fontsize=6.5, color="k")
@@ -286,7 +285,8 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
             ins.plot(np.cos(th), np.sin(th), c="k", lw=0.8)
             ins.plot(z[~out, 0], z[~out, 1], "o", mfc="none", ms=3, c="tab:green")
             ins.plot(z[out, 0], z[out, 1], "o", ms=3.5, c="tab:red")
-            x0, x1, y0, y1 = z[:, 0].min(), z[:, 0].max(), z[:, 1].min(), z[:, 1].max()
+            near = z[mod > 0.8] if np.any(mod > 0.8) else z      # the modes that decide growth
+            x0, x1, y0, y1 = near[:, 0].min(), near[:, 0].max(), near[:, 1].min(), near[:, 1].max()
             h = 0.55 * max(x1 - x0, y1 - y0, 0.05) * 1.1
             cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
             ins.set_xlim(cx - h, cx + h); ins.set_ylim(cy - h, cy + h); ins.set_aspect("equal")

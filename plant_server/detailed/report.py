@@ -1,5 +1,5 @@
 """``dess paper --model detailed``: the paper's five-way comparison (open loop, MB-PSS, PFL, local, coop) on the
-detailed model, beside the paper's numbers. Called by dess.paper.run_paper when the scenario's model is
+detailed model, beside the paper's numbers when the scenario is the paper's. Called by dess.paper.run_paper when the scenario's model is
 "detailed" (see /tmp/detailed_requests.md); writes report.md, results.json, fig4.png, fig5.png, fig6.png."""
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ FIG5 = [("open loop", "none", "none"), ("MB-PSS", "pss", "none"), ("PFL", "pfl",
 
 
 SENSITIVITY = [  # (label, scenario changes, DetailedPlant keyword arguments) for the MB-PSS CCT
-    ("reference (same bisection as the rows below; ±1 ms)", {}, {}),
+    ("reference (same bisection as the rows below)", {}, {}),
     ("exciter ceiling E_fd in [-10, 10] instead of [-5, 5]", {}, {"param_overrides": {"VRMAX": 10.0, "VRMIN": -10.0}}),
     ("PSS4B output limits removed", {}, {"pss_settings": {"VLMAX": 9.0, "VIMAX": 9.0, "VHMAX": 9.0, "VSMAX": 9.0}}),
     ("two-axis machines instead of GENROU", {"machine": "twoaxis"}, {}),
@@ -34,38 +34,46 @@ SENSITIVITY = [  # (label, scenario changes, DetailedPlant keyword arguments) fo
 ]
 
 
-def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw) -> float | None:
-    """CCT by bisection with DetailedPlant keyword arguments (no storage control: controller none/pss)."""
+def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw):
+    """CCT by bisection in [lo, hi] with DetailedPlant keyword arguments (no storage control:
+    controller none/pss); a dess.experiments.CCTResult, so a run stable up to hi is reported as
+    "stable up to hi", never as a CCT of hi."""
+    from dess.experiments import CCTResult
     from .plant import DetailedPlant
+    runs = 0
 
     def stable(c):
+        nonlocal runs
+        runs += 1
         p = DetailedPlant(sc.replace(clear_s=c), stop_when_unstable=True, **plant_kw)
         z = np.zeros(p.n_gen)
         while not p.done:
             p.advance(z)
         return p.result().summary()["stable"]
+    crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
+
+    def result(cct_s, lo_s, hi_s, status):
+        return CCTResult(cct_s, lo_s, hi_s, runs, sc.tf_s, crit, tol, t_max_s=hi, status=status)
     lo = max(lo, tol)
     if not stable(lo):
-        return None
+        return result(None, None, lo, "unstable_everywhere")
     if stable(hi):
-        return hi
-    while hi - lo > tol:
-        m = 0.5 * (lo + hi)
+        return result(None, hi, None, "stable_to_limit")
+    top = hi
+    while top - lo > tol:
+        m = 0.5 * (lo + top)
         if stable(m):
             lo = m
         else:
-            hi = m
-    return round(lo, 3)
-
-
-def _fmt(x, nd=3):
-    return "—" if x is None else f"{x:.{nd}f} s"
+            top = m
+    return result(round(lo, 3), lo, top, "found")
 
 
 def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
     from dess.cmd_physics import write_json
     from dess.experiments import cct, clearing_sweep, stderr_progress
-    from dess.plots import fig4, fig5, fig6
+    from dess.paper import paper_scenario_differences
+    from dess.plots import control_text, fig4, fig5, fig6, model_text
     from dess.sim import simulate
     from .linear import eig_detailed
     t0 = time.time()
@@ -83,7 +91,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
         s = simulate(sc).summary()
         ev = eig_detailed(sc)
         rows.append({"label": label, "controller": ctrl, "pss": "pss4b" if ctrl == "pss" and pss == "none" else pss,
-                     "integrator": integ, **r.to_dict(), "stable_at_clear": s["stable"],
+                     "integrator": integ, **r.to_dict(), "describe": r.describe(), "stable_at_clear": s["stable"],
                      "stabilization_time_s": s["stabilization_time_s"], "max_freq_dev_hz": s["max_freq_dev_hz"],
                      "final_freq_dev_hz": s["final_freq_dev_hz"], "saturated_time_s": s["saturated_time_s"],
                      "continuous_max_real": ev["closed_max_real"],
@@ -98,17 +106,20 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
         sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
             sys.stderr.write("\n")
-    fig5(sweeps, out / "fig5.png", note="detailed model (GENROU, static exciters, storage at the terminal buses); "
-                                        "runs that never settle within ±0.05 Hz are omitted")
+    fig5(sweeps, out / "fig5.png", sc=base,
+         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
+              f"{base.topology} graph, {base.integrator}-Euler integral")
     sens = []
     for label, changes, kw in SENSITIVITY:
-        sens.append({"label": label, "cct_s": plant_cct(base.replace(controller="pss", pss="none", **changes),
-                                                          tol=tol, **kw)})
-        log(f"MB-PSS CCT, {label}: {sens[-1]['cct_s']}")
+        r = plant_cct(base.replace(controller="pss", pss="none", **changes), tol=tol, **kw)
+        sens.append({"label": label, **r.to_dict(), "describe": r.describe()})
+        log(f"MB-PSS CCT, {label}: {r.describe()}")
     res = simulate(base)
     fig4(res, out / "fig4.png")
     e = eig_detailed(base)
-    fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph, detailed")
+    fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph",
+         sampled=e["sampled_eigs"], Ts_s=base.Ts_s, detailed=True,
+         title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     from .plant import DetailedPlant
     p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
     report = {"model": "detailed", "cct": rows, "mbpss_sensitivity": sens,
@@ -117,7 +128,11 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
                                         "sampled_spectral_radius", "n_states")},
               "fig5": {c: [{"clear_s": r["clear_s"], "stable": r["stable"],
                             "stabilization_time_s": r["stabilization_time_s"]} for r in v] for c, v in sweeps.items()},
-              "scenario": base.to_dict(), "paper_cct_s": PAPER_CCT_S, "wall_time_s": round(time.time() - t0, 2)}
+              "scenario": base.to_dict(), "wall_time_s": round(time.time() - t0, 2)}
+    diffs = paper_scenario_differences(base)
+    report.update({"paper_scenario": not diffs, "differs_from_paper": diffs})
+    if not diffs:
+        report["paper_cct_s"] = PAPER_CCT_S
     write_json(out / "results.json", report)
     atomic_write_text(out / "report.md", markdown(rows, report, base))
     log(f"wrote {out}/report.md, results.json, fig4.png, fig5.png, fig6.png")
@@ -125,80 +140,100 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
 
 
 def markdown(rows, report, base) -> str:
+    from dess.paper import cct_cell, cct_sort_key
+    from dess.plots import fault_text
+
     def get(label):
         return next(r for r in rows if r["label"] == label)
+    is_paper = report.get("paper_scenario", False)
     paper = {"open loop": "unstable at 0.1 s", "MB-PSS (PSS4B)": "0.235 s", "PFL": "0.260 s", "coop (eq. 15)": "0.270 s"}
+    ms = f"{base.clear_s * 1e3:.0f} ms"
     lines = [
         "# dess paper --model detailed — the paper's comparison on the detailed model",
         "",
         f"Machines: {base.machine.upper()} (plant_server/data/machines_detailed.csv), exciter {base.exciter} on all ten "
-        f"machines, governors {'on' if base.governor else 'off'}, D = {base.D_pu:g}. Fault: solid three-phase at bus "
-        f"{base.fault_bus} at {base.t_fault_s} s, cleared by opening line(s) "
-        f"{', '.join('-'.join(map(str, l)) for l in base.trip)}. CCT criterion: max rotor-angle spread < "
+        f"machines, governors {'on' if base.governor else 'off'}, D = {base.D_pu:g}. Fault: {fault_text(base, clear=False)}. "
+        f"CCT criterion: max rotor-angle spread < "
         f"{base.max_angle_deg:g} deg over {base.tf_s:g} s, resolution {rows[0]['tol_s'] * 1e3:g} ms. Storage: "
-        f"terminal-bus current injection, limit {base.limit_frac * 100:g} % of P_m, Ts = {base.Ts_s:.4f} s, the paper's "
-        "gains. As in the paper, the MB-PSS is off in the storage rows unless the row says + MB-PSS.",
+        f"{'terminal-bus current injection' if base.storage_model == 'terminal' else 'swing-equation storage model'}, "
+        f"limit {base.limit_frac * 100:g} % of P_m, Ts = {base.Ts_s:.4f} s, gains k_p = {base.k_p:.4f}, k_i = {base.k_i:g}, "
+        f"k_cp = {base.k_cp:.4f}, k_ci = {base.k_ci:g}, {base.topology} graph. "
+        "As in the paper, the MB-PSS is off in the storage rows unless the row says + MB-PSS.",
+        "",
+        f"The table runs every configuration below (each row sets controller, PSS and integrator). Featured run "
+        f"(controller {base.controller}, PSS {base.pss}, {base.integrator} integral; set with --controller, --pss, "
+        "--integrator): Fig. 4 and Fig. 6 show it; Fig. 5 sweeps every controller on its settings.",
+        "",
+        ("This is the paper's scenario: the paper's CCTs (Sec. IV) are shown beside ours." if is_paper else
+         f"Not the paper's scenario ({'; '.join(report.get('differs_from_paper', []))}): the paper's numbers are not "
+         "shown (they are for the fault at bus 17 at 0.5 s cleared by opening line 16-17, a 10-s horizon, the "
+         "paper's gains)."),
         "",
         "## Critical clearing time",
         "",
-        "| controller | paper (Simulink) | ours, detailed model | stable at 100 ms | stabilisation time at 100 ms | "
-        "sampled-data spectral radius |",
-        "|---|---|---|---|---|---|",
+        "| controller | " + ("paper (Simulink) | " if is_paper else "") + f"ours, detailed model | stable at {ms} | "
+        f"stabilisation time at {ms} | sampled-data spectral radius |",
+        "|---|" + ("---|" if is_paper else "") + "---|---|---|---|",
     ]
     for r in rows:
         st = r["stabilization_time_s"]
         rho = r["sampled_spectral_radius"]
-        lines.append(f"| {r['label']} | {paper.get(r['label'], '—')} | {_fmt(r['cct_s'])} | {r['stable_at_clear']} | "
-                     f"{'never within ±0.05 Hz' if st is None else f'{st:.2f} s'} | "
+        lines.append(f"| {r['label']} | " + (f"{paper.get(r['label'], '—')} | " if is_paper else "") +
+                     f"{cct_cell(r)} | {r['stable_at_clear']} | "
+                     f"{f'never within ±{base.freq_band_hz:g} Hz' if st is None else f'{st:.2f} s'} | "
                      f"{rho:.4f}{' (unstable)' if rho > 1 + 1e-9 else ''} |")
     pss, pfl, coop, op = get("MB-PSS (PSS4B)"), get("PFL"), get("coop (eq. 15)"), get("open loop")
     p1a, loc = get("conventional PSS (PSS1A)"), get("local PI")
-
-    def c(r):
-        return -1.0 if r["cct_s"] is None else r["cct_s"]
+    c = cct_sort_key
     storage = sorted([("PFL", pfl), ("local PI", loc), ("coop", coop)], key=lambda x: -c(x[1]))
-    order = " > ".join(f"{n} ({_fmt(r['cct_s'])})" for n, r in storage)
+    order = " > ".join(f"{n} ({cct_cell(r)})" for n, r in storage)
     paper_order = c(coop) > c(pfl) > c(pss)
-    same_1a = abs(c(p1a) - c(pss)) <= 2 * rows[0]["tol_s"]
+    same_1a = pss["status"] == p1a["status"] == "found" and abs(c(p1a) - c(pss)) <= 2 * rows[0]["tol_s"]
     lines += [
         "",
         "## Notes on each difference",
         "",
-        f"- **Open loop.** {'Unstable' if not op['stable_at_clear'] else 'Stable'} at {base.clear_s * 1e3:.0f} ms "
-        f"(the paper: unstable). On our model the reason is small-signal: with the high-gain static exciters "
-        f"(K_a = 200) and no stabiliser the pre-fault equilibrium has growing electromechanical modes (max Re of the "
-        f"open loop {op['continuous_max_real']:.3f} 1/s), so any disturbance grows and the CCT over {base.tf_s:g} s is "
-        f"only {_fmt(op['cct_s'])}: the limit is the horizon, not a first swing.",
-        f"- **MB-PSS.** Ours {_fmt(pss['cct_s'])} vs 0.235 s (difference {(c(pss) - 0.235) * 1e3:+.0f} ms). The PSS4B "
-        f"damps every mode and the CCT becomes a first-swing limit; the conventional PSS1A gives {_fmt(p1a['cct_s'])}"
-        f"{' (the same: the stabiliser type hardly matters for the first swing)' if same_1a else ''}. Causes of the "
-        "difference we know of: our machine data are the Athay/Pai transient data with sub-transient data of our "
-        "choosing (the SimPowerSystems benchmark script's x'' and T'' are non-physical, see "
+        f"- **Open loop.** {'Unstable' if not op['stable_at_clear'] else 'Stable'} at {ms}"
+        f"{' (the paper: unstable)' if is_paper else ''}. Max Re of the open loop {op['continuous_max_real']:.3f} 1/s"
+        + ((": with the high-gain static exciters and no stabiliser the pre-fault equilibrium has growing "
+            "electromechanical modes (Fig. 6, middle), so any disturbance grows and the CCT over "
+            f"{base.tf_s:g} s is {cct_cell(op)}: the limit is the horizon, not a first swing.")
+           if op["continuous_max_real"] > 1e-7 else f"; CCT {cct_cell(op)}."),
+        f"- **MB-PSS.** Ours {cct_cell(pss)}"
+        + (f" vs 0.235 s (difference {(pss['cct_s'] - 0.235) * 1e3:+.0f} ms)" if is_paper and pss["status"] == "found" else "")
+        + f". The conventional PSS1A gives {cct_cell(p1a)}"
+        f"{' (the same: the stabiliser type hardly matters for the first swing)' if same_1a else ''}. Causes of "
+        "differences from the paper we know of: our machine data are the Athay/Pai transient data with sub-transient "
+        "data of our choosing (the SimPowerSystems benchmark script's x'' and T'' are non-physical, see "
         "plant_server/data/machines_detailed.csv), loads are constant admittances, and the PSS4B output limits are "
         "ours (±0.15 pu total; the paper states none).",
-        f"- **Storage controllers without a PSS.** Ours: {order}; the paper: coop 0.27 s > PFL 0.26 s > MB-PSS "
-        f"0.235 s — the paper's ordering is {'reproduced' if paper_order else 'not reproduced'} here. Without a PSS the "
-        "storage (10 % of P_m) must also damp the exciter-driven modes. Sampled-data spectral radii (ZOH, controller "
+        f"- **Storage controllers without a PSS.** Ours: {order}"
+        + (f"; the paper: coop 0.27 s > PFL 0.26 s > MB-PSS 0.235 s — the paper's ordering is "
+           f"{'reproduced' if paper_order else 'not reproduced'} here" if is_paper else "")
+        + f". Without a PSS the storage ({base.limit_frac * 100:g} % of P_m) must also damp the exciter-driven modes. "
+        "Sampled-data spectral radii (ZOH, controller "
         f"as implemented): PFL {pfl['sampled_spectral_radius']:.4f}, coop forward-Euler "
         f"{coop['sampled_spectral_radius']:.4f}, coop backward-Euler "
         f"{get('coop, backward-Euler integral')['sampled_spectral_radius']:.4f} (> 1: small-signal unstable once "
-        "sampled; saturation bounds it in the runs).",
-        f"- **Storage controllers with the MB-PSS on.** PFL {_fmt(get('PFL + MB-PSS')['cct_s'])}, local "
-        f"{_fmt(get('local PI + MB-PSS')['cct_s'])}, coop {_fmt(get('coop + MB-PSS')['cct_s'])} (backward integral "
-        f"{_fmt(get('coop + MB-PSS, backward integral')['cct_s'])}): a few ms to tens of ms above the MB-PSS alone.",
+        "sampled; saturation bounds it in the runs; Fig. 6, right).",
+        f"- **Storage controllers with the MB-PSS on.** PFL {cct_cell(get('PFL + MB-PSS'))}, local "
+        f"{cct_cell(get('local PI + MB-PSS'))}, coop {cct_cell(get('coop + MB-PSS'))} (backward integral "
+        f"{cct_cell(get('coop + MB-PSS, backward integral'))}); the MB-PSS alone: {cct_cell(pss)}.",
         "",
-        "## What moves the MB-PSS CCT (measured, one change at a time; not used to tune anything)",
+        f"## What moves the MB-PSS CCT (measured, one change at a time, resolution {rows[0]['tol_s'] * 1e3:g} ms; "
+        "not used to tune anything)",
         "",
         "| change | MB-PSS CCT |",
         "|---|---|",
     ]
-    lines += [f"| {r['label']} | {_fmt(r['cct_s'])} |" for r in report.get("mbpss_sensitivity", [])]
-    ref = sens[0]["cct_s"] if (sens := report.get("mbpss_sensitivity")) else None
-    if sens and ref is not None:
-        big = max(sens[1:], key=lambda r: abs((r["cct_s"] or 0.0) - ref))
+    sens = report.get("mbpss_sensitivity") or []
+    lines += [f"| {r['label']} | {cct_cell(r)} |" for r in sens]
+    if sens and sens[0].get("status") == "found" and len(sens) > 1:
+        ref = sens[0]
+        big = max(sens[1:], key=lambda r: abs(c(r) - c(ref)))
         efd = np.array(report["efd0_pu"])
         k = int(np.argmax(efd))
-        lines += ["", f"Largest effect: {big['label']} ({_fmt(big['cct_s'])} against {_fmt(ref)}). The static "
+        lines += ["", f"Largest effect: {big['label']} ({cct_cell(big)} against {cct_cell(ref)}). The static "
                   f"exciters start at E_fd = {efd.min():.1f}-{efd.max():.1f} pu (the most loaded field: unit at bus "
                   f"{report['gen_buses'][k]}, {efd[k]:.2f} pu), so a ±5 pu ceiling leaves little field forcing on some "
                   "units; the paper does not give its machines' initial E_fd or ceilings beyond the block's ±5 pu.", ""]
@@ -209,8 +244,9 @@ def markdown(rows, report, base) -> str:
         "(MATPOWER case39, constant-admittance loads), no saturation, R_a = 0; the Simulink machines are "
         "6th-order with their own data and the loads/network representation of that model may differ.",
         "",
-        f"Produced in {report['wall_time_s']:.1f} s. Figures: fig4.png (angles and speeds, {base.controller} at "
-        f"{base.clear_s * 1e3:.0f} ms), fig5.png (stabilisation vs clearing time), fig6.png (eigenvalues).",
+        f"Produced in {report['wall_time_s']:.1f} s. Figures: fig4.png (angles, speeds and storage power, "
+        f"{base.controller} cleared after {ms}), fig5.png (stabilisation vs clearing time), fig6.png (eigenvalues: "
+        "all modes, the electromechanical modes, the sampled-data loop in the z-plane).",
         "",
     ]
     return "\n".join(lines)
