@@ -166,7 +166,9 @@ def fig4(res, path, title=None):
     a3.set_ylim(-115, 115)
     lo, hi = (lim.min(), lim.max()) if len(lim) else (0.0, 0.0)
     a3.set_ylabel("P_s,i / limit_i (%)")
-    a3.text(0.99, 0.03, f"limit ±{sc.limit_frac * 100:g} % of P_m,i: {lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW",
+    sat = res.summary()["saturated_time_s"]
+    a3.text(0.99, 0.03, f"limit ±{sc.limit_frac * 100:g} % of P_m,i: {lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW; "
+            f"at the limit {sat:.1f} agent-s",
             transform=a3.transAxes, ha="right", va="bottom", fontsize=7,
             bbox=dict(fc="white", ec="none", alpha=0.8))
     if sc.controller in ("none", "pss"):
@@ -188,7 +190,8 @@ def fig4(res, path, title=None):
     verdict = ("stable" if s["stable"] else "LOST SYNCHRONISM") + \
               f", stabilisation {'never (±%g Hz)' % sc.freq_band_hz if st is None else f'{st:.2f} s'}"
     a1.set_title(title or f"{model_text(sc)}; {control_text(sc)}\n{fault_text(sc)}: {verdict}", fontsize=9)
-    a1.legend(fontsize=6, ncol=5, loc="lower left")
+    h, lab = a1.get_legend_handles_labels()
+    a3.legend(h, lab, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
     a2.legend(fontsize=6, loc="lower right")
     fig.align_ylabels((a1, a2, a3))
     return _save(fig, path)
