@@ -10,7 +10,10 @@ short run id, ``<i>`` a generator / agent id 1..10)::
     dess/<run>/agent/<i>/used       the same ``used`` map as a message of its own: what agents
                                     sent before it moved into the setpoint (one message per
                                     agent and step instead of two); still read in older logs
-    dess/<run>/plant/status         plant: step, misses, clips, events, done
+    dess/<run>/plant/status         plant: step, misses, clips, events, done, rotor angles
+    dess/<run>/plant/config         plant: the run's resolved scenario, runtime options and
+                                    versions; put once before step 0 and answered as a
+                                    queryable for the whole run (a late recorder asks for it)
     dess/<run>/ctl/links            runtime impairment changes
     dess/<run>/alive/<who>          liveliness tokens (who: plant, agent/<i>, recorder)
 
@@ -32,7 +35,7 @@ import msgpack
 VERSION = 1
 N_GEN = 10                      # generator / agent ids are 1..N_GEN (IEEE 39-bus: 10 machines)
 
-KINDS = ("meas", "setpoint", "used", "status", "links")
+KINDS = ("meas", "setpoint", "used", "status", "links", "config")
 
 # generous physical bounds: anything outside is a corrupted or hostile message
 MAX_STEP = 2**31 - 1
@@ -40,6 +43,8 @@ MAX_T_S = 1.0e7                 # simulated seconds
 MAX_D_OMEGA = 1.0e4             # rad/s (the nominal electrical speed is 377 rad/s)
 MAX_P = 1.0e4                   # pu
 MAX_LIST = 1000                 # events / changes / ids per message
+MAX_ANGLE = 1.0e12              # rad: a diverging (unstable) run still reports its angles
+MAX_DEPTH = 8                   # nesting of the config message's maps
 MAX_PAYLOAD = 1 << 16           # bytes
 
 _RUN_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -74,6 +79,10 @@ def status_key(run: str) -> str:
     return f"dess/{run}/plant/status"
 
 
+def config_key(run: str) -> str:
+    return f"dess/{run}/plant/config"
+
+
 def links_key(run: str) -> str:
     return f"dess/{run}/ctl/links"
 
@@ -88,7 +97,8 @@ def all_keys(run: str) -> str:
 
 
 def parse_key(key) -> tuple[str, str, int | None]:
-    """``(run, kind, i)`` of a data key (``i`` is None for status and links); WireError else."""
+    """``(run, kind, i)`` of a data key (``i`` is None for status, config and links);
+    WireError else."""
     return _parse_key(str(key))
 
 
@@ -100,6 +110,8 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
     run, rest = parts[1], parts[2:]
     if len(rest) == 2 and rest == ["plant", "status"]:
         return run, "status", None
+    if len(rest) == 2 and rest == ["plant", "config"]:
+        return run, "config", None
     if len(rest) == 2 and rest == ["ctl", "links"]:
         return run, "links", None
     if len(rest) == 3:
@@ -112,7 +124,7 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
 
 
 def kind_of(key) -> str:
-    """``"meas" | "setpoint" | "used" | "status" | "links"`` for a data key, WireError else."""
+    """One of :data:`KINDS` for a data key, WireError else."""
     return parse_key(key)[1]
 
 
@@ -160,6 +172,15 @@ FIELDS: dict[str, list[tuple]] = {
         ("dead", "intlist", False, None, None, "agents currently not alive"),
         ("failsafe", "intlist", False, None, None, "agents whose setpoint is the failsafe"),
         ("mode", "str", False, None, None, "lockstep or realtime"),
+        ("delta", "floatlist", False, -MAX_ANGLE, MAX_ANGLE,
+         "rotor angles after step k (at t_(k+1)), rad, generator 1..n"),
+        ("d_omega", "floatlist", False, -MAX_D_OMEGA, MAX_D_OMEGA,
+         "rotor speed deviations after step k (at t_(k+1)), rad/s, generator 1..n"),
+        ("spread_max", "float", False, 0.0, MAX_ANGLE,
+         "largest rotor-angle spread (max - min) over the integration steps of "
+         "[t_k, t_(k+1)], rad"),
+        ("d_omega_max", "float", False, 0.0, MAX_D_OMEGA,
+         "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
     ],
     "links": _COMMON + [
         ("changes", "maplist", False, None, None,
@@ -171,6 +192,16 @@ FIELDS: dict[str, list[tuple]] = {
          "who sent it: \"cli\" (a request, e.g. dess links set) or \"plant\" (the plant's "
          "confirmation, the one agents apply; sent just before the step's measurements)"),
         ("id", "str", False, None, None, "request id, repeated in the plant's confirmation"),
+    ],
+    "config": _COMMON + [             # k = 0, t = 0: the configuration of the whole run
+        ("scenario", "map", True, None, None,
+         "the resolved scenario (dess.scenario.Scenario.to_dict()); the recorder writes it as "
+         "the MCAP metadata record dess.scenario"),
+        ("options", "map", False, None, None,
+         "the plant's runtime options (mode, speed, deadline_ms, failsafe, failsafe_after, "
+         "hub, agents): metadata record dess.run"),
+        ("versions", "map", False, None, None,
+         "versions of the plant's software (dess, zenoh, python, git revision)"),
     ],
 }
 
@@ -197,6 +228,12 @@ def _json_schema(kind: str) -> dict:
                  "maxItems": MAX_LIST}
         elif typ == "maplist":
             p = {"type": "array", "items": {"type": "object"}, "maxItems": MAX_LIST}
+        elif typ == "floatlist":
+            p = {"type": "array", "items": {"type": "number", "minimum": lo, "maximum": hi},
+                 "maxItems": MAX_LIST}
+            lo = hi = None
+        elif typ == "map":
+            p = {"type": "object"}
         else:  # pragma: no cover - table error
             raise AssertionError(typ)
         if lo is not None:
@@ -237,6 +274,8 @@ def _coerce(typ: str, value):
         return [int(x) for x in value]
     if typ == "strlist":
         return [str(x) for x in value]
+    if typ == "floatlist":
+        return [float(x) for x in value]
     return value
 
 
@@ -309,6 +348,25 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
                 raise WireError(f"{where}[{j}]: expected a step number or nil, got {s!r}")
             out[j] = s
         return out
+    elif typ == "floatlist":
+        if type(value) is not list:
+            raise WireError(f"{where}: expected a list, got {type(value).__name__}")
+        if len(value) > MAX_LIST:
+            raise WireError(f"{where}: too many items")
+        out = []
+        for x in value:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise WireError(f"{where}: expected numbers, got {type(x).__name__}")
+            x = float(x)
+            if not (lo <= x <= hi):                  # NaN fails too
+                raise WireError(f"{where}: {x} outside [{lo}, {hi}]")
+            out.append(x)
+        return out
+    elif typ == "map":
+        _check_json_like(where, value, 0)
+        if not isinstance(value, dict):
+            raise WireError(f"{where}: expected a map, got {type(value).__name__}")
+        return value
     elif typ in ("strlist", "intlist", "maplist"):
         if not isinstance(value, list):
             raise WireError(f"{where}: expected a list, got {type(value).__name__}")
@@ -330,6 +388,30 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
     if hi is not None and value > hi:
         raise WireError(f"{where}: {value} above {hi}")
     return value
+
+
+def _check_json_like(where: str, value, depth: int) -> None:
+    """A value JSON can hold as it is: maps with string keys, lists, strings, finite numbers,
+    booleans, nil; at most :data:`MAX_DEPTH` levels deep."""
+    if depth > MAX_DEPTH:
+        raise WireError(f"{where}: nested too deeply")
+    if value is None or isinstance(value, (bool, int, str)):
+        return
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise WireError(f"{where}: not finite ({value})")
+        return
+    if isinstance(value, list):
+        for x in value:
+            _check_json_like(where, x, depth + 1)
+        return
+    if isinstance(value, dict):
+        for k, x in value.items():
+            if not isinstance(k, str):
+                raise WireError(f"{where}: map key {k!r} is not a string")
+            _check_json_like(f"{where}.{k}", x, depth + 1)
+        return
+    raise WireError(f"{where}: {type(value).__name__} is not a JSON value")
 
 
 def decode(kind: str, payload, run: str | None = None) -> dict:
@@ -368,6 +450,16 @@ def _fast_used(x) -> bool:
     return True
 
 
+def _fast_floats(x: list, lo: float, hi: float) -> bool:
+    """Accept-only check of a float list: at most MAX_LIST floats, each in [lo, hi]."""
+    if len(x) > MAX_LIST:
+        return False
+    for v in x:
+        if type(v) is not float or not lo <= v <= hi:
+            return False
+    return True
+
+
 def _fast_checker(kind: str):
     """A quick accept-only check for the flat kinds (and ``used`` maps): every field present
     with exactly its plain type and inside its range. Anything else goes to the full check
@@ -375,7 +467,8 @@ def _fast_checker(kind: str):
 
     Generated from :data:`FIELDS` as straight-line code, one test per field (the hot path of
     every process: the agents decode each measurement they hear, the plant each setpoint)."""
-    plain = {typ: t.__name__ for typ, t in _PLAIN.items() if typ != "str"} | {"used": "dict"}
+    plain = ({typ: t.__name__ for typ, t in _PLAIN.items() if typ != "str"}
+             | {"used": "dict", "floatlist": "list"})
     spec = FIELDS[kind]
     if any(typ not in plain for _n, typ, *_r in spec):
         return None
@@ -387,7 +480,9 @@ def _fast_checker(kind: str):
     for n, (name, typ, req, lo, hi, _desc) in enumerate(spec):
         x = f"x{n}"
         test = f"type({x}) is not {plain[typ]}"
-        if lo is not None:
+        if typ == "floatlist":
+            test += f" or not floats_ok({x}, {lo!r}, {hi!r})"
+        elif lo is not None:
             test += f" or not {lo!r} <= {x} <= {hi!r}"             # NaN fails too
         if typ == "run":
             test += f" or ({x} != run if run is not None else not match({x}))"
@@ -404,7 +499,7 @@ def _fast_checker(kind: str):
     for name, x in optional:
         lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]
     lines.append("    return out")
-    ns = {"match": _RUN_RE.match, "used_ok": _fast_used}
+    ns = {"match": _RUN_RE.match, "used_ok": _fast_used, "floats_ok": _fast_floats}
     exec(compile("\n".join(lines), f"<dess.wire fast check: {kind}>", "exec"), ns)
     return ns["fast"]
 

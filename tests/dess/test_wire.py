@@ -17,7 +17,14 @@ GOOD = {
     "status": {"run": RUN, "k": 3, "t": 0.1, "misses": 0, "clips": 2, "done": False,
                "events": ["fault bus 17"], "dead": [7], "failsafe": [], "mode": "lockstep"},
     "links": {"run": RUN, "k": 0, "t": 0.0, "changes": [{"src": 1, "dst": 2, "drop": 0.5}]},
+    "config": {"run": RUN, "k": 0, "t": 0.0,
+               "scenario": {"controller": "coop", "trip": [[16, 17]], "links_file": None,
+                            "Ts_s": 2 / 60},
+               "options": {"mode": "lockstep", "agents": list(range(1, 11))},
+               "versions": {"dess": "0.1"}},
 }
+GOOD_STATUS_ANGLES = {**GOOD["status"], "delta": [0.1 * j for j in range(10)],
+                      "d_omega": [-0.01] * 10, "spread_max": 0.95, "d_omega_max": 0.02}
 
 
 def test_keys():
@@ -33,6 +40,8 @@ def test_keys():
     assert wire.kind_of(wire.used_key(RUN, 1)) == "used"
     assert wire.kind_of(wire.status_key(RUN)) == "status"
     assert wire.kind_of(wire.links_key(RUN)) == "links"
+    assert wire.config_key(RUN) == "dess/r1/plant/config"
+    assert wire.kind_of(wire.config_key(RUN)) == "config"
     assert wire.parse_key("dess/r1/gen/7/meas") == ("r1", "meas", 7)
     for bad in ["dess/r1/alive/plant", "dess/r1/gen/11/meas", "dess/r1/gen/0/meas",
                 "dess/r1/gen/x/meas", "dess/r1/gen/07/meas", "foo/r1/plant/status",
@@ -117,6 +126,14 @@ def test_reject_bad_meas(changes):
     ("status", {"misses": -1}), ("status", {"done": "no"}), ("status", {"events": "x"}),
     ("status", {"events": [1]}), ("status", {"dead": [0]}), ("status", {"dead": "7"}),
     ("links", {"changes": [1]}), ("links", {"changes": {"a": 1}}),
+    ("status", {"delta": [float("nan")] * 10}), ("status", {"delta": "x"}),
+    ("status", {"delta": [True]}), ("status", {"delta": ["1.0"]}),
+    ("status", {"d_omega": [1e9]}), ("status", {"spread_max": -1.0}),
+    ("status", {"d_omega_max": float("inf")}),
+    ("config", {"scenario": _DEL}), ("config", {"scenario": [1, 2]}),
+    ("config", {"scenario": {1: "x"}}), ("config", {"scenario": {"x": b"\x00"}}),
+    ("config", {"options": "lockstep"}), ("config", {"k": _DEL}),
+    ("config", {"scenario": {"a": {"b": {"c": {"d": {"e": {"f": {"g": {"h": {"i": 1}}}}}}}}}}),
 ])
 def test_reject_bad_other(kind, changes):
     with pytest.raises(WireError):
@@ -154,6 +171,22 @@ def test_zbytes_payload():
     assert wire.decode("meas", zenoh.ZBytes(p))["P_m"] == 6.5
 
 
+def test_status_angles_round_trip_bit_exact():
+    out = wire.decode("status", wire.encode("status", {
+        **GOOD_STATUS_ANGLES, "delta": np.array(GOOD_STATUS_ANGLES["delta"])}), run=RUN)
+    assert out == {"v": 1, **GOOD_STATUS_ANGLES}
+    assert all(type(x) is float for x in out["delta"])
+    # an old status without the angles is still a good status
+    assert "delta" not in wire.decode("status", wire.encode("status", GOOD["status"]))
+
+
+def test_config_schema_accepts_real_scenario():
+    from dess.scenario import Scenario
+    d = Scenario().to_dict()
+    out = wire.decode("config", wire.encode("config", {**GOOD["config"], "scenario": d}))
+    assert Scenario.from_dict(out["scenario"]).to_dict() == d
+
+
 @pytest.mark.parametrize("kind", wire.KINDS)
 def test_schemas_are_valid_and_accept_good(kind):
     jsonschema = pytest.importorskip("jsonschema")
@@ -161,6 +194,8 @@ def test_schemas_are_valid_and_accept_good(kind):
     jsonschema.Draft202012Validator.check_schema(schema)
     v = jsonschema.Draft202012Validator(schema)
     v.validate({"v": 1, **GOOD[kind]})
+    if kind == "status":
+        v.validate({"v": 1, **GOOD_STATUS_ANGLES})
     assert not v.is_valid({"v": 1})           # missing required fields
     assert set(schema["required"]) >= {"v", "run", "k", "t"}
 
