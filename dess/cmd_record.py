@@ -23,7 +23,8 @@ def register(subparsers) -> None:
                    help="Zenoh session mode (default: client if it only connects, else peer)")
     p.add_argument("--metadata-json", metavar="FILE", default=None,
                    help="JSON object written into the MCAP metadata (name -> record; e.g. the "
-                        "resolved run configuration)")
+                        "resolved run configuration). Without a dess.scenario record here the "
+                        "recorder takes the scenario from the plant (plant/config)")
     p.add_argument("--ready-file", metavar="FILE", default=None,
                    help="write this file once subscribed (for process supervisors)")
     p.add_argument("--no-stop-after-done", dest="stop_after_done", action="store_false",
@@ -35,9 +36,14 @@ def register(subparsers) -> None:
 
 def load_metadata_json(path: str) -> dict:
     try:
-        text = Path(path).read_text()
+        raw = Path(path).read_bytes()
     except OSError as e:
         raise UsageError(f"cannot read {path}: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{path} is not UTF-8 text (byte {e.start}): metadata must be a "
+                         f"JSON object") from None
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as e:

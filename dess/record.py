@@ -11,7 +11,11 @@ File layout (read back with :mod:`dess.mcaplog`):
 * payloads are the raw bytes seen on the wire, bad ones included;
 * metadata records: whatever the caller passes (the resolved run configuration as JSON),
   ``dess.versions`` (dess, zenoh, python, mcap, git revision) and, written at a clean close,
-  ``dess.recording.end`` (message counts, stop reason);
+  ``dess.recording.end`` (message counts, stop reason). Without a ``dess.scenario`` record from
+  the caller (processes started by hand), the recorder takes the run's configuration from the
+  plant (:func:`config_metadata`: the ``plant/config`` message, heard or asked for) and writes
+  the same ``dess.scenario`` and ``dess.run`` records ``dess run`` hands over, plus
+  ``dess.plant.versions``;
 * zstd chunks, closed and flushed to the OS every ``flush_interval_s`` (default 0.5 s) so a
   SIGKILLed recorder loses at most the open chunk (≈ the last flush interval).
 """
@@ -39,6 +43,10 @@ MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
 UNKNOWN_SCHEMA_NAME = "dess.unknown"
 DONE_GRACE_S = 0.3
+CONFIG_QUERY_EVERY_S = 0.5         # ask the plant for its config until it answers
+SCENARIO_RECORD = "dess.scenario"
+RUN_RECORD = "dess.run"
+PLANT_VERSIONS_RECORD = "dess.plant.versions"
 _MAX_PUBLISH_T_S = 1.8e10          # keeps t * 1e9 inside uint64
 
 
@@ -100,6 +108,20 @@ def normalize_metadata(metadata: Mapping[str, Any] | None) -> dict[str, dict[str
                 out[str(name)] = {"json": json.dumps(value, sort_keys=True, allow_nan=False)}
             except (TypeError, ValueError) as e:
                 raise UsageError(f"metadata {name!r} is not JSON-able: {e}") from None
+    return out
+
+
+def config_metadata(msg: Mapping[str, Any]) -> dict[str, dict[str, str]]:
+    """The metadata records of a decoded ``config`` message: ``dess.scenario`` and ``dess.run``
+    as ``dess run`` writes them (``{"json": ...}``), ``dess.plant.versions`` as a str map."""
+    meta: dict[str, Any] = {SCENARIO_RECORD: msg["scenario"]}
+    if "options" in msg:
+        meta[RUN_RECORD] = msg["options"]
+    out = normalize_metadata(meta)
+    v = msg.get("versions")
+    if isinstance(v, Mapping):
+        out[PLANT_VERSIONS_RECORD] = {str(k): x if isinstance(x, str) else json.dumps(x)
+                                      for k, x in v.items()}
     return out
 
 
@@ -332,6 +354,38 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
             rec = McapRecorder(out, meta, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
             sub = token = None
             status_key = wire.status_key(run_id)
+            config_key = wire.config_key(run_id)
+            # no scenario from the caller: take the plant's configuration (heard on the
+            # subscription, or asked for: a recorder started after the plant's put)
+            config = {"want": SCENARIO_RECORD not in meta, "from": "", "asked_at": -1e9,
+                      "bad": 0}
+            import queue as _queue
+            replies: _queue.SimpleQueue = _queue.SimpleQueue()
+
+            def _take_config(payload, how: str) -> None:
+                try:
+                    msg = wire.decode("config", payload, run=run_id)
+                    recs = config_metadata(msg)
+                except (wire.WireError, UsageError):
+                    config["bad"] += 1
+                    return
+                for name, r in recs.items():
+                    if name not in meta:
+                        rec.add_metadata(name, r)
+                config["want"] = False
+                config["from"] = how
+
+            def _ask_config(now: float) -> None:
+                while not replies.empty():
+                    r = replies.get_nowait()
+                    if config["want"] and r.ok is not None:
+                        _take_config(r.ok.payload.to_bytes(), "query")
+                if config["want"] and now - config["asked_at"] >= CONFIG_QUERY_EVERY_S:
+                    config["asked_at"] = now
+                    try:
+                        session.get(config_key, replies.put, timeout=CONFIG_QUERY_EVERY_S)
+                    except Exception:           # a closing session: try again next time
+                        pass
             done_seen_at: float | None = None
             n_bad_t = 0
             t_start = time.monotonic()
@@ -360,6 +414,8 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
                         if not has_t:
                             n_bad_t += 1
                         rec.write(key, payload, log_ns, pub_ns)
+                        if key == config_key and config["want"]:
+                            _take_config(payload, "message")
                         if (key == status_key and done_seen_at is None and isinstance(m, dict)
                                 and m.get("done") is True):
                             done_seen_at = time.monotonic()
@@ -372,6 +428,8 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
                     got = _drain()
                     rec.maybe_flush()
                     now = time.monotonic()
+                    if config["want"]:
+                        _ask_config(now)
                     if stop_after_done and done_seen_at is not None and now - done_seen_at >= DONE_GRACE_S:
                         break
                     if max_duration_s is not None and now - t_start >= max_duration_s:
@@ -380,6 +438,8 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
                     if not got:
                         time.sleep(poll_s)
                 _drain(limit=100_000)               # whatever already arrived (bounded)
+                if config["want"]:                  # a reply still on its way
+                    _ask_config(time.monotonic())
             finally:
                 for obj in (token, sub):
                     if obj is not None:
@@ -396,6 +456,12 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
                     except wire.WireError:
                         by_kind["unknown"] += c
                 counts["by_kind"] = dict(sorted(by_kind.items()))
+                counts["config"] = ("given" if SCENARIO_RECORD in meta
+                                    else config["from"] or "not received")
+                if config["want"]:
+                    sys.stderr.write(f"dess record: warning: no configuration from the plant of "
+                                     f"run {run_id}: {out} holds no scenario (give it with "
+                                     f"--metadata-json)\n")
                 rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
                                         for k, v in counts.items()})
         finally:

@@ -42,14 +42,19 @@ boolean. The first mismatch (lowest step, then lowest agent) is reported.
 Report (:func:`report`) - metrics from the log alone
 ----------------------------------------------------
 Speeds ``d_omega`` at the sample instants t_k come from the ``meas`` messages. Rotor angles come
-from the plant status field ``delta`` (10 floats, rad, the state after step k, i.e. at t_{k+1})
-when the runtime records it; otherwise they are approximated: the initial angles of the
-scenario's power flow plus the trapezoidal integral of the sampled speeds (this is said in the
-output, and the angle metrics are then approximate). Storage power: the setpoints as sent by the
-agents, held when one is missing and clipped to the limit as the plant does. Inertias and bus
-numbers come from the case data (``plant_server.case``). The metrics are those of
-:func:`dess.metrics.summarize`, computed on the sample instants (coarser than the plant's
-integration steps, so extremes can be slightly smaller than in the plant's ``summary.json``).
+from the plant status field ``delta`` (10 floats, rad, the state after step k, i.e. at t_{k+1});
+the status also carries the speeds after the step (so the rows reach t_N, the end of the
+horizon) and the largest angle spread and speed deviation over the step's integration steps
+(``spread_max``, ``d_omega_max``), from which the report takes the maximum angle spread, the
+stability verdict and the maximum frequency deviation: the same values as the plant's
+``summary.json`` and ``dess simulate``. In older logs without these fields the angles are
+approximated: the initial angles of the scenario's power flow plus the trapezoidal integral of
+the sampled speeds (this is said in the output, and the angle metrics are then approximate),
+and the extremes are those of the sample instants (slightly smaller than the plant's). The
+stabilisation time is always interpolated between sample instants. Storage power: the
+setpoints as sent by the agents, held when one is missing and clipped to the limit as the plant
+does. Inertias and bus numbers come from the case data (``plant_server.case``). The metrics are
+those of :func:`dess.metrics.summarize`.
 
 Replay (:func:`publish`) - like ``ros2 bag play``
 -------------------------------------------------
@@ -438,6 +443,13 @@ def _status_delta(raw: dict, n: int):
     return out
 
 
+def _status_float(raw: dict, name: str):
+    x = raw.get(name) if isinstance(raw, dict) else None
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
 @dataclass
 class LogResult:
     """The fields of :class:`plant_server.plant.SimResult` that metrics and plots use, rebuilt
@@ -454,10 +466,22 @@ class LogResult:
     gen_buses: object
     clipped: int
     unstable_time_s: float | None
+    spread_max_rad: float | None = None       # over every integration step (plant status)
+    d_omega_max: float | None = None
 
     def summary(self) -> dict:
-        from .metrics import summarize
-        return summarize(self)
+        from .metrics import summarize, stabilization_time
+        s = summarize(self)
+        if self.spread_max_rad is not None:
+            sc = self.scenario
+            deg = max(s["max_angle_spread_deg"], math.degrees(self.spread_max_rad))
+            s["max_angle_spread_deg"] = deg
+            s["stable"] = bool(self.unstable_time_s is None and deg < sc.max_angle_deg)
+            if not s["stable"]:
+                s["stabilization_time_s"] = None
+        if self.d_omega_max is not None:
+            s["max_freq_dev_hz"] = max(s["max_freq_dev_hz"], self.d_omega_max / (2 * math.pi))
+        return s
 
 
 def reconstruct(log: LogData, run: str | None = None):
@@ -499,10 +523,28 @@ def reconstruct(log: LogData, run: str | None = None):
     notes: dict = {}
     # ---- rotor angles
     deltas = {}
+    w_after = {}
+    spread_max = w_max = None
+    n_spread = 0
     for msg, raw in rm.status:
         d = _status_delta(raw, n_gen)
         if d is not None:
             deltas[msg["k"]] = d           # state after step k, at t_{k+1}
+        dw = _status_delta({"delta": raw.get("d_omega")}, n_gen) if isinstance(raw, dict) else None
+        if dw is not None:
+            w_after[msg["k"]] = dw
+        sm, wm = _status_float(raw, "spread_max"), _status_float(raw, "d_omega_max")
+        if sm is not None:
+            spread_max = sm if spread_max is None else max(spread_max, sm)
+            n_spread += 1
+        if wm is not None:
+            w_max = wm if w_max is None else max(w_max, wm)
+    # the state after the last recorded step (t_N at the end of a complete run): one more row
+    if k_max in deltas and k_max in w_after:
+        n += 1
+        t = np.append(t, (k_max + 1) * Ts)
+        w = np.vstack([w, w_after[k_max]])
+        pe = np.vstack([pe, pe[-1]])          # P_e is not in the status: held (not a metric)
     delta = None
     if len(deltas) >= max(1, (n - 1) // 2):
         delta = np.full((n, n_gen), np.nan)
@@ -538,10 +580,11 @@ def reconstruct(log: LogData, run: str | None = None):
     else:
         notes["angles_approximated"] = False
     # ---- storage power as sent (held when missing), clipped like the plant
-    P = np.zeros((n, n_gen))
+    n_sp = k_max + 1                          # setpoints of steps 0..k_max
+    P = np.zeros((n_sp, n_gen))
     held = np.zeros(n_gen)
     sp_missing = 0
-    for k in range(n):
+    for k in range(n_sp):
         for i in range(1, n_gen + 1):
             sps = rm.setpoints.get((i, k))
             if sps:
@@ -553,9 +596,11 @@ def reconstruct(log: LogData, run: str | None = None):
     spread = np.max(delta, axis=1) - np.min(delta, axis=1)
     over = np.nonzero(spread > math.radians(sc.max_angle_deg))[0]
     res = LogResult(scenario=sc, t=t, delta=delta, d_omega=w, P_e=pe * (sc.base_mva / case.base_mva),
-                    t_k=t.copy(), P_s=P, limit_pu=limit, inertia_s=np.array(case.mach["H_s"], float),
+                    t_k=t[:n_sp].copy(), P_s=P, limit_pu=limit, inertia_s=np.array(case.mach["H_s"], float),
                     gen_buses=np.array(case.gen_buses), clipped=int(last_status["clips"]) if last_status else 0,
-                    unstable_time_s=float(t[over[0]]) if len(over) else None)
+                    unstable_time_s=float(t[over[0]]) if len(over) else None,
+                    spread_max_rad=spread_max if not notes["angles_approximated"] else None,
+                    d_omega_max=w_max)
     # ---- neighbour-value ages (what the links delivered)
     ages: Counter = Counter()
     n_none = 0
@@ -569,8 +614,11 @@ def reconstruct(log: LogData, run: str | None = None):
                 ages[k - s] += 1
     events = [{"k": m["k"], "t": m["t"], "events": m["events"]} for m, _r in rm.status if m["events"]]
     notes.update({
-        "run": run, "steps_recorded": n, "n_steps": sc.n_steps, "generators": ids,
+        "run": run, "steps_recorded": n_sp, "n_steps": sc.n_steps, "generators": ids,
         "meas_missing": missing_meas, "setpoints_missing": sp_missing,
+        "angle_extremes": ("over every integration step (plant status spread_max, d_omega_max)"
+                           if spread_max is not None and not notes["angles_approximated"]
+                           else "at the sample instants only"),
         "speeds": "d_omega of the meas messages at the sample instants t_k",
         "storage_power": "setpoints as sent by the agents (held when missing, clipped to the limit)",
         "messages_by_kind": dict(sorted(rm.counts.items())), "undecodable_messages": rm.bad,

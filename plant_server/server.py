@@ -27,7 +27,14 @@ Protocol (keys in :mod:`dess.wire`):
    order of one session's messages). Changes of setpoint links are applied here.
 5. ``Plant.advance`` (``make_plant``: classical or detailed model) applies the setpoints
    (ZOH) and clips them to the storage limit again (defence in depth; clips counted). Status
-   goes out on ``plant/status`` (``done`` on the last).
+   goes out on ``plant/status`` (``done`` on the last), with the rotor angles and speeds after
+   the step and the largest angle spread and speed deviation over its integration steps, so
+   a report from the log alone has the plant's own angle metrics.
+
+The run's configuration (the resolved scenario, the runtime options, versions) goes out once
+on ``plant/config`` before step 0 and is answered on the same key as a Zenoh queryable for the
+whole run: a recorder started by hand, or late, still gets it and writes it into the log's
+metadata exactly as ``dess run`` hands it over.
 
 Bad setpoints (not msgpack, wrong version or run, NaN, out of range, wrong id, a step from the
 future) are rejected and counted with a warning; late ones (an older step) are counted.
@@ -93,7 +100,7 @@ class PlantServer:
                  failsafe: str = "hold", failsafe_after: int = DEFAULT_FAILSAFE_AFTER,
                  realtime: bool = False, speed: float = 1.0,
                  wait_agents_s: float = DEFAULT_WAIT_AGENTS_S, wait_recorder: bool = False,
-                 progress: bool = False, stop: StopFlag | None = None):
+                 progress: bool = False, stop: StopFlag | None = None, hub: str | None = None):
         from plant_server.plant import make_plant
         from topology.graph import load_graph
         from agents.links import PLANT, Receiver, links_for_scenario
@@ -161,7 +168,21 @@ class PlantServer:
         self.k_cur = -1
         self._got: dict[int, dict] = {}
         self._events = scenario_events(sc)
+        self._rows_d, self._rows_w = _trace_rows(self.plant)
+        self.config = self._config(deadline_ms, hub)
+        self._config_payload = wire.encode("config", self.config)
+        self.config_queries = 0
         self._declare()
+
+    def _config(self, deadline_ms, hub) -> dict:
+        """The config message: what ``dess run`` writes as the metadata records dess.scenario
+        and dess.run (same content), plus the plant's versions."""
+        from dess.record import versions_metadata
+        options = {"run": self.run, "mode": "realtime" if self.realtime else "lockstep",
+                   "speed": self.speed, "deadline_ms": deadline_ms, "failsafe": self.failsafe,
+                   "failsafe_after": self.failsafe_after, "hub": hub, "agents": list(self.ids)}
+        return {"run": self.run, "k": 0, "t": 0.0, "scenario": self.sc.to_dict(),
+                "options": options, "versions": versions_metadata()}
 
     # ------------------------------------------------------------------ zenoh plumbing
     def _declare(self):
@@ -181,14 +202,25 @@ class PlantServer:
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False))
         self.pub_links = s.declare_publisher(wire.links_key(run))
+        self.pub_config = s.declare_publisher(wire.config_key(run))
+        self.qbl_config = s.declare_queryable(wire.config_key(run), self._on_config_query)
         self.token = s.liveliness().declare_token(wire.alive_key(run, "plant"))
+
+    def _on_config_query(self, query):
+        """Zenoh thread: answer with the encoded config (built once; nothing else to do)."""
+        try:
+            query.reply(wire.config_key(self.run), self._config_payload)
+            self.config_queries += 1
+        except Exception:                # a query whose session went away
+            pass
 
     def wake(self):
         self.q.put((_WAKE, None))
 
     def close(self):
         for obj in (self.token, self.sub_sp, self.sub_alive, self.pub_status,
-                    self.sub_links, self.pub_links, *self.pub_meas.values()):
+                    self.sub_links, self.pub_links, self.pub_config, self.qbl_config,
+                    *self.pub_meas.values()):
             try:
                 obj.undeclare()
             except Exception:
@@ -422,12 +454,25 @@ class PlantServer:
                 self.P_last[i - 1] = 0.0        # held until the agent sends a new value
         return P
 
-    def _status(self, k: int, clips_total: int, done: bool, events: list[str]):
+    def _status(self, k: int, clips_total: int, done: bool, events: list[str],
+                row0: int | None = None):
         msg = {"run": self.run, "k": k, "t": k * self.sc.Ts_s, "misses": self.misses,
                "clips": clips_total, "done": done, "events": events,
                "dead": [i for i in self.ids if i not in self.alive],
                "failsafe": sorted(self.failsafe_set),
                "mode": "realtime" if self.realtime else "lockstep"}
+        if row0 is not None:
+            # the integration rows of this step, from its start (the previous step's end)
+            r1 = self.plant._row
+            d = self._rows_d[row0:r1]
+            w = self._rows_w[row0:r1]
+            spread = float((d.max(axis=1) - d.min(axis=1)).max())
+            w_max = float(np.abs(w).max())
+            if math.isfinite(spread) and math.isfinite(w_max):   # a diverged run: left out
+                msg["delta"] = d[-1].tolist()
+                msg["d_omega"] = w[-1].tolist()
+                msg["spread_max"] = spread
+                msg["d_omega_max"] = w_max
         self.pub_status.put(wire.encode("status", msg))
         self.status_sent += 1
 
@@ -441,6 +486,7 @@ class PlantServer:
         self._t_start = t_start = time.monotonic()
         cpu0 = time.process_time()
         t_prog = 0.0
+        self.pub_config.put(self._config_payload)     # before step 0 (also a queryable)
         t0 = time.perf_counter() + 0.001
         self.aborted = None
         while not plant.done:
@@ -473,8 +519,9 @@ class PlantServer:
             if len(self._got) == len(self.ids):
                 self.rtt.append(time.perf_counter() - t_pub)
             P = self._apply()
+            row0 = plant._row - 1
             plant.advance(P)
-            self._status(k, plant.clipped, plant.done, self._events_in(k))
+            self._status(k, plant.clipped, plant.done, self._events_in(k), row0)
             t_done = time.perf_counter()
             self.step_wall.append(t_done - t_pub)
             if self.realtime:
@@ -523,7 +570,8 @@ class PlantServer:
             "failsafe_at_end": sorted(self.failsafe_set),
             "dead_at_end": [i for i in self.ids if i not in self.alive],
             "plant_messages": {"meas_sent": self.meas_sent, "status_sent": self.status_sent,
-                               "setpoints_used": self.setpoints_ok},
+                               "setpoints_used": self.setpoints_ok,
+                               "config_queries": self.config_queries},
             "round_trip_ms": stats_ms(self.rtt),
             "setpoint_links": self.sp_rx.stats() if self.sp_rx is not None else None,
             "link_changes": self.link_changes,
@@ -567,6 +615,14 @@ class PlantServer:
         return summary
 
 
+def _trace_rows(plant):
+    """(rotor angles, speed deviations) of every integration row, as views of the plant's
+    history arrays (rows x generators): the classical plant's and the detailed one's."""
+    if hasattr(plant, "_d"):
+        return plant._d, plant._w
+    return plant._x[:, 0], plant._x[:, 1]
+
+
 def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
          deadline_ms: float | None = None, failsafe: str = "hold",
          failsafe_after: int = DEFAULT_FAILSAFE_AFTER, realtime: bool = False,
@@ -594,7 +650,8 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
         srv = PlantServer(sc, run, session, deadline_ms=deadline_ms, failsafe=failsafe,
                           failsafe_after=failsafe_after, realtime=realtime, speed=speed,
                           wait_agents_s=wait_agents_s, wait_recorder=wait_recorder,
-                          progress=progress, stop=stop)
+                          progress=progress, stop=stop,
+                          hub=(list(listen) or list(connect) or [None])[0])
         stop._wake = srv.wake
         quiet_gc()
         srv.wait_for_agents()
