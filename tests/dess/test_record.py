@@ -345,3 +345,165 @@ def test_cli_record_rejects_bad_input(tmp_path, capsys):
                  "--metadata-json", str(bad)]) == 2
     assert "not valid JSON" in capsys.readouterr().err
     assert not (tmp_path / "logs").exists()
+
+
+# ------------------------------------------------------------------------------- started by hand
+
+def _dess(*args, cwd, **kw):
+    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, **kw)
+
+
+def _wait_file(path, proc, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not Path(path).exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"{proc.args[3]} did not get ready: {proc.communicate()}")
+        time.sleep(0.02)
+
+
+def _hand_run(tmp_path, run, scen, recorder_first=True):
+    """router, recorder, plant and ten agents started one by one, as on several machines:
+    no --metadata-json anywhere. Returns (log path, plant summary)."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    procs = []
+    try:
+        router = _dess("router", "--listen", ep, "--ready-file", tmp_path / "router.ready",
+                       cwd=tmp_path)
+        procs.append(router)
+        _wait_file(tmp_path / "router.ready", router)
+        log = tmp_path / "logs" / run / "run.mcap"
+
+        def recorder():
+            r = _dess("record", "--run", run, "--connect", ep, "--out", log, "--print-counts",
+                      "--ready-file", tmp_path / "rec.ready", cwd=tmp_path)
+            procs.append(r)
+            _wait_file(tmp_path / "rec.ready", r)
+            return r
+
+        rec = recorder() if recorder_first else None
+        plant = _dess("plant", *scen, "--run", run, "--connect", ep, "--out",
+                      tmp_path / "logs" / run, "--no-fig", "--json",
+                      *(["--wait-recorder"] if recorder_first else []), cwd=tmp_path)
+        procs.append(plant)
+        agents = [_dess("agent", "--id", i, *scen, "--run", run, "--connect", ep, "--quiet",
+                        cwd=tmp_path) for i in range(1, 11)]
+        procs += agents
+        if not recorder_first:          # once the run goes (its config was put): ask for it
+            import zenoh
+            from dess.zconf import open_session
+            s = open_session("client", [ep])
+            try:
+                sub = s.declare_subscriber(wire.status_key(run), zenoh.handlers.FifoChannel(64))
+                deadline = time.monotonic() + 60
+                while sub.try_recv() is None:           # the first step is done
+                    assert time.monotonic() < deadline and plant.poll() is None, "no status"
+                    time.sleep(0.02)
+            finally:
+                s.close()
+            rec = recorder()
+        p_out, p_err = plant.communicate(timeout=120)
+        assert plant.returncode == 0, p_err
+        r_out, r_err = rec.communicate(timeout=30)
+        assert rec.returncode == 0, r_err
+        for a in agents:
+            a.communicate(timeout=30)
+        counts = json.loads(r_out.strip().splitlines()[-1])
+        return log, json.loads(p_out), counts, r_err
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+
+
+SCEN = ("--tf", "2", "--fault-bus", "17", "--trip", "16-17")
+
+
+@pytest.fixture(scope="module")
+def hand_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("hand")
+    return tmp, *_hand_run(tmp, "hand1", SCEN)
+
+
+def test_hand_started_log_holds_the_scenario(hand_run):
+    from dess.scenario import Scenario
+    tmp, log_path, summary, counts, r_err = hand_run
+    assert summary["complete"] and summary["steps"] == 60
+    log = read_log(log_path)
+    assert log.complete
+    sc = json.loads(log.metadata["dess.scenario"]["json"])
+    assert sc == summary["scenario"]                       # the plant's resolved scenario
+    assert Scenario.from_dict(sc).tf_s == 2.0
+    run = json.loads(log.metadata["dess.run"]["json"])
+    assert run["run"] == "hand1" and run["mode"] == "lockstep"
+    assert run["agents"] == list(range(1, 11)) and run["hub"].startswith("tcp/127.0.0.1:")
+    assert log.metadata["dess.plant.versions"]["dess"]
+    assert log.metadata["dess.recording.end"]["config"] == "message"
+    assert counts["config"] == "message" and counts["by_kind"]["config"] == 1
+    assert "warning" not in r_err
+    # the config message itself is in the log, on its own channel, and decodes
+    cfg = [m for t, _k, m in decoded(log) if t == wire.config_key("hand1")]
+    assert len(cfg) == 1 and cfg[0]["scenario"] == sc
+
+
+def test_hand_started_log_reports_and_verifies(hand_run):
+    tmp, log_path, summary, _c, _e = hand_run
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "replay", "--verify", str(log_path)],
+                       env=_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("verify OK: 600 of 600 setpoints")
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(log_path), "--json",
+                        "--no-fig"], env=_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["source"]["angles_approximated"] is False
+    assert "note" not in r.stderr
+    sim = subprocess.run([sys.executable, "-m", "dess.cli", "simulate", *SCEN, "--json"],
+                         env=_env(), capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr
+    s = json.loads(sim.stdout)
+    # the plant's own angle extremes travel in the status: the same as in process
+    assert abs(rep["max_angle_spread_deg"] - s["max_angle_spread_deg"]) <= 1e-6
+    assert abs(rep["max_angle_spread_deg"] - summary["max_angle_spread_deg"]) <= 1e-6
+    assert abs(rep["max_freq_dev_hz"] - s["max_freq_dev_hz"]) <= 1e-9
+    assert rep["stable"] == s["stable"]
+    assert rep["t_end_s"] == pytest.approx(s["t_end_s"], abs=1e-12)
+    assert rep["final_freq_dev_hz"] == pytest.approx(s["final_freq_dev_hz"], abs=1e-12)
+
+
+def test_late_recorder_asks_the_plant(tmp_path):
+    """A recorder started after the plant put its config gets it through the queryable."""
+    log_path, summary, counts, r_err = _hand_run(tmp_path, "late1",
+                                                 ("--tf", "6", "--realtime"),
+                                                 recorder_first=False)
+    assert summary["complete"]
+    log = read_log(log_path)
+    assert json.loads(log.metadata["dess.scenario"]["json"]) == summary["scenario"]
+    assert counts["config"] == "query"
+    assert summary["plant_messages"]["config_queries"] >= 1
+
+
+def test_recorder_without_a_plant_warns_and_says_so(tmp_path):
+    proc, port, out = _start_recorder(tmp_path, max_s=1.5)
+    stdout, stderr = proc.communicate(timeout=10)
+    assert proc.returncode == 0, stderr
+    assert json.loads(stdout)["config"] == "not received"
+    assert "dess.scenario" not in read_log(out).metadata
+    assert "no configuration from the plant" in stderr and len(stderr.splitlines()) == 1
+
+
+def test_cli_record_non_utf8_metadata_json(tmp_path):
+    bad = tmp_path / "m.json"
+    bad.write_bytes(b'{"dess.scenario": "\xff\xfe"}')
+    out = tmp_path / "x" / "run.mcap"
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "record", "--run", "ok", "--connect",
+                        "tcp/127.0.0.1:1", "--metadata-json", str(bad), "--out", str(out)],
+                       cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "not UTF-8" in r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]     # nothing written
