@@ -78,15 +78,20 @@ def register(subparsers) -> None:
 
     # ------------------------------------------------------------------ export
     p = subparsers.add_parser(
-        "export", help="JSON-encoded MCAP copy (for Foxglove) or CSV files of a log",
+        "export", help="JSON-encoded MCAP copy (for Foxglove) and CSV files of a log",
         description="Write a copy of an MCAP log with JSON-encoded messages (message encoding "
-                    "json, schema encoding jsonschema: Foxglove shows it as is) and/or one CSV "
-                    "file per topic.")
+                    "json, schema encoding jsonschema: Foxglove shows it as is) as "
+                    "<DIR>/<stem>.json.mcap and/or one CSV file per topic in <DIR>/<stem>-csv/.")
     p.add_argument("log", metavar="LOG.mcap", help="the log (or a run directory with run.mcap)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output directory (default: beside the log)")
+    p.add_argument("--format", choices=("all", "json", "csv"), default=None,
+                   help="what to write: all (default), json (the MCAP copy) or csv")
     p.add_argument("--json", dest="json_out", metavar="OUT.mcap", default=None,
-                   help="write the JSON-encoded MCAP copy here")
+                   help="deprecated: write the JSON-encoded MCAP copy to this file "
+                        "(use --out DIR --format json)")
     p.add_argument("--csv", dest="csv_dir", metavar="DIR", default=None,
-                   help="write one CSV per topic into DIR")
+                   help="write one CSV per topic into DIR (instead of <DIR>/<stem>-csv/)")
     p.set_defaults(func=_export)
 
 
@@ -234,19 +239,44 @@ def _report(args) -> int:
 
 # ---------------------------------------------------------------------------- export
 
+def export_paths(log_path, out_dir=None) -> tuple:
+    """(JSON MCAP copy, CSV directory) that ``dess export --out DIR`` writes."""
+    from pathlib import Path
+    lp = Path(log_path)
+    if lp.is_dir():
+        lp = lp / "run.mcap"
+    d = Path(out_dir) if out_dir is not None else lp.parent
+    return d / f"{lp.stem}.json.mcap", d / f"{lp.stem}-csv"
+
+
 def _export(args) -> int:
     from .replay import export_csv, export_json, open_log
-    if not args.json_out and not args.csv_dir:
-        raise UsageError("export needs --json OUT.mcap and/or --csv DIR")
+    fmt = args.format
+    if args.json_out is not None:
+        if args.out is not None or fmt is not None:
+            raise UsageError("--json FILE cannot be combined with --out or --format")
+    if args.json_out is not None or args.csv_dir is not None:
+        if args.out is not None and args.csv_dir is not None:
+            raise UsageError("--csv DIR cannot be combined with --out (use --out DIR --format csv)")
+        json_out = args.json_out if args.json_out is not None else (
+            None if fmt in (None, "csv") else export_paths(args.log, args.out)[0])
+        csv_dir = args.csv_dir
+    else:
+        j, c = export_paths(args.log, args.out)
+        json_out = j if fmt in (None, "all", "json") else None
+        csv_dir = c if fmt in (None, "all", "csv") else None
     log = open_log(args.log)
+    if args.json_out is not None:
+        sys.stderr.write("dess export: warning: --json FILE is deprecated; use --out DIR "
+                         "--format json (writes DIR/<stem>.json.mcap)\n")
     _warn_lost(log, "export")
     out = {}
-    if args.json_out:
-        out["json"] = export_json(log, args.json_out)
+    if json_out:
+        out["json"] = export_json(log, json_out)
         sys.stdout.write(f"export: {out['json']['messages']} messages on "
                          f"{out['json']['topics']} topics -> {out['json']['out']} (json)\n")
-    if args.csv_dir:
-        out["csv"] = export_csv(log, args.csv_dir)
+    if csv_dir:
+        out["csv"] = export_csv(log, csv_dir)
         sys.stdout.write(f"export: {out['csv']['messages']} messages -> {out['csv']['files']} "
                          f"CSV files in {out['csv']['out']}\n")
     return 0

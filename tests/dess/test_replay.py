@@ -274,10 +274,11 @@ def test_not_mcap_is_a_clear_error(tmp_path, capsys):
     junk = tmp_path / "junk.mcap"
     junk.write_text("this is not an mcap file\n")
     for argv in (["replay", junk, "--verify"], ["replay", junk, "--max"], ["report", junk],
-                 ["export", junk, "--json", tmp_path / "o.mcap"]):
+                 ["export", junk, "--out", tmp_path / "o"], ["export", junk, "--json",
+                                                              tmp_path / "o.mcap"]):
         rc, out, err = _cli(capsys, *argv)
         assert rc == 2 and out == "" and err == f"dess: error: {junk} is not an MCAP file\n"
-    assert not (tmp_path / "o.mcap").exists()
+    assert not (tmp_path / "o.mcap").exists() and not (tmp_path / "o").exists()
     rc, _, err = _cli(capsys, "report", tmp_path / "missing.mcap")
     assert rc == 2 and "no such file" in err
 
@@ -288,18 +289,58 @@ def test_report_from_runtime_log_matches_plant_summary(runtime_log, tmp_path, ca
     log, summary = runtime_log
     rc, out, err = _cli(capsys, "report", log, "--out", tmp_path)
     assert rc == 0, err
-    assert out.startswith("report: run rt1: stable") and "(approximated)" in out
-    assert "APPROXIMATED" in err                          # no status.delta in this log
+    assert out.startswith("report: run rt1: stable") and "(approximated)" not in out
+    assert "note" not in err                  # the runtime records the plant's angles
     r = json.loads((tmp_path / "run.report.json").read_text())
     assert (tmp_path / "run.fig4.png").stat().st_size > 10_000
     assert r["stable"] == summary["stable"]
-    # speeds at the sample instants are a subset of the plant's rows
+    # the plant's extremes over its integration steps travel in the status
+    assert abs(r["max_angle_spread_deg"] - summary["max_angle_spread_deg"]) <= 1e-6
+    assert r["max_freq_dev_hz"] == pytest.approx(summary["max_freq_dev_hz"], abs=1e-12)
+    assert r["final_freq_dev_hz"] == pytest.approx(summary["final_freq_dev_hz"], abs=1e-12)
+    assert r["t_end_s"] == pytest.approx(summary["t_end_s"], abs=1e-12)
+    assert r["storage_energy_MJ"] == pytest.approx(summary["storage_energy_MJ"], rel=1e-12)
+    assert r["source"]["angles_approximated"] is False
+    assert r["source"]["steps_recorded"] == 60
+    assert r["source"]["neighbour_values"]["age_steps"] == {"0": 1440}   # lockstep, ideal links
+
+
+def test_report_of_an_older_log_approximates_the_angles(runtime_log, tmp_path, capsys):
+    """A log written before the status carried the angles: the report still works, from the
+    speeds, and says so."""
+    from mcap.writer import Writer
+    log, summary = runtime_log
+    orig = read_log(log)
+    old = tmp_path / "old.mcap"
+    with open(old, "wb") as f:
+        w = Writer(f)
+        w.start()
+        for name, rec in orig.metadata.items():
+            w.add_metadata(name, rec)
+        chans = {}
+        for topic, l, p, payload in orig.messages:
+            if topic.endswith("/plant/config"):
+                continue
+            m = msgpack.unpackb(payload)
+            if topic.endswith("/plant/status"):
+                for f_ in ("delta", "d_omega", "spread_max", "d_omega_max"):
+                    m.pop(f_)
+            if topic not in chans:
+                sid = w.register_schema("s", "jsonschema", b"{}")
+                chans[topic] = w.register_channel(topic, "msgpack", sid)
+            w.add_message(chans[topic], l, msgpack.packb(m), p)
+        w.finish()
+    rc, out, err = _cli(capsys, "report", old, "--out", tmp_path, "--json")
+    assert rc == 0, err
+    assert "APPROXIMATED" in err
+    r = json.loads(out)
+    assert r["source"]["angles_approximated"] is True
     assert r["max_freq_dev_hz"] <= summary["max_freq_dev_hz"] * (1 + 1e-12)
     assert r["max_freq_dev_hz"] == pytest.approx(summary["max_freq_dev_hz"], rel=0.02)
-    assert r["storage_energy_MJ"] == pytest.approx(summary["storage_energy_MJ"], rel=1e-12)
     assert r["max_angle_spread_deg"] == pytest.approx(summary["max_angle_spread_deg"], abs=1.0)
-    assert r["source"]["angles_approximated"] is True
-    assert r["source"]["neighbour_values"]["age_steps"] == {"0": 1440}   # lockstep, ideal links
+    assert r["stable"] == summary["stable"]
+    rc, out, err = _cli(capsys, "replay", "--verify", old)
+    assert rc == 0 and out.startswith("verify OK"), err
 
 
 def test_report_uses_status_delta(tmp_path, capsys):
@@ -349,10 +390,29 @@ def test_export_json_and_csv(synth, tmp_path, capsys):
     m5 = wire.decode("meas", [p for t, _l, _p, p in orig.messages if t == wire.meas_key("syn", 4)][4])
     assert float(row["d_omega"]) == m5["d_omega"] and float(row["P_e"]) == m5["P_e"]
     assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
-    rc, _, err = _cli(capsys, "export", src)
-    assert rc == 2 and "--json" in err
+    assert "deprecated" in err and len(err.splitlines()) == 1      # the old --json FILE form
     rc, _, err = _cli(capsys, "export", src, "--json", src)
     assert rc == 2 and "is the input log" in err
+
+
+def test_export_out_dir_like_every_other_command(synth, tmp_path, capsys):
+    src, _ = synth
+    orig = read_log(src)
+    stem = Path(src).stem
+    rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "exp")
+    assert rc == 0 and err == "", err
+    copy = read_log(tmp_path / "exp" / f"{stem}.json.mcap")
+    assert copy.count() == orig.count()
+    assert copy.metadata["dess.scenario"] == orig.metadata["dess.scenario"]
+    assert len(list((tmp_path / "exp" / f"{stem}-csv").iterdir())) == len(orig.channels)
+    assert sorted(p.name for p in (tmp_path / "exp").iterdir()) == [f"{stem}-csv",
+                                                                    f"{stem}.json.mcap"]
+    rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "j", "--format", "json")
+    assert rc == 0 and [p.name for p in (tmp_path / "j").iterdir()] == [f"{stem}.json.mcap"]
+    rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "c", "--format", "csv")
+    assert rc == 0 and [p.name for p in (tmp_path / "c").iterdir()] == [f"{stem}-csv"]
+    rc, _, err = _cli(capsys, "export", src, "--out", tmp_path / "z", "--json", tmp_path / "z.mcap")
+    assert rc == 2 and len(err.splitlines()) == 1 and not (tmp_path / "z").exists()
 
 
 # ------------------------------------------------------------------------------- replay on Zenoh
