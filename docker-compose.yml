@@ -1,16 +1,25 @@
 # The multi-container form of `dess run`: the same commands, one service per process.
-#   docker compose up --build        (results in ./logs/compose/; then: docker compose down,
-#                                     the router service keeps running)
+#   docker compose up --build --exit-code-from plant
+#       runs the scenario to the end: when the plant exits, compose stops the other services
+#       (the recorder has finished its log by then: it stops on the plant's done status, or
+#       closes it cleanly on SIGTERM) and returns the plant's exit code. Results: ./logs/compose/
+#       (run.mcap, summary.json, trajectory.npz, fig4.png); then `dess report logs/compose/run.mcap`.
+#   The scenario is in one place: scenarios/compose.toml (mounted read-only, no rebuild), named
+#   once below (x-scenario). The plant and the agents read it; the recorder takes the plant's
+#   resolved scenario over Zenoh (plant/config) into the log's metadata.
 # Every service's command is a `dess` subcommand (the image's entrypoint is `dess`);
 # tests/dess/test_compose.py checks them against the CLI. Scouting is off: every process
 # connects explicitly to the router service.
 name: dess
+
+x-scenario: &scenario scenarios/compose.toml
 
 x-dess: &dess
   image: dess:latest
   build: .
   volumes:
     - ./logs:/app/logs
+    - ./scenarios:/app/scenarios:ro
   restart: "no"
 
 services:
@@ -27,65 +36,66 @@ services:
   plant:
     <<: *dess
     depends_on: [router, recorder]
-    command: ["plant", "--run", "compose", "--connect", "tcp/router:7447", "--connect-timeout", "30",
-              "--wait-recorder", "--wait-agents", "120", "--out", "logs/compose"]
+    command: ["plant", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+              "--connect-timeout", "30", "--wait-recorder", "--wait-agents", "120",
+              "--out", "logs/compose"]
 
   agent1:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "1", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "1", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent2:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "2", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "2", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent3:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "3", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "3", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent4:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "4", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "4", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent5:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "5", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "5", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent6:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "6", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "6", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent7:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "7", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "7", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent8:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "8", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "8", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent9:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "9", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "9", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent10:
     <<: *dess
     depends_on: [router]
-    command: ["agent", "--id", "10", "--run", "compose", "--connect", "tcp/router:7447",
+    command: ["agent", "--id", "10", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
               "--connect-timeout", "30", "--wait-plant", "300"]

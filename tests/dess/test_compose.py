@@ -51,7 +51,7 @@ def test_wiring(compose):
     runs, ids = set(), []
     for name, svc in svcs.items():
         a = parser.parse_args(_cmd(svc))
-        assert svc["volumes"] == ["./logs:/app/logs"], name
+        assert svc["volumes"] == ["./logs:/app/logs", "./scenarios:/app/scenarios:ro"], name
         if name == "router":
             continue
         assert a.connect == [f"tcp/router:{port}"], name
@@ -63,6 +63,39 @@ def test_wiring(compose):
     assert sorted(ids) == list(range(1, 11))
     plant = parser.parse_args(_cmd(svcs["plant"]))
     assert plant.wait_recorder
+
+
+def test_scenario_in_one_place(compose):
+    """The plant and every agent read the same scenario file, named once (x-scenario); the
+    recorder has no scenario of its own: it takes the plant's over Zenoh (plant/config)."""
+    from dess.cmd_runtime import scenario_from_cli
+    parser = build_parser()
+    text = "\n".join(ln for ln in (REPO / "docker-compose.yml").read_text().splitlines()
+                     if not ln.lstrip().startswith("#"))
+    path = compose["x-scenario"]
+    assert text.count(path) == 1                       # one place; aliases everywhere else
+    files = {}
+    for name, svc in compose["services"].items():
+        a = parser.parse_args(_cmd(svc))
+        if a.command in ("plant", "agent"):
+            files[name] = a.scenario_file
+            assert a.scenario is None, name            # no --scenario or options beside it
+        if a.command == "record":
+            assert a.metadata_json is None
+    assert set(files) == {"plant"} | {f"agent{i}" for i in range(1, 11)}
+    assert set(files.values()) == {path}
+    # the file is in the mounted folder and is a valid scenario
+    mount = compose["services"]["plant"]["volumes"][1].split(":")
+    assert path.startswith(Path(mount[1]).name + "/") and mount[1] == "/app/" + path.split("/")[0]
+    sc = scenario_from_cli(parser.parse_args(["simulate", "--scenario", str(REPO / path)]))
+    assert sc.to_dict() == scenario_from_cli(parser.parse_args(
+        ["plant", str(REPO / path), "--run", "x", "--connect", "tcp/a:1"])).to_dict()
+
+
+def test_readme_says_how_to_run_compose_to_the_end():
+    text = (REPO / "README.md").read_text()
+    assert "docker compose up --build --exit-code-from plant" in text
+    assert "scenarios/compose.toml" in text
 
 
 def test_dockerfile_entrypoint_is_dess():
