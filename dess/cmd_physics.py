@@ -80,11 +80,18 @@ def write_trajectories(res, out: Path):
 def cmd_simulate(args):
     from .plots import fig4
     from .sim import simulate
+    from .experiments import islanding_message, post_fault_islands
     out = _check_out(args)
     sc = _prepare(args)
+    parts = post_fault_islands(sc)
+    if parts is not None:
+        sys.stderr.write(f"dess simulate: warning: {islanding_message(sc, parts)}; the angle-spread "
+                         "criterion compares machines that share no frequency\n")
     res = simulate(sc)
     s = res.summary()
     if hasattr(res, "link_stats"): s["links"] = res.link_stats
+    if parts is not None:
+        s["islands"] = parts
     if out is not None:
         write_trajectories(res, out)
         write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
@@ -103,7 +110,7 @@ def cmd_simulate(args):
 
 # ------------------------------------------------------------------------------ cct
 def cmd_cct(args):
-    from .experiments import cct, stderr_progress
+    from .experiments import cct, islanding_message, stderr_progress
     sc = _prepare(args)
     try:
         tol = float(args.tol)
@@ -112,9 +119,16 @@ def cmd_cct(args):
     prog = None if args.quiet else stderr_progress(f"CCT {sc.controller}")
     r = cct(sc, tol=tol, t_max=float(args.t_max), progress=prog)
     if prog:
-        sys.stderr.write("\n")
+        prog.close()
     d = {**r.to_dict(), "controller": sc.controller, "topology": sc.topology, "fault_bus": sc.fault_bus,
          "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}
+    if r.status == "islanded":
+        # not bad input (exit 0): the answer is that this trip has no CCT; say why on stderr
+        from plant_server.case import island_generators
+        from plant_server.plant import _shared_network
+        d["island_generators"] = island_generators(_shared_network(None)[0], r.islands)
+        sys.stderr.write(f"dess cct: {islanding_message(sc, r.islands)}; no CCT (no common frequency "
+                         "between islands)\n")
     if args.json:
         _json_out(d)
     else:

@@ -34,7 +34,14 @@ def _values(spec: str, what: str) -> list[float]:
 def _one(job):
     from .experiments import cct
     sc, tol = job
-    return cct(sc, tol=tol).cct_s
+    return cct(sc, tol=tol)
+
+
+def _cell(r) -> str:
+    """A table cell: the CCT, or what the search found instead."""
+    if r.status == "found":
+        return f"{r.cct_s:.3f}"
+    return {"stable_to_limit": f"stable to {r.t_max_s:g} s", "islanded": "islanded"}.get(r.status, "none")
 
 
 def cmd_sweep(args):
@@ -61,22 +68,33 @@ def cmd_sweep(args):
         for v in vals:
             kw = {"delay_ms": v} if args.what == "delay" else {"drop": v}
             grid.append((base.replace(controller=c, **kw), tol))
+    from .experiments import islanding_message, post_fault_islands
+    from .progress import Progress
+    parts = post_fault_islands(base)
+    if parts is not None:
+        sys.stderr.write(f"dess sweep: {islanding_message(base, parts)}; no CCT in any cell\n")
     results = []
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for n, r in enumerate(ex.map(_one, grid)):
-                results.append(r)
-                sys.stderr.write(f"\rsweep {args.what}: {n + 1}/{len(grid)}"); sys.stderr.flush()
-    else:
-        for n, job in enumerate(grid):
-            results.append(_one(job))
-            sys.stderr.write(f"\rsweep {args.what}: {n + 1}/{len(grid)}"); sys.stderr.flush()
-    sys.stderr.write("\n")
-    table = {c: results[i * len(vals):(i + 1) * len(vals)] for i, c in enumerate(ctrls)}
+    with Progress(f"sweep {args.what}", total=len(grid)) as prog:
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                for n, r in enumerate(ex.map(_one, grid)):
+                    results.append(r)
+                    prog.update(n + 1)
+        else:
+            for n, job in enumerate(grid):
+                results.append(_one(job))
+                prog.update(n + 1)
+    by_ctrl = {c: results[i * len(vals):(i + 1) * len(vals)] for i, c in enumerate(ctrls)}
+    table = {c: [r.cct_s for r in rs] for c, rs in by_ctrl.items()}
     unit = "ms" if args.what == "delay" else ""
+    # cct_s is a number only where a CCT was found; status says what each other cell found
     report = {"what": args.what, "values": vals, "unit": unit or "probability", "cct_s": table,
+              "status": {c: [r.status for r in rs] for c, rs in by_ctrl.items()},
+              "t_max_s": results[0].t_max_s if results else None,
               "tol_s": tol, "horizon_s": base.tf_s, "seed": base.seed or 0,
               "criterion": f"max rotor-angle spread < {base.max_angle_deg:g} deg over {base.tf_s:g} s"}
+    if parts is not None:
+        report["islands"] = parts
     if args.what == "delay" and "coop" in ctrls:
         lm = linearize(Plant(base))
         L = load_graph(base.topology).laplacian()
@@ -91,7 +109,10 @@ def cmd_sweep(args):
     x = vals if args.what == "delay" else [v * 100 for v in vals]
     for c in ctrls:
         y = [np.nan if v is None else v for v in table[c]]
-        ax.plot(x, y, "o-", ms=3, label=c)
+        line, = ax.plot(x, y, "o-", ms=3, label=c)
+        up = [(xv, r.t_max_s) for xv, r in zip(x, by_ctrl[c]) if r.status == "stable_to_limit"]
+        if up:                                 # stable up to t_max: a lower bound, not a CCT
+            ax.plot(*zip(*up), "^", mfc="none", c=line.get_color(), ms=5)
     if report.get("linear_delay_margin_ms") is not None:
         ax.axvline(report["linear_delay_margin_ms"], ls="--", c="k", lw=0.8, label="linear delay margin (coop)")
     ax.set_xlabel("constant delay on neighbour links (ms)" if args.what == "delay" else "drop probability on neighbour links (%)")
@@ -103,7 +124,7 @@ def cmd_sweep(args):
     hdr = f"{args.what} ({unit or 'p'})"
     lines = [f"| {hdr} | " + " | ".join(ctrls) + " |", "|---|" + "---|" * len(ctrls)]
     for n, v in enumerate(vals):
-        lines.append(f"| {v:g} | " + " | ".join("—" if table[c][n] is None else f"{table[c][n]:.3f}" for c in ctrls) + " |")
+        lines.append(f"| {v:g} | " + " | ".join(_cell(by_ctrl[c][n]) for c in ctrls) + " |")
     atomic_write_text(out / f"sweep_{args.what}.md", "\n".join(lines) + "\n")
     if args.json:
         import json

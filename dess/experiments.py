@@ -7,7 +7,6 @@ downward when that is already unstable), then bisects to ``tol``.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +59,35 @@ class CCTResult:
         return d
 
 
+def post_fault_islands(sc: Scenario, case=None) -> list[list[int]] | None:
+    """The bus sets of the network after sc's trip when it splits the generators into more than
+    one island (sorted lists of sorted buses, all islands), else None. An island of loads only
+    (no generator) does not count: the machines stay in one synchronous system."""
+    from plant_server.case import island_generators, islands
+    from plant_server.plant import _shared_network
+    if not sc.trip:
+        return None
+    c = _shared_network(case)[0]
+    parts = islands(c, sc.trip)
+    with_gens = sum(1 for g in island_generators(c, parts) if g)
+    return parts if with_gens > 1 else None
+
+
+def islanding_message(sc: Scenario, parts, case=None) -> str:
+    """One line: which trip islands the network and what each island holds."""
+    from plant_server.case import island_generators
+    from plant_server.plant import _shared_network
+    c = _shared_network(case)[0]
+    gens = island_generators(c, parts)
+    main = max(range(len(parts)), key=lambda i: (len(gens[i]), len(parts[i])))
+    cut = [f"buses {' '.join(map(str, b))} (" + (f"generator{'s' if len(g) > 1 else ''} "
+           f"{', '.join(map(str, g))}" if g else "no generator") + ")"
+           for i, (b, g) in enumerate(zip(parts, gens)) if i != main]
+    trip = ", ".join(f"{a}-{b}" for a, b in sc.trip)
+    return (f"the trip of {trip} islands the network: {'; '.join(cut)} cut off from the rest "
+            f"(generators {', '.join(map(str, gens[main]))})")
+
+
 def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case=None) -> CCTResult:
     """Critical clearing time of sc's fault (sc.clear_s is only the starting guess)."""
     if not (tol > 0 and math.isfinite(tol)):
@@ -67,6 +95,13 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     if sc.fault_bus is None:
         raise UsageError("a CCT needs a fault (--fault-bus)")
     t_max = min(t_max, sc.tf_s - sc.t_fault_s)
+    crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
+    parts = post_fault_islands(sc, case)
+    if parts is not None:
+        # generators in different islands have no common frequency: the angle-spread criterion
+        # (and so a CCT) means nothing there, whatever the clearing time
+        return CCTResult(None, None, None, 0, sc.tf_s, crit, tol, t_max_s=t_max, status="islanded",
+                         islands=parts)
     runs = 0
 
     def stable(c):
@@ -108,7 +143,6 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
                 lo = mid
             else:
                 hi = mid
-    crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
     if lo is None:
         status, val = "unstable_everywhere", None
     elif hi is None:
@@ -118,11 +152,24 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     return CCTResult(val, lo, hi, runs, sc.tf_s, crit, tol, t_max_s=t_max, status=status)
 
 
-def stderr_progress(label: str):
-    def cb(n, c, ok, lo, hi):
-        sys.stderr.write(f"\r{label}: run {n:2d}  clear={c * 1e3:7.2f} ms  {'stable  ' if ok else 'unstable'}")
-        sys.stderr.flush()
-    return cb
+class _RunProgress:
+    """The CCT / clearing-sweep progress callback cb(n, c, ok, lo, hi) on a dess.progress line."""
+
+    def __init__(self, label: str, stream=None):
+        from .progress import Progress
+        self.p = Progress(label, stream=stream)
+
+    def __call__(self, n, c, ok, lo, hi):
+        self.p.update(None, f"run {n:2d}  clear={c * 1e3:7.2f} ms  {'stable  ' if ok else 'unstable'}")
+
+    def close(self):
+        self.p.close()
+
+
+def stderr_progress(label: str, stream=None) -> _RunProgress:
+    """Progress callback cb(n, c, ok, lo, hi) for cct / clearing_sweep; call cb.close() at the end
+    (in place on a terminal, throttled whole lines in a log)."""
+    return _RunProgress(label, stream)
 
 
 def clearing_sweep(sc: Scenario, clear_times, progress=None) -> list[dict]:

@@ -38,7 +38,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
             prog = None if quiet else stderr_progress(f"CCT {model:8s} {ctrl:5s} {topo:15s} {integ:8s}")
             r = cct(sc, tol=tol, progress=prog)
             if prog:
-                sys.stderr.write("\n")
+                prog.close()
             s = simulate(sc).summary()
             ev = eig(sc)
             rows.append({"storage_model": model, "controller": ctrl, "topology": topo, "integrator": integ,
@@ -67,7 +67,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
         prog = None if quiet else stderr_progress(f"Fig. 5 sweep {ctrl:5s}")
         sweeps[ctrl] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
-            sys.stderr.write("\n")
+            prog.close()
     fig5(sweeps, out / "fig5.png", note="classical machines, storage at the terminal buses; runs that never "
                                         "settle within ±0.05 Hz are omitted")
     res = simulate(base)

@@ -87,3 +87,35 @@ def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines
         order.append(int(hit[0]))
     mach = {k: v[order] for k, v in mach_raw.items()}
     return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach)
+
+
+def islands(case: Case, open_lines=()) -> list[list[int]]:
+    """Bus sets connected through in-service branches once ``open_lines`` (pairs A-B) are opened:
+    a sorted list of sorted bus-number lists (one entry when the network stays connected)."""
+    ids = case.bus_ids
+    parent = list(range(case.n_bus))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    on = case.branch["status"] > 0
+    for a, b in open_lines:
+        on = on.copy()
+        on[case.branch_index(a, b)] = False
+    pos = {int(b): i for i, b in enumerate(ids)}
+    for f, t, ok in zip(case.branch["fbus"].astype(int), case.branch["tbus"].astype(int), on):
+        if ok:
+            parent[root(pos[f])] = root(pos[t])
+    groups: dict[int, list[int]] = {}
+    for i, b in enumerate(ids):
+        groups.setdefault(root(i), []).append(int(b))
+    return sorted(sorted(g) for g in groups.values())
+
+
+def island_generators(case: Case, bus_sets) -> list[list[int]]:
+    """Generator numbers (1-based, the case's generator order) in each bus set."""
+    gens = [int(b) for b in case.gen_buses]
+    return [[k + 1 for k, b in enumerate(gens) if b in set(s)] for s in bus_sets]

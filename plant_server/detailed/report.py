@@ -79,7 +79,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
         prog = None if quiet else stderr_progress(f"CCT detailed {label:34s}")
         r = cct(sc, tol=tol, progress=prog)
         if prog:
-            sys.stderr.write("\n")
+            prog.close()
         s = simulate(sc).summary()
         ev = eig_detailed(sc)
         rows.append({"label": label, "controller": ctrl, "pss": "pss4b" if ctrl == "pss" and pss == "none" else pss,
@@ -97,7 +97,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
         prog = None if quiet else stderr_progress(f"Fig. 5 sweep {name:8s}")
         sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
-            sys.stderr.write("\n")
+            prog.close()
     fig5(sweeps, out / "fig5.png", note="detailed model (GENROU, static exciters, storage at the terminal buses); "
                                         "runs that never settle within ±0.05 Hz are omitted")
     sens = []
