@@ -31,14 +31,35 @@ def write_csv(path: Path, header, rows):
     os.replace(tmp, path)
 
 
-def _check_out(args):
-    out = getattr(args, "out", None)
-    if out is None:
-        return None
+def check_out_dir(out) -> Path:
+    """``out`` as a Path once it is known that a directory can be made and written there: the
+    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
+    before any work, with a probe file that is removed at once (nothing stays behind)."""
+    import errno
+    import tempfile
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
+    base = p
+    while not base.exists():
+        if base.parent == base:
+            break
+        base = base.parent
+    if not base.is_dir():
+        raise UsageError(f"--out {out}: {base} is a file, not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+    except OSError as e:
+        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
+        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
+    os.close(fd)
+    os.unlink(probe)
     return p
+
+
+def _check_out(args, default=None):
+    out = getattr(args, "out", None) or default
+    return None if out is None else check_out_dir(out)
 
 
 def _prepare(args):

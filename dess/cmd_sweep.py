@@ -50,7 +50,7 @@ def cmd_sweep(args):
     from plant_server.linear import delay_margin, linearize
     from plant_server.plant import Plant
     from topology.graph import load_graph
-    out = _check_out(args) or Path("logs") / f"sweep-{args.what}"
+    out = _check_out(args, default=Path("logs") / f"sweep-{args.what}")
     base = _prepare(args)
     vals = _values(args.values or DEFAULTS[args.what], args.what)
     if args.what == "drop" and any(not 0 <= v <= 1 for v in vals):

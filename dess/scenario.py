@@ -29,6 +29,14 @@ EXCITERS = ("sexs", "dc1a", "none")
 PSS_TYPES = ("none", "pss4b", "pss1a")          # order = the PSS code in the parameter table
 
 
+# Run-length limits. The plant keeps every integrator step in memory (classical model: 31
+# floats = 248 B a step, about 2.2 GB per million samples at the default 4 steps a sample, as
+# measured; --out writes CSV from it and needs about 4x that). 10^6 samples is 9.3 h of
+# simulated time at Ts = 1/30 s.
+MAX_SAMPLES = 1_000_000
+MAX_INTEGRATOR_STEPS = 4_000_000
+
+
 def check_detailed_options(sc) -> None:
     """UsageError unless machine, exciter and pss name known models (Scenario.validate and the
     detailed plant, which may get a Scenario built without validate)."""
@@ -164,6 +172,16 @@ class Scenario:
             raise UsageError(f"fault resistance must not be negative, got {self.fault_r_pu}")
         if self.Ts_s <= 0 or self.dt_max_s <= 0:
             raise UsageError("sample period and step must be positive")
+        samples = self.tf_s / self.Ts_s
+        if samples > MAX_SAMPLES:
+            raise UsageError(f"tf/Ts = {self.tf_s:g} s / {self.Ts_s:g} s = {samples:,.0f} samples is over the "
+                             f"limit of {MAX_SAMPLES:,} (~2 GB of trajectories per million): shorten --tf "
+                             f"or lengthen --Ts")
+        steps = self.n_steps * max(1, math.ceil(self.Ts_s / self.dt_max_s - 1e-9))
+        if steps > MAX_INTEGRATOR_STEPS:
+            raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {steps:,} integrator steps "
+                             f"is over the limit of {MAX_INTEGRATOR_STEPS:,} (248 B each in memory): shorten "
+                             f"--tf or raise dt_max_s")
         if self.limit_frac < 0:
             raise UsageError(f"limit_frac must not be negative, got {self.limit_frac}")
         if self.base_mva <= 0:

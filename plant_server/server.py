@@ -41,7 +41,6 @@ import io
 import math
 import os
 import queue
-import sys
 import time
 from pathlib import Path
 
@@ -441,6 +440,10 @@ class PlantServer:
         self._t_start = t_start = time.monotonic()
         cpu0 = time.process_time()
         t_prog = 0.0
+        prog = None
+        if self.progress:
+            from dess.progress import Progress
+            prog = Progress("dess plant", total=n)
         t0 = time.perf_counter() + 0.001
         self.aborted = None
         while not plant.done:
@@ -481,12 +484,12 @@ class PlantServer:
                 self.loop.append(t_done - tick)
             if k == 0:                             # numba / first-call objects are here now
                 quiet_gc()
-            if self.progress and (time.monotonic() - t_prog > 0.5 or plant.done):
+            if prog and (time.monotonic() - t_prog > 0.5 or plant.done):
                 t_prog = time.monotonic()
-                sys.stderr.write(f"\rdess plant: step {plant.k}/{n}  t={plant.t:6.2f} s  "
-                                 f"misses {self.misses}  dead {len(self.ids) - len(self.alive)}"
-                                 + ("\n" if plant.done else ""))
-                sys.stderr.flush()
+                prog.update(plant.k, f"t={plant.t:6.2f} s  misses {self.misses}  "
+                                     f"dead {len(self.ids) - len(self.alive)}")
+        if prog:
+            prog.close()
         if self.aborted:                           # tell the recorder we stop here
             self._status(plant.k, plant.clipped, True, ["aborted"])
         self.wall_s = time.monotonic() - t_start
