@@ -22,12 +22,20 @@ def write_json(path: Path, obj):
 
 
 def write_csv(path: Path, header, rows):
+    """Atomic CSV. ``rows``: a list of rows, or a list of column blocks (2-D arrays of equal
+    length, side by side) written in chunks so a long run needs no text copy of itself."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
-        w.writerows(rows)
+        if rows and hasattr(rows[0], "ndim"):
+            import numpy as np
+            n = len(rows[0])
+            for a in range(0, n, 20_000):
+                w.writerows(np.hstack([b[a:a + 20_000] for b in rows]).tolist())
+        else:
+            w.writerows(rows)
     os.replace(tmp, path)
 
 
@@ -84,8 +92,7 @@ def write_trajectories(res, out: Path):
     buses = [int(b) for b in res.gen_buses]
     header = ["t_s"] + [f"delta_{b}_rad" for b in buses] + [f"d_omega_{b}_rad_s" for b in buses] + \
              [f"P_e_{b}_pu" for b in buses]
-    rows = np.hstack([res.t[:, None], res.delta, res.d_omega, res.P_e])
-    write_csv(out / "trajectories.csv", header, rows.tolist())
+    write_csv(out / "trajectories.csv", header, [res.t[:, None], res.delta, res.d_omega, res.P_e])
     write_csv(out / "setpoints.csv", ["k", "t_s"] + [f"P_s_{b}_pu" for b in buses],
               np.hstack([np.arange(len(res.t_k))[:, None], res.t_k[:, None], res.P_s]).tolist())
     assert n == len(buses)
@@ -93,8 +100,7 @@ def write_trajectories(res, out: Path):
     if det is not None:
         cols = [("E_fd", "E_fd"), ("V_t", "V_t"), ("V_s", "V_s"), ("P_m", "P_m")]
         header = ["t_s"] + [f"{name}_{b}_pu" for name, _ in cols for b in buses]
-        rows = np.hstack([res.t[:, None]] + [det[k] for _, k in cols])
-        write_csv(out / "detailed.csv", header, rows.tolist())
+        write_csv(out / "detailed.csv", header, [res.t[:, None]] + [det[k] for _, k in cols])
 
 
 # ------------------------------------------------------------------------------ simulate
