@@ -30,9 +30,9 @@ PSS_TYPES = ("none", "pss4b", "pss1a")          # order = the PSS code in the pa
 
 
 # Run-length limits. The plant keeps every integrator step in memory (classical model: 31
-# floats = 248 B a step, about 2.2 GB per million samples at the default 4 steps a sample, as
-# measured; --out writes CSV from it and needs about 4x that). 10^6 samples is 9.3 h of
-# simulated time at Ts = 1/30 s.
+# floats = 248 B a step, 4 steps a sample by default). Measured for 990,000 samples (tf 33,000 s
+# at Ts = 1/30 s): 2.3 GB peak, 150 s; with --out (CSVs, Fig. 4) 4.1 GB, 300 s. 10^6 samples
+# is 9.3 h of simulated time at the default Ts.
 MAX_SAMPLES = 1_000_000
 MAX_INTEGRATOR_STEPS = 4_000_000
 
@@ -175,7 +175,7 @@ class Scenario:
         samples = self.tf_s / self.Ts_s
         if samples > MAX_SAMPLES:
             raise UsageError(f"tf/Ts = {self.tf_s:g} s / {self.Ts_s:g} s = {samples:,.0f} samples is over the "
-                             f"limit of {MAX_SAMPLES:,} (~2 GB of trajectories per million): shorten --tf "
+                             f"limit of {MAX_SAMPLES:,} (~2.3 GB of memory per million): shorten --tf "
                              f"or lengthen --Ts")
         steps = self.n_steps * max(1, math.ceil(self.Ts_s / self.dt_max_s - 1e-9))
         if steps > MAX_INTEGRATOR_STEPS:
