@@ -23,23 +23,52 @@ def write_json(path: Path, obj):
 
 
 def write_csv(path: Path, header, rows):
+    """Atomic CSV. ``rows``: a list of rows, or a list of column blocks (2-D arrays of equal
+    length, side by side) written in chunks so a long run needs no text copy of itself."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
-        w.writerows(rows)
+        if rows and hasattr(rows[0], "ndim"):
+            import numpy as np
+            n = len(rows[0])
+            for a in range(0, n, 20_000):
+                w.writerows(np.hstack([b[a:a + 20_000] for b in rows]).tolist())
+        else:
+            w.writerows(rows)
     os.replace(tmp, path)
 
 
-def _check_out(args):
-    out = getattr(args, "out", None)
-    if out is None:
-        return None
+def check_out_dir(out) -> Path:
+    """``out`` as a Path once it is known that a directory can be made and written there: the
+    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
+    before any work, with a probe file that is removed at once (nothing stays behind)."""
+    import errno
+    import tempfile
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
+    base = p
+    while not base.exists():
+        if base.parent == base:
+            break
+        base = base.parent
+    if not base.is_dir():
+        raise UsageError(f"--out {out}: {base} is a file, not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+    except OSError as e:
+        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
+        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
+    os.close(fd)
+    os.unlink(probe)
     return p
+
+
+def _check_out(args, default=None):
+    out = getattr(args, "out", None) or default
+    return None if out is None else check_out_dir(out)
 
 
 def _prepare(args):
@@ -64,8 +93,7 @@ def write_trajectories(res, out: Path):
     buses = [int(b) for b in res.gen_buses]
     header = ["t_s"] + [f"delta_{b}_rad" for b in buses] + [f"d_omega_{b}_rad_s" for b in buses] + \
              [f"P_e_{b}_pu" for b in buses]
-    rows = np.hstack([res.t[:, None], res.delta, res.d_omega, res.P_e])
-    write_csv(out / "trajectories.csv", header, rows.tolist())
+    write_csv(out / "trajectories.csv", header, [res.t[:, None], res.delta, res.d_omega, res.P_e])
     write_csv(out / "setpoints.csv", ["k", "t_s"] + [f"P_s_{b}_pu" for b in buses],
               np.hstack([np.arange(len(res.t_k))[:, None], res.t_k[:, None], res.P_s]).tolist())
     assert n == len(buses)
@@ -73,19 +101,25 @@ def write_trajectories(res, out: Path):
     if det is not None:
         cols = [("E_fd", "E_fd"), ("V_t", "V_t"), ("V_s", "V_s"), ("P_m", "P_m")]
         header = ["t_s"] + [f"{name}_{b}_pu" for name, _ in cols for b in buses]
-        rows = np.hstack([res.t[:, None]] + [det[k] for _, k in cols])
-        write_csv(out / "detailed.csv", header, rows.tolist())
+        write_csv(out / "detailed.csv", header, [res.t[:, None]] + [det[k] for _, k in cols])
 
 
 # ------------------------------------------------------------------------------ simulate
 def cmd_simulate(args):
     from .plots import fig4
     from .sim import simulate
+    from .experiments import islanding_message, post_fault_islands
     out = _check_out(args)
     sc = _prepare(args)
+    parts = post_fault_islands(sc)
+    if parts is not None:
+        sys.stderr.write(f"dess simulate: warning: {islanding_message(sc, parts)}; the angle-spread "
+                         "criterion compares machines that share no frequency\n")
     res = simulate(sc)
     s = res.summary()
     if hasattr(res, "link_stats"): s["links"] = res.link_stats
+    if parts is not None:
+        s["islands"] = parts
     if out is not None:
         write_trajectories(res, out)
         write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
@@ -104,7 +138,7 @@ def cmd_simulate(args):
 
 # ------------------------------------------------------------------------------ cct
 def cmd_cct(args):
-    from .experiments import cct, stderr_progress
+    from .experiments import cct, islanding_message, stderr_progress
     sc = _prepare(args)
     try:
         tol = float(args.tol)
@@ -113,9 +147,16 @@ def cmd_cct(args):
     prog = None if args.quiet else stderr_progress(f"CCT {sc.controller}")
     r = cct(sc, tol=tol, t_max=float(args.t_max), progress=prog)
     if prog:
-        sys.stderr.write("\n")
+        prog.close()
     d = {**r.to_dict(), "controller": sc.controller, "topology": sc.topology, "fault_bus": sc.fault_bus,
          "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}
+    if r.status == "islanded":
+        # not bad input (exit 0): the answer is that this trip has no CCT; say why on stderr
+        from plant_server.case import island_generators
+        from plant_server.plant import _shared_network
+        d["island_generators"] = island_generators(_shared_network(None)[0], r.islands)
+        sys.stderr.write(f"dess cct: {islanding_message(sc, r.islands)}; no CCT (no common frequency "
+                         "between islands)\n")
     if args.json:
         _json_out(d)
     else:
