@@ -222,9 +222,7 @@ def cmd_kron(args):
 # ------------------------------------------------------------------------------ paper
 def cmd_paper(args):
     from .paper import run_paper
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
+    out = _check_out(args)
     try:
         tol = float(args.tol)
     except ValueError:

@@ -77,6 +77,16 @@ def test_simulate_out_unwritable_one_line_exit_2_before_running(tmp_path, capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"] and f.read_text() == "x"
 
 
+@pytest.mark.parametrize("cmd", ["paper", "eig", "kron"])
+def test_other_commands_out_unwritable_one_line_exit_2(tmp_path, capsys, cmd):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main([cmd, "--out", str(f / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"dess: error: --out {f / 'sub'}") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 def test_out_check_leaves_no_probe_and_accepts_new_nested_dir(tmp_path, capsys):
     out = tmp_path / "a" / "b"
     assert main(["simulate", "--tf", "0.5", "--fault-bus", "none", "--out", str(out), "--json"]) == 0

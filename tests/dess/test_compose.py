@@ -101,4 +101,4 @@ def test_readme_says_how_to_run_compose_to_the_end():
 def test_dockerfile_entrypoint_is_dess():
     text = (REPO / "Dockerfile").read_text()
     assert re.search(r'^ENTRYPOINT \["dess"\]', text, re.M)
-    assert re.search(r"^FROM python:3\.11", text, re.M)
+    assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11", text, re.M)
