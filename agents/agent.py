@@ -14,7 +14,7 @@ is over. Callbacks only queue samples; one loop does the work:
 * publish setpoint(k) on ``agent/<i>/setpoint``, with the count of rejected messages and
   ``used``: which step's value of each neighbour (and of its own generator) went in - one
   message per step.
-* link impairments of the scenario (``agents.links``: drop, delay, jitter, partitions, also on
+* link impairments of the scenario (``dess.runtime.links``: drop, delay, jitter, partitions, also on
   the own link) are applied here, on the receiving side, by the same ``Receiver`` code as the
   in-process bus: every physically received message is offered once with its simulated send
   time and released at the first step at or after its arrival, so a lockstep run with
@@ -41,9 +41,9 @@ import queue
 import sys
 import time
 
-from dess import wire
-from dess.errors import UsageError
-from dess.rtutil import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
+from dess.runtime import wire
+from dess.config.errors import UsageError
+from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
 DEFAULT_NEIGHBOUR_WAIT_MS = 200.0
@@ -81,9 +81,9 @@ class Agent:
         self.i, self.sc, self.run, self.session = i, sc, run, session
         self.neighbours = list(g.neighbours(i))
         self.core = AgentCore(i, sc, self.neighbours)
-        # link impairments (agents.links): applied on this receiving side, exactly as the
+        # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
         # in-process bus does, so a lockstep run with impairments reproduces `dess simulate`
-        from agents.links import Receiver, links_for_scenario
+        from dess.runtime.links import Receiver, links_for_scenario
         cfg = links_for_scenario(sc, g)
         self.graph, self.links_cfg = g, cfg
         self.rx = Receiver(cfg, i, [i] + self.neighbours) if cfg.impaired else None
@@ -161,7 +161,7 @@ class Agent:
             self._on_links(smp)
 
     def _on_links(self, smp):
-        from agents.links import changes_from_wire
+        from dess.runtime.links import changes_from_wire
         try:
             msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)
             if msg.get("origin") != "plant":        # a request: the plant confirms it
@@ -184,7 +184,7 @@ class Agent:
     def _switch_to_links(self):
         """Ideal links so far: from now on through a Receiver (no draws were made on ideal
         links, so its random streams start where the in-process bus's would be)."""
-        from agents.links import Receiver
+        from dess.runtime.links import Receiver
         self.rx = Receiver(self.links_cfg, self.i, [self.i] + self.neighbours)
         self.own_held = self.own_last
         for j in self.neighbours:                  # values not used yet
@@ -350,7 +350,7 @@ def main(i, sc, run: str, connect=(), listen=(), *, mode: str | None = None,
          quiet: bool = False, stats_out=None) -> int:
     """Run agent ``i`` until the plant is gone; returns 0. UsageError on bad input."""
     from topology.graph import load_graph
-    from dess.zconf import open_session
+    from dess.runtime.transport import open_session
 
     i = parse_agent_id(i)
     try:
@@ -384,9 +384,9 @@ def main(i, sc, run: str, connect=(), listen=(), *, mode: str | None = None,
             agent.close()
             if stats_out:
                 try:
-                    from dess.rtutil import atomic_write_json
+                    from dess.config.files import atomic_write_json
                     atomic_write_json(stats_out, agent.link_stats(why))
                 except OSError as e:
                     sys.stderr.write(f"dess agent {i}: warning: cannot write {stats_out}: {e}\n")
-        from dess.zconf import close_session
+        from dess.runtime.transport import close_session
         close_session(session)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from .controllers import make_controller, uses_neighbours
+from agents.controllers import make_controller, uses_neighbours
 
 
 class AgentCore:

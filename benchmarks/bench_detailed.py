@@ -20,9 +20,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dess.experiments import cct  # noqa: E402
-from dess.scenario import Scenario  # noqa: E402
-from dess.sim import simulate  # noqa: E402
+from dess.studies.experiments import cct  # noqa: E402
+from dess.config.scenario import Scenario  # noqa: E402
+from dess.studies.simulate import simulate  # noqa: E402
 from plant_server.detailed import DT_MAX, DetailedPlant  # noqa: E402
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_physics import timeit  # noqa: E402  (one timing helper for all benchmarks)

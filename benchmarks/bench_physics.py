@@ -16,9 +16,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dess.experiments import cct  # noqa: E402
-from dess.scenario import Scenario  # noqa: E402
-from dess.sim import simulate  # noqa: E402
+from dess.studies.experiments import cct  # noqa: E402
+from dess.config.scenario import Scenario  # noqa: E402
+from dess.studies.simulate import simulate  # noqa: E402
 
 
 def timeit(fn, repeat):

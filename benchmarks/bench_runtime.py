@@ -98,8 +98,8 @@ def agents_cpu_s(run_dir: Path) -> float | None:
 
 
 def mcap_writer_cost(n: int = 20000) -> float:
-    from dess import wire
-    from dess.record import McapRecorder
+    from dess.runtime import wire
+    from dess.log.recorder import McapRecorder
     payload = wire.encode("meas", {"run": "b", "k": 1, "t": 0.1, "i": 3, "d_omega": 0.01,
                                    "P_e": 5.0, "P_m": 5.0})
     with tempfile.TemporaryDirectory() as d:

@@ -28,10 +28,10 @@ REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 
 
 def _session(mode, connect=(), listen=()):
-    """The session dess's own processes open (dess.zconf: explicit endpoints, no scouting)."""
+    """The session dess's own processes open (dess.runtime.transport: explicit endpoints, no scouting)."""
     import zenoh
     sys.path.insert(0, REPO)
-    from dess.zconf import make_config
+    from dess.runtime.transport import make_config
     return zenoh.open(make_config(mode, connect, listen))
 
 
@@ -122,7 +122,7 @@ def run(steps: int = 3000, with_recorder: bool = True, topology: str = "paper") 
     and ``cpu_ms_per_step``: {"plant": (hub included), "agents": (all ten), "recorder"}.
     Agent i listens to the neighbours ``topology`` gives it (default: the paper graph)."""
     sys.path.insert(0, REPO)
-    from dess.zconf import free_port
+    from dess.runtime.transport import free_port
     from topology.graph import load_graph
     g = load_graph(topology)
     ep = f"tcp/127.0.0.1:{free_port()}"

@@ -1,7 +1,7 @@
 """The ``dess`` command line.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``; the module's
-handler returns an exit code. :class:`dess.errors.UsageError` becomes a one-line message on
+handler returns an exit code. :class:`dess.config.errors.UsageError` becomes a one-line message on
 stderr and exit code 2, with nothing written.
 
 ``dess COMMAND ...`` imports only the module that owns COMMAND (``COMMANDS``): the twelve
@@ -14,29 +14,29 @@ import argparse
 import importlib
 import sys
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 # subcommand modules, in the order ``dess --help`` lists them
 SUBCOMMAND_MODULES = [
-    "dess.cmd_physics",     # simulate, cct, eig, kron, paper
-    "dess.cmd_runtime",     # run, plant, agent, router  (distributed runtime)
-    "dess.cmd_record",      # record
-    "dess.cmd_sweep",       # sweep delay / drop
-    "dess.cmd_replay",      # replay, report, export (MCAP logs)
-    "dess.cmd_links",       # links set (impairment changes while a run goes)
+    "dess.commands.physics",     # simulate, cct, eig, kron, paper
+    "dess.commands.runtime",     # run, plant, agent, router  (distributed runtime)
+    "dess.commands.record",      # record
+    "dess.commands.sweep",       # sweep delay / drop
+    "dess.commands.replay",      # replay, report, export (MCAP logs)
+    "dess.commands.links",       # links set (impairment changes while a run goes)
 ]
 
 
 # which module registers each command (tests check this against what the modules register)
 COMMANDS = {
-    "simulate": "dess.cmd_physics", "cct": "dess.cmd_physics", "eig": "dess.cmd_physics",
-    "kron": "dess.cmd_physics", "paper": "dess.cmd_physics",
-    "run": "dess.cmd_runtime", "plant": "dess.cmd_runtime", "agent": "dess.cmd_runtime",
-    "router": "dess.cmd_runtime",
-    "record": "dess.cmd_record",
-    "sweep": "dess.cmd_sweep",
-    "replay": "dess.cmd_replay", "report": "dess.cmd_replay", "export": "dess.cmd_replay",
-    "links": "dess.cmd_links",
+    "simulate": "dess.commands.physics", "cct": "dess.commands.physics", "eig": "dess.commands.physics",
+    "kron": "dess.commands.physics", "paper": "dess.commands.physics",
+    "run": "dess.commands.runtime", "plant": "dess.commands.runtime", "agent": "dess.commands.runtime",
+    "router": "dess.commands.runtime",
+    "record": "dess.commands.record",
+    "sweep": "dess.commands.sweep",
+    "replay": "dess.commands.replay", "report": "dess.commands.replay", "export": "dess.commands.replay",
+    "links": "dess.commands.links",
 }
 
 
@@ -51,7 +51,7 @@ def build_parser(modules: list[str] | None = None) -> argparse.ArgumentParser:
     p = _Parser(prog="dess", description="dess: distributed controllers of fast energy storage for "
                 "transient stability (IEEE 39-bus), in process and over Eclipse Zenoh. Every option "
                 "defaults to the paper's scenario; see README.md.")
-    from . import __version__
+    from dess import __version__
     p.add_argument("--version", action="version", version=f"dess {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True

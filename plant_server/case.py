@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dess.errors import UsageError
+from dess.config.errors import UsageError
 
 DATA_DIR = Path(__file__).parent / "data"
 

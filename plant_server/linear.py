@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import MachineParams
-from .plant import Plant
+from plant_server.model import MachineParams
+from plant_server.plant import Plant
 
 
 @dataclass

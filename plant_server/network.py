@@ -17,8 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .case import Case
-from .powerflow import PowerFlowResult, build_ybus
+from plant_server.case import Case
+from plant_server.powerflow import PowerFlowResult, build_ybus
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The plant: the grid integrated one control period at a time, storage held (ZOH).
 
-One object serves the in-process simulator (``dess.sim``) and the plant process
+One object serves the in-process simulator (``dess.studies.simulate``) and the plant process
 (``plant_server.server``), so a lockstep distributed run reproduces the in-process run.
 
 Events (fault inception, clearing with line trips) are collected up front; each period is split
@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dess.scenario import Scenario
-from .case import Case, load_case
-from .model import MachineParams, _solve, clip_setpoints, initialise, integrate_segment, spread
-from .network import Network, Topology
-from .powerflow import solve_power_flow
+from dess.config.scenario import Scenario
+from plant_server.case import Case, load_case
+from plant_server.model import MachineParams, _solve, clip_setpoints, initialise, integrate_segment, spread
+from plant_server.network import Network, Topology
+from plant_server.powerflow import solve_power_flow
 
 _EPS_T = 1e-9
 
@@ -40,7 +40,7 @@ class SimResult:
     unstable_time_s: float | None
 
     def summary(self) -> dict:
-        from dess.metrics import summarize
+        from plant_server.metrics import summarize
         return summarize(self)
 
 
@@ -62,7 +62,7 @@ def _shared_network(case: Case | None):
 def make_plant(sc: Scenario, case: Case | None = None, stop_when_unstable: bool = False):
     """The plant for ``sc.model``: classical (this module) or detailed (plant_server.detailed)."""
     if sc.model == "detailed":
-        from .detailed import DetailedPlant
+        from plant_server.detailed import DetailedPlant
         return DetailedPlant(sc, case=case, stop_when_unstable=stop_when_unstable)
     return Plant(sc, case=case, stop_when_unstable=stop_when_unstable)
 
@@ -144,7 +144,7 @@ class Plant(EventClock):
         # its convergence mismatch, < 1e-9 pu), so a no-fault run is an exact equilibrium
         Z0 = self.net.zr(Topology(), self.params.xdp)
         V0 = self.pf.V[gi].astype(complex).copy()
-        from .model import network_solve
+        from plant_server.model import network_solve
         Pe0 = network_solve(self.params.delta0, np.zeros(ng), self.params.Emag, self.params.xdp, Z0,
                             True, sc.v_floor_pu, V0)
         self.init_mismatch_pu = float(np.max(np.abs(Pe0 - self.params.Pm)))

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .case import Case
+from plant_server.case import Case
 
 
 def build_ybus(case: Case, in_service: np.ndarray | None = None) -> sp.csc_matrix:

@@ -1,7 +1,7 @@
 """The plant process (``dess plant``): the grid integrated one control period at a time,
 talking to the agents over Zenoh.
 
-Protocol (keys in :mod:`dess.wire`):
+Protocol (keys in :mod:`dess.runtime.wire`):
 
 1. Declare the liveliness token ``alive/plant``; wait until every agent of the topology has
    declared ``alive/agent/<i>`` (and the recorder, with ``wait_recorder``); give up after
@@ -16,7 +16,7 @@ Protocol (keys in :mod:`dess.wire`):
    and leaves failsafe with its next on-time setpoint. An agent whose token disappears is not
    waited for at all; a restarted agent (token back) is waited for again from the next step.
    Impaired setpoint links (``to = "plant"`` in the links file) go through the same
-   ``agents.links.Receiver`` as in the in-process bus: the plant holds the last setpoint that
+   ``dess.runtime.links.Receiver`` as in the in-process bus: the plant holds the last setpoint that
    has *arrived* through the link.
    Impairment changes while the run goes (``links`` messages on ``ctl/links``, e.g. from
    ``dess links set``): the plant is the sequencer. It validates a request against the graph
@@ -40,7 +40,7 @@ Bad setpoints (not msgpack, wrong version or run, NaN, out of range, wrong id, a
 future) are rejected and counted with a warning; late ones (an older step) are counted.
 At the end the summary (``Plant.result().summary()`` + runtime counters) is written to
 ``<out_dir>/summary.json`` atomically, the trajectory to ``trajectory.npz`` and Fig. 4 to
-``fig4.png`` (if :func:`dess.plots.fig4` exists).
+``fig4.png`` (if :func:`dess.studies.plots.fig4` exists).
 """
 from __future__ import annotations
 
@@ -53,10 +53,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dess import wire
-from dess.errors import UsageError
-from dess.rtutil import (RuntimeFailure, StopFlag, Warner, atomic_write_json, quiet_gc,
-                         stats_ms, to_json)
+from dess.runtime import wire
+from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json, to_json
+from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
 
 FAILSAFES = ("hold", "zero")
 DEFAULT_DEADLINE_MS = 1000.0        # lockstep: only a frozen agent ever meets it
@@ -102,7 +102,7 @@ class PlantServer:
                  progress: bool = False, stop: StopFlag | None = None, hub: str | None = None):
         from plant_server.plant import make_plant
         from topology.graph import load_graph
-        from agents.links import PLANT, Receiver, links_for_scenario
+        from dess.runtime.links import PLANT, Receiver, links_for_scenario
 
         import zenoh
         self._zenoh = zenoh
@@ -176,7 +176,7 @@ class PlantServer:
     def _config(self, deadline_ms, hub) -> dict:
         """The config message: what ``dess run`` writes as the metadata records dess.scenario
         and dess.run (same content), plus the plant's versions."""
-        from dess.record import versions_metadata
+        from dess.log.recorder import versions_metadata
         options = {"run": self.run, "mode": "realtime" if self.realtime else "lockstep",
                    "speed": self.speed, "deadline_ms": deadline_ms, "failsafe": self.failsafe,
                    "failsafe_after": self.failsafe_after, "hub": hub, "agents": list(self.ids)}
@@ -238,7 +238,7 @@ class PlantServer:
 
     def _on_links(self, smp):
         """A request to change link impairments: validated now, sent on at the next step."""
-        from agents.links import changes_from_wire
+        from dess.runtime.links import changes_from_wire
         key = wire.links_key(self.run)
         try:
             msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)
@@ -264,7 +264,7 @@ class PlantServer:
         link changes here and re-publish for the agents, before meas(k) goes out."""
         from dataclasses import replace
 
-        from agents.links import PLANT, Receiver
+        from dess.runtime.links import PLANT, Receiver
         Ts = self.sc.Ts_s
         t = k * Ts
         for msg, changes in self.ctl_pending:
@@ -488,7 +488,7 @@ class PlantServer:
         self.pub_config.put(self._config_payload)     # before step 0 (also a queryable)
         prog = None
         if self.progress:
-            from dess.progress import Progress
+            from dess.runtime.progress import Progress
             prog = Progress("dess plant", total=n)
         t0 = time.perf_counter() + 0.001
         self.aborted = None
@@ -601,7 +601,7 @@ class PlantServer:
         if fig:
             figpath = out / "fig4.png"
             try:
-                from dess import plots
+                from dess.studies import plots
                 f4 = getattr(plots, "fig4", None)
             except ImportError:
                 f4 = None
@@ -635,7 +635,7 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
     """Run the plant process to the end of the scenario; returns the summary (also written to
     ``out_dir``/summary.json, default ``logs/<run>``). UsageError on bad input, RuntimeFailure
     if the agents do not show up."""
-    from dess.zconf import open_session
+    from dess.runtime.transport import open_session
 
     _valid_run(run)
     check_options(deadline_ms, failsafe, failsafe_after, realtime, speed, wait_agents_s)
@@ -645,7 +645,7 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
         mode = "client" if connect and not listen else "router"
     session = open_session(mode, connect, listen, timeout_s=connect_timeout_s)
     if ready_file:                               # listening now (dess run waits for this)
-        from dess.rtutil import write_ready_file
+        from dess.runtime.process import write_ready_file
         write_ready_file(ready_file, {"pid": os.getpid(), "listen": list(listen)})
     srv = None
     stop = StopFlag()
@@ -666,7 +666,7 @@ def main(sc, run: str, connect=(), listen=(), *, mode: str | None = None,
         stop.restore()
         if srv is not None:
             srv.close()
-        from dess.zconf import close_session
+        from dess.runtime.transport import close_session
         close_session(session)
 
 

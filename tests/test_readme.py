@@ -99,7 +99,7 @@ def test_every_fast_readme_command_runs_as_written(tmp_path, monkeypatch, capsys
         done.add(cmd)
 
     # `dess links set` while a run goes: the README's line against a live lockstep run
-    from dess.zconf import free_port
+    from dess.runtime.transport import free_port
     for cmd in live:
         port = free_port()
         run = "readme-links"

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dess.errors import UsageError
+from dess.config.errors import UsageError
 
 if TYPE_CHECKING:                 # numpy is imported where it is used: agents never need it
     import numpy as np

@@ -196,7 +196,7 @@ def bisect(stable, lo: float, hi: float, tol: float = 1e-3):
 
 # --------------------------------------------------------------------------------------------- dess side
 def dess_run(tf: float = 5.0, t_clear: float = 0.1, exciter_limits: bool = True, **changes):
-    from dess.scenario import Scenario
+    from dess.config.scenario import Scenario
     from plant_server.detailed import DetailedPlant
     from plant_server.detailed.layout import P_VRMAX, P_VRMIN
     sc = Scenario(model="detailed", machine="genrou", exciter="sexs", pss="none", controller="none",

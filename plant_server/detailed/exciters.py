@@ -22,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 from plant_server.case import DATA_DIR, read_table
-from dess.scenario import EXCITERS  # the names (dess.scenario owns them)
+from dess.config.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from .layout import (EFD, P_EFD0, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA, P_TB, P_TC, P_TE, P_TF, P_TR,
+from plant_server.detailed.layout import (EFD, P_EFD0, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA, P_TB, P_TC, P_TE, P_TF, P_TR,
                      P_VREF, P_VRMAX, P_VRMIN, VM, VR, XLL, XVF)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from plant_server.model import njit
-from .layout import GOV1, GOV2, P_GDT, P_GOV, P_GT1, P_GT2, P_GT3, P_GVMAX, P_GVMIN, P_KGOV, P_PM0
+from plant_server.detailed.layout import GOV1, GOV2, P_GDT, P_GOV, P_GT1, P_GT2, P_GT3, P_GVMAX, P_GVMIN, P_KGOV, P_PM0
 
 TGOV1 = {"R": 0.05, "Sn_MVA": 1000.0, "T1": 0.5, "T2": 3.0, "T3": 10.0, "Dt": 0.0}
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 
 from plant_server.model import OMEGA_S, njit
-from .exciters import exciter_derivs, exciter_output, project_exciter
-from .governor import governor_pm, project_governor
-from .layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DW, NA
-from .machines import machine_derivs, network_solve
-from .pss import pss_output_and_derivs
+from plant_server.detailed.exciters import exciter_derivs, exciter_output, project_exciter
+from plant_server.detailed.governor import governor_pm, project_governor
+from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DW, NA
+from plant_server.detailed.machines import machine_derivs, network_solve
+from plant_server.detailed.pss import pss_output_and_derivs
 
 
 @njit()

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernel import evaluate
-from .layout import A_PE, DELTA, DW, NV
+from plant_server.detailed.kernel import evaluate
+from plant_server.detailed.layout import A_PE, DELTA, DW, NV
 
 
 @dataclass
@@ -125,7 +125,7 @@ def sampled_closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarra
 
 
 def eig_detailed(sc) -> dict:
-    """``dess eig`` on the detailed model: the same keys as dess.experiments.eig."""
+    """``dess eig`` on the detailed model: the same keys as dess.studies.experiments.eig."""
     from plant_server.detailed import DetailedPlant
     from topology.graph import load_graph
     plant = DetailedPlant(sc.replace(fault_bus=None, trip=[], tf_s=sc.Ts_s))

@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 from plant_server.model import njit, zr_apply
-from .layout import (A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D, P_GD1, P_GD2, P_GQ1, P_GQ2, P_KAPPA, P_M,
+from plant_server.detailed.layout import (A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D, P_GD1, P_GD2, P_GQ1, P_GQ2, P_KAPPA, P_M,
                      P_MODEL, P_TD10, P_TD20, P_TQ10, P_TQ20, P_XD, P_XD1, P_XDI, P_XL, P_XN, P_XQ, P_XQ1, P_XQI,
                      PSIKD, PSIKQ)
 
@@ -184,7 +184,7 @@ def fill_machine_params(P: np.ndarray, m: dict, model: str, D_pu: float, omega_s
     P[P_XL] = xl
     P[P_TD10], P[P_TQ10] = m["Td0p_s"], m["Tq0p_s"]
     P[P_TD20], P[P_TQ20] = m["Td0pp_s"], m["Tq0pp_s"]
-    from .layout import P_XD2, P_XQ2
+    from plant_server.detailed.layout import P_XD2, P_XQ2
     P[P_XD2], P[P_XQ2] = xd2, xq2
     if model == "genrou":
         bad = ~((xl < xd2) & (xd2 < xd1) & (xl < xq2) & (xq2 < xq1) & (xd1 <= xd) & (xq1 <= xq))

@@ -21,17 +21,17 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from dess.errors import UsageError
-from dess.scenario import Scenario, check_detailed_options
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario, check_detailed_options
 from plant_server.case import DATA_DIR, Case, read_table
 from plant_server.model import OMEGA_S, spread
 from plant_server.plant import EventClock, SimResult, _shared_network
-from .exciters import fill_exciter_params, init_exciters
-from .governor import fill_governor_params, init_governor
-from .kernel import evaluate, integrate_segment
-from .layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
-from .machines import equilibrium_states, fill_machine_params
-from .pss import fill_pss_params
+from plant_server.detailed.exciters import fill_exciter_params, init_exciters
+from plant_server.detailed.governor import fill_governor_params, init_governor
+from plant_server.detailed.kernel import evaluate, integrate_segment
+from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
+from plant_server.detailed.machines import equilibrium_states, fill_machine_params
+from plant_server.detailed.pss import fill_pss_params
 
 _EPS_T = 1e-9
 # Largest RK4 step of the detailed model (s). Measured on the paper's fault, PSS off, 5 s, against h = 1/7680 s:
@@ -88,7 +88,7 @@ class DetailedPlant(EventClock):
         fill_exciter_params(P, sc.exciter, c.gen_buses)
         fill_pss_params(P, self.pss_type, settings4b=pss_settings)
         fill_governor_params(P, bool(sc.governor), c.gen["Pmax_MW"] / c.base_mva, c.base_mva)
-        from . import layout as _lay
+        from plant_server.detailed import layout as _lay
         for name, v in (param_overrides or {}).items():
             row = getattr(_lay, "P_" + name, None)
             if row is None:
@@ -127,7 +127,7 @@ class DetailedPlant(EventClock):
         self._aux[0] = self._aux_now()
         self._row = 1
         self._Ps_hist = np.zeros((self.n_steps, n))
-        # the few MachineParams fields other code reads from a plant (e.g. dess.replay: params.delta0)
+        # the few MachineParams fields other code reads from a plant (e.g. dess.log.replay: params.delta0)
         self.params = SimpleNamespace(delta0=self.X[DELTA].copy(), Pm=self.P_m0.copy(), M=self.P[P_M].copy(),
                                       D=self.P[P_D].copy(), storage=sc.storage_model, inject=self.inject,
                                       v_floor_pu=self.v_floor)

@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import math
 
-from dess.scenario import PSS_TYPES  # the names (dess.scenario owns them)
+from dess.config.scenario import PSS_TYPES  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from .layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
+from plant_server.detailed.layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
                      P_TW, P_VHMAX, P_VIMAX, P_VLMAX, P_VSMAX, PSS0)
 
 PSS4B_R = 1.2

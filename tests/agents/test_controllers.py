@@ -5,7 +5,7 @@ import pytest
 
 from agents.controllers import PFL, ConsensusPI
 from agents.core import AgentCore
-from dess.scenario import Scenario
+from dess.config.scenario import Scenario
 
 
 def _m(i, k, w, Pe=5.0, Pm=5.0):

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from agents.core import AgentCore
-from agents.links import (ALL, PLANT, LinksConfig, LinkSpec, Receiver, change_from_dict,
+from dess.runtime.links import (ALL, PLANT, LinksConfig, LinkSpec, Receiver, change_from_dict,
                           changes_from_wire, links_for_scenario, links_from_dict, load_links,
                           parse_link)
-from dess.errors import UsageError
-from dess.scenario import Scenario
-from dess.sim import simulate
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 from topology.graph import load_graph
 
 
@@ -150,7 +150,7 @@ def test_change_at_zero_equals_static_config_and_in_process_schedule():
         os.unlink(f.name)
     assert np.array_equal(a.delta, b.delta) and a.link_stats == b.link_stats
     # ImpairedBus.schedule (run-time changes) = the same [[change]] from the file
-    from dess.sim import ImpairedBus
+    from dess.studies.simulate import ImpairedBus
     g = load_graph("paper")
     ch = change_from_dict({"link": "9<->8", "drop": 1.0, "at_s": 0.5}, g)
     buses = [ImpairedBus(g, g.ids, links_from_dict({"seed": 1, "change": [ch.to_dict()]}, g), 10),

@@ -28,7 +28,7 @@ argv = {"agent": ["agent", "--id", "1", "--run", "r1"], "record": ["record", "--
         "router": ["router"]}
 for cmd, a in argv.items():
     build_parser([COMMANDS[cmd]]).parse_args(a)
-import agents.agent, agents.core, agents.links, topology.graph, dess.record, dess.wire, dess.zconf
+import agents.agent, agents.core, dess.runtime.links, topology.graph, dess.log.recorder, dess.runtime.wire, dess.runtime.transport
 from topology.graph import load_graph
 load_graph("paper").neighbours(1)
 print("numpy" in sys.modules)

@@ -4,8 +4,8 @@ import json
 import pytest
 
 from dess.cli import main
-from dess.experiments import cct
-from dess.scenario import Scenario
+from dess.studies.experiments import cct
+from dess.config.scenario import Scenario
 
 ISLANDING = ["--fault-bus", "16", "--trip", "16-19"]       # cuts buses 19, 20, 33, 34 (gens 4, 5) off
 REST = sorted(set(range(1, 40)) - {19, 20, 33, 34})
@@ -66,8 +66,8 @@ def test_integrator_steps_over_the_limit(tmp_path, capsys):
 
 @pytest.mark.parametrize("where", ["proc", "file", "under_file"])
 def test_simulate_out_unwritable_one_line_exit_2_before_running(tmp_path, capsys, monkeypatch, where):
-    import dess.sim
-    monkeypatch.setattr(dess.sim, "simulate", lambda *a, **k: pytest.fail("simulated before checking --out"))
+    import dess.studies.simulate
+    monkeypatch.setattr(dess.studies.simulate, "simulate", lambda *a, **k: pytest.fail("simulated before checking --out"))
     f = tmp_path / "afile"
     f.write_text("x")
     out = {"proc": "/proc/dess-x", "file": str(f), "under_file": str(f / "sub")}[where]

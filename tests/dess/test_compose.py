@@ -68,7 +68,7 @@ def test_wiring(compose):
 def test_scenario_in_one_place(compose):
     """The plant and every agent read the same scenario file, named once (x-scenario); the
     recorder has no scenario of its own: it takes the plant's over Zenoh (plant/config)."""
-    from dess.cmd_runtime import scenario_from_cli
+    from dess.commands.runtime import scenario_from_cli
     parser = build_parser()
     text = "\n".join(ln for ln in (REPO / "docker-compose.yml").read_text().splitlines()
                      if not ln.lstrip().startswith("#"))

@@ -18,11 +18,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from dess import wire
-from dess.mcaplog import decoded, read_log
-from dess.scenario import Scenario
-from dess.sim import simulate
-from dess.zconf import free_port
+from dess.runtime import wire
+from dess.log.reader import decoded, read_log
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
+from dess.runtime.transport import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
@@ -214,7 +214,7 @@ down = [[0.5, 1.5]]
 
 def test_lockstep_with_link_impairments_equals_in_process(tmp_path):
     """Drops, delays, jitter, a partition, an impaired own link and an impaired setpoint link:
-    applied on the receiving side by the same code (agents.links) as the in-process bus."""
+    applied on the receiving side by the same code (dess.runtime.links) as the in-process bus."""
     (tmp_path / "links.toml").write_text(LINKS)
     r = dess("run", "--tf", "2", "--links", "links.toml", "--run", "imp1", "--json",
              "--no-fig", "--quiet", cwd=tmp_path, timeout=90)
@@ -277,7 +277,7 @@ def test_agent_killed_failsafe_rejoin(tmp_path):
 
 
 def test_bad_messages_counted_nothing_crashes(tmp_path):
-    from dess.zconf import open_session
+    from dess.runtime.transport import open_session
     port = free_port()
     L = Launch(tmp_path, "--tf", TF, "--run", "bad1", "--port", port, "--json", "--no-fig")
     hub, plant_pid, rec_pid, agents = L.pids()
@@ -371,7 +371,7 @@ def test_unknown_agent_id(tmp_path, agent_id):
 
 def test_agent_not_in_topology(tmp_path):
     from agents.agent import Agent
-    from dess.errors import UsageError
+    from dess.config.errors import UsageError
     from topology.graph import Graph
     g = Graph(name="small", links=frozenset({(1, 2), (2, 1)}), ids=(1, 2))
     with pytest.raises(UsageError, match="not in topology"):
@@ -397,8 +397,8 @@ def test_plant_hub_start_failures(tmp_path, monkeypatch):
     """The plant is the run's hub: a plant that stops with its own usage error is reported as
     that one line; one that crashes otherwise names its exit code; a port taken between the
     free-port pick and the plant's bind is retried on another port."""
-    from dess.errors import UsageError
-    from dess.launch import PlantStartError, Supervisor, _start_plant_hub
+    from dess.config.errors import UsageError
+    from dess.studies.run import PlantStartError, Supervisor, _start_plant_hub
     sup = Supervisor(tmp_path)
     with pytest.raises(UsageError, match="cannot read scenario|No such file|not found"):
         _start_plant_hub(sup, ["plant", str(tmp_path / "missing.toml"), "--run", "h1"], None)
@@ -433,7 +433,7 @@ def test_plant_hub_start_failures(tmp_path, monkeypatch):
     taken.bind(("127.0.0.1", 0))
     taken.listen(1)
     ports = iter([taken.getsockname()[1], free_port()])
-    monkeypatch.setattr("dess.zconf.free_port", lambda host="127.0.0.1": next(ports))
+    monkeypatch.setattr("dess.runtime.transport.free_port", lambda host="127.0.0.1": next(ports))
     sup = Supervisor(tmp_path)
     try:
         sc = tmp_path / "s.toml"

@@ -15,11 +15,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from dess import wire
-from dess.mcaplog import read_log
-from dess.scenario import Scenario
-from dess.sim import simulate
-from dess.zconf import free_port
+from dess.runtime import wire
+from dess.log.reader import read_log
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
+from dess.runtime.transport import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -143,7 +143,7 @@ def test_links_set_during_lockstep_run(tmp_path):
     common = ["--run", run, "--connect", hub, "--timeout", "60", "--json"]
     c1 = _popen("links", "set", "5-4", "--drop", "1.0", "--at", "2.0", *common, cwd=tmp_path)
     c2 = _popen("links", "set", "6<->4", "--delay-ms", "100", *common, cwd=tmp_path)
-    from dess.zconf import open_session
+    from dess.runtime.transport import open_session
     bad = [b"\xc1garbage",
            wire.encode("links", {"run": run, "k": 0, "t": 0.0, "origin": "plant",
                                  "changes": [{"link": "3->4", "drop": 1.0}]}),   # not in graph

@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dess.mcaplog import decoded, read_log
-from dess.scenario import Scenario
-from dess.sim import simulate
+from dess.log.reader import decoded, read_log
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns_util as nu  # noqa: E402

@@ -4,10 +4,10 @@ import json
 
 import pytest
 
-import dess.paper as paper
+import dess.studies.paper as paper
 from dess.cli import main
-from dess.paper import CONFIGS, PAPER_CCT_S, _markdown, cct_cell, paper_scenario_differences
-from dess.scenario import Scenario
+from dess.studies.paper import CONFIGS, PAPER_CCT_S, _markdown, cct_cell, paper_scenario_differences
+from dess.config.scenario import Scenario
 
 
 def test_paper_scenario_is_the_defaults():

@@ -2,8 +2,8 @@
 import numpy as np
 from matplotlib.image import imread
 
-from dess.plots import control_text, fault_text, fig2, fig4, fig5, fig6, model_text
-from dess.scenario import Scenario
+from dess.studies.plots import control_text, fault_text, fig2, fig4, fig5, fig6, model_text
+from dess.config.scenario import Scenario
 
 
 def test_texts_follow_the_scenario():
@@ -26,7 +26,7 @@ def _png(path):
 
 
 def test_fig2_fig6(tmp_path):
-    from dess.cmd_physics import kron_data
+    from dess.commands.physics import kron_data
     buses, B = kron_data()
     _png(fig2(B, buses, tmp_path / "f2.png"))
     o = [[0.0, 1.0], [-0.5, 5.0]]
@@ -46,7 +46,7 @@ def test_fig5_draws_runs_that_never_settle(tmp_path):
 
 
 def test_fig4_has_storage_panel(tmp_path):
-    from dess.sim import simulate
+    from dess.studies.simulate import simulate
     res = simulate(Scenario(tf_s=1.5))
     assert np.abs(res.P_s).max() > 0
     _png(fig4(res, tmp_path / "f4.png"))

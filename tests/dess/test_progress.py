@@ -1,10 +1,10 @@
-"""dess.progress: in place (tqdm, carriage returns) on a terminal, throttled whole lines otherwise."""
+"""dess.runtime.progress: in place (tqdm, carriage returns) on a terminal, throttled whole lines otherwise."""
 import io
 import subprocess
 import sys
 
-import dess.progress as progress
-from dess.experiments import stderr_progress
+import dess.runtime.progress as progress
+from dess.studies.experiments import stderr_progress
 
 
 class _Clock:

@@ -1,4 +1,4 @@
-"""MCAP recorder (dess.record) and tolerant log reader (dess.mcaplog), on real files."""
+"""MCAP recorder (dess.log.recorder) and tolerant log reader (dess.log.reader), on real files."""
 from __future__ import annotations
 
 import json
@@ -13,11 +13,11 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from dess import wire
-from dess.errors import UsageError
-from dess.mcaplog import decoded, read_log
-from dess.record import McapRecorder, publish_time_ns
-from dess.zconf import free_port
+from dess.runtime import wire
+from dess.config.errors import UsageError
+from dess.log.reader import decoded, read_log
+from dess.log.recorder import McapRecorder, publish_time_ns
+from dess.runtime.transport import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = "rec1"
@@ -192,7 +192,7 @@ def test_not_an_mcap_file(tmp_path):
 
 _KILL_WRITER = textwrap.dedent('''
     import sys, time
-    from dess.record import McapRecorder
+    from dess.log.recorder import McapRecorder
     rec = McapRecorder(sys.argv[1], {"x": {"y": "z"}}, flush_interval_s=0.5)
     print("started", flush=True)
     seq = 0
@@ -234,7 +234,7 @@ def test_sigkilled_writer_loses_at_most_about_one_second(tmp_path):
 
 _RECORDER = textwrap.dedent('''
     import json, sys
-    from dess.record import record_main
+    from dess.log.recorder import record_main
     a = json.loads(sys.argv[1])
     sys.exit(record_main(a["run"], a["out"], mode="router", listen=[a["listen"]],
                          metadata={"config": {"tf_s": 10.0, "controller": "coop"}},
@@ -261,7 +261,7 @@ def _start_recorder(tmp_path, **extra):
 
 
 def _client(port):
-    from dess.zconf import open_session
+    from dess.runtime.transport import open_session
     s = open_session("client", [f"tcp/127.0.0.1:{port}"])
     replies = list(s.liveliness().get(wire.alive_key(RUN, "recorder"), timeout=3.0))
     assert any(r.ok is not None for r in replies), "recorder liveliness token not seen"
@@ -394,7 +394,7 @@ def _hand_run(tmp_path, run, scen, recorder_first=True):
         procs += agents
         if not recorder_first:          # once the run goes (its config was put): ask for it
             import zenoh
-            from dess.zconf import open_session
+            from dess.runtime.transport import open_session
             s = open_session("client", [ep])
             try:
                 sub = s.declare_subscriber(wire.status_key(run), zenoh.handlers.FifoChannel(64))
@@ -430,7 +430,7 @@ def hand_run(tmp_path_factory):
 
 
 def test_hand_started_log_holds_the_scenario(hand_run):
-    from dess.scenario import Scenario
+    from dess.config.scenario import Scenario
     tmp, log_path, summary, counts, r_err = hand_run
     assert summary["complete"] and summary["steps"] == 60
     log = read_log(log_path)

@@ -15,10 +15,10 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from dess import wire
+from dess.runtime import wire
 from dess.cli import main
-from dess.mcaplog import read_log
-from dess.record import McapRecorder, publish_time_ns
+from dess.log.reader import read_log
+from dess.log.recorder import McapRecorder, publish_time_ns
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -60,7 +60,7 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
     ``legacy_used`` in a ``used`` message of its own (older logs); ``drop_used``: neither.
     Returns the plant's SimResult."""
     from agents.core import AgentCore
-    from dess.scenario import Scenario
+    from dess.config.scenario import Scenario
     from plant_server.plant import Plant
     from topology.graph import load_graph
 
@@ -428,7 +428,7 @@ def _drain(sub):
 
 def test_replay_publishes_on_zenoh(synth, capsys):
     import zenoh
-    from dess.zconf import free_port, open_session
+    from dess.runtime.transport import free_port, open_session
     src, _ = synth
     orig = read_log(src)
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -463,7 +463,7 @@ def test_replay_publishes_on_zenoh(synth, capsys):
 
 
 def test_replay_ctrl_c_stops_cleanly(synth):
-    from dess.zconf import free_port, open_session
+    from dess.runtime.transport import free_port, open_session
     src, _ = synth
     ep = f"tcp/127.0.0.1:{free_port()}"
     hub = open_session("router", [], [ep])

@@ -1,12 +1,12 @@
-"""dess.wire: keys, schemas, encode/decode round trips and rejection of bad messages."""
+"""dess.runtime.wire: keys, schemas, encode/decode round trips and rejection of bad messages."""
 import math
 
 import msgpack
 import numpy as np
 import pytest
 
-from dess import wire
-from dess.wire import WireError
+from dess.runtime import wire
+from dess.runtime.wire import WireError
 
 RUN = "r1"
 
@@ -181,7 +181,7 @@ def test_status_angles_round_trip_bit_exact():
 
 
 def test_config_schema_accepts_real_scenario():
-    from dess.scenario import Scenario
+    from dess.config.scenario import Scenario
     d = Scenario().to_dict()
     out = wire.decode("config", wire.encode("config", {**GOOD["config"], "scenario": d}))
     assert Scenario.from_dict(out["scenario"]).to_dict() == d

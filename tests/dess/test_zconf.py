@@ -1,11 +1,11 @@
-"""dess.zconf: explicit endpoints only, scouting off, clear one-line errors."""
+"""dess.runtime.transport: explicit endpoints only, scouting off, clear one-line errors."""
 import json
 import time
 
 import pytest
 
-from dess.errors import UsageError
-from dess.zconf import free_port, make_config, open_session, parse_endpoint, port_in_use
+from dess.config.errors import UsageError
+from dess.runtime.transport import free_port, make_config, open_session, parse_endpoint, port_in_use
 
 
 def test_parse_endpoint():

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dess.scenario import Scenario
-from dess.sim import simulate
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 
 REF = Path(__file__).resolve().parents[1] / "data" / "andes_ieee39_gencls_bus17.csv"
 
@@ -33,7 +33,7 @@ def test_rotor_angles_match_andes_within_1_deg_over_5_s():
 
 def test_cct_inside_the_andes_bracket():
     """ANDES (validation/README.md, h = 1/600 s, 5-s window): stable at 0.156 s, unstable at 0.158 s."""
-    from dess.experiments import is_stable
+    from dess.studies.experiments import is_stable
     sc = Scenario(controller="none", tf_s=5.0)
     assert is_stable(sc.replace(clear_s=0.156))
     assert not is_stable(sc.replace(clear_s=0.158))

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.optimize import fsolve
 
-from dess.experiments import is_stable
-from dess.scenario import Scenario
-from dess.sim import simulate
+from dess.studies.experiments import is_stable
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 from plant_server.detailed import DetailedPlant
 from plant_server.detailed.kernel import evaluate
 from plant_server.detailed.layout import A_PE, A_VS, DELTA, ED1, EQ1, P_XDI, P_XQI, PSS0

@@ -1,6 +1,6 @@
 """The detailed report's own bisection: stable up to its limit is said so, never a CCT."""
-from dess.scenario import Scenario
-from plant_server.detailed.report import plant_cct
+from dess.config.scenario import Scenario
+from dess.studies.paper_detailed import plant_cct
 
 
 def test_plant_cct_stable_to_limit_is_not_a_cct():

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dess.scenario import Scenario
+from dess.config.scenario import Scenario
 from plant_server.linear import closed_loop, eigenvalues, linearize
 from plant_server.model import f
 from plant_server.plant import Plant

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from dess.scenario import Scenario
-from dess.sim import simulate
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 from plant_server.model import f
 from plant_server.plant import Plant
 

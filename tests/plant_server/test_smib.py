@@ -3,8 +3,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dess.experiments import cct
-from dess.scenario import Scenario
+from dess.studies.experiments import cct
+from dess.config.scenario import Scenario
 from plant_server.case import load_case
 from plant_server.plant import Plant
 

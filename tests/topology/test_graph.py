@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
-from dess.errors import UsageError
+from dess.config.errors import UsageError
 from topology.graph import available, connect_components, derive_strongest, graph_from_dict, load_graph
 
 
 def _kron_absB():
-    from dess.cmd_physics import kron_data
+    from dess.commands.physics import kron_data
     return kron_data()[1]
 
 

@@ -15,7 +15,7 @@ from agents.core import AgentCore
 from plant_server.plant import SimResult, make_plant
 from topology.graph import load_graph
 
-from .scenario import Scenario
+from dess.config.scenario import Scenario
 
 
 class InProcessBus:
@@ -38,13 +38,13 @@ class InProcessBus:
 
 
 class ImpairedBus:
-    """In-process bus with link impairments (agents.links): the same receiver-side code as the
+    """In-process bus with link impairments (dess.runtime.links): the same receiver-side code as the
     Zenoh agent and plant processes. Also carries the setpoints agent -> plant. Changes
     (``[[change]]`` in the links file, or :meth:`schedule`) take effect at the first step with
     t >= at_s, exactly as in the agent and plant processes."""
 
     def __init__(self, graph, agent_ids, cfg, n_gen):
-        from agents.links import PLANT, Receiver
+        from dess.runtime.links import PLANT, Receiver
         ids = sorted(agent_ids)
         self.subs = {i: [j for j in graph.neighbours(i) if j in set(ids)] for i in ids}
         self.rx = {i: Receiver(cfg, i, [i] + self.subs[i]) for i in ids}
@@ -75,7 +75,7 @@ class ImpairedBus:
         return list(self.held)
 
     def schedule(self, changes) -> None:
-        """Schedule ``agents.links.LinkChange`` s (at their ``at_s``; None: the next step)."""
+        """Schedule ``dess.runtime.links.LinkChange`` s (at their ``at_s``; None: the next step)."""
         for c in changes:
             for rx in list(self.rx.values()) + [self.plant_rx]:
                 rx.schedule(c)
@@ -99,7 +99,7 @@ def simulate(sc: Scenario, stop_when_unstable: bool = False, case=None) -> SimRe
     plant = make_plant(sc, case=case, stop_when_unstable=stop_when_unstable)
     agents = make_agents(sc, graph, plant.n_gen)
     order = sorted(agents)
-    from agents.links import links_for_scenario
+    from dess.runtime.links import links_for_scenario
     cfg = links_for_scenario(sc, graph)
     if not cfg.impaired:                       # ideal links: the fast path
         bus = InProcessBus(graph, agents.keys())

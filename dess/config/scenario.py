@@ -16,7 +16,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # pss: MB-PSS, no storage (detailed model)
 MODELS = ("classical", "detailed")

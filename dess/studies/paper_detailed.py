@@ -1,9 +1,9 @@
 """``dess paper --model detailed``: the paper's five-way comparison (open loop, MB-PSS, PFL, local, coop) on the
-detailed model, beside the paper's numbers when the scenario is the paper's. Called by dess.paper.run_paper when the scenario's model is
+detailed model, beside the paper's numbers when the scenario is the paper's. Called by dess.studies.paper.run_paper when the scenario's model is
 "detailed" (see /tmp/detailed_requests.md); writes report.md, results.json, fig4.png, fig5.png, fig6.png."""
 from __future__ import annotations
 
-from dess.rtutil import atomic_write_text
+from dess.config.files import atomic_write_text
 
 import sys
 import time
@@ -36,10 +36,10 @@ SENSITIVITY = [  # (label, scenario changes, DetailedPlant keyword arguments) fo
 
 def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw):
     """CCT by bisection in [lo, hi] with DetailedPlant keyword arguments (no storage control:
-    controller none/pss); a dess.experiments.CCTResult, so a run stable up to hi is reported as
+    controller none/pss); a dess.studies.experiments.CCTResult, so a run stable up to hi is reported as
     "stable up to hi", never as a CCT of hi."""
-    from dess.experiments import CCTResult
-    from .plant import DetailedPlant
+    from dess.studies.experiments import CCTResult
+    from plant_server.detailed.plant import DetailedPlant
     runs = 0
 
     def stable(c):
@@ -70,12 +70,12 @@ def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw):
 
 
 def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
-    from dess.cmd_physics import write_json
-    from dess.experiments import cct, clearing_sweep, stderr_progress
-    from dess.paper import paper_scenario_differences
-    from dess.plots import control_text, fig4, fig5, fig6, model_text
-    from dess.sim import simulate
-    from .linear import eig_detailed
+    from dess.commands.physics import write_json
+    from dess.studies.experiments import cct, clearing_sweep, stderr_progress
+    from dess.studies.paper import paper_scenario_differences
+    from dess.studies.plots import control_text, fig4, fig5, fig6, model_text
+    from dess.studies.simulate import simulate
+    from plant_server.detailed.linear import eig_detailed
     t0 = time.time()
     log = (lambda *a: None) if quiet else (lambda *a: sys.stderr.write(" ".join(map(str, a)) + "\n"))
     out = Path(out)
@@ -120,7 +120,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     fig6(e["open"], e["closed"], out / "fig6.png", label=f"{base.controller}, {base.topology} graph",
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s, detailed=True,
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
-    from .plant import DetailedPlant
+    from plant_server.detailed.plant import DetailedPlant
     p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
     report = {"model": "detailed", "cct": rows, "mbpss_sensitivity": sens,
               "efd0_pu": [float(x) for x in p0.efd0], "gen_buses": [int(b) for b in p0.case.gen_buses],
@@ -140,8 +140,8 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
 
 
 def markdown(rows, report, base) -> str:
-    from dess.paper import cct_cell, cct_sort_key
-    from dess.plots import fault_text
+    from dess.studies.paper import cct_cell, cct_sort_key
+    from dess.studies.plots import fault_text
 
     def get(label):
         return next(r for r in rows if r["label"] == label)

@@ -1,7 +1,7 @@
 """``dess paper``: the paper's whole comparison, on our model, beside the paper's numbers."""
 from __future__ import annotations
 
-from dess.rtutil import atomic_write_text
+from dess.config.files import atomic_write_text
 
 import sys
 import time
@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .cmd_physics import kron_data, write_json
-from .experiments import cct, clearing_sweep, eig, stderr_progress
-from .plots import control_text, fig2, fig4, fig5, fig6, model_text
-from .scenario import Scenario
-from .sim import simulate
+from dess.commands.physics import kron_data, write_json
+from dess.studies.experiments import cct, clearing_sweep, eig, stderr_progress
+from dess.studies.plots import control_text, fig2, fig4, fig5, fig6, model_text
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 
 PAPER_CCT_S = {"pss": 0.235, "pfl": 0.26, "coop": 0.27}      # Sec. IV of the paper
 CONFIGS = [("none", "paper", "forward"), ("local", "paper", "forward"), ("pfl", "paper", "forward"),
@@ -79,7 +79,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     show it, Fig. 5 sweeps every controller on its topology, storage model and integrator, and it
     is added to the tables when CONFIGS does not contain it."""
     if base.model == "detailed":
-        from plant_server.detailed.report import run_paper_detailed
+        from dess.studies.paper_detailed import run_paper_detailed
         return run_paper_detailed(base, out, tol=tol, quiet=quiet)
     t0 = time.time()
     log = (lambda *a: None) if quiet else (lambda *a: sys.stderr.write(" ".join(map(str, a)) + "\n"))
@@ -160,7 +160,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
 
 
 def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
-    from .plots import fault_text, lines_text
+    from dess.studies.plots import fault_text, lines_text
 
     def get(model, ctrl, topo, integ="forward"):
         return next(r for r in rows if r["storage_model"] == model and r["controller"] == ctrl

@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 
 def _graph(args):
@@ -60,7 +60,7 @@ def _number(name, v):
 
 def build_changes(args, graph) -> list:
     """The LinkChange(s) the options describe (validated; UsageError otherwise)."""
-    from agents.links import change_from_dict
+    from dess.runtime.links import change_from_dict
     if args.all and args.link:
         raise UsageError("give a LINK or --all, not both")
     if not args.all and not args.link:
@@ -118,9 +118,9 @@ def _recv(inbox, until: float, want):
 
 
 def cmd_links_set(args) -> int:
-    from . import wire
-    from .rtutil import to_json
-    from .zconf import _endpoints, open_session
+    from dess.runtime import wire
+    from dess.config.files import to_json
+    from dess.runtime.transport import _endpoints, open_session
 
     try:
         wire.check_run_id(args.run)
@@ -159,7 +159,7 @@ def cmd_links_set(args) -> int:
                 return _fail(f"run {run} has finished (step {st['k']})")
             k, t = st["k"], st["t"]
             if st.get("mode", "lockstep") != "realtime":
-                from .scenario import Scenario
+                from dess.config.scenario import Scenario
                 Ts = t / k if k > 0 else Scenario().Ts_s
                 from dataclasses import replace
                 changes = [replace(c, at_s=(k + 2) * Ts) for c in changes]

@@ -32,9 +32,10 @@ import sys
 import time
 from pathlib import Path
 
-from . import wire
-from .errors import UsageError
-from .rtutil import StopFlag, atomic_write_json, to_json
+from dess.runtime import wire
+from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json, to_json
+from dess.runtime.process import StopFlag
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -223,7 +224,7 @@ def _start_plant_hub(sup: "Supervisor", plant_args: list[str], port: int | None,
     file). UsageError for the plant's own one-line usage errors (a port in use, ...),
     PlantStartError if it exits or does not listen within ``timeout_s``, KeyboardInterrupt if
     ``stop`` is set meanwhile."""
-    from . import zconf
+    from dess.runtime import transport as zconf
     ready = sup.out / "plant.ready.json"
     for _ in range(1 if port is not None else 5):
         p = port if port is not None else zconf.free_port()
@@ -309,7 +310,7 @@ def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
 
 def launch(args) -> int:
     """The ``dess run`` handler."""
-    from .cmd_runtime import scenario_from_cli
+    from dess.commands.runtime import scenario_from_cli
     from plant_server.server import check_options, one_line
     from topology.graph import load_graph
 
@@ -317,7 +318,7 @@ def launch(args) -> int:
     sc = scenario_from_cli(args)
     g = load_graph(sc.topology)                              # UsageError: missing topology
     _check_case(sc)                                          # UsageError: unknown bus / line
-    from agents.links import links_for_scenario
+    from dess.runtime.links import links_for_scenario
     links_for_scenario(sc, g)                                # UsageError: bad links file
     sc = _absolute_paths(sc)     # scenario.json must not depend on the children's cwd
     check_options(args.deadline_ms, args.failsafe, args.failsafe_after, args.realtime,
@@ -333,7 +334,7 @@ def launch(args) -> int:
     if args.port is not None and not 0 < args.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {args.port}")
     if args.port is not None:
-        from .zconf import check_listen_free
+        from dess.runtime.transport import check_listen_free
         check_listen_free(f"tcp/127.0.0.1:{args.port}")        # before anything is written
     out.mkdir(parents=True, exist_ok=True)
     scen_path = out / "scenario.json"
@@ -364,7 +365,7 @@ def launch(args) -> int:
         atomic_write_json(out / "metadata.json", {"dess.scenario": sc.to_dict(),
                                                   "dess.run": runtime_opts})
         import zenoh
-        from .zconf import open_session
+        from dess.runtime.transport import open_session
         hub = open_session("client", [ep], [])
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
@@ -428,7 +429,7 @@ def launch(args) -> int:
             counts = _recorder_counts(rec)
             if counts is None:
                 try:
-                    from .mcaplog import read_log
+                    from dess.log.reader import read_log
                     counts = {"messages": read_log(out / "run.mcap").count()}
                 except Exception:
                     counts = {}
@@ -466,7 +467,7 @@ def launch(args) -> int:
             except Exception:
                 pass
         if hub is not None:
-            from .zconf import close_session
+            from dess.runtime.transport import close_session
             close_session(hub)
     if error is not None:
         if rc == 2:

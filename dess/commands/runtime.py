@@ -11,8 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import UsageError
-from .rtutil import positive_float, whole
+from dess.config.errors import UsageError
+from dess.config.numbers import positive_float, whole
 
 RT_OPTIONS_HELP = "lockstep (default) or real time"
 
@@ -25,7 +25,7 @@ RT_OPTIONS_HELP = "lockstep (default) or real time"
 def _add_scenario(p):
     p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
                    help="scenario TOML (or the scenario.json a run wrote); default the paper's")
-    from .scenario import add_scenario_arguments
+    from dess.config.scenario import add_scenario_arguments
     add_scenario_arguments(p)
 
 
@@ -68,7 +68,7 @@ def _add_zenoh(p, default_listen=None):
 
 
 def _endpoints(args, need=True):
-    from .zconf import _endpoints as norm
+    from dess.runtime.transport import _endpoints as norm
     connect = norm(args.connect or [], "connect")
     listen = norm(args.listen or [], "listen")
     if need and not connect and not listen:
@@ -79,7 +79,7 @@ def _endpoints(args, need=True):
 def scenario_from_cli(args):
     """The scenario: positional file (TOML, or JSON written by ``dess run``) or --scenario,
     with the scenario options on top."""
-    from . import scenario as scm
+    from dess.config import scenario as scm
     path = getattr(args, "scenario_file", None) or getattr(args, "scenario", None)
     if path and str(path).endswith(".json"):
         try:
@@ -108,13 +108,14 @@ def _check_topology(sc):
 
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
-    from .launch import launch
+    from dess.studies.run import launch
     return launch(args)
 
 
 def _plant_handler(args) -> int:
     from plant_server.server import main, one_line
-    from .rtutil import RuntimeFailure, check_ready_file, to_json
+    from dess.config.files import to_json
+    from dess.runtime.process import RuntimeFailure, check_ready_file
     sc = scenario_from_cli(args)
     check_ready_file(args.ready_file)
     _check_topology(sc)
@@ -139,7 +140,7 @@ def _plant_handler(args) -> int:
 
 def _agent_handler(args) -> int:
     from agents.agent import main, parse_agent_id
-    from .rtutil import RuntimeFailure
+    from dess.runtime.process import RuntimeFailure
     i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
     g = _check_topology(sc)
@@ -158,8 +159,8 @@ def _agent_handler(args) -> int:
 
 def _router_handler(args) -> int:
     import time
-    from .rtutil import StopFlag, check_ready_file, write_ready_file
-    from .zconf import DEFAULT_PORT, open_session
+    from dess.runtime.process import StopFlag, check_ready_file, write_ready_file
+    from dess.runtime.transport import DEFAULT_PORT, open_session
     check_ready_file(args.ready_file)
     connect, listen = _endpoints(args, need=False)
     if not listen:

@@ -195,7 +195,7 @@ FIELDS: dict[str, list[tuple]] = {
     ],
     "config": _COMMON + [             # k = 0, t = 0: the configuration of the whole run
         ("scenario", "map", True, None, None,
-         "the resolved scenario (dess.scenario.Scenario.to_dict()); the recorder writes it as "
+         "the resolved scenario (dess.config.scenario.Scenario.to_dict()); the recorder writes it as "
          "the MCAP metadata record dess.scenario"),
         ("options", "map", False, None, None,
          "the plant's runtime options (mode, speed, deadline_ms, failsafe, failsafe_after, "
@@ -500,7 +500,7 @@ def _fast_checker(kind: str):
         lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]
     lines.append("    return out")
     ns = {"match": _RUN_RE.match, "used_ok": _fast_used, "floats_ok": _fast_floats}
-    exec(compile("\n".join(lines), f"<dess.wire fast check: {kind}>", "exec"), ns)
+    exec(compile("\n".join(lines), f"<dess.runtime.wire fast check: {kind}>", "exec"), ns)
     return ns["fast"]
 
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 
-from dess.errors import UsageError
+from dess.config.errors import UsageError
 
 JITTER_DISTS = ("uniform", "normal", "exponential")
 PLANT = 0                      # receiver id of the setpoint link i -> plant

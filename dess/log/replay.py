@@ -1,7 +1,7 @@
-"""Working with recorded runs (MCAP logs written by :mod:`dess.record`): re-publish, verify,
+"""Working with recorded runs (MCAP logs written by :mod:`dess.log.recorder`): re-publish, verify,
 report and export. The CLI is :mod:`dess.cmd_replay` (``dess replay | report | export``).
 
-Every function reads the log with :func:`dess.mcaplog.read_log`, so a truncated or SIGKILLed
+Every function reads the log with :func:`dess.log.reader.read_log`, so a truncated or SIGKILLed
 log is read up to its last complete chunk; ``LogData.lost`` says what was lost and every
 command repeats it.
 
@@ -54,7 +54,7 @@ and the extremes are those of the sample instants (slightly smaller than the pla
 stabilisation time is always interpolated between sample instants. Storage power: the
 setpoints as sent by the agents, held when one is missing and clipped to the limit as the plant
 does. Inertias and bus numbers come from the case data (``plant_server.case``). The metrics are
-those of :func:`dess.metrics.summarize`.
+those of :func:`plant_server.metrics.summarize`.
 
 Replay (:func:`publish`) - like ``ros2 bag play``
 -------------------------------------------------
@@ -88,9 +88,9 @@ from pathlib import Path
 
 import msgpack
 
-from . import wire
-from .errors import UsageError
-from .mcaplog import LogData, read_log
+from dess.runtime import wire
+from dess.config.errors import UsageError
+from dess.log.reader import LogData, read_log
 
 SCENARIO_RECORD = "dess.scenario"     # metadata record written by dess.launch (via the recorder)
 RUN_RECORD = "dess.run"
@@ -142,7 +142,7 @@ def _meta_json(rec: dict):
 
 def scenario_of(log: LogData):
     """The run's Scenario from the log's ``dess.scenario`` metadata; UsageError if absent."""
-    from .scenario import Scenario
+    from dess.config.scenario import Scenario
     rec = log.metadata.get(SCENARIO_RECORD)
     if rec is None:
         raise UsageError(f"{log.path} has no {SCENARIO_RECORD} metadata record (not written "
@@ -407,7 +407,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
     elapsed = time.perf_counter() - t0
     revisions = None
     if n_mis:                 # a code change since the recording is the usual explanation
-        from .record import git_revision
+        from dess.log.recorder import git_revision
         rec_rev = (log.metadata.get("dess.versions") or {}).get("git_revision", "")
         revisions = {"recorded": rec_rev, "current": git_revision()}
     return {
@@ -470,7 +470,7 @@ class LogResult:
     d_omega_max: float | None = None
 
     def summary(self) -> dict:
-        from .metrics import summarize, stabilization_time
+        from plant_server.metrics import summarize, stabilization_time
         s = summarize(self)
         if self.spread_max_rad is not None:
             sc = self.scenario
@@ -641,7 +641,7 @@ def report_paths(log_path, out_dir=None) -> tuple[Path, Path]:
 def report(log: LogData, out_dir=None, run: str | None = None, fig: bool = True) -> dict:
     """Metrics (and Fig. 4) from the log alone; writes ``<stem>.report.json`` and
     ``<stem>.fig4.png`` into ``out_dir`` (default: beside the log). Returns the report dict."""
-    from .rtutil import atomic_write_json
+    from dess.config.files import atomic_write_json
     res, notes = reconstruct(log, run)
     summary = res.summary()
     j_path, f_path = report_paths(log.path, out_dir)
@@ -651,7 +651,7 @@ def report(log: LogData, out_dir=None, run: str | None = None, fig: bool = True)
         raise UsageError(f"cannot create {j_path.parent}: {e.strerror or e}") from None
     files = {"report": str(j_path)}
     if fig:
-        from . import plots
+        from dess.studies import plots
         sc = res.scenario
         st = summary["stabilization_time_s"]
         title = (f"from log {Path(log.path).name} (run {notes['run']}): {sc.controller}, fault bus "
@@ -722,7 +722,7 @@ def export_json(log: LogData, out_path) -> dict:
     try:
         with open(tmp, "wb") as f:
             w = Writer(f, compression=CompressionType.ZSTD)
-            from . import __version__
+            from dess import __version__
             w.start(profile="", library=f"dess {__version__} export")
             schema_ids: dict[tuple, int] = {}
             chan_ids: dict[str, int] = {}
@@ -936,7 +936,7 @@ def publish(log: LogData, session, *, rate: float = 1.0, as_fast: bool = False,
             clock: str = "log", topics=None, start_s=None, end_s=None, as_run: str | None = None,
             wait_subscribers_s: float = 0.0, stop=None, progress: bool = True) -> dict:
     """Re-publish the selected messages of ``log`` on ``session`` (see the module docstring).
-    ``stop``: anything truthy when the replay must stop (e.g. :class:`dess.rtutil.StopFlag`).
+    ``stop``: anything truthy when the replay must stop (e.g. :class:`dess.runtime.process.StopFlag`).
     Returns counts; ``interrupted`` is True if ``stop`` ended it."""
     import zenoh
     if clock not in ("log", "sim"):

@@ -1,10 +1,10 @@
 """Recording a run to MCAP: :class:`McapRecorder` (the file writer) and :func:`record_main`
 (the Zenoh recorder process behind ``dess record``).
 
-File layout (read back with :mod:`dess.mcaplog`):
+File layout (read back with :mod:`dess.log.reader`):
 
 * one MCAP channel per Zenoh key, topic = key, message encoding ``msgpack``, schema encoding
-  ``jsonschema`` holding the JSON schema of the key's kind (``dess.wire.SCHEMAS``); a key of no
+  ``jsonschema`` holding the JSON schema of the key's kind (``dess.runtime.wire.SCHEMAS``); a key of no
   known kind gets the permissive schema ``{}`` (schema name ``dess.unknown``);
 * log_time = wall-clock receive time (ns since the Unix epoch), publish_time = simulated time
   ``t`` of the message (ns), or the log time when the payload has no usable ``t``;
@@ -37,7 +37,7 @@ from typing import Any, Mapping, Sequence
 import msgpack
 from mcap.writer import CompressionType, Writer
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
@@ -74,7 +74,7 @@ def git_revision(repo_dir: str | os.PathLike | None = None) -> str:
 
 def versions_metadata() -> dict[str, str]:
     """The ``dess.versions`` metadata record."""
-    from . import __version__ as dess_version
+    from dess import __version__ as dess_version
     try:
         from importlib.metadata import version
         zenoh_version = version("eclipse-zenoh")
@@ -126,7 +126,7 @@ def config_metadata(msg: Mapping[str, Any]) -> dict[str, dict[str, str]]:
 
 
 def _wire():
-    from . import wire
+    from dess.runtime import wire
     return wire
 
 
@@ -178,7 +178,7 @@ class McapRecorder:
             raise UsageError(f"cannot write {self.path}: {e.strerror or e}") from None
         self._writer = Writer(self._file, chunk_size=int(chunk_size),
                               compression=CompressionType.ZSTD)
-        from . import __version__ as dess_version
+        from dess import __version__ as dess_version
         self._writer.start(profile="", library=f"dess {dess_version}")
         for name, rec in meta.items():
             self._writer.add_metadata(name, rec)
@@ -294,7 +294,7 @@ class McapRecorder:
 # the recorder process
 
 def check_run_id(run_id: str) -> str:
-    """The run id if valid (``dess.wire.check_run_id``), else UsageError."""
+    """The run id if valid (``dess.runtime.wire.check_run_id``), else UsageError."""
     wire = _wire()
     try:
         return wire.check_run_id(run_id)
@@ -333,7 +333,7 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     })
     wire = _wire()
-    from .zconf import open_session
+    from dess.runtime.transport import open_session
     import zenoh
 
     stop = stop_event if stop_event is not None else threading.Event()
@@ -391,7 +391,7 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
             t_start = time.monotonic()
             try:
                 sub = session.declare_subscriber(wire.all_keys(run_id), zenoh.handlers.FifoChannel(16384))
-                from .rtutil import quiet_gc, write_ready_file
+                from dess.runtime.process import quiet_gc, write_ready_file
                 quiet_gc()                # setup objects out of the collector's way
                 token = session.liveliness().declare_token(wire.alive_key(run_id, "recorder"))
                 if ready_file is not None:
@@ -465,7 +465,7 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
                 rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
                                         for k, v in counts.items()})
         finally:
-            from dess.zconf import close_session
+            from dess.runtime.transport import close_session
             close_session(session)
     finally:
         for s, h in old_handlers.items():

@@ -8,8 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import UsageError
-from .scenario import add_scenario_arguments, scenario_from_args
+from dess.config.errors import UsageError
+from dess.config.scenario import add_scenario_arguments, scenario_from_args
 
 
 def _json_out(obj):
@@ -17,7 +17,7 @@ def _json_out(obj):
 
 
 def write_json(path: Path, obj):
-    from .rtutil import atomic_write_text
+    from dess.config.files import atomic_write_text
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
@@ -106,9 +106,9 @@ def write_trajectories(res, out: Path):
 
 # ------------------------------------------------------------------------------ simulate
 def cmd_simulate(args):
-    from .plots import fig4
-    from .sim import simulate
-    from .experiments import islanding_message, post_fault_islands
+    from dess.studies.plots import fig4
+    from dess.studies.simulate import simulate
+    from dess.studies.experiments import islanding_message, post_fault_islands
     out = _check_out(args)
     sc = _prepare(args)
     parts = post_fault_islands(sc)
@@ -138,7 +138,7 @@ def cmd_simulate(args):
 
 # ------------------------------------------------------------------------------ cct
 def cmd_cct(args):
-    from .experiments import cct, islanding_message, stderr_progress
+    from dess.studies.experiments import cct, islanding_message, stderr_progress
     sc = _prepare(args)
     try:
         tol = float(args.tol)
@@ -166,8 +166,8 @@ def cmd_cct(args):
 
 # ------------------------------------------------------------------------------ eig
 def cmd_eig(args):
-    from .experiments import eig
-    from .plots import fig6
+    from dess.studies.experiments import eig
+    from dess.studies.plots import fig6
     out = _check_out(args)
     sc = _prepare(args)
     d = eig(sc, form=args.form)
@@ -198,7 +198,7 @@ def kron_data():
 def cmd_kron(args):
     import numpy as np
     from topology.graph import connect_components, derive_strongest
-    from .plots import fig2
+    from dess.studies.plots import fig2
     out = _check_out(args)
     buses, B = kron_data()
     g = derive_strongest(B, k=2)
@@ -221,7 +221,7 @@ def cmd_kron(args):
 
 # ------------------------------------------------------------------------------ paper
 def cmd_paper(args):
-    from .paper import run_paper
+    from dess.studies.paper import run_paper
     out = _check_out(args)
     try:
         tol = float(args.tol)

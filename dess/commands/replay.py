@@ -3,14 +3,14 @@
 Exit codes: 0 done / all setpoints reproduced; 1 ``--verify`` found a mismatch; 2 bad input
 (not MCAP, missing scenario / messages, bad option); 130 interrupted. A truncated log is read up
 to its last complete chunk and what was lost is printed on stderr. The work is in
-:mod:`dess.replay` (its docstring describes verify, report, replay timing and export).
+:mod:`dess.log.replay` (its docstring describes verify, report, replay timing and export).
 """
 from __future__ import annotations
 
 import sys
 
-from .errors import UsageError
-from .rtutil import nonneg_float, positive_float
+from dess.config.errors import UsageError
+from dess.config.numbers import nonneg_float, positive_float
 
 
 
@@ -18,7 +18,7 @@ from .rtutil import nonneg_float, positive_float
 
 
 def register(subparsers) -> None:
-    from .zconf import add_zenoh_arguments
+    from dess.runtime.transport import add_zenoh_arguments
 
     # ------------------------------------------------------------------ replay
     p = subparsers.add_parser(
@@ -98,7 +98,7 @@ def register(subparsers) -> None:
 # ---------------------------------------------------------------------------- helpers
 
 def _warn_lost(log, cmd: str) -> None:
-    from .replay import lost_line
+    from dess.log.replay import lost_line
     line = lost_line(log)
     if line:
         sys.stderr.write(f"dess {cmd}: warning: {line}\n")
@@ -106,14 +106,14 @@ def _warn_lost(log, cmd: str) -> None:
 
 
 def _dump(obj) -> str:
-    from .rtutil import to_json
+    from dess.config.files import to_json
     return to_json(obj, indent=2, sort_keys=True)
 
 
 # ---------------------------------------------------------------------------- replay
 
 def _replay(args) -> int:
-    from .replay import open_log, publish, verify
+    from dess.log.replay import open_log, publish, verify
     if args.verify:
         bad = [o for o, v in (("--rate", args.rate), ("--max", args.max or None),
                                ("--clock", args.clock), ("--topics", args.topics),
@@ -164,20 +164,20 @@ def _replay(args) -> int:
     if args.start is not None and args.end is not None and args.start > args.end:
         raise UsageError(f"--start {args.start:g} is after --end {args.end:g}")
     if args.as_run is not None:
-        from . import wire
+        from dess.runtime import wire
         try:
             wire.check_run_id(args.as_run)
         except wire.WireError as e:
             raise UsageError(str(e)) from None
     log = open_log(args.log)
     _warn_lost(log, "replay")
-    from .replay import select
+    from dess.log.replay import select
     if not select(log, args.topics, args.start, args.end):
         sample = ", ".join(sorted(log.channels)[:3])
         raise UsageError(f"nothing to replay: no message matches the topics/time selection "
                          f"(the log has {len(log.channels)} topics, e.g. {sample or 'none'})")
-    from .rtutil import StopFlag
-    from .zconf import endpoints_from_args, open_session
+    from dess.runtime.process import StopFlag
+    from dess.runtime.transport import endpoints_from_args, open_session
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
@@ -215,7 +215,7 @@ def _replay(args) -> int:
 # ---------------------------------------------------------------------------- report
 
 def _report(args) -> int:
-    from .replay import open_log, report
+    from dess.log.replay import open_log, report
     log = open_log(args.log)
     _warn_lost(log, "report")
     r = report(log, args.out, run=args.run, fig=not args.no_fig)
@@ -250,7 +250,7 @@ def export_paths(log_path, out_dir=None) -> tuple:
 
 
 def _export(args) -> int:
-    from .replay import export_csv, export_json, open_log
+    from dess.log.replay import export_csv, export_json, open_log
     fmt = args.format
     if args.json_out is not None:
         if args.out is not None or fmt is not None:

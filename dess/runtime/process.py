@@ -1,16 +1,17 @@
-"""Small helpers shared by the runtime processes (plant, agents, launcher)."""
+"""What every runtime process (plant, agent, recorder, launcher) shares: stop on a signal, rate-
+limited warnings, latency statistics, ready files, a quiet garbage collector."""
 from __future__ import annotations
 
 import gc
-import json
 import math
 import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
-from .errors import UsageError
+
+from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json
 
 
 class RuntimeFailure(Exception):
@@ -47,56 +48,6 @@ def stats_ms(values_s) -> dict:
 
     return {"n": len(v), "p50": pct(50), "p99": pct(99), "max": round(v[-1] * 1e3, 4),
             "mean": round(sum(v) / len(v) * 1e3, 4)}
-
-
-def _jsonable(o):
-    try:
-        import numpy as np
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(o, Path):
-        return str(o)
-    if isinstance(o, (set, frozenset, tuple)):
-        return list(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def to_json(obj, **kw) -> str:
-    """JSON text of ``obj``; numpy scalars / arrays converted, NaN and inf written as null."""
-    return json.dumps(_denan(obj), default=_jsonable, **kw)
-
-
-def _denan(obj):
-    if hasattr(obj, "dtype") and hasattr(obj, "tolist"):      # numpy scalar or array
-        obj = obj.tolist()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {str(k) if not isinstance(k, str) else k: _denan(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_denan(v) for v in obj]
-    return obj
-
-
-def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same directory and a rename."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, p)
-    return p
-
-
-def atomic_write_json(path, obj) -> Path:
-    return atomic_write_text(path, to_json(obj, indent=2, sort_keys=True) + "\n")
 
 
 def check_ready_file(path) -> Path | None:
@@ -160,16 +111,6 @@ class StopFlag:
         self._old = {}
 
 
-def sleep_until(deadline: float) -> None:
-    """Sleep until ``time.monotonic() >= deadline``; the last ~0.5 ms is spun for precision."""
-    while True:
-        rem = deadline - time.monotonic()
-        if rem <= 0:
-            return
-        if rem > 0.0015:
-            time.sleep(rem - 0.001)
-
-
 def quiet_gc():
     """Imports and setup are permanent: freeze them out of the collector, and collect the young
     generation less often (the loop allocates small short-lived dicts; measured: the collector
@@ -177,31 +118,3 @@ def quiet_gc():
     gc.collect()
     gc.freeze()
     gc.set_threshold(20000, 50, 1000)
-
-
-# ---------------------------------------------------------------------------- argparse types
-def _number_type(name: str, cast, ok, what: str, kind: str = "a number"):
-    import argparse
-    import math
-
-    def conv(s):
-        try:
-            v = cast(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} must be {kind}, got {s!r}") from None
-        if not (math.isfinite(v) and ok(v)):
-            raise argparse.ArgumentTypeError(f"--{name} must be {what}, got {s!r}")
-        return v
-    return conv
-
-
-def positive_float(name: str):
-    return _number_type(name, float, lambda v: v > 0, "> 0")
-
-
-def nonneg_float(name: str):
-    return _number_type(name, float, lambda v: v >= 0, ">= 0")
-
-
-def whole(name: str):
-    return _number_type(name, int, lambda v: v >= 1, ">= 1", "a whole number")

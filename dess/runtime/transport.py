@@ -3,7 +3,7 @@
 Every dess process opens its session through :func:`open_session`. Multicast scouting and
 gossip are off, so a process talks only to the endpoints it is given (``--connect``) and
 accepts only on the ones it is told to (``--listen``): no stray discovery across runs or
-machines. Errors become :class:`dess.errors.UsageError` with one clear line: a malformed
+machines. Errors become :class:`dess.config.errors.UsageError` with one clear line: a malformed
 endpoint, an unreachable ``--connect`` (after ``timeout_s``, not a hang) or a ``--listen``
 port already in use.
 
@@ -17,7 +17,7 @@ import json
 import re
 import socket
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"

@@ -5,7 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 
 def register(subparsers) -> None:
@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     p.add_argument("--run", required=True, metavar="RUN_ID", help="run id (A-Z a-z 0-9 _ -)")
     p.add_argument("--out", metavar="PATH", default=None,
                    help="output file (default logs/<run>/run.mcap)")
-    from .zconf import add_zenoh_arguments
+    from dess.runtime.transport import add_zenoh_arguments
     add_zenoh_arguments(p)              # --connect / --listen (repeatable), --connect-timeout
     p.add_argument("--mode", choices=("client", "peer", "router"), default=None,
                    help="Zenoh session mode (default: client if it only connects, else peer)")
@@ -54,9 +54,9 @@ def load_metadata_json(path: str) -> dict:
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from .record import check_run_id, record_main
-    from .rtutil import check_ready_file
-    from .zconf import endpoints_from_args
+    from dess.log.recorder import check_run_id, record_main
+    from dess.runtime.process import check_ready_file
+    from dess.runtime.transport import endpoints_from_args
     check_run_id(args.run)
     check_ready_file(args.ready_file)
     connect, listen = endpoints_from_args(args)

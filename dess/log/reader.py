@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
-from .errors import UsageError
+from dess.config.errors import UsageError
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 
@@ -216,14 +216,14 @@ def _read_linear(p: Path, data: bytes) -> LogData:
 
 def decoded(log: LogData, run: str | None = None, on_error: str = "skip"
             ) -> Iterator[tuple[str, str | None, dict | None]]:
-    """Iterate (topic, kind, msg) over the log's messages, decoded with ``dess.wire.decode``.
+    """Iterate (topic, kind, msg) over the log's messages, decoded with ``dess.runtime.wire.decode``.
 
     on_error: ``"skip"`` drops messages that do not decode (unknown key, bad payload),
     ``"none"`` yields them as (topic, kind or None, None), ``"raise"`` raises the WireError.
     """
     if on_error not in ("skip", "none", "raise"):
         raise ValueError(f"on_error must be 'skip', 'none' or 'raise', got {on_error!r}")
-    from . import wire
+    from dess.runtime import wire
     for topic, _log_ns, _pub_ns, payload in log.messages:
         kind = None
         try:

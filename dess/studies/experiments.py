@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import UsageError
-from .scenario import Scenario
-from .sim import simulate
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
 
 
 def is_stable(sc: Scenario, case=None) -> bool:
@@ -153,10 +153,10 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
 
 
 class _RunProgress:
-    """The CCT / clearing-sweep progress callback cb(n, c, ok, lo, hi) on a dess.progress line."""
+    """The CCT / clearing-sweep progress callback cb(n, c, ok, lo, hi) on a dess.runtime.progress line."""
 
     def __init__(self, label: str, stream=None):
-        from .progress import Progress
+        from dess.runtime.progress import Progress
         self.p = Progress(label, stream=stream)
 
     def __call__(self, n, c, ok, lo, hi):

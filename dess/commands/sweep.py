@@ -6,14 +6,14 @@ d periods of delay on every neighbour link, as a discrete-time system with delay
 """
 from __future__ import annotations
 
-from dess.rtutil import atomic_write_text
+from dess.config.files import atomic_write_text
 
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from .cmd_physics import _check_out, _prepare, write_json
-from .errors import UsageError
+from dess.commands.physics import _check_out, _prepare, write_json
+from dess.config.errors import UsageError
 
 DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
 
@@ -32,7 +32,7 @@ def _values(spec: str, what: str) -> list[float]:
 
 
 def _one(job):
-    from .experiments import cct
+    from dess.studies.experiments import cct
     sc, tol = job
     return cct(sc, tol=tol)
 
@@ -46,7 +46,7 @@ def _cell(r) -> str:
 
 def cmd_sweep(args):
     import numpy as np
-    from .plots import _save, plt
+    from dess.studies.plots import _save, plt
     from plant_server.linear import delay_margin, linearize
     from plant_server.plant import Plant
     from topology.graph import load_graph
@@ -68,8 +68,8 @@ def cmd_sweep(args):
         for v in vals:
             kw = {"delay_ms": v} if args.what == "delay" else {"drop": v}
             grid.append((base.replace(controller=c, **kw), tol))
-    from .experiments import islanding_message, post_fault_islands
-    from .progress import Progress
+    from dess.studies.experiments import islanding_message, post_fault_islands
+    from dess.runtime.progress import Progress
     parts = post_fault_islands(base)
     if parts is not None:
         sys.stderr.write(f"dess sweep: {islanding_message(base, parts)}; no CCT in any cell\n")
@@ -140,7 +140,7 @@ def cmd_sweep(args):
 
 
 def register(sub):
-    from .scenario import add_scenario_arguments
+    from dess.config.scenario import add_scenario_arguments
     p = sub.add_parser("sweep", help="CCT against link delay or drop rate (coop, local, pfl)")
     p.add_argument("what", choices=["delay", "drop"])
     add_scenario_arguments(p)
