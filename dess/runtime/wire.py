@@ -63,6 +63,15 @@ def check_run_id(run: str) -> str:
     return run
 
 
+def run_id_arg(run: str) -> str:
+    """check_run_id for a value the user gave (a flag, a file): a bad one is a UsageError."""
+    try:
+        return check_run_id(run)
+    except WireError as e:
+        from dess.config.errors import UsageError
+        raise UsageError(str(e)) from None
+
+
 def meas_key(run: str, i: int) -> str:
     return f"dess/{run}/gen/{i}/meas"
 
