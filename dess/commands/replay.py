@@ -3,7 +3,8 @@
 Exit codes: 0 done / all setpoints reproduced; 1 ``--verify`` found a mismatch; 2 bad input
 (not MCAP, missing scenario / messages, bad option); 130 interrupted. A truncated log is read up
 to its last complete chunk and what was lost is printed on stderr. The work is in
-:mod:`dess.log.replay` (its docstring describes verify, report, replay timing and export).
+:mod:`dess.log` (:mod:`~dess.log.verify`, :mod:`~dess.log.report`, :mod:`~dess.log.play`,
+:mod:`~dess.log.export`; their docstrings say how each works).
 """
 from __future__ import annotations
 
@@ -11,10 +12,6 @@ import sys
 
 from dess.config.errors import UsageError
 from dess.config.numbers import nonneg_float, positive_float
-
-
-
-
 
 
 def register(subparsers) -> None:
@@ -98,7 +95,7 @@ def register(subparsers) -> None:
 # ---------------------------------------------------------------------------- helpers
 
 def _warn_lost(log, cmd: str) -> None:
-    from dess.log.replay import lost_line
+    from dess.log.index import lost_line
     line = lost_line(log)
     if line:
         sys.stderr.write(f"dess {cmd}: warning: {line}\n")
@@ -113,7 +110,9 @@ def _dump(obj) -> str:
 # ---------------------------------------------------------------------------- replay
 
 def _replay(args) -> int:
-    from dess.log.replay import open_log, publish, verify
+    from dess.log.index import open_log
+    from dess.log.play import publish, select
+    from dess.log.verify import verify
     if args.verify:
         bad = [o for o, v in (("--rate", args.rate), ("--max", args.max or None),
                                ("--clock", args.clock), ("--topics", args.topics),
@@ -164,14 +163,10 @@ def _replay(args) -> int:
     if args.start is not None and args.end is not None and args.start > args.end:
         raise UsageError(f"--start {args.start:g} is after --end {args.end:g}")
     if args.as_run is not None:
-        from dess.runtime import wire
-        try:
-            wire.check_run_id(args.as_run)
-        except wire.WireError as e:
-            raise UsageError(str(e)) from None
+        from dess.runtime.wire import run_id_arg
+        run_id_arg(args.as_run)
     log = open_log(args.log)
     _warn_lost(log, "replay")
-    from dess.log.replay import select
     if not select(log, args.topics, args.start, args.end):
         sample = ", ".join(sorted(log.channels)[:3])
         raise UsageError(f"nothing to replay: no message matches the topics/time selection "
@@ -215,10 +210,14 @@ def _replay(args) -> int:
 # ---------------------------------------------------------------------------- report
 
 def _report(args) -> int:
-    from dess.log.replay import open_log, report
+    from dess.log.index import open_log
+    from dess.log.report import report
     log = open_log(args.log)
     _warn_lost(log, "report")
-    r = report(log, args.out, run=args.run, fig=not args.no_fig)
+    draw = None
+    if not args.no_fig:
+        from dess.studies.plots import fig4 as draw
+    r = report(log, args.out, run=args.run, draw=draw)
     src = r["source"]
     if src.get("angles_approximated"):
         sys.stderr.write(f"dess report: note: rotor angles {src['angles']}\n")
@@ -250,7 +249,8 @@ def export_paths(log_path, out_dir=None) -> tuple:
 
 
 def _export(args) -> int:
-    from dess.log.replay import export_csv, export_json, open_log
+    from dess.log.export import export_csv, export_json
+    from dess.log.index import open_log
     fmt = args.format
     if args.json_out is not None:
         if args.out is not None or fmt is not None:

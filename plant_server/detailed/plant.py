@@ -127,7 +127,7 @@ class DetailedPlant(EventClock):
         self._aux[0] = self._aux_now()
         self._row = 1
         self._Ps_hist = np.zeros((self.n_steps, n))
-        # the few MachineParams fields other code reads from a plant (e.g. dess.log.replay: params.delta0)
+        # the few MachineParams fields other code reads from a plant (e.g. dess.log.report: params.delta0)
         self.params = SimpleNamespace(delta0=self.X[DELTA].copy(), Pm=self.P_m0.copy(), M=self.P[P_M].copy(),
                                       D=self.P[P_D].copy(), storage=sc.storage_model, inject=self.inject,
                                       v_floor_pu=self.v_floor)

@@ -1,4 +1,4 @@
-"""MCAP recorder (dess.log.recorder) and tolerant log reader (dess.log.reader), on real files."""
+"""MCAP writer (dess.log.writer), recorder process (dess.log.recorder) and tolerant log reader (dess.log.reader), on real files."""
 from __future__ import annotations
 
 import json
@@ -16,7 +16,7 @@ import pytest
 from dess.runtime import wire
 from dess.config.errors import UsageError
 from dess.log.reader import decoded, read_log
-from dess.log.recorder import McapRecorder, publish_time_ns
+from dess.log.writer import McapRecorder, publish_time_ns
 from dess.runtime.transport import free_port
 
 REPO = Path(__file__).resolve().parents[2]
@@ -192,7 +192,7 @@ def test_not_an_mcap_file(tmp_path):
 
 _KILL_WRITER = textwrap.dedent('''
     import sys, time
-    from dess.log.recorder import McapRecorder
+    from dess.log.writer import McapRecorder
     rec = McapRecorder(sys.argv[1], {"x": {"y": "z"}}, flush_interval_s=0.5)
     print("started", flush=True)
     seq = 0

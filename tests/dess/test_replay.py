@@ -18,7 +18,7 @@ import pytest
 from dess.runtime import wire
 from dess.cli import main
 from dess.log.reader import read_log
-from dess.log.recorder import McapRecorder, publish_time_ns
+from dess.log.writer import McapRecorder, publish_time_ns
 
 REPO = Path(__file__).resolve().parents[2]
 

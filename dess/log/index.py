@@ -1,0 +1,163 @@
+"""Reading a recorded run (MCAP log written by :mod:`dess.log.recorder`): open it, find its
+runs and scenario, and index its decoded messages by (id, step). Shared by verify, report, export
+and play.
+
+Every reader goes through :func:`dess.log.reader.read_log`, so a truncated or SIGKILLed log is read
+up to its last complete chunk; ``LogData.lost`` says what was lost and every command repeats it.
+"""
+from __future__ import annotations
+
+import json
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgpack
+
+from dess.config.errors import UsageError
+from dess.log.reader import LogData, read_log
+from dess.runtime import wire
+
+SCENARIO_RECORD = "dess.scenario"     # metadata record written by dess run (via the recorder)
+RUN_RECORD = "dess.run"
+
+
+def open_log(path) -> LogData:
+    """Read a log: an ``.mcap`` file, or a run directory holding ``run.mcap``. UsageError if it
+    cannot be read or is not MCAP."""
+    p = Path(path)
+    if p.is_dir():
+        cand = p / "run.mcap"
+        if not cand.is_file():
+            raise UsageError(f"{p} is a directory without run.mcap")
+        p = cand
+    elif not p.exists():
+        raise UsageError(f"{p}: no such file")
+    return read_log(p)
+
+
+def lost_line(log: LogData) -> str:
+    """One line describing what a damaged log lost ('' for a complete log)."""
+    if log.complete:
+        return ""
+    return f"log {log.path} is incomplete: {log.lost}"
+
+
+def _unpack(payload: bytes):
+    try:
+        return msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:
+        return None
+
+
+def _meta_json(rec: dict):
+    """A metadata record's value: ``{"json": text}`` -> the parsed JSON; else the str map with
+    JSON-looking values parsed."""
+    if set(rec) == {"json"}:
+        return json.loads(rec["json"])
+    out = {}
+    for k, v in rec.items():
+        try:
+            out[k] = json.loads(v)
+        except (TypeError, ValueError):
+            out[k] = v
+    return out
+
+
+def scenario_of(log: LogData):
+    """The run's Scenario from the log's ``dess.scenario`` metadata; UsageError if absent."""
+    from dess.config.scenario import Scenario
+    rec = log.metadata.get(SCENARIO_RECORD)
+    if rec is None:
+        raise UsageError(f"{log.path} has no {SCENARIO_RECORD} metadata record (not written "
+                         f"by dess run?): the scenario is needed")
+    try:
+        d = _meta_json(rec)
+    except ValueError as e:
+        raise UsageError(f"{log.path}: metadata {SCENARIO_RECORD} is not valid JSON: {e}") from None
+    if not isinstance(d, dict):
+        raise UsageError(f"{log.path}: metadata {SCENARIO_RECORD} is not a JSON object")
+    try:
+        return Scenario.from_dict(d)
+    except UsageError as e:
+        raise UsageError(f"{log.path}: metadata {SCENARIO_RECORD}: {e}") from None
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"{log.path}: metadata {SCENARIO_RECORD} is not a scenario: {e}") from None
+
+
+@dataclass
+class RunMessages:
+    """The decoded messages of one run in a log, indexed by (id, step)."""
+    run: str
+    meas: dict = field(default_factory=dict)            # (i, k) -> meas msg (first seen)
+    setpoints: dict = field(default_factory=lambda: defaultdict(list))   # (i, k) -> [msg, ...]
+    used: dict = field(default_factory=dict)            # (i, k) -> used msg (first seen)
+    status: list = field(default_factory=list)          # [(msg, raw map)] in log order
+    counts: Counter = field(default_factory=Counter)    # kind -> messages
+    bad: int = 0                                        # did not decode
+    duplicates: int = 0
+
+
+def runs_in(log: LogData) -> list[str]:
+    runs = set()
+    for topic in log.channels:
+        try:
+            runs.add(wire.parse_key(topic)[0])
+        except wire.WireError:
+            pass
+    return sorted(runs)
+
+
+def pick_run(log: LogData, run: str | None) -> str:
+    runs = runs_in(log)
+    if run is not None:
+        if run not in runs:
+            raise UsageError(f"run {run!r} is not in {log.path} (runs: {', '.join(runs) or 'none'})")
+        return run
+    if not runs:
+        raise UsageError(f"{log.path} holds no dess messages")
+    if len(runs) > 1:
+        raise UsageError(f"{log.path} holds several runs ({', '.join(runs)}): choose one with --run")
+    return runs[0]
+
+
+def index_run(log: LogData, run: str) -> RunMessages:
+    rm = RunMessages(run)
+    for topic, _log_ns, _pub_ns, payload in log.messages:
+        try:
+            r, kind, i = wire.parse_key(topic)
+        except wire.WireError:
+            continue
+        if r != run:
+            continue
+        obj = _unpack(payload)
+        try:
+            if obj is None:
+                raise wire.WireError("not msgpack")
+            msg = wire.check(kind, obj, run=run)
+            if i is not None and msg["i"] != i:
+                raise wire.WireError("id does not match the key")
+        except wire.WireError:
+            rm.bad += 1
+            continue
+        rm.counts[kind] += 1
+        if kind == "meas":
+            key = (i, msg["k"])
+            if key in rm.meas:
+                rm.duplicates += 1
+            else:
+                rm.meas[key] = msg
+        elif kind == "setpoint":
+            rm.setpoints[(i, msg["k"])].append(msg)
+            if "used" in msg:                    # the used map rides in the setpoint
+                rm.used.setdefault((i, msg["k"]), msg)
+        elif kind == "used":                     # older logs: a message of its own
+            key = (i, msg["k"])
+            if key in rm.used:
+                rm.duplicates += 1
+            else:
+                rm.used[key] = msg
+        elif kind == "status":
+            rm.status.append((msg, obj))
+    return rm
+

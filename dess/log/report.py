@@ -1,0 +1,272 @@
+"""Report a recorded run (``dess report``): the run metrics, and the data of Fig. 4, from the
+log alone.
+
+Speeds ``d_omega`` at the sample instants t_k come from the ``meas`` messages. Rotor angles come
+from the plant status field ``delta`` (10 floats, rad, the state after step k, i.e. at t_{k+1});
+the status also carries the speeds after the step (so the rows reach t_N, the end of the
+horizon) and the largest angle spread and speed deviation over the step's integration steps
+(``spread_max``, ``d_omega_max``), from which the report takes the maximum angle spread, the
+stability verdict and the maximum frequency deviation: the same values as the plant's
+``summary.json`` and ``dess simulate``. In older logs without these fields the angles are
+approximated: the initial angles of the scenario's power flow plus the trapezoidal integral of
+the sampled speeds (this is said in the output, and the angle metrics are then approximate),
+and the extremes are those of the sample instants (slightly smaller than the plant's). The
+stabilisation time is always interpolated between sample instants. Storage power: the
+setpoints as sent by the agents, held when one is missing and clipped to the limit as the plant
+does. Inertias and bus numbers come from the case data (``plant_server.case``). The metrics are
+those of :func:`plant_server.metrics.summarize`.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from dess.config.errors import UsageError
+from dess.log.index import index_run, pick_run, scenario_of
+from dess.log.reader import LogData
+
+
+def _status_delta(raw: dict, n: int):
+    d = raw.get("delta") if isinstance(raw, dict) else None
+    if not isinstance(d, list) or len(d) != n:
+        return None
+    try:
+        out = [float(x) for x in d]
+    except (TypeError, ValueError):
+        return None
+    if not all(math.isfinite(x) for x in out) or any(isinstance(x, bool) for x in d):
+        return None
+    return out
+
+
+def _status_float(raw: dict, name: str):
+    x = raw.get(name) if isinstance(raw, dict) else None
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+@dataclass
+class LogResult:
+    """The fields of :class:`plant_server.plant.SimResult` that metrics and plots use, rebuilt
+    from a log at the sample instants (importing the plant module costs seconds: numba)."""
+    scenario: object
+    t: object
+    delta: object
+    d_omega: object
+    P_e: object
+    t_k: object
+    P_s: object
+    limit_pu: object
+    inertia_s: object
+    gen_buses: object
+    clipped: int
+    unstable_time_s: float | None
+    spread_max_rad: float | None = None       # over every integration step (plant status)
+    d_omega_max: float | None = None
+
+    def summary(self) -> dict:
+        from plant_server.metrics import summarize
+        s = summarize(self)
+        if self.spread_max_rad is not None:
+            sc = self.scenario
+            deg = max(s["max_angle_spread_deg"], math.degrees(self.spread_max_rad))
+            s["max_angle_spread_deg"] = deg
+            s["stable"] = bool(self.unstable_time_s is None and deg < sc.max_angle_deg)
+            if not s["stable"]:
+                s["stabilization_time_s"] = None
+        if self.d_omega_max is not None:
+            s["max_freq_dev_hz"] = max(s["max_freq_dev_hz"], self.d_omega_max / (2 * math.pi))
+        return s
+
+
+def reconstruct(log: LogData, run: str | None = None):
+    """(SimResult-like result at the sample instants, notes dict) from the log alone."""
+    import numpy as np
+    from plant_server.case import load_case
+
+    run = pick_run(log, run)
+    sc = scenario_of(log)
+    rm = index_run(log, run)
+    if not rm.meas:
+        raise UsageError(f"{log.path}: no meas messages for run {run}: no speeds to report")
+    case = load_case()
+    ids = sorted({i for i, _k in rm.meas})
+    n_gen = case.n_gen
+    if ids[-1] > n_gen:
+        raise UsageError(f"{log.path}: generator {ids[-1]} is not in the case ({n_gen} machines)")
+    k_max = max(k for _i, k in rm.meas)
+    n = k_max + 1
+    Ts = sc.Ts_s
+    t = np.arange(n) * Ts
+    w = np.full((n, n_gen), np.nan)
+    pe = np.full((n, n_gen), np.nan)
+    pm = np.full(n_gen, np.nan)
+    for (i, k), m in rm.meas.items():
+        w[k, i - 1] = m["d_omega"]
+        pe[k, i - 1] = m["P_e"]
+        t[k] = m["t"]
+        if not math.isfinite(pm[i - 1]):
+            pm[i - 1] = m["P_m"]
+    missing_meas = int(np.isnan(w).sum())
+    for arr in (w, pe):                      # hold the last value (a lost sample)
+        for r in range(n):
+            bad = np.isnan(arr[r])
+            if bad.any():
+                arr[r, bad] = arr[r - 1, bad] if r > 0 else 0.0
+    pm = np.where(np.isfinite(pm), pm, 0.0)
+    limit = sc.limit_frac * np.abs(pm)
+    notes: dict = {}
+    # ---- rotor angles
+    deltas = {}
+    w_after = {}
+    spread_max = w_max = None
+    n_spread = 0
+    for msg, raw in rm.status:
+        d = _status_delta(raw, n_gen)
+        if d is not None:
+            deltas[msg["k"]] = d           # state after step k, at t_{k+1}
+        dw = _status_delta({"delta": raw.get("d_omega")}, n_gen) if isinstance(raw, dict) else None
+        if dw is not None:
+            w_after[msg["k"]] = dw
+        sm, wm = _status_float(raw, "spread_max"), _status_float(raw, "d_omega_max")
+        if sm is not None:
+            spread_max = sm if spread_max is None else max(spread_max, sm)
+            n_spread += 1
+        if wm is not None:
+            w_max = wm if w_max is None else max(w_max, wm)
+    # the state after the last recorded step (t_N at the end of a complete run): one more row
+    if k_max in deltas and k_max in w_after:
+        n += 1
+        t = np.append(t, (k_max + 1) * Ts)
+        w = np.vstack([w, w_after[k_max]])
+        pe = np.vstack([pe, pe[-1]])          # P_e is not in the status: held (not a metric)
+    delta = None
+    if len(deltas) >= max(1, (n - 1) // 2):
+        delta = np.full((n, n_gen), np.nan)
+        for k, d in deltas.items():
+            if 0 <= k + 1 < n:
+                delta[k + 1] = d
+        first_k = min(deltas)
+        # t_0 is before any step: back out with the speed at t_0
+        delta[0] = np.array(deltas[first_k]) - Ts * w[0]
+        gaps = 0
+        for r in range(1, n):
+            if not np.isfinite(delta[r]).all():
+                delta[r] = delta[r - 1] + 0.5 * Ts * (w[r - 1] + w[r])
+                gaps += 1
+        notes["angles"] = ("from the plant status (delta, the state after step k)"
+                           + (f"; {gaps} missing rows integrated from the speeds" if gaps else ""))
+    if delta is None:
+        delta0, how = None, ""
+        try:
+            from plant_server.plant import make_plant
+            delta0 = np.array(make_plant(sc).params.delta0, float)
+            how = "initial angles from the scenario's power flow"
+        except Exception:            # noqa: BLE001 - a model we cannot build: relative angles
+            delta0 = np.zeros(n_gen)
+            how = "initial angles unknown (taken as 0: the spread is of the deviations only)"
+        delta = np.empty((n, n_gen))
+        delta[0] = delta0
+        for r in range(1, n):
+            delta[r] = delta[r - 1] + 0.5 * Ts * (w[r - 1] + w[r])
+        notes["angles"] = ("APPROXIMATED: the log has no rotor angles (status.delta); "
+                           f"{how} plus the trapezoidal integral of the sampled speeds")
+        notes["angles_approximated"] = True
+    else:
+        notes["angles_approximated"] = False
+    # ---- storage power as sent (held when missing), clipped like the plant
+    n_sp = k_max + 1                          # setpoints of steps 0..k_max
+    P = np.zeros((n_sp, n_gen))
+    held = np.zeros(n_gen)
+    sp_missing = 0
+    for k in range(n_sp):
+        for i in range(1, n_gen + 1):
+            sps = rm.setpoints.get((i, k))
+            if sps:
+                held[i - 1] = sps[0]["P_s"]
+            else:
+                sp_missing += 1
+        P[k] = np.clip(held, -limit, limit)
+    last_status = rm.status[-1][0] if rm.status else None
+    spread = np.max(delta, axis=1) - np.min(delta, axis=1)
+    over = np.nonzero(spread > math.radians(sc.max_angle_deg))[0]
+    res = LogResult(scenario=sc, t=t, delta=delta, d_omega=w, P_e=pe * (sc.base_mva / case.base_mva),
+                    t_k=t[:n_sp].copy(), P_s=P, limit_pu=limit, inertia_s=np.array(case.mach["H_s"], float),
+                    gen_buses=np.array(case.gen_buses), clipped=int(last_status["clips"]) if last_status else 0,
+                    unstable_time_s=float(t[over[0]]) if len(over) else None,
+                    spread_max_rad=spread_max if not notes["angles_approximated"] else None,
+                    d_omega_max=w_max)
+    # ---- neighbour-value ages (what the links delivered)
+    ages: Counter = Counter()
+    n_none = 0
+    for (i, k), u in rm.used.items():
+        for j, s in u["used"].items():
+            if int(j) == i:
+                continue
+            if s is None:
+                n_none += 1
+            else:
+                ages[k - s] += 1
+    events = [{"k": m["k"], "t": m["t"], "events": m["events"]} for m, _r in rm.status if m["events"]]
+    notes.update({
+        "run": run, "steps_recorded": n_sp, "n_steps": sc.n_steps, "generators": ids,
+        "meas_missing": missing_meas, "setpoints_missing": sp_missing,
+        "angle_extremes": ("over every integration step (plant status spread_max, d_omega_max)"
+                           if spread_max is not None and not notes["angles_approximated"]
+                           else "at the sample instants only"),
+        "speeds": "d_omega of the meas messages at the sample instants t_k",
+        "storage_power": "setpoints as sent by the agents (held when missing, clipped to the limit)",
+        "messages_by_kind": dict(sorted(rm.counts.items())), "undecodable_messages": rm.bad,
+        "duplicates": rm.duplicates,
+        "deadline_misses": last_status["misses"] if last_status else None,
+        "done": bool(last_status["done"]) if last_status else False,
+        "events": events,
+        "neighbour_values": {"used": sum(ages.values()), "not_used": n_none,
+                             "age_steps": {str(a): c for a, c in sorted(ages.items())}},
+    })
+    return res, notes
+
+
+def report_paths(log_path, out_dir=None) -> tuple[Path, Path]:
+    lp = Path(log_path)
+    d = Path(out_dir) if out_dir is not None else lp.parent
+    return d / f"{lp.stem}.report.json", d / f"{lp.stem}.fig4.png"
+
+
+def fig4_title(log: LogData, res: LogResult, summary: dict, notes: dict) -> str:
+    """The title of a report's Fig. 4: the log, the run and what it shows."""
+    sc = res.scenario
+    st = summary["stabilization_time_s"]
+    return (f"from log {Path(log.path).name} (run {notes['run']}): {sc.controller}, fault bus "
+            f"{sc.fault_bus}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
+            f"{'never' if st is None else f'{st:.2f} s'}"
+            + ("; angles approximated" if notes["angles_approximated"] else "")
+            + ("" if log.complete else "; log truncated"))
+
+
+def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dict:
+    """Metrics from the log alone, written to ``<stem>.report.json`` in ``out_dir`` (default:
+    beside the log); returns the report dict.
+
+    ``draw(res, path, title=...)``, when given, draws Fig. 4 of the reconstructed run (``res``, a
+    :class:`LogResult`) to ``<stem>.fig4.png`` before the report is written; the command passes
+    :func:`dess.studies.plots.fig4` (the log layer draws no figures)."""
+    from dess.config.files import atomic_write_json
+    res, notes = reconstruct(log, run)
+    summary = res.summary()
+    j_path, f_path = report_paths(log.path, out_dir)
+    try:
+        j_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"cannot create {j_path.parent}: {e.strerror or e}") from None
+    files = {"report": str(j_path)}
+    if draw is not None:
+        draw(res, f_path, title=fig4_title(log, res, summary, notes))
+        files["fig4"] = str(f_path)
+    out = {"log": log.path, "complete": log.complete, "lost": log.lost, **summary,
+           "source": notes, "files": files}
+    atomic_write_json(j_path, out)
+    return out

@@ -1,0 +1,234 @@
+"""Verify a recorded run (``dess replay --verify``): re-run the controllers offline on the
+recorded inputs and check that every recorded setpoint is reproduced bit for bit.
+
+For each agent i a fresh :class:`agents.core.AgentCore` is built from the scenario stored in
+the log's metadata (record ``dess.scenario``, written by ``dess run``) and its control law
+:meth:`AgentCore.compute` is called on the recorded inputs of each step k, in step order:
+
+* the agent's ``used`` record of step k is the ``used`` map of its setpoint (in logs written
+  before that, a ``used`` message of its own);
+* own input: generator i's ``meas`` of step k (of step ``used[str(i)]`` if the ``used`` record
+  names its own id - an impaired own link);
+* neighbour inputs: for each neighbour j in the agent's ``used`` record of step k, in
+  neighbour-id order, ``d_omega`` of generator j's ``meas`` at the step given there (``nil`` =
+  not used: left out, exactly as ``AgentCore.step`` leaves it out).
+
+The controllers have state (the PI integral, PFL's angle), so the replayed sequence must be
+the sequence of calls the agent made:
+
+* a step is *computed* by the agent iff the log holds its ``setpoint`` (or, in older logs, its
+  ``used``) message for it; only computed steps are replayed. Steps the agent did not compute
+  (a real-time agent that skipped to its newest measurement, a dead agent) are not stepped,
+  because the agent did not step either;
+* in older logs, a computed step whose setpoint is missing (but whose ``used`` is there) is
+  still replayed - the state after it matters - and simply not compared;
+* a computed step whose inputs are missing (no ``used`` record for a neighbour-using
+  controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
+  step and every later step of that agent are *unchecked* (counted, with the reason);
+* an agent that may have been restarted (listed ``dead`` in a plant status between two of its
+  steps, or its setpoint's cumulative ``rejected`` counter going down) is replayed both ways -
+  from a fresh controller, as a new process starts, and continuing - and the hypothesis that
+  reproduces the recorded setpoint of that step is kept (without a setpoint: the fresh one).
+
+Bit for bit: ``P_s`` is compared as IEEE-754 bits (so ``-0.0 != 0.0``) and ``saturated`` as a
+"""
+from __future__ import annotations
+
+import copy
+import struct
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+
+from dess.config.errors import UsageError
+from dess.log.index import RunMessages, index_run, pick_run, scenario_of
+from dess.log.reader import LogData
+
+
+def _bits(x: float) -> str:
+    return struct.pack(">d", float(x)).hex()
+
+
+@dataclass
+class Mismatch:
+    agent: int
+    step: int
+    t: float
+    field: str
+    expected: object
+    got: object
+
+    def as_dict(self) -> dict:
+        d = {"agent": self.agent, "step": self.step, "t": self.t, "field": self.field,
+             "expected": self.expected, "got": self.got}
+        if self.field == "P_s":
+            d["expected_bits"] = _bits(self.expected)
+            d["got_bits"] = _bits(self.got)
+        return d
+
+    def line(self) -> str:
+        if self.field == "P_s":
+            return (f"agent {self.agent}, step {self.step} (t={self.t:.4f} s): expected "
+                    f"P_s={self.expected!r} (0x{_bits(self.expected)}), got {self.got!r} "
+                    f"(0x{_bits(self.got)})")
+        return (f"agent {self.agent}, step {self.step} (t={self.t:.4f} s): expected "
+                f"{self.field}={self.expected!r}, got {self.got!r}")
+
+
+def _dead_steps(rm: RunMessages) -> dict[int, list[int]]:
+    """agent -> sorted steps at which a plant status listed it dead."""
+    out: dict[int, list[int]] = defaultdict(list)
+    for msg, _raw in rm.status:
+        for i in msg.get("dead", []) or []:
+            out[i].append(msg["k"])
+    return {i: sorted(v) for i, v in out.items()}
+
+
+def verify(log: LogData, run: str | None = None) -> dict:
+    """Re-run every agent's control law on its recorded inputs (see the module docstring).
+
+    Returns a dict: ``ok`` (no mismatch), ``checked``, ``setpoints``, ``mismatches``,
+    ``first_mismatch`` (dict or None), ``unchecked`` / ``unchecked_reasons``, per-agent counts,
+    ``elapsed_s``. UsageError if the log lacks what verification needs."""
+    from agents.controllers import uses_neighbours
+    from agents.core import AgentCore
+
+    t0 = time.perf_counter()
+    run = pick_run(log, run)
+    sc = scenario_of(log)
+    rm = index_run(log, run)
+    if not rm.meas:
+        raise UsageError(f"{log.path}: no meas messages for run {run}: nothing to verify against")
+    if not rm.setpoints:
+        raise UsageError(f"{log.path}: no setpoint messages for run {run}: nothing to verify")
+    nb = uses_neighbours(sc.controller)
+    if nb and not rm.used:
+        raise UsageError(f"{log.path}: no used records for run {run} (controller "
+                         f"{sc.controller!r} needs them to know which neighbour values went in)")
+    dead = _dead_steps(rm)
+    agents = sorted({i for i, _k in rm.setpoints} | {i for i, _k in rm.used})
+    first: Mismatch | None = None
+    n_mis = 0
+    n_checked = 0
+    n_unchecked = 0
+    reasons: dict[int, str] = {}
+    per_agent = {}
+    restarts = {}
+    for i in agents:
+        steps = sorted({k for (a, k) in rm.setpoints if a == i} | {k for (a, k) in rm.used if a == i})
+        core = AgentCore(i, sc, [])          # neighbours only matter for step(), not compute()
+        lost_at = None
+        prev_k = None
+        prev_rej = None
+        n_restart = 0
+        a_checked = a_mis = a_unchecked = 0
+        dsteps = dead.get(i, [])
+        for k in steps:
+            sps = rm.setpoints.get((i, k), [])
+            if lost_at is not None:
+                a_unchecked += len(sps)
+                continue
+            # a restarted agent (new process) starts from a fresh controller
+            rej = next((m["rejected"] for m in sps if "rejected" in m), None)
+            suspect = prev_k is not None and (
+                any(prev_k <= d < k for d in dsteps)
+                or (rej is not None and prev_rej is not None and rej < prev_rej))
+            prev_k = k
+            if rej is not None:
+                prev_rej = rej
+            u = rm.used.get((i, k))
+            own_k = k
+            if u is not None and str(i) in u["used"] and u["used"][str(i)] is None:
+                # the agent had never heard its own generator (impaired own link): it sent 0
+                # without stepping its controller (agents/agent.py, dess/sim.py ImpairedBus)
+                for m in sps:
+                    a_checked += 1
+                    if _bits(m["P_s"]) != _bits(0.0) or m["saturated"]:
+                        a_mis += 1
+                        bad = Mismatch(i, k, m["t"], "P_s", m["P_s"], 0.0)
+                        if first is None or (bad.step, bad.agent) < (first.step, first.agent):
+                            first = bad
+                continue
+            if u is not None and str(i) in u["used"]:
+                own_k = u["used"][str(i)]
+            own = rm.meas.get((i, own_k))
+            why = None
+            vals: list[float] = []
+            if own is None:
+                why = f"meas of generator {i} at step {own_k} is not in the log"
+            elif nb:
+                if u is None:
+                    why = "its used record is not in the log"
+                else:
+                    for j in sorted((int(x) for x in u["used"] if int(x) != i)):
+                        s = u["used"][str(j)]
+                        if s is None:
+                            continue
+                        m = rm.meas.get((j, s))
+                        if m is None:
+                            why = f"meas of neighbour {j} at step {s} is not in the log"
+                            break
+                        vals.append(m["d_omega"])
+            if why is not None:
+                lost_at = k
+                reasons[i] = f"agent {i} from step {k}: {why}"
+                a_unchecked += len(sps)
+                continue
+            if suspect:
+                # restart or not? the hypothesis that reproduces the recorded setpoint wins
+                # (a frozen agent can look dead and come back with its state); without a
+                # setpoint to tell, the restart signal is believed
+                fresh = AgentCore(i, sc, [])
+                cont = copy.deepcopy(core)
+                P_f, sat_f = fresh.compute(own, vals)
+                P_c, sat_c = cont.compute(own, vals)
+                ref = sps[0] if sps else None
+                if ref is not None and _bits(ref["P_s"]) == _bits(P_c) and ref["saturated"] == sat_c:
+                    core, P_s, sat = cont, P_c, sat_c
+                else:
+                    core, P_s, sat = fresh, P_f, sat_f
+                    n_restart += 1
+            else:
+                P_s, sat = core.compute(own, vals)
+            for m in sps:
+                a_checked += 1
+                bad = None
+                if _bits(m["P_s"]) != _bits(P_s):
+                    bad = Mismatch(i, k, m["t"], "P_s", m["P_s"], P_s)
+                elif m["saturated"] != sat:
+                    bad = Mismatch(i, k, m["t"], "saturated", m["saturated"], sat)
+                if bad is not None:
+                    a_mis += 1
+                    if first is None or (bad.step, bad.agent) < (first.step, first.agent):
+                        first = bad
+        n_checked += a_checked
+        n_mis += a_mis
+        n_unchecked += a_unchecked
+        restarts[i] = n_restart
+        per_agent[str(i)] = {"steps": len(steps), "checked": a_checked, "mismatches": a_mis,
+                             "unchecked": a_unchecked, "restarts": n_restart}
+    n_sp = sum(len(v) for v in rm.setpoints.values())
+    ks = [k for (_i, k) in rm.setpoints]
+    elapsed = time.perf_counter() - t0
+    revisions = None
+    if n_mis:                 # a code change since the recording is the usual explanation
+        from dess.log.writer import git_revision
+        rec_rev = (log.metadata.get("dess.versions") or {}).get("git_revision", "")
+        revisions = {"recorded": rec_rev, "current": git_revision()}
+    return {
+        "log": log.path, "run": run, "complete": log.complete, "lost": log.lost,
+        "controller": sc.controller, "agents": agents,
+        "steps": [min(ks), max(ks)] if ks else None,
+        "messages": len(log.messages), "setpoints": n_sp, "checked": n_checked,
+        "mismatches": n_mis, "unchecked": n_unchecked,
+        "unchecked_reasons": [reasons[i] for i in sorted(reasons)],
+        "first_mismatch": first.as_dict() if first else None,
+        "first_mismatch_line": first.line() if first else None,
+        "ok": n_mis == 0 and n_checked > 0,
+        "per_agent": per_agent,
+        "restarts": sum(restarts.values()),
+        "revisions": revisions,
+        "elapsed_s": elapsed,
+        "messages_per_s": len(log.messages) / elapsed if elapsed > 0 else None,
+    }
+

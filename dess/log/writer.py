@@ -1,0 +1,283 @@
+"""Writing a run to an MCAP file: :class:`McapRecorder` (the file writer) and the metadata
+records it holds (:func:`versions_metadata`, :func:`normalize_metadata`, :func:`config_metadata`).
+The Zenoh process that feeds it is :mod:`dess.log.recorder`.
+
+File layout (read back with :mod:`dess.log.reader`):
+
+* one MCAP channel per Zenoh key, topic = key, message encoding ``msgpack``, schema encoding
+  ``jsonschema`` holding the JSON schema of the key's kind (``dess.runtime.wire.SCHEMAS``); a key of no
+  known kind gets the permissive schema ``{}`` (schema name ``dess.unknown``);
+* log_time = wall-clock receive time (ns since the Unix epoch), publish_time = simulated time
+  ``t`` of the message (ns), or the log time when the payload has no usable ``t``
+  (:func:`publish_time_ns`);
+* payloads are the raw bytes seen on the wire, bad ones included;
+* metadata records: whatever the caller passes (the resolved run configuration as JSON),
+  ``dess.versions`` (dess, zenoh, python, mcap, git revision) and, written at a clean close,
+  ``dess.recording.end``;
+* zstd chunks, closed and flushed to the OS every ``flush_interval_s`` (default 0.5 s) so a
+  SIGKILLed writer loses at most the open chunk (≈ the last flush interval).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any, Mapping
+
+import msgpack
+from mcap.writer import CompressionType, Writer
+
+from dess.config.errors import UsageError
+
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "jsonschema"
+UNKNOWN_SCHEMA_NAME = "dess.unknown"
+SCENARIO_RECORD = "dess.scenario"
+RUN_RECORD = "dess.run"
+PLANT_VERSIONS_RECORD = "dess.plant.versions"
+_MAX_PUBLISH_T_S = 1.8e10          # keeps t * 1e9 inside uint64
+
+
+# --------------------------------------------------------------------------------------------
+# metadata helpers
+
+
+def git_revision(repo_dir: str | os.PathLike | None = None) -> str:
+    """``git rev-parse HEAD`` of the source tree (``+dirty`` if modified), or ``""``."""
+    d = Path(repo_dir) if repo_dir is not None else Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(d), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=2.0)
+        if rev.returncode != 0:
+            return ""
+        out = rev.stdout.strip()
+        st = subprocess.run(["git", "-C", str(d), "status", "--porcelain", "--untracked-files=no"],
+                            capture_output=True, text=True, timeout=2.0)
+        if st.returncode == 0 and st.stdout.strip():
+            out += "+dirty"
+        return out
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def versions_metadata() -> dict[str, str]:
+    """The ``dess.versions`` metadata record."""
+    from dess import __version__ as dess_version
+    try:
+        from importlib.metadata import version
+        zenoh_version = version("eclipse-zenoh")
+    except Exception:           # not installed (McapRecorder alone does not need it)
+        zenoh_version = ""
+    try:
+        from mcap import __version__ as mcap_version  # type: ignore[attr-defined]
+    except Exception:
+        from mcap.writer import __version__ as mcap_version
+    return {
+        "dess": dess_version,
+        "zenoh": zenoh_version,
+        "python": platform.python_version(),
+        "mcap": str(mcap_version),
+        "git_revision": git_revision(),
+        "host": platform.node(),
+    }
+
+
+def normalize_metadata(metadata: Mapping[str, Any] | None) -> dict[str, dict[str, str]]:
+    """MCAP metadata records are maps str -> str. A value that already is such a map is kept;
+    anything else (a config dict with numbers, a list, ...) becomes ``{"json": <JSON text>}``.
+    """
+    out: dict[str, dict[str, str]] = {}
+    for name, value in (metadata or {}).items():
+        if isinstance(value, Mapping) and all(isinstance(k, str) and isinstance(v, str)
+                                              for k, v in value.items()):
+            out[str(name)] = dict(value)
+        else:
+            try:
+                out[str(name)] = {"json": json.dumps(value, sort_keys=True, allow_nan=False)}
+            except (TypeError, ValueError) as e:
+                raise UsageError(f"metadata {name!r} is not JSON-able: {e}") from None
+    return out
+
+
+def config_metadata(msg: Mapping[str, Any]) -> dict[str, dict[str, str]]:
+    """The metadata records of a decoded ``config`` message: ``dess.scenario`` and ``dess.run``
+    as ``dess run`` writes them (``{"json": ...}``), ``dess.plant.versions`` as a str map."""
+    meta: dict[str, Any] = {SCENARIO_RECORD: msg["scenario"]}
+    if "options" in msg:
+        meta[RUN_RECORD] = msg["options"]
+    out = normalize_metadata(meta)
+    v = msg.get("versions")
+    if isinstance(v, Mapping):
+        out[PLANT_VERSIONS_RECORD] = {str(k): x if isinstance(x, str) else json.dumps(x)
+                                      for k, x in v.items()}
+    return out
+
+
+def _wire():
+    from dess.runtime import wire
+    return wire
+
+
+def publish_time_ns(payload: bytes, log_time_ns: int) -> tuple[int, Any, bool]:
+    """(publish time in ns, decoded map or None, whether the time came from the payload).
+    The publish time is the payload's simulated ``t``; it falls back to ``log_time_ns`` when
+    the payload is not a msgpack map with a finite ``t >= 0``."""
+    try:
+        m = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:
+        return log_time_ns, None, False
+    if not isinstance(m, dict):
+        return log_time_ns, None, False
+    t = m.get("t")
+    if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) \
+            and 0.0 <= t < _MAX_PUBLISH_T_S:
+        return int(round(t * 1e9)), m, True
+    return log_time_ns, m, False
+
+
+# --------------------------------------------------------------------------------------------
+# the file writer
+
+
+class McapRecorder:
+    """Writes dess messages to an MCAP file at ``path`` (parent directories are created).
+
+    ``write(key, payload, log_time_ns, publish_time_ns)`` adds one message (a channel is
+    registered on first sight of a key); call ``maybe_flush()`` regularly (it is cheap): every
+    ``flush_interval_s`` it closes the open chunk and flushes the file to the OS, so after a
+    SIGKILL the file is readable up to the last flushed chunk. ``close()`` writes the summary
+    and index (idempotent). ``fsync=True`` also fsyncs at each flush (power-loss safety; costs
+    a disk sync per flush).
+    """
+
+    def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Mapping[str, str]] | None = None,
+                 chunk_size: int = 64 * 1024, flush_interval_s: float = 0.5, *,
+                 fsync: bool = False, add_versions: bool = True):
+        if not (flush_interval_s > 0 and math.isfinite(flush_interval_s)):
+            raise UsageError(f"flush interval must be a positive number of seconds, got {flush_interval_s!r}")
+        self.path = Path(path)
+        meta = normalize_metadata(metadata)
+        if add_versions and "dess.versions" not in meta:
+            meta["dess.versions"] = versions_metadata()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")
+        except OSError as e:
+            raise UsageError(f"cannot write {self.path}: {e.strerror or e}") from None
+        self._writer = Writer(self._file, chunk_size=int(chunk_size),
+                              compression=CompressionType.ZSTD)
+        from dess import __version__ as dess_version
+        self._writer.start(profile="", library=f"dess {dess_version}")
+        for name, rec in meta.items():
+            self._writer.add_metadata(name, rec)
+        self.flush_interval_s = float(flush_interval_s)
+        self._fsync = bool(fsync)
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self.counts: Counter[str] = Counter()     # messages per key
+        self.n_messages = 0
+        self.n_flushes = 0
+        self.closed = False
+        self._file.flush()                         # header + metadata are on disk at once
+        self._last_flush = time.monotonic()
+
+    # -- channels ------------------------------------------------------------------------------
+    def _schema_id(self, kind: str | None) -> int:
+        name = f"dess.{kind}" if kind else UNKNOWN_SCHEMA_NAME
+        sid = self._schemas.get(name)
+        if sid is None:
+            schema: Any = {}
+            if kind:
+                schema = _wire().SCHEMAS.get(kind, {})
+            data = json.dumps(schema, sort_keys=True).encode()
+            sid = self._writer.register_schema(name=name, encoding=SCHEMA_ENCODING, data=data)
+            self._schemas[name] = sid
+        return sid
+
+    def _channel_id(self, key: str) -> int:
+        try:
+            wire = _wire()
+            try:
+                kind = wire.kind_of(key)
+            except wire.WireError:
+                kind = None
+        except ImportError:
+            kind = None
+        sid = self._schema_id(kind)
+        cid = self._writer.register_channel(topic=key, message_encoding=MESSAGE_ENCODING,
+                                            schema_id=sid, metadata={"kind": kind or ""})
+        self._channels[key] = cid
+        self._seq[cid] = 0
+        return cid
+
+    # -- messages ------------------------------------------------------------------------------
+    def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        if self.closed:
+            raise ValueError("recorder is closed")
+        cid = self._channels.get(key)
+        if cid is None:
+            cid = self._channel_id(key)
+        seq = self._seq[cid] = (self._seq[cid] + 1) & 0xFFFFFFFF
+        self._writer.add_message(channel_id=cid, log_time=int(log_time_ns), data=bytes(payload),
+                                 publish_time=int(publish_time_ns), sequence=seq)
+        self.counts[key] += 1
+        self.n_messages += 1
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """One more metadata record (values that are not str are JSON-encoded)."""
+        rec = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+               for k, v in data.items()}
+        self._writer.add_metadata(name, rec)
+
+    # -- flushing ------------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Close the open chunk (if it holds a message) and push all bytes to the OS."""
+        w = self._writer
+        if hasattr(w, "flush"):                     # mcap >= 1.6: public Writer.flush()
+            w.flush()
+        else:                                       # older mcap: the name-mangled privates
+            w._Writer__finalize_chunk()             # type: ignore[attr-defined]
+            w._Writer__flush()                      # type: ignore[attr-defined]
+        self._file.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        self.n_flushes += 1
+        self._last_flush = time.monotonic()
+
+    def maybe_flush(self, now: float | None = None) -> bool:
+        """Flush if ``flush_interval_s`` has passed since the last flush (monotonic clock)."""
+        if self.closed:
+            return False
+        if (time.monotonic() if now is None else now) - self._last_flush >= self.flush_interval_s:
+            self.flush()
+            return True
+        return False
+
+    def close(self, end_metadata: Mapping[str, Any] | None = None) -> None:
+        """Finish the file (last chunk, summary, indexes, footer), fsync and close it."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if end_metadata is not None:
+                self.add_metadata("dess.recording.end", end_metadata)
+            self._writer.finish()
+            self._file.flush()
+            try:
+                os.fsync(self._file.fileno())
+            except OSError:
+                pass
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
