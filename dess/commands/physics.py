@@ -1,7 +1,6 @@
 """In-process physics commands: simulate, cct, eig, kron, paper."""
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -9,35 +8,13 @@ import sys
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
+from dess.studies.kron import kron_data
 
 
 def _json_out(obj):
     sys.stdout.write(json.dumps(obj, indent=None, allow_nan=False) + "\n")
-
-
-def write_json(path: Path, obj):
-    from dess.config.files import atomic_write_text
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
-
-
-def write_csv(path: Path, header, rows):
-    """Atomic CSV. ``rows``: a list of rows, or a list of column blocks (2-D arrays of equal
-    length, side by side) written in chunks so a long run needs no text copy of itself."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        if rows and hasattr(rows[0], "ndim"):
-            import numpy as np
-            n = len(rows[0])
-            for a in range(0, n, 20_000):
-                w.writerows(np.hstack([b[a:a + 20_000] for b in rows]).tolist())
-        else:
-            w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def check_out_dir(out) -> Path:
@@ -87,28 +64,12 @@ def _prepare(args):
     return sc
 
 
-def write_trajectories(res, out: Path):
-    import numpy as np
-    n = res.delta.shape[1]
-    buses = [int(b) for b in res.gen_buses]
-    header = ["t_s"] + [f"delta_{b}_rad" for b in buses] + [f"d_omega_{b}_rad_s" for b in buses] + \
-             [f"P_e_{b}_pu" for b in buses]
-    write_csv(out / "trajectories.csv", header, [res.t[:, None], res.delta, res.d_omega, res.P_e])
-    write_csv(out / "setpoints.csv", ["k", "t_s"] + [f"P_s_{b}_pu" for b in buses],
-              np.hstack([np.arange(len(res.t_k))[:, None], res.t_k[:, None], res.P_s]).tolist())
-    assert n == len(buses)
-    det = getattr(res, "detail", None)
-    if det is not None:
-        cols = [("E_fd", "E_fd"), ("V_t", "V_t"), ("V_s", "V_s"), ("P_m", "P_m")]
-        header = ["t_s"] + [f"{name}_{b}_pu" for name, _ in cols for b in buses]
-        write_csv(out / "detailed.csv", header, [res.t[:, None]] + [det[k] for _, k in cols])
-
-
 # ------------------------------------------------------------------------------ simulate
 def cmd_simulate(args):
     from dess.studies.plots import fig4
     from dess.studies.simulate import simulate
     from dess.studies.experiments import islanding_message, post_fault_islands
+    from dess.studies.trajectories import write_trajectories
     out = _check_out(args)
     sc = _prepare(args)
     parts = post_fault_islands(sc)
@@ -122,7 +83,7 @@ def cmd_simulate(args):
         s["islands"] = parts
     if out is not None:
         write_trajectories(res, out)
-        write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
+        atomic_write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
         fig4(res, out / "fig4.png")
         s["out"] = str(out)
     if args.json:
@@ -174,7 +135,7 @@ def cmd_eig(args):
     if out is not None:
         fig6(d["open"], d["closed"], out / "fig6.png", label=f"{sc.controller}, {sc.topology} graph",
              sampled=d.get("sampled_eigs"), Ts_s=sc.Ts_s, detailed=sc.model == "detailed")
-        write_json(out / "eig.json", d)
+        atomic_write_json(out / "eig.json", d)
     if args.json:
         _json_out(d)
     else:
@@ -187,14 +148,6 @@ def cmd_eig(args):
 
 
 # ------------------------------------------------------------------------------ kron
-def kron_data():
-    import numpy as np
-    from plant_server.plant import _shared_network
-    case, pf, net = _shared_network(None)
-    Y = net.kron_terminal()
-    return [int(b) for b in case.gen_buses], np.abs(Y.imag)
-
-
 def cmd_kron(args):
     import numpy as np
     from topology.graph import connect_components, derive_strongest
@@ -207,7 +160,7 @@ def cmd_kron(args):
          "components": g.components(), "connected_variant_adds": [list(e) for e in added]}
     if out is not None:
         fig2(B, buses, out / "fig2.png", graph=g)
-        write_json(out / "kron.json", d)
+        atomic_write_json(out / "kron.json", d)
     if args.json:
         _json_out(d)
     else:

@@ -6,14 +6,13 @@ d periods of delay on every neighbour link, as a discrete-time system with delay
 """
 from __future__ import annotations
 
-from dess.config.files import atomic_write_text
-
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from dess.commands.physics import _check_out, _prepare, write_json
+from dess.commands.physics import _check_out, _prepare
 from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json, atomic_write_text
 
 DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
 
@@ -120,7 +119,7 @@ def cmd_sweep(args):
     ax.set_title(f"CCT, fault bus {base.fault_bus}, {report['criterion']}", fontsize=9)
     out.mkdir(parents=True, exist_ok=True)
     _save(fig, out / f"sweep_{args.what}.png")
-    write_json(out / f"sweep_{args.what}.json", report)
+    atomic_write_json(out / f"sweep_{args.what}.json", report)
     hdr = f"{args.what} ({unit or 'p'})"
     lines = [f"| {hdr} | " + " | ".join(ctrls) + " |", "|---|" + "---|" * len(ctrls)]
     for n, v in enumerate(vals):

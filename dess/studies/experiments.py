@@ -88,6 +88,35 @@ def islanding_message(sc: Scenario, parts, case=None) -> str:
             f"(generators {', '.join(map(str, gens[main]))})")
 
 
+def _criterion(sc: Scenario) -> str:
+    return f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
+
+
+def bisect(stable, lo: float, hi: float, tol: float, moved=None) -> tuple[float, float]:
+    """Narrow a bracket (``lo`` stable, ``hi`` unstable) to ``tol``: the CCT lies in [lo, hi).
+    ``moved(lo, hi)``, if given, hears each new bracket."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+        if moved:
+            moved(lo, hi)
+    return lo, hi
+
+
+def cct_result(sc: Scenario, lo, hi, runs: int, tol: float, t_max: float) -> CCTResult:
+    """The CCTResult of a search that ended with the bracket [lo, hi] (None: no such end)."""
+    if lo is None:
+        status, val = "unstable_everywhere", None
+    elif hi is None:
+        status, val = "stable_to_limit", None
+    else:
+        status, val = "found", round(lo, max(0, int(-math.floor(math.log10(tol)))))
+    return CCTResult(val, lo, hi, runs, sc.tf_s, _criterion(sc), tol, t_max_s=t_max, status=status)
+
+
 def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case=None) -> CCTResult:
     """Critical clearing time of sc's fault (sc.clear_s is only the starting guess)."""
     if not (tol > 0 and math.isfinite(tol)):
@@ -95,13 +124,12 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     if sc.fault_bus is None:
         raise UsageError("a CCT needs a fault (--fault-bus)")
     t_max = min(t_max, sc.tf_s - sc.t_fault_s)
-    crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
     parts = post_fault_islands(sc, case)
     if parts is not None:
         # generators in different islands have no common frequency: the angle-spread criterion
         # (and so a CCT) means nothing there, whatever the clearing time
-        return CCTResult(None, None, None, 0, sc.tf_s, crit, tol, t_max_s=t_max, status="islanded",
-                         islands=parts)
+        return CCTResult(None, None, None, 0, sc.tf_s, _criterion(sc), tol, t_max_s=t_max,
+                         status="islanded", islands=parts)
     runs = 0
 
     def stable(c):
@@ -136,20 +164,12 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
                 lo = c2
             else:
                 hi = c2
+    def moved(a, b):                  # the progress callback sees the current bracket
+        nonlocal lo, hi
+        lo, hi = a, b
     if lo is not None and hi is not None:
-        while hi - lo > tol:
-            mid = 0.5 * (lo + hi)
-            if stable(mid):
-                lo = mid
-            else:
-                hi = mid
-    if lo is None:
-        status, val = "unstable_everywhere", None
-    elif hi is None:
-        status, val = "stable_to_limit", None
-    else:
-        status, val = "found", round(lo, max(0, int(-math.floor(math.log10(tol)))))
-    return CCTResult(val, lo, hi, runs, sc.tf_s, crit, tol, t_max_s=t_max, status=status)
+        bisect(stable, lo, hi, tol, moved)
+    return cct_result(sc, lo, hi, runs, tol, t_max)
 
 
 class _RunProgress:

@@ -1,9 +1,7 @@
 """``dess paper --model detailed``: the paper's five-way comparison (open loop, MB-PSS, PFL, local, coop) on the
 detailed model, beside the paper's numbers when the scenario is the paper's. Called by dess.studies.paper.run_paper when the scenario's model is
-"detailed" (see /tmp/detailed_requests.md); writes report.md, results.json, fig4.png, fig5.png, fig6.png."""
+"detailed"; writes report.md, results.json, fig4.png, fig5.png, fig6.png."""
 from __future__ import annotations
-
-from dess.config.files import atomic_write_text
 
 import sys
 import time
@@ -11,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-PAPER_CCT_S = {"pss": 0.235, "pfl": 0.26, "coop": 0.27}      # Sec. IV of the paper
+from dess.config.files import atomic_write_json, atomic_write_text
+from dess.studies.paper_common import PAPER_CCT_S, cct_cell, cct_sort_key, fmt_s, paper_scenario_differences
 # (label, controller, pss in service with a storage controller, integrator)
 CONFIGS = [("open loop", "none", "none", "forward"), ("MB-PSS (PSS4B)", "pss", "none", "forward"),
            ("conventional PSS (PSS1A)", "none", "pss1a", "forward"),
@@ -34,11 +33,11 @@ SENSITIVITY = [  # (label, scenario changes, DetailedPlant keyword arguments) fo
 ]
 
 
-def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw):
-    """CCT by bisection in [lo, hi] with DetailedPlant keyword arguments (no storage control:
-    controller none/pss); a dess.studies.experiments.CCTResult, so a run stable up to hi is reported as
-    "stable up to hi", never as a CCT of hi."""
-    from dess.studies.experiments import CCTResult
+def plant_cct(sc, tol=1e-3, hi=0.5, **plant_kw):
+    """CCT in [tol, hi] of a DetailedPlant built with ``plant_kw`` (no storage control: controller
+    none/pss): the ends are tried first, then :func:`dess.studies.experiments.bisect`. A
+    CCTResult, so a run stable up to hi is reported as "stable up to hi", never as a CCT of hi."""
+    from dess.studies.experiments import bisect, cct_result
     from plant_server.detailed.plant import DetailedPlant
     runs = 0
 
@@ -50,29 +49,17 @@ def plant_cct(sc, tol=1e-3, lo=0.0, hi=0.5, **plant_kw):
         while not p.done:
             p.advance(z)
         return p.result().summary()["stable"]
-    crit = f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s"
-
-    def result(cct_s, lo_s, hi_s, status):
-        return CCTResult(cct_s, lo_s, hi_s, runs, sc.tf_s, crit, tol, t_max_s=hi, status=status)
-    lo = max(lo, tol)
+    lo = tol
     if not stable(lo):
-        return result(None, None, lo, "unstable_everywhere")
+        return cct_result(sc, None, lo, runs, tol, hi)
     if stable(hi):
-        return result(None, hi, None, "stable_to_limit")
-    top = hi
-    while top - lo > tol:
-        m = 0.5 * (lo + top)
-        if stable(m):
-            lo = m
-        else:
-            top = m
-    return result(round(lo, 3), lo, top, "found")
+        return cct_result(sc, hi, None, runs, tol, hi)
+    lo, top = bisect(stable, lo, hi, tol)
+    return cct_result(sc, lo, top, runs, tol, hi)
 
 
 def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
-    from dess.commands.physics import write_json
     from dess.studies.experiments import cct, clearing_sweep, stderr_progress
-    from dess.studies.paper import paper_scenario_differences
     from dess.studies.plots import control_text, fig4, fig5, fig6, model_text
     from dess.studies.simulate import simulate
     from plant_server.detailed.linear import eig_detailed
@@ -133,20 +120,21 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     report.update({"paper_scenario": not diffs, "differs_from_paper": diffs})
     if not diffs:
         report["paper_cct_s"] = PAPER_CCT_S
-    write_json(out / "results.json", report)
+    atomic_write_json(out / "results.json", report)
     atomic_write_text(out / "report.md", markdown(rows, report, base))
     log(f"wrote {out}/report.md, results.json, fig4.png, fig5.png, fig6.png")
     return report
 
 
 def markdown(rows, report, base) -> str:
-    from dess.studies.paper import cct_cell, cct_sort_key
     from dess.studies.plots import fault_text
 
     def get(label):
         return next(r for r in rows if r["label"] == label)
     is_paper = report.get("paper_scenario", False)
-    paper = {"open loop": "unstable at 0.1 s", "MB-PSS (PSS4B)": "0.235 s", "PFL": "0.260 s", "coop (eq. 15)": "0.270 s"}
+    P = PAPER_CCT_S
+    paper = {"open loop": "unstable at 0.1 s", "MB-PSS (PSS4B)": fmt_s(P["pss"]), "PFL": fmt_s(P["pfl"]),
+             "coop (eq. 15)": fmt_s(P["coop"])}
     ms = f"{base.clear_s * 1e3:.0f} ms"
     lines = [
         "# dess paper --model detailed — the paper's comparison on the detailed model",
@@ -200,7 +188,8 @@ def markdown(rows, report, base) -> str:
             f"{base.tf_s:g} s is {cct_cell(op)}: the limit is the horizon, not a first swing.")
            if op["continuous_max_real"] > 1e-7 else f"; CCT {cct_cell(op)}."),
         f"- **MB-PSS.** Ours {cct_cell(pss)}"
-        + (f" vs 0.235 s (difference {(pss['cct_s'] - 0.235) * 1e3:+.0f} ms)" if is_paper and pss["status"] == "found" else "")
+        + (f" vs {P['pss']:g} s (difference {(pss['cct_s'] - P['pss']) * 1e3:+.0f} ms)"
+           if is_paper and pss["status"] == "found" else "")
         + f". The conventional PSS1A gives {cct_cell(p1a)}"
         f"{' (the same: the stabiliser type hardly matters for the first swing)' if same_1a else ''}. Causes of "
         "differences from the paper we know of: our machine data are the Athay/Pai transient data with sub-transient "
@@ -208,7 +197,7 @@ def markdown(rows, report, base) -> str:
         "plant_server/data/machines_detailed.csv), loads are constant admittances, and the PSS4B output limits are "
         "ours (±0.15 pu total; the paper states none).",
         f"- **Storage controllers without a PSS.** Ours: {order}"
-        + (f"; the paper: coop 0.27 s > PFL 0.26 s > MB-PSS 0.235 s — the paper's ordering is "
+        + (f"; the paper: coop {P['coop']:g} s > PFL {P['pfl']:g} s > MB-PSS {P['pss']:g} s — the paper's ordering is "
            f"{'reproduced' if paper_order else 'not reproduced'} here" if is_paper else "")
         + f". Without a PSS the storage ({base.limit_frac * 100:g} % of P_m) must also damp the exciter-driven modes. "
         "Sampled-data spectral radii (ZOH, controller "

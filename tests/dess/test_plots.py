@@ -26,7 +26,7 @@ def _png(path):
 
 
 def test_fig2_fig6(tmp_path):
-    from dess.commands.physics import kron_data
+    from dess.studies.kron import kron_data
     buses, B = kron_data()
     _png(fig2(B, buses, tmp_path / "f2.png"))
     o = [[0.0, 1.0], [-0.5, 5.0]]

@@ -1,0 +1,55 @@
+"""What both paper reports (:mod:`dess.studies.paper`, :mod:`dess.studies.paper_detailed`)
+share: the paper's scenario and its CCTs, and how a CCT is written in a table."""
+from __future__ import annotations
+
+from dess.config.scenario import Scenario
+
+PAPER_CCT_S = {"pss": 0.235, "pfl": 0.26, "coop": 0.27}      # Sec. IV of the paper
+
+PAPER_SCENARIO_FIELDS = ("fault_bus", "trip", "t_fault_s", "fault_r_pu", "fault_x_pu", "tf_s", "Ts_s", "limit_frac",
+                         "k_p", "k_i", "k_cp", "k_ci", "alpha", "beta", "base_mva", "D_pu", "max_angle_deg",
+                         "freq_band_hz", "links_file", "drop", "delay_ms", "jitter_ms", "anti_windup")
+
+
+def paper_scenario_differences(sc: Scenario) -> list[str]:
+    """The fields in which sc is not the paper's scenario (Scenario() defaults: fault at bus 17 at
+    0.5 s, line 16-17 opened, 10-s horizon, the paper's gains, ideal links); [] when it is."""
+    ref = Scenario()
+    out = []
+    for f in PAPER_SCENARIO_FIELDS:
+        a, b = getattr(sc, f), getattr(ref, f)
+        if f == "trip":
+            a, b = sorted(tuple(sorted(l)) for l in a), sorted(tuple(sorted(l)) for l in b)
+        if a != b:
+            out.append(f"trip = {', '.join('-'.join(map(str, l)) for l in sc.trip) or 'none'}" if f == "trip"
+                       else f"{f} = {getattr(sc, f)}")
+    return out
+
+
+def fmt_s(x, unit="s", nd=3):
+    """A time for a table cell ("—" for none)."""
+    return "—" if x is None else f"{x:.{nd}f} {unit}".strip()
+
+
+def cct_cell(r: dict | None) -> str:
+    """A CCT for a table cell from CCTResult.to_dict(): a number only when the search found one."""
+    if r is None:
+        return "—"
+    st = r.get("status", "found" if r.get("cct_s") is not None else "unstable_everywhere")
+    if st == "found":
+        return fmt_s(r["cct_s"])
+    if st == "stable_to_limit":
+        return f"stable up to {r.get('stable_up_to_s', r.get('t_max_s')):.3f} s (no CCT)"
+    if st == "islanded":
+        return "none (trip islands the network)"
+    return "none (unstable at every clearing time)"
+
+
+def cct_sort_key(r: dict) -> float:
+    """Order rows by CCT: stable to the search limit above every CCT, no stable time below all."""
+    st = r.get("status")
+    if st == "found":
+        return r["cct_s"]
+    if st == "stable_to_limit":
+        return r.get("t_max_s", 1.0) + 1.0
+    return -1.0
