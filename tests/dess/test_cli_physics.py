@@ -6,11 +6,24 @@ import sys
 import pytest
 
 from dess.cli import main
+from dess.config.scenario import Scenario
+from dess.studies.experiments import cct
 
 
 def run_cli(*args):
+    """The command as a separate process (the contract acceptance checks use)."""
     p = subprocess.run([sys.executable, "-m", "dess.cli", *args], capture_output=True, text=True, timeout=300)
     return p.returncode, p.stdout, p.stderr
+
+
+def run_main(capsys, *args):
+    """The command in this process: exit code, stdout, stderr (argparse's exit included)."""
+    try:
+        rc = main(list(args))
+    except SystemExit as e:
+        rc = e.code
+    io = capsys.readouterr()
+    return rc, io.out, io.err
 
 
 def test_simulate_json_contract():
@@ -60,22 +73,22 @@ def test_cct_eig_kron_json(capsys):
     (["cct", "--trip", "banana"], "a line is written A-B"),
     (["cct", "--tol", "-1"], "--tol"),
 ])
-def test_bad_input_one_line_exit_2_writes_nothing(tmp_path, args, msg):
+def test_bad_input_one_line_exit_2_writes_nothing(tmp_path, capsys, args, msg):
     out = tmp_path / "o"
     extra = ["--out", str(out)] if args[0] == "simulate" else []
-    rc, stdout, err = run_cli(*args, *extra)
+    rc, stdout, err = run_main(capsys, *args, *extra)
     assert rc == 2
     assert msg in err and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()
 
 
-def test_bad_scenario_file(tmp_path):
+def test_bad_scenario_file(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text("controller = \n")
-    rc, _, err = run_cli("simulate", "--scenario", str(p))
+    rc, _, err = run_main(capsys, "simulate", "--scenario", str(p))
     assert rc == 2 and "not valid TOML" in err
     p.write_text("[control]\ncontroller = \"coop\"\nk_p = 0.3\nwibble = 2\n")
-    rc, _, err = run_cli("simulate", "--scenario", str(p))
+    rc, _, err = run_main(capsys, "simulate", "--scenario", str(p))
     assert rc == 2 and "unknown scenario key(s): wibble" in err
 
 
@@ -94,7 +107,15 @@ def test_paper_writes_report_and_figures(tmp_path, capsys):
     for f in ("report.md", "results.json", "fig2.png", "fig4.png", "fig5.png", "fig6.png"):
         assert (out / f).stat().st_size > 1000, f
     md = (out / "report.md").read_text()
-    assert "0.270 s" in md and "0.260 s" in md and "swing-equation" in md and "differs" in md
+    assert "swing-equation" in md and "differs" in md
+    # our CCTs are what a direct search finds, and the table prints them beside the paper's (Sec. IV)
+    for ctrl, label, paper_s in (("coop", "| cooperative (eq. 15) |", "0.270 s"), ("pfl", "| PFL |", "0.260 s")):
+        r = cct(Scenario(controller=ctrl), tol=0.01)
+        row = next(x for x in d["cct"] if (x["storage_model"], x["controller"], x["topology"], x["integrator"])
+                   == ("terminal", ctrl, "paper", "forward"))
+        assert r.status == "found" and row["cct_s"] == r.cct_s
+        line = next(l for l in md.splitlines() if l.startswith(label))
+        assert line.split(" | ")[1:3] == [paper_s, f"{r.cct_s:.3f} s"]
     models = {(r["storage_model"], r["controller"]) for r in d["cct"]}
     assert ("swing", "coop") in models and ("terminal", "pfl") in models
     assert all(r["horizon_s"] == 10 for r in d["cct"])

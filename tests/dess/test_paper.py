@@ -57,7 +57,9 @@ def _report(sc):
 def test_markdown_paper_numbers_only_for_the_papers_scenario():
     sc = Scenario()
     md = _markdown(_rows(), _report(sc), sc)
-    assert "paper (Simulink" in md and f"{PAPER_CCT_S['coop']:.3f} s" in md and "0.235 s" in md
+    # the paper's figures (Sec. IV), written here, not read from the module that prints them
+    assert "paper (Simulink" in md and "0.270 s" in md and "0.260 s" in md and "0.235 s" in md
+    assert PAPER_CCT_S == {"pss": 0.235, "pfl": 0.26, "coop": 0.27}
     assert "line 16-17" in md and "bus 17" in md
     other = Scenario(fault_bus=4, trip=[[4, 5]])
     md = _markdown(_rows(), _report(other), other)
