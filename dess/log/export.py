@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import io
 import json
 import math
 import os
@@ -16,6 +17,7 @@ from pathlib import Path
 import msgpack
 
 from dess.config.errors import UsageError
+from dess.config.files import atomic_write_bytes
 from dess.log.index import runs_in
 from dess.log.reader import LogData
 
@@ -44,10 +46,6 @@ def message_json(payload: bytes):
     return _jsonable(obj)
 
 
-def _tmp_beside(p: Path) -> Path:
-    return p.with_name(f".{p.name}.tmp{os.getpid()}")
-
-
 def _check_out(out: Path, log: LogData) -> None:
     try:
         same = out.exists() and out.resolve() == Path(log.path).resolve()
@@ -60,7 +58,8 @@ def _check_out(out: Path, log: LogData) -> None:
 
 
 def export_json(log: LogData, out_path) -> dict:
-    """JSON-encoded MCAP copy of ``log`` (same topics, times, metadata, schemas)."""
+    """JSON-encoded MCAP copy of ``log`` (same topics, times, metadata, schemas), built in memory
+    and written whole."""
     from mcap.writer import CompressionType, Writer
     out = Path(out_path)
     _check_out(out, log)
@@ -68,58 +67,44 @@ def export_json(log: LogData, out_path) -> dict:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UsageError(f"cannot create {out.parent}: {e.strerror or e}") from None
-    tmp = _tmp_beside(out)
+    buf = io.BytesIO()
     n = 0
+    w = Writer(buf, compression=CompressionType.ZSTD)
+    from dess import __version__
+    w.start(profile="", library=f"dess {__version__} export")
+    schema_ids: dict[tuple, int] = {}
+    chan_ids: dict[str, int] = {}
+    seq: Counter = Counter()
+    for name, rec in log.metadata.items():
+        w.add_metadata(name, dict(rec))
+    w.add_metadata("dess.export", {"source": str(log.path), "complete": json.dumps(log.complete),
+                                   "lost": log.lost, "encoding": "json"})
+    for topic, log_ns, pub_ns, payload in log.messages:
+        cid = chan_ids.get(topic)
+        if cid is None:
+            info = log.channels.get(topic)
+            sname = info.schema_name if info and info.schema_name else "dess.unknown"
+            sdata = info.schema_data if info and info.schema_encoding == "jsonschema" else b"{}"
+            skey = (sname, sdata)
+            sid = schema_ids.get(skey)
+            if sid is None:
+                sid = w.register_schema(name=sname, encoding="jsonschema", data=sdata or b"{}")
+                schema_ids[skey] = sid
+            cid = w.register_channel(topic=topic, message_encoding="json", schema_id=sid,
+                                     metadata=dict(info.metadata) if info else {})
+            chan_ids[topic] = cid
+        seq[cid] += 1
+        data = json.dumps(message_json(payload), allow_nan=False,
+                          separators=(",", ":")).encode()
+        w.add_message(channel_id=cid, log_time=log_ns, publish_time=pub_ns, data=data,
+                      sequence=seq[cid] & 0xFFFFFFFF)
+        n += 1
+    w.finish()
     try:
-        with open(tmp, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            from dess import __version__
-            w.start(profile="", library=f"dess {__version__} export")
-            schema_ids: dict[tuple, int] = {}
-            chan_ids: dict[str, int] = {}
-            seq: Counter = Counter()
-            for name, rec in log.metadata.items():
-                w.add_metadata(name, dict(rec))
-            w.add_metadata("dess.export", {"source": str(log.path), "complete": json.dumps(log.complete),
-                                           "lost": log.lost, "encoding": "json"})
-            for topic, log_ns, pub_ns, payload in log.messages:
-                cid = chan_ids.get(topic)
-                if cid is None:
-                    info = log.channels.get(topic)
-                    sname = info.schema_name if info and info.schema_name else "dess.unknown"
-                    sdata = info.schema_data if info and info.schema_encoding == "jsonschema" else b"{}"
-                    skey = (sname, sdata)
-                    sid = schema_ids.get(skey)
-                    if sid is None:
-                        sid = w.register_schema(name=sname, encoding="jsonschema", data=sdata or b"{}")
-                        schema_ids[skey] = sid
-                    cid = w.register_channel(topic=topic, message_encoding="json", schema_id=sid,
-                                             metadata=dict(info.metadata) if info else {})
-                    chan_ids[topic] = cid
-                seq[cid] += 1
-                data = json.dumps(message_json(payload), allow_nan=False,
-                                  separators=(",", ":")).encode()
-                w.add_message(channel_id=cid, log_time=log_ns, publish_time=pub_ns, data=data,
-                              sequence=seq[cid] & 0xFFFFFFFF)
-                n += 1
-            w.finish()
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
+        atomic_write_bytes(out, buf.getvalue())
     except OSError as e:
-        _unlink(tmp)
         raise UsageError(f"cannot write {out}: {e.strerror or e}") from None
-    except BaseException:
-        _unlink(tmp)
-        raise
     return {"out": str(out), "messages": n, "topics": len(chan_ids)}
-
-
-def _unlink(p: Path) -> None:
-    try:
-        p.unlink()
-    except OSError:
-        pass
 
 
 def _flatten(prefix: str, v, row: dict) -> None:

@@ -55,14 +55,16 @@ def control_text(sc) -> str:
     return s
 
 
-def _save(fig, path):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+def save(fig, path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` whole (dess.config.files.atomic_write_bytes) and close it."""
+    import io
+    from dess.config.files import atomic_write_bytes
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _ring_order(comp, edges):
@@ -135,7 +137,7 @@ def fig2(abs_B: np.ndarray, buses, path, graph=None):
     a2.set_aspect("equal"); a2.axis("off")
     a2.set_title(f"Communication graph derived from |B| (Fig. 3 rule: each agent linked\nto its two strongest "
                  f"couplings, two-way): {len(edges)} links; node: agent / bus, label: |B_ij|", fontsize=9)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def fig4(res, path, title=None):
@@ -194,7 +196,7 @@ def fig4(res, path, title=None):
     a3.legend(h, lab, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
     a2.legend(fontsize=6, loc="lower right")
     fig.align_ylabels((a1, a2, a3))
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def fig5(sweeps: dict, path, sc=None, note=""):
@@ -236,7 +238,7 @@ def fig5(sweeps: dict, path, sc=None, note=""):
         title += f"\n{note}"
     if title:
         top.set_title(title, fontsize=9, pad=22)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detailed=False, title=None):
@@ -304,4 +306,25 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
         ax.set_title(f"sampled-data loop ({ts}ZOH, as implemented): z-plane", fontsize=9)
     fig.suptitle(title or f"Eigenvalues of the linearised IEEE 39-bus system, {label}", fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)
+
+
+def fig_sweep(report: dict, by_ctrl: dict, path, sc):
+    """CCT against link delay or drop (dess sweep), with the linear delay margin when computed;
+    a search stable up to t_max is drawn as an open triangle (a lower bound, not a CCT)."""
+    what = report["what"]
+    vals = report["values"]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    x = vals if what == "delay" else [v * 100 for v in vals]
+    for c, rs in by_ctrl.items():
+        y = [np.nan if v is None else v for v in report["cct_s"][c]]
+        line, = ax.plot(x, y, "o-", ms=3, label=c)
+        up = [(xv, r.t_max_s) for xv, r in zip(x, rs) if r.status == "stable_to_limit"]
+        if up:
+            ax.plot(*zip(*up), "^", mfc="none", c=line.get_color(), ms=5)
+    if report.get("linear_delay_margin_ms") is not None:
+        ax.axvline(report["linear_delay_margin_ms"], ls="--", c="k", lw=0.8, label="linear delay margin (coop)")
+    ax.set_xlabel("constant delay on neighbour links (ms)" if what == "delay" else "drop probability on neighbour links (%)")
+    ax.set_ylabel("CCT (s)"); ax.grid(alpha=0.3); ax.legend(fontsize=8)
+    ax.set_title(f"CCT, fault bus {sc.fault_bus}, {report['criterion']}", fontsize=9)
+    return save(fig, path)
