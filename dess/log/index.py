@@ -1,4 +1,4 @@
-"""Reading a recorded run (MCAP log written by :mod:`dess.log.recorder`): open it, find its
+"""Reading a recorded run (MCAP log written by :mod:`dess.log.writer`): open it, find its
 runs and scenario, and index its decoded messages by (id, step). Shared by verify, report, export
 and play.
 

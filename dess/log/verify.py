@@ -140,7 +140,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
             own_k = k
             if u is not None and str(i) in u["used"] and u["used"][str(i)] is None:
                 # the agent had never heard its own generator (impaired own link): it sent 0
-                # without stepping its controller (agents/agent.py, dess/sim.py ImpairedBus)
+                # without stepping its controller (agents/agent.py, dess/studies/simulate.py ImpairedBus)
                 for m in sps:
                     a_checked += 1
                     if _bits(m["P_s"]) != _bits(0.0) or m["saturated"]:
