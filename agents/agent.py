@@ -83,7 +83,8 @@ class Agent:
         self.core = AgentCore(i, sc, self.neighbours)
         # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
         # in-process bus does, so a lockstep run with impairments reproduces `dess simulate`
-        from dess.runtime.links import Receiver, links_for_scenario
+        from dess.runtime.links import Receiver
+        from dess.runtime.links_config import links_for_scenario
         cfg = links_for_scenario(sc, g)
         self.graph, self.links_cfg = g, cfg
         self.rx = Receiver(cfg, i, [i] + self.neighbours) if cfg.impaired else None
@@ -161,7 +162,7 @@ class Agent:
             self._on_links(smp)
 
     def _on_links(self, smp):
-        from dess.runtime.links import changes_from_wire
+        from dess.runtime.links_config import changes_from_wire
         try:
             msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)
             if msg.get("origin") != "plant":        # a request: the plant confirms it

@@ -102,7 +102,8 @@ class PlantServer:
                  progress: bool = False, stop: StopFlag | None = None, hub: str | None = None):
         from plant_server.plant import make_plant
         from topology.graph import load_graph
-        from dess.runtime.links import PLANT, Receiver, links_for_scenario
+        from dess.runtime.links import PLANT, Receiver
+        from dess.runtime.links_config import links_for_scenario
 
         import zenoh
         self._zenoh = zenoh
@@ -238,7 +239,7 @@ class PlantServer:
 
     def _on_links(self, smp):
         """A request to change link impairments: validated now, sent on at the next step."""
-        from dess.runtime.links import changes_from_wire
+        from dess.runtime.links_config import changes_from_wire
         key = wire.links_key(self.run)
         try:
             msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)

@@ -60,7 +60,7 @@ def _number(name, v):
 
 def build_changes(args, graph) -> list:
     """The LinkChange(s) the options describe (validated; UsageError otherwise)."""
-    from dess.runtime.links import change_from_dict
+    from dess.runtime.links_config import change_from_dict
     if args.all and args.link:
         raise UsageError("give a LINK or --all, not both")
     if not args.all and not args.link:

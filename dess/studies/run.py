@@ -318,7 +318,7 @@ def launch(args) -> int:
     sc = scenario_from_cli(args)
     g = load_graph(sc.topology)                              # UsageError: missing topology
     _check_case(sc)                                          # UsageError: unknown bus / line
-    from dess.runtime.links import links_for_scenario
+    from dess.runtime.links_config import links_for_scenario
     links_for_scenario(sc, g)                                # UsageError: bad links file
     sc = _absolute_paths(sc)     # scenario.json must not depend on the children's cwd
     check_options(args.deadline_ms, args.failsafe, args.failsafe_after, args.realtime,

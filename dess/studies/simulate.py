@@ -99,7 +99,7 @@ def simulate(sc: Scenario, stop_when_unstable: bool = False, case=None) -> SimRe
     plant = make_plant(sc, case=case, stop_when_unstable=stop_when_unstable)
     agents = make_agents(sc, graph, plant.n_gen)
     order = sorted(agents)
-    from dess.runtime.links import links_for_scenario
+    from dess.runtime.links_config import links_for_scenario
     cfg = links_for_scenario(sc, graph)
     if not cfg.impaired:                       # ideal links: the fast path
         bus = InProcessBus(graph, agents.keys())

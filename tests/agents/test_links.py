@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from agents.core import AgentCore
-from dess.runtime.links import (ALL, PLANT, LinksConfig, LinkSpec, Receiver, change_from_dict,
-                          changes_from_wire, links_for_scenario, links_from_dict, load_links,
-                          parse_link)
+from dess.runtime.links import ALL, PLANT, LinksConfig, LinkSpec, Receiver
+from dess.runtime.links_config import (change_from_dict, changes_from_wire, links_for_scenario,
+                                       links_from_dict, load_links, parse_link)
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
