@@ -40,10 +40,12 @@ import collections
 import queue
 import sys
 import time
+from dataclasses import dataclass, field
 
-from dess.runtime import wire
 from dess.config.errors import UsageError
-from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, stats_ms
+from dess.runtime import wire
+from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process, stats_ms
+from dess.runtime.transport import TransportOptions
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
 DEFAULT_NEIGHBOUR_WAIT_MS = 200.0
@@ -64,10 +66,26 @@ def parse_agent_id(value) -> int:
     return i
 
 
+@dataclass
+class AgentOptions:
+    """What an agent process needs besides its id and the scenario."""
+    run: str
+    transport: TransportOptions = field(default_factory=TransportOptions)
+    realtime: bool = False
+    neighbour_wait_ms: float = DEFAULT_NEIGHBOUR_WAIT_MS
+    wait_plant_s: float = DEFAULT_WAIT_PLANT_S
+    quiet: bool = False                 # no exit report on stderr
+    stats_out: str | None = None        # the per-link statistics (JSON) at exit
+
+    def check(self) -> "AgentOptions":
+        wire.run_id_arg(self.run)
+        if not self.neighbour_wait_ms > 0 or not self.wait_plant_s > 0:
+            raise UsageError("--neighbour-wait-ms and --wait-plant must be > 0")
+        return self
+
+
 class Agent:
-    def __init__(self, i: int, sc, run: str, session, *, realtime: bool = False,
-                 neighbour_wait_ms: float = DEFAULT_NEIGHBOUR_WAIT_MS,
-                 wait_plant_s: float = DEFAULT_WAIT_PLANT_S, graph=None,
+    def __init__(self, i: int, sc, opts: AgentOptions, session, *, graph=None,
                  stop: StopFlag | None = None):
         from agents.core import AgentCore
         from topology.graph import load_graph
@@ -78,7 +96,7 @@ class Agent:
         if i not in g.ids:
             raise UsageError(f"agent {i} is not in topology {g.name!r} (agents "
                              f"{', '.join(map(str, g.ids))})")
-        self.i, self.sc, self.run, self.session = i, sc, run, session
+        self.i, self.sc, self.run, self.session, self.opts = i, sc, opts.run, session, opts
         self.neighbours = list(g.neighbours(i))
         self.core = AgentCore(i, sc, self.neighbours)
         # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
@@ -93,9 +111,9 @@ class Agent:
         self.ctl_applied = 0             # link changes scheduled here (plant confirmations)
         self.ctl_ignored = 0             # links messages not from the plant (requests)
         self.unoffered = {j: collections.deque() for j in self.neighbours}
-        self.realtime = bool(realtime)
-        self.neighbour_wait_s = neighbour_wait_ms / 1e3
-        self.wait_plant_s = wait_plant_s
+        self.realtime = bool(opts.realtime)
+        self.neighbour_wait_s = opts.neighbour_wait_ms / 1e3
+        self.wait_plant_s = opts.wait_plant_s
         self.stop = stop
         self.warn = Warner(f"agent {i}")
         self.q: queue.SimpleQueue = queue.SimpleQueue()      # samples; (kind, x): the rest
@@ -110,6 +128,7 @@ class Agent:
         self.skipped = 0
         self.steps = 0
         self.response: list[float] = []
+        self.why = "error"
         self._declare()
 
     def _declare(self):
@@ -128,17 +147,31 @@ class Agent:
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False)))
         self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i))
-        self.token = s.liveliness().declare_token(wire.alive_key(run, f"agent/{self.i}"))
 
     def wake(self):
         self.q.put((_WAKE, None))
 
     def close(self):
-        for obj in [self.token, self.pub_sp, *self.subs]:
+        """Undeclare; write the link statistics (``stats_out``), also after an error."""
+        for obj in [self.pub_sp, *self.subs]:
             try:
                 obj.undeclare()
             except Exception:
                 pass
+        if self.opts.stats_out:
+            try:
+                from dess.config.files import atomic_write_json
+                atomic_write_json(self.opts.stats_out, self.link_stats(self.why))
+            except OSError as e:
+                sys.stderr.write(f"dess agent {self.i}: warning: cannot write "
+                                 f"{self.opts.stats_out}: {e}\n")
+
+    def serve(self) -> int:
+        """The main loop until the plant is gone (or a signal); the exit report; 0."""
+        self.why = self.run_loop()
+        if not self.opts.quiet:
+            sys.stderr.write(self.report(self.why) + "\n")
+        return 0
 
     # ------------------------------------------------------------------ messages
     def _take(self, item, now: float):
@@ -345,49 +378,15 @@ class Agent:
                 f"{time.process_time() - getattr(self, 'cpu0', 0.0):.3f} s{links}")
 
 
-def main(i, sc, run: str, connect=(), listen=(), *, mode: str | None = None,
-         realtime: bool = False, neighbour_wait_ms: float = DEFAULT_NEIGHBOUR_WAIT_MS,
-         wait_plant_s: float = DEFAULT_WAIT_PLANT_S, connect_timeout_s: float = 3.0,
-         quiet: bool = False, stats_out=None) -> int:
+def main(i, sc, opts: AgentOptions) -> int:
     """Run agent ``i`` until the plant is gone; returns 0. UsageError on bad input."""
     from topology.graph import load_graph
-    from dess.runtime.transport import open_session
 
     i = parse_agent_id(i)
-    try:
-        wire.check_run_id(run)
-    except wire.WireError as e:
-        raise UsageError(str(e)) from None
-    if not neighbour_wait_ms > 0 or not wait_plant_s > 0:
-        raise UsageError("--neighbour-wait-ms and --wait-plant must be > 0")
+    opts.check()
     g = load_graph(sc.topology)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in topology {g.name!r}")
-    if mode is None:
-        mode = "client" if connect and not listen else "router"
-    session = open_session(mode, connect, listen, timeout_s=connect_timeout_s)
-    agent = None
-    why = "error"
-    stop = StopFlag()
-    try:
-        agent = Agent(i, sc, run, session, realtime=realtime,
-                      neighbour_wait_ms=neighbour_wait_ms, wait_plant_s=wait_plant_s, graph=g,
-                      stop=stop)
-        stop._wake = agent.wake
-        quiet_gc()
-        why = agent.run_loop()
-        if not quiet:
-            sys.stderr.write(agent.report(why) + "\n")
-        return 0
-    finally:
-        stop.restore()
-        if agent is not None:
-            agent.close()
-            if stats_out:
-                try:
-                    from dess.config.files import atomic_write_json
-                    atomic_write_json(stats_out, agent.link_stats(why))
-                except OSError as e:
-                    sys.stderr.write(f"dess agent {i}: warning: cannot write {stats_out}: {e}\n")
-        from dess.runtime.transport import close_session
-        close_session(session)
+    return run_process(opts.transport,
+                       lambda session, stop: Agent(i, sc, opts, session, graph=g, stop=stop),
+                       alive=wire.alive_key(opts.run, f"agent/{i}"))

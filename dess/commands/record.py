@@ -54,19 +54,19 @@ def load_metadata_json(path: str) -> dict:
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from dess.log.recorder import check_run_id, record_main
+    from dess.log.recorder import RecorderOptions, record_main
     from dess.runtime.process import check_ready_file
-    from dess.runtime.transport import endpoints_from_args
-    check_run_id(args.run)
+    from dess.runtime.transport import TransportOptions, endpoints_from_args
+    from dess.runtime.wire import run_id_arg
+    run_id_arg(args.run)
     check_ready_file(args.ready_file)
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
-    mode = args.mode or ("client" if connect and not listen else "peer")
-    if not args.connect_timeout > 0:
-        raise UsageError("--connect-timeout must be > 0")
+    transport = TransportOptions(connect=connect, listen=listen, mode=args.mode,
+                                 timeout_s=args.connect_timeout, listening_mode="peer")
     metadata = load_metadata_json(args.metadata_json) if args.metadata_json else {}
-    return record_main(args.run, args.out, mode=mode, connect=connect, listen=listen,
-                       metadata=metadata, ready_file=args.ready_file,
-                       stop_after_done=args.stop_after_done, print_counts=args.print_counts,
-                       connect_timeout_s=args.connect_timeout)
+    return record_main(RecorderOptions(
+        run=args.run, transport=transport, out=args.out, metadata=metadata,
+        ready_file=args.ready_file, stop_after_done=args.stop_after_done,
+        print_counts=args.print_counts))

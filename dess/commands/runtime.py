@@ -14,14 +14,7 @@ from pathlib import Path
 from dess.config.errors import UsageError
 from dess.config.numbers import positive_float, whole
 
-RT_OPTIONS_HELP = "lockstep (default) or real time"
-
-
 # ---------------------------------------------------------------------------- option groups
-
-
-
-
 def _add_scenario(p):
     p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
                    help="scenario TOML (or the scenario.json a run wrote); default the paper's")
@@ -67,13 +60,14 @@ def _add_zenoh(p, default_listen=None):
                    metavar="S", help="fail if an endpoint is unreachable after S s (default 3)")
 
 
-def _endpoints(args, need=True):
-    from dess.runtime.transport import _endpoints as norm
-    connect = norm(args.connect or [], "connect")
-    listen = norm(args.listen or [], "listen")
-    if need and not connect and not listen:
+def _transport(args, need=True):
+    """The TransportOptions of ``--connect`` / ``--listen`` / ``--mode`` / ``--connect-timeout``."""
+    from dess.runtime.transport import TransportOptions
+    t = TransportOptions(connect=args.connect or (), listen=args.listen or (),
+                         mode=args.mode, timeout_s=args.connect_timeout)
+    if need and not t.connect and not t.listen:
         raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --listen")
-    return connect, listen
+    return t
 
 
 def scenario_from_cli(args):
@@ -108,26 +102,41 @@ def _check_topology(sc):
 
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
-    from dess.studies.run import launch
-    return launch(args)
+    from dess.studies.run import LaunchOptions, launch
+    return launch(LaunchOptions(
+        scenario=scenario_from_cli(args), run=args.run, logs=args.logs, port=args.port,
+        realtime=args.realtime, speed=args.speed, deadline_ms=args.deadline_ms,
+        failsafe=args.failsafe, failsafe_after=args.failsafe_after,
+        wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig))
+
+
+def _figure(fig: bool):
+    """Fig. 4 of the plant's result (``dess.studies.plots.fig4``), None if not drawn."""
+    if not fig:
+        return None
+    try:
+        from dess.studies import plots
+    except ImportError:
+        return None
+    return getattr(plots, "fig4", None)
 
 
 def _plant_handler(args) -> int:
-    from plant_server.server import main, one_line
+    from plant_server.options import PlantOptions
+    from plant_server.report import one_line
+    from plant_server.server import main
     from dess.config.files import to_json
     from dess.runtime.process import RuntimeFailure, check_ready_file
     sc = scenario_from_cli(args)
     check_ready_file(args.ready_file)
     _check_topology(sc)
-    connect, listen = _endpoints(args)
+    opts = PlantOptions(run=args.run, transport=_transport(args), deadline_ms=args.deadline_ms,
+                        failsafe=args.failsafe, failsafe_after=args.failsafe_after,
+                        realtime=args.realtime, speed=args.speed,
+                        wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
+                        out_dir=args.out, progress=args.progress, ready_file=args.ready_file)
     try:
-        summary = main(sc, args.run, connect, listen, mode=args.mode,
-                       deadline_ms=args.deadline_ms, failsafe=args.failsafe,
-                       failsafe_after=args.failsafe_after, realtime=args.realtime,
-                       speed=args.speed, wait_agents_s=args.wait_agents,
-                       wait_recorder=args.wait_recorder, out_dir=args.out,
-                       progress=args.progress, connect_timeout_s=args.connect_timeout,
-                       fig=not args.no_fig, ready_file=args.ready_file)
+        summary = main(sc, opts, figure=_figure(not args.no_fig))
     except RuntimeFailure as e:
         sys.stderr.write(f"dess: error: {e}\n")
         return 1
@@ -139,19 +148,18 @@ def _plant_handler(args) -> int:
 
 
 def _agent_handler(args) -> int:
-    from agents.agent import main, parse_agent_id
+    from agents.agent import AgentOptions, main, parse_agent_id
     from dess.runtime.process import RuntimeFailure
     i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
     g = _check_topology(sc)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in topology {g.name!r}")
-    connect, listen = _endpoints(args)
+    opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
+                        neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
+                        quiet=args.quiet, stats_out=args.stats_out)
     try:
-        return main(i, sc, args.run, connect, listen, mode=args.mode, realtime=args.realtime,
-                    neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
-                    connect_timeout_s=args.connect_timeout, quiet=args.quiet,
-                    stats_out=args.stats_out)
+        return main(i, sc, opts)
     except RuntimeFailure as e:
         sys.stderr.write(f"dess: error: {e}\n")
         return 1
@@ -162,12 +170,11 @@ def _router_handler(args) -> int:
     from dess.runtime.process import StopFlag, check_ready_file, write_ready_file
     from dess.runtime.transport import DEFAULT_PORT, open_session
     check_ready_file(args.ready_file)
-    connect, listen = _endpoints(args, need=False)
-    if not listen:
-        listen = [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
+    t = _transport(args, need=False)
+    connect, listen = list(t.connect), list(t.listen) or [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
     t0 = time.monotonic()
     stop = StopFlag()
-    session = open_session("router", connect, listen, timeout_s=args.connect_timeout)
+    session = open_session("router", connect, listen, timeout_s=t.timeout_s)
     try:
         sys.stderr.write(f"dess router: listening on {', '.join(listen)}"
                          + (f", connected to {', '.join(connect)}" if connect else "") + "\n")

@@ -256,27 +256,162 @@ class McapRecorder:
 # --------------------------------------------------------------------------------------------
 # the recorder process
 
-def check_run_id(run_id: str) -> str:
-    """The run id if valid (``dess.runtime.wire.check_run_id``), else UsageError."""
-    wire = _wire()
-    try:
-        return wire.check_run_id(run_id)
-    except wire.WireError as e:
-        raise UsageError(str(e)) from None
-
-
 def default_out_path(run_id: str) -> Path:
     return Path("logs") / run_id / "run.mcap"
 
 
-def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: str = "client",
-                connect: Sequence[str] = (), listen: Sequence[str] = (),
-                metadata: Mapping[str, Any] | None = None, ready_file: str | os.PathLike | None = None,
-                stop_after_done: bool = True, *, print_counts: bool = False,
-                stop_event: threading.Event | None = None, max_duration_s: float | None = None,
-                flush_interval_s: float = 0.5, chunk_size: int = 64 * 1024,
-                poll_s: float = 0.002, connect_timeout_s: float = 3.0) -> int:
-    """Record every sample under ``dess/<run>/**`` to ``out_path`` until SIGINT/SIGTERM,
+from dataclasses import dataclass  # noqa: E402  (the process part of this module)
+
+
+@dataclass
+class RecorderOptions:
+    """What the recorder process (``dess record``) needs."""
+    run: str
+    transport: Any = None               # dess.runtime.transport.TransportOptions
+    out: str | os.PathLike | None = None              # default logs/<run>/run.mcap
+    metadata: Mapping[str, Any] | None = None
+    ready_file: str | os.PathLike | None = None
+    stop_after_done: bool = True
+    print_counts: bool = False
+    max_duration_s: float | None = None
+    flush_interval_s: float = 0.5
+    chunk_size: int = 64 * 1024
+    poll_s: float = 0.002
+
+    @property
+    def out_path(self) -> Path:
+        return Path(self.out) if self.out is not None else default_out_path(self.run)
+
+
+class _Recorder:
+    """The recorder's role on its session (see :func:`record_main`)."""
+
+    def __init__(self, opts: RecorderOptions, meta: dict, session, stop):
+        import queue
+
+        import zenoh
+        wire = _wire()
+        self.wire, self.opts, self.meta, self.session, self.stop = wire, opts, meta, session, stop
+        run = opts.run
+        self.out = opts.out_path
+        self.rec = McapRecorder(self.out, meta, chunk_size=opts.chunk_size,
+                                flush_interval_s=opts.flush_interval_s)
+        self.status_key = wire.status_key(run)
+        self.config_key = wire.config_key(run)
+        # no scenario from the caller: take the plant's configuration (heard on the
+        # subscription, or asked for: a recorder started after the plant's put)
+        self.want_config = SCENARIO_RECORD not in meta
+        self.config_from = ""
+        self.asked_at = -1e9
+        self.replies: queue.SimpleQueue = queue.SimpleQueue()
+        self.done_seen_at: float | None = None
+        self.n_bad_t = 0
+        self.why = ""
+        self.counts: dict = {}
+        self.sub = session.declare_subscriber(wire.all_keys(run), zenoh.handlers.FifoChannel(16384))
+
+    def wake(self) -> None:
+        pass                            # the loop polls the stop flag
+
+    def _take_config(self, payload, how: str) -> None:
+        wire = self.wire
+        try:
+            recs = config_metadata(wire.decode("config", payload, run=self.opts.run))
+        except (wire.WireError, UsageError):
+            return
+        for name, r in recs.items():
+            if name not in self.meta:
+                self.rec.add_metadata(name, r)
+        self.want_config = False
+        self.config_from = how
+
+    def _ask_config(self, now: float) -> None:
+        while not self.replies.empty():
+            r = self.replies.get_nowait()
+            if self.want_config and r.ok is not None:
+                self._take_config(r.ok.payload.to_bytes(), "query")
+        if self.want_config and now - self.asked_at >= CONFIG_QUERY_EVERY_S:
+            self.asked_at = now
+            try:
+                self.session.get(self.config_key, self.replies.put, timeout=CONFIG_QUERY_EVERY_S)
+            except Exception:           # a closing session: try again next time
+                pass
+
+    def _drain(self, limit: int = 1000) -> int:
+        """Record up to ``limit`` queued samples (bounded, so a flood cannot starve the flush
+        timer and the stop checks)."""
+        n = 0
+        while n < limit:
+            sample = self.sub.try_recv()
+            if sample is None:
+                return n
+            log_ns = time.time_ns()
+            key = str(sample.key_expr)
+            payload = sample.payload.to_bytes()
+            pub_ns, m, has_t = publish_time_ns(payload, log_ns)
+            if not has_t:
+                self.n_bad_t += 1
+            self.rec.write(key, payload, log_ns, pub_ns)
+            if key == self.config_key and self.want_config:
+                self._take_config(payload, "message")
+            if (key == self.status_key and self.done_seen_at is None and isinstance(m, dict)
+                    and m.get("done") is True):
+                self.done_seen_at = time.monotonic()
+                self.why = self.why or self.stop.name or "done"
+            n += 1
+        return n
+
+    def serve(self) -> None:
+        o, stop = self.opts, self.stop
+        t_start = time.monotonic()
+        while not stop:
+            got = self._drain()
+            self.rec.maybe_flush()
+            now = time.monotonic()
+            if self.want_config:
+                self._ask_config(now)
+            if (o.stop_after_done and self.done_seen_at is not None
+                    and now - self.done_seen_at >= DONE_GRACE_S):
+                break
+            if o.max_duration_s is not None and now - t_start >= o.max_duration_s:
+                self.why = self.why or self.stop.name or "max_duration"
+                break
+            if not got:
+                time.sleep(o.poll_s)
+        self._drain(limit=100_000)               # whatever already arrived (bounded)
+        if self.want_config:                     # a reply still on its way
+            self._ask_config(time.monotonic())
+
+    def close(self) -> None:
+        """Undeclare, then finish the file with the counts (``dess.recording.end``)."""
+        wire = self.wire
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+        why = self.why or self.stop.name or "error"
+        counts = {"messages": self.rec.n_messages, "keys": len(self.rec.counts),
+                  "no_sim_time": self.n_bad_t, "stopped": why}
+        by_kind: Counter[str] = Counter()
+        for key, c in self.rec.counts.items():
+            try:
+                by_kind[wire.kind_of(key)] += c
+            except wire.WireError:
+                by_kind["unknown"] += c
+        counts["by_kind"] = dict(sorted(by_kind.items()))
+        counts["config"] = ("given" if SCENARIO_RECORD in self.meta
+                            else self.config_from or "not received")
+        if self.want_config:
+            sys.stderr.write(f"dess record: warning: no configuration from the plant of "
+                             f"run {self.opts.run}: {self.out} holds no scenario (give it with "
+                             f"--metadata-json)\n")
+        self.rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
+                                     for k, v in counts.items()})
+        self.counts = counts
+
+
+def record_main(opts: RecorderOptions, stop_event: threading.Event | None = None) -> int:
+    """Record every sample under ``dess/<run>/**`` to ``opts.out`` until SIGINT/SIGTERM,
     ``stop_event``, ``max_duration_s`` or (``stop_after_done``) the plant's status with
     ``done=True`` plus a 0.3 s grace. Returns 0. The ready file (JSON: pid, out, key) is written
     once the subscriber and the liveliness token ``alive/recorder`` are declared.
@@ -285,155 +420,31 @@ def record_main(run_id: str, out_path: str | os.PathLike | None = None, mode: st
     the resolved run configuration) as ``{"json": ...}``. Signal handlers are installed only
     when called from the main thread (and restored afterwards).
     """
-    check_run_id(run_id)
-    if mode not in ("client", "peer", "router"):
-        raise UsageError(f"bad zenoh mode {mode!r} (client, peer or router)")
-    out = Path(out_path) if out_path is not None else default_out_path(run_id)
-    meta = normalize_metadata(metadata)
+    from dess.runtime.process import run_process
+    from dess.runtime.transport import TransportOptions
+    from dess.runtime.wire import run_id_arg
+    run_id_arg(opts.run)
+    t = opts.transport or TransportOptions(listening_mode="peer")
+    meta = normalize_metadata(opts.metadata)
     meta.setdefault("dess.recording", {
-        "run": run_id, "mode": mode, "connect": json.dumps(list(connect)),
-        "listen": json.dumps(list(listen)),
+        "run": opts.run, "mode": t.session_mode, "connect": json.dumps(list(t.connect)),
+        "listen": json.dumps(list(t.listen)),
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     })
     wire = _wire()
-    from dess.runtime.transport import open_session
-    import zenoh
+    role = None
 
-    stop = stop_event if stop_event is not None else threading.Event()
-    reason = {"why": ""}
+    def build(session, stop):
+        nonlocal role
+        role = _Recorder(opts, meta, session, stop)
+        return role
 
-    def _on_signal(signum, _frame):
-        reason["why"] = reason["why"] or signal.Signals(signum).name
-        stop.set()
-
-    old_handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        for s in (signal.SIGINT, signal.SIGTERM):
-            old_handlers[s] = signal.signal(s, _on_signal)
-    try:
-        session = open_session(mode, list(connect), list(listen),   # UsageError if bad
-                               timeout_s=connect_timeout_s)
-        try:
-            rec = McapRecorder(out, meta, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
-            sub = token = None
-            status_key = wire.status_key(run_id)
-            config_key = wire.config_key(run_id)
-            # no scenario from the caller: take the plant's configuration (heard on the
-            # subscription, or asked for: a recorder started after the plant's put)
-            config = {"want": SCENARIO_RECORD not in meta, "from": "", "asked_at": -1e9,
-                      "bad": 0}
-            import queue as _queue
-            replies: _queue.SimpleQueue = _queue.SimpleQueue()
-
-            def _take_config(payload, how: str) -> None:
-                try:
-                    msg = wire.decode("config", payload, run=run_id)
-                    recs = config_metadata(msg)
-                except (wire.WireError, UsageError):
-                    config["bad"] += 1
-                    return
-                for name, r in recs.items():
-                    if name not in meta:
-                        rec.add_metadata(name, r)
-                config["want"] = False
-                config["from"] = how
-
-            def _ask_config(now: float) -> None:
-                while not replies.empty():
-                    r = replies.get_nowait()
-                    if config["want"] and r.ok is not None:
-                        _take_config(r.ok.payload.to_bytes(), "query")
-                if config["want"] and now - config["asked_at"] >= CONFIG_QUERY_EVERY_S:
-                    config["asked_at"] = now
-                    try:
-                        session.get(config_key, replies.put, timeout=CONFIG_QUERY_EVERY_S)
-                    except Exception:           # a closing session: try again next time
-                        pass
-            done_seen_at: float | None = None
-            n_bad_t = 0
-            t_start = time.monotonic()
-            try:
-                sub = session.declare_subscriber(wire.all_keys(run_id), zenoh.handlers.FifoChannel(16384))
-                from dess.runtime.process import quiet_gc, write_ready_file
-                quiet_gc()                # setup objects out of the collector's way
-                token = session.liveliness().declare_token(wire.alive_key(run_id, "recorder"))
-                if ready_file is not None:
-                    write_ready_file(ready_file, {"pid": os.getpid(), "out": str(out),
-                                                   "key": wire.all_keys(run_id)})
-
-                def _drain(limit: int = 1000) -> int:
-                    """Record up to ``limit`` queued samples (bounded, so a flood cannot
-                    starve the flush timer and the stop checks)."""
-                    nonlocal done_seen_at, n_bad_t
-                    n = 0
-                    while n < limit:
-                        sample = sub.try_recv()
-                        if sample is None:
-                            return n
-                        log_ns = time.time_ns()
-                        key = str(sample.key_expr)
-                        payload = sample.payload.to_bytes()
-                        pub_ns, m, has_t = publish_time_ns(payload, log_ns)
-                        if not has_t:
-                            n_bad_t += 1
-                        rec.write(key, payload, log_ns, pub_ns)
-                        if key == config_key and config["want"]:
-                            _take_config(payload, "message")
-                        if (key == status_key and done_seen_at is None and isinstance(m, dict)
-                                and m.get("done") is True):
-                            done_seen_at = time.monotonic()
-                            if not reason["why"]:
-                                reason["why"] = "done"
-                        n += 1
-                    return n
-
-                while not stop.is_set():
-                    got = _drain()
-                    rec.maybe_flush()
-                    now = time.monotonic()
-                    if config["want"]:
-                        _ask_config(now)
-                    if stop_after_done and done_seen_at is not None and now - done_seen_at >= DONE_GRACE_S:
-                        break
-                    if max_duration_s is not None and now - t_start >= max_duration_s:
-                        reason["why"] = reason["why"] or "max_duration"
-                        break
-                    if not got:
-                        time.sleep(poll_s)
-                _drain(limit=100_000)               # whatever already arrived (bounded)
-                if config["want"]:                  # a reply still on its way
-                    _ask_config(time.monotonic())
-            finally:
-                for obj in (token, sub):
-                    if obj is not None:
-                        try:
-                            obj.undeclare()
-                        except Exception:
-                            pass
-                counts = {"messages": rec.n_messages, "keys": len(rec.counts),
-                          "no_sim_time": n_bad_t, "stopped": reason["why"] or "error"}
-                by_kind: Counter[str] = Counter()
-                for key, c in rec.counts.items():
-                    try:
-                        by_kind[wire.kind_of(key)] += c
-                    except wire.WireError:
-                        by_kind["unknown"] += c
-                counts["by_kind"] = dict(sorted(by_kind.items()))
-                counts["config"] = ("given" if SCENARIO_RECORD in meta
-                                    else config["from"] or "not received")
-                if config["want"]:
-                    sys.stderr.write(f"dess record: warning: no configuration from the plant of "
-                                     f"run {run_id}: {out} holds no scenario (give it with "
-                                     f"--metadata-json)\n")
-                rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
-                                        for k, v in counts.items()})
-        finally:
-            from dess.runtime.transport import close_session
-            close_session(session)
-    finally:
-        for s, h in old_handlers.items():
-            signal.signal(s, h)
-    if print_counts:
-        sys.stdout.write(json.dumps({"out": str(out), **counts}, sort_keys=True) + "\n")
+    run_process(t, build, alive=wire.alive_key(opts.run, "recorder"),
+                ready_file=opts.ready_file,
+                ready_info={"out": str(opts.out_path), "key": wire.all_keys(opts.run)},
+                stop_event=stop_event)
+    if opts.print_counts:
+        sys.stdout.write(json.dumps({"out": str(opts.out_path), **role.counts},
+                                    sort_keys=True) + "\n")
         sys.stdout.flush()
     return 0

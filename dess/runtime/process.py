@@ -1,5 +1,6 @@
-"""What every runtime process (plant, agent, recorder, launcher) shares: stop on a signal, rate-
-limited warnings, latency statistics, ready files, a quiet garbage collector."""
+"""What every runtime process (plant, agent, recorder, launcher) shares: the process skeleton
+(:func:`run_process`: session, signals, liveliness, ready file, main loop, clean close), stop on
+a signal, rate-limited warnings, latency statistics, ready files, a quiet garbage collector."""
 from __future__ import annotations
 
 import gc
@@ -9,6 +10,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Any, Callable, Protocol
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json
@@ -84,8 +86,8 @@ def write_ready_file(path, info: dict) -> None:
 class StopFlag:
     """Set by SIGINT / SIGTERM (handlers installed only in the main thread)."""
 
-    def __init__(self, wake=None):
-        self.event = threading.Event()
+    def __init__(self, wake=None, event: threading.Event | None = None):
+        self.event = event if event is not None else threading.Event()
         self.signum: int | None = None
         self._wake = wake
         self._old = {}
@@ -105,6 +107,11 @@ class StopFlag:
     def __bool__(self) -> bool:
         return self.event.is_set()
 
+    @property
+    def name(self) -> str:
+        """SIGINT / SIGTERM, or "" (not stopped by a signal)."""
+        return signal.Signals(self.signum).name if self.signum else ""
+
     def restore(self) -> None:
         for s, h in self._old.items():
             signal.signal(s, h)
@@ -118,3 +125,55 @@ def quiet_gc():
     gc.collect()
     gc.freeze()
     gc.set_threshold(20000, 50, 1000)
+
+
+class Role(Protocol):
+    """What a process does on its open session (the plant server, an agent, the recorder)."""
+
+    def wake(self) -> None:
+        """Wake the main loop (called from the signal handler)."""
+
+    def serve(self) -> Any:
+        """The main loop, until the run is over or the stop flag is set."""
+
+    def close(self) -> None:
+        """Undeclare what it declared and finish its outputs (also after an error)."""
+
+
+def run_process(transport, build: Callable[[Any, StopFlag], Role], *, alive: str | None = None,
+                ready_file=None, ready_info: dict | None = None, ready_when: str = "built",
+                stop_event: threading.Event | None = None) -> Any:
+    """The skeleton every dess process sits on: open the session (``transport``, a
+    :class:`dess.runtime.transport.TransportOptions`; UsageError if it cannot), stop on
+    SIGINT / SIGTERM, build the role (``build(session, stop)``), declare the liveliness token
+    ``alive``, freeze the setup out of the collector, write the ready file (``ready_when``:
+    "open" as soon as the session listens, "built" once the role is declared), run the role's
+    main loop and return what it returns; the role is closed and the session closed (without
+    hanging) whatever happens."""
+    from dess.runtime.transport import close_session
+    stop = StopFlag(event=stop_event)
+    session = role = token = None
+    try:
+        session = transport.open()
+        info = {"pid": os.getpid(), **(ready_info or {})}
+        if ready_file and ready_when == "open":
+            write_ready_file(ready_file, info)
+        role = build(session, stop)
+        stop._wake = role.wake
+        if alive is not None:
+            token = session.liveliness().declare_token(alive)
+        quiet_gc()
+        if ready_file and ready_when == "built":
+            write_ready_file(ready_file, info)
+        return role.serve()
+    finally:
+        stop.restore()
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception:
+                pass
+        if role is not None:
+            role.close()
+        if session is not None:
+            close_session(session)

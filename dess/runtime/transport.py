@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import socket
+from dataclasses import dataclass
 
 from dess.config.errors import UsageError
 
@@ -114,6 +115,43 @@ def check_listen_free(ep: str) -> None:
         raise UsageError(f"cannot listen on {ep}: port {port} {PORT_IN_USE}")
 
 
+def default_mode(connect, listen, listening: str = "router") -> str:
+    """The session mode when none is given: a client when the process only connects, else
+    ``listening`` (router for the plant and the agents, peer for the recorder and replay)."""
+    return "client" if connect and not listen else listening
+
+
+@dataclass(frozen=True)
+class TransportOptions:
+    """How a process opens its Zenoh session: endpoints, mode (None: :func:`default_mode`),
+    the connect / listen timeout and the link lease."""
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    mode: str | None = None
+    timeout_s: float = 3.0
+    lease_ms: int | None = None
+    listening_mode: str = "router"
+
+    def __post_init__(self):
+        object.__setattr__(self, "connect", tuple(_endpoints(self.connect, "connect")))
+        object.__setattr__(self, "listen", tuple(_endpoints(self.listen, "listen")))
+        if not self.timeout_s > 0:
+            raise UsageError("--connect-timeout must be > 0")
+
+    @property
+    def session_mode(self) -> str:
+        return self.mode or default_mode(self.connect, self.listen, self.listening_mode)
+
+    @property
+    def hub(self) -> str | None:
+        """The endpoint this process is reached at or reaches the others through."""
+        return (list(self.listen) or list(self.connect) or [None])[0]
+
+    def open(self):
+        return open_session(self.session_mode, self.connect, self.listen,
+                            timeout_s=self.timeout_s, lease_ms=self.lease_ms)
+
+
 def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: float = 3.0,
                  lease_ms: int | None = None):
     """Open a Zenoh session per :func:`make_config`; UsageError (one line) on failure."""
@@ -161,18 +199,6 @@ def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     listen = args.listen if args.listen is not None else (
         [args._default_listen] if getattr(args, "_default_listen", None) else [])
     return _endpoints(connect, "connect"), _endpoints(listen, "listen")
-
-
-def session_from_args(args, *, mode: str | None = None, lease_ms: int | None = None):
-    """Open the session a subcommand asked for: client if it only connects, else router
-    (unless ``mode`` is given)."""
-    connect, listen = endpoints_from_args(args)
-    if mode is None:
-        mode = "client" if connect and not listen else "router"
-    if getattr(args, "connect_timeout", 3.0) <= 0:
-        raise UsageError("--connect-timeout must be > 0")
-    return open_session(mode, connect, listen, timeout_s=args.connect_timeout,
-                        lease_ms=lease_ms)
 
 
 def close_session(session, timeout_s: float = 1.0) -> None:

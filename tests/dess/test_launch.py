@@ -370,12 +370,12 @@ def test_unknown_agent_id(tmp_path, agent_id):
 
 
 def test_agent_not_in_topology(tmp_path):
-    from agents.agent import Agent
+    from agents.agent import Agent, AgentOptions
     from dess.config.errors import UsageError
     from topology.graph import Graph
     g = Graph(name="small", links=frozenset({(1, 2), (2, 1)}), ids=(1, 2))
     with pytest.raises(UsageError, match="not in topology"):
-        Agent(3, Scenario(), "x", session=None, graph=g)
+        Agent(3, Scenario(), AgentOptions(run="x"), session=None, graph=g)
 
 
 def test_port_in_use(tmp_path):
@@ -398,7 +398,8 @@ def test_plant_hub_start_failures(tmp_path, monkeypatch):
     that one line; one that crashes otherwise names its exit code; a port taken between the
     free-port pick and the plant's bind is retried on another port."""
     from dess.config.errors import UsageError
-    from dess.studies.run import PlantStartError, Supervisor, _start_plant_hub
+    from dess.runtime.supervisor import Supervisor
+    from dess.studies.run import PlantStartError, _start_plant_hub
     sup = Supervisor(tmp_path)
     with pytest.raises(UsageError, match="cannot read scenario|No such file|not found"):
         _start_plant_hub(sup, ["plant", str(tmp_path / "missing.toml"), "--run", "h1"], None)

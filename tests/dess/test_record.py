@@ -234,12 +234,13 @@ def test_sigkilled_writer_loses_at_most_about_one_second(tmp_path):
 
 _RECORDER = textwrap.dedent('''
     import json, sys
-    from dess.log.recorder import record_main
+    from dess.log.recorder import RecorderOptions, record_main
+    from dess.runtime.transport import TransportOptions
     a = json.loads(sys.argv[1])
-    sys.exit(record_main(a["run"], a["out"], mode="router", listen=[a["listen"]],
-                         metadata={"config": {"tf_s": 10.0, "controller": "coop"}},
-                         ready_file=a["ready"], print_counts=True,
-                         max_duration_s=a.get("max_s", 20.0)))
+    sys.exit(record_main(RecorderOptions(
+        a["run"], TransportOptions(mode="router", listen=[a["listen"]]), out=a["out"],
+        metadata={"config": {"tf_s": 10.0, "controller": "coop"}},
+        ready_file=a["ready"], print_counts=True, max_duration_s=a.get("max_s", 20.0))))
 ''')
 
 

@@ -1,0 +1,127 @@
+"""What the plant process counts while it runs and reports at the end: the counters, the
+summary (``summary.json``), the trajectory (``trajectory.npz``) and the one-line report."""
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dess.config.files import atomic_write_json
+from dess.runtime.process import stats_ms
+
+
+@dataclass
+class PlantCounters:
+    """Messages and timings of one plant run (the gate counts the setpoints)."""
+    meas_sent: int = 0
+    status_sent: int = 0
+    config_queries: int = 0
+    rejected: int = 0
+    rejected_by: dict = field(default_factory=dict)
+    agent_rejected: dict = field(default_factory=dict)
+    rtt: list = field(default_factory=list)          # meas(k) out -> last setpoint(k) in, s
+    step_wall: list = field(default_factory=list)    # whole step incl. integration, s
+    lateness: list = field(default_factory=list)     # real time: tick start - scheduled tick, s
+    loop: list = field(default_factory=list)         # real time: scheduled tick -> step done, s
+    overruns: int = 0
+
+    def reject(self, why: str) -> None:
+        self.rejected += 1
+        self.rejected_by[why] = self.rejected_by.get(why, 0) + 1
+
+
+def scenario_events(sc) -> list[tuple[float, str]]:
+    """(time, description) of the scenario's events, as ``Plant`` applies them."""
+    trips = ", ".join(f"{a}-{b}" for a, b in sc.trip)
+    out = []
+    if sc.fault_bus is not None:
+        out.append((sc.t_fault_s, f"fault at bus {sc.fault_bus}"))
+        out.append((sc.t_clear_s, "fault cleared" + (f", line {trips} opened" if trips else "")))
+    elif sc.trip:
+        out.append((sc.t_fault_s, f"line {trips} opened"))
+    return out
+
+
+def summary(srv) -> dict:
+    """The summary of a finished (or aborted) :class:`plant_server.server.PlantServer` run:
+    ``Plant.result().summary()`` plus the runtime counters."""
+    plant, gate, c, o = srv.plant, srv.gate, srv.counters, srv.opts
+    s = dict(plant.result().summary())
+    steps = plant.k
+    s.update({
+        "run": o.run,
+        "mode": o.mode,
+        "speed": srv.speed if o.realtime else None,
+        "steps": steps,
+        "n_steps": plant.n_steps,
+        "complete": steps == plant.n_steps and not srv.aborted,
+        "aborted": srv.aborted,
+        "wall_s": round(srv.wall_s, 4),
+        "cpu_s": round(srv.cpu_s, 4),
+        "steps_per_s": round(steps / srv.wall_s, 1) if srv.wall_s > 0 else None,
+        "deadline_ms": round(srv.deadline_s * 1e3, 3),
+        "failsafe": o.failsafe,
+        "failsafe_after": o.failsafe_after,
+        "deadline_misses": gate.misses,
+        "misses_by_agent": {str(i): n for i, n in gate.miss_by.items() if n},
+        "late_setpoints": gate.late,
+        "duplicate_setpoints": gate.duplicates,
+        "rejected_messages": c.rejected,
+        "rejected_by_reason": c.rejected_by,
+        "agent_rejected_messages": {str(i): n for i, n in sorted(c.agent_rejected.items())},
+        "presence_events": gate.events,
+        "failsafe_at_end": sorted(gate.failsafe_set),
+        "dead_at_end": gate.dead(),
+        "plant_messages": {"meas_sent": c.meas_sent, "status_sent": c.status_sent,
+                           "setpoints_used": gate.used, "config_queries": c.config_queries},
+        "round_trip_ms": stats_ms(c.rtt),
+        "setpoint_links": gate.rx.stats() if gate.rx is not None else None,
+        "link_changes": srv.sequencer.confirmed,
+        "step_ms": stats_ms(c.step_wall),
+        "scenario": srv.sc.to_dict(),
+    })
+    if o.realtime:
+        s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),
+                         "tick_lateness_ms": stats_ms(c.lateness),
+                         "loop_ms": stats_ms(c.loop), "overruns": c.overruns}
+    return s
+
+
+def write_outputs(out_dir, res, summary: dict, figure=None, warn=None) -> dict:
+    """``trajectory.npz`` of the plant result ``res``, the figure (``figure(res, path)``, e.g.
+    Fig. 4; a failing plot is a warning, never a lost run) and ``summary.json`` (last, with
+    the files written); returns the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, t=res.t, delta=res.delta, d_omega=res.d_omega, P_e=res.P_e, t_k=res.t_k,
+             P_s=res.P_s, limit_pu=res.limit_pu)
+    tmp = out / f".trajectory.npz.tmp{os.getpid()}"
+    tmp.write_bytes(buf.getvalue())
+    os.replace(tmp, out / "trajectory.npz")
+    files = {"summary": str(out / "summary.json"), "trajectory": str(out / "trajectory.npz")}
+    if figure is not None:
+        figpath = out / "fig4.png"
+        try:
+            tmpfig = out / f".fig4.tmp{os.getpid()}.png"
+            figure(res, tmpfig)
+            os.replace(tmpfig, figpath)
+            files["fig4"] = str(figpath)
+        except Exception as e:      # a plot must never lose the run
+            if warn is not None:
+                warn("fig4", f"fig4.png not written: {type(e).__name__}: {e}")
+    summary["files"] = files
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def one_line(summary: dict) -> str:
+    st = summary.get("stabilization_time_s")
+    return (f"run {summary['run']}: {'stable' if summary.get('stable') else 'UNSTABLE'}"
+            f", stabilisation {'never within the band' if st is None else f'{st:.2f} s'}, "
+            f"{summary['steps']}/{summary['n_steps']} steps in {summary['wall_s']:.2f} s "
+            f"({summary['steps_per_s']} steps/s), misses {summary['deadline_misses']}, "
+            f"clipped {summary.get('clipped')}, rejected {summary['rejected_messages']}")
