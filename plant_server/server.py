@@ -57,15 +57,13 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
-from dess.config.files import to_json
 from dess.runtime import wire
 from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process
 from dess.runtime.versions import versions_metadata
 from plant_server import report
-from plant_server.gate import FAILSAFES, DEFAULT_FAILSAFE_AFTER, SetpointGate
-from plant_server.options import (DEFAULT_DEADLINE_MS, DEFAULT_RT_DEADLINE_FRAC,
-                                  DEFAULT_WAIT_AGENTS_S, PlantOptions, check_options, run_record)
-from plant_server.report import PlantCounters, one_line, scenario_events
+from plant_server.gate import SetpointGate
+from plant_server.options import PlantOptions, run_record
+from plant_server.report import PlantCounters, scenario_events
 from plant_server.sequencer import LinkSequencer
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
@@ -426,6 +424,4 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
                                 summary, figure=figure, warn=srv.warn)
 
 
-__all__ = ["PlantServer", "PlantOptions", "main", "scenario_events", "one_line", "to_json",
-           "check_options", "FAILSAFES", "DEFAULT_FAILSAFE_AFTER", "DEFAULT_DEADLINE_MS",
-           "DEFAULT_RT_DEADLINE_FRAC", "DEFAULT_WAIT_AGENTS_S"]
+__all__ = ["PlantServer", "PlantOptions", "main"]

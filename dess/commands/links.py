@@ -122,10 +122,7 @@ def cmd_links_set(args) -> int:
     from dess.config.files import to_json
     from dess.runtime.transport import _endpoints, open_session
 
-    try:
-        wire.check_run_id(args.run)
-    except wire.WireError as e:
-        raise UsageError(str(e)) from None
+    wire.run_id_arg(args.run)
     for opt, v in (("timeout", args.timeout), ("connect-timeout", args.connect_timeout)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"--{opt} must be > 0 s, got {v!r}")

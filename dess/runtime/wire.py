@@ -7,9 +7,9 @@ short run id, ``<i>`` a generator / agent id 1..10)::
     dess/<run>/agent/<i>/setpoint   agent i -> plant: P_s(k), and in ``used`` which step's
                                     measurement of each neighbour and of its own generator
                                     went into it (for replay)
-    dess/<run>/agent/<i>/used       the same ``used`` map as a message of its own: what agents
-                                    sent before it moved into the setpoint (one message per
-                                    agent and step instead of two); still read in older logs
+    dess/<run>/agent/<i>/used       the same ``used`` map as a message of its own, found in
+                                    older logs; decoded so that replay can still read them
+                                    (agents send it inside the setpoint)
     dess/<run>/plant/status         plant: step, misses, clips, events, done, rotor angles
     dess/<run>/plant/config         plant: the run's resolved scenario, runtime options and
                                     versions; put once before step 0 and answered as a
