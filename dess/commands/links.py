@@ -60,7 +60,7 @@ def _number(name, v):
 
 def build_changes(args, graph) -> list:
     """The LinkChange(s) the options describe (validated; UsageError otherwise)."""
-    from dess.runtime.links import change_from_dict
+    from dess.runtime.links_config import change_from_dict
     if args.all and args.link:
         raise UsageError("give a LINK or --all, not both")
     if not args.all and not args.link:
@@ -122,10 +122,7 @@ def cmd_links_set(args) -> int:
     from dess.config.files import to_json
     from dess.runtime.transport import _endpoints, open_session
 
-    try:
-        wire.check_run_id(args.run)
-    except wire.WireError as e:
-        raise UsageError(str(e)) from None
+    wire.run_id_arg(args.run)
     for opt, v in (("timeout", args.timeout), ("connect-timeout", args.connect_timeout)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"--{opt} must be > 0 s, got {v!r}")

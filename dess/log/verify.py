@@ -212,7 +212,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
     elapsed = time.perf_counter() - t0
     revisions = None
     if n_mis:                 # a code change since the recording is the usual explanation
-        from dess.log.writer import git_revision
+        from dess.runtime.versions import git_revision
         rec_rev = (log.metadata.get("dess.versions") or {}).get("git_revision", "")
         revisions = {"recorded": rec_rev, "current": git_revision()}
     return {
