@@ -73,6 +73,15 @@ class Case:
         return int(idx[0])
 
 
+def check_event(case: Case, sc) -> None:
+    """UsageError unless the scenario's fault bus and tripped lines exist in ``case`` (the one
+    check of a scenario against case data; ``sc`` needs ``fault_bus`` and ``trip``)."""
+    if sc.fault_bus is not None:
+        case.bus_index(sc.fault_bus)
+    for a, b in sc.trip:
+        case.branch_index(a, b)
+
+
 def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines: str = "machines_athay.csv") -> Case:
     d = Path(directory)
     bus = read_table(d / f"{prefix}_bus.csv")

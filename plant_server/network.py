@@ -97,9 +97,3 @@ class Network:
         g = self.gen_idx
         l = np.setdiff1d(np.arange(self.case.n_bus), g)
         return Y[np.ix_(g, g)] - Y[np.ix_(g, l)] @ np.linalg.solve(Y[np.ix_(l, l)], Y[np.ix_(l, g)])
-
-    def check_line(self, a: int, b: int):
-        self.case.branch_index(a, b)
-
-    def check_bus(self, b: int):
-        self.case.bus_index(b)

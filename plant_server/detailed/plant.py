@@ -1,5 +1,5 @@
 """The detailed plant: sub-transient (GENROU) or two-axis machines with exciters, PSS and optional governors,
-behind the same loop API as plant_server.plant.Plant (measure / advance / done / k / t / n_gen / result).
+behind the loop contract of plant_server.base.PlantBase (measure / advance / done / k / t / n_gen / result).
 
 * Network: the classical model's network (MATPOWER case39, loads as constant admittances at their power-flow
   voltage, per-topology factorisation cached by plant_server.network), machines as Norton sources behind the
@@ -24,8 +24,8 @@ import numpy as np
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario, check_detailed_options
 from plant_server.case import DATA_DIR, Case, read_table
-from plant_server.model import OMEGA_S, spread
-from plant_server.plant import EventClock, SimResult, _shared_network
+from plant_server.model import OMEGA_S
+from plant_server.base import PlantBase, SimResult
 from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
@@ -33,7 +33,6 @@ from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
 from plant_server.detailed.pss import fill_pss_params
 
-_EPS_T = 1e-9
 # Largest RK4 step of the detailed model (s). Measured on the paper's fault, PSS off, 5 s, against h = 1/7680 s:
 # 1/120 s -> 0.26 deg, 1/240 -> 0.095, 1/480 -> 0.006, 1/960 -> 0.003 deg (the exciter limits make the error
 # first order; with the limits removed it is 4th order: 1.5e-5 deg at 1/480). The fastest modes are about -100 1/s.
@@ -65,7 +64,7 @@ def effective_pss(sc: Scenario) -> str:
     return sc.pss
 
 
-class DetailedPlant(EventClock):
+class DetailedPlant(PlantBase):
     def __init__(self, sc: Scenario, case: Case | None = None, stop_when_unstable: bool = False,
                  machine_data: dict | None = None, pss_settings: dict | None = None,
                  param_overrides: dict | None = None):
@@ -74,12 +73,9 @@ class DetailedPlant(EventClock):
         after the data are read (e.g. {"VRMAX": 10, "VRMIN": -10} for a higher exciter ceiling) — for
         sensitivity studies; the defaults are the documented data."""
         check_detailed_options(sc)
-        self.sc = sc
-        self.case, self.pf, self.net = _shared_network(case)
+        self._setup(sc, case, stop_when_unstable)
         c = self.case
-        self._validate_events()
-        n = c.n_gen
-        self.n_gen = n
+        n = self.n_gen
         gi = self.net.gen_idx
         self.mdata = machine_data or load_machine_data(c)
         self.pss_type = effective_pss(sc)
@@ -98,28 +94,16 @@ class DetailedPlant(EventClock):
         self.inject = sc.storage_model == "terminal"
         self.v_floor = float(sc.v_floor_pu)
         # ---- network states, factorised once (cached per topology by the shared Network)
-        self.topos = self._event_topologies()
-        self._topo_i = 0
-        self._apply_events_at(0.0)
+        self._start_events()
         # ---- equilibrium
         self.X = np.zeros((NV, n))
         self.warnings: list[str] = []
         self._initialise(self.pf.V[gi].astype(complex), self.pf.S_gen.astype(complex))
-        # ---- loop bookkeeping (as plant_server.plant.Plant)
-        self.scale = sc.base_mva / c.base_mva
+        # ---- storage base and the trajectory buffers
         self.P_m0 = self.aux0[A_PM].copy()
-        self.P_m_store = self.P_m0 / self.scale
-        self.limit = sc.limit_frac * np.abs(self.P_m_store)
-        self.stop_when_unstable = stop_when_unstable
-        self.max_spread = math.radians(sc.max_angle_deg)
-        self.P_s = np.zeros(n)
-        self.k = 0
-        self.n_steps = sc.n_steps
-        self.clipped = 0
-        self.unstable_time = None
+        self._storage_base(self.P_m0)
         self.h_max = min(sc.dt_max_s, DT_MAX)
-        sub = max(1, math.ceil(sc.Ts_s / self.h_max - 1e-9))
-        rows = self.n_steps * (sub + 2 * len(self.topos)) + 1
+        rows = self._history_rows(self.h_max)
         self._t = np.zeros(rows)
         self._x = np.zeros((rows, 2, n))
         self._aux = np.zeros((rows, NA, n))
@@ -193,10 +177,7 @@ class DetailedPlant(EventClock):
     def advance(self, P_s) -> dict:
         """Apply P_s (storage pu) over [t_k, t_k + Ts) and integrate to t_{k+1}."""
         P, n_clip = self._accept(P_s)
-        sc = self.sc
-        t0 = self.k * sc.Ts_s
-        t1 = (self.k + 1) * sc.Ts_s
-        cuts = [t0] + [te for te, _ in self.topos[1:] if t0 + _EPS_T < te < t1 - _EPS_T] + [t1]
+        cuts, _ = self._period_cuts()
         Ps_sys = np.ascontiguousarray(P * self.scale)
         for a, b in zip(cuts[:-1], cuts[1:]):
             self._apply_events_at(a)
@@ -205,10 +186,7 @@ class DetailedPlant(EventClock):
             self._row = integrate_segment(self.X, self.P, self.Zre, self.Zim, Ps_sys, self.inject, self.v_floor,
                                           self.Vre, self.Vim, a, h, m, self._t, self._x, self._aux, self._row)
             self._t[self._row - 1] = b
-        self.k += 1
-        self._apply_events_at(self.t)
-        if self.unstable_time is None and spread(self.X[DELTA]) > self.max_spread:   # inf if not finite
-            self.unstable_time = self.t
+        self._finish_period(self.X[DELTA])
         return {"clipped": n_clip}
 
     def result(self) -> SimResult:

@@ -1,0 +1,181 @@
+"""What every plant shares: the loop contract, the event clock and the network of a case.
+
+A plant is the grid integrated one control period at a time with the storage setpoints held
+(zero-order hold). Its loop contract, used by the in-process simulator
+(``dess.studies.simulate``) and the plant process (``plant_server.server``) alike:
+``measure()`` at t_k, ``advance(P_s)`` over [t_k, t_k + Ts), ``done``, ``result()``.
+
+Events (fault inception, clearing with line trips) are collected up front and every network
+state is factorised once; each period is split at the event times inside it so the integrator
+lands exactly on every event and every sample instant. An event at time t takes effect at t,
+before the sample taken at t. The classical (``plant_server.classical``) and the detailed
+(``plant_server.detailed``) plant give the machine equations; ``plant_server.plant`` picks one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dess.config.scenario import Scenario
+from plant_server.case import Case, check_event, load_case
+from plant_server.model import clip_setpoints, spread
+from plant_server.network import Network, Topology
+from plant_server.powerflow import solve_power_flow
+
+_EPS_T = 1e-9
+
+
+@dataclass
+class SimResult:
+    scenario: Scenario
+    t: np.ndarray            # (n_rows,) s, every RK4 step
+    delta: np.ndarray        # (n_rows, n_gen) rad
+    d_omega: np.ndarray      # (n_rows, n_gen) rad/s
+    P_e: np.ndarray          # (n_rows, n_gen) pu system base
+    t_k: np.ndarray          # (n_steps,) sample instants at which P_s was applied
+    P_s: np.ndarray          # (n_steps, n_gen) storage setpoint applied, pu on scenario base
+    limit_pu: np.ndarray     # (n_gen,) storage limit, pu on scenario base
+    inertia_s: np.ndarray    # H (s)
+    gen_buses: np.ndarray
+    clipped: int
+    unstable_time_s: float | None
+
+    def summary(self) -> dict:
+        from plant_server.metrics import summarize
+        return summarize(self)
+
+
+_CASE_CACHE: dict = {}
+
+
+def _shared_network(case: Case | None):
+    """Power flow and network factorisations are shared by all plants of one case (CCT loops)."""
+    key = id(case) if case is not None else "default"
+    hit = _CASE_CACHE.get(key)
+    if hit is None:
+        case = case or load_case()
+        pf = solve_power_flow(case)
+        hit = (case, pf, Network(case, pf))
+        _CASE_CACHE[key] = hit
+    return hit
+
+
+class PlantBase:
+    """The loop contract and the event clock. A subclass calls :meth:`_setup` first, gives the
+    machine reactance that enters the network matrix (``_machine_reactance``), calls
+    :meth:`_storage_base` once P_m is known and implements ``measure``, ``advance`` and
+    ``result``."""
+
+    n_gen: int
+    limit: np.ndarray
+
+    def _setup(self, sc: Scenario, case: Case | None, stop_when_unstable: bool) -> None:
+        """Case, power flow and network (shared per case); the event checked against the case;
+        the loop counters."""
+        self.sc = sc
+        self.case, self.pf, self.net = _shared_network(case)
+        check_event(self.case, sc)
+        self.n_gen = self.case.n_gen
+        self.stop_when_unstable = stop_when_unstable
+        self.max_spread = math.radians(sc.max_angle_deg)
+        self.P_s = np.zeros(self.n_gen)          # currently applied, storage pu
+        self.k = 0
+        self.n_steps = sc.n_steps
+        self.clipped = 0
+        self.unstable_time = None
+
+    def _storage_base(self, P_m_sys: np.ndarray) -> None:
+        """Storage power base and limit from the machines' P_m (pu system base)."""
+        sc = self.sc
+        self.scale = sc.base_mva / self.case.base_mva          # storage pu -> system pu
+        self.P_m_store = P_m_sys / self.scale                   # P_m in storage pu
+        self.limit = sc.limit_frac * np.abs(self.P_m_store)
+
+    def _history_rows(self, h_max: float) -> int:
+        """Rows of the trajectory buffers: every RK4 step plus the landings on events."""
+        sub = max(1, math.ceil(self.sc.Ts_s / h_max - 1e-9))
+        return self.n_steps * (sub + 2 * len(self.topos)) + 1
+
+    def _machine_reactance(self) -> np.ndarray:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ events
+    def _event_topologies(self):
+        """[(t_start, Topology)] in time order; every network state factorised up front."""
+        sc = self.sc
+        trips = tuple(tuple(l) for l in sc.trip)
+        out = [(0.0, Topology())]
+        if sc.fault_bus is not None:
+            out.append((sc.t_fault_s, Topology(fault_bus=sc.fault_bus, fault_z=complex(sc.fault_r_pu, sc.fault_x_pu))))
+            out.append((sc.t_clear_s, Topology(open_lines=trips)))
+        elif trips:
+            out.append((sc.t_fault_s, Topology(open_lines=trips)))
+        self._zr = []
+        for _, topo in out:
+            Z = self.net.zr(topo, self._machine_reactance())
+            self._zr.append((Z, np.ascontiguousarray(Z.real), np.ascontiguousarray(Z.imag)))
+        return out
+
+    def _start_events(self) -> None:
+        """Collect and factorise the events; the network of t = 0 in force."""
+        self.topos = self._event_topologies()
+        self._event_times = [te for te, _ in self.topos[1:]]
+        self._topo_i = 0
+        self._apply_events_at(0.0)
+
+    def _apply_events_at(self, t):
+        while self._topo_i + 1 < len(self.topos) and self.topos[self._topo_i + 1][0] <= t + _EPS_T:
+            self._topo_i += 1
+        self.Zr, self.Zre, self.Zim = self._zr[self._topo_i]
+
+    def _period_cuts(self) -> tuple[list[float], bool]:
+        """[t_k, event times inside the period..., t_{k+1}] and whether an event falls inside."""
+        Ts = self.sc.Ts_s
+        t0 = self.k * Ts
+        t1 = (self.k + 1) * Ts
+        inner = [te for te in self._event_times if t0 + _EPS_T < te < t1 - _EPS_T]
+        return [t0, *inner, t1], bool(inner)
+
+    # ------------------------------------------------------------------ loop API
+    @property
+    def t(self) -> float:
+        return self.k * self.sc.Ts_s
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n_steps or (self.stop_when_unstable and self.unstable_time is not None)
+
+    def clip(self, P_s) -> tuple[np.ndarray, int]:
+        """Defence in depth: non-finite setpoints become 0, the rest is clipped to the limit."""
+        P = np.array(P_s, float)
+        if P.shape != (self.n_gen,):
+            raise ValueError(f"P_s must have {self.n_gen} entries")
+        return P, clip_setpoints(P, self.limit)
+
+    def _accept(self, P_s) -> tuple[np.ndarray, int]:
+        """Start of ``advance``: clip, count, hold and record the setpoints of step k."""
+        if self.done:
+            raise RuntimeError("plant already at the end of the horizon")
+        P, n_clip = self.clip(P_s)
+        self.clipped += n_clip
+        self.P_s = P
+        self._Ps_hist[self.k] = P
+        return P, n_clip
+
+    def _finish_period(self, delta: np.ndarray) -> None:
+        """End of ``advance``: step k done, the events at t_{k+1} applied, instability noted."""
+        self.k += 1
+        self._apply_events_at(self.t)
+        if self.unstable_time is None and spread(delta) > self.max_spread:   # inf if not finite
+            self.unstable_time = self.t
+
+    def measure(self) -> list[dict]:
+        raise NotImplementedError
+
+    def advance(self, P_s) -> dict:
+        raise NotImplementedError
+
+    def result(self) -> SimResult:
+        raise NotImplementedError
