@@ -1,29 +1,60 @@
-"""argparse types for numbers with a range: a bad value is argparse's one-line error, exit 2."""
+"""Numbers from the user, checked once: a finite value of the right kind inside its range.
+
+``number`` is the one validator (scenario files and options, link settings, command options);
+``positive_float`` / ``nonneg_float`` / ``whole`` wrap it as argparse types (a bad value is
+argparse's one-line error, exit 2).
+"""
 from __future__ import annotations
 
 import argparse
 import math
 
+from dess.config.errors import UsageError
 
-def _number_type(name: str, cast, ok, what: str, kind: str = "a number"):
+# common ranges: (test, the words after "must")
+POSITIVE = (lambda v: v > 0, "be positive")
+NONNEG = (lambda v: v >= 0, "not be negative")
+PROBABILITY = (lambda v: 0 <= v <= 1, "be a probability in [0, 1]")
+
+
+def number(name: str, value, *, cast=float, ok=None, must: str = "", kind: str = "a number",
+           error: type[Exception] = UsageError):
+    """``cast(value)``, finite and (with ``ok``) in range, else ``error`` with one line:
+    "{name} must be {kind}", "{name} must be finite" (no ``ok``) or "{name} must {must}"
+    (``ok`` given: a non-finite value fails the range too), each with ", got {value!r}"."""
+    try:
+        v = cast(value)
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"{name} must be {kind}, got {value!r}") from None
+    if ok is None:
+        if not math.isfinite(v):
+            raise error(f"{name} must be finite, got {value!r}")
+    elif not (math.isfinite(v) and ok(v)):
+        raise error(f"{name} must {must}, got {value!r}")
+    return v
+
+
+def integer(value) -> int:
+    """An int from an int, a whole float or the text of an int; ValueError for anything else
+    (a bool, 2.5, "x")."""
+    if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+        raise ValueError(value)
+    return int(value)
+
+
+def _number_type(name: str, cast, ok, must: str, kind: str = "a number"):
     def conv(s):
-        try:
-            v = cast(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} must be {kind}, got {s!r}") from None
-        if not (math.isfinite(v) and ok(v)):
-            raise argparse.ArgumentTypeError(f"--{name} must be {what}, got {s!r}")
-        return v
+        return number(f"--{name}", s, cast=cast, ok=ok, must=must, kind=kind, error=argparse.ArgumentTypeError)
     return conv
 
 
 def positive_float(name: str):
-    return _number_type(name, float, lambda v: v > 0, "> 0")
+    return _number_type(name, float, lambda v: v > 0, "be > 0")
 
 
 def nonneg_float(name: str):
-    return _number_type(name, float, lambda v: v >= 0, ">= 0")
+    return _number_type(name, float, lambda v: v >= 0, "be >= 0")
 
 
 def whole(name: str):
-    return _number_type(name, int, lambda v: v >= 1, ">= 1", "a whole number")
+    return _number_type(name, int, lambda v: v >= 1, "be >= 1", "a whole number")

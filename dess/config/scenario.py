@@ -10,13 +10,16 @@ give P_s in pu on ``base_mva``: k_p, k_cp in pu/(rad/s); k_i, k_ci in pu/rad.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, integer, number
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # pss: MB-PSS, no storage (detailed model)
 MODELS = ("classical", "detailed")
@@ -36,61 +39,115 @@ PSS_TYPES = ("none", "pss4b", "pss1a")          # order = the PSS code in the pa
 MAX_SAMPLES = 1_000_000
 MAX_INTEGRATOR_STEPS = 4_000_000
 
+JITTER_DISTS = ("uniform", "normal", "exponential")
+ANGLE_RANGE = (lambda v: 0 < v <= 360, "be in (0, 360]")
+_GROUPS = {"links": "communication links (default: ideal)"}    # argparse group of a section
+_SCENARIO_GROUP = "scenario (defaults: the paper's)"
 
-def check_detailed_options(sc) -> None:
-    """UsageError unless machine, exciter and pss name known models (Scenario.validate and the
-    detailed plant, which may get a Scenario built without validate)."""
-    for what, value, names in (("machine model", sc.machine, MACHINES), ("exciter", sc.exciter, EXCITERS),
-                               ("pss", sc.pss, PSS_TYPES)):
-        if value not in names:
-            raise UsageError(f"unknown {what} {value!r} ({', '.join(names)})")
+
+# ---------------------------------------------------------------------------------- declaration
+@dataclass(frozen=True)
+class Param:
+    """How one scenario field is read, checked and offered on the command line.
+
+    kind: float | int | str | bool | bus (a bus number, 'none' on the command line = None) |
+    lines (pairs of buses, ``--trip A-B`` repeatable). The TOML section is where the field is
+    documented and grouped; a file may put any key at the top level or in any section."""
+    section: str
+    help: str
+    unit: str = ""
+    flag: str | None = None              # command-line flag; None: file only
+    kind: str = "float"
+    choices: tuple = ()
+    range: tuple | None = None           # (test, the words after "must"), see dess.config.numbers
+    label: str = ""                      # the name in messages (default: the field's)
+    optional: bool = False               # None allowed: "not set"
+    metavar: str | None = None
+    default_text: str = ""               # the default as --help shows it (default: the value)
+
+
+def param(default, section: str, help: str, **kw):
+    """A dataclass field declared once: its default and its :class:`Param`."""
+    meta = {"param": Param(section, help, **kw)}
+    if isinstance(default, list):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 @dataclass
 class Scenario:
     # --- event (perturbations as data with a time) ---
-    fault_bus: int | None = 17          # bus of the three-phase fault; None = no fault
-    t_fault_s: float = 0.5              # fault inception
-    clear_s: float = 0.1                # fault duration: cleared at t_fault_s + clear_s
-    trip: list = field(default_factory=lambda: [[16, 17]])   # lines opened at clearing
-    fault_r_pu: float = 0.0             # fault impedance (0 + j0 = solid)
-    fault_x_pu: float = 0.0
-    tf_s: float = 10.0                  # horizon
+    fault_bus: int | None = param(17, "event", "faulted bus; 'none' for no fault", flag="--fault-bus", kind="bus",
+                                  label="fault bus")
+    t_fault_s: float = param(0.5, "event", "fault inception time", unit="s", flag="--t-fault", metavar="S",
+                             range=NONNEG, label="fault time")
+    clear_s: float = param(0.1, "event", "fault duration until clearing", unit="s", flag="--clear", metavar="S")
+    trip: list = param([[16, 17]], "event", "line opened at clearing (repeatable; 'none')", flag="--trip",
+                       kind="lines", metavar="A-B", default_text="16-17")
+    fault_r_pu: float = param(0.0, "event", "fault resistance (0: solid)", unit="pu", flag="--fault-r", metavar="PU",
+                              range=NONNEG, label="fault resistance")
+    fault_x_pu: float = param(0.0, "event", "fault reactance (0: solid)", unit="pu", flag="--fault-x", metavar="PU")
+    tf_s: float = param(10.0, "event", "horizon", unit="s", flag="--tf", metavar="S", range=POSITIVE,
+                        label="horizon tf")
     # --- control ---
-    controller: str = "coop"            # none | local | coop | pfl
-    topology: str = "paper"             # graph name in topology/ or a path to a .toml
-    Ts_s: float = 2.0 / 60.0            # sample period (zero-order hold)
-    limit_frac: float = 0.10            # |P_s,i| <= limit_frac * P_m,i
-    k_p: float = 100.0 / (2 * math.pi * 60)    # pu/(rad/s)   eq. (15)
-    k_i: float = 3.0                           # pu/rad
-    k_cp: float = 30.0 / (2 * math.pi * 60)    # pu/(rad/s)
-    k_ci: float = 15.0                         # pu/rad
-    alpha: float = 1.0                  # PFL damping gain, pu/(rad/s)
-    beta: float = 0.0                   # PFL cancellation parameter (see agents/controllers.py)
-    anti_windup: str = "none"           # none (paper: not stated) | clamp (conditional integration)
-    integrator: str = "forward"         # discretisation of eq. (15)'s integral: forward | backward
-    base_mva: float = 100.0             # storage/controller power base (MVA)
-    # --- communication links (agents/links.py); None = not set ---
-    links_file: str | None = None       # per-link TOML configuration
-    drop: float | None = None           # shorthand: drop probability on every neighbour link
-    delay_ms: float | None = None       # shorthand: constant delay on every neighbour link
-    jitter_ms: float | None = None
-    jitter_dist: str | None = None      # uniform | normal | exponential
-    seed: int | None = None
-    stale_limit_s: float = 0.5          # a neighbour value older than this leaves the consensus terms
+    controller: str = param("coop", "control", "pss: MB-PSS, no storage (--model detailed)", flag="--controller",
+                            kind="str", choices=CONTROLLERS)
+    topology: str = param("paper", "control", "graph name (paper, paper-connected, ring, complete, none) or .toml path",
+                          flag="--topology", kind="str")
+    Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold)", unit="s", flag="--Ts", metavar="S",
+                        range=POSITIVE, label="sample period Ts", default_text="2/60")
+    limit_frac: float = param(0.10, "control", "storage limit |P_s,i| <= limit_frac * P_m,i", flag="--limit-frac",
+                              range=NONNEG)
+    k_p: float = param(100.0 / (2 * math.pi * 60), "control", "gain k_p, eq. (15)", unit="pu/(rad/s)", flag="--k-p",
+                       range=NONNEG)
+    k_i: float = param(3.0, "control", "gain k_i", unit="pu/rad", flag="--k-i", range=NONNEG)
+    k_cp: float = param(30.0 / (2 * math.pi * 60), "control", "gain k_cp", unit="pu/(rad/s)", flag="--k-cp",
+                        range=NONNEG)
+    k_ci: float = param(15.0, "control", "gain k_ci", unit="pu/rad", flag="--k-ci", range=NONNEG)
+    alpha: float = param(1.0, "control", "PFL damping gain", unit="pu/(rad/s)", flag="--alpha", range=NONNEG)
+    beta: float = param(0.0, "control", "PFL cancellation parameter (agents/controllers.py)", flag="--beta")
+    anti_windup: str = param("none", "control", "none (paper: not stated) | clamp (conditional integration)",
+                             flag="--anti-windup", kind="str", choices=ANTI_WINDUP)
+    integrator: str = param("forward", "control", "discretisation of the PI integral", flag="--integrator",
+                            kind="str", choices=INTEGRATORS)
+    base_mva: float = param(100.0, "control", "storage and controller power base", unit="MVA", flag="--base-mva",
+                            range=POSITIVE)
+    # --- communication links (dess.runtime.links); None = not set ---
+    links_file: str | None = param(None, "links", "per-link impairments (TOML)", flag="--links", kind="str",
+                                   optional=True, metavar="FILE")
+    drop: float | None = param(None, "links", "drop probability on every neighbour link", flag="--drop",
+                               optional=True, range=PROBABILITY, metavar="P")
+    delay_ms: float | None = param(None, "links", "constant delay on every neighbour link", unit="ms",
+                                   flag="--delay-ms", optional=True, range=NONNEG, metavar="D")
+    jitter_ms: float | None = param(None, "links", "jitter on every neighbour link", unit="ms", flag="--jitter-ms",
+                                    optional=True, range=NONNEG, metavar="J")
+    jitter_dist: str | None = param(None, "links", "jitter distribution", flag="--jitter-dist", kind="str",
+                                    optional=True, choices=JITTER_DISTS, label="jitter distribution")
+    seed: int | None = param(None, "links", "impairment random seed", flag="--seed", kind="int", optional=True,
+                             metavar="N")
+    stale_limit_s: float = param(0.5, "links", "a neighbour value older than this leaves the consensus terms",
+                                 unit="s", flag="--stale-limit-s", range=POSITIVE, metavar="S")
     # --- model ---
-    model: str = "classical"            # classical (eqs. 1-4) | detailed (issue 5: sub-transient machines, exciters)
-    machine: str = "genrou"             # detailed model: genrou (6th order) | twoaxis
-    exciter: str = "sexs"               # detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none
-    pss: str = "none"                   # detailed model: none | pss4b (MB-PSS) | pss1a; on with any controller
-    governor: bool = False              # detailed model: TGOV1 on all machines
-    storage_model: str = "terminal"     # terminal (paper, Kirchhoff at the bus) | swing (older)
-    D_pu: float = 0.0                   # damping, pu power per pu speed, all machines
-    dt_max_s: float = 1.0 / 120.0       # largest RK4 step (s); steps land on events and samples
-    v_floor_pu: float = 0.1             # storage current limit below this terminal voltage
+    model: str = param("classical", "model", "classical (eqs. 1-4) | detailed (sub-transient machines, exciters)",
+                       flag="--model", kind="str", choices=MODELS)
+    machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis", flag="--machine",
+                         kind="str", choices=MACHINES, label="machine model")
+    exciter: str = param("sexs", "model", "detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none",
+                         flag="--exciter", kind="str", choices=EXCITERS)
+    pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller",
+                     flag="--pss", kind="str", choices=PSS_TYPES)
+    governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines", flag="--governor",
+                           kind="bool")
+    storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
+                               flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
+    D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D")
+    dt_max_s: float = param(1.0 / 120.0, "model", "largest RK4 step; steps land on events and samples", unit="s",
+                            range=POSITIVE, label="step dt_max_s")
+    v_floor_pu: float = param(0.1, "model", "storage current limit below this terminal voltage", unit="pu")
     # --- stability criterion and metrics ---
-    max_angle_deg: float = 180.0        # unstable once max |delta_i - delta_j| exceeds this
-    freq_band_hz: float = 0.05          # stabilisation band around 60 Hz
+    max_angle_deg: float = param(180.0, "criterion", "unstable once max |delta_i - delta_j| exceeds this",
+                                 unit="deg", flag="--max-angle-deg", range=ANGLE_RANGE)
+    freq_band_hz: float = param(0.05, "criterion", "stabilisation band around 60 Hz", unit="Hz", range=POSITIVE)
 
     # ----------------------------------------------------------------------------------
     @property
@@ -108,70 +165,35 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scenario":
+        """From a flat dict (``to_dict``, JSON) or a TOML document whose sections are flattened."""
         flat = {}
         for k, v in d.items():
             if isinstance(v, dict):          # TOML sections [event], [control], ... are flattened
                 flat.update(v)
             else:
                 flat[k] = v
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(flat) - names)
+        unknown = sorted(set(flat) - set(PARAMS))
         if unknown:
             raise UsageError(f"unknown scenario key(s): {', '.join(unknown)}")
-        sc = cls(**flat)
-        sc.trip = [list(l) for l in (sc.trip or [])]
-        sc.validate()
-        return sc
+        return cls(**flat).validate()
 
     def replace(self, **changes) -> "Scenario":
-        sc = dataclasses.replace(self, **changes)
-        sc.validate()
-        return sc
+        return dataclasses.replace(self, **changes).validate()
 
     def validate(self) -> "Scenario":
-        """Type and range checks that need no case data (bus/line checks: Plant)."""
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if v is None:
-                continue
-            if f.type in ("float",) or isinstance(v, float):
-                try:
-                    x = float(v)
-                except (TypeError, ValueError):
-                    raise UsageError(f"{f.name} must be a number, got {v!r}") from None
-                if not math.isfinite(x):
-                    raise UsageError(f"{f.name} must be finite, got {v!r}")
-                setattr(self, f.name, x)
-        if self.controller not in CONTROLLERS:
-            raise UsageError(f"unknown controller {self.controller!r} (choose from {', '.join(CONTROLLERS)})")
-        if self.model not in MODELS:
-            raise UsageError(f"unknown model {self.model!r} (classical or detailed)")
+        """Each field read and checked as declared, then the rules between fields. Bus and line
+        checks need the case: plant_server.case.check_event."""
+        for name, p in PARAMS.items():
+            setattr(self, name, _checked(name, p, getattr(self, name)))
         if self.controller == "pss" and self.model != "detailed":
             raise UsageError("controller 'pss' acts through the excitation system: it needs --model detailed")
-        check_detailed_options(self)
         if self.pss != "none" and self.model != "detailed":
             raise UsageError("a PSS acts through the excitation system: it needs --model detailed")
-        if not isinstance(self.governor, bool):
-            raise UsageError(f"governor must be true or false, got {self.governor!r}")
-        if self.storage_model not in STORAGE_MODELS:
-            raise UsageError(f"unknown storage model {self.storage_model!r} (terminal or swing)")
-        if self.anti_windup not in ANTI_WINDUP:
-            raise UsageError(f"unknown anti_windup {self.anti_windup!r} (none or clamp)")
-        if self.integrator not in INTEGRATORS:
-            raise UsageError(f"unknown integrator {self.integrator!r} (forward or backward)")
-        if self.tf_s <= 0:
-            raise UsageError(f"horizon tf must be positive, got {self.tf_s}")
-        if self.t_fault_s < 0:
-            raise UsageError(f"fault time must not be negative, got {self.t_fault_s}")
         if self.fault_bus is not None:
             if self.clear_s <= 0:
                 raise UsageError(f"clearing must come after the fault (clear = {self.clear_s} s)")
             if self.t_fault_s >= self.tf_s:
                 raise UsageError(f"fault at {self.t_fault_s} s is not inside the horizon {self.tf_s} s")
-        if self.fault_r_pu < 0:
-            raise UsageError(f"fault resistance must not be negative, got {self.fault_r_pu}")
-        if self.Ts_s <= 0 or self.dt_max_s <= 0:
-            raise UsageError("sample period and step must be positive")
         samples = self.tf_s / self.Ts_s
         if samples > MAX_SAMPLES:
             raise UsageError(f"tf/Ts = {self.tf_s:g} s / {self.Ts_s:g} s = {samples:,.0f} samples is over the "
@@ -182,47 +204,77 @@ class Scenario:
             raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {steps:,} integrator steps "
                              f"is over the limit of {MAX_INTEGRATOR_STEPS:,} (248 B each in memory): shorten "
                              f"--tf or raise dt_max_s")
-        if self.limit_frac < 0:
-            raise UsageError(f"limit_frac must not be negative, got {self.limit_frac}")
-        if self.base_mva <= 0:
-            raise UsageError(f"base_mva must be positive, got {self.base_mva}")
-        for name in ("k_p", "k_i", "k_cp", "k_ci", "alpha"):
-            if getattr(self, name) < 0:
-                raise UsageError(f"{name} must not be negative, got {getattr(self, name)}")
-        if self.drop is not None and not 0 <= self.drop <= 1:
-            raise UsageError(f"drop must be a probability in [0, 1], got {self.drop}")
-        for name in ("delay_ms", "jitter_ms"):
-            if getattr(self, name) is not None and getattr(self, name) < 0:
-                raise UsageError(f"{name} must not be negative, got {getattr(self, name)}")
-        if self.jitter_dist is not None and self.jitter_dist not in ("uniform", "normal", "exponential"):
-            raise UsageError(f"unknown jitter distribution {self.jitter_dist!r} (uniform, normal or exponential)")
-        if self.stale_limit_s <= 0:
-            raise UsageError(f"stale_limit_s must be positive, got {self.stale_limit_s}")
-        if not 0 < self.max_angle_deg <= 360 or self.freq_band_hz <= 0:
-            raise UsageError("criterion out of range (0 < max_angle_deg <= 360, freq_band_hz > 0)")
-        trips = []
-        for l in self.trip or []:
-            if not (isinstance(l, (list, tuple)) and len(l) == 2):
-                raise UsageError(f"a tripped line is a pair of buses, got {l!r}")
-            try:
-                trips.append([int(l[0]), int(l[1])])
-            except (TypeError, ValueError):
-                raise UsageError(f"a tripped line is a pair of buses, got {l!r}") from None
-        self.trip = trips
-        if self.fault_bus is not None:
-            try:
-                self.fault_bus = int(self.fault_bus)
-            except (TypeError, ValueError):
-                raise UsageError(f"fault bus must be a bus number, got {self.fault_bus!r}") from None
         return self
 
 
+_FIELDS = {f.name: f for f in dataclasses.fields(Scenario)}
+PARAMS: dict[str, Param] = {name: f.metadata["param"] for name, f in _FIELDS.items()}
+
+
+def _alternatives(names) -> str:
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+
+
+def _checked(name: str, p: Param, v):
+    """The value of field ``name`` as its kind, or UsageError with one line."""
+    label = p.label or name
+    if v is None and (p.optional or p.kind == "bus"):
+        return None
+    if p.kind == "float":
+        v = number(name, v)
+    elif p.kind == "int":
+        v = number(name, v, cast=integer, kind="an integer")
+    elif p.kind == "bus":
+        v = number(label, v, cast=integer, kind="a bus number")
+    elif p.kind == "bool":
+        if not isinstance(v, bool):
+            raise UsageError(f"{name} must be true or false, got {v!r}")
+    elif p.kind == "lines":
+        v = [_pair(l) for l in (v or [])]
+    elif p.choices:
+        if v not in p.choices:
+            raise UsageError(f"unknown {label} {v!r} ({_alternatives(p.choices)})")
+    elif not isinstance(v, str):
+        raise UsageError(f"{label} must be text, got {v!r}")
+    if p.range is not None:
+        ok, must = p.range
+        if not ok(v):
+            raise UsageError(f"{label} must {must}, got {v}")
+    return v
+
+
+def _pair(l) -> list[int]:
+    if isinstance(l, (list, tuple)) and len(l) == 2:
+        try:
+            return [integer(l[0]), integer(l[1])]
+        except (TypeError, ValueError):
+            pass
+    raise UsageError(f"a tripped line is a pair of buses, got {l!r}")
+
+
+def check_detailed_options(sc) -> None:
+    """UsageError unless machine, exciter and pss name known models (Scenario.validate and the
+    detailed plant, which may get a Scenario built without validate)."""
+    for name in ("machine", "exciter", "pss"):
+        _checked(name, PARAMS[name], getattr(sc, name))
+
+
 def load_scenario(path: str | Path) -> Scenario:
+    """A scenario file: TOML (sections optional), or the JSON that ``dess run`` writes (.json)."""
     p = Path(path)
     try:
         raw = p.read_bytes()
     except OSError as e:
         raise UsageError(f"cannot read scenario file {p}: {e.strerror or e}") from None
+    if p.suffix == ".json":
+        try:
+            d = json.loads(raw.decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise UsageError(f"scenario file {p} is not valid JSON: {getattr(e, 'msg', e)}") from None
+        if not isinstance(d, dict):
+            raise UsageError(f"scenario file {p}: expected a JSON object")
+        return Scenario.from_dict(d)
     try:
         d = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
@@ -231,6 +283,49 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 # ---------------------------------------------------------------------------------- CLI
+def _help(name: str, p: Param) -> str:
+    default = _FIELDS[name].default
+    if p.default_text:
+        shown = p.default_text
+    elif p.kind == "bool":
+        shown = "on" if default else "off"
+    elif isinstance(default, float):
+        shown = f"{default:.4g}"
+    else:
+        shown = str(default)
+    choices = (" | ".join(p.choices) + "; ") if p.choices and not p.help.count("|") else ""
+    unit = f", {p.unit}" if p.unit else ""
+    tail = "" if p.optional else f" (default {shown})"
+    return f"{choices}{p.help}{unit}{tail}"
+
+
+def add_scenario_arguments(p, scenario_option: bool = True):
+    """The scenario options of simulate, cct, eig, paper, sweep, run, plant and agent, one per
+    declared field with a flag. Unset options keep the file's value or the default."""
+    groups = {}
+
+    def group(section):
+        title = _GROUPS.get(section, _SCENARIO_GROUP)
+        if title not in groups:
+            groups[title] = p.add_argument_group(title)
+        return groups[title]
+
+    if scenario_option:
+        group("event").add_argument("--scenario", metavar="FILE", help="scenario TOML file")
+    for name, prm in PARAMS.items():
+        if prm.flag is None:
+            continue
+        kw = {"dest": name, "help": _help(name, prm)}
+        if prm.kind == "bool":
+            kw.update(action="store_const", const=True, default=None)
+        elif prm.kind == "lines":
+            kw.update(action="append", metavar=prm.metavar)
+        elif prm.metavar:
+            kw["metavar"] = prm.metavar
+        group(prm.section).add_argument(prm.flag, **kw)
+    return p
+
+
 def _line(s: str):
     if s.lower() in ("none", ""):
         return None
@@ -241,95 +336,27 @@ def _line(s: str):
         raise UsageError(f"a line is written A-B (e.g. 16-17), got {s!r}") from None
 
 
-def add_scenario_arguments(p, scenario_option: bool = True):
-    """Options shared by simulate, cct, eig, paper, run. Unset options keep the file/default."""
-    g = p.add_argument_group("scenario (defaults: the paper's)")
-    if scenario_option:
-        g.add_argument("--scenario", metavar="FILE", help="scenario TOML file")
-    g.add_argument("--controller", help="none | local | pfl | coop | pss (MB-PSS, no storage; --model detailed) (default coop)")
-    g.add_argument("--topology", help="graph name (paper, paper-connected, ring, complete, none) or .toml path")
-    g.add_argument("--fault-bus", help="faulted bus (default 17); 'none' for no fault")
-    g.add_argument("--trip", action="append", metavar="A-B", help="line opened at clearing (default 16-17; repeatable; 'none')")
-    g.add_argument("--t-fault", type=str, metavar="S", help="fault inception time, s (default 0.5)")
-    g.add_argument("--clear", type=str, metavar="S", help="fault duration until clearing, s (default 0.1)")
-    g.add_argument("--tf", type=str, metavar="S", help="horizon, s (default 10)")
-    g.add_argument("--fault-r", dest="fault_r", type=str, metavar="PU", help="fault resistance, pu (default 0: solid)")
-    g.add_argument("--fault-x", dest="fault_x", type=str, metavar="PU", help="fault reactance, pu (default 0: solid)")
-    g.add_argument("--Ts", type=str, metavar="S", help="sample period, s (default 2/60)")
-    g.add_argument("--limit-frac", type=str, help="storage limit as a fraction of P_m (default 0.1)")
-    for name in ("k_p", "k_i", "k_cp", "k_ci", "alpha", "beta"):
-        g.add_argument("--" + name.replace("_", "-"), dest=name, type=str, help=f"gain {name}")
-    g.add_argument("--storage-model", help="terminal (paper) | swing (older approximation)")
-    g.add_argument("--model", help="classical (default) | detailed")
-    g.add_argument("--machine", help="detailed model: genrou (default) | twoaxis")
-    g.add_argument("--exciter", help="detailed model: sexs (static, default) | dc1a | none")
-    g.add_argument("--pss", help="detailed model: none (default) | pss4b (MB-PSS) | pss1a; combines with any controller")
-    g.add_argument("--governor", action="store_const", const=True, default=None,
-                   help="detailed model: TGOV1 governors on all machines (default off)")
-    g.add_argument("--anti-windup", help="none | clamp")
-    g.add_argument("--integrator", help="discretisation of the PI integral: forward (default) | backward")
-    g.add_argument("--D", dest="D_pu", type=str, help="machine damping, pu/pu (default 0)")
-    g.add_argument("--base-mva", type=str, help="storage power base, MVA (default 100)")
-    g.add_argument("--max-angle-deg", type=str, help="instability threshold on angle spread (default 180)")
-    g = p.add_argument_group("communication links (default: ideal)")
-    g.add_argument("--links", dest="links_file", metavar="FILE", help="per-link impairments (TOML)")
-    g.add_argument("--drop", type=str, metavar="P", help="drop probability on every neighbour link")
-    g.add_argument("--delay-ms", type=str, metavar="D", help="constant delay on every neighbour link, ms")
-    g.add_argument("--jitter-ms", type=str, metavar="J", help="jitter on every neighbour link, ms")
-    g.add_argument("--jitter-dist", help="uniform | normal | exponential")
-    g.add_argument("--seed", type=str, metavar="N", help="impairment random seed")
-    g.add_argument("--stale-limit-s", type=str, metavar="S", help="drop neighbour values older than this (default 0.5)")
-    return p
-
-
-def _num(name, s):
-    try:
-        v = float(s)
-    except (TypeError, ValueError):
-        raise UsageError(f"--{name} must be a number, got {s!r}") from None
-    if not math.isfinite(v):
-        raise UsageError(f"--{name} must be finite, got {s!r}")
-    return v
+def _from_text(p: Param, s):
+    """A value given on the command line, as its field's kind (UsageError names the flag)."""
+    if p.kind == "float":
+        return number(p.flag, s)
+    if p.kind == "int":
+        return number(p.flag, s, cast=integer, kind="an integer")
+    if p.kind == "bus":
+        return None if str(s).lower() == "none" else number(p.flag, s, cast=int, kind="a bus number")
+    if p.kind == "lines":
+        return [l for l in (_line(x) for x in s) if l is not None]
+    return s
 
 
 def scenario_from_args(args, path: str | None = None) -> Scenario:
-    path = path or getattr(args, "scenario", None)
+    """The scenario file (``path``, else ``args.scenario_file``, else ``--scenario``; TOML or
+    JSON) or the defaults, with the options given on the command line on top."""
+    path = path or getattr(args, "scenario_file", None) or getattr(args, "scenario", None)
     sc = load_scenario(path) if path else Scenario()
     ch = {}
-    for opt, field_ in (("controller", "controller"), ("topology", "topology"),
-                        ("storage_model", "storage_model"), ("anti_windup", "anti_windup"),
-                        ("integrator", "integrator"), ("model", "model"), ("links_file", "links_file"),
-                        ("machine", "machine"), ("exciter", "exciter"), ("pss", "pss"),
-                        ("jitter_dist", "jitter_dist")):
-        v = getattr(args, opt, None)
-        if v is not None:
-            ch[field_] = v
-    if getattr(args, "governor", None):
-        ch["governor"] = True
-    fb = getattr(args, "fault_bus", None)
-    if fb is not None:
-        if str(fb).lower() == "none":
-            ch["fault_bus"] = None
-        else:
-            try:
-                ch["fault_bus"] = int(fb)
-            except ValueError:
-                raise UsageError(f"--fault-bus must be a bus number, got {fb!r}") from None
-    if getattr(args, "trip", None):
-        ch["trip"] = [l for l in (_line(s) for s in args.trip) if l is not None]
-    for opt, field_ in (("t_fault", "t_fault_s"), ("clear", "clear_s"), ("tf", "tf_s"), ("Ts", "Ts_s"),
-                        ("fault_r", "fault_r_pu"), ("fault_x", "fault_x_pu"),
-                        ("limit_frac", "limit_frac"), ("k_p", "k_p"), ("k_i", "k_i"), ("k_cp", "k_cp"),
-                        ("k_ci", "k_ci"), ("alpha", "alpha"), ("beta", "beta"), ("D_pu", "D_pu"),
-                        ("base_mva", "base_mva"), ("max_angle_deg", "max_angle_deg"), ("drop", "drop"),
-                        ("delay_ms", "delay_ms"), ("jitter_ms", "jitter_ms"), ("stale_limit_s", "stale_limit_s")):
-        v = getattr(args, opt, None)
-        if v is not None:
-            ch[field_] = _num(opt.replace("_", "-"), v)
-    seed = getattr(args, "seed", None)
-    if seed is not None:
-        try:
-            ch["seed"] = int(seed)
-        except ValueError:
-            raise UsageError(f"--seed must be an integer, got {seed!r}") from None
+    for name, p in PARAMS.items():
+        v = getattr(args, name, None) if p.flag else None
+        if v is not None and v != []:
+            ch[name] = _from_text(p, v)
     return sc.replace(**ch) if ch else sc
