@@ -12,6 +12,16 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
+def _cache_dir() -> Path:
+    """Where numba keeps this package's cache: beside the sources, or under NUMBA_CACHE_DIR in the
+    directory numba names ``<package dir name>_<sha1 of its absolute path>``."""
+    alt = os.environ.get("NUMBA_CACHE_DIR")
+    if not alt:
+        return HERE / "__pycache__"
+    src = os.path.dirname(os.path.abspath(__file__))
+    return Path(os.path.abspath(alt)) / f"{os.path.basename(src)}_{hashlib.sha1(src.encode()).hexdigest()}"
+
+
 def guard() -> None:
     try:
         h = hashlib.sha256()
@@ -21,25 +31,16 @@ def guard() -> None:
         from plant_server import model as _m         # the shared njit() helper lives there
         h.update(Path(_m.__file__).read_bytes())
         digest = h.hexdigest()
-        cache_dir = HERE / "__pycache__"
-        stamp = cache_dir / "numba_sources.sha256"
+        cache_dir = _cache_dir()
+        stamp = cache_dir / "numba_sources.sha256"   # beside the cache: a kept NUMBA_CACHE_DIR stays valid
         if stamp.exists() and stamp.read_text().strip() == digest:
             return
-        stale = []
-        if cache_dir.is_dir():
-            stale += list(cache_dir.glob("*.nbi")) + list(cache_dir.glob("*.nbc"))
-        alt = os.environ.get("NUMBA_CACHE_DIR")
-        if alt and Path(alt).is_dir():           # numba mirrors the source tree under NUMBA_CACHE_DIR
-            mods = {p.stem for p in HERE.glob("*.py")}
-            stale += [f for f in Path(alt).rglob("*.nb[ic]")
-                      if (f.parent.name == HERE.name or f.parent.name.startswith(HERE.name + "_"))
-                      and f.name.split(".")[0] in mods]
-        for f in stale:
+        for f in list(cache_dir.glob("*.nbi")) + list(cache_dir.glob("*.nbc")):
             try:
                 f.unlink()
             except OSError:
                 pass
-        cache_dir.mkdir(exist_ok=True)
+        cache_dir.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest + "\n")
     except OSError:                                     # read-only install: numba falls back as usual
         pass
