@@ -1,10 +1,10 @@
-"""Detailed-model benchmark (issue 5): one 10-s run of the detailed IEEE 39-bus model (GENROU + static exciter,
+"""Detailed-model benchmark: one 10-s run of the detailed IEEE 39-bus model (GENROU + static exciter,
 the paper's bus-17 fault), a CCT search, and ANDES's same 10-s run (GENROU + ESST1A set up as our static exciter,
 validation/andes_genrou.py) as a ratio measured in the same process.
 
     python benchmarks/bench_detailed.py [--repeat N] [--no-andes] [--andes-h 1/1200,1/480]
 
-Target (issue 5): the detailed 10-s run >= 50x faster than ANDES's. Figures only; nothing is asserted.
+Target: the detailed 10-s run >= 50x faster than ANDES's. Figures only; nothing is asserted.
 ANDES is timed with the reference settings of the comparison (implicit trapezoid, fixed h = 1/1200 s, Newton
 tol 1e-8) and, for a like-for-like step, at h = 1/480 s (our RK4 step) with ANDES's default tol 1e-4.
 """

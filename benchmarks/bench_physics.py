@@ -3,7 +3,7 @@
 
     python benchmarks/bench_physics.py [--repeat N]
 
-Targets (issue 2): 10-s run <= 20 ms (>= 500x real time); CCT <= 0.5 s; >= 200x faster than ANDES.
+Targets: 10-s run <= 20 ms (>= 500x real time); CCT <= 0.5 s; >= 200x faster than ANDES.
 Figures only; nothing is asserted (the machines are shared and noisy: compare ratios).
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Distributed runtime figures (printed, never asserted).
 
     python benchmarks/bench_runtime.py                 # quick: real time for 10 s
-    python benchmarks/bench_runtime.py --rt-seconds 60 # the issue's 60-s real-time figure
+    python benchmarks/bench_runtime.py --rt-seconds 60 # the 60-s real-time figure
 
 0. the bare Zenoh loop (``zenoh_loop.py``): the same processes and messages with none of the
    work - this machine's ceiling right now;
@@ -16,7 +16,7 @@
    latency p99 (target <= 8 ms), tick lateness;
 4. recorder cost per message: the recorder process's CPU during the run / messages recorded,
    and the MCAP writer alone (in process).
-Targets from the issue: >= 700 steps/s on 2 cores, <= 10 s total, 0 misses, p99 loop <= 8 ms.
+Targets: >= 700 steps/s on 2 cores, <= 10 s total, 0 misses, p99 loop <= 8 ms.
 """
 from __future__ import annotations
 
@@ -115,7 +115,7 @@ def mcap_writer_cost(n: int = 20000) -> float:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rt-seconds", type=float, default=10.0,
-                    help="simulated = wall seconds of the real-time run (default 10; issue: 60)")
+                    help="simulated = wall seconds of the real-time run (default 10; the target is set for 60)")
     ap.add_argument("--repeat", type=int, default=1, help="lockstep repetitions (best kept)")
     ap.add_argument("--lockstep-tf", type=float, default=40.0,
                     help="simulated seconds of the lockstep run (default 40 = 1200 steps)")

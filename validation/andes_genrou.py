@@ -1,4 +1,4 @@
-"""ANDES cross-check of the dess *detailed* IEEE 39-bus model (issue 5): GENROU machines + static exciter, PSS off.
+"""ANDES cross-check of the dess *detailed* IEEE 39-bus model: GENROU machines + static exciter, PSS off.
 
 The ANDES system is built from our CSVs exactly as validation/andes_ieee39.py builds its GENCLS case (its
 ``read_case``/``case_to_mpc``/power flow/event helpers are reused; that file is not modified), with the machines
@@ -17,7 +17,7 @@ replaced by ANDES ``GENROU`` using plant_server/data/machines_detailed.csv and a
         vout = LR_y*HLR_zi + ...); with KF = 0 that signal is 0, so E_fd is never limited. The script reports how
         far E_fd goes beyond +-5 in that run; to compare like with like use esst1a, or compare with the dess run
         whose E_fd limits are removed (printed as "E_fd limits off");
-  * stabiliser (``--pss``): none (the issue's comparison), or ``pss1a``: ANDES IEEEST against dess's PSS1A (same
+  * stabiliser (``--pss``): none (the reference comparison), or ``pss1a``: ANDES IEEEST against dess's PSS1A (same
     settings; speed input, one lead-lag, washout, +-0.1 pu) — a check of the PSS -> exciter path;
   * loads, fault (bus 17, xf = 1e-8), trip of 16-17, trapezoid with fixed step, tolerance: as andes_ieee39.py.
 

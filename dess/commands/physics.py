@@ -50,17 +50,12 @@ def _check_out(args, default=None):
 
 def _prepare(args):
     """Scenario from args, checked against the case (bus, lines, topology) before any output."""
-    from plant_server.plant import Plant
+    from plant_server.case import check_event
+    from plant_server.plant import _shared_network
     from topology.graph import load_graph
     sc = scenario_from_args(args)
     load_graph(sc.topology)
-    Plant(sc.replace(tf_s=sc.Ts_s, fault_bus=None, trip=[]))     # loads the case
-    from plant_server.plant import _shared_network
-    case = _shared_network(None)[0]
-    if sc.fault_bus is not None:
-        case.bus_index(sc.fault_bus)
-    for a, b in sc.trip:
-        case.branch_index(a, b)
+    check_event(_shared_network(None)[0], sc)
     return sc
 
 

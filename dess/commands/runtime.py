@@ -6,10 +6,7 @@ on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` a
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.numbers import positive_float, whole
@@ -73,26 +70,8 @@ def _transport(args, need=True):
 def scenario_from_cli(args):
     """The scenario: positional file (TOML, or JSON written by ``dess run``) or --scenario,
     with the scenario options on top."""
-    from dess.config import scenario as scm
-    path = getattr(args, "scenario_file", None) or getattr(args, "scenario", None)
-    if path and str(path).endswith(".json"):
-        try:
-            d = json.loads(Path(path).read_text())
-        except OSError as e:
-            raise UsageError(f"cannot read scenario file {path}: {e.strerror or e}") from None
-        except json.JSONDecodeError as e:
-            raise UsageError(f"scenario file {path} is not valid JSON: {e.msg}") from None
-        if not isinstance(d, dict):
-            raise UsageError(f"scenario file {path}: expected a JSON object")
-        base = scm.Scenario.from_dict(d)
-        # options given on the command line, applied on top of the JSON file
-        ns = argparse.Namespace(**{k: v for k, v in vars(args).items()
-                                   if k not in ("scenario_file", "scenario")})
-        over = scm.scenario_from_args(ns, path=None)
-        default = scm.Scenario().to_dict()
-        changes = {k: v for k, v in over.to_dict().items() if v != default[k]}
-        return base.replace(**changes) if changes else base
-    return scm.scenario_from_args(args, path=path)
+    from dess.config.scenario import scenario_from_args
+    return scenario_from_args(args)
 
 
 def _check_topology(sc):

@@ -153,16 +153,6 @@ def _recorder_counts(child: Child) -> dict | None:
     return None
 
 
-def _check_case(sc) -> None:
-    """The scenario's buses and lines exist (what Plant checks), before anything starts."""
-    from plant_server.case import load_case
-    c = load_case()
-    if sc.fault_bus is not None:
-        c.bus_index(sc.fault_bus)
-    for a, b in sc.trip:
-        c.branch_index(a, b)
-
-
 def _absolute_paths(sc):
     ch = {}
     if str(sc.topology).endswith(".toml"):
@@ -213,7 +203,8 @@ def _prepare(o: LaunchOptions):
     from dess.runtime.links_config import links_for_scenario
     sc = o.scenario
     g = load_graph(sc.topology)                              # UsageError: missing topology
-    _check_case(sc)                                          # UsageError: unknown bus / line
+    from plant_server.case import check_event, load_case
+    check_event(load_case(), sc)                             # UsageError: unknown bus / line
     links_for_scenario(sc, g)                                # UsageError: bad links file
     sc = _absolute_paths(sc)     # scenario.json must not depend on the children's cwd
     check_options(o.deadline_ms, o.failsafe, o.failsafe_after, o.realtime, o.speed,

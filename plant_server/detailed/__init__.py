@@ -1,4 +1,4 @@
-"""Detailed machine dynamics (issue 5): GENROU / two-axis machines, static and DC1A exciters, PSS4B (MB-PSS)
+"""Detailed machine dynamics: GENROU / two-axis machines, static and DC1A exciters, PSS4B (MB-PSS)
 and PSS1A stabilisers, optional TGOV1 governors, behind the classical plant's loop API."""
 from plant_server.detailed._cache import guard as _guard
 

@@ -9,7 +9,7 @@ B = L, I, H, each a differential band-pass filter
     K = (R^2 + R)/(R^2 - 2R + 1) = 66 for R = 1.2,
 which simplifies exactly to H_B(s) = G K_B (R + 1) s a / ((1 + s a)(1 + s b)) with a = R T_1, b = R^2 T_1:
 peak gain G K_B and zero phase at the centre frequency F_B = 1/(2 pi sqrt(a b)); we place the centre at F_B,
-a = 1/(2 pi F_B sqrt(R)), b = sqrt(R)/(2 pi F_B). Settings of issue 5 / the SimPowerSystems benchmark: G = 1,
+a = 1/(2 pi F_B sqrt(R)), b = sqrt(R)/(2 pi F_B). Settings of the SimPowerSystems benchmark: G = 1,
 F_L = 0.2 Hz, K_L = 30; F_I = 1.25 Hz, K_I = 40; F_H = 12 Hz, K_H = 160.
 Output limits (stated; the paper gives none): each band |V_L| <= 0.075, |V_I| <= 0.15, |V_H| <= 0.15 pu, total
 |V_s| <= 0.15 pu (the Simulink MB-PSS block's default limits, the IEEE 421.5 sample-data pattern).

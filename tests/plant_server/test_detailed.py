@@ -1,4 +1,4 @@
-"""Detailed model (issue 5): equilibrium, exact events, the dq <-> network interface, ANDES reference (GENROU +
+"""Detailed model: equilibrium, exact events, the dq <-> network interface, ANDES reference (GENROU +
 static exciter, PSS off), PSS4B limits, controller "pss", storage controllers with PSS on and off."""
 import io
 from pathlib import Path
