@@ -4,25 +4,25 @@ to one of the two, so the README stays true."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import shlex
 import subprocess
 import sys
 from pathlib import Path
+from helpers import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
 # README lines not run here (a prefix of the line), with the reason
 NOT_RUN = {
-    "dess paper": "minutes of CCT searches; tests/dess/test_cli_physics.py runs it on a short horizon",
-    "dess sweep": "tens of CCT searches; tests/dess/test_cli_physics.py runs a small sweep",
+    "dess paper": "minutes of CCT searches; tests/commands/test_cli_physics.py runs it on a short horizon",
+    "dess sweep": "tens of CCT searches; tests/commands/test_cli_physics.py runs a small sweep",
     "dess run [scenario.toml]": "a usage pattern, not a command line",
-    "dess run --links links.toml": "the README gives no links.toml; tests/dess/test_links_runtime.py runs one",
-    "dess router": "runs until stopped (a hub for several machines); tests/dess/test_launch.py",
-    "dess plant --run R --connect tcp/HOST": "hand launch on several machines; tests/dess/test_record.py",
-    "dess agent --id 3 --run R --connect tcp/HOST": "hand launch; tests/dess/test_record.py",
-    "dess record --run R --connect tcp/HOST": "hand launch; tests/dess/test_record.py",
+    "dess run --links links.toml": "the README gives no links.toml; tests/studies/test_run_links.py runs one",
+    "dess router": "runs until stopped (a hub for several machines); tests/studies/test_run.py",
+    "dess plant --run R --connect tcp/HOST": "hand launch on several machines; tests/log/test_record.py",
+    "dess agent --id 3 --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
+    "dess record --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
     "dess replay logs/R/run.mcap --rate": "re-publishes for the run's own duration",
 }
 
@@ -40,13 +40,6 @@ def _is_not_run(cmd: str) -> bool:
     return any(cmd.startswith(p) for p in NOT_RUN)
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _argv(cmd: str, **subst) -> list[str]:
     words = shlex.split(cmd)
     assert words[0] == "dess"
@@ -59,7 +52,7 @@ def _argv(cmd: str, **subst) -> list[str]:
 
 
 def _dess(argv, cwd, timeout=120):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *argv], cwd=cwd, env=_env(),
+    return subprocess.run([sys.executable, "-m", "dess.cli", *argv], cwd=cwd, env=subprocess_env(),
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -105,7 +98,7 @@ def test_every_fast_readme_command_runs_as_written(tmp_path, monkeypatch, capsys
         run = "readme-links"
         plant = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", "--tf", "4", "--run", run,
                                   "--port", str(port), "--no-fig", "--quiet", "--json"],
-                                 cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
+                                 cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True)
         try:
             r = _dess(_argv(cmd, R=run, PORT=port) + ["--timeout", "60"], tmp_path)

@@ -23,21 +23,15 @@ from dess.log.reader import decoded, read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
+from helpers import subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def dess(*args, cwd, timeout=60):
     return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=_env(), capture_output=True, text=True, timeout=timeout)
+                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 class Launch:
@@ -45,7 +39,7 @@ class Launch:
 
     def __init__(self, cwd, *args):
         self.proc = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", *map(str, args)],
-                                     cwd=cwd, env=_env(), stdout=subprocess.PIPE,
+                                     cwd=cwd, env=subprocess_env(), stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._read, daemon=True)
@@ -247,7 +241,7 @@ def test_agent_killed_failsafe_rejoin(tmp_path):
     time.sleep(0.3)
     again = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "3",
                               str(tmp_path / "logs" / "kill1" / "scenario.json"), "--run",
-                              "kill1", "--connect", hub, "--realtime"], cwd=tmp_path, env=_env(),
+                              "kill1", "--connect", hub, "--realtime"], cwd=tmp_path, env=subprocess_env(),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rc = L.finish()
     out, err = again.communicate(timeout=20)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -18,14 +17,10 @@ from dess.config.errors import UsageError
 from dess.log.reader import decoded, read_log
 from dess.log.writer import McapRecorder, publish_time_ns
 from dess.runtime.transport import free_port
+from helpers import subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = "rec1"
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
 
 
 def _meas(k, i, t=None):
@@ -207,7 +202,7 @@ _KILL_WRITER = textwrap.dedent('''
 
 def test_sigkilled_writer_loses_at_most_about_one_second(tmp_path):
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", _KILL_WRITER, str(path)], env=_env(),
+    proc = subprocess.Popen([sys.executable, "-c", _KILL_WRITER, str(path)], env=subprocess_env(),
                             stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "started"
@@ -250,7 +245,7 @@ def _start_recorder(tmp_path, **extra):
     ready = tmp_path / "ready.json"
     args = {"run": RUN, "out": str(out), "listen": f"tcp/127.0.0.1:{port}",
             "ready": str(ready), **extra}
-    proc = subprocess.Popen([sys.executable, "-c", _RECORDER, json.dumps(args)], env=_env(),
+    proc = subprocess.Popen([sys.executable, "-c", _RECORDER, json.dumps(args)], env=subprocess_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 8
     while not ready.exists():
@@ -352,7 +347,7 @@ def test_cli_record_rejects_bad_input(tmp_path, capsys):
 
 def _dess(*args, cwd, **kw):
     return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, **kw)
 
 
@@ -454,17 +449,17 @@ def test_hand_started_log_holds_the_scenario(hand_run):
 def test_hand_started_log_reports_and_verifies(hand_run):
     tmp, log_path, summary, _c, _e = hand_run
     r = subprocess.run([sys.executable, "-m", "dess.cli", "replay", "--verify", str(log_path)],
-                       env=_env(), capture_output=True, text=True, timeout=60)
+                       env=subprocess_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("verify OK: 600 of 600 setpoints")
     r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(log_path), "--json",
-                        "--no-fig"], env=_env(), capture_output=True, text=True, timeout=60)
+                        "--no-fig"], env=subprocess_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert rep["source"]["angles_approximated"] is False
     assert "note" not in r.stderr
     sim = subprocess.run([sys.executable, "-m", "dess.cli", "simulate", *SCEN, "--json"],
-                         env=_env(), capture_output=True, text=True, timeout=120)
+                         env=subprocess_env(), capture_output=True, text=True, timeout=120)
     assert sim.returncode == 0, sim.stderr
     s = json.loads(sim.stdout)
     # the plant's own angle extremes travel in the status: the same as in process
@@ -503,7 +498,7 @@ def test_cli_record_non_utf8_metadata_json(tmp_path):
     out = tmp_path / "x" / "run.mcap"
     r = subprocess.run([sys.executable, "-m", "dess.cli", "record", "--run", "ok", "--connect",
                         "tcp/127.0.0.1:1", "--metadata-json", str(bad), "--out", str(out)],
-                       cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=30)
+                       cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=30)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "not UTF-8" in r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""

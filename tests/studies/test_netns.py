@@ -17,7 +17,6 @@ created in the host's namespace. Whole file: 55-65 s on 2 cores (four runs of 11
 from __future__ import annotations
 
 import json
-import os
 import secrets
 import sys
 import time
@@ -32,6 +31,7 @@ from dess.studies.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns_util as nu  # noqa: E402
+from helpers import subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 HUB = f"tcp/{nu.HUB_IP}:7447"
@@ -57,14 +57,6 @@ def lab(iptables, tmp_path):
         assert not left, f"namespaces / interfaces left behind: {left}"
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    env["MPLBACKEND"] = "Agg"
-    return env
-
-
 def _wait_file(path: Path, lab, timeout: float = 20.0):
     t_end = time.monotonic() + timeout
     while not path.exists():
@@ -80,7 +72,7 @@ class NsRun:
         self.lab, self.out, self.tf, self.realtime = lab, out, tf, realtime
         self.run = f"netns-{secrets.token_hex(3)}"
         self.py = [sys.executable, "-m", "dess.cli"]
-        env, cwd = _env(), str(out)
+        env, cwd = subprocess_env(), str(out)
         out.mkdir(parents=True, exist_ok=True)
         self.t0 = time.monotonic()
         rt = ["--realtime"] if realtime else []
@@ -104,7 +96,7 @@ class NsRun:
                                 [*self.py, "plant", "--run", self.run, "--connect", HUB, "--tf",
                                  self.tf, *rt, "--wait-recorder", "--wait-agents", "20",
                                  "--out", self.out, "--no-fig", "--progress", *opts],
-                                env=_env(), cwd=str(self.out))
+                                env=subprocess_env(), cwd=str(self.out))
         return self.p
 
     def wait_started(self, timeout=30.0) -> float:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -19,14 +18,9 @@ from dess.runtime import wire
 from dess.cli import main
 from dess.log.reader import read_log
 from dess.log.writer import McapRecorder, publish_time_ns
+from helpers import subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
 
 
 def _cli(capsys, *argv):
@@ -42,7 +36,7 @@ def runtime_log(tmp_path_factory):
     """A fresh log of the distributed runtime: dess run --tf 2 (plant, 10 agents, recorder)."""
     d = tmp_path_factory.mktemp("rt")
     p = subprocess.run([sys.executable, "-m", "dess.cli", "run", "--tf", "2", "--json", "--quiet",
-                        "--no-fig", "--logs", str(d), "--run", "rt1"], cwd=REPO, env=_env(),
+                        "--no-fig", "--logs", str(d), "--run", "rt1"], cwd=REPO, env=subprocess_env(),
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
@@ -471,7 +465,7 @@ def test_replay_ctrl_c_stops_cleanly(synth):
         # --clock sim: 1 s of simulated time at rate 0.5 -> 2 s; interrupt in the middle
         p = subprocess.Popen([sys.executable, "-m", "dess.cli", "replay", str(src), "--clock",
                               "sim", "--rate", "0.5", "--wait-subscribers", "0", "--connect", ep],
-                             cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             cwd=REPO, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
         t_end = time.monotonic() + 20
         while time.monotonic() < t_end:          # wait until it is publishing

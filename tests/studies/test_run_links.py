@@ -5,7 +5,6 @@ the summary, bad ``links`` messages counted, bad input of ``dess links set``."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -20,6 +19,7 @@ from dess.log.reader import read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
+from helpers import subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -56,21 +56,14 @@ reset = true
 """
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _dess(*args, cwd, timeout=90):
     return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=_env(), capture_output=True, text=True, timeout=timeout)
+                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 def _popen(*args, cwd):
     return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 
 
