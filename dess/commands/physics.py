@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json
+from dess.config.numbers import positive_float
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
 
@@ -96,12 +96,8 @@ def cmd_simulate(args):
 def cmd_cct(args):
     from dess.studies.experiments import cct, islanding_message, stderr_progress
     sc = _prepare(args)
-    try:
-        tol = float(args.tol)
-    except ValueError:
-        raise UsageError(f"--tol must be a number, got {args.tol!r}") from None
     prog = None if args.quiet else stderr_progress(f"CCT {sc.controller}")
-    r = cct(sc, tol=tol, t_max=float(args.t_max), progress=prog)
+    r = cct(sc, tol=args.tol, t_max=args.t_max, progress=prog)
     if prog:
         prog.close()
     d = {**r.to_dict(), "controller": sc.controller, "topology": sc.topology, "fault_bus": sc.fault_bus,
@@ -171,12 +167,7 @@ def cmd_kron(args):
 def cmd_paper(args):
     from dess.studies.paper import run_paper
     out = _check_out(args)
-    try:
-        tol = float(args.tol)
-    except ValueError:
-        raise UsageError(f"--tol must be a number, got {args.tol!r}") from None
-    if not (tol > 0 and math.isfinite(tol)):
-        raise UsageError(f"--tol must be a positive number, got {args.tol}")
+    tol = args.tol
     sc = _prepare(args)
     if sc.fault_bus is None:
         raise UsageError("dess paper compares critical clearing times: it needs a fault (--fault-bus)")
@@ -197,8 +188,9 @@ def register(sub):
 
     p = sub.add_parser("cct", help="critical clearing time search")
     add_scenario_arguments(p)
-    p.add_argument("--tol", default="0.001", help="resolution, s (default 0.001)")
-    p.add_argument("--t-max", default="1.0", help="largest clearing time tried, s (default 1)")
+    p.add_argument("--tol", type=positive_float("tol"), default=0.001, help="resolution, s (default 0.001)")
+    p.add_argument("--t-max", type=positive_float("t-max"), default=1.0,
+                   help="largest clearing time tried, s (default 1)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_cct)
@@ -219,7 +211,7 @@ def register(sub):
     p = sub.add_parser("paper", help="the paper's whole comparison into logs/paper/")
     add_scenario_arguments(p)
     p.add_argument("--out", default="logs/paper", metavar="DIR")
-    p.add_argument("--tol", default="0.001")
+    p.add_argument("--tol", type=positive_float("tol"), default=0.001, help="CCT resolution, s (default 0.001)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_paper)

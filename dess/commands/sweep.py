@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dess.commands.physics import _check_out, _prepare
 from dess.config.errors import UsageError
+from dess.config.numbers import positive_float, whole
 from dess.config.files import atomic_write_json, atomic_write_text
 
 DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
@@ -38,11 +39,7 @@ def cmd_sweep(args):
         raise UsageError("drop values must be probabilities in [0, 1]")
     if args.what == "delay" and any(v < 0 for v in vals):
         raise UsageError("delay values must not be negative")
-    try:
-        jobs = int(args.jobs)
-        tol = float(args.tol)
-    except ValueError:
-        raise UsageError("--jobs is an integer and --tol a number") from None
+    jobs, tol = args.jobs, args.tol
     ctrls = [c.strip() for c in args.controllers.split(",")]
     parts = post_fault_islands(base)
     if parts is not None:
@@ -72,8 +69,8 @@ def register(sub):
     add_scenario_arguments(p)
     p.add_argument("--values", help="START:STOP:STEP or a comma list (ms for delay, probability for drop)")
     p.add_argument("--controllers", default="coop,local,pfl")
-    p.add_argument("--jobs", default="1", help="worker processes (2 uses both cores)")
-    p.add_argument("--tol", default="0.001")
+    p.add_argument("--jobs", type=whole("jobs"), default=1, help="worker processes (2 uses both cores)")
+    p.add_argument("--tol", type=positive_float("tol"), default=0.001, help="CCT resolution, s (default 0.001)")
     p.add_argument("--out", metavar="DIR", help="default logs/sweep-<what>")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sweep)

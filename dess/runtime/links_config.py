@@ -30,28 +30,17 @@ from dataclasses import replace
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.numbers import NONNEG, PROBABILITY, number
 from dess.runtime.links import (ALL, JITTER_DISTS, PLANT, LinkChange, LinksConfig, LinkSpec,
                                 _SPEC_KEYS)
 
 
 def _prob(name, v, src):
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise UsageError(f"{src}: {name} must be a number, got {v!r}") from None
-    if not (0.0 <= x <= 1.0):
-        raise UsageError(f"{src}: {name} must be a probability in [0, 1], got {v!r}")
-    return x
+    return number(f"{src}: {name}", v, ok=PROBABILITY[0], must=PROBABILITY[1])
 
 
 def _nonneg(name, v, src):
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise UsageError(f"{src}: {name} must be a number, got {v!r}") from None
-    if not math.isfinite(x) or x < 0:
-        raise UsageError(f"{src}: {name} must not be negative, got {v!r}")
-    return x
+    return number(f"{src}: {name}", v, ok=NONNEG[0], must=NONNEG[1])
 
 
 def spec_from_dict(d: dict, base: LinkSpec = LinkSpec(), src: str = "links") -> LinkSpec:

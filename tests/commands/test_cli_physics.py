@@ -72,6 +72,10 @@ def test_cct_eig_kron_json(capsys):
     (["simulate", "--scenario", "/nonexistent/x.toml"], "cannot read scenario"),
     (["cct", "--trip", "banana"], "a line is written A-B"),
     (["cct", "--tol", "-1"], "--tol"),
+    (["cct", "--t-max", "abc"], "--t-max must be a number"),
+    (["paper", "--tol", "x"], "--tol must be a number"),
+    (["sweep", "delay", "--jobs", "0"], "--jobs must be >= 1"),
+    (["sweep", "delay", "--tol", "nan"], "--tol must be > 0"),
 ])
 def test_bad_input_one_line_exit_2_writes_nothing(tmp_path, capsys, args, msg):
     out = tmp_path / "o"
