@@ -172,13 +172,13 @@ def _replay(args) -> int:
         raise UsageError(f"nothing to replay: no message matches the topics/time selection "
                          f"(the log has {len(log.channels)} topics, e.g. {sample or 'none'})")
     from dess.runtime.process import StopFlag
-    from dess.runtime.transport import endpoints_from_args, open_session
+    from dess.runtime.transport import default_mode, endpoints_from_args, open_session
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
     if not args.connect_timeout > 0:
         raise UsageError("--connect-timeout must be > 0")
-    session = open_session("client" if connect and not listen else "peer", connect, listen,
+    session = open_session(default_mode(connect, listen, "peer"), connect, listen,
                            timeout_s=args.connect_timeout)
     stop = StopFlag()
     try:
