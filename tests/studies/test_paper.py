@@ -136,11 +136,15 @@ def test_paper_other_fault_says_so(tmp_path, capsys, drawn):
 
 
 @pytest.mark.parametrize("args,msg", [(["--tol", "x"], "--tol must be a number"),
-                                      (["--tol", "-1"], "--tol must be a positive"),
+                                      (["--tol", "-1"], "--tol must be > 0"),
                                       (["--fault-bus", "none"], "needs a fault")])
 def test_paper_bad_input(tmp_path, capsys, args, msg):
     out = tmp_path / "p"
-    assert main(["paper", "--out", str(out), *args, "--quiet"]) == 2
+    try:
+        rc = main(["paper", "--out", str(out), *args, "--quiet"])
+    except SystemExit as e:         # argparse's own one-line error
+        rc = e.code
+    assert rc == 2
     err = capsys.readouterr().err
     assert msg in err and err.count("\n") == 1
     assert not out.exists()
