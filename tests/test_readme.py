@@ -96,16 +96,18 @@ def test_every_fast_readme_command_runs_as_written(tmp_path, monkeypatch, capsys
     for cmd in live:
         port = free_port()
         run = "readme-links"
-        plant = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", "--tf", "4", "--run", run,
-                                  "--port", str(port), "--no-fig", "--quiet", "--json"],
-                                 cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True)
-        try:
-            r = _dess(_argv(cmd, R=run, PORT=port) + ["--timeout", "60"], tmp_path)
-            assert r.returncode == 0, f"{cmd}: {r.stderr}"
-            assert "dess links: run readme-links" in r.stdout
-        finally:
-            out, err = plant.communicate(timeout=90)
-        assert plant.returncode == 0, err
+        # the README's line first, waiting for the hub (a lockstep run of 4 s is over in well
+        # under a second: a client that starts after it would find no plant)
+        client = subprocess.Popen([sys.executable, "-m", "dess.cli",
+                                   *_argv(cmd, R=run, PORT=port), "--timeout", "60",
+                                   "--connect-timeout", "60"],
+                                  cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        r = _dess(["run", "--tf", "4", "--run", run, "--port", str(port), "--no-fig", "--quiet",
+                   "--json"], tmp_path)
+        assert r.returncode == 0, r.stderr
+        out, err = client.communicate(timeout=90)
+        assert client.returncode == 0, f"{cmd}: {err}"
+        assert "dess links: run readme-links" in out
     missing = [c for c in cmds if c not in done and not c.startswith("dess links set")]
     assert not missing, missing

@@ -36,6 +36,7 @@ from helpers import subprocess_env
 REPO = Path(__file__).resolve().parents[2]
 HUB = f"tcp/{nu.HUB_IP}:7447"
 IDS = list(range(1, 11))
+pytestmark = pytest.mark.xdist_group("netns")     # one lab at a time, on one worker
 
 
 # ------------------------------------------------------------------------------ fixtures
@@ -102,7 +103,7 @@ class NsRun:
     def wait_started(self, timeout=30.0) -> float:
         """Wall time (monotonic) at which the plant reported its first step."""
         t_end = time.monotonic() + timeout
-        while "step 1/" not in self.p.text():
+        while "dess plant: 1/" not in self.p.text():
             if time.monotonic() > t_end or self.p.poll() is not None:
                 raise AssertionError("the plant did not start\n" + self.lab.tails())
             time.sleep(0.005)
@@ -127,10 +128,10 @@ class NsRun:
 
 
 def _by_kind(log, run):
-    out = {"meas": {}, "setpoint": {}, "used": {}, "status": []}
+    out = {"meas": {}, "setpoint": {}, "used": {}, "status": [], "config": []}
     for _topic, kind, m in decoded(log, run=run, on_error="raise"):
-        if kind == "status":
-            out["status"].append(m)
+        if kind in ("status", "config"):
+            out[kind].append(m)
         else:
             out[kind][(m["i"], m["k"])] = m
             if kind == "setpoint":                  # the used map rides in the setpoint
@@ -169,7 +170,7 @@ def test_lockstep_across_namespaces_equals_in_process(lab, tmp_path):
     assert tr["delta"].shape == ref.delta.shape
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
     # every message of every step, as over loopback
-    assert len(log.messages) == 21 * n
+    assert len(log.messages) == 21 * n + 1      # + the plant's config message
     msgs = _by_kind(log, r.run)
     assert len(msgs["meas"]) == len(msgs["setpoint"]) == len(msgs["used"]) == 10 * n
     assert [m["k"] for m in msgs["status"]] == list(range(n)) and msgs["status"][-1]["done"]
@@ -265,7 +266,7 @@ def test_random_loss_lockstep_exact(lab, tmp_path):
     ref = simulate(r.scenario())
     tr = np.load(tmp_path / "out" / "trajectory.npz")
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
-    assert len(log.messages) == 21 * n
+    assert len(log.messages) == 21 * n + 1      # + the plant's config message
     msgs = _by_kind(log, r.run)
     assert all(set(m["used"].values()) == {k} for (_i, k), m in msgs["used"].items())
     # a lost segment costs a retransmission timeout (>= 200 ms on Linux) or a tail loss probe

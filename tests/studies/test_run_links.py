@@ -131,11 +131,13 @@ def test_links_set_during_lockstep_run(tmp_path):
     port = free_port()
     hub = f"tcp/127.0.0.1:{port}"
     run = "set1"
-    L = _popen("run", "--tf", "4", "--run", run, "--port", port, "--json", "--no-fig",
-               "--quiet", cwd=tmp_path)
-    common = ["--run", run, "--connect", hub, "--timeout", "60", "--json"]
+    # the two clients first, waiting for the hub (--connect-timeout): a lockstep run of 4 s
+    # takes well under a second, and a client that starts after it has ended finds no plant
+    common = ["--run", run, "--connect", hub, "--timeout", "60", "--connect-timeout", "60", "--json"]
     c1 = _popen("links", "set", "5-4", "--drop", "1.0", "--at", "2.0", *common, cwd=tmp_path)
     c2 = _popen("links", "set", "6<->4", "--delay-ms", "100", *common, cwd=tmp_path)
+    L = _popen("run", "--tf", "4", "--run", run, "--port", port, "--json", "--no-fig",
+               "--quiet", cwd=tmp_path)
     from dess.runtime.transport import open_session
     bad = [b"\xc1garbage",
            wire.encode("links", {"run": run, "k": 0, "t": 0.0, "origin": "plant",
