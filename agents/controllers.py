@@ -1,9 +1,10 @@
 """Storage controllers, sampled every Ts with zero-order hold. Pure: no transport, no plant.
 
 A controller sees only what agent i can know: its own measurement (d_omega_i in rad/s,
-P_e,i and P_m,i in pu on the storage base), the neighbour speeds delivered to it, and its own
-past (internal state). ``step`` returns the unsaturated command u_i (pu); saturation to the
-storage limit is done by :class:`agents.core.AgentCore`.
+P_e,i and P_m,i in pu on the storage base), the neighbour measurements delivered to it, and its
+own past (internal state). ``step`` returns the unsaturated command u_i (pu); saturation to the
+storage limit is done by :class:`agents.core.AgentCore`. The built-in laws are plug-ins of the
+same kind as a user's (``BUILTINS``; agents.plugins, docs/controllers.md).
 
 Discretisation of the integral in eq. (15) (the paper does not say; ``integrator``):
 * ``forward`` (default; Simulink's discrete-integrator default, and the exact integral of the
@@ -75,18 +76,80 @@ class NoControl:
         return 0.0
 
 
-def make_controller(sc):
-    """Controller for scenario ``sc`` (one instance per agent)."""
-    if sc.controller == "coop":
-        return ConsensusPI(sc.k_p, sc.k_i, sc.k_cp, sc.k_ci, sc.Ts_s, sc.anti_windup, sc.integrator)
-    if sc.controller == "local":
-        return ConsensusPI(sc.k_p, sc.k_i, 0.0, 0.0, sc.Ts_s, sc.anti_windup, sc.integrator)
-    if sc.controller == "pfl":
-        return PFL(sc.alpha, sc.beta, sc.Ts_s)
-    if sc.controller in ("none", "pss"):      # pss: the stabiliser lives in the plant's exciter
-        return NoControl()
-    raise ValueError(f"unknown controller {sc.controller!r}")
+# ------------------------------------------------------------------------------ plug-ins
+# The built-in laws as plug-ins of the same kind as a user's (agents.plugins, docs/controllers.md):
+# __init__(agent_id, Ts, **parameters), step(own, neighbours) -> unsaturated command in pu.
+# ``scenario_fields``: parameters whose default is the scenario field of the same name
+# (--k-p, --alpha, ...), so the scenario's gain fields keep working; --param overrides them.
+def _default(name):
+    from dess.config.scenario import Scenario
+    return Scenario.__dataclass_fields__[name].default
 
 
-def uses_neighbours(name: str) -> bool:
-    return name == "coop"
+class Coop:
+    """Cooperative consensus PI, eqs. (14)-(15) (ConsensusPI) on the graph's neighbours."""
+    uses_neighbours = True
+    scenario_fields = ("k_p", "k_i", "k_cp", "k_ci", "anti_windup", "integrator")
+
+    def __init__(self, agent_id, Ts, k_p=_default("k_p"), k_i=_default("k_i"), k_cp=_default("k_cp"),
+                 k_ci=_default("k_ci"), anti_windup=_default("anti_windup"), integrator=_default("integrator")):
+        if anti_windup not in ("none", "clamp"):
+            raise ValueError(f"anti_windup is none or clamp, got {anti_windup!r}")
+        if integrator not in ("forward", "backward"):
+            raise ValueError(f"integrator is forward or backward, got {integrator!r}")
+        self.law = ConsensusPI(k_p, k_i, k_cp, k_ci, Ts, anti_windup, integrator)
+
+    def step(self, own, neighbours):
+        return self.law.step(own["d_omega"], [float(m["d_omega"]) for m in neighbours.values()],
+                             own["P_e"], own["P_m"], own["limit"])
+
+    def linear(self, n_neighbours):
+        c = self.law        # forward integral: z = k_i Δδ + k_ci Σ_j (Δδ_i - Δδ_j)
+        return {"d_omega": -(c.k_p + c.k_cp * n_neighbours), "nb_d_omega": c.k_cp,
+                "d_delta": -(c.k_i + c.k_ci * n_neighbours), "nb_d_delta": c.k_ci}
+
+
+class Local(Coop):
+    """The local PI: Coop with k_cp = k_ci = 0, no neighbours."""
+    uses_neighbours = False
+    scenario_fields = ("k_p", "k_i", "anti_windup", "integrator")
+
+    def __init__(self, agent_id, Ts, k_p=_default("k_p"), k_i=_default("k_i"),
+                 anti_windup=_default("anti_windup"), integrator=_default("integrator")):
+        super().__init__(agent_id, Ts, k_p, k_i, 0.0, 0.0, anti_windup, integrator)
+
+
+class Pfl:
+    """Parametric feedback linearisation (PFL)."""
+    uses_neighbours = False
+    scenario_fields = ("alpha", "beta")
+
+    def __init__(self, agent_id, Ts, alpha=_default("alpha"), beta=_default("beta")):
+        self.law = PFL(alpha, beta, Ts)
+
+    def step(self, own, neighbours):
+        return self.law.step(own["d_omega"], [], own["P_e"], own["P_m"], own["limit"])
+
+    def linear(self, n_neighbours):      # u = ΔP_e - α Δω - β Δδ (P_m constant)
+        return {"P_e": 1.0, "d_omega": -self.law.alpha, "d_delta": -self.law.beta}
+
+
+class Off:
+    """No storage control (P_s = 0)."""
+    uses_neighbours = False
+
+    def __init__(self, agent_id, Ts):
+        pass
+
+    def step(self, own, neighbours):
+        return 0.0
+
+    def linear(self, n_neighbours):
+        return {}
+
+
+class Pss(Off):
+    """No storage control; the MB-PSS in the plant's exciter acts (--model detailed)."""
+
+
+BUILTINS = {"none": Off, "local": Local, "coop": Coop, "pfl": Pfl, "pss": Pss}

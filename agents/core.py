@@ -3,51 +3,83 @@
 The agent holds its controller and, for each neighbour, the latest value heard from it.
 Missing neighbour data: the last value is held; once it is older than the scenario's
 ``stale_limit_s`` the neighbour leaves the consensus terms (proportional and integral) until a
-fresh value arrives; a neighbour never heard from contributes nothing.
+fresh value arrives; a neighbour never heard from contributes nothing. The controller is a
+plug-in (agents.plugins): it is given its own measurement and the fresh neighbours'
+measurements as dicts (``controller_input``) and returns the unsaturated command; the agent
+saturates it to ``limit_frac * |P_m|``.
 """
 from __future__ import annotations
 
 import math
 
-from agents.controllers import make_controller, uses_neighbours
+from agents.plugins import build, resolve
+
+# the fields of a measurement a controller is given (the wire's meas without v and run)
+FIELDS = ("i", "k", "t", "d_omega", "P_e", "P_m")
+
+
+def controller_input(m: dict) -> dict:
+    """A measurement as a controller sees it: a fresh dict (the law may keep or change it)."""
+    return {f: m[f] for f in FIELDS if f in m}
 
 
 class AgentCore:
     def __init__(self, i: int, sc, neighbours: list[int]):
         self.i = int(i)
         self.sc = sc
-        self.neighbours = sorted(int(j) for j in neighbours) if uses_neighbours(sc.controller) else []
-        self.ctrl = make_controller(sc)
-        self.last: dict[int, tuple[int, float]] = {}     # j -> (k_j, d_omega_j) latest heard
+        plugin = resolve(sc.controller)
+        self.neighbours = sorted(int(j) for j in neighbours) if plugin.uses_neighbours else []
+        self.ctrl = build(sc, self.i)
+        self.last: dict[int, tuple[int, dict]] = {}      # j -> (k_j, meas_j) latest heard
         self.stale_steps = sc.stale_limit_s / sc.Ts_s
         self._limit_frac = sc.limit_frac
         self._ctrl_step = self.ctrl.step
+        self.u_last = 0.0               # the last valid command: held when the law fails
+        self.faults = 0                 # steps whose law raised or returned no finite number
+        self.first_fault: str | None = None
 
     def step(self, own: dict, neigh: dict, k: int):
         """own: this generator's meas(k); neigh: {j: meas dict or None} delivered by step k.
         Returns (P_s, saturated, used) with used = {j: step of the value used, or None}."""
         last, lim = self.last, self.stale_steps + 1e-9
-        used, vals = {}, []
+        used, vals = {}, {}
         for j in self.neighbours:
             m = neigh.get(j)
             h = last.get(j)
             if m is not None and (h is None or m["k"] >= h[0]):   # stale/out-of-order by step number
-                h = last[j] = (int(m["k"]), float(m["d_omega"]))
+                h = last[j] = (int(m["k"]), m)
             if h is not None and k - h[0] <= lim:
                 used[j] = h[0]
-                vals.append(h[1])
+                vals[j] = h[1]
             else:
                 used[j] = None
         P_s, sat = self.compute(own, vals)
         return P_s, sat, used
 
-    def compute(self, own: dict, vals: list[float]):
-        """The control law on exactly these inputs: own meas and the neighbour speeds used (in
-        neighbour-id order). ``dess replay --verify`` calls this on recorded inputs."""
+    def compute(self, own: dict, neigh: dict):
+        """The control law on exactly these inputs: own meas and the neighbour measurements used
+        ({j: meas}, in neighbour-id order). ``dess replay --verify`` calls this on recorded inputs.
+
+        A law that raises or returns anything but a finite number: the fault is counted and the
+        last valid command is held (saturated to this period's limit)."""
         P_m = own["P_m"]
         limit = self._limit_frac * abs(P_m)
-        u = self._ctrl_step(own["d_omega"], vals, own["P_e"], P_m, limit)
-        if not math.isfinite(u):
-            u = 0.0
+        o = controller_input(own)
+        o["limit"] = limit
+        nb = {j: controller_input(neigh[j]) for j in sorted(neigh)}
+        try:
+            u = self._ctrl_step(o, nb)
+            if isinstance(u, bool) or not isinstance(u, (int, float)):
+                raise TypeError(f"step returned {type(u).__name__} {u!r}, not a number")
+            u = float(u)
+            if not math.isfinite(u):
+                raise ValueError(f"step returned {u!r}")
+        except Exception as e:
+            self.faults += 1
+            if self.first_fault is None:
+                self.first_fault = f"step {own.get('k')}: {type(e).__name__}: {e}"
+            u = self.u_last
+        else:
+            self.u_last = u
         P_s = limit if u > limit else (-limit if u < -limit else u)
         return P_s, P_s != u

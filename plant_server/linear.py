@@ -115,7 +115,7 @@ def feedback_gain(lm: LinearModel, sc, L: np.ndarray) -> np.ndarray:
         lhs = I - lm.dPe_dPs
         rhs = np.hstack([lm.K_dd / s - sc.beta * I, -sc.alpha * I])
         return np.linalg.solve(lhs, rhs)
-    raise ValueError(sc.controller)
+    return plugin_feedback_gain(lm, plugin_gains(sc, L), L)
 
 
 def closed_loop(lm: LinearModel, sc, L: np.ndarray) -> np.ndarray:
@@ -195,7 +195,79 @@ def sampled_closed_loop(lm: LinearModel, sc, L: np.ndarray, delay_steps: int = 0
         top = np.hstack([Ad + Bd @ Fx, Bd @ Fu])
         bot = np.hstack([Fx, Fu])
         return np.vstack([top, bot])
-    raise ValueError(sc.controller)
+    return plugin_sampled_closed_loop(lm, sc.Ts_s, plugin_gains(sc, L), L, delay_steps)
+
+
+# ------------------------------------------------------------------ plug-in controllers
+# A plug-in's ``linear(n_neighbours)`` gives per agent i the gains of its linearised law
+#   u_i = g_w Δω_i + g_d Δδ_i + g_e ΔP_e,i + Σ_{j in N_i} (h_w Δω_j + h_d Δδ_j + h_e ΔP_e,j)
+# (keys d_omega, d_delta, P_e, nb_d_omega, nb_d_delta, nb_P_e; docs/controllers.md). Δδ_i is the
+# agent's own integral of Δω_i (forward Euler, Ts Σ_{m<k} Δω_m, in the sampled loop).
+def _adjacency(L: np.ndarray) -> np.ndarray:
+    A = np.diag(np.diag(L)) - L
+    return (np.abs(A) > 0).astype(float)
+
+
+def plugin_gains(sc, L: np.ndarray) -> dict:
+    """{key: (own gains (n,), neighbour gains (n,))} of every agent; UsageError (one line) if the
+    law has no linear form."""
+    from agents.plugins import LINEAR_KEYS, linear_gains
+    A = _adjacency(L)
+    rows = [linear_gains(sc, i + 1, int(A[i].sum())) for i in range(len(L))]
+    return {k: np.array([r[k] for r in rows]) for k in LINEAR_KEYS}
+
+
+def _gain_mats(g: dict, L: np.ndarray):
+    A = _adjacency(L)
+    own = [np.diag(g[k]) for k in ("d_omega", "d_delta", "P_e")]
+    nb = [np.diag(g["nb_" + k]) @ A for k in ("d_omega", "d_delta", "P_e")]
+    return own, nb
+
+
+def plugin_feedback_gain(lm: LinearModel, g: dict, L: np.ndarray) -> np.ndarray:
+    """F (ΔP_s = F x) of a plug-in's linear form; ΔP_e = K_dd/s Δδ + (∂P_e/∂P_s) ΔP_s."""
+    (ow, od, oe), (nw, nd, ne) = _gain_mats(g, L)
+    Ge = oe + ne
+    n = len(lm.M)
+    lhs = np.eye(n) - Ge @ lm.dPe_dPs
+    rhs = np.hstack([od + nd + Ge @ lm.K_dd / lm.scale, ow + nw])
+    return np.linalg.solve(lhs, rhs)
+
+
+def plugin_sampled_closed_loop(lm: LinearModel, Ts: float, g: dict, L: np.ndarray,
+                               delay_steps: int = 0) -> np.ndarray:
+    """One-period map of a plug-in's linear form. State [x; z; u_{k-1}; y_{k-1}; ...; y_{k-d}]
+    with z the agents' integrals of Δω (forward Euler), y = [Δω; z; ΔP_e] the measurement a
+    neighbour sends (ΔP_e at t_k with u_{k-1} still applied), d periods old on every neighbour link."""
+    n = len(lm.M)
+    I, Z = np.eye(n), np.zeros((n, n))
+    d = int(delay_steps)
+    Ad, Bd = discretize(lm, Ts)
+    (ow, od, oe), (nw, nd, ne) = _gain_mats(g, L)
+    nx = 4 * n + 3 * n * d
+    Cy = np.zeros((3 * n, nx))
+    Cy[:n, n:2 * n] = I                                   # Δω
+    Cy[n:2 * n, 2 * n:3 * n] = I                          # z
+    Cy[2 * n:, :n] = lm.K_dd / lm.scale                   # ΔP_e = K_dd/s Δδ + ∂P_e/∂P_s u_{k-1}
+    Cy[2 * n:, 3 * n:4 * n] = lm.dPe_dPs
+    Own, Nb = np.hstack([ow, od, oe]), np.hstack([nw, nd, ne])
+    K = Own @ Cy
+    if d == 0:
+        K = K + Nb @ Cy
+    else:
+        K[:, 4 * n + 3 * n * (d - 1):] += Nb
+    Phi = np.zeros((nx, nx))
+    Phi[:2 * n, :2 * n] = Ad
+    Phi[:2 * n] += Bd @ K
+    Phi[2 * n:3 * n, 2 * n:3 * n] = I
+    Phi[2 * n:3 * n, n:2 * n] = Ts * I
+    Phi[3 * n:4 * n] = K
+    if d > 0:
+        Phi[4 * n:7 * n] = Cy
+        for m in range(1, d):
+            a = 4 * n + 3 * n * m
+            Phi[a:a + 3 * n, a - 3 * n:a] = np.eye(3 * n)
+    return Phi
 
 
 def delay_margin(lm: LinearModel, sc, L: np.ndarray, d_max: int = 30, tol: float = 1e-9):

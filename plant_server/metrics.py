@@ -61,7 +61,16 @@ def summarize(res) -> dict:
         "criterion": f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s",
         "horizon_s": sc.tf_s,
         "controller": sc.controller,
+        **controller_fields(sc),
         "topology": sc.topology,
         "storage_model": sc.storage_model,
         "model": sc.model,
     }
+
+
+def controller_fields(sc) -> dict:
+    """``controller_plugin`` (spec, parameters, source hash) for a plug-in controller or a
+    built-in given --param; nothing for a plain built-in (its outputs as before)."""
+    from agents.plugins import plugin_info
+    info = plugin_info(sc)
+    return {} if info is None else {"controller_plugin": info}

@@ -43,6 +43,12 @@ def check_out_dir(out) -> Path:
     return p
 
 
+def _label(sc) -> str:
+    """The controller as outputs name it: the spec, with --param values and a source hash for a plug-in."""
+    from agents.plugins import label
+    return label(sc)
+
+
 def _check_out(args, default=None):
     out = getattr(args, "out", None) or default
     return None if out is None else check_out_dir(out)
@@ -53,7 +59,9 @@ def _prepare(args):
     from plant_server.case import check_event
     from plant_server.plant import _shared_network
     from topology.graph import load_graph
+    from agents.plugins import check
     sc = scenario_from_args(args)
+    check(sc)                     # the controller loads, takes its parameters (one line otherwise)
     load_graph(sc.topology)
     check_event(_shared_network(None)[0], sc)
     return sc
@@ -85,7 +93,7 @@ def cmd_simulate(args):
         _json_out(s)
     else:
         st = s["stabilization_time_s"]
-        print(f"{sc.controller}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
+        print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
               f"stabilisation time {'never within ±%g Hz' % sc.freq_band_hz if st is None else f'{st:.3f} s'}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
               f"final COI Δf {s['final_freq_dev_hz']:+.3f} Hz; storage saturated {s['saturated_time_s']:.2f} agent-s")
@@ -100,11 +108,12 @@ def cmd_cct(args):
         tol = float(args.tol)
     except ValueError:
         raise UsageError(f"--tol must be a number, got {args.tol!r}") from None
-    prog = None if args.quiet else stderr_progress(f"CCT {sc.controller}")
+    prog = None if args.quiet else stderr_progress(f"CCT {_label(sc)}")
     r = cct(sc, tol=tol, t_max=float(args.t_max), progress=prog)
     if prog:
         prog.close()
-    d = {**r.to_dict(), "controller": sc.controller, "topology": sc.topology, "fault_bus": sc.fault_bus,
+    from plant_server.metrics import controller_fields
+    d = {**r.to_dict(), "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "fault_bus": sc.fault_bus,
          "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}
     if r.status == "islanded":
         # not bad input (exit 0): the answer is that this trip has no CCT; say why on stderr
@@ -116,7 +125,7 @@ def cmd_cct(args):
     if args.json:
         _json_out(d)
     else:
-        print(f"CCT {sc.controller}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
+        print(f"CCT {_label(sc)}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
     return 0
 
 
@@ -128,13 +137,13 @@ def cmd_eig(args):
     sc = _prepare(args)
     d = eig(sc, form=args.form)
     if out is not None:
-        fig6(d["open"], d["closed"], out / "fig6.png", label=f"{sc.controller}, {sc.topology} graph",
+        fig6(d["open"], d["closed"], out / "fig6.png", label=f"{_label(sc)}, {sc.topology} graph",
              sampled=d.get("sampled_eigs"), Ts_s=sc.Ts_s, detailed=sc.model == "detailed")
         atomic_write_json(out / "eig.json", d)
     if args.json:
         _json_out(d)
     else:
-        print(f"open loop: max Re = {d['open_max_real']:.4g} 1/s; closed loop ({sc.controller}, {sc.topology}): "
+        print(f"open loop: max Re = {d['open_max_real']:.4g} 1/s; closed loop ({_label(sc)}, {sc.topology}): "
               f"max Re = {d['closed_max_real']:.4g} 1/s -> "
               f"{'asymptotically stable' if d['closed_asymptotically_stable'] else 'not asymptotically stable'}; "
               f"sampled every {sc.Ts_s:.4f} s ({sc.integrator} integral): spectral radius "

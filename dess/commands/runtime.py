@@ -70,8 +70,11 @@ def _transport(args, need=True):
 def scenario_from_cli(args):
     """The scenario: positional file (TOML, or JSON written by ``dess run``) or --scenario,
     with the scenario options on top."""
+    from agents.plugins import check
     from dess.config.scenario import scenario_from_args
-    return scenario_from_args(args)
+    sc = scenario_from_args(args)
+    check(sc)         # every process loads the controller before anything starts (one line if not)
+    return sc
 
 
 def _check_topology(sc):

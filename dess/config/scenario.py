@@ -14,6 +14,7 @@ import copy
 import dataclasses
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,10 @@ from pathlib import Path
 from dess.config.errors import UsageError
 from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, integer, number
 
-CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # pss: MB-PSS, no storage (detailed model)
+CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # built-ins; pss: MB-PSS, no storage (detailed model)
+# a plug-in: module:Class (module importable from PYTHONPATH) or a name registered under the
+# entry-point group dess.controllers; agents.plugins loads and checks it (this layer cannot)
+_CONTROLLER_RE = re.compile(r"^[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?$")
 MODELS = ("classical", "detailed")
 STORAGE_MODELS = ("terminal", "swing")
 ANTI_WINDUP = ("none", "clamp")
@@ -69,7 +73,7 @@ class Param:
 def param(default, section: str, help: str, **kw):
     """A dataclass field declared once: its default and its :class:`Param`."""
     meta = {"param": Param(section, help, **kw)}
-    if isinstance(default, list):
+    if isinstance(default, (list, dict)):
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return field(default=default, metadata=meta)
 
@@ -90,8 +94,12 @@ class Scenario:
     tf_s: float = param(10.0, "event", "horizon", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
-    controller: str = param("coop", "control", "pss: MB-PSS, no storage (--model detailed)", flag="--controller",
-                            kind="str", choices=CONTROLLERS)
+    controller: str = param("coop", "control", "none | local | coop | pfl | pss (MB-PSS, no storage, --model "
+                            "detailed) | module:Class | a registered name (dess controllers)", flag="--controller",
+                            kind="controller", metavar="NAME")
+    params: dict = param({}, "control", "controller parameters ([control.params]; --param NAME=VALUE, "
+                         "repeatable); a built-in's default is its scenario field (k_p, alpha, ...)",
+                         flag="--param", kind="params", metavar="NAME=VALUE", default_text="none")
     topology: str = param("paper", "control", "graph name (paper, paper-connected, ring, complete, none) or .toml path",
                           flag="--topology", kind="str")
     Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold)", unit="s", flag="--Ts", metavar="S",
@@ -161,6 +169,8 @@ class Scenario:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["trip"] = [list(map(int, l)) for l in self.trip]
+        if not d["params"]:
+            del d["params"]          # a built-in with its scenario fields: as before
         return d
 
     @classmethod
@@ -168,7 +178,12 @@ class Scenario:
         """From a flat dict (``to_dict``, JSON) or a TOML document whose sections are flattened."""
         flat = {}
         for k, v in d.items():
-            if isinstance(v, dict):          # TOML sections [event], [control], ... are flattened
+            if k == "params" or (k == "control" and isinstance(v, dict) and "params" in v):
+                if k == "control":
+                    flat.update({kk: vv for kk, vv in v.items() if kk != "params"})
+                    v = v["params"]
+                flat["params"] = v
+            elif isinstance(v, dict):          # TOML sections [event], [control], ... are flattened
                 flat.update(v)
             else:
                 flat[k] = v
@@ -232,6 +247,12 @@ def _checked(name: str, p: Param, v):
             raise UsageError(f"{name} must be true or false, got {v!r}")
     elif p.kind == "lines":
         v = [_pair(l) for l in (v or [])]
+    elif p.kind == "controller":
+        if not isinstance(v, str) or not _CONTROLLER_RE.match(v):
+            raise UsageError(f"unknown controller {v!r} ({_alternatives(CONTROLLERS)}, module:Class or a "
+                             f"registered name)")
+    elif p.kind == "params":
+        v = _params(v)
     elif p.choices:
         if v not in p.choices:
             raise UsageError(f"unknown {label} {v!r} ({_alternatives(p.choices)})")
@@ -242,6 +263,25 @@ def _checked(name: str, p: Param, v):
         if not ok(v):
             raise UsageError(f"{label} must {must}, got {v}")
     return v
+
+
+def _params(v) -> dict:
+    """Controller parameters: names -> numbers, booleans or text (checked against the class by
+    agents.plugins)."""
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise UsageError(f"controller params must be a table of name = value, got {v!r}")
+    out = {}
+    for k, x in v.items():
+        if not isinstance(k, str) or not k.isidentifier():
+            raise UsageError(f"controller parameter name {k!r} is not an identifier")
+        if isinstance(x, float) and not math.isfinite(x):
+            raise UsageError(f"controller parameter {k} must be finite, got {x}")
+        if not isinstance(x, (bool, int, float, str)):
+            raise UsageError(f"controller parameter {k} must be a number, true/false or text, got {x!r}")
+        out[k] = x
+    return out
 
 
 def _pair(l) -> list[int]:
@@ -318,7 +358,7 @@ def add_scenario_arguments(p, scenario_option: bool = True):
         kw = {"dest": name, "help": _help(name, prm)}
         if prm.kind == "bool":
             kw.update(action="store_const", const=True, default=None)
-        elif prm.kind == "lines":
+        elif prm.kind in ("lines", "params"):
             kw.update(action="append", metavar=prm.metavar)
         elif prm.metavar:
             kw["metavar"] = prm.metavar
@@ -346,7 +386,29 @@ def _from_text(p: Param, s):
         return None if str(s).lower() == "none" else number(p.flag, s, cast=int, kind="a bus number")
     if p.kind == "lines":
         return [l for l in (_line(x) for x in s) if l is not None]
+    if p.kind == "params":
+        out = {}
+        for x in s:
+            name, eq, text = x.partition("=")
+            if not eq or not name.strip():
+                raise UsageError(f"--param is written NAME=VALUE (e.g. k_cp=0), got {x!r}")
+            out[name.strip()] = _param_text(text)
+        return out
     return s
+
+
+def _param_text(text: str):
+    """A --param value: true/false, an integer, a number, else text (agents.plugins converts it
+    to the type of the parameter's default)."""
+    t = text.strip()
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    for cast in (int, float):
+        try:
+            return cast(t)
+        except ValueError:
+            pass
+    return text
 
 
 def scenario_from_args(args, path: str | None = None) -> Scenario:
@@ -359,4 +421,6 @@ def scenario_from_args(args, path: str | None = None) -> Scenario:
         v = getattr(args, name, None) if p.flag else None
         if v is not None and v != []:
             ch[name] = _from_text(p, v)
+    if "params" in ch:                   # --param on top of the file's [control.params]
+        ch["params"] = {**sc.params, **ch["params"]}
     return sc.replace(**ch) if ch else sc

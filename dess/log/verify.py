@@ -10,8 +10,13 @@ the log's metadata (record ``dess.scenario``, written by ``dess run``) and its c
 * own input: generator i's ``meas`` of step k (of step ``used[str(i)]`` if the ``used`` record
   names its own id - an impaired own link);
 * neighbour inputs: for each neighbour j in the agent's ``used`` record of step k, in
-  neighbour-id order, ``d_omega`` of generator j's ``meas`` at the step given there (``nil`` =
-  not used: left out, exactly as ``AgentCore.step`` leaves it out).
+  neighbour-id order, generator j's whole ``meas`` (d_omega, P_e, P_m, t, k) at the step given
+  there (``nil`` = not used: left out, exactly as ``AgentCore.step`` leaves it out). The links
+  delay and drop messages but never change them, so the recorded meas is what the agent got.
+
+The controller is the log's (a plug-in ``module:Class`` is imported again, with the scenario's
+parameters); the hash of its source file in the log (``dess.controller``) is compared with the
+current file's when a step differs.
 
 The controllers have state (the PI integral, PFL's angle), so the replayed sequence must be
 the sequence of calls the agent made:
@@ -90,8 +95,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
     Returns a dict: ``ok`` (no mismatch), ``checked``, ``setpoints``, ``mismatches``,
     ``first_mismatch`` (dict or None), ``unchecked`` / ``unchecked_reasons``, per-agent counts,
     ``elapsed_s``. UsageError if the log lacks what verification needs."""
-    from agents.controllers import uses_neighbours
     from agents.core import AgentCore
+    from agents.plugins import resolve
 
     t0 = time.perf_counter()
     run = pick_run(log, run)
@@ -101,7 +106,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         raise UsageError(f"{log.path}: no meas messages for run {run}: nothing to verify against")
     if not rm.setpoints:
         raise UsageError(f"{log.path}: no setpoint messages for run {run}: nothing to verify")
-    nb = uses_neighbours(sc.controller)
+    nb = resolve(sc.controller).uses_neighbours
     if nb and not rm.used:
         raise UsageError(f"{log.path}: no used records for run {run} (controller "
                          f"{sc.controller!r} needs them to know which neighbour values went in)")
@@ -153,7 +158,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 own_k = u["used"][str(i)]
             own = rm.meas.get((i, own_k))
             why = None
-            vals: list[float] = []
+            vals: dict[int, dict] = {}
             if own is None:
                 why = f"meas of generator {i} at step {own_k} is not in the log"
             elif nb:
@@ -168,7 +173,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                         if m is None:
                             why = f"meas of neighbour {j} at step {s} is not in the log"
                             break
-                        vals.append(m["d_omega"])
+                        vals[j] = m          # the whole measurement, as the agent had it
             if why is not None:
                 lost_at = k
                 reasons[i] = f"agent {i} from step {k}: {why}"

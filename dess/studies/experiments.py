@@ -14,6 +14,7 @@ import numpy as np
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
+from plant_server.metrics import controller_fields
 
 
 def is_stable(sc: Scenario, case=None) -> bool:
@@ -225,10 +226,11 @@ def eig(sc: Scenario, form: str = "exact") -> dict:
             "sampled_eigs": [[float(e.real), float(e.imag)] for e in ev_d],
             "Ts_s": sc.Ts_s, "integrator": sc.integrator,"open": [[float(e.real), float(e.imag)] for e in ev_o],
             "closed": [[float(e.real), float(e.imag)] for e in ev_c],
-            "controller": sc.controller, "topology": sc.topology, "form": form,
+            "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "form": form,
             "storage_model": sc.storage_model,
             "open_max_real": float(ev_o.real.max()), "closed_max_real": float(ev_c.real.max()),
             "closed_asymptotically_stable": bool(ev_c.real.max() < -tol),
             "note": "open/closed: continuous time (eqs. 12-20), no saturation, at the pre-fault operating point; "
                     "sampled_*: the same loop sampled every Ts with ZOH and the controller as implemented "
                     "(spectral radius > 1: small-signal unstable; = 1: a neutral mode such as the common angle)"}
+

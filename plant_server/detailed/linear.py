@@ -89,7 +89,14 @@ def feedback(lm: DetailedLinearModel, sc, L: np.ndarray):
     if sc.controller == "pfl":
         F = lm.C_pe / lm.scale - sc.alpha * lm.C_w - sc.beta * lm.C_d
         return F, lm.D_pe
-    raise ValueError(sc.controller)
+    (ow, od, oe), (nw, nd, ne) = _plugin(sc, L)       # a plug-in's linear(n_neighbours)
+    Ge = oe + ne
+    return (ow + nw) @ lm.C_w + (od + nd) @ lm.C_d + Ge @ lm.C_pe / lm.scale, Ge @ lm.D_pe
+
+
+def _plugin(sc, L):
+    from plant_server.linear import _gain_mats, plugin_gains
+    return _gain_mats(plugin_gains(sc, L), L)
 
 
 def closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarray:
@@ -121,11 +128,20 @@ def sampled_closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarra
         Fx = lm.C_pe / lm.scale - sc.beta * lm.C_d - sc.alpha * lm.C_w
         Fu = lm.D_pe
         return np.vstack([np.hstack([Ad + Bd @ Fx, Bd @ Fu]), np.hstack([Fx, Fu])])
-    raise ValueError(sc.controller)
+    # a plug-in's linear form, no delay: state [x; z; u_{k-1}], z the forward integrals of Δω
+    (ow, od, oe), (nw, nd, ne) = _plugin(sc, L)
+    Gw, Gd, Ge = ow + nw, od + nd, oe + ne
+    Z = np.zeros((n, n))
+    Kx = Gw @ lm.C_w + Ge @ lm.C_pe / lm.scale
+    Ku = Ge @ lm.D_pe
+    return np.vstack([np.hstack([Ad + Bd @ Kx, Bd @ Gd, Bd @ Ku]),
+                      np.hstack([sc.Ts_s * lm.C_w, I, Z]),
+                      np.hstack([Kx, Gd, Ku])])
 
 
 def eig_detailed(sc) -> dict:
     """``dess eig`` on the detailed model: the same keys as dess.studies.experiments.eig."""
+    from plant_server.metrics import controller_fields
     from plant_server.detailed import DetailedPlant
     from topology.graph import load_graph
     plant = DetailedPlant(sc.replace(fault_bus=None, trip=[], tf_s=sc.Ts_s))
@@ -148,7 +164,7 @@ def eig_detailed(sc) -> dict:
             "Ts_s": sc.Ts_s, "integrator": sc.integrator,
             "open": [[float(e.real), float(e.imag)] for e in ev_o],
             "closed": [[float(e.real), float(e.imag)] for e in ev_c],
-            "controller": sc.controller, "topology": sc.topology, "form": "detailed (finite-difference Jacobian)",
+            "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "form": "detailed (finite-difference Jacobian)",
             "storage_model": sc.storage_model, "model": "detailed", "machine": sc.machine, "exciter": sc.exciter,
             "pss": plant.pss_type, "n_states": int(lm.A.shape[0]),
             "open_max_real": float(ev_o.real.max()), "closed_max_real": float(ev_c.real.max()),

@@ -56,11 +56,14 @@ def test_held_and_stale_neighbour_values():
     assert used == {8: 0}
     a.step(_m(1, 2, 0.0), {8: _m(8, 2, 0.1)}, 2)
     _, _, used = a.step(_m(1, 3, 0.0), {8: _m(8, 1, 9.9)}, 3)  # out of order: older than held
-    assert used == {8: 2} and a.last[8] == (2, 0.1)
+    assert used == {8: 2} and a.last[8][0] == 2 and a.last[8][1]["d_omega"] == 0.1
 
 
-def test_nonfinite_command_becomes_zero():
+def test_nonfinite_command_holds_the_last_output():
     sc = Scenario(controller="pfl")
     a = AgentCore(1, sc, [])
     P, _, _ = a.step(_m(1, 0, 0.0, Pe=math.inf), {}, 0)
-    assert P == 0.0
+    assert P == 0.0 and a.faults == 1                   # nothing valid yet: 0
+    P1, _, _ = a.step(_m(1, 1, 0.1, Pe=5.1), {}, 1)
+    P2, _, _ = a.step(_m(1, 2, 0.0, Pe=math.nan), {}, 2)
+    assert P1 != 0.0 and P2 == P1 and a.faults == 2

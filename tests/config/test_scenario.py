@@ -26,7 +26,7 @@ def test_defaults_are_the_papers_and_validate():
 
 def test_every_field_is_declared_with_a_known_kind_and_section():
     for name, p in PARAMS.items():
-        assert p.kind in ("float", "int", "str", "bool", "bus", "lines"), name
+        assert p.kind in ("float", "int", "str", "bool", "bus", "lines", "controller", "params"), name
         assert p.section in ("event", "control", "links", "model", "criterion"), name
         assert p.help, name
 
@@ -85,7 +85,7 @@ def test_json_file_and_positional_scenario_file(tmp_path):
     (["--k-i", "-1"], "k_i must not be negative"),
     (["--t-fault", "-1"], "fault time must not be negative"),
     (["--clear", "0"], "clearing must come after the fault"),
-    (["--controller", "magic"], "unknown controller 'magic'"),
+    (["--controller", "magic law"], "unknown controller 'magic law'"),
     (["--model", "x"], "unknown model 'x'"),
     (["--storage-model", "x"], "unknown storage model"),
     (["--jitter-dist", "cauchy"], "unknown jitter distribution"),
