@@ -367,7 +367,8 @@ class Agent:
                 "links": self.rx.stats() if self.rx is not None else None,
                 "changes_applied": self.rx.applied if self.rx is not None else [],
                 "ctl_scheduled": self.ctl_applied, "ctl_ignored": self.ctl_ignored,
-                "rejected": self.rejected, "stale": self.stale}
+                "rejected": self.rejected, "stale": self.stale,
+                "controller_faults": self.core.faults, "controller_first_fault": self.core.first_fault}
 
     def report(self, why: str) -> str:
         r = stats_ms(self.response)
@@ -375,7 +376,9 @@ class Agent:
         return (f"dess agent {self.i}: exit ({why}): {self.steps} steps, rejected "
                 f"{self.rejected}, stale {self.stale}, skipped {self.skipped}, response p50 "
                 f"{r['p50']} ms p99 {r['p99']} ms, cpu "
-                f"{time.process_time() - getattr(self, 'cpu0', 0.0):.3f} s{links}")
+                f"{time.process_time() - getattr(self, 'cpu0', 0.0):.3f} s{links}"
+                + (f", controller faults {self.core.faults} (first: {self.core.first_fault}; the last "
+                   f"output held)" if self.core.faults else ""))
 
 
 def main(i, sc, opts: AgentOptions) -> int:

@@ -124,4 +124,18 @@ def one_line(summary: dict) -> str:
             f", stabilisation {'never within the band' if st is None else f'{st:.2f} s'}, "
             f"{summary['steps']}/{summary['n_steps']} steps in {summary['wall_s']:.2f} s "
             f"({summary['steps_per_s']} steps/s), misses {summary['deadline_misses']}, "
-            f"clipped {summary.get('clipped')}, rejected {summary['rejected_messages']}")
+            f"clipped {summary.get('clipped')}, rejected {summary['rejected_messages']}"
+            + _controller_note(summary))
+
+
+def _controller_note(summary: dict) -> str:
+    """A plug-in's spec and source hash, and the controller faults (a plain built-in: nothing)."""
+    out = ""
+    cp = summary.get("controller_plugin")
+    if cp:
+        out += f", controller {cp['spec']} [{(cp.get('source_sha256') or '')[:12]}]"
+    f = summary.get("controller_faults")
+    if f:
+        out += (f", controller faults {sum(x['count'] for x in f.values())} in agents "
+                f"{','.join(sorted(f, key=int))} (last output held)")
+    return out

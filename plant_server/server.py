@@ -117,7 +117,7 @@ class PlantServer:
         self._rows_d, self._rows_w = _trace_rows(self.plant)
         self.config = {"run": self.run, "k": 0, "t": 0.0, "scenario": sc.to_dict(),
                        "options": run_record(opts, opts.transport.hub, self.ids),
-                       "versions": versions_metadata()}
+                       "versions": _versions(sc)}
         self._config_payload = wire.encode("config", self.config)
         self._declare()
 
@@ -425,3 +425,14 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
 
 
 __all__ = ["PlantServer", "PlantOptions", "main"]
+
+
+def _versions(sc) -> dict:
+    """The software versions, with a plug-in controller's spec, parameters and source hash
+    (``controller``), so a recorder started by hand logs which law ran."""
+    from agents.plugins import plugin_info
+    v = versions_metadata()
+    info = plugin_info(sc)
+    if info is not None:
+        v = {**v, "controller": info}
+    return v

@@ -82,6 +82,12 @@ def cmd_simulate(args):
     res = simulate(sc)
     s = res.summary()
     if hasattr(res, "link_stats"): s["links"] = res.link_stats
+    if getattr(res, "controller_faults", None):
+        s["controller_faults"] = res.controller_faults
+        n = sum(f["count"] for f in res.controller_faults.values())
+        first = next(iter(res.controller_faults.items()))
+        sys.stderr.write(f"dess simulate: warning: the controller failed in {n} agent-steps (the agent held "
+                         f"its last output); first, agent {first[0]} {first[1]['first']}\n")
     if parts is not None:
         s["islands"] = parts
     if out is not None:

@@ -140,6 +140,12 @@ def _replay(args) -> int:
             sys.stderr.write(f"dess replay: verify FAILED: {r['mismatches']} of {r['checked']} "
                              f"setpoints not reproduced; first mismatch: "
                              f"{r['first_mismatch_line']}{trunc}\n")
+            cp = r.get("controller_plugin") or {}
+            if cp.get("source_changed"):
+                sys.stderr.write(f"dess replay: note: the source of controller {cp['spec']} "
+                                 f"({cp['source_file']}) changed since the recording (sha256 "
+                                 f"{cp['source_sha256_recorded'][:12]} recorded, "
+                                 f"{cp['source_sha256_current'][:12]} now)\n")
             rv = r.get("revisions") or {}
             if rv.get("recorded") != rv.get("current") or "+dirty" in (rv.get("current") or ""):
                 sys.stderr.write(f"dess replay: note: recorded by git revision "

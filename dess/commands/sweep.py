@@ -44,6 +44,9 @@ def cmd_sweep(args):
     except ValueError:
         raise UsageError("--jobs is an integer and --tol a number") from None
     ctrls = [c.strip() for c in args.controllers.split(",")]
+    from agents.plugins import check
+    for c in ctrls:               # every controller loads and takes its parameters, before any work
+        check(base.replace(controller=c, params=base.params if c == base.controller else {}))
     parts = post_fault_islands(base)
     if parts is not None:
         sys.stderr.write(f"dess sweep: {islanding_message(base, parts)}; no CCT in any cell\n")
@@ -67,11 +70,12 @@ def cmd_sweep(args):
 
 def register(sub):
     from dess.config.scenario import add_scenario_arguments
-    p = sub.add_parser("sweep", help="CCT against link delay or drop rate (coop, local, pfl)")
+    p = sub.add_parser("sweep", help="CCT against link delay or drop rate (coop, local, pfl, or plug-ins)")
     p.add_argument("what", choices=["delay", "drop"])
     add_scenario_arguments(p)
     p.add_argument("--values", help="START:STOP:STEP or a comma list (ms for delay, probability for drop)")
-    p.add_argument("--controllers", default="coop,local,pfl")
+    p.add_argument("--controllers", default="coop,local,pfl",
+                   help="comma list of controllers (built-ins, module:Class); --param applies to --controller's")
     p.add_argument("--jobs", default="1", help="worker processes (2 uses both cores)")
     p.add_argument("--tol", default="0.001")
     p.add_argument("--out", metavar="DIR", help="default logs/sweep-<what>")

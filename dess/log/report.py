@@ -240,7 +240,9 @@ def fig4_title(log: LogData, res: LogResult, summary: dict, notes: dict) -> str:
     """The title of a report's Fig. 4: the log, the run and what it shows."""
     sc = res.scenario
     st = summary["stabilization_time_s"]
-    return (f"from log {Path(log.path).name} (run {notes['run']}): {sc.controller}, fault bus "
+    cp = recorded_controller(log)
+    ctrl = sc.controller if cp is None else f"{cp.get('spec')} [{(cp.get('source_sha256') or '')[:12]}]"
+    return (f"from log {Path(log.path).name} (run {notes['run']}): {ctrl}, fault bus "
             f"{sc.fault_bus}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
             f"{'never' if st is None else f'{st:.2f} s'}"
             + ("; angles approximated" if notes["angles_approximated"] else "")
@@ -268,5 +270,27 @@ def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dic
         files["fig4"] = str(f_path)
     out = {"log": log.path, "complete": log.complete, "lost": log.lost, **summary,
            "source": notes, "files": files}
+    cp = recorded_controller(log)
+    if cp is not None:           # a plug-in: its spec, parameters and source hash as recorded
+        out["controller_plugin"] = cp
     atomic_write_json(j_path, out)
     return out
+
+
+def recorded_controller(log: LogData) -> dict | None:
+    """The plug-in controller's record (``dess.controller``: spec, params, source hash) of a log
+    written by ``dess run``, else the plant's versions record's ``controller``; None if neither."""
+    import json
+    from dess.log.index import _meta_json
+    rec = log.metadata.get("dess.controller")
+    try:
+        rec = _meta_json(rec) if rec is not None else None
+    except ValueError:
+        rec = None
+    if not isinstance(rec, dict):
+        v = (log.metadata.get("dess.plant.versions") or {}).get("controller")
+        try:
+            rec = json.loads(v) if isinstance(v, str) else None
+        except json.JSONDecodeError:
+            rec = None
+    return rec if isinstance(rec, dict) else None

@@ -220,7 +220,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         from dess.runtime.versions import git_revision
         rec_rev = (log.metadata.get("dess.versions") or {}).get("git_revision", "")
         revisions = {"recorded": rec_rev, "current": git_revision()}
-    return {
+    out = {
         "log": log.path, "run": run, "complete": log.complete, "lost": log.lost,
         "controller": sc.controller, "agents": agents,
         "steps": [min(ks), max(ks)] if ks else None,
@@ -236,4 +236,23 @@ def verify(log: LogData, run: str | None = None) -> dict:
         "elapsed_s": elapsed,
         "messages_per_s": len(log.messages) / elapsed if elapsed > 0 else None,
     }
+    plugin = _plugin_source(log, sc)
+    if plugin is not None:
+        out["controller_plugin"] = plugin
+    return out
+
+
+def _plugin_source(log: LogData, sc) -> dict | None:
+    """A plug-in's spec and its source hash as recorded (``dess.controller``, or the plant's
+    versions record) and as now; None for a plain built-in."""
+    from agents.plugins import plugin_info
+    now = plugin_info(sc)
+    if now is None:
+        return None
+    from dess.log.report import recorded_controller
+    rec = recorded_controller(log)
+    recorded = rec.get("source_sha256") if isinstance(rec, dict) else None
+    return {"spec": now["spec"], "params": now["params"], "source_file": now["source_file"],
+            "source_sha256_recorded": recorded, "source_sha256_current": now["source_sha256"],
+            "source_changed": recorded is not None and recorded != now["source_sha256"]}
 

@@ -14,12 +14,14 @@ from dess.studies.kron import kron_data
 from dess.studies.paper_common import PAPER_CCT_S, cct_cell, fmt_s as _fmt, paper_scenario_differences
 from dess.studies.plots import control_text, fig2, fig4, fig5, fig6, model_text
 from dess.studies.simulate import simulate
+from plant_server.metrics import controller_fields
 CONFIGS = [("none", "paper", "forward"), ("local", "paper", "forward"), ("pfl", "paper", "forward"),
            ("coop", "paper", "forward"), ("coop", "paper-connected", "forward"), ("coop", "paper", "backward")]
 
 
 def featured_text(sc: Scenario) -> str:
-    return (f"controller {sc.controller}, topology {sc.topology}, storage model {sc.storage_model}, "
+    from agents.plugins import label
+    return (f"controller {label(sc)}, topology {sc.topology}, storage model {sc.storage_model}, "
             f"{sc.integrator} integral")
 
 
@@ -31,6 +33,11 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     if base.model == "detailed":
         from dess.studies.paper_detailed import run_paper_detailed
         return run_paper_detailed(base, out, tol=tol, quiet=quiet)
+    from agents.plugins import resolve
+    if not resolve(base.controller).has_linear:
+        from dess.config.errors import UsageError
+        raise UsageError(f"controller {base.controller!r} has no linear form (linear(n_neighbours); "
+                         "docs/controllers.md): dess paper needs it for its eigenvalue table")
     t0 = time.time()
     log = (lambda *a: None) if quiet else (lambda *a: sys.stderr.write(" ".join(map(str, a)) + "\n"))
     log(f"dess paper: tables run every configuration; featured run (Fig. 4-6): {featured_text(base)}")
@@ -43,7 +50,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     rows = []
     for model in ("terminal", "swing"):
         for ctrl, topo, integ in configs:
-            sc = base.replace(controller=ctrl, topology=topo, storage_model=model, integrator=integ)
+            sc = base.replace(controller=ctrl, params=_params(base, ctrl), topology=topo, storage_model=model, integrator=integ)
             prog = None if quiet else stderr_progress(f"CCT {model:8s} {ctrl:5s} {topo:15s} {integ:8s}")
             r = cct(sc, tol=tol, progress=prog)
             if prog:
@@ -63,7 +70,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     short = {}
     if short_tf > base.t_fault_s + tol:
         for ctrl, topo, integ in configs:
-            sc = base.replace(controller=ctrl, topology=topo, storage_model="terminal", integrator=integ,
+            sc = base.replace(controller=ctrl, params=_params(base, ctrl), topology=topo, storage_model="terminal", integrator=integ,
                               tf_s=short_tf)
             short[(ctrl, topo, integ)] = cct(sc, tol=tol).to_dict()
     for r in rows:
@@ -75,7 +82,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     clear_times = np.round(np.arange(0.05, hi + 1e-9, 0.005), 4)
     sweeps = {}
     for ctrl in ("none", "local", "pfl", "coop"):
-        sc = base.replace(controller=ctrl)
+        sc = base.replace(controller=ctrl, params=_params(base, ctrl))
         prog = None if quiet else stderr_progress(f"Fig. 5 sweep {ctrl:5s}")
         sweeps[ctrl] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
@@ -92,7 +99,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s,
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     diffs = paper_scenario_differences(base)
-    report = {"cct": rows, "featured": {"controller": base.controller, "topology": base.topology,
+    report = {"cct": rows, "featured": {"controller": base.controller, **controller_fields(base), "topology": base.topology,
                                         "storage_model": base.storage_model, "integrator": base.integrator},
               "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",
                                         "sampled_spectral_radius")},
@@ -236,3 +243,8 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
               f"cleared after {base.clear_s * 1e3:.0f} ms), fig5.png (stabilisation vs clearing time), "
               "fig6.png (eigenvalues: s-plane and the sampled-data loop in the z-plane).", ""]
     return "\n".join(lines)
+
+
+def _params(base, ctrl) -> dict:
+    """--param / [control.params] belong to the scenario's own controller, not to the others."""
+    return base.params if ctrl == base.controller else {}

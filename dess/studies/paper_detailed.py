@@ -70,7 +70,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     base = base.replace(model="detailed")
     rows = []
     for label, ctrl, pss, integ in CONFIGS:
-        sc = base.replace(controller=ctrl, pss=pss, integrator=integ)
+        sc = base.replace(controller=ctrl, params=_params(base, ctrl), pss=pss, integrator=integ)
         prog = None if quiet else stderr_progress(f"CCT detailed {label:34s}")
         r = cct(sc, tol=tol, progress=prog)
         if prog:
@@ -88,7 +88,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     clear_times = np.round(np.arange(0.05, hi + 1e-9, 0.005), 4)
     sweeps = {}
     for name, ctrl, pss in FIG5:
-        sc = base.replace(controller=ctrl, pss=pss)
+        sc = base.replace(controller=ctrl, params=_params(base, ctrl), pss=pss)
         prog = None if quiet else stderr_progress(f"Fig. 5 sweep {name:8s}")
         sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
@@ -98,7 +98,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
               f"{base.topology} graph, {base.integrator}-Euler integral")
     sens = []
     for label, changes, kw in SENSITIVITY:
-        r = plant_cct(base.replace(controller="pss", pss="none", **changes), tol=tol, **kw)
+        r = plant_cct(base.replace(controller="pss", params=_params(base, "pss"), pss="none", **changes), tol=tol, **kw)
         sens.append({"label": label, **r.to_dict(), "describe": r.describe()})
         log(f"MB-PSS CCT, {label}: {r.describe()}")
     res = simulate(base)
@@ -239,3 +239,8 @@ def markdown(rows, report, base) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _params(base, ctrl) -> dict:
+    """--param / [control.params] belong to the scenario's own controller, not to the others."""
+    return base.params if ctrl == base.controller else {}

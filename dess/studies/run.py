@@ -171,18 +171,22 @@ def _link_key(name: str):
 
 def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
     """``links``: every agent's Receiver statistics and the plant's setpoint links, one map."""
-    links, missing = {}, []
+    links, missing, faults = {}, [], {}
     for i in ids:
         try:
             d = json.loads((out / f"agent{i}.links.json").read_text())
         except (OSError, json.JSONDecodeError):
             missing.append(i)
             continue
+        if isinstance(d, dict) and d.get("controller_faults"):
+            faults[str(i)] = {"count": d["controller_faults"], "first": d.get("controller_first_fault")}
         if isinstance(d, dict) and isinstance(d.get("links"), dict):
             links.update(d["links"])
     if setpoint_links:
         links.update(setpoint_links)
     res = {"links": {k: links[k] for k in sorted(links, key=_link_key)} or None}
+    if faults:
+        res["controller_faults"] = faults
     if missing:
         res["link_stats_missing"] = missing
     return res
@@ -336,8 +340,11 @@ def launch(o: LaunchOptions) -> int:
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
                                      stop=stop)                         # the hub
-        atomic_write_json(out / "metadata.json", {"dess.scenario": sc.to_dict(),
-                                                  "dess.run": run_record(popts, ep, g.ids)})
+        meta = {"dess.scenario": sc.to_dict(), "dess.run": run_record(popts, ep, g.ids)}
+        from agents.plugins import plugin_info
+        if plugin_info(sc) is not None:         # spec, parameters, source hash of a plug-in
+            meta["dess.controller"] = plugin_info(sc)
+        atomic_write_json(out / "metadata.json", meta)
         import zenoh
         from dess.runtime.transport import open_session
         hub = open_session("client", [ep], [])

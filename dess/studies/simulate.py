@@ -107,7 +107,7 @@ def simulate(sc: Scenario, stop_when_unstable: bool = False, case=None) -> SimRe
             k = plant.k
             inbox = bus.deliver(plant.measure(), k)
             plant.advance([agents[i].step(inbox[i][0], inbox[i][1], k)[0] for i in order])
-        return plant.result()
+        return _faults(plant.result(), agents)
     bus = ImpairedBus(graph, agents.keys(), cfg, plant.n_gen)
     while not plant.done:
         k, t = plant.k, plant.t
@@ -117,4 +117,12 @@ def simulate(sc: Scenario, stop_when_unstable: bool = False, case=None) -> SimRe
         plant.advance(bus.collect(P, k, t))
     res = plant.result()
     res.link_stats = bus.stats()
+    return _faults(res, agents)
+
+
+def _faults(res, agents):
+    """``res.controller_faults``: per agent the steps whose law raised or returned no finite
+    number (the agent held its last output), and the first; empty when there were none."""
+    res.controller_faults = {str(i): {"count": a.faults, "first": a.first_fault}
+                             for i, a in sorted(agents.items()) if a.faults}
     return res

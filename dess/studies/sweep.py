@@ -27,7 +27,7 @@ def sweep(base: Scenario, what: str, vals: list[float], ctrls: list[str], tol: f
     for c in ctrls:
         for v in vals:
             kw = {"delay_ms": v} if what == "delay" else {"drop": v}
-            grid.append((base.replace(controller=c, **kw), tol))
+            grid.append((base.replace(controller=c, params=_params(base, c), **kw), tol))
     results = []
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as ex:
@@ -58,14 +58,42 @@ def sweep(base: Scenario, what: str, vals: list[float], ctrls: list[str], tol: f
         from topology.graph import load_graph
         lm = linearize(Plant(base))
         L = load_graph(base.topology).laplacian()
-        sc = base.replace(controller="coop")
+        sc = base.replace(controller="coop", params=_params(base, "coop"))
         d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
         m, rhos, _ = delay_margin(lm, sc, L, d_max)
         report["linear_delay_margin_periods"] = m
         report["linear_delay_margin_ms"] = None if m is None else m * base.Ts_s * 1e3
         report["linear_spectral_radius_by_delay_periods"] = rhos
         report["integrator"] = base.integrator
+    plugins = [c for c in ctrls if c not in ("none", "local", "coop", "pfl", "pss")]
+    if what == "delay" and plugins:
+        report["controller_plugins"] = _plugin_margins(base, plugins, vals)
     return report, by_ctrl
+
+
+def _plugin_margins(base, plugins, vals) -> dict:
+    """Per plug-in: spec, parameters, source hash, and its linear delay margin (or why not)."""
+    import numpy as np
+    from agents.plugins import describe, resolve
+    from plant_server.linear import delay_margin, linearize
+    from plant_server.plant import Plant
+    from topology.graph import load_graph
+    lm = linearize(Plant(base))
+    L = load_graph(base.topology).laplacian()
+    d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
+    out = {}
+    for c in plugins:
+        sc = base.replace(controller=c, params=_params(base, c))
+        info = describe(sc)
+        if resolve(c).has_linear:
+            m, rhos, _ = delay_margin(lm, sc, L, d_max)
+            info.update(linear_delay_margin_periods=m, linear_spectral_radius_by_delay_periods=rhos,
+                        linear_delay_margin_ms=None if m is None else m * base.Ts_s * 1e3)
+        else:
+            info["linear_delay_margin_periods"] = None
+            info["linear_note"] = f"controller {c!r} has no linear form"
+        out[c] = info
+    return out
 
 
 def cell(r) -> str:
@@ -83,3 +111,8 @@ def table(report: dict, by_ctrl: dict) -> list[str]:
     for n, v in enumerate(report["values"]):
         lines.append(f"| {v:g} | " + " | ".join(cell(by_ctrl[c][n]) for c in ctrls) + " |")
     return lines
+
+
+def _params(base, ctrl) -> dict:
+    """--param / [control.params] belong to the scenario's own controller, not to the others."""
+    return base.params if ctrl == base.controller else {}
