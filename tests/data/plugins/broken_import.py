@@ -1,0 +1,1 @@
+raise ImportError("this plug-in needs a library that is not installed")
