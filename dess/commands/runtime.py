@@ -86,7 +86,13 @@ def _run_handler(args) -> int:
         scenario=scenario_from_cli(args), run=args.run, logs=args.logs, port=args.port,
         realtime=args.realtime, speed=args.speed, deadline_ms=args.deadline_ms,
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
-        wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig))
+        wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
+        external=tuple(sorted(set(_agent_ids(args.external_agent))))))
+
+
+def _agent_ids(values) -> list[int]:
+    from agents.agent import parse_agent_id
+    return [parse_agent_id(x) for v in values or () for x in str(v).split(",")]
 
 
 def _figure(fig: bool):
@@ -190,6 +196,10 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-fig", action="store_true", help="do not draw fig4.png")
+    p.add_argument("--external-agent", action="append", metavar="N", default=None,
+                   help="do not start agent N: an agent you start yourself (any language, "
+                        "docs/protocol.md) connects to the hub (give --port) and takes its "
+                        "place; the plant waits --wait-agents s for it (repeatable)")
     p.set_defaults(func=_run_handler)
 
     # ---- plant

@@ -226,10 +226,12 @@ def _json_schema(kind: str) -> dict:
             p: dict = {"type": _JSON_TYPE[typ]}
             if typ == "run":
                 p["pattern"] = _RUN_RE.pattern
+            elif typ == "str":
+                p["maxLength"] = 256
         elif typ == "used":
-            p = {"type": "object",
-                 "patternProperties": {"^[0-9]+$": {"type": ["integer", "null"], "minimum": 0}},
-                 "additionalProperties": False}
+            p = {"type": "object", "maxProperties": N_GEN, "additionalProperties": False,
+                 "patternProperties": {f"^({'|'.join(map(str, range(1, N_GEN + 1)))})$": {
+                     "type": ["integer", "null"], "minimum": 0, "maximum": MAX_STEP}}}
         elif typ == "strlist":
             p = {"type": "array", "items": {"type": "string"}, "maxItems": MAX_LIST}
         elif typ == "intlist":

@@ -52,6 +52,7 @@ class LaunchOptions:
     json: bool = False
     quiet: bool = False
     fig: bool = True
+    external: tuple = ()                # agent ids left to processes started by the user
 
 
 def new_run_id() -> str:
@@ -213,6 +214,9 @@ def _prepare(o: LaunchOptions):
     out = Path(o.logs) / run
     if out.exists() and any(out.iterdir()):
         raise UsageError(f"{out} already exists: choose another --run")
+    bad = [i for i in o.external if i not in g.ids]
+    if bad:
+        raise UsageError(f"--external-agent {bad[0]}: not an agent of topology {g.name!r}")
     if o.port is not None and not 0 < o.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {o.port}")
     if o.port is not None:
@@ -241,10 +245,15 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
                                  "--connect", ep, "--metadata-json",
                                  str(out / "metadata.json"), "--print-counts"])
     rt = ["--realtime"] if o.realtime else []
-    for i in g.ids:
+    for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), *common, *rt,
                                 "--stats-out", str(out / f"agent{i}.links.json")])
     return rec
+
+
+def _own_agents(o: LaunchOptions, g) -> list[int]:
+    """The agent ids the launcher starts itself (``--external-agent``: the others)."""
+    return [i for i in g.ids if i not in o.external]
 
 
 def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
@@ -284,7 +293,7 @@ def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progr
 
 
 def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
-            t_start: float) -> tuple[dict, str | None, int]:
+            t_start: float, external=()) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
     (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
     sup.wait_exit([rec], 10.0)          # stops by itself after the final status
@@ -310,6 +319,8 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
         "logs": str(out),
         "wall_total_s": round(time.monotonic() - t_start, 3),
     })
+    if external:
+        summary["external_agents"] = sorted(external)
     summary.update(_merge_link_stats(out, ids, summary.get("setpoint_links")))
     summary.setdefault("files", {})["mcap"] = str(out / "run.mcap")
     atomic_write_json(out / "summary.json", summary)
@@ -344,11 +355,15 @@ def launch(o: LaunchOptions) -> int:
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
+        ids = _own_agents(o, g)
         progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
-                      + " ".join(f"{i}:{c.pid}" for i, c in zip(g.ids, sup.agents())))
-        error, rc = _supervise(sup, plant, rec, g.ids, status_sub, progress, stop, run, out)
+                      + " ".join(f"{i}:{c.pid}" for i, c in zip(ids, sup.agents())))
+        for i in o.external:
+            progress.note(f"agent {i} is external: the plant waits {o.wait_agents_s:g} s for "
+                          f"its token {wire.alive_key(run, f'agent/{i}')} (connect to {ep})")
+        error, rc = _supervise(sup, plant, rec, ids, status_sub, progress, stop, run, out)
         if error is None:
-            summary, error, rc = _finish(sup, plant, rec, g.ids, ep, out, t_start)
+            summary, error, rc = _finish(sup, plant, rec, ids, ep, out, t_start, o.external)
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
     except PlantStartError as e:
