@@ -25,6 +25,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.replay",      # replay, report, export (MCAP logs)
     "dess.commands.links",       # links set (impairment changes while a run goes)
     "dess.commands.controllers", # controllers (built-ins and plug-ins, with their parameters)
+    "dess.commands.agent_check", # agent-check, schemas (agents in other languages)
 ]
 
 
@@ -39,6 +40,7 @@ COMMANDS = {
     "replay": "dess.commands.replay", "report": "dess.commands.replay", "export": "dess.commands.replay",
     "links": "dess.commands.links",
     "controllers": "dess.commands.controllers",
+    "agent-check": "dess.commands.agent_check", "schemas": "dess.commands.agent_check",
 }
 
 
