@@ -26,9 +26,13 @@ is over. Callbacks only queue samples; one loop does the work:
   values are held). A bad links message is rejected and counted, never a crash.
 * at exit (``stats_out``) the per-link statistics go to a JSON file, which ``dess run``
   merges into the summary.
-* a message that does not decode (not msgpack, wrong version / run / id, NaN, out of range)
-  is rejected and counted with a warning; a stale own step (<= the last one computed) is
-  ignored and counted. Nothing a sender does can crash the agent.
+* a message that does not decode (:func:`dess.runtime.wire.decode`: not msgpack, wrong version
+  / run / id, NaN, out of range) or whose step is implausible (:func:`dess.runtime.wire.check_step`:
+  beyond the run's horizon, more than ``MAX_AHEAD`` steps past the newest own step, ``t`` not
+  the step's time) is rejected and counted per reason and sender with a warning: a step far
+  ahead is never taken as the latest (three consecutive own steps ahead are: own measurements
+  were lost). A stale own step (<= the last one computed) is ignored and counted. Nothing a
+  sender does can crash the agent.
 
 Liveliness token ``alive/agent/<i>`` tells the plant the agent is there; it disappears when
 the process dies. The agent exits when the plant's token goes away after the run, on
@@ -123,7 +127,9 @@ class Agent:
         self.last_k = -1
         self.plant_seen = False
         self.plant_gone = False
-        self.rejected = 0
+        self.rejections = wire.Rejections()
+        self.n_steps, self.Ts_s = sc.n_steps, sc.Ts_s
+        self._ahead = (-2, 0)            # (step, run length) of own meas rejected as ahead
         self.stale = 0
         self.skipped = 0
         self.steps = 0
@@ -174,14 +180,26 @@ class Agent:
         return 0
 
     # ------------------------------------------------------------------ messages
+    @property
+    def rejected(self) -> int:
+        return self.rejections.total
+
+    def _reject(self, e: "wire.WireError", key: str, what: str = "reject"):
+        self.rejections.add(e.reason, wire.sender_of(key), str(e))
+        self.warn(what, f"rejected message on {key}: {e}")
+
     def _take(self, item, now: float):
         """One queued item: a measurement sample (arrived by ``now``), or (kind, x)."""
-        if type(item) is tuple:
-            self._handle(item)
-            return
-        j = self._key_j.get(str(item.key_expr))
-        if j is not None:
-            self._on_meas(j, item, now)
+        try:
+            if type(item) is tuple:
+                self._handle(item)
+                return
+            j = self._key_j.get(str(item.key_expr))
+            if j is not None:
+                self._on_meas(j, item, now)
+        except Exception as e:    # noqa: BLE001 - the last line: a sample never stops the agent
+            self._reject(wire.WireError(f"{type(e).__name__} handling a sample: {e}",
+                                        "internal"), "")
 
     def _handle(self, item):
         typ, smp = item
@@ -196,15 +214,18 @@ class Agent:
 
     def _on_links(self, smp):
         from dess.runtime.links_config import changes_from_wire
+        key = wire.links_key(self.run)
         try:
-            msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)
+            msg = wire.decode("links", smp.payload, run=self.run)
             if msg.get("origin") != "plant":        # a request: the plant confirms it
                 self.ctl_ignored += 1
                 return
             changes = changes_from_wire(msg, self.graph)
-        except (wire.WireError, UsageError) as e:
-            self.rejected += 1
-            self.warn("reject-links", f"rejected message on {wire.links_key(self.run)}: {e}")
+        except wire.WireError as e:
+            self._reject(e, key, "reject-links")
+            return
+        except (UsageError, TypeError, ValueError, KeyError, AttributeError) as e:
+            self._reject(wire.WireError(str(e), "links"), key, "reject-links")
             return
         mine = [self.i] + self.neighbours
         for c in changes:
@@ -226,14 +247,16 @@ class Agent:
                 sorted((m for m in self.hist[j] if m["k"] > self.last_k), key=lambda m: m["k"]))
 
     def _on_meas(self, j, smp, t_arr):
+        newest = self.own[-1][0]["k"] if self.own else self.last_k
         try:
-            m = wire.decode("meas", smp.payload.to_bytes(), run=self.run)
+            m = wire.decode("meas", smp.payload, run=self.run)
             if m["i"] != j:
-                raise wire.WireError(f"generator id {m['i']} on generator {j}'s key")
+                raise wire.WireError(f"generator id {m['i']} on generator {j}'s key", "id")
+            wire.check_step(m, newest, self.n_steps, self.Ts_s)
         except wire.WireError as e:
-            self.rejected += 1
-            self.warn("reject", f"rejected message on {wire.meas_key(self.run, j)}: {e}")
-            return
+            if not (e.reason == "ahead" and j == self.i and self._resync(m)):
+                self._reject(e, wire.meas_key(self.run, j))
+                return
         if j == self.i:
             if m["k"] <= self.last_k or (self.own and m["k"] <= self.own[-1][0]["k"]):
                 self.stale += 1
@@ -246,6 +269,21 @@ class Agent:
                 self.newest[j] = m["k"]
             if self.rx is not None:
                 self.unoffered[j].append(m)
+
+    def _resync(self, m) -> bool:
+        """Own meas far ahead: rejected, unless it is the third in a row of consecutive steps
+        (own measurements were lost: the plant's stream moved on), which is taken."""
+        k = m["k"]
+        if k >= self.n_steps:
+            return False
+        prev, n = self._ahead
+        self._ahead = (k, n + 1 if k == prev + 1 else 1)
+        if self._ahead[1] < 3:
+            return False
+        self._ahead = (-2, 0)
+        self.warn("resync", f"own measurements resumed at step {k} (newest was "
+                            f"{self.own[-1][0]['k'] if self.own else self.last_k})")
+        return True
 
     def _neighbour_value(self, j: int, k: int):
         """Newest value of neighbour j from a step <= k, or None."""
@@ -367,7 +405,8 @@ class Agent:
                 "links": self.rx.stats() if self.rx is not None else None,
                 "changes_applied": self.rx.applied if self.rx is not None else [],
                 "ctl_scheduled": self.ctl_applied, "ctl_ignored": self.ctl_ignored,
-                "rejected": self.rejected, "stale": self.stale}
+                "rejected": self.rejected, "rejections": self.rejections.as_dict(),
+                "stale": self.stale}
 
     def report(self, why: str) -> str:
         r = stats_ms(self.response)

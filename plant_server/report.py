@@ -19,8 +19,7 @@ class PlantCounters:
     meas_sent: int = 0
     status_sent: int = 0
     config_queries: int = 0
-    rejected: int = 0
-    rejected_by: dict = field(default_factory=dict)
+    rejections: object = None                        # dess.runtime.wire.Rejections
     agent_rejected: dict = field(default_factory=dict)
     rtt: list = field(default_factory=list)          # meas(k) out -> last setpoint(k) in, s
     step_wall: list = field(default_factory=list)    # whole step incl. integration, s
@@ -28,9 +27,17 @@ class PlantCounters:
     loop: list = field(default_factory=list)         # real time: scheduled tick -> step done, s
     overruns: int = 0
 
-    def reject(self, why: str) -> None:
-        self.rejected += 1
-        self.rejected_by[why] = self.rejected_by.get(why, 0) + 1
+    def __post_init__(self):
+        if self.rejections is None:
+            from dess.runtime.wire import Rejections
+            self.rejections = Rejections()
+
+    def reject(self, why: str, sender: str = "unknown", detail: str = "") -> None:
+        self.rejections.add(why, sender, detail)
+
+    @property
+    def rejected(self) -> int:
+        return self.rejections.total
 
 
 def scenario_events(sc) -> list[tuple[float, str]]:
@@ -70,7 +77,8 @@ def summary(srv) -> dict:
         "late_setpoints": gate.late,
         "duplicate_setpoints": gate.duplicates,
         "rejected_messages": c.rejected,
-        "rejected_by_reason": c.rejected_by,
+        "rejected_by_reason": dict(sorted(c.rejections.by_reason.items())),
+        "rejections": c.rejections.as_dict(),
         "agent_rejected_messages": {str(i): n for i, n in sorted(c.agent_rejected.items())},
         "presence_events": gate.events,
         "failsafe_at_end": sorted(gate.failsafe_set),

@@ -37,7 +37,9 @@ whole run: a recorder started by hand, or late, still gets it and writes it into
 metadata exactly as ``dess run`` hands it over.
 
 Bad setpoints (not msgpack, wrong version or run, NaN, out of range, wrong id, a step from the
-future) are rejected and counted with a warning; late ones (an older step) are counted.
+future) are rejected by :func:`dess.runtime.wire.decode` and counted per reason and sender
+(``rejections`` in the summary) with a warning; nothing a peer sends stops the plant. Late
+ones (an older step) are counted.
 At the end the summary (``Plant.result().summary()`` + runtime counters) is written to
 ``<out_dir>/summary.json`` atomically, the trajectory to ``trajectory.npz`` and a figure
 (``fig4.png``) drawn by the caller's ``figure`` function, if it gives one.
@@ -67,6 +69,7 @@ from plant_server.report import PlantCounters, scenario_events
 from plant_server.sequencer import LinkSequencer
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
+_AGENT_IDS = frozenset(str(i) for i in range(1, wire.N_GEN + 1))
 
 
 class PlantServer:
@@ -166,48 +169,51 @@ class PlantServer:
         return time.monotonic() - self._t_start
 
     def _handle(self, item) -> None:
-        if type(item) is not tuple:                      # a setpoint sample
-            self._on_setpoint(item)
-            return
-        typ, smp = item
-        if typ == _ALIVE:
-            self._on_alive(smp)
-        elif typ == _CTL:
-            self._on_links(smp)
+        try:
+            if type(item) is not tuple:                  # a setpoint sample
+                self._on_setpoint(item)
+                return
+            typ, smp = item
+            if typ == _ALIVE:
+                self._on_alive(smp)
+            elif typ == _CTL:
+                self._on_links(smp)
+        except Exception as e:     # noqa: BLE001 - the last line: a sample never stops the plant
+            self._reject("internal", "", f"{type(e).__name__} handling a sample: {e}")
 
     def _reject(self, why: str, key: str, detail: str):
-        self.counters.reject(why)
-        self.warn("reject", f"rejected message on {key}: {detail}")
+        self.counters.reject(why, wire.sender_of(key), detail)
+        self.warn("reject", f"rejected message on {key[:wire.MAX_KEY]!r}: {detail}")
 
     def _on_links(self, smp):
         """A request to change link impairments: validated now, sent on at the next step."""
         key = wire.links_key(self.run)
         try:
-            msg = wire.decode("links", smp.payload.to_bytes(), run=self.run)
+            msg = wire.decode("links", smp.payload, run=self.run)
         except wire.WireError as e:
-            self._reject("links", key, str(e))
+            self._reject(e.reason, key, str(e))
             return
-        why = self.sequencer.request(msg)
+        try:
+            why = self.sequencer.request(msg)
+        except Exception as e:            # noqa: BLE001 - a request must never stop the plant
+            why = f"{type(e).__name__} in the request"
         if why is not None:
             self._reject("links", key, why)
 
     def _on_setpoint(self, smp):
         key = str(smp.key_expr)
         try:
-            _run, kind, i = wire.parse_key(key)
+            kind, i, msg = wire.decode_key(key, smp.payload, run=self.run)
             if kind != "setpoint" or not self.gate.knows(i):
-                raise wire.WireError(f"unexpected key {key}")
-            msg = wire.decode("setpoint", smp.payload.to_bytes(), run=self.run)
-            if msg["i"] != i:
-                raise wire.WireError(f"agent id {msg['i']} on agent {i}'s key")
+                raise wire.WireError(f"unexpected key {key[:wire.MAX_KEY]!r}", "key")
         except wire.WireError as e:
-            self._reject("malformed", key, str(e))
+            self._reject(e.reason, key, str(e))
             return
         if "rejected" in msg:
             self.counters.agent_rejected[i] = msg["rejected"]
         if self.gate.offer(i, msg, self._wall()) == "future":
-            self._reject("future", key, f"setpoint for step {msg['k']} while at step "
-                                        f"{self.gate.k}")
+            self._reject("ahead", key, f"setpoint for step {msg['k']} while at step "
+                                       f"{self.gate.k}")
 
     def _on_alive(self, smp):
         key = str(smp.key_expr)
@@ -218,12 +224,10 @@ class PlantServer:
             return
         if not who.startswith("agent/"):
             return
-        try:
-            i = int(who.split("/", 1)[1])
-        except ValueError:
-            return
-        if not self.gate.knows(i):
-            self.warn("unknown-agent", f"ignoring liveliness of unknown agent {who!r}")
+        idx = who[len("agent/"):]
+        i = int(idx) if idx in _AGENT_IDS else None       # "agent/3" only (not "agent/٣")
+        if i is None or not self.gate.knows(i):
+            self.warn("unknown-agent", f"ignoring liveliness of unknown agent {who[:64]!r}")
             return
         self.gate.presence(i, put, self._wall())
 

@@ -1,6 +1,7 @@
 """Export a recorded run (``dess export``) for other tools: a JSON-encoded MCAP copy (message
 encoding ``json``, schema encoding ``jsonschema`` with the recorded JSON schemas) that Foxglove
-shows as is, and one CSV per topic.
+shows as is, and one CSV per topic. Messages are exported as the live receivers' decoder
+accepts them (known fields, validated); a rejected one as a marker with its reason and raw bytes.
 """
 from __future__ import annotations
 
@@ -37,13 +38,19 @@ def _jsonable(obj):
     return obj
 
 
-def message_json(payload: bytes):
-    """The JSON value of a recorded payload (an undecodable one becomes a marker map)."""
+def message_json(payload: bytes, topic: str | None = None):
+    """The JSON value of a recorded payload on ``topic``: the message as the live receivers'
+    decoder (:func:`dess.runtime.wire.decode_key`, same size limit) accepts it; one it rejects
+    (or on a key of no known kind) becomes a marker map with the reason and the raw bytes."""
+    from dess.runtime import wire
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:
-        return {"_undecodable": True, "_raw_base64": base64.b64encode(payload).decode()}
-    return _jsonable(obj)
+        if topic is None:
+            raise wire.WireError("no topic", "key")
+        _kind, _i, msg = wire.decode_key(topic, payload, run=wire.parse_key(topic)[0])
+    except wire.WireError as e:
+        return {"_undecodable": True, "_rejected": e.reason, "_error": str(e)[:200],
+                "_raw_base64": base64.b64encode(bytes(payload)).decode()}
+    return _jsonable(msg)
 
 
 def _check_out(out: Path, log: LogData) -> None:
@@ -94,7 +101,7 @@ def export_json(log: LogData, out_path) -> dict:
                                      metadata=dict(info.metadata) if info else {})
             chan_ids[topic] = cid
         seq[cid] += 1
-        data = json.dumps(message_json(payload), allow_nan=False,
+        data = json.dumps(message_json(payload, topic), allow_nan=False,
                           separators=(",", ":")).encode()
         w.add_message(channel_id=cid, log_time=log_ns, publish_time=pub_ns, data=data,
                       sequence=seq[cid] & 0xFFFFFFFF)
@@ -147,7 +154,7 @@ def export_csv(log: LogData, out_dir) -> dict:
     rows: dict[str, list[dict]] = defaultdict(list)
     for topic, log_ns, pub_ns, payload in log.messages:
         row = {"log_time_ns": log_ns, "publish_time_ns": pub_ns}
-        _flatten("", message_json(payload), row)
+        _flatten("", message_json(payload, topic), row)
         rows[topic].append(row)
     names: dict[str, str] = {}
     used_names: set[str] = set()

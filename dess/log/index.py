@@ -94,7 +94,8 @@ class RunMessages:
     used: dict = field(default_factory=dict)            # (i, k) -> used msg (first seen)
     status: list = field(default_factory=list)          # [(msg, raw map)] in log order
     counts: Counter = field(default_factory=Counter)    # kind -> messages
-    bad: int = 0                                        # did not decode
+    bad: int = 0                                        # rejected (see rejections)
+    rejections: wire.Rejections = field(default_factory=wire.Rejections)
     duplicates: int = 0
 
 
@@ -121,8 +122,13 @@ def pick_run(log: LogData, run: str | None) -> str:
     return runs[0]
 
 
-def index_run(log: LogData, run: str) -> RunMessages:
+def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages:
+    """The run's messages through the live receivers' decoder (:func:`dess.runtime.wire.decode_key`,
+    same size limit): what a process rejected is rejected here too (``bad``, and per reason and
+    sender in ``rejections``), also steps beyond the horizon ``n_steps``; statuses are those that
+    continue the plant's status stream (:class:`dess.runtime.wire.StatusStream`)."""
     rm = RunMessages(run)
+    stream = wire.StatusStream(run, n_steps, rm.rejections)
     for topic, _log_ns, _pub_ns, payload in log.messages:
         try:
             r, kind, i = wire.parse_key(topic)
@@ -130,16 +136,19 @@ def index_run(log: LogData, run: str) -> RunMessages:
             continue
         if r != run:
             continue
-        obj = _unpack(payload)
         try:
-            if obj is None:
-                raise wire.WireError("not msgpack")
-            msg = wire.check(kind, obj, run=run)
-            if i is not None and msg["i"] != i:
-                raise wire.WireError("id does not match the key")
-        except wire.WireError:
+            kind, i, msg = wire.decode_key(topic, payload, run=run)
+            if n_steps is not None and kind != "config" and msg["k"] >= n_steps:
+                raise wire.WireError(f"step {msg['k']} beyond the run's {n_steps} steps",
+                                     "ahead")
+        except wire.WireError as e:
             rm.bad += 1
+            rm.rejections.add(e.reason, wire.sender_of(topic), str(e))
             continue
+        if kind == "status":
+            if stream.offer(payload) is None:
+                rm.bad += 1
+                continue
         rm.counts[kind] += 1
         if kind == "meas":
             key = (i, msg["k"])
@@ -158,6 +167,6 @@ def index_run(log: LogData, run: str) -> RunMessages:
             else:
                 rm.used[key] = msg
         elif kind == "status":
-            rm.status.append((msg, obj))
+            rm.status.append((msg, msg))          # (decoded, as the fields the report reads)
     return rm
 

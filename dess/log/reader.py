@@ -228,7 +228,7 @@ def decoded(log: LogData, run: str | None = None, on_error: str = "skip"
         kind = None
         try:
             kind = wire.kind_of(topic)
-            msg = wire.decode(kind, payload, run=run)
+            _k, _i, msg = wire.decode_key(topic, payload, run=run)
         except wire.WireError:
             if on_error == "raise":
                 raise

@@ -4,12 +4,20 @@ described there). Without a ``dess.scenario`` record from the caller (processes 
 the recorder takes the run's configuration from the plant (:func:`dess.log.writer.config_metadata`:
 the ``plant/config`` message, heard or asked for) and writes the same ``dess.scenario`` and
 ``dess.run`` records ``dess run`` hands over, plus ``dess.plant.versions``. At a clean close it
-adds ``dess.recording.end`` (message counts, stop reason).
+adds ``dess.recording.end`` (message counts, stop reason, rejected messages per reason and
+sender, and what it could not keep: ``lost``, steps of the plant's streams that never arrived,
+and ``not_written``, rejected messages left out during a flood).
+
+Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
+still written as received unless a flood is being shed). The run ends for the recorder at a
+``done`` status that continues the plant's status stream (:class:`dess.runtime.wire.StatusStream`),
+never at a stray ``{"done": true}``.
 """
 from __future__ import annotations
 
 import json
 import os
+import queue
 import sys
 import threading
 import time
@@ -18,10 +26,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from dess.config.errors import UsageError
-from dess.log.writer import (McapRecorder, SCENARIO_RECORD, config_metadata,
-                             normalize_metadata, publish_time_ns)
+from dess.log.writer import McapRecorder, SCENARIO_RECORD, config_metadata, normalize_metadata
 
 DONE_GRACE_S = 0.3
+SHED_BACKLOG = 20_000              # queued samples beyond which rejected ones are not written
 CONFIG_QUERY_EVERY_S = 0.5         # ask the plant for its config until it answers
 
 
@@ -32,6 +40,18 @@ def _wire():
 
 # --------------------------------------------------------------------------------------------
 # the recorder process
+
+def _n_steps(meta: dict) -> int | None:
+    """The run's number of steps from the ``dess.scenario`` record given, else None."""
+    rec = meta.get(SCENARIO_RECORD)
+    if not rec:
+        return None
+    try:
+        from dess.config.scenario import Scenario
+        return Scenario.from_dict(json.loads(rec["json"])).n_steps
+    except Exception:                   # noqa: BLE001 - then done is taken at any step
+        return None
+
 
 def default_out_path(run_id: str) -> Path:
     return Path("logs") / run_id / "run.mcap"
@@ -64,8 +84,6 @@ class _Recorder:
     """The recorder's role on its session (see :func:`record_main`)."""
 
     def __init__(self, opts: RecorderOptions, meta: dict, session, stop):
-        import queue
-
         import zenoh
         wire = _wire()
         self.wire, self.opts, self.meta, self.session, self.stop = wire, opts, meta, session, stop
@@ -85,7 +103,17 @@ class _Recorder:
         self.n_bad_t = 0
         self.why = ""
         self.counts: dict = {}
-        self.sub = session.declare_subscriber(wire.all_keys(run), zenoh.handlers.FifoChannel(16384))
+        self.rejections = wire.Rejections()
+        self.status = wire.StatusStream(run, _n_steps(meta), self.rejections)
+        self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
+        # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
+        # Python there), so a flood never backs up into the hub, where real messages would
+        # be dropped unseen; under a backlog, messages the decoder rejects are not written
+        # (counted), and nothing real is dropped without being counted
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.shed = 0
+        self.sub = session.declare_subscriber(
+            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False))
 
     def wake(self) -> None:
         pass                            # the loop polls the stop flag
@@ -99,6 +127,8 @@ class _Recorder:
         for name, r in recs.items():
             if name not in self.meta:
                 self.rec.add_metadata(name, r)
+        if self.status.n_steps is None:
+            self.status.n_steps = _n_steps(recs)
         self.want_config = False
         self.config_from = how
 
@@ -118,25 +148,54 @@ class _Recorder:
         """Record up to ``limit`` queued samples (bounded, so a flood cannot starve the flush
         timer and the stop checks)."""
         n = 0
+        q, wire = self.q, self.wire
         while n < limit:
-            sample = self.sub.try_recv()
-            if sample is None:
+            try:
+                sample = q.get_nowait()
+            except queue.Empty:
                 return n
-            log_ns = time.time_ns()
-            key = str(sample.key_expr)
-            payload = sample.payload.to_bytes()
-            pub_ns, m, has_t = publish_time_ns(payload, log_ns)
-            if not has_t:
-                self.n_bad_t += 1
-            self.rec.write(key, payload, log_ns, pub_ns)
-            if key == self.config_key and self.want_config:
-                self._take_config(payload, "message")
-            if (key == self.status_key and self.done_seen_at is None and isinstance(m, dict)
-                    and m.get("done") is True):
-                self.done_seen_at = time.monotonic()
-                self.why = self.why or self.stop.name or "done"
             n += 1
+            try:
+                self._one(sample, wire, q.qsize() > SHED_BACKLOG)
+            except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
+                self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
         return n
+
+    def _one(self, sample, wire, shedding: bool) -> None:
+        log_ns = time.time_ns()
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        try:
+            kind, _i, m = wire.decode_key(key, payload, run=self.opts.run)
+        except wire.WireError as e:
+            self.rejections.add(e.reason, wire.sender_of(key), str(e))
+            if shedding:                        # a flood: what the decoder rejects is not kept
+                self.shed += 1
+                return
+            self.n_bad_t += 1
+            self.rec.write(key, payload, log_ns, log_ns)
+            return
+        self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
+        if kind == "meas" or kind == "status":
+            self.seen.setdefault(key, set()).add(m["k"])
+        if kind == "config" and self.want_config:
+            self._take_config(payload, "message")
+        elif kind == "status" and self.status.offer(payload) is not None \
+                and self.status.done and self.done_seen_at is None:
+            self.done_seen_at = time.monotonic()
+            self.why = self.why or self.stop.name or "done"
+
+    def lost(self) -> dict:
+        """Steps of the plant's streams (status, each generator's meas) missing in the log
+        between step 0 and the newest status: messages the recorder never received."""
+        st = self.seen.get(self.status_key) or {-1}
+        lo, top = max(0, min(st)), max(st)       # a recorder started late: from its first
+        out = {}
+        for key, ks in self.seen.items():
+            miss = sum(1 for k in range(lo, top + 1) if k not in ks)
+            if miss:
+                out[key] = miss
+        return out
 
     def serve(self) -> None:
         o, stop = self.opts, self.stop
@@ -178,6 +237,14 @@ class _Recorder:
         counts["by_kind"] = dict(sorted(by_kind.items()))
         counts["config"] = ("given" if SCENARIO_RECORD in self.meta
                             else self.config_from or "not received")
+        lost = self.lost()
+        counts["rejected"] = self.rejections.as_dict()
+        counts["not_written"] = self.shed          # rejected during a flood: counted only
+        counts["lost"] = {"total": sum(lost.values()), "by_key": lost}
+        if lost or self.shed:
+            sys.stderr.write(f"dess record: warning: {sum(lost.values())} messages of the "
+                             f"plant's streams never arrived; {self.shed} rejected messages "
+                             f"not written (a flood)\n")
         if self.want_config:
             sys.stderr.write(f"dess record: warning: no configuration from the plant of "
                              f"run {self.opts.run}: {self.out} holds no scenario (give it with "

@@ -89,7 +89,7 @@ def reconstruct(log: LogData, run: str | None = None):
 
     run = pick_run(log, run)
     sc = scenario_of(log)
-    rm = index_run(log, run)
+    rm = index_run(log, run, sc.n_steps)
     if not rm.meas:
         raise UsageError(f"{log.path}: no meas messages for run {run}: no speeds to report")
     case = load_case()
@@ -220,6 +220,7 @@ def reconstruct(log: LogData, run: str | None = None):
         "speeds": "d_omega of the meas messages at the sample instants t_k",
         "storage_power": "setpoints as sent by the agents (held when missing, clipped to the limit)",
         "messages_by_kind": dict(sorted(rm.counts.items())), "undecodable_messages": rm.bad,
+        "rejected": rm.rejections.as_dict(),
         "duplicates": rm.duplicates,
         "deadline_misses": last_status["misses"] if last_status else None,
         "done": bool(last_status["done"]) if last_status else False,

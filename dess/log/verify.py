@@ -96,7 +96,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
     t0 = time.perf_counter()
     run = pick_run(log, run)
     sc = scenario_of(log)
-    rm = index_run(log, run)
+    rm = index_run(log, run, sc.n_steps)
     if not rm.meas:
         raise UsageError(f"{log.path}: no meas messages for run {run}: nothing to verify against")
     if not rm.setpoints:

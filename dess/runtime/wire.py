@@ -23,12 +23,18 @@ step) and ``t`` (simulated time, s). Units: ``d_omega`` rad/s (electrical speed 
 :class:`WireError`) anything malformed: not msgpack, not a map, wrong version or run id,
 missing or ill-typed field, NaN / inf, out-of-range value. Unknown fields are dropped, so a
 newer sender can add fields without breaking an older receiver.
+
+:func:`decode` is the one decoder of every receiver (plant, agents, recorder, the launcher,
+and the log tools: replay/verify, report, export), with one size limit (:data:`MAX_PAYLOAD`).
+Nothing a peer sends makes it raise anything but :class:`WireError`, whose ``reason`` (one of
+:data:`REASONS`) the receivers count per sender in a :class:`Rejections`.
 """
 from __future__ import annotations
 
 import functools
 import math
 import re
+from collections import Counter
 
 import msgpack
 
@@ -46,12 +52,56 @@ MAX_LIST = 1000                 # events / changes / ids per message
 MAX_ANGLE = 1.0e12              # rad: a diverging (unstable) run still reports its angles
 MAX_DEPTH = 8                   # nesting of the config message's maps
 MAX_PAYLOAD = 1 << 16           # bytes
+MAX_KEY = 256                   # characters of a key expression
+MAX_AHEAD = 8                   # steps a measurement may be ahead of the receiver's newest own
 
-_RUN_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+# why a message was rejected (WireError.reason)
+REASONS = ("size", "msgpack", "map", "version", "run", "missing", "type", "range", "key", "id",
+           "ahead", "time", "sequence", "kind", "internal")
+
+_RUN_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}\Z")
+_ID_STRS = frozenset(str(j) for j in range(1, N_GEN + 1))
 
 
 class WireError(ValueError):
-    """A message or key that does not follow the wire format."""
+    """A message or key that does not follow the wire format; ``reason``: one of
+    :data:`REASONS` (what the receivers count)."""
+
+    def __init__(self, msg: str, reason: str = "range"):
+        super().__init__(msg)
+        self.reason = reason
+
+
+class Rejections:
+    """Rejected messages of one process, counted per reason and per sender. Without
+    authenticated identities the sender is what the key claims (:func:`sender_of`)."""
+
+    def __init__(self):
+        self.total = 0
+        self.by_reason: Counter = Counter()
+        self.by_sender: Counter = Counter()
+        self.last = ""
+
+    def add(self, reason: str, sender: str, detail: str = "") -> None:
+        self.total += 1
+        self.by_reason[reason] += 1
+        self.by_sender[sender] += 1
+        self.last = detail
+
+    def as_dict(self) -> dict:
+        return {"total": self.total, "by_reason": dict(sorted(self.by_reason.items())),
+                "by_sender": dict(sorted(self.by_sender.items()))}
+
+
+def sender_of(key) -> str:
+    """Who a key claims to come from: ``plant``, ``agent/<i>``, ``links`` or ``unknown``."""
+    try:
+        _run, kind, i = parse_key(key)
+    except WireError:
+        return "unknown"
+    if kind in ("setpoint", "used"):
+        return f"agent/{i}"
+    return "links" if kind == "links" else "plant"
 
 
 # --------------------------------------------------------------------------- keys
@@ -59,7 +109,7 @@ class WireError(ValueError):
 def check_run_id(run: str) -> str:
     """Return ``run`` if it is a valid run id (1-64 of ``[A-Za-z0-9_-]``), else WireError."""
     if not isinstance(run, str) or not _RUN_RE.match(run):
-        raise WireError(f"bad run id {run!r}: use 1-64 characters of A-Z a-z 0-9 _ -")
+        raise WireError(f"bad run id {run!r}: use 1-64 characters of A-Z a-z 0-9 _ -", "run")
     return run
 
 
@@ -108,14 +158,17 @@ def all_keys(run: str) -> str:
 def parse_key(key) -> tuple[str, str, int | None]:
     """``(run, kind, i)`` of a data key (``i`` is None for status, config and links);
     WireError else."""
-    return _parse_key(str(key))
+    key = str(key)
+    if len(key) > MAX_KEY:
+        raise WireError(f"key of {len(key)} characters", "key")
+    return _parse_key(key)
 
 
 @functools.lru_cache(maxsize=4096)       # a run has a few dozen keys, parsed once each
 def _parse_key(key: str) -> tuple[str, str, int | None]:
     parts = key.split("/")
     if len(parts) < 4 or parts[0] != "dess" or not _RUN_RE.match(parts[1]):
-        raise WireError(f"not a dess data key: {key!r}")
+        raise WireError(f"not a dess data key: {key!r}", "key")
     run, rest = parts[1], parts[2:]
     if len(rest) == 2 and rest == ["plant", "status"]:
         return run, "status", None
@@ -127,9 +180,9 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
         head, idx, tail = rest
         kind = {("gen", "meas"): "meas", ("agent", "setpoint"): "setpoint",
                 ("agent", "used"): "used"}.get((head, tail))
-        if kind is not None and idx.isdigit() and idx == str(int(idx)) and 1 <= int(idx) <= N_GEN:
+        if kind is not None and idx in _ID_STRS:        # "1".."10" only ("²" is a digit too)
             return run, kind, int(idx)
-    raise WireError(f"not a dess data key: {key!r}")
+    raise WireError(f"not a dess data key: {key!r}", "key")
 
 
 def kind_of(key) -> str:
@@ -301,7 +354,7 @@ def encode(kind: str, msg: dict) -> bytes:
     """
     spec = _ENCODE.get(kind)
     if spec is None:
-        raise WireError(f"unknown message kind {kind!r}")
+        raise WireError(f"unknown message kind {kind!r}", "kind")
     out = dict(msg)
     out["v"] = VERSION
     for name, typ, plain in spec:
@@ -323,35 +376,34 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
     where = f"{kind}.{name}"
     if typ == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise WireError(f"{where}: expected a number, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a number, got {type(value).__name__}", "type")
         value = float(value)
         if not math.isfinite(value):
             raise WireError(f"{where}: not finite ({value})")
     elif typ == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise WireError(f"{where}: expected an integer, got {type(value).__name__}")
+            raise WireError(f"{where}: expected an integer, got {type(value).__name__}", "type")
     elif typ == "bool":
         if not isinstance(value, bool):
-            raise WireError(f"{where}: expected a boolean, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a boolean, got {type(value).__name__}", "type")
         return value
     elif typ in ("str", "run"):
         if not isinstance(value, str):
-            raise WireError(f"{where}: expected a string, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a string, got {type(value).__name__}", "type")
         if typ == "run" and not _RUN_RE.match(value):
-            raise WireError(f"{where}: bad run id {value!r}")
+            raise WireError(f"{where}: bad run id {value!r}", "run")
         if len(value) > 256:
             raise WireError(f"{where}: string too long")
         return value
     elif typ == "used":
         if not isinstance(value, dict):
-            raise WireError(f"{where}: expected a map, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a map, got {type(value).__name__}", "type")
         if len(value) > N_GEN:
             raise WireError(f"{where}: too many entries")
         out = {}
         for j, s in value.items():
-            if not (isinstance(j, str) and j.isdigit() and j == str(int(j))
-                    and 1 <= int(j) <= N_GEN):
-                raise WireError(f"{where}: bad neighbour id {j!r}")
+            if j not in _ID_STRS:                 # exactly "1".."10" (not "²", "01", 3)
+                raise WireError(f"{where}: bad neighbour id {j!r}", "id")
             if s is not None and (isinstance(s, bool) or not isinstance(s, int)
                                   or not 0 <= s <= MAX_STEP):
                 raise WireError(f"{where}[{j}]: expected a step number or nil, got {s!r}")
@@ -359,13 +411,13 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
         return out
     elif typ == "floatlist":
         if type(value) is not list:
-            raise WireError(f"{where}: expected a list, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a list, got {type(value).__name__}", "type")
         if len(value) > MAX_LIST:
             raise WireError(f"{where}: too many items")
         out = []
         for x in value:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
-                raise WireError(f"{where}: expected numbers, got {type(x).__name__}")
+                raise WireError(f"{where}: expected numbers, got {type(x).__name__}", "type")
             x = float(x)
             if not (lo <= x <= hi):                  # NaN fails too
                 raise WireError(f"{where}: {x} outside [{lo}, {hi}]")
@@ -374,21 +426,21 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
     elif typ == "map":
         _check_json_like(where, value, 0)
         if not isinstance(value, dict):
-            raise WireError(f"{where}: expected a map, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a map, got {type(value).__name__}", "type")
         return value
     elif typ in ("strlist", "intlist", "maplist"):
         if not isinstance(value, list):
-            raise WireError(f"{where}: expected a list, got {type(value).__name__}")
+            raise WireError(f"{where}: expected a list, got {type(value).__name__}", "type")
         if len(value) > MAX_LIST:
             raise WireError(f"{where}: too many items")
         for x in value:
             if typ == "strlist" and not isinstance(x, str):
-                raise WireError(f"{where}: expected strings, got {type(x).__name__}")
+                raise WireError(f"{where}: expected strings, got {type(x).__name__}", "type")
             if typ == "intlist" and (isinstance(x, bool) or not isinstance(x, int)
                                      or not 1 <= x <= N_GEN):
-                raise WireError(f"{where}: expected ids 1..{N_GEN}, got {x!r}")
+                raise WireError(f"{where}: expected ids 1..{N_GEN}, got {x!r}", "id")
             if typ == "maplist" and not isinstance(x, dict):
-                raise WireError(f"{where}: expected maps, got {type(x).__name__}")
+                raise WireError(f"{where}: expected maps, got {type(x).__name__}", "type")
         return value
     else:  # pragma: no cover
         raise AssertionError(typ)
@@ -417,10 +469,10 @@ def _check_json_like(where: str, value, depth: int) -> None:
     if isinstance(value, dict):
         for k, x in value.items():
             if not isinstance(k, str):
-                raise WireError(f"{where}: map key {k!r} is not a string")
+                raise WireError(f"{where}: map key {k!r} is not a string", "type")
             _check_json_like(f"{where}.{k}", x, depth + 1)
         return
-    raise WireError(f"{where}: {type(value).__name__} is not a JSON value")
+    raise WireError(f"{where}: {type(value).__name__} is not a JSON value", "type")
 
 
 def decode(kind: str, payload, run: str | None = None) -> dict:
@@ -431,22 +483,47 @@ def decode(kind: str, payload, run: str | None = None) -> dict:
     """
     spec = FIELDS.get(kind)
     if spec is None:
-        raise WireError(f"unknown message kind {kind!r}")
+        raise WireError(f"unknown message kind {kind!r}", "kind")
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         try:
             payload = payload.to_bytes()
         except AttributeError:
-            raise WireError(f"{kind}: payload is {type(payload).__name__}, not bytes") from None
+            raise WireError(f"{kind}: payload is {type(payload).__name__}, not bytes", "type") from None
     if len(payload) > MAX_PAYLOAD:
-        raise WireError(f"{kind}: payload of {len(payload)} bytes is too large")
+        raise WireError(f"{kind}: payload of {len(payload)} bytes is too large", "size")
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
-        raise WireError(f"{kind}: not msgpack ({type(e).__name__})") from None
+        raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
     return check(kind, obj, run=run)
 
 
-_ID_STRS = frozenset(str(j) for j in range(1, N_GEN + 1))
+def decode_key(key, payload, run: str | None = None) -> tuple[str, int | None, dict]:
+    """``(kind, i, msg)`` of a sample on a data key: :func:`parse_key` + :func:`decode`, and
+    the id in the message must be the key's. WireError (only) else."""
+    r, kind, i = parse_key(key)
+    if run is not None and r != run:
+        raise WireError(f"key {str(key)!r} of another run", "run")
+    msg = decode(kind, payload, run=run)
+    if i is not None and msg["i"] != i:
+        raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
+    return kind, i, msg
+
+
+def check_step(msg: dict, newest: int, n_steps: int | None, Ts_s: float | None = None,
+               ahead: int = MAX_AHEAD) -> dict:
+    """``msg`` if its step is plausible for a receiver whose newest step is ``newest``
+    (-1: none yet): inside the run's horizon ``0 <= k < n_steps`` and at most ``ahead`` steps
+    past ``newest``; with ``Ts_s``, its ``t`` within half a period of ``k * Ts_s``. WireError
+    ("ahead", "time") else: a step far ahead is rejected, never taken as the latest."""
+    k = msg["k"]
+    if n_steps is not None and k >= n_steps:
+        raise WireError(f"step {k} beyond the run's {n_steps} steps", "ahead")
+    if newest >= 0 and k > newest + ahead:
+        raise WireError(f"step {k} is {k - newest} steps ahead of {newest}", "ahead")
+    if Ts_s is not None and not abs(msg["t"] - k * Ts_s) <= 0.5 * Ts_s:
+        raise WireError(f"t={msg['t']!r} is not the time of step {k}", "time")
+    return msg
 
 
 def _fast_used(x) -> bool:
@@ -520,24 +597,82 @@ def check(kind: str, obj, run: str | None = None) -> dict:
         out = fast(obj, run)
         if out is not None:
             return out
+    try:
+        return _check_full(kind, obj, run)
+    except WireError:
+        raise
+    except Exception as e:         # noqa: BLE001 - a bug here must not stop a receiver
+        raise WireError(f"{kind}: unexpected {type(e).__name__} in the check", "internal") \
+            from None
+
+
+def _check_full(kind: str, obj, run: str | None) -> dict:
     spec = FIELDS.get(kind)
     if spec is None:
-        raise WireError(f"unknown message kind {kind!r}")
+        raise WireError(f"unknown message kind {kind!r}", "kind")
     if not isinstance(obj, dict):
-        raise WireError(f"{kind}: not a map ({type(obj).__name__})")
+        raise WireError(f"{kind}: not a map ({type(obj).__name__})", "map")
     v = obj.get("v")
     if isinstance(v, bool) or not isinstance(v, int) or v != VERSION:
-        raise WireError(f"{kind}: wire version {v!r}, expected {VERSION}")
+        raise WireError(f"{kind}: wire version {v!r}, expected {VERSION}", "version")
     out = {}
     for name, typ, req, lo, hi, _desc in spec:
         if name not in obj or (obj[name] is None and not req):
             if req:
-                raise WireError(f"{kind}: missing field {name!r}")
+                raise WireError(f"{kind}: missing field {name!r}", "missing")
             continue
         out[name] = _check(kind, name, typ, lo, hi, obj[name])
     if run is not None and out["run"] != run:
-        raise WireError(f"{kind}: run {out['run']!r}, expected {run!r}")
+        raise WireError(f"{kind}: run {out['run']!r}, expected {run!r}", "run")
     return out
 
 
 _FAST = {kind: f for kind in KINDS if (f := _fast_checker(kind)) is not None}
+
+
+# --------------------------------------------------------------------------- the status stream
+
+class StatusStream:
+    """The plant's ``status`` messages followed as one stream (the launcher and the
+    recorder): a status counts only if it decodes and its step continues the stream - after
+    the newest one, at most :data:`MAX_AHEAD` past it (the first: from step 0..MAX_AHEAD), inside
+    the horizon ``n_steps`` when known; three consecutive steps further ahead resynchronise
+    (a follower that started late). ``done`` counts only from such a status at the last step
+    (``n_steps - 1``) or one marked ``aborted``. Anything else is rejected and counted in
+    ``rejections``; :meth:`offer` never raises.
+
+    Without authentication this is what the wire can check: a forger who sends the plant's
+    next step first is not caught here (the identity check is the access control's)."""
+
+    def __init__(self, run: str, n_steps: int | None = None, rejections: Rejections | None = None):
+        self.run, self.n_steps = run, n_steps
+        self.rejections = rejections if rejections is not None else Rejections()
+        self.newest = -1
+        self.done = False
+        self.accepted = 0
+        self._ahead = (-2, 0)
+
+    def offer(self, payload, sender: str = "plant") -> dict | None:
+        """The decoded status if it continues the stream, else None (counted)."""
+        try:
+            msg = decode("status", payload, run=self.run)
+            k, n = msg["k"], self.n_steps
+            if n is not None and k >= n:
+                raise WireError(f"status step {k} beyond the run's {n} steps", "ahead")
+            if k <= self.newest:
+                raise WireError(f"status step {k} after step {self.newest}", "sequence")
+            if k > self.newest + MAX_AHEAD:
+                prev, run_len = self._ahead
+                self._ahead = (k, run_len + 1 if k == prev + 1 else 1)
+                if self._ahead[1] < 3:
+                    raise WireError(f"status step {k} far ahead of {self.newest}", "ahead")
+            if msg["done"] and not (n is None or k == n - 1 or "aborted" in msg["events"]):
+                raise WireError(f"done at step {k} of {n}", "sequence")
+        except WireError as e:
+            self.rejections.add(e.reason, sender, str(e))
+            return None
+        self._ahead = (-2, 0)
+        self.newest = k
+        self.accepted += 1
+        self.done = self.done or msg["done"]
+        return msg

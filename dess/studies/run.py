@@ -171,7 +171,7 @@ def _link_key(name: str):
 
 def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
     """``links``: every agent's Receiver statistics and the plant's setpoint links, one map."""
-    links, missing = {}, []
+    links, missing, rejections = {}, [], {}
     for i in ids:
         try:
             d = json.loads((out / f"agent{i}.links.json").read_text())
@@ -180,9 +180,12 @@ def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
             continue
         if isinstance(d, dict) and isinstance(d.get("links"), dict):
             links.update(d["links"])
+        if isinstance(d, dict) and isinstance(d.get("rejections"), dict):
+            rejections[str(i)] = d["rejections"]
     if setpoint_links:
         links.update(setpoint_links)
-    res = {"links": {k: links[k] for k in sorted(links, key=_link_key)} or None}
+    res = {"links": {k: links[k] for k in sorted(links, key=_link_key)} or None,
+           "agent_rejections": rejections}
     if missing:
         res["link_stats_missing"] = missing
     return res
@@ -250,15 +253,15 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
 def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code)."""
+    stream = wire.StatusStream(run, progress.n)      # done only from the plant's own stream
     while True:
         while True:
             smp = status_sub.try_recv()
             if smp is None:
                 break
-            try:
-                progress.status(wire.decode("status", smp.payload.to_bytes(), run=run))
-            except wire.WireError:
-                pass
+            st = stream.offer(smp.payload)
+            if st is not None:
+                progress.status(st)
         if stop:
             return f"interrupted (signal {stop.signum})", 130
         prc = plant.poll()
@@ -302,6 +305,9 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
         "mcap": str(out / "run.mcap"),
         "messages": counts.get("messages"),
         "messages_by_kind": counts.get("by_kind"),
+        "recorder_rejections": counts.get("rejected"),
+        "recorder_lost": counts.get("lost"),
+        "recorder_not_written": counts.get("not_written"),
         "agents": {str(i): c.pid for i, c in zip(ids, sup.agents())},
         "agent_exit_codes": {str(i): c.rc for i, c in zip(ids, sup.agents())},
         "pids": {"launcher": os.getpid(), "plant": plant.pid, "recorder": rec.pid},

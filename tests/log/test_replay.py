@@ -375,8 +375,8 @@ def test_export_json_and_csv(synth, tmp_path, capsys):
     files = sorted(p.name for p in (tmp_path / "csv").iterdir())
     assert len(files) == len(orig.channels) == 21 and "plant_status.csv" in files
     lines = (tmp_path / "csv" / "agent_10_setpoint.csv").read_text().splitlines()
-    assert lines[0].split(",") == ["log_time_ns", "publish_time_ns", "run", "k", "t", "i",
-                                   "P_s", "saturated", "rejected", "used.1", "used.2", "used.3", "v"]
+    assert lines[0].split(",") == ["log_time_ns", "publish_time_ns", "v", "run", "k", "t", "i",
+                                   "P_s", "saturated", "rejected", "used.1", "used.2", "used.3"]
     assert len(lines) == 1 + orig.count(wire.setpoint_key("syn", 10))
     meas = (tmp_path / "csv" / "gen_4_meas.csv").read_text().splitlines()
     hdr = meas[0].split(",")
