@@ -27,7 +27,7 @@ is over. Callbacks only queue samples; one loop does the work:
 * at exit (``stats_out``) the per-link statistics go to a JSON file, which ``dess run``
   merges into the summary.
 * a message that does not decode (:func:`dess.runtime.wire.decode`: not msgpack, wrong version
-  / run / id, NaN, out of range) or whose step is implausible (:func:`dess.runtime.wire.check_step`:
+  / run / id, NaN, out of range) or whose step is implausible (:func:`dess.runtime.intake.check_step`:
   beyond the run's horizon, more than ``MAX_AHEAD`` steps past the newest own step, ``t`` not
   the step's time) is rejected and counted per reason and sender with a warning: a step far
   ahead is never taken as the latest (three consecutive own steps ahead are: own measurements
@@ -47,7 +47,7 @@ import time
 from dataclasses import dataclass, field
 
 from dess.config.errors import UsageError
-from dess.runtime import wire
+from dess.runtime import intake, wire
 from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process, stats_ms
 from dess.runtime.transport import TransportOptions
 
@@ -127,7 +127,7 @@ class Agent:
         self.last_k = -1
         self.plant_seen = False
         self.plant_gone = False
-        self.rejections = wire.Rejections()
+        self.rejections = intake.Rejections()
         self.n_steps, self.Ts_s = sc.n_steps, sc.Ts_s
         self._ahead = (-2, 0)            # (step, run length) of own meas rejected as ahead
         self.stale = 0
@@ -185,7 +185,7 @@ class Agent:
         return self.rejections.total
 
     def _reject(self, e: "wire.WireError", key: str, what: str = "reject"):
-        self.rejections.add(e.reason, wire.sender_of(key), str(e))
+        self.rejections.add(e.reason, intake.sender_of(key), str(e))
         self.warn(what, f"rejected message on {key}: {e}")
 
     def _take(self, item, now: float):
@@ -252,7 +252,7 @@ class Agent:
             m = wire.decode("meas", smp.payload, run=self.run)
             if m["i"] != j:
                 raise wire.WireError(f"generator id {m['i']} on generator {j}'s key", "id")
-            wire.check_step(m, newest, self.n_steps, self.Ts_s)
+            intake.check_step(m, newest, self.n_steps, self.Ts_s)
         except wire.WireError as e:
             if not (e.reason == "ahead" and j == self.i and self._resync(m)):
                 self._reject(e, wire.meas_key(self.run, j))

@@ -29,7 +29,7 @@ class PlantCounters:
 
     def __post_init__(self):
         if self.rejections is None:
-            from dess.runtime.wire import Rejections
+            from dess.runtime.intake import Rejections
             self.rejections = Rejections()
 
     def reject(self, why: str, sender: str = "unknown", detail: str = "") -> None:

@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
-from dess.runtime import wire
+from dess.runtime import intake, wire
 from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process
 from dess.runtime.versions import versions_metadata
 from plant_server import report
@@ -182,7 +182,7 @@ class PlantServer:
             self._reject("internal", "", f"{type(e).__name__} handling a sample: {e}")
 
     def _reject(self, why: str, key: str, detail: str):
-        self.counters.reject(why, wire.sender_of(key), detail)
+        self.counters.reject(why, intake.sender_of(key), detail)
         self.warn("reject", f"rejected message on {key[:wire.MAX_KEY]!r}: {detail}")
 
     def _on_links(self, smp):

@@ -16,7 +16,7 @@ import msgpack
 
 from dess.config.errors import UsageError
 from dess.log.reader import LogData, read_log
-from dess.runtime import wire
+from dess.runtime import intake, wire
 
 SCENARIO_RECORD = "dess.scenario"     # metadata record written by dess run (via the recorder)
 RUN_RECORD = "dess.run"
@@ -95,7 +95,7 @@ class RunMessages:
     status: list = field(default_factory=list)          # [(msg, raw map)] in log order
     counts: Counter = field(default_factory=Counter)    # kind -> messages
     bad: int = 0                                        # rejected (see rejections)
-    rejections: wire.Rejections = field(default_factory=wire.Rejections)
+    rejections: intake.Rejections = field(default_factory=intake.Rejections)
     duplicates: int = 0
 
 
@@ -126,9 +126,9 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
     """The run's messages through the live receivers' decoder (:func:`dess.runtime.wire.decode_key`,
     same size limit): what a process rejected is rejected here too (``bad``, and per reason and
     sender in ``rejections``), also steps beyond the horizon ``n_steps``; statuses are those that
-    continue the plant's status stream (:class:`dess.runtime.wire.StatusStream`)."""
+    continue the plant's status stream (:class:`dess.runtime.intake.StatusStream`)."""
     rm = RunMessages(run)
-    stream = wire.StatusStream(run, n_steps, rm.rejections)
+    stream = intake.StatusStream(run, n_steps, rm.rejections)
     for topic, _log_ns, _pub_ns, payload in log.messages:
         try:
             r, kind, i = wire.parse_key(topic)
@@ -143,7 +143,7 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
                                      "ahead")
         except wire.WireError as e:
             rm.bad += 1
-            rm.rejections.add(e.reason, wire.sender_of(topic), str(e))
+            rm.rejections.add(e.reason, intake.sender_of(topic), str(e))
             continue
         if kind == "status":
             if stream.offer(payload) is None:

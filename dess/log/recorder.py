@@ -10,7 +10,7 @@ and ``not_written``, rejected messages left out during a flood).
 
 Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
 still written as received unless a flood is being shed). The run ends for the recorder at a
-``done`` status that continues the plant's status stream (:class:`dess.runtime.wire.StatusStream`),
+``done`` status that continues the plant's status stream (:class:`dess.runtime.intake.StatusStream`),
 never at a stray ``{"done": true}``.
 """
 from __future__ import annotations
@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from dess.config.errors import UsageError
+from dess.runtime import intake
 from dess.log.writer import McapRecorder, SCENARIO_RECORD, config_metadata, normalize_metadata
 
 DONE_GRACE_S = 0.3
@@ -103,8 +104,8 @@ class _Recorder:
         self.n_bad_t = 0
         self.why = ""
         self.counts: dict = {}
-        self.rejections = wire.Rejections()
-        self.status = wire.StatusStream(run, _n_steps(meta), self.rejections)
+        self.rejections = intake.Rejections()
+        self.status = intake.StatusStream(run, _n_steps(meta), self.rejections)
         self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
         # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
         # Python there), so a flood never backs up into the hub, where real messages would
@@ -168,7 +169,7 @@ class _Recorder:
         try:
             kind, _i, m = wire.decode_key(key, payload, run=self.opts.run)
         except wire.WireError as e:
-            self.rejections.add(e.reason, wire.sender_of(key), str(e))
+            self.rejections.add(e.reason, intake.sender_of(key), str(e))
             if shedding:                        # a flood: what the decoder rejects is not kept
                 self.shed += 1
                 return

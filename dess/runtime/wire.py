@@ -27,16 +27,17 @@ newer sender can add fields without breaking an older receiver.
 :func:`decode` is the one decoder of every receiver (plant, agents, recorder, the launcher,
 and the log tools: replay/verify, report, export), with one size limit (:data:`MAX_PAYLOAD`).
 Nothing a peer sends makes it raise anything but :class:`WireError`, whose ``reason`` (one of
-:data:`REASONS`) the receivers count per sender in a :class:`Rejections`.
+:data:`REASONS`) the receivers count per sender (:mod:`dess.runtime.intake`).
 """
 from __future__ import annotations
 
 import functools
 import math
 import re
-from collections import Counter
 
 import msgpack
+
+from dess.runtime.wire_schema import json_schema
 
 VERSION = 1
 N_GEN = 10                      # generator / agent ids are 1..N_GEN (IEEE 39-bus: 10 machines)
@@ -70,38 +71,6 @@ class WireError(ValueError):
     def __init__(self, msg: str, reason: str = "range"):
         super().__init__(msg)
         self.reason = reason
-
-
-class Rejections:
-    """Rejected messages of one process, counted per reason and per sender. Without
-    authenticated identities the sender is what the key claims (:func:`sender_of`)."""
-
-    def __init__(self):
-        self.total = 0
-        self.by_reason: Counter = Counter()
-        self.by_sender: Counter = Counter()
-        self.last = ""
-
-    def add(self, reason: str, sender: str, detail: str = "") -> None:
-        self.total += 1
-        self.by_reason[reason] += 1
-        self.by_sender[sender] += 1
-        self.last = detail
-
-    def as_dict(self) -> dict:
-        return {"total": self.total, "by_reason": dict(sorted(self.by_reason.items())),
-                "by_sender": dict(sorted(self.by_sender.items()))}
-
-
-def sender_of(key) -> str:
-    """Who a key claims to come from: ``plant``, ``agent/<i>``, ``links`` or ``unknown``."""
-    try:
-        _run, kind, i = parse_key(key)
-    except WireError:
-        return "unknown"
-    if kind in ("setpoint", "used"):
-        return f"agent/{i}"
-    return "links" if kind == "links" else "plant"
 
 
 # --------------------------------------------------------------------------- keys
@@ -267,57 +236,9 @@ FIELDS: dict[str, list[tuple]] = {
     ],
 }
 
-_JSON_TYPE = {"int": "integer", "float": "number", "bool": "boolean", "str": "string",
-              "run": "string"}
-
-
-def _json_schema(kind: str) -> dict:
-    props: dict[str, dict] = {}
-    required = []
-    for name, typ, req, lo, hi, desc in FIELDS[kind]:
-        if typ in _JSON_TYPE:
-            p: dict = {"type": _JSON_TYPE[typ]}
-            if typ == "run":
-                p["pattern"] = _RUN_RE.pattern
-        elif typ == "used":
-            p = {"type": "object",
-                 "patternProperties": {"^[0-9]+$": {"type": ["integer", "null"], "minimum": 0}},
-                 "additionalProperties": False}
-        elif typ == "strlist":
-            p = {"type": "array", "items": {"type": "string"}, "maxItems": MAX_LIST}
-        elif typ == "intlist":
-            p = {"type": "array", "items": {"type": "integer", "minimum": 1, "maximum": N_GEN},
-                 "maxItems": MAX_LIST}
-        elif typ == "maplist":
-            p = {"type": "array", "items": {"type": "object"}, "maxItems": MAX_LIST}
-        elif typ == "floatlist":
-            p = {"type": "array", "items": {"type": "number", "minimum": lo, "maximum": hi},
-                 "maxItems": MAX_LIST}
-            lo = hi = None
-        elif typ == "map":
-            p = {"type": "object"}
-        else:  # pragma: no cover - table error
-            raise AssertionError(typ)
-        if lo is not None:
-            p["minimum"] = lo
-        if hi is not None:
-            p["maximum"] = hi
-        p["description"] = desc
-        props[name] = p
-        if req:
-            required.append(name)
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "$id": f"dess/wire/v{VERSION}/{kind}",
-        "title": f"dess {kind} (wire v{VERSION}, msgpack map)",
-        "type": "object",
-        "properties": props,
-        "required": required,
-        "additionalProperties": True,
-    }
-
-
-SCHEMAS: dict[str, dict] = {kind: _json_schema(kind) for kind in KINDS}
+SCHEMAS: dict[str, dict] = {
+    kind: json_schema(kind, FIELDS[kind], version=VERSION, run_pattern=_RUN_RE.pattern,
+                      max_list=MAX_LIST, n_gen=N_GEN) for kind in KINDS}
 
 
 # --------------------------------------------------------------------------- encode
@@ -510,22 +431,6 @@ def decode_key(key, payload, run: str | None = None) -> tuple[str, int | None, d
     return kind, i, msg
 
 
-def check_step(msg: dict, newest: int, n_steps: int | None, Ts_s: float | None = None,
-               ahead: int = MAX_AHEAD) -> dict:
-    """``msg`` if its step is plausible for a receiver whose newest step is ``newest``
-    (-1: none yet): inside the run's horizon ``0 <= k < n_steps`` and at most ``ahead`` steps
-    past ``newest``; with ``Ts_s``, its ``t`` within half a period of ``k * Ts_s``. WireError
-    ("ahead", "time") else: a step far ahead is rejected, never taken as the latest."""
-    k = msg["k"]
-    if n_steps is not None and k >= n_steps:
-        raise WireError(f"step {k} beyond the run's {n_steps} steps", "ahead")
-    if newest >= 0 and k > newest + ahead:
-        raise WireError(f"step {k} is {k - newest} steps ahead of {newest}", "ahead")
-    if Ts_s is not None and not abs(msg["t"] - k * Ts_s) <= 0.5 * Ts_s:
-        raise WireError(f"t={msg['t']!r} is not the time of step {k}", "time")
-    return msg
-
-
 def _fast_used(x) -> bool:
     """Accept-only check of a ``used`` map: ids "1".."N_GEN" -> a step number or nil."""
     if type(x) is not dict or len(x) > N_GEN:
@@ -629,50 +534,3 @@ def _check_full(kind: str, obj, run: str | None) -> dict:
 
 _FAST = {kind: f for kind in KINDS if (f := _fast_checker(kind)) is not None}
 
-
-# --------------------------------------------------------------------------- the status stream
-
-class StatusStream:
-    """The plant's ``status`` messages followed as one stream (the launcher and the
-    recorder): a status counts only if it decodes and its step continues the stream - after
-    the newest one, at most :data:`MAX_AHEAD` past it (the first: from step 0..MAX_AHEAD), inside
-    the horizon ``n_steps`` when known; three consecutive steps further ahead resynchronise
-    (a follower that started late). ``done`` counts only from such a status at the last step
-    (``n_steps - 1``) or one marked ``aborted``. Anything else is rejected and counted in
-    ``rejections``; :meth:`offer` never raises.
-
-    Without authentication this is what the wire can check: a forger who sends the plant's
-    next step first is not caught here (the identity check is the access control's)."""
-
-    def __init__(self, run: str, n_steps: int | None = None, rejections: Rejections | None = None):
-        self.run, self.n_steps = run, n_steps
-        self.rejections = rejections if rejections is not None else Rejections()
-        self.newest = -1
-        self.done = False
-        self.accepted = 0
-        self._ahead = (-2, 0)
-
-    def offer(self, payload, sender: str = "plant") -> dict | None:
-        """The decoded status if it continues the stream, else None (counted)."""
-        try:
-            msg = decode("status", payload, run=self.run)
-            k, n = msg["k"], self.n_steps
-            if n is not None and k >= n:
-                raise WireError(f"status step {k} beyond the run's {n} steps", "ahead")
-            if k <= self.newest:
-                raise WireError(f"status step {k} after step {self.newest}", "sequence")
-            if k > self.newest + MAX_AHEAD:
-                prev, run_len = self._ahead
-                self._ahead = (k, run_len + 1 if k == prev + 1 else 1)
-                if self._ahead[1] < 3:
-                    raise WireError(f"status step {k} far ahead of {self.newest}", "ahead")
-            if msg["done"] and not (n is None or k == n - 1 or "aborted" in msg["events"]):
-                raise WireError(f"done at step {k} of {n}", "sequence")
-        except WireError as e:
-            self.rejections.add(e.reason, sender, str(e))
-            return None
-        self._ahead = (-2, 0)
-        self.newest = k
-        self.accepted += 1
-        self.done = self.done or msg["done"]
-        return msg

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json, to_json
-from dess.runtime import wire
+from dess.runtime import intake, wire
 from dess.runtime.process import StopFlag
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
 
@@ -253,7 +253,7 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
 def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code)."""
-    stream = wire.StatusStream(run, progress.n)      # done only from the plant's own stream
+    stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
     while True:
         while True:
             smp = status_sub.try_recv()
