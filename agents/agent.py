@@ -152,7 +152,8 @@ class Agent:
         self.subs.append(s.declare_subscriber(
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False)))
-        self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i))
+        from dess.runtime.transport import stream_qos
+        self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i), **stream_qos())
 
     def wake(self):
         self.q.put((_WAKE, None))

@@ -69,6 +69,7 @@ from plant_server.report import PlantCounters, scenario_events
 from plant_server.sequencer import LinkSequencer
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
+LINGER_S = 5.0                   # the hub waits at most this long for the recorder to leave
 _AGENT_IDS = frozenset(str(i) for i in range(1, wire.N_GEN + 1))
 
 
@@ -136,12 +137,14 @@ class PlantServer:
         self.sub_alive = s.liveliness().declare_subscriber(
             f"dess/{run}/alive/**",
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True)
-        self.pub_meas = {i: s.declare_publisher(wire.meas_key(run, i)) for i in self.ids}
-        self.pub_status = s.declare_publisher(wire.status_key(run))
+        from dess.runtime.transport import stream_qos
+        qos = stream_qos()                 # a flood on the hub never drops these
+        self.pub_meas = {i: s.declare_publisher(wire.meas_key(run, i), **qos) for i in self.ids}
+        self.pub_status = s.declare_publisher(wire.status_key(run), **qos)
         self.sub_links = s.declare_subscriber(
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False))
-        self.pub_links = s.declare_publisher(wire.links_key(run))
+        self.pub_links = s.declare_publisher(wire.links_key(run), **qos)
         self.pub_config = s.declare_publisher(wire.config_key(run))
         self.qbl_config = s.declare_queryable(wire.config_key(run), self._on_config_query)
 
@@ -388,7 +391,19 @@ class PlantServer:
         """The whole run: wait for the agents, step to the end; the summary."""
         self.wait_for_agents()
         self.run_loop()
+        self._linger()
         return self.summary()
+
+    def _linger(self, timeout_s: float = LINGER_S) -> None:
+        """After the final status: while the recorder is there (at most ``timeout_s``), keep
+        the session - the run's hub - up, so that what is still queued for the recorder (a
+        flood's backlog ahead of the last steps) reaches it instead of going down with the
+        hub. The recorder leaves on its own once it has the final status."""
+        t_end = time.monotonic() + timeout_s
+        while self.recorder_alive and not self.stop and time.monotonic() < t_end:
+            item = self._get(0.05)
+            if item is not None:
+                self._handle(item)
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict:

@@ -6,7 +6,8 @@ the ``plant/config`` message, heard or asked for) and writes the same ``dess.sce
 ``dess.run`` records ``dess run`` hands over, plus ``dess.plant.versions``. At a clean close it
 adds ``dess.recording.end`` (message counts, stop reason, rejected messages per reason and
 sender, and what it could not keep: ``lost``, steps of the plant's streams that never arrived,
-and ``not_written``, rejected messages left out during a flood).
+``not_written``, rejected messages left out during a flood, and ``unread``, messages still
+queued when it had to stop).
 
 Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
 still written as received unless a flood is being shed). The run ends for the recorder at a
@@ -31,6 +32,7 @@ from dess.log.writer import McapRecorder, SCENARIO_RECORD, config_metadata, norm
 
 DONE_GRACE_S = 0.3
 SHED_BACKLOG = 20_000              # queued samples beyond which rejected ones are not written
+FINAL_DRAIN_S = 3.0                # at the stop: time to record what is still queued
 CONFIG_QUERY_EVERY_S = 0.5         # ask the plant for its config until it answers
 
 
@@ -177,7 +179,8 @@ class _Recorder:
             self.rec.write(key, payload, log_ns, log_ns)
             return
         self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
-        if kind == "meas" or kind == "status":
+        if (kind == "meas" or kind == "status") \
+                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])
         if kind == "config" and self.want_config:
             self._take_config(payload, "message")
@@ -188,13 +191,15 @@ class _Recorder:
 
     def lost(self) -> dict:
         """Steps of the plant's streams (status, each generator's meas) missing in the log
-        between step 0 and the newest status: messages the recorder never received."""
-        st = self.seen.get(self.status_key) or {-1}
-        lo, top = max(0, min(st)), max(st)       # a recorder started late: from its first
+        between the first and the newest status of the plant's stream: messages the recorder
+        never received (steps outside that range, e.g. forged ones far ahead, do not count)."""
+        st = self.seen.get(self.status_key) or set()
+        top = self.status.newest
+        lo = max(0, min((k for k in st if k <= top), default=0))   # a recorder started late
         out = {}
         for key, ks in self.seen.items():
-            miss = sum(1 for k in range(lo, top + 1) if k not in ks)
-            if miss:
+            miss = (top - lo + 1) - sum(1 for k in ks if lo <= k <= top)
+            if miss > 0:
                 out[key] = miss
         return out
 
@@ -215,7 +220,9 @@ class _Recorder:
                 break
             if not got:
                 time.sleep(o.poll_s)
-        self._drain(limit=100_000)               # whatever already arrived (bounded)
+        t_end = time.monotonic() + FINAL_DRAIN_S  # whatever already arrived (bounded in time;
+        while time.monotonic() < t_end and self._drain():     # what is left is counted)
+            pass
         if self.want_config:                     # a reply still on its way
             self._ask_config(time.monotonic())
 
@@ -241,11 +248,13 @@ class _Recorder:
         lost = self.lost()
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
+        counts["unread"] = unread = self.q.qsize()  # still queued at the stop: not recorded
         counts["lost"] = {"total": sum(lost.values()), "by_key": lost}
-        if lost or self.shed:
+        if lost or self.shed or unread:
             sys.stderr.write(f"dess record: warning: {sum(lost.values())} messages of the "
-                             f"plant's streams never arrived; {self.shed} rejected messages "
-                             f"not written (a flood)\n")
+                             f"plant's streams missing, {unread} messages still queued at the "
+                             f"stop (not recorded), {self.shed} rejected messages not written "
+                             f"(a flood)\n")
         if self.want_config:
             sys.stderr.write(f"dess record: warning: no configuration from the plant of "
                              f"run {self.opts.run}: {self.out} holds no scenario (give it with "

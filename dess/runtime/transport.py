@@ -81,6 +81,15 @@ def make_config(mode: str = "peer", connect=(), listen=(), *, timeout_s: float =
     return c
 
 
+def stream_qos() -> dict:
+    """Publisher options of the run's own streams (measurements, setpoints, status, link
+    confirmations): never dropped on a congested link (``BLOCK``: a flood from elsewhere in
+    the default ``DATA`` priority fills its own queue, not these), one priority above it."""
+    import zenoh
+    return {"congestion_control": zenoh.CongestionControl.BLOCK,
+            "priority": zenoh.Priority.DATA_HIGH}
+
+
 def port_in_use(host: str, port: int) -> bool:
     """True if a TCP listener could not bind ``host:port`` right now."""
     fam = socket.AF_INET6 if ":" in host else socket.AF_INET
