@@ -4,12 +4,21 @@ described there). Without a ``dess.scenario`` record from the caller (processes 
 the recorder takes the run's configuration from the plant (:func:`dess.log.writer.config_metadata`:
 the ``plant/config`` message, heard or asked for) and writes the same ``dess.scenario`` and
 ``dess.run`` records ``dess run`` hands over, plus ``dess.plant.versions``. At a clean close it
-adds ``dess.recording.end`` (message counts, stop reason).
+adds ``dess.recording.end`` (message counts, stop reason, rejected messages per reason and
+sender, and what it could not keep: ``lost``, steps of the plant's streams that never arrived,
+``not_written``, rejected messages left out during a flood, and ``unread``, messages still
+queued when it had to stop).
+
+Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
+still written as received unless a flood is being shed). The run ends for the recorder at a
+``done`` status that continues the plant's status stream (:class:`dess.runtime.intake.StatusStream`),
+never at a stray ``{"done": true}``.
 """
 from __future__ import annotations
 
 import json
 import os
+import queue
 import sys
 import threading
 import time
@@ -18,10 +27,12 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from dess.config.errors import UsageError
-from dess.log.writer import (McapRecorder, SCENARIO_RECORD, config_metadata,
-                             normalize_metadata, publish_time_ns)
+from dess.runtime import intake
+from dess.log.writer import McapRecorder, SCENARIO_RECORD, config_metadata, normalize_metadata
 
 DONE_GRACE_S = 0.3
+SHED_BACKLOG = 20_000              # queued samples beyond which rejected ones are not written
+FINAL_DRAIN_S = 3.0                # at the stop: time to record what is still queued
 CONFIG_QUERY_EVERY_S = 0.5         # ask the plant for its config until it answers
 
 
@@ -32,6 +43,18 @@ def _wire():
 
 # --------------------------------------------------------------------------------------------
 # the recorder process
+
+def _n_steps(meta: dict) -> int | None:
+    """The run's number of steps from the ``dess.scenario`` record given, else None."""
+    rec = meta.get(SCENARIO_RECORD)
+    if not rec:
+        return None
+    try:
+        from dess.config.scenario import Scenario
+        return Scenario.from_dict(json.loads(rec["json"])).n_steps
+    except Exception:                   # noqa: BLE001 - then done is taken at any step
+        return None
+
 
 def default_out_path(run_id: str) -> Path:
     return Path("logs") / run_id / "run.mcap"
@@ -64,8 +87,6 @@ class _Recorder:
     """The recorder's role on its session (see :func:`record_main`)."""
 
     def __init__(self, opts: RecorderOptions, meta: dict, session, stop):
-        import queue
-
         import zenoh
         wire = _wire()
         self.wire, self.opts, self.meta, self.session, self.stop = wire, opts, meta, session, stop
@@ -85,7 +106,17 @@ class _Recorder:
         self.n_bad_t = 0
         self.why = ""
         self.counts: dict = {}
-        self.sub = session.declare_subscriber(wire.all_keys(run), zenoh.handlers.FifoChannel(16384))
+        self.rejections = intake.Rejections()
+        self.status = intake.StatusStream(run, _n_steps(meta), self.rejections)
+        self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
+        # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
+        # Python there), so a flood never backs up into the hub, where real messages would
+        # be dropped unseen; under a backlog, messages the decoder rejects are not written
+        # (counted), and nothing real is dropped without being counted
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.shed = 0
+        self.sub = session.declare_subscriber(
+            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False))
 
     def wake(self) -> None:
         pass                            # the loop polls the stop flag
@@ -99,6 +130,8 @@ class _Recorder:
         for name, r in recs.items():
             if name not in self.meta:
                 self.rec.add_metadata(name, r)
+        if self.status.n_steps is None:
+            self.status.n_steps = _n_steps(recs)
         self.want_config = False
         self.config_from = how
 
@@ -118,25 +151,57 @@ class _Recorder:
         """Record up to ``limit`` queued samples (bounded, so a flood cannot starve the flush
         timer and the stop checks)."""
         n = 0
+        q, wire = self.q, self.wire
         while n < limit:
-            sample = self.sub.try_recv()
-            if sample is None:
+            try:
+                sample = q.get_nowait()
+            except queue.Empty:
                 return n
-            log_ns = time.time_ns()
-            key = str(sample.key_expr)
-            payload = sample.payload.to_bytes()
-            pub_ns, m, has_t = publish_time_ns(payload, log_ns)
-            if not has_t:
-                self.n_bad_t += 1
-            self.rec.write(key, payload, log_ns, pub_ns)
-            if key == self.config_key and self.want_config:
-                self._take_config(payload, "message")
-            if (key == self.status_key and self.done_seen_at is None and isinstance(m, dict)
-                    and m.get("done") is True):
-                self.done_seen_at = time.monotonic()
-                self.why = self.why or self.stop.name or "done"
             n += 1
+            try:
+                self._one(sample, wire, q.qsize() > SHED_BACKLOG)
+            except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
+                self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
         return n
+
+    def _one(self, sample, wire, shedding: bool) -> None:
+        log_ns = time.time_ns()
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        try:
+            kind, _i, m = wire.decode_key(key, payload, run=self.opts.run)
+        except wire.WireError as e:
+            self.rejections.add(e.reason, intake.sender_of(key), str(e))
+            if shedding:                        # a flood: what the decoder rejects is not kept
+                self.shed += 1
+                return
+            self.n_bad_t += 1
+            self.rec.write(key, payload, log_ns, log_ns)
+            return
+        self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
+        if (kind == "meas" or kind == "status") \
+                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
+            self.seen.setdefault(key, set()).add(m["k"])
+        if kind == "config" and self.want_config:
+            self._take_config(payload, "message")
+        elif kind == "status" and self.status.offer(payload) is not None \
+                and self.status.done and self.done_seen_at is None:
+            self.done_seen_at = time.monotonic()
+            self.why = self.why or self.stop.name or "done"
+
+    def lost(self) -> dict:
+        """Steps of the plant's streams (status, each generator's meas) missing in the log
+        between the first and the newest status of the plant's stream: messages the recorder
+        never received (steps outside that range, e.g. forged ones far ahead, do not count)."""
+        st = self.seen.get(self.status_key) or set()
+        top = self.status.newest
+        lo = max(0, min((k for k in st if k <= top), default=0))   # a recorder started late
+        out = {}
+        for key, ks in self.seen.items():
+            miss = (top - lo + 1) - sum(1 for k in ks if lo <= k <= top)
+            if miss > 0:
+                out[key] = miss
+        return out
 
     def serve(self) -> None:
         o, stop = self.opts, self.stop
@@ -155,7 +220,9 @@ class _Recorder:
                 break
             if not got:
                 time.sleep(o.poll_s)
-        self._drain(limit=100_000)               # whatever already arrived (bounded)
+        t_end = time.monotonic() + FINAL_DRAIN_S  # whatever already arrived (bounded in time;
+        while time.monotonic() < t_end and self._drain():     # what is left is counted)
+            pass
         if self.want_config:                     # a reply still on its way
             self._ask_config(time.monotonic())
 
@@ -178,6 +245,16 @@ class _Recorder:
         counts["by_kind"] = dict(sorted(by_kind.items()))
         counts["config"] = ("given" if SCENARIO_RECORD in self.meta
                             else self.config_from or "not received")
+        lost = self.lost()
+        counts["rejected"] = self.rejections.as_dict()
+        counts["not_written"] = self.shed          # rejected during a flood: counted only
+        counts["unread"] = unread = self.q.qsize()  # still queued at the stop: not recorded
+        counts["lost"] = {"total": sum(lost.values()), "by_key": lost}
+        if lost or self.shed or unread:
+            sys.stderr.write(f"dess record: warning: {sum(lost.values())} messages of the "
+                             f"plant's streams missing, {unread} messages still queued at the "
+                             f"stop (not recorded), {self.shed} rejected messages not written "
+                             f"(a flood)\n")
         if self.want_config:
             sys.stderr.write(f"dess record: warning: no configuration from the plant of "
                              f"run {self.opts.run}: {self.out} holds no scenario (give it with "

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json, to_json
-from dess.runtime import wire
+from dess.runtime import intake, wire
 from dess.runtime.process import StopFlag
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
 
@@ -172,7 +172,7 @@ def _link_key(name: str):
 
 def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
     """``links``: every agent's Receiver statistics and the plant's setpoint links, one map."""
-    links, missing, faults = {}, [], {}
+    links, missing, faults, rejections = {}, [], {}, {}
     for i in ids:
         try:
             d = json.loads((out / f"agent{i}.links.json").read_text())
@@ -183,9 +183,12 @@ def _merge_link_stats(out: Path, ids, setpoint_links) -> dict:
             faults[str(i)] = {"count": d["controller_faults"], "first": d.get("controller_first_fault")}
         if isinstance(d, dict) and isinstance(d.get("links"), dict):
             links.update(d["links"])
+        if isinstance(d, dict) and isinstance(d.get("rejections"), dict):
+            rejections[str(i)] = d["rejections"]
     if setpoint_links:
         links.update(setpoint_links)
-    res = {"links": {k: links[k] for k in sorted(links, key=_link_key)} or None}
+    res = {"links": {k: links[k] for k in sorted(links, key=_link_key)} or None,
+           "agent_rejections": rejections}
     if faults:
         res["controller_faults"] = faults
     if missing:
@@ -263,15 +266,15 @@ def _own_agents(o: LaunchOptions, g) -> list[int]:
 def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code)."""
+    stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
     while True:
         while True:
             smp = status_sub.try_recv()
             if smp is None:
                 break
-            try:
-                progress.status(wire.decode("status", smp.payload.to_bytes(), run=run))
-            except wire.WireError:
-                pass
+            st = stream.offer(smp.payload)
+            if st is not None:
+                progress.status(st)
         if stop:
             return f"interrupted (signal {stop.signum})", 130
         prc = plant.poll()
@@ -315,6 +318,10 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
         "mcap": str(out / "run.mcap"),
         "messages": counts.get("messages"),
         "messages_by_kind": counts.get("by_kind"),
+        "recorder_rejections": counts.get("rejected"),
+        "recorder_lost": counts.get("lost"),
+        "recorder_not_written": counts.get("not_written"),
+        "recorder_unread": counts.get("unread"),
         "agents": {str(i): c.pid for i, c in zip(ids, sup.agents())},
         "agent_exit_codes": {str(i): c.rc for i, c in zip(ids, sup.agents())},
         "pids": {"launcher": os.getpid(), "plant": plant.pid, "recorder": rec.pid},
