@@ -237,7 +237,8 @@ FIELDS: dict[str, list[tuple]] = {
 }
 
 SCHEMAS: dict[str, dict] = {
-    kind: json_schema(kind, FIELDS[kind], version=VERSION, run_pattern=_RUN_RE.pattern,
+    # JSON Schema patterns are ECMA-262, where $ (no multiline flag) ends the string like \Z
+    kind: json_schema(kind, FIELDS[kind], version=VERSION, run_pattern=_RUN_RE.pattern.replace("\\Z", "$"),
                       max_list=MAX_LIST, n_gen=N_GEN, max_step=MAX_STEP) for kind in KINDS}
 
 
