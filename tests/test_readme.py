@@ -24,6 +24,8 @@ NOT_RUN = {
     "dess agent --id 3 --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
     "dess record --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
     "dess replay logs/R/run.mcap --rate": "re-publishes for the run's own duration",
+    "dess run --external-agent": "waits for an agent you start; tests/studies/test_external_agent.py",
+    "dess agent-check": "needs your agent; tests/studies/test_external_agent.py runs it on examples/agents",
 }
 
 
