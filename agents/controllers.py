@@ -89,6 +89,7 @@ def _default(name):
 class Coop:
     """Cooperative consensus PI, eqs. (14)-(15) (ConsensusPI) on the graph's neighbours."""
     uses_neighbours = True
+    reads_inputs_only = True      # never keeps or changes own / neighbours: given them uncopied
     scenario_fields = ("k_p", "k_i", "k_cp", "k_ci", "anti_windup", "integrator")
 
     def __init__(self, agent_id, Ts, k_p=_default("k_p"), k_i=_default("k_i"), k_cp=_default("k_cp"),
@@ -122,6 +123,7 @@ class Local(Coop):
 class Pfl:
     """Parametric feedback linearisation (PFL)."""
     uses_neighbours = False
+    reads_inputs_only = True
     scenario_fields = ("alpha", "beta")
 
     def __init__(self, agent_id, Ts, alpha=_default("alpha"), beta=_default("beta")):
@@ -137,6 +139,7 @@ class Pfl:
 class Off:
     """No storage control (P_s = 0)."""
     uses_neighbours = False
+    reads_inputs_only = True
 
     def __init__(self, agent_id, Ts):
         pass

@@ -34,6 +34,9 @@ class AgentCore:
         self.stale_steps = sc.stale_limit_s / sc.Ts_s
         self._limit_frac = sc.limit_frac
         self._ctrl_step = self.ctrl.step
+        # a law that only reads its inputs (the built-ins) is given them without copies: the
+        # copies cost more than the law itself (in-process coop run +60 %, measured)
+        self._copy_inputs = not getattr(type(self.ctrl), "reads_inputs_only", False)
         self.u_last = 0.0               # the last valid command: held when the law fails
         self.faults = 0                 # steps whose law raised or returned no finite number
         self.first_fault: str | None = None
@@ -53,7 +56,7 @@ class AgentCore:
                 vals[j] = h[1]
             else:
                 used[j] = None
-        P_s, sat = self.compute(own, vals)
+        P_s, sat = self._compute(own, vals)          # vals is in neighbour-id order already
         return P_s, sat, used
 
     def compute(self, own: dict, neigh: dict):
@@ -62,16 +65,24 @@ class AgentCore:
 
         A law that raises or returns anything but a finite number: the fault is counted and the
         last valid command is held (saturated to this period's limit)."""
+        return self._compute(own, {j: neigh[j] for j in sorted(neigh)})
+
+    def _compute(self, own: dict, neigh: dict):
         P_m = own["P_m"]
         limit = self._limit_frac * abs(P_m)
-        o = controller_input(own)
-        o["limit"] = limit
-        nb = {j: controller_input(neigh[j]) for j in sorted(neigh)}
+        if self._copy_inputs:
+            o = controller_input(own)
+            o["limit"] = limit
+            nb = {j: controller_input(m) for j, m in neigh.items()}
+        else:
+            o = {"d_omega": own["d_omega"], "P_e": own["P_e"], "P_m": P_m, "limit": limit}
+            nb = neigh
         try:
             u = self._ctrl_step(o, nb)
-            if isinstance(u, bool) or not isinstance(u, (int, float)):
-                raise TypeError(f"step returned {type(u).__name__} {u!r}, not a number")
-            u = float(u)
+            if type(u) is not float:
+                if isinstance(u, bool) or not isinstance(u, (int, float)):
+                    raise TypeError(f"step returned {type(u).__name__} {u!r}, not a number")
+                u = float(u)
             if not math.isfinite(u):
                 raise ValueError(f"step returned {u!r}")
         except Exception as e:
