@@ -82,6 +82,7 @@ def summary(srv) -> dict:
         "link_changes": srv.sequencer.confirmed,
         "step_ms": stats_ms(c.step_wall),
         "scenario": srv.sc.to_dict(),
+        "security": o.transport.security,
     })
     if o.realtime:
         s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),

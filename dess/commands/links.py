@@ -120,7 +120,7 @@ def _recv(inbox, until: float, want):
 def cmd_links_set(args) -> int:
     from dess.runtime import wire
     from dess.config.files import to_json
-    from dess.runtime.transport import _endpoints, open_session
+    from dess.runtime.transport import TransportOptions
 
     wire.run_id_arg(args.run)
     for opt, v in (("timeout", args.timeout), ("connect-timeout", args.connect_timeout)):
@@ -128,10 +128,16 @@ def cmd_links_set(args) -> int:
             raise UsageError(f"--{opt} must be > 0 s, got {v!r}")
     graph = _graph(args)
     changes = build_changes(args, graph)
-    connect = _endpoints(args.connect or [], "connect")
-    if not connect:
-        raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447): the run's hub")
-    session = open_session("client", connect, [], timeout_s=args.connect_timeout)
+    access = args.access
+    mine = Path(args.logs) / args.run / "access" / "links.json5"
+    if access is None and not args.insecure and mine.is_file():
+        access = str(mine)          # a `dess run` on this machine: its links identity
+    transport = TransportOptions(connect=args.connect or (), mode="client",
+                                 timeout_s=args.connect_timeout, access=access)
+    if not transport.connect:
+        raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --access FILE "
+                         "(the run's access/links.json5): the run's hub")
+    session = transport.open()
     run = args.run
     rid = secrets.token_hex(6)
     try:
@@ -242,6 +248,8 @@ def register(subparsers) -> None:
                    help="the run's Zenoh hub, e.g. tcp/127.0.0.1:7447")
     s.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
                    help="fail if the endpoint is unreachable after S s (default 3)")
+    from dess.runtime.transport import add_access_arguments
+    add_access_arguments(s)         # default: <logs>/<run>/access/links.json5 if it exists
     s.add_argument("--topology", default=None, metavar="NAME|FILE",
                    help="graph to check LINK against (default: the run's scenario.json under "
                         "--logs, else paper)")

@@ -64,7 +64,9 @@ def _handler(args: argparse.Namespace) -> int:
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
     transport = TransportOptions(connect=connect, listen=listen, mode=args.mode,
-                                 timeout_s=args.connect_timeout, listening_mode="peer")
+                                 timeout_s=args.connect_timeout, listening_mode="peer",
+                                 access=args.access, insecure=args.insecure)
+    transport.require_security("dess record")
     metadata = load_metadata_json(args.metadata_json) if args.metadata_json else {}
     return record_main(RecorderOptions(
         run=args.run, transport=transport, out=args.out, metadata=metadata,

@@ -55,15 +55,21 @@ def _add_zenoh(p, default_listen=None):
                         "router)")
     p.add_argument("--connect-timeout", type=positive_float("connect-timeout"), default=3.0,
                    metavar="S", help="fail if an endpoint is unreachable after S s (default 3)")
+    from dess.runtime.transport import add_access_arguments
+    add_access_arguments(p)
 
 
-def _transport(args, need=True):
-    """The TransportOptions of ``--connect`` / ``--listen`` / ``--mode`` / ``--connect-timeout``."""
+def _transport(args, need=True, what="this process"):
+    """The TransportOptions of ``--connect`` / ``--listen`` / ``--mode`` / ``--connect-timeout``
+    / ``--access`` / ``--insecure``; a listening process without --access needs --insecure."""
     from dess.runtime.transport import TransportOptions
     t = TransportOptions(connect=args.connect or (), listen=args.listen or (),
-                         mode=args.mode, timeout_s=args.connect_timeout)
+                         mode=args.mode, timeout_s=args.connect_timeout,
+                         access=args.access, insecure=args.insecure)
     if need and not t.connect and not t.listen:
-        raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --listen")
+        raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447), --listen or "
+                         "--access FILE")
+    t.require_security(what)
     return t
 
 
@@ -86,7 +92,8 @@ def _run_handler(args) -> int:
         scenario=scenario_from_cli(args), run=args.run, logs=args.logs, port=args.port,
         realtime=args.realtime, speed=args.speed, deadline_ms=args.deadline_ms,
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
-        wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig))
+        wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
+        insecure=args.insecure))
 
 
 def _figure(fig: bool):
@@ -109,7 +116,8 @@ def _plant_handler(args) -> int:
     sc = scenario_from_cli(args)
     check_ready_file(args.ready_file)
     _check_topology(sc)
-    opts = PlantOptions(run=args.run, transport=_transport(args), deadline_ms=args.deadline_ms,
+    opts = PlantOptions(run=args.run, transport=_transport(args, what="dess plant"),
+                        deadline_ms=args.deadline_ms,
                         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
                         realtime=args.realtime, speed=args.speed,
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
@@ -149,18 +157,30 @@ def _router_handler(args) -> int:
     from dess.runtime.process import StopFlag, check_ready_file, write_ready_file
     from dess.runtime.transport import DEFAULT_PORT, open_session
     check_ready_file(args.ready_file)
+    from dess.runtime.transport import TransportOptions
     t = _transport(args, need=False)
-    connect, listen = list(t.connect), list(t.listen) or [f"tcp/0.0.0.0:{DEFAULT_PORT}"]
+    if not t.listen:            # loopback only unless told otherwise
+        t = TransportOptions(connect=t.connect, listen=[f"tcp/127.0.0.1:{DEFAULT_PORT}"],
+                             mode=t.mode, timeout_s=t.timeout_s, access=t.access,
+                             insecure=t.insecure)
+    t.require_security("dess router")
+    connect, listen = list(t.connect), list(t.listen)
     t0 = time.monotonic()
     stop = StopFlag()
-    session = open_session("router", connect, listen, timeout_s=t.timeout_s)
+    session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
     try:
+        sec = t.security
+        how = ("WITHOUT authentication (--insecure)" if sec["insecure"] else
+               f"authentication {'on' if sec['dictionary'] else 'OFF'}, access control "
+               f"{'on' if sec['acl'] else 'OFF'}")
         sys.stderr.write(f"dess router: listening on {', '.join(listen)}"
-                         + (f", connected to {', '.join(connect)}" if connect else "") + "\n")
+                         + (f", connected to {', '.join(connect)}" if connect else "")
+                         + f"; {how}\n")
         sys.stderr.flush()
         if args.ready_file:
             import os
-            write_ready_file(args.ready_file, {"pid": os.getpid(), "listen": listen})
+            write_ready_file(args.ready_file, {"pid": os.getpid(), "listen": listen,
+                                               "security": sec})
         while not stop:
             stop.event.wait(0.5)
             if args.duration and time.monotonic() - t0 > args.duration:
@@ -190,6 +210,10 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-fig", action="store_true", help="do not draw fig4.png")
+    p.add_argument("--insecure", action="store_true",
+                   help="no authentication and no access control (by default every process "
+                        "gets fresh credentials in logs/<run>/access/ and the hub admits only "
+                        "them, each to its own keys); the summary says so")
     p.set_defaults(func=_run_handler)
 
     # ---- plant
@@ -238,7 +262,7 @@ def register(subparsers) -> None:
         "router", help="a Zenoh hub (Python session in router mode; no zenohd needed)",
         description="Route between dess processes on other machines or containers. Multicast "
                     "and gossip scouting are off: only explicit endpoints.")
-    _add_zenoh(p, default_listen="tcp/0.0.0.0:7447")
+    _add_zenoh(p, default_listen="tcp/127.0.0.1:7447")
     p.add_argument("--ready-file", metavar="FILE", default=None,
                    help="write this file once listening")
     p.add_argument("--duration", type=positive_float("duration"), default=None, metavar="S",

@@ -51,22 +51,33 @@ def _endpoints(eps, what: str) -> list[str]:
     return out
 
 
-def make_config(mode: str = "peer", connect=(), listen=(), *, timeout_s: float = 3.0,
-                lease_ms: int | None = None):
+def make_config(mode: str | None = "peer", connect=(), listen=(), *, timeout_s: float = 3.0,
+                lease_ms: int | None = None, access=None):
     """A ``zenoh.Config``: ``mode``, explicit ``connect`` / ``listen`` endpoints only,
-    multicast scouting and gossip off, connect / listen failures fatal after ``timeout_s``."""
+    multicast scouting and gossip off, connect / listen failures fatal after ``timeout_s``.
+
+    ``access``: a Zenoh configuration file (``dess access init``, ``logs/<run>/access/``)
+    taken as the base - its identity, ACL, endpoints and mode; ``mode`` / ``connect`` /
+    ``listen`` given here replace the file's, and the settings above are applied on top."""
     import zenoh
 
-    if mode not in MODES:
+    if mode is not None and mode not in MODES:
         raise UsageError(f"bad Zenoh mode {mode!r}: use one of {', '.join(MODES)}")
     connect = _endpoints(connect, "connect")
     listen = _endpoints(listen, "listen")
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
+    if access is not None:
+        from dess.runtime.access import load_access
+        c = load_access(access)
+    else:
+        c = zenoh.Config()
+    if mode is not None:
+        c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false")
-    c.insert_json5("connect/endpoints", json.dumps(connect))
-    c.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect or access is None:
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen or access is None:
+        c.insert_json5("listen/endpoints", json.dumps(listen))
     ms = max(1, int(timeout_s * 1000))
     c.insert_json5("connect/timeout_ms", str(ms))
     c.insert_json5("connect/exit_on_failure", "true")
@@ -121,26 +132,71 @@ def default_mode(connect, listen, listening: str = "router") -> str:
     return "client" if connect and not listen else listening
 
 
+def _file_endpoints(conf, key: str) -> list[str]:
+    try:
+        v = json.loads(conf.get_json(key))
+    except Exception:
+        return []
+    if isinstance(v, dict):              # per-mode lists: not dess's own files
+        return []
+    return [str(x) for x in v or ()]
+
+
 @dataclass(frozen=True)
 class TransportOptions:
     """How a process opens its Zenoh session: endpoints, mode (None: :func:`default_mode`),
-    the connect / listen timeout and the link lease."""
+    the connect / listen timeout and the link lease; ``access`` a Zenoh configuration file
+    with this process's identity (or the hub's ACL), ``insecure`` the explicit choice of
+    running without one."""
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     mode: str | None = None
     timeout_s: float = 3.0
     lease_ms: int | None = None
     listening_mode: str = "router"
+    access: str | None = None
+    insecure: bool = False
 
     def __post_init__(self):
+        if self.access is not None:           # the file's endpoints and mode, unless given
+            from dess.runtime.access import load_access
+            conf = load_access(self.access)
+            if not self.connect and not self.listen:
+                object.__setattr__(self, "connect", tuple(_file_endpoints(
+                    conf, "connect/endpoints")))
+                object.__setattr__(self, "listen", tuple(_file_endpoints(
+                    conf, "listen/endpoints")))
+            if self.mode is None:
+                try:
+                    m = json.loads(conf.get_json("mode"))
+                except Exception:
+                    m = None
+                object.__setattr__(self, "mode", m if m in MODES else None)
         object.__setattr__(self, "connect", tuple(_endpoints(self.connect, "connect")))
         object.__setattr__(self, "listen", tuple(_endpoints(self.listen, "listen")))
         if not self.timeout_s > 0:
             raise UsageError("--connect-timeout must be > 0")
+        if self.access is not None and self.insecure:
+            raise UsageError("give --access FILE or --insecure, not both")
 
     @property
     def session_mode(self) -> str:
         return self.mode or default_mode(self.connect, self.listen, self.listening_mode)
+
+    @property
+    def security(self) -> dict:
+        """What the summary says about it: {"auth", "acl", "user"} or {"insecure": True}."""
+        if self.access is None:
+            return {"insecure": True, "auth": False, "acl": False, "user": None}
+        from dess.runtime.access import access_summary, load_access
+        return {"insecure": False, **access_summary(load_access(self.access))}
+
+    def require_security(self, what: str) -> None:
+        """UsageError unless this listening process has --access or an explicit --insecure."""
+        if self.listen and self.access is None and not self.insecure:
+            raise UsageError(f"{what} listens on {', '.join(self.listen)} without "
+                             f"authentication: give --access FILE (dess access init) or "
+                             f"--insecure")
 
     @property
     def hub(self) -> str | None:
@@ -149,11 +205,12 @@ class TransportOptions:
 
     def open(self):
         return open_session(self.session_mode, self.connect, self.listen,
-                            timeout_s=self.timeout_s, lease_ms=self.lease_ms)
+                            timeout_s=self.timeout_s, lease_ms=self.lease_ms,
+                            access=self.access)
 
 
 def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: float = 3.0,
-                 lease_ms: int | None = None):
+                 lease_ms: int | None = None, access=None):
     """Open a Zenoh session per :func:`make_config`; UsageError (one line) on failure."""
     import zenoh
 
@@ -163,14 +220,16 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
         raise UsageError("a Zenoh client needs --connect (e.g. tcp/127.0.0.1:7447)")
     for ep in listen:
         check_listen_free(ep)
-    conf = make_config(mode, connect, listen, timeout_s=timeout_s, lease_ms=lease_ms)
+    conf = make_config(mode, connect, listen, timeout_s=timeout_s, lease_ms=lease_ms,
+                       access=access)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as e:
         msg = str(e).split(" at /")[0].strip()
         if connect and ("connect" in msg.lower() or "timeout" in msg.lower()):
             raise UsageError(f"cannot reach Zenoh endpoint {', '.join(connect)} within "
-                             f"{timeout_s:g} s (is the router running?)") from None
+                             f"{timeout_s:g} s (is the router running? does it refuse "
+                             f"these credentials?)") from None
         if listen:
             if "in use" in msg.lower():        # taken between the check and the bind
                 msg = f"port {PORT_IN_USE}"
@@ -189,13 +248,28 @@ def add_zenoh_arguments(parser, *, default_connect: str | None = DEFAULT_ENDPOIN
                              f"(repeatable; default {default_listen or 'none'})")
     parser.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
                         help="give up on an unreachable endpoint after S seconds (default 3)")
+    add_access_arguments(parser)
     parser.set_defaults(_default_connect=default_connect, _default_listen=default_listen)
+
+
+def add_access_arguments(parser) -> None:
+    """``--access FILE`` (this process's identity: a Zenoh configuration written by ``dess
+    access init`` or ``dess run``) and ``--insecure`` (no authentication, explicitly)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--access", metavar="FILE", default=None,
+                   help="Zenoh configuration with this process's identity (user/password; a "
+                        "hub's: the user dictionary and the ACL), e.g. from `dess access "
+                        "init`; its endpoints unless --connect / --listen are given")
+    g.add_argument("--insecure", action="store_true",
+                   help="run without authentication and access control (a listening "
+                        "process refuses to start without --access or this)")
 
 
 def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     """(connect, listen) from :func:`add_zenoh_arguments` options, defaults applied."""
     connect = args.connect if args.connect is not None else (
-        [args._default_connect] if getattr(args, "_default_connect", None) else [])
+        [args._default_connect] if getattr(args, "_default_connect", None)
+        and not getattr(args, "access", None) else [])
     listen = args.listen if args.listen is not None else (
         [args._default_listen] if getattr(args, "_default_listen", None) else [])
     return _endpoints(connect, "connect"), _endpoints(listen, "listen")

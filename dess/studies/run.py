@@ -52,6 +52,7 @@ class LaunchOptions:
     json: bool = False
     quiet: bool = False
     fig: bool = True
+    insecure: bool = False              # no authentication / access control (explicit)
 
 
 def new_run_id() -> str:
@@ -108,19 +109,21 @@ class PlantStartError(RuntimeError):
 
 
 def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
-                     timeout_s: float = 60.0, stop=None) -> tuple[Child, str]:
+                     timeout_s: float = 60.0, stop=None, access=None) -> tuple[Child, str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
     taken by the time the plant binds it); (plant child, endpoint) once it listens (its ready
-    file). UsageError for the plant's own one-line usage errors (a port in use, ...),
-    PlantStartError if it exits or does not listen within ``timeout_s``, KeyboardInterrupt if
-    ``stop`` is set meanwhile."""
+    file). ``access(ep)``: writes the run's access files for hub endpoint ``ep`` and returns
+    the plant's arguments for them (None: ``--insecure``). UsageError for the plant's own
+    one-line usage errors (a port in use, ...), PlantStartError if it exits or does not listen
+    within ``timeout_s``, KeyboardInterrupt if ``stop`` is set meanwhile."""
     from dess.runtime import transport as zconf
     ready = sup.out / "plant.ready.json"
     for _ in range(1 if port is not None else 5):
         p = port if port is not None else zconf.free_port()
         ep = f"tcp/127.0.0.1:{p}"
         ready.unlink(missing_ok=True)
-        plant = sup.start("plant", [*plant_args, "--listen", ep, "--ready-file", str(ready)])
+        hub = access(ep) if access is not None else ["--listen", ep, "--insecure"]
+        plant = sup.start("plant", [*plant_args, *hub, "--ready-file", str(ready)])
         if wait_ready(plant, ready, timeout_s, stop):
             ready.unlink(missing_ok=True)        # served its purpose
             return plant, ep
@@ -235,16 +238,37 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
 
 def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out: Path,
                    scen_path: Path) -> Child:
-    """The recorder and one agent per generator, clients of the hub; the recorder."""
-    common = ["--run", run, "--connect", ep]
+    """The recorder and one agent per generator, clients of the hub (each with its own
+    identity's access file, or ``--connect`` with ``--insecure``); the recorder."""
+    def hub(role):
+        if o.insecure:
+            return ["--connect", ep]
+        return ["--access", str(out / "access" / f"{role}.json5")]
     rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
-                                 "--connect", ep, "--metadata-json",
+                                 *hub("recorder"), "--metadata-json",
                                  str(out / "metadata.json"), "--print-counts"])
     rt = ["--realtime"] if o.realtime else []
     for i in g.ids:
-        sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), *common, *rt,
+        sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
+                                *hub(f"agent-{i}"), *rt,
                                 "--stats-out", str(out / f"agent{i}.links.json")])
     return rec
+
+
+def _access_writer(o: LaunchOptions, g, run: str, out: Path):
+    """None with --insecure; else ``write(ep)``: the run's access files (fresh credentials,
+    generated once; rewritten for each endpoint tried) -> the plant's arguments."""
+    if o.insecure:
+        return None
+    from dess.runtime import access
+    neighbours = {i: g.neighbours(i) for i in g.ids}
+    creds = access.new_credentials(g.ids)
+
+    def write(ep: str) -> list[str]:
+        paths = access.write_access_dir(out / "access", run, g.ids, neighbours, [ep], [ep],
+                                        creds=creds)
+        return ["--access", str(paths["hub"])]
+    return write
 
 
 def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
@@ -284,7 +308,7 @@ def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progr
 
 
 def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
-            t_start: float) -> tuple[dict, str | None, int]:
+            t_start: float, insecure: bool = False) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
     (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
     sup.wait_exit([rec], 10.0)          # stops by itself after the final status
@@ -307,6 +331,8 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
         "pids": {"launcher": os.getpid(), "plant": plant.pid, "recorder": rec.pid},
         "recorder_exit_code": rec.rc,
         "hub": ep,
+        "insecure": insecure,
+        "access": None if insecure else str(out / "access"),
         "logs": str(out),
         "wall_total_s": round(time.monotonic() - t_start, 3),
     })
@@ -335,20 +361,24 @@ def launch(o: LaunchOptions) -> int:
     hub = status_sub = None
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
-                                     stop=stop)                         # the hub
+                                     stop=stop, access=_access_writer(o, g, run, out))
         atomic_write_json(out / "metadata.json", {"dess.scenario": sc.to_dict(),
                                                   "dess.run": run_record(popts, ep, g.ids)})
         import zenoh
         from dess.runtime.transport import open_session
-        hub = open_session("client", [ep], [])
+        hub = open_session("client", [ep], [], access=None if o.insecure else
+                           out / "access" / "launcher.json5")
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
-        progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
+        sec = ("INSECURE: no authentication" if o.insecure
+               else "authentication and access control on")
+        progress.note(f"hub {ep} ({sec}); plant pid {plant.pid}, recorder pid {rec.pid}, agents "
                       + " ".join(f"{i}:{c.pid}" for i, c in zip(g.ids, sup.agents())))
         error, rc = _supervise(sup, plant, rec, g.ids, status_sub, progress, stop, run, out)
         if error is None:
-            summary, error, rc = _finish(sup, plant, rec, g.ids, ep, out, t_start)
+            summary, error, rc = _finish(sup, plant, rec, g.ids, ep, out, t_start,
+                                          o.insecure)
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
     except PlantStartError as e:
@@ -375,5 +405,7 @@ def launch(o: LaunchOptions) -> int:
         sys.stdout.write(to_json(summary, indent=2, sort_keys=True) + "\n")
     else:
         sys.stdout.write(one_line(summary) + f"; messages {summary['messages']}; "
+                         + ("INSECURE (no authentication, no access control); "
+                            if o.insecure else "") +
                          f"logs {out}/ ({summary['wall_total_s']:.1f} s)\n")
     return rc

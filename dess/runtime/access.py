@@ -1,0 +1,200 @@
+"""Identities, credentials and access control of a run (Zenoh user/password + ACL).
+
+Every process of a run has an identity (a Zenoh username):
+
+    plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links
+                (the confirmed changes); reads agent/*/setpoint|used and ctl/links;
+                serves plant/config; its token alive/plant; watches alive/**
+    recorder    reads dess/<run>/**; asks plant/config; its token alive/recorder
+    agent-<i>   publishes only dess/<run>/agent/<i>/... and its token alive/agent/<i>; reads
+                gen/<j>/meas of itself and the neighbours it receives from, ctl/links;
+                watches alive/plant
+    links       ``dess links set``: publishes ctl/links; reads ctl/links and plant/status
+    launcher    ``dess run`` itself: reads plant/status; watches alive/**
+
+The hub (the plant's session in ``dess run``, ``dess router`` otherwise) holds the user
+dictionary and the ACL (``default_permission: deny``): it refuses a session without valid
+credentials and drops every message an identity is not allowed to send or receive. Zenoh's ACL
+acts only at the node that holds it, which is why every other process is a client of the hub.
+Flows are seen from the hub: ``ingress`` is what a client sends, ``egress`` what the hub
+forwards to it (its data, and the declarations it needs to know where its puts go).
+
+Files (:func:`write_access_dir`, mode 0600): ``<role>.json5`` a complete Zenoh client
+configuration per identity (the hub's connect endpoints + that identity's user/password; opens
+with ``zenoh.Config.from_file``), ``hub.json5`` the hub's configuration (listen endpoints, the
+dictionary, the ACL), ``users.txt`` the dictionary (``user:password`` a line).
+"""
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from pathlib import Path
+
+from dess.config.errors import UsageError
+
+HUB_USER = "hub"
+FIXED_ROLES = ("plant", "recorder", "links", "launcher")
+
+
+def agent_role(i: int) -> str:
+    return f"agent-{int(i)}"
+
+
+def roles(ids) -> list[str]:
+    """Every identity of a run with agents ``ids``."""
+    return ["plant", "recorder", *(agent_role(i) for i in ids), "links", "launcher"]
+
+
+def new_credentials(ids) -> dict[str, str]:
+    """Fresh random passwords: role -> password (the hub's own under :data:`HUB_USER`)."""
+    return {r: secrets.token_urlsafe(24) for r in [HUB_USER, *roles(ids)]}
+
+
+# ---------------------------------------------------------------------------- permissions
+# what a client does, as sets of key expressions; each becomes ACL rules for its subject
+#   pub: put on it (ingress) + the hub tells it about subscribers there (egress)
+#   sub: declare a subscriber (ingress) + receive puts (egress)
+#   token: declare a liveliness token (ingress)
+#   watch: liveliness subscriber / query (ingress) + receive tokens (egress)
+#   ask: query (ingress) + the hub's queryables and replies (egress)
+#   serve: declare a queryable, reply (ingress) + receive queries (egress)
+_FLOWS = {
+    "pub": [("ingress", ["put", "delete"]), ("egress", ["declare_subscriber"])],
+    "sub": [("ingress", ["declare_subscriber"]), ("egress", ["put", "delete"])],
+    "token": [("ingress", ["liveliness_token"])],
+    "watch": [("ingress", ["declare_liveliness_subscriber", "liveliness_query"]),
+              ("egress", ["liveliness_token"])],
+    "ask": [("ingress", ["query"]), ("egress", ["declare_queryable", "reply"])],
+    "serve": [("ingress", ["declare_queryable", "reply"]), ("egress", ["query"])],
+}
+
+
+def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
+    """What ``role`` may do in run ``run`` (``neighbours``: agent id -> the ids whose
+    measurements it receives): action -> key expressions."""
+    d = f"dess/{run}"
+    if role == "plant":
+        return {"pub": [f"{d}/gen/*/meas", f"{d}/plant/status", f"{d}/plant/config",
+                        f"{d}/ctl/links"],
+                "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links"],
+                "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
+                "serve": [f"{d}/plant/config"]}
+    if role == "recorder":
+        return {"sub": [f"{d}/**"], "token": [f"{d}/alive/recorder"],
+                "watch": [f"{d}/alive/**"], "ask": [f"{d}/plant/config"]}
+    if role == "links":
+        return {"pub": [f"{d}/ctl/links"], "sub": [f"{d}/ctl/links", f"{d}/plant/status"],
+                "watch": [f"{d}/alive/plant"]}
+    if role == "launcher":
+        return {"sub": [f"{d}/plant/status"], "watch": [f"{d}/alive/**"]}
+    if role.startswith("agent-"):
+        i = int(role.split("-", 1)[1])
+        reads = [i, *sorted(set(neighbours.get(i, ())) - {i})]
+        return {"pub": [f"{d}/agent/{i}/setpoint", f"{d}/agent/{i}/used"],
+                "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links"],
+                "token": [f"{d}/alive/agent/{i}"], "watch": [f"{d}/alive/plant"]}
+    raise ValueError(f"unknown role {role!r}")
+
+
+def acl(run: str, ids, neighbours: dict) -> dict:
+    """The hub's ``access_control`` section: deny by default, each identity its rules."""
+    rules, subjects, policies = [], [], []
+    for role in roles(ids):
+        rids = []
+        for action, keys in permissions(run, role, neighbours).items():
+            for flow, messages in _FLOWS[action]:
+                rid = f"{role}:{action}:{flow}"
+                # a declaration is allowed if its key expression is inside the rule's: the
+                # subscribers a publisher must hear of are wildcards (the plant's
+                # agent/*/setpoint, the recorder's dess/<run>/**), so the existence of
+                # subscribers in the run is visible to its publishers (never their data)
+                ks = [f"dess/{run}/**"] if (action, flow) == ("pub", "egress") else keys
+                rules.append({"id": rid, "permission": "allow", "flows": [flow],
+                              "messages": messages, "key_exprs": list(ks)})
+                rids.append(rid)
+        subjects.append({"id": role, "usernames": [role]})
+        policies.append({"id": role, "rules": rids, "subjects": [role]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+# ---------------------------------------------------------------------------- configurations
+def client_config(role: str, password: str, connect) -> dict:
+    """A complete Zenoh client configuration for ``role`` (``zenoh.Config.from_json5``)."""
+    return {"mode": "client", "connect": {"endpoints": list(connect)},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            "transport": {"auth": {"usrpwd": {"user": role, "password": password}}}}
+
+
+def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path) -> dict:
+    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL."""
+    return {"mode": "router", "listen": {"endpoints": list(listen)},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            "transport": {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
+                                              "dictionary_file": str(dictionary)}}},
+            "access_control": acl(run, ids, neighbours)}
+
+
+def _write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, readable by its owner only (0600)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o600)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
+                     creds: dict | None = None) -> dict[str, Path]:
+    """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
+    and "users" for the hub's configuration and its dictionary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    os.chmod(out, 0o700)
+    creds = creds or new_credentials(ids)
+    dictionary = (out / "users.txt").resolve()
+    _write_private(dictionary, "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
+    paths = {"users": dictionary}
+    for r in roles(ids):
+        paths[r] = out / f"{r}.json5"
+        _write_private(paths[r], json.dumps(client_config(r, creds[r], connect), indent=2)
+                       + "\n")
+    paths["hub"] = out / "hub.json5"
+    _write_private(paths["hub"], json.dumps(
+        hub_config(run, ids, neighbours, creds, listen, dictionary), indent=2) + "\n")
+    return paths
+
+
+def load_access(path) -> "object":
+    """``zenoh.Config.from_file(path)``; UsageError (one line) if unreadable or malformed."""
+    import zenoh
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"cannot read access file {p}: no such file")
+    try:
+        return zenoh.Config.from_file(str(p))
+    except zenoh.ZError as e:
+        msg = " ".join(str(e).split(" at /")[0].split())
+        raise UsageError(f"bad access file {p}: {msg[:200]}") from None
+
+
+def access_summary(conf) -> dict:
+    """What an access configuration says about security: {user, acl, listen/connect}."""
+    def get(key):
+        try:
+            return json.loads(conf.get_json(key))
+        except Exception:
+            return None
+    acl_on = bool((get("access_control") or {}).get("enabled"))
+    return {"auth": get("transport/auth/usrpwd/user") is not None,
+            "user": get("transport/auth/usrpwd/user"),
+            "dictionary": get("transport/auth/usrpwd/dictionary_file") is not None,
+            "acl": acl_on}
