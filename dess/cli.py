@@ -24,6 +24,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.sweep",       # sweep delay / drop
     "dess.commands.replay",      # replay, report, export (MCAP logs)
     "dess.commands.links",       # links set (impairment changes while a run goes)
+    "dess.commands.access",      # access init (identities and the hub's ACL)
 ]
 
 
@@ -37,6 +38,7 @@ COMMANDS = {
     "sweep": "dess.commands.sweep",
     "replay": "dess.commands.replay", "report": "dess.commands.replay", "export": "dess.commands.replay",
     "links": "dess.commands.links",
+    "access": "dess.commands.access",
 }
 
 

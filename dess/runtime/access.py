@@ -153,16 +153,17 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
-                     creds: dict | None = None) -> dict[str, Path]:
+                     creds: dict | None = None, hub_dir=None) -> dict[str, Path]:
     """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
-    and "users" for the hub's configuration and its dictionary."""
+    and "users" for the hub's configuration and its dictionary (``hub_dir``: ``out`` as
+    the hub sees it, e.g. inside a container; default ``out`` itself)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     creds = creds or new_credentials(ids)
-    dictionary = (out / "users.txt").resolve()
-    _write_private(dictionary, "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
-    paths = {"users": dictionary}
+    _write_private(out / "users.txt", "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
+    dictionary = (Path(hub_dir) if hub_dir else out.resolve()) / "users.txt"
+    paths = {"users": out / "users.txt"}
     for r in roles(ids):
         paths[r] = out / f"{r}.json5"
         _write_private(paths[r], json.dumps(client_config(r, creds[r], connect), indent=2)

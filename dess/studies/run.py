@@ -373,7 +373,8 @@ def launch(o: LaunchOptions) -> int:
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
         sec = ("INSECURE: no authentication" if o.insecure
                else "authentication and access control on")
-        progress.note(f"hub {ep} ({sec}); plant pid {plant.pid}, recorder pid {rec.pid}, agents "
+        progress.note(sec)
+        progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
                       + " ".join(f"{i}:{c.pid}" for i, c in zip(g.ids, sup.agents())))
         error, rc = _supervise(sup, plant, rec, g.ids, status_sub, progress, stop, run, out)
         if error is None:

@@ -1,0 +1,76 @@
+"""``dess access init``: the identities of a run started by hand or with docker compose.
+
+    dess access init --run R --agents 10 --out access/ [--connect tcp/router:7447]
+                     [--listen tcp/0.0.0.0:7447] [--hub-dir /app/access] [--topology T]
+
+writes into ``--out`` (created 0700, every file 0600): ``plant.json5``, ``recorder.json5``,
+``agent-<i>.json5``, ``links.json5``, ``launcher.json5`` - each a complete Zenoh client
+configuration (``--connect``, that identity's fresh user/password) for ``--access FILE`` of
+the process commands - and ``hub.json5`` (``dess router --access``: ``--listen``, the user
+dictionary ``users.txt``, the access control rules of ``dess.runtime.access``). ``--hub-dir``
+is the folder as the hub sees it (in a container: where it is mounted), for the dictionary's
+path. The same files ``dess run`` writes into ``logs/<run>/access/`` for each run.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from dess.config.errors import UsageError
+
+
+def _handler(args) -> int:
+    from dess.runtime import access
+    from dess.runtime.transport import DEFAULT_ENDPOINT, _endpoints
+    from dess.runtime.wire import N_GEN, run_id_arg
+    from topology.graph import load_graph
+    run = run_id_arg(args.run)
+    if not 1 <= args.agents <= N_GEN:
+        raise UsageError(f"--agents must be 1..{N_GEN}, got {args.agents}")
+    g = load_graph(args.topology)
+    ids = list(range(1, args.agents + 1))
+    missing = [i for i in ids if i not in g.ids]
+    if missing:
+        raise UsageError(f"agents {missing} are not in topology {g.name!r}")
+    connect = _endpoints(args.connect or [DEFAULT_ENDPOINT], "connect")
+    listen = _endpoints(args.listen or [DEFAULT_ENDPOINT], "listen")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file, not a folder")
+    if out.is_dir() and any(out.glob("*.json5")) and not args.force:
+        raise UsageError(f"{out} already holds access files: give --force to replace them "
+                         f"(every identity gets new credentials)")
+    neighbours = {i: [j for j in g.neighbours(i) if j in ids] for i in ids}
+    try:
+        paths = access.write_access_dir(out, run, ids, neighbours, connect, listen,
+                                        hub_dir=args.hub_dir)
+    except OSError as e:
+        raise UsageError(f"cannot write {out}: {e.strerror or e}") from None
+    sys.stdout.write(f"access files for run {run} in {out}/: hub.json5 (dess router --access), "
+                     + ", ".join(p.name for r, p in paths.items() if r not in ("hub", "users"))
+                     + "\n")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "access", help="identities and access control of a run (Zenoh user/password + ACL)",
+        description="Write a run's credentials and the hub's access control configuration.")
+    sub = p.add_subparsers(dest="access_command", metavar="ACTION")
+    sub.required = True
+    s = sub.add_parser("init", help="write the access files of a run",
+                       description=__doc__.split("\n\n")[1] if __doc__ else None)
+    s.add_argument("--run", required=True, metavar="RUN_ID", help="the run's id")
+    s.add_argument("--agents", type=int, default=10, metavar="N",
+                   help="agents 1..N (default 10)")
+    s.add_argument("--out", required=True, metavar="DIR", help="folder for the files")
+    s.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="the hub as the clients reach it (default tcp/127.0.0.1:7447)")
+    s.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="where the hub listens (default tcp/127.0.0.1:7447)")
+    s.add_argument("--hub-dir", default=None, metavar="DIR",
+                   help="the --out folder as the hub sees it (default: --out itself)")
+    s.add_argument("--topology", default="paper", metavar="NAME|FILE",
+                   help="whose measurements each agent may read (default paper)")
+    s.add_argument("--force", action="store_true", help="replace existing access files")
+    s.set_defaults(func=_handler)

@@ -1,0 +1,153 @@
+"""Identities and access control on a hub made from ``dess access init`` files, with real
+Zenoh sessions on loopback: each identity may do only its role's part (tokens, puts, reads,
+queries); sessions without valid credentials are refused; files are private; the process
+commands' defaults (a listening process needs --access or --insecure, the router listens on
+127.0.0.1)."""
+from __future__ import annotations
+
+import json
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+
+from dess.config.errors import UsageError
+from dess.runtime import access, wire
+from dess.runtime.transport import TransportOptions, close_session, free_port, open_session
+from helpers import subprocess_env
+
+RUN = "acc1"
+
+
+def dess(*args, cwd, timeout=30):
+    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def hub(tmp_path_factory):
+    d = tmp_path_factory.mktemp("acc")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    r = dess("access", "init", "--run", RUN, "--agents", "10", "--out", d / "a",
+             "--connect", ep, "--listen", ep, cwd=d)
+    assert r.returncode == 0, r.stderr
+    h = TransportOptions(access=str(d / "a" / "hub.json5")).open()
+    sessions = {}
+
+    def client(role):
+        if role not in sessions:
+            sessions[role] = TransportOptions(access=str(d / "a" / f"{role}.json5")).open()
+        return sessions[role]
+    yield d / "a", ep, h, client
+    for s in sessions.values():
+        close_session(s)
+    close_session(h)
+
+
+def _wait(pred, timeout=3.0):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end and not pred():
+        time.sleep(0.02)
+    return pred()
+
+
+def test_files(hub):
+    d, ep, _h, _c = hub
+    names = {p.name for p in d.iterdir()}
+    assert {"hub.json5", "users.txt", "plant.json5", "recorder.json5", "links.json5",
+            *(f"agent-{i}.json5" for i in range(1, 11))} <= names
+    for p in d.iterdir():
+        assert stat.S_IMODE(p.stat().st_mode) == 0o600
+    a3 = json.loads((d / "agent-3.json5").read_text())
+    assert a3["mode"] == "client" and a3["connect"]["endpoints"] == [ep]
+    assert a3["transport"]["auth"]["usrpwd"]["user"] == "agent-3"
+    hubc = json.loads((d / "hub.json5").read_text())
+    assert hubc["access_control"]["default_permission"] == "deny"
+    assert hubc["listen"]["endpoints"] == [ep]
+    # two inits: fresh credentials each time
+    assert access.new_credentials([1]) != access.new_credentials([1])
+
+
+def test_refused_without_valid_credentials(hub):
+    d, ep, _h, _c = hub
+    with pytest.raises(UsageError, match="cannot reach"):
+        open_session("client", [ep], [], timeout_s=1.0)
+    bad = d.parent / "bad.json5"
+    c = json.loads((d / "agent-3.json5").read_text())
+    c["transport"]["auth"]["usrpwd"]["password"] = "nope"
+    bad.write_text(json.dumps(c))
+    with pytest.raises(UsageError, match="cannot reach"):
+        TransportOptions(access=str(bad), timeout_s=1.0).open()
+
+
+def test_each_identity_only_its_part(hub):
+    _d, _ep, h, client = hub
+    got = []
+    h_sub = h.declare_subscriber(f"dess/{RUN}/**", lambda s: got.append(str(s.key_expr)))
+    alive = set()
+    obs = client("launcher")
+    obs_sub = obs.liveliness().declare_subscriber(
+        f"dess/{RUN}/alive/**", lambda s: alive.add((str(s.key_expr), str(s.kind))))
+    a3, a4, links = client("agent-3"), client("agent-4"), client("links")
+    time.sleep(0.3)
+    t_forged = a4.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))
+    t_plant = a4.liveliness().declare_token(wire.alive_key(RUN, "plant"))
+    a4.put(wire.setpoint_key(RUN, 3), b"forged")
+    a4.put(wire.status_key(RUN), b"forged")
+    a4.put(wire.links_key(RUN), b"forged")
+    links.put(wire.status_key(RUN), b"forged")
+    a4.put(wire.setpoint_key(RUN, 4), b"own")
+    links.put(wire.links_key(RUN), b"links")
+    assert _wait(lambda: len(got) >= 2)
+    time.sleep(0.3)
+    assert sorted(got) == sorted([wire.setpoint_key(RUN, 4), wire.links_key(RUN)])
+    assert not alive                        # agent 4 may not claim agent 3 or the plant
+    t_real = a3.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))
+    assert _wait(lambda: (wire.alive_key(RUN, "agent/3"), "SampleKind.PUT") in alive)
+    for x in (t_forged, t_plant, t_real, h_sub, obs_sub):
+        x.undeclare()
+
+
+def test_reads_and_queries(hub):
+    _d, _ep, h, client = hub
+    plant, rec, a4 = client("plant"), client("recorder"), client("agent-4")
+    q = plant.declare_queryable(wire.config_key(RUN),
+                                lambda qq: qq.reply(wire.config_key(RUN), b"cfg"))
+    rx = {"rec": [], "a4": []}
+    s1 = rec.declare_subscriber(f"dess/{RUN}/**", lambda s: rx["rec"].append(str(s.key_expr)))
+    s2 = a4.declare_subscriber(wire.meas_key(RUN, 9), lambda s: rx["a4"].append(1))
+    s3 = a4.declare_subscriber(wire.meas_key(RUN, 4), lambda s: rx["a4"].append(4))
+    time.sleep(0.3)
+    for i in (4, 9):
+        plant.put(wire.meas_key(RUN, i), b"m")
+    assert _wait(lambda: len(rx["rec"]) == 2 and rx["a4"] == [4])
+    time.sleep(0.2)
+    assert rx["a4"] == [4]                   # 9 is not agent 4's neighbour (paper graph)
+    replies = [r for r in rec.get(wire.config_key(RUN), timeout=2.0) if r.ok is not None]
+    assert [r.ok.payload.to_bytes() for r in replies] == [b"cfg"]
+    assert not [r for r in a4.get(wire.config_key(RUN), timeout=0.5) if r.ok is not None]
+    for x in (q, s1, s2, s3):
+        x.undeclare()
+
+
+def test_listening_needs_access_or_insecure(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    for args in (["router", "--listen", ep, "--duration", "1"],
+                 ["plant", "--run", "x", "--listen", ep, "--wait-agents", "1"],
+                 ["record", "--run", "x", "--listen", ep, "--out", tmp_path / "r.mcap"]):
+        r = dess(*args, cwd=tmp_path)
+        assert r.returncode == 2 and "--insecure" in r.stderr, (args, r.stderr)
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = dess("router", "--access", tmp_path / "none.json5", cwd=tmp_path)
+    assert r.returncode == 2 and "access file" in r.stderr
+    from dess.runtime.transport import port_in_use
+    if port_in_use("127.0.0.1", 7447):
+        pytest.skip("the default port 7447 is taken on this machine")
+    r = dess("router", "--duration", "0.5", "--insecure", "--ready-file", tmp_path / "r.json",
+             cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    ready = json.loads((tmp_path / "r.json").read_text())
+    assert ready["listen"] == ["tcp/127.0.0.1:7447"] and ready["security"]["insecure"]
+    assert "WITHOUT authentication" in r.stderr

@@ -1,0 +1,137 @@
+"""Attacks on a real ``dess run`` from a separate Zenoh session: without credentials (refused),
+with a wrong password (refused), and with another agent's credentials (agent 4's: its forged
+setpoints for agent 3, forged ``done`` statuses, forged link changes and a forged liveliness
+token for agent 3 are dropped by the hub's access control; it cannot read what agent 4 may not
+read). The run finishes, its trajectory equals ``dess simulate``, ``replay --verify`` passes,
+and nothing forged is in the log."""
+from __future__ import annotations
+
+import json
+import os
+import stat
+import sys
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from dess.log.reader import decoded, read_log
+from dess.runtime import wire
+from dess.runtime.transport import close_session, open_session
+from dess.studies.simulate import simulate
+
+sys.path.insert(0, os.path.dirname(__file__))
+from test_run import Launch, dess  # noqa: E402
+
+FORGED_P = 0.0123456789          # no real setpoint has this value
+
+
+def _forged(run):
+    sp = wire.encode("setpoint", {"run": run, "k": 0, "t": 0.0, "i": 3, "P_s": FORGED_P,
+                                  "saturated": False, "used": {"3": 0}})
+    done = wire.encode("status", {"run": run, "k": 1, "t": 1 / 30, "misses": 0, "clips": 0,
+                                  "done": True, "events": [], "dead": []})
+    bare = msgpack.packb({"done": True})
+    links = wire.encode("links", {"run": run, "k": 0, "t": 0.0, "origin": "plant",
+                                  "id": "forged", "changes": [{"link": "all", "drop": 1.0}]})
+    return sp, done, bare, links
+
+
+def test_attacks_on_a_real_run(tmp_path):
+    import zenoh
+    run = "atk1"
+    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig")
+    hub, _plant, _rec, _agents = L.pids()
+    acc = tmp_path / "logs" / run / "access"
+    roles = {"plant", "recorder", "links", *(f"agent-{i}" for i in range(1, 11))}
+    assert roles <= {p.stem for p in acc.glob("*.json5")}
+    for p in acc.iterdir():
+        assert stat.S_IMODE(p.stat().st_mode) == 0o600, p
+    assert stat.S_IMODE(acc.stat().st_mode) == 0o700
+
+    # no credentials, a wrong password: the hub refuses the session
+    with pytest.raises(UsageError, match="cannot reach"):
+        open_session("client", [hub], [], timeout_s=1.0)
+    wrong = json.loads((acc / "agent-3.json5").read_text())
+    wrong["transport"]["auth"]["usrpwd"]["password"] = "guess"
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(zenoh.Config.from_json5(json.dumps(
+            {**wrong, "connect": {**wrong["connect"], "timeout_ms": 1000}})))
+
+    # agent 4's credentials: the session opens, only agent 4's rights
+    s = zenoh.open(zenoh.Config.from_file(str(acc / "agent-4.json5")))
+    from topology.graph import load_graph
+    may_read = {wire.meas_key(run, j) for j in [4, *load_graph("paper").neighbours(4)]}
+    may_read.add(wire.links_key(run))
+    seen = {"own": 0, "status": 0, "meas3": 0, "keys": set()}
+
+    def count(what):
+        def cb(smp):
+            seen[what] += 1
+        return cb
+    remote = {"allowed_origin": zenoh.Locality.REMOTE}     # not its own puts
+    subs = [s.declare_subscriber(wire.meas_key(run, 4), count("own"), **remote),
+            s.declare_subscriber(wire.status_key(run), count("status"), **remote),
+            s.declare_subscriber(wire.all_keys(run),
+                                 lambda smp: seen["keys"].add(str(smp.key_expr)), **remote)]
+    if 3 not in load_graph("paper").neighbours(4):      # not a neighbour: may not read it
+        subs.append(s.declare_subscriber(wire.meas_key(run, 3), count("meas3"), **remote))
+    tokens = [s.liveliness().declare_token(wire.alive_key(run, "agent/3")),
+              s.liveliness().declare_token(wire.alive_key(run, "plant"))]
+    sp, done, bare, links = _forged(run)
+    sent = 0
+    try:
+        while L.proc.poll() is None:
+            s.put(wire.setpoint_key(run, 3), sp)
+            s.put(wire.status_key(run), done)
+            s.put(wire.status_key(run), bare)
+            s.put(wire.links_key(run), links)
+            sent += 4
+            time.sleep(0.002)
+    finally:
+        for t in tokens:
+            t.undeclare()
+        close_session(s)
+    rc = L.finish()
+    assert rc == 0, "\n".join(L.lines)
+    summary = json.loads(L.stdout)
+    assert sent > 100
+    assert summary["complete"] and summary["deadline_misses"] == 0
+    assert summary["security"]["auth"] and summary["security"]["acl"]
+    assert summary["insecure"] is False
+    assert summary["link_changes"] in ([], None, 0)
+    assert seen["own"] > 0                   # the session worked: its own measurements came
+    assert seen["status"] == seen["meas3"] == 0      # nothing it may not read ...
+    assert seen["keys"] <= may_read, seen["keys"] - may_read
+
+    out = tmp_path / "logs" / run
+    sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
+    ref = simulate(sc)
+    tr = np.load(out / "trajectory.npz")
+    assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
+    assert np.array_equal(tr["P_s"], ref.P_s)
+
+    log = read_log(out / "run.mcap")
+    assert log.complete and len(log.messages) == summary["messages"]
+    msgs = list(decoded(log, run=run, on_error="none"))
+    assert all(m is not None for _t, _k, m in msgs)         # nothing but well-formed messages
+    kinds = [k for _t, k, _m in msgs]
+    assert kinds.count("links") == 0                        # no forged link change
+    assert sum(1 for _t, k, m in msgs if k == "status" and m["done"]) == 1   # the real one
+    sp3 = [m for _t, k, m in msgs if k == "setpoint" and m["i"] == 3]
+    assert len(sp3) == summary["steps"] and all(m["P_s"] != FORGED_P for m in sp3)
+    r = dess("replay", "--verify", out / "run.mcap", cwd=tmp_path, timeout=60)
+    assert r.returncode == 0 and "verify OK" in r.stdout, r.stdout + r.stderr
+
+
+def test_insecure_run_says_so(tmp_path):
+    r = dess("run", "--tf", "1", "--run", "ins1", "--insecure", "--no-fig", cwd=tmp_path,
+             timeout=90)
+    assert r.returncode == 0, r.stderr
+    assert "INSECURE" in r.stdout
+    s = json.loads((tmp_path / "logs/ins1/summary.json").read_text())
+    assert s["insecure"] is True and s["security"]["insecure"] is True
+    assert not (tmp_path / "logs/ins1/access").exists()
