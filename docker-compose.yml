@@ -8,8 +8,15 @@
 #   once below (x-scenario). The plant and the agents read it; the recorder takes the plant's
 #   resolved scenario over Zenoh (plant/config) into the log's metadata.
 # Every service's command is a `dess` subcommand (the image's entrypoint is `dess`);
-# tests/dess/test_compose.py checks them against the CLI. Scouting is off: every process
+# tests/test_compose.py checks them against the CLI. Scouting is off: every process
 # connects explicitly to the router service.
+# Security: the one-shot `access` service writes fresh credentials for every `up` into ./access/
+# (mode 0600: `dess access init`): one Zenoh identity per process (plant, recorder, agent-<i>,
+# links) and the router's configuration (user dictionary + access control, deny by default).
+# The router admits only those identities, each to its own keys; every other service opens its
+# session with its own file (--access access/<role>.json5, which names tcp/router:7447).
+# `dess links set ... --access access/links.json5` changes links from outside (publish the
+# router's port, or `docker compose exec`).
 name: dess
 
 x-scenario: &scenario scenarios/compose.toml
@@ -20,82 +27,96 @@ x-dess: &dess
   volumes:
     - ./logs:/app/logs
     - ./scenarios:/app/scenarios:ro
+    - ./access:/app/access
   restart: "no"
 
+x-after-access: &after-access
+  access: {condition: service_completed_successfully}
+  router: {condition: service_started}
+
 services:
+  access:
+    <<: *dess
+    command: ["access", "init", "--run", "compose", "--agents", "10", "--out", "access",
+              "--connect", "tcp/router:7447", "--listen", "tcp/0.0.0.0:7447",
+              "--hub-dir", "/app/access", "--force"]
+
   router:
     <<: *dess
-    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on: {access: {condition: service_completed_successfully}}
+    command: ["router", "--access", "access/hub.json5"]
 
   recorder:
     <<: *dess
-    depends_on: [router]
-    command: ["record", "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["record", "--run", "compose", "--access", "access/recorder.json5",
               "--connect-timeout", "30", "--out", "logs/compose/run.mcap"]
 
   plant:
     <<: *dess
-    depends_on: [router, recorder]
-    command: ["plant", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on:
+      <<: *after-access
+      recorder: {condition: service_started}
+    command: ["plant", *scenario, "--run", "compose", "--access", "access/plant.json5",
               "--connect-timeout", "30", "--wait-recorder", "--wait-agents", "120",
               "--out", "logs/compose"]
 
   agent1:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "1", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "1", *scenario, "--run", "compose", "--access", "access/agent-1.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent2:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "2", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "2", *scenario, "--run", "compose", "--access", "access/agent-2.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent3:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "3", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "3", *scenario, "--run", "compose", "--access", "access/agent-3.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent4:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "4", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "4", *scenario, "--run", "compose", "--access", "access/agent-4.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent5:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "5", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "5", *scenario, "--run", "compose", "--access", "access/agent-5.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent6:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "6", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "6", *scenario, "--run", "compose", "--access", "access/agent-6.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent7:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "7", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "7", *scenario, "--run", "compose", "--access", "access/agent-7.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent8:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "8", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "8", *scenario, "--run", "compose", "--access", "access/agent-8.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent9:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "9", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "9", *scenario, "--run", "compose", "--access", "access/agent-9.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   agent10:
     <<: *dess
-    depends_on: [router]
-    command: ["agent", "--id", "10", *scenario, "--run", "compose", "--connect", "tcp/router:7447",
+    depends_on: *after-access
+    command: ["agent", "--id", "10", *scenario, "--run", "compose", "--access", "access/agent-10.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]

@@ -27,9 +27,9 @@ def _cmd(service) -> list[str]:
 
 def test_services(compose):
     names = set(compose["services"])
-    assert {"router", "plant", "recorder"} <= names
+    assert {"access", "router", "plant", "recorder"} <= names
     assert {f"agent{i}" for i in range(1, 11)} <= names
-    assert len(names) == 13
+    assert len(names) == 14
 
 
 def test_every_command_is_a_dess_subcommand(compose):
@@ -42,24 +42,54 @@ def test_every_command_is_a_dess_subcommand(compose):
         assert callable(args.func), name
 
 
-def test_wiring(compose):
+VOLUMES = ["./logs:/app/logs", "./scenarios:/app/scenarios:ro", "./access:/app/access"]
+
+
+@pytest.fixture(scope="module")
+def access_files(compose, tmp_path_factory):
+    """The access service's own command, run here: the files every other service opens."""
+    import json
+    from dess.cli import main
+    argv = _cmd(compose["services"]["access"])
+    out = tmp_path_factory.mktemp("compose") / "access"
+    i = argv.index("--out")
+    assert argv[i + 1] == "access" and "--force" in argv     # fresh credentials every `up`
+    assert main([*argv[:i + 1], str(out), *argv[i + 2:]]) == 0
+    return {p.stem: json.loads(p.read_text()) for p in out.glob("*.json5")}
+
+
+def test_wiring(compose, access_files):
     parser = build_parser()
     svcs = compose["services"]
+    acc = parser.parse_args(_cmd(svcs["access"]))
+    assert acc.command == "access" and acc.hub_dir == "/app/access"
     router = parser.parse_args(_cmd(svcs["router"]))
-    assert router.command == "router"
-    port = re.search(r":(\d+)$", router.listen[0])[1]
+    assert router.command == "router" and router.access == "access/hub.json5"
+    assert router.listen is None and not router.insecure       # the file's endpoint, auth on
+    hub = access_files["hub"]
+    port = re.search(r":(\d+)$", hub["listen"]["endpoints"][0])[1]
+    assert hub["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/app/access/users.txt"
+    assert hub["access_control"]["enabled"] and \
+        hub["access_control"]["default_permission"] == "deny"
     runs, ids = set(), []
     for name, svc in svcs.items():
         a = parser.parse_args(_cmd(svc))
-        assert svc["volumes"] == ["./logs:/app/logs", "./scenarios:/app/scenarios:ro"], name
-        if name == "router":
+        assert svc["volumes"] == VOLUMES, name
+        if name in ("router", "access"):
             continue
-        assert a.connect == [f"tcp/router:{port}"], name
+        assert a.connect is None and not a.insecure, name
+        role = {"record": "recorder", "plant": "plant"}.get(a.command) or f"agent-{a.id}"
+        assert a.access == f"access/{role}.json5", name
+        conf = access_files[role]
+        assert conf["connect"]["endpoints"] == [f"tcp/router:{port}"], name
+        assert conf["transport"]["auth"]["usrpwd"]["user"] == role
         runs.add(a.run)
-        assert "router" in svc.get("depends_on", []), name
+        deps = svc.get("depends_on", {})
+        assert "router" in deps, name
+        assert deps["access"] == {"condition": "service_completed_successfully"}, name
         if a.command == "agent":
             ids.append(int(a.id))
-    assert len(runs) == 1
+    assert runs == {acc.run}
     assert sorted(ids) == list(range(1, 11))
     plant = parser.parse_args(_cmd(svcs["plant"]))
     assert plant.wait_recorder
