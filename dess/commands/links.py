@@ -129,9 +129,15 @@ def cmd_links_set(args) -> int:
     graph = _graph(args)
     changes = build_changes(args, graph)
     access = args.access
-    mine = Path(args.logs) / args.run / "access" / "links.json5"
-    if access is None and not args.insecure and mine.is_file():
-        access = str(mine)          # a `dess run` on this machine: its links identity
+    if access is None and not args.insecure:
+        # a `dess run` on this machine: its links identity (written just before its plant
+        # starts: wait for it as for an endpoint, then go on without)
+        mine = Path(args.logs) / args.run / "access" / "links.json5"
+        t_end = time.monotonic() + args.connect_timeout
+        while not mine.is_file() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        if mine.is_file():
+            access = str(mine)
     transport = TransportOptions(connect=args.connect or (), mode="client",
                                  timeout_s=args.connect_timeout, access=access)
     if not transport.connect:

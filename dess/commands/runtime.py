@@ -158,7 +158,7 @@ def _router_handler(args) -> int:
     from dess.runtime.transport import DEFAULT_PORT, open_session
     check_ready_file(args.ready_file)
     from dess.runtime.transport import TransportOptions
-    t = _transport(args, need=False)
+    t = _transport(args, need=False, what="dess router")
     if not t.listen:            # loopback only unless told otherwise
         t = TransportOptions(connect=t.connect, listen=[f"tcp/127.0.0.1:{DEFAULT_PORT}"],
                              mode=t.mode, timeout_s=t.timeout_s, access=t.access,

@@ -367,7 +367,8 @@ def _hand_run(tmp_path, run, scen, recorder_first=True):
     ep = f"tcp/127.0.0.1:{port}"
     procs = []
     try:
-        router = _dess("router", "--listen", ep, "--ready-file", tmp_path / "router.ready",
+        router = _dess("router", "--listen", ep, "--insecure", "--ready-file",
+                       tmp_path / "router.ready",
                        cwd=tmp_path)
         procs.append(router)
         _wait_file(tmp_path / "router.ready", router)

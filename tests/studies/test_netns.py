@@ -76,7 +76,8 @@ class NsRun:
         out.mkdir(parents=True, exist_ok=True)
         self.t0 = time.monotonic()
         rt = ["--realtime"] if realtime else []
-        lab.start("router", lab.hub_ns, [*self.py, "router", "--listen", HUB, "--ready-file",
+        lab.start("router", lab.hub_ns, [*self.py, "router", "--listen", HUB, "--insecure",
+                                          "--ready-file",
                                          out / "router.ready"], env=env, cwd=cwd)
         _wait_file(out / "router.ready", lab)
         self.rec = lab.start("recorder", lab.hub_ns,

@@ -241,7 +241,9 @@ def test_agent_killed_failsafe_rejoin(tmp_path):
     time.sleep(0.3)
     again = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "3",
                               str(tmp_path / "logs" / "kill1" / "scenario.json"), "--run",
-                              "kill1", "--connect", hub, "--realtime"], cwd=tmp_path, env=subprocess_env(),
+                              "kill1", "--access",     # the run's identity of agent 3
+                              str(tmp_path / "logs/kill1/access/agent-3.json5"),
+                              "--realtime"], cwd=tmp_path, env=subprocess_env(),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rc = L.finish()
     out, err = again.communicate(timeout=20)
@@ -273,7 +275,8 @@ def test_agent_killed_failsafe_rejoin(tmp_path):
 def test_bad_messages_counted_nothing_crashes(tmp_path):
     from dess.runtime.transport import open_session
     port = free_port()
-    L = Launch(tmp_path, "--tf", TF, "--run", "bad1", "--port", port, "--json", "--no-fig")
+    L = Launch(tmp_path, "--tf", TF, "--run", "bad1", "--port", port, "--json", "--no-fig",
+               "--insecure")      # garbage from anyone: what the decoder alone must stand
     hub, plant_pid, rec_pid, agents = L.pids()
     s = open_session("client", [hub], [])
     bad = [b"", b"\xc1garbage", msgpack.packb([1, 2, 3]), msgpack.packb({"v": 99}),
@@ -380,8 +383,8 @@ def test_port_in_use(tmp_path):
     try:
         _one_line_error(dess("run", "--port", port, "--tf", "1", cwd=tmp_path),
                         contains="in use")
-        _one_line_error(dess("router", "--listen", f"tcp/127.0.0.1:{port}", cwd=tmp_path),
-                        contains="in use")
+        _one_line_error(dess("router", "--listen", f"tcp/127.0.0.1:{port}", "--insecure",
+                             cwd=tmp_path), contains="in use")
     finally:
         sock.close()
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
@@ -498,7 +501,7 @@ def test_bad_run_id_and_options(tmp_path):
 
 def test_plant_names_missing_agents(tmp_path):
     port = free_port()
-    r = dess("plant", "--run", "lonely", "--listen", f"tcp/127.0.0.1:{port}",
+    r = dess("plant", "--run", "lonely", "--listen", f"tcp/127.0.0.1:{port}", "--insecure",
              "--wait-agents", "0.5", "--tf", "1", cwd=tmp_path)
     _one_line_error(r, code=1, contains="agent 1, agent 2")
     assert "agent 10" in r.stderr

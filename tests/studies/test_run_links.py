@@ -145,9 +145,10 @@ def test_links_set_during_lockstep_run(tmp_path):
            msgpack.packb({"v": 1, "run": run, "k": 0, "t": 0.0, "origin": "plant",
                           "changes": [{"link": "5->4", "down": 5}]})]
     t_end = time.monotonic() + 60
-    for _ in range(100):                   # the hub is the launcher's: wait until it listens
+    links_id = tmp_path / "logs" / run / "access" / "links.json5"   # bad input from an
+    for _ in range(100):                   # identity allowed to send it; once the hub listens
         try:
-            s = open_session("client", [hub], [], timeout_s=0.5)
+            s = open_session("client", [hub], [], timeout_s=0.5, access=links_id)
             break
         except Exception:
             time.sleep(0.1)
