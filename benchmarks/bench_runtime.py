@@ -15,7 +15,11 @@
 3. real time at 30 Hz (speed 1) for ``--rt-seconds``: deadline misses (target 0), loop
    latency p99 (target <= 8 ms), tick lateness;
 4. recorder cost per message: the recorder process's CPU during the run / messages recorded,
-   and the MCAP writer alone (in process).
+   and the MCAP writer alone (in process);
+5. security: lockstep steps/s (and, with ``--security-rt S``, the real-time loop p99) with
+   authentication and access control on (the default) beside the same run with
+   ``--insecure``, alternated ``--security-pairs`` times in this one invocation (best of each
+   kept); the ratio must stay >= 0.9. ``--only-security`` runs just this part.
 Targets: >= 700 steps/s on 2 cores, <= 10 s total, 0 misses, p99 loop <= 8 ms.
 """
 from __future__ import annotations
@@ -112,6 +116,37 @@ def mcap_writer_cost(n: int = 20000) -> float:
         return (time.perf_counter() - t) / n
 
 
+def security_cost(cwd: Path, tf: float, pairs: int, rt_s: float = 0.0) -> dict:
+    """Lockstep steps/s with auth + ACL and with --insecure, alternated ``pairs`` times (best
+    of each), and optionally the real-time loop p99 of each for ``rt_s`` seconds."""
+    best = {"secure": 0.0, "insecure": 0.0}
+    for _ in range(pairs):
+        for name, extra in (("secure", []), ("insecure", ["--insecure"])):
+            s, _w, _r = dess_run(cwd, "--tf", tf, "--no-fig", "--quiet", *extra)
+            assert s["insecure"] is (name == "insecure")
+            best[name] = max(best[name], s["steps_per_s"])
+    res = {"steps_per_s": best, "ratio": best["secure"] / best["insecure"]}
+    if rt_s > 0:
+        res["rt_loop_p99_ms"] = {}
+        for name, extra in (("secure", []), ("insecure", ["--insecure"])):
+            s, _w, _r = dess_run(cwd, "--realtime", "--tf", rt_s, "--no-fig", "--quiet", *extra)
+            res["rt_loop_p99_ms"][name] = (s["realtime"]["loop_ms"]["p99"],
+                                           s["deadline_misses"])
+    return res
+
+
+def print_security(cwd: Path, a) -> None:
+    r = security_cost(cwd, a.lockstep_tf, a.security_pairs, a.security_rt)
+    b = r["steps_per_s"]
+    print(f"security: lockstep {b['secure']:.0f} steps/s with authentication + access control, "
+          f"{b['insecure']:.0f} with --insecure (best of {a.security_pairs} alternated runs "
+          f"each): ratio {r['ratio']:.3f} (target >= 0.9)")
+    if "rt_loop_p99_ms" in r:
+        (ps, ms), (pi, mi) = r["rt_loop_p99_ms"]["secure"], r["rt_loop_p99_ms"]["insecure"]
+        print(f"  real time {a.security_rt:g} s: loop p99 {ps:.2f} ms / {ms} misses secure, "
+              f"{pi:.2f} ms / {mi} misses insecure")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rt-seconds", type=float, default=10.0,
@@ -119,7 +154,16 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=1, help="lockstep repetitions (best kept)")
     ap.add_argument("--lockstep-tf", type=float, default=40.0,
                     help="simulated seconds of the lockstep run (default 40 = 1200 steps)")
+    ap.add_argument("--security-pairs", type=int, default=3,
+                    help="secure / --insecure lockstep run pairs for the security figure")
+    ap.add_argument("--security-rt", type=float, default=0.0, metavar="S",
+                    help="also compare the real-time loop p99 for S seconds (default: skip)")
+    ap.add_argument("--only-security", action="store_true", help="run only the security part")
     a = ap.parse_args(argv)
+    if a.only_security:
+        with tempfile.TemporaryDirectory() as d:
+            print_security(Path(d), a)
+        return
     print(f"dess runtime benchmark: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import zenoh_loop
@@ -182,6 +226,8 @@ def main(argv=None):
                   f"{s3['cpu_s'] / s3['steps'] * 1e3:.2f} ms (lockstep above: "
                   f"{ag / s['steps'] * 1e3:.2f} / {s['cpu_s'] / s['steps'] * 1e3:.2f} ms): the same "
                   f"work, each process woken from sleep every period")
+        # 5. the cost of authentication + access control
+        print_security(cwd, a)
 
 
 if __name__ == "__main__":

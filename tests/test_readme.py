@@ -20,9 +20,9 @@ NOT_RUN = {
     "dess run [scenario.toml]": "a usage pattern, not a command line",
     "dess run --links links.toml": "the README gives no links.toml; tests/studies/test_run_links.py runs one",
     "dess router": "runs until stopped (a hub for several machines); tests/studies/test_run.py",
-    "dess plant --run R --connect tcp/HOST": "hand launch on several machines; tests/log/test_record.py",
-    "dess agent --id 3 --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
-    "dess record --run R --connect tcp/HOST": "hand launch; tests/log/test_record.py",
+    "dess plant --run R --access": "hand launch on several machines; tests/log/test_record.py",
+    "dess agent --id 3 --run R --access": "hand launch; tests/log/test_record.py",
+    "dess record --run R --access": "hand launch; tests/log/test_record.py",
     "dess replay logs/R/run.mcap --rate": "re-publishes for the run's own duration",
 }
 
