@@ -172,14 +172,18 @@ def _replay(args) -> int:
         raise UsageError(f"nothing to replay: no message matches the topics/time selection "
                          f"(the log has {len(log.channels)} topics, e.g. {sample or 'none'})")
     from dess.runtime.process import StopFlag
-    from dess.runtime.transport import endpoints_from_args, open_session
+    from dess.runtime.transport import TransportOptions, endpoints_from_args
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
     if not args.connect_timeout > 0:
         raise UsageError("--connect-timeout must be > 0")
-    session = open_session("client" if connect and not listen else "peer", connect, listen,
-                           timeout_s=args.connect_timeout)
+    t = TransportOptions(connect=connect, listen=listen, timeout_s=args.connect_timeout,
+                         mode=None if args.access else (
+                             "client" if connect and not listen else "peer"),
+                         access=args.access, insecure=args.insecure)
+    t.require_security("dess replay")
+    session = t.open()
     stop = StopFlag()
     try:
         r = publish(log, session, rate=args.rate or 1.0, as_fast=args.max,
