@@ -8,7 +8,7 @@ Every process of a run has an identity (a Zenoh username):
     recorder    reads dess/<run>/**; asks plant/config; its token alive/recorder
     agent-<i>   publishes only dess/<run>/agent/<i>/... and its token alive/agent/<i>; reads
                 gen/<j>/meas of itself and the neighbours it receives from, ctl/links;
-                watches alive/plant
+                watches alive/plant; asks plant/config (its run's scenario)
     links       ``dess links set``: publishes ctl/links; reads ctl/links and plant/status
     launcher    ``dess run`` itself: reads plant/status; watches alive/**
 
@@ -93,7 +93,8 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
         reads = [i, *sorted(set(neighbours.get(i, ())) - {i})]
         return {"pub": [f"{d}/agent/{i}/setpoint", f"{d}/agent/{i}/used"],
                 "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links"],
-                "token": [f"{d}/alive/agent/{i}"], "watch": [f"{d}/alive/plant"]}
+                "token": [f"{d}/alive/agent/{i}"], "watch": [f"{d}/alive/plant"],
+                "ask": [f"{d}/plant/config"]}        # the run's scenario (an agent in any language)
     raise ValueError(f"unknown role {role!r}")
 
 

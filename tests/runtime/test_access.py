@@ -127,7 +127,9 @@ def test_reads_and_queries(hub):
     assert rx["a4"] == [4]                   # 9 is not agent 4's neighbour (paper graph)
     replies = [r for r in rec.get(wire.config_key(RUN), timeout=2.0) if r.ok is not None]
     assert [r.ok.payload.to_bytes() for r in replies] == [b"cfg"]
-    assert not [r for r in a4.get(wire.config_key(RUN), timeout=0.5) if r.ok is not None]
+    # an agent may ask for its run's configuration (the scenario: an agent in any language)
+    replies = [r for r in a4.get(wire.config_key(RUN), timeout=2.0) if r.ok is not None]
+    assert [r.ok.payload.to_bytes() for r in replies] == [b"cfg"]
     for x in (q, s1, s2, s3):
         x.undeclare()
 

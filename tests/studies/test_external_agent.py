@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jsonschema
@@ -64,8 +65,13 @@ def test_external_agent_in_a_real_run_equals_in_process(tmp_path):
     port = free_port()
     run = _dess(tmp_path, "run", "--tf", "3", "--run", "ext1", "--port", port,
                 "--external-agent", "3", "--json", "--no-fig", "--quiet")
+    # the run gives agent 3 an identity of its own: the access file it writes for it
+    access = tmp_path / "logs" / "ext1" / "access" / "agent-3.json5"
+    t_end = time.monotonic() + 60
+    while not access.exists() and run.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.05)
     agent = _agent(MINIMAL, tmp_path, "--id", 3, "--neighbours", "2,10", "--run", "ext1",
-                   "--connect", f"tcp/127.0.0.1:{port}", "--wait", 60)
+                   "--zenoh-config", access, "--wait", 60)
     out, err = run.communicate(timeout=120)
     a_out, a_err = agent.communicate(timeout=30)
     assert run.returncode == 0, err

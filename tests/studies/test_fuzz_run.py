@@ -39,7 +39,9 @@ def _attack(tmp_path, run, attack, tf="6"):
     port = free_port()
     hub = f"tcp/127.0.0.1:{port}"
     L = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", "--tf", tf, "--run", run,
-                          "--port", str(port), "--json", "--no-fig", "--quiet"], cwd=tmp_path,
+                          "--port", str(port), "--json", "--no-fig", "--quiet",
+                          "--insecure"],   # what the decoder faces when access control lets a peer in
+                         cwd=tmp_path,
                          env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     s = None

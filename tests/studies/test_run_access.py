@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import stat
+import subprocess
 import sys
 import time
 
@@ -22,6 +23,7 @@ from dess.log.reader import decoded, read_log
 from dess.runtime import wire
 from dess.runtime.transport import close_session, open_session
 from dess.studies.simulate import simulate
+from helpers import subprocess_env
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_run import Launch, dess  # noqa: E402
@@ -43,7 +45,9 @@ def _forged(run):
 def test_attacks_on_a_real_run(tmp_path):
     import zenoh
     run = "atk1"
-    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig")
+    # agent 10 is started by this test (with its own access file) once the attacker is in:
+    # the plant waits for it, so the attacks cannot miss the run however fast lockstep goes
+    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10")
     hub, _plant, _rec, _agents = L.pids()
     acc = tmp_path / "logs" / run / "access"
     roles = {"plant", "recorder", "links", *(f"agent-{i}" for i in range(1, 11))}
@@ -83,6 +87,13 @@ def test_attacks_on_a_real_run(tmp_path):
               s.liveliness().declare_token(wire.alive_key(run, "plant"))]
     sp, done, bare, links = _forged(run)
     sent = 0
+    out_dir = tmp_path / "logs" / run
+    agent10 = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "10",
+                                str(out_dir / "scenario.json"), "--run", run, "--access",
+                                str(acc / "agent-10.json5"), "--stats-out",
+                                str(out_dir / "agent10.links.json"), "--quiet"],
+                               cwd=tmp_path, env=subprocess_env(), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
     try:
         while L.proc.poll() is None:
             s.put(wire.setpoint_key(run, 3), sp)
@@ -97,6 +108,7 @@ def test_attacks_on_a_real_run(tmp_path):
         close_session(s)
     rc = L.finish()
     assert rc == 0, "\n".join(L.lines)
+    assert agent10.wait(timeout=30) == 0, agent10.stderr.read()
     summary = json.loads(L.stdout)
     assert sent > 100
     assert summary["complete"] and summary["deadline_misses"] == 0
