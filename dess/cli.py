@@ -26,6 +26,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.links",       # links set (impairment changes while a run goes)
     "dess.commands.controllers", # controllers (built-ins and plug-ins, with their parameters)
     "dess.commands.agent_check", # agent-check, schemas (agents in other languages)
+    "dess.commands.study",       # study, screen (parameter studies, N-1 screening; local or Dask)
 ]
 
 
@@ -41,6 +42,7 @@ COMMANDS = {
     "links": "dess.commands.links",
     "controllers": "dess.commands.controllers",
     "agent-check": "dess.commands.agent_check", "schemas": "dess.commands.agent_check",
+    "study": "dess.commands.study", "screen": "dess.commands.study",
 }
 
 

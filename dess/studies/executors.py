@@ -1,0 +1,93 @@
+"""Where the points of a study are computed: in this process, a local process pool, or a Dask
+distributed cluster (``dask scheduler`` / ``dask worker`` on any machines).
+
+Each executor has one call, ``run(fn, jobs)``: an iterator of ``(index, result)`` in the order
+the results finish. The function and its jobs are plain picklable data, so every executor
+computes the same thing and the results are identical. Dask reschedules the tasks of a worker
+that dies on the other workers (``distributed.scheduler.allowed-failures``), so none is lost.
+"""
+from __future__ import annotations
+
+import re
+
+from dess.config.errors import UsageError
+
+CONNECT_TIMEOUT_S = 3.0
+_ADDR_RE = re.compile(r"^(tcp|tls|inproc|ws|wss)://[^\s/]+(:\d+)?$")
+
+
+class InProcess:
+    """Computes one job after the other here (``--jobs 1``)."""
+    name = "in process"
+    workers = 1
+
+    def run(self, fn, jobs):
+        for i, job in enumerate(jobs):
+            yield i, fn(job)
+
+    def close(self):
+        pass
+
+
+class LocalPool:
+    """A pool of ``n`` worker processes on this machine."""
+
+    def __init__(self, n: int):
+        from concurrent.futures import ProcessPoolExecutor
+        self.workers = n
+        self.name = f"{n} local processes"
+        self.ex = ProcessPoolExecutor(max_workers=n)
+
+    def run(self, fn, jobs):
+        from concurrent.futures import as_completed
+        futs = {self.ex.submit(fn, job): i for i, job in enumerate(jobs)}
+        try:
+            for f in as_completed(futs):
+                yield futs[f], f.result()
+        finally:
+            for f in futs:
+                f.cancel()
+
+    def close(self):
+        self.ex.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskCluster:
+    """A Dask distributed scheduler at ``address`` (tcp://HOST:8786) and its workers."""
+
+    def __init__(self, address: str, timeout_s: float = CONNECT_TIMEOUT_S):
+        if not _ADDR_RE.match(address):
+            raise UsageError(f"--scheduler is an address like tcp://HOST:8786, got {address!r}")
+        try:
+            from distributed import Client
+        except ImportError:
+            raise UsageError("--scheduler needs dask distributed: pip install 'dask[distributed]'") from None
+        try:
+            self.client = Client(address, timeout=timeout_s, set_as_default=False)
+        except (OSError, TimeoutError) as e:
+            raise UsageError(f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
+                             f"({type(e).__name__})") from None
+        n = len(self.client.scheduler_info().get("workers", {}))
+        self.workers = n
+        self.name = f"Dask scheduler {address} ({n} worker{'s' if n != 1 else ''})"
+
+    def run(self, fn, jobs):
+        from distributed import as_completed
+        futs = [self.client.submit(fn, job, pure=False, key=f"dess-point-{i}-{id(jobs)}")
+                for i, job in enumerate(jobs)]
+        index = {f.key: i for i, f in enumerate(futs)}
+        try:
+            for f in as_completed(futs):
+                yield index[f.key], f.result()
+        finally:
+            self.client.cancel([f for f in futs if not f.done()])
+
+    def close(self):
+        self.client.close()
+
+
+def make_executor(jobs: int = 1, scheduler: str | None = None):
+    """The executor for ``--jobs N`` / ``--scheduler ADDR`` (the scheduler wins)."""
+    if scheduler:
+        return DaskCluster(scheduler)
+    return LocalPool(jobs) if jobs > 1 else InProcess()

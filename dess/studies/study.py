@@ -1,0 +1,311 @@
+"""Parameter studies (``dess study FILE``): a base scenario, axes whose cartesian product gives
+the points, and what to compute at each point (CCT, the simulation's summary metrics, the
+eigenvalues), on any executor (dess.studies.executors).
+
+The study file (TOML)::
+
+    [base]            # any scenario field, by its name in dess.config.scenario.Scenario
+    model = "classical"
+    [axes]            # cartesian product of the listed values (first axis varies slowest)
+    controller = ["pfl", "coop"]
+    anti_windup = ["none", "clamp"]
+    [compute]
+    what = ["cct"]    # cct | simulate | eig (or a list of them)
+    tol = 1e-3        # CCT resolution, s
+    t_max = 1.0       # top of the CCT search, s
+
+Resumable: each finished point is written at once (atomically) to ``OUT/points/<key>.json``,
+where the key hashes the point's whole scenario, the compute options and the code version (a
+hash of the model, controller and study sources). A point whose file exists is not computed
+again; Ctrl-C loses nothing finished.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json, atomic_write_text, to_json
+from dess.config.scenario import PARAMS, Scenario
+
+WHAT = ("cct", "simulate", "eig")
+_COMPUTE_KEYS = {"what", "tol", "t_max"}
+# the sources a result depends on (the code version of a cached point)
+_SOURCES = ("dess/config", "dess/studies", "plant_server", "agents", "topology")
+
+
+@dataclass
+class Compute:
+    what: tuple = ("cct",)
+    tol: float = 1e-3
+    t_max: float = 1.0
+
+    def to_dict(self) -> dict:
+        return {"what": list(self.what), "tol": self.tol, "t_max": self.t_max}
+
+
+@dataclass
+class Study:
+    name: str
+    base: Scenario
+    axes: dict = field(default_factory=dict)        # field name -> list of values
+    compute: Compute = field(default_factory=Compute)
+
+
+# ------------------------------------------------------------------------------ the file
+def _typed(name: str, v, where: str):
+    """``v`` of the kind field ``name`` declares (TOML types; no text for a number), else one line."""
+    p = PARAMS[name]
+    bad = None
+    if p.optional and v is None:
+        return v
+    if p.kind in ("float",):
+        bad = isinstance(v, bool) or not isinstance(v, (int, float))
+    elif p.kind in ("int", "bus"):
+        bad = isinstance(v, bool) or not isinstance(v, int)
+    elif p.kind == "bool":
+        bad = not isinstance(v, bool)
+    elif p.kind == "lines":
+        bad = not isinstance(v, list)
+    elif p.kind == "params":
+        bad = not isinstance(v, dict)
+    else:
+        bad = not isinstance(v, str)
+    if bad:
+        want = {"float": "a number", "int": "an integer", "bus": "a bus number", "bool": "true or false",
+                "lines": "a list of [A, B] pairs", "params": "a table"}.get(p.kind, "text")
+        raise UsageError(f"{where}: {name} must be {want}, got {v!r}")
+    return v
+
+
+def parse_study(d: dict, name: str = "study") -> Study:
+    """A study from its TOML document; every point's scenario is checked before any work."""
+    unknown = sorted(set(d) - {"base", "axes", "compute"})
+    if unknown:
+        raise UsageError(f"study {name}: unknown section(s) {', '.join(unknown)} (base, axes, compute)")
+    base_d = d.get("base", {})
+    if not isinstance(base_d, dict):
+        raise UsageError(f"study {name}: [base] must be a table of scenario fields")
+    for k, v in base_d.items():
+        if k not in PARAMS:
+            raise UsageError(f"study {name}: unknown scenario field {k!r} in [base]")
+        _typed(k, v, f"study {name} [base]")
+    base = Scenario.from_dict(base_d)
+    axes_d = d.get("axes", {})
+    if not isinstance(axes_d, dict):
+        raise UsageError(f"study {name}: [axes] must be a table of field = [values]")
+    axes = {}
+    for k, vals in axes_d.items():
+        if k not in PARAMS:
+            raise UsageError(f"study {name}: unknown scenario field {k!r} in [axes]")
+        if not isinstance(vals, list):
+            raise UsageError(f"study {name}: axis {k} must be a list of values, got {vals!r}")
+        if not vals:
+            raise UsageError(f"study {name}: axis {k} is empty")
+        axes[k] = [_typed(k, v, f"study {name} axis {k}") for v in vals]
+    c = d.get("compute", {})
+    if not isinstance(c, dict):
+        raise UsageError(f"study {name}: [compute] must be a table")
+    bad = sorted(set(c) - _COMPUTE_KEYS)
+    if bad:
+        raise UsageError(f"study {name}: unknown [compute] key(s) {', '.join(bad)} (what, tol, t_max)")
+    what = c.get("what", ["cct"])
+    what = [what] if isinstance(what, str) else what
+    if not isinstance(what, list) or not what or any(w not in WHAT for w in what):
+        raise UsageError(f"study {name}: [compute] what must be cct, simulate or eig (or a list), got {what!r}")
+    opts = {}
+    for k, dflt in (("tol", 1e-3), ("t_max", 1.0)):
+        v = c.get(k, dflt)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise UsageError(f"study {name}: [compute] {k} must be a positive number, got {v!r}")
+        opts[k] = float(v)
+    return Study(name, base, axes, Compute(tuple(dict.fromkeys(what)), **opts))
+
+
+def load_study(path) -> Study:
+    p = Path(path)
+    try:
+        d = tomllib.loads(p.read_bytes().decode("utf-8"))
+    except OSError as e:
+        raise UsageError(f"cannot read study file {p}: {e.strerror or e}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise UsageError(f"study file {p} is not valid TOML: {e}") from None
+    return parse_study(d, p.stem)
+
+
+def points(study: Study) -> list[tuple[dict, Scenario]]:
+    """(axis values, scenario) per point of the cartesian product, each scenario validated and
+    checked against the case; the base's --param values stay with the base's controller."""
+    from plant_server.case import check_event
+    from plant_server.plant import _shared_network
+    case = _shared_network(None)[0]
+    names = list(study.axes)
+    out = []
+    for combo in itertools.product(*(study.axes[n] for n in names)):
+        ch = dict(zip(names, combo))
+        if "controller" in ch and "params" not in ch and ch["controller"] != study.base.controller:
+            ch["params"] = {}
+        try:
+            sc = study.base.replace(**ch)
+        except UsageError as e:
+            raise UsageError(f"study {study.name}, point {_label(dict(zip(names, combo)))}: {e}") from None
+        check_event(case, sc)
+        out.append((dict(zip(names, combo)), sc))
+    return out
+
+
+def _label(values: dict) -> str:
+    return ", ".join(f"{k}={_text(v)}" for k, v in values.items())
+
+
+def _text(v) -> str:
+    if isinstance(v, list) and all(isinstance(x, list) for x in v):
+        return ",".join("-".join(map(str, x)) for x in v) or "none"
+    return str(v)
+
+
+# ------------------------------------------------------------------------------ one point
+_CODE_VERSION: str | None = None
+
+
+def code_version() -> str:
+    """A hash of the sources a result depends on (the model, the controllers, the studies)."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        root = Path(__file__).resolve().parents[2]
+        h = hashlib.sha256()
+        for d in _SOURCES:
+            for f in sorted((root / d).rglob("*")):
+                if f.suffix in (".py", ".csv", ".toml") and "__pycache__" not in f.parts:
+                    h.update(str(f.relative_to(root)).encode())
+                    h.update(f.read_bytes())
+        _CODE_VERSION = h.hexdigest()[:16]
+    return _CODE_VERSION
+
+
+def point_key(sc: Scenario, compute: Compute, version: str) -> str:
+    text = to_json({"scenario": sc.to_dict(), "compute": compute.to_dict(), "code": version}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _scalars(d: dict) -> dict:
+    """The number / true-false / empty entries of a result that are not scenario fields."""
+    return {k: v for k, v in d.items()
+            if k not in PARAMS and k != "horizon_s" and (v is None or isinstance(v, (bool, int, float)))}
+
+
+def compute_point(job) -> dict:
+    """The results at one point: ``job`` = (scenario dict, what, tol, t_max). Runs in a worker
+    process (local pool or Dask), so it takes and returns plain data."""
+    sc_d, what, tol, t_max = job
+    sc = Scenario.from_dict(sc_d)
+    row = {}
+    if "cct" in what:
+        from dess.studies.experiments import cct
+        r = cct(sc, tol=tol, t_max=t_max)
+        row.update(cct_s=r.cct_s, status=r.status, runs=r.runs)
+        if r.islands is not None:
+            row["islands"] = r.islands
+    if "simulate" in what:
+        from dess.studies.simulate import simulate
+        row.update(_scalars(simulate(sc).summary()))
+    if "eig" in what:
+        from dess.studies.experiments import eig
+        row.update(_scalars(eig(sc)))
+    return row
+
+
+# ------------------------------------------------------------------------------ many points
+def run_points(pts: list[tuple[dict, Scenario]], compute: Compute, out: Path, executor, progress=None,
+               on_row=None) -> tuple[list[dict], int]:
+    """(rows in point order, number computed now). Points cached under ``out/points`` are read,
+    not computed; each finished one is written there at once and handed to ``on_row(rows)``
+    (the finished rows so far, in point order). ``progress(done, total, text)``."""
+    version = code_version()
+    cache = out / "points"
+    keys = [point_key(sc, compute, version) for _, sc in pts]
+    rows: list[dict | None] = [None] * len(pts)
+    todo = []
+    for i, ((vals, _), key) in enumerate(zip(pts, keys)):
+        f = cache / f"{key}.json"
+        if f.exists():
+            try:
+                rows[i] = {**_row_values(vals), **json.loads(f.read_text())}
+                continue
+            except (OSError, json.JSONDecodeError):
+                pass
+        todo.append(i)
+    done, total, t0 = 0, len(todo), time.monotonic()
+    if progress:
+        progress(0, total, f"{len(pts) - total} of {len(pts)} cached")
+    if todo:
+        jobs = [(pts[i][1].to_dict(), compute.what, compute.tol, compute.t_max) for i in todo]
+        try:
+            for j, res in executor.run(compute_point, jobs):
+                i = todo[j]
+                row = {**_row_values(pts[i][0]), **res, "scenario_hash": keys[i]}
+                atomic_write_json(cache / f"{keys[i]}.json", row)
+                rows[i] = row
+                done += 1
+                if on_row:
+                    on_row([r for r in rows if r is not None])
+                if progress:
+                    el = time.monotonic() - t0
+                    eta = el / done * (total - done)
+                    progress(done, total, f"{el:.0f} s, ETA {eta:.0f} s")
+        finally:
+            if on_row:
+                on_row([r for r in rows if r is not None])
+    return [r for r in rows if r is not None], total
+
+
+def _row_values(vals: dict) -> dict:
+    return {k: (_text(v) if k == "trip" else v) for k, v in vals.items()}
+
+
+# ------------------------------------------------------------------------------ outputs
+def columns(rows: list[dict]) -> list[str]:
+    cols: dict = {}
+    for r in rows:
+        cols.update(dict.fromkeys(r))
+    return list(cols)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    import csv
+    import io
+    buf = io.StringIO()
+    cols = columns(rows)
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow(["" if r.get(c) is None else (json.dumps(r[c]) if isinstance(r[c], (list, dict)) else r[c])
+                    for c in cols])
+    atomic_write_text(path, buf.getvalue())
+
+
+def write_outputs(out: Path, name: str, rows: list[dict], meta: dict) -> None:
+    """``name``.json ({rows, ...meta}) and ``name``.csv, each written whole."""
+    atomic_write_json(out / f"{name}.json", {**meta, "rows": rows})
+    write_csv(out / f"{name}.csv", rows)
+
+
+def table(rows: list[dict], cols: list[str]) -> list[str]:
+    """A markdown table of ``cols``."""
+    def cell(v):
+        if v is None:
+            return "—"
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, list):
+            return f"{len(v)} islands"
+        return str(v)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(cell(r.get(c)) for c in cols) + " |" for r in rows]
+    return lines
