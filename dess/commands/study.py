@@ -82,7 +82,7 @@ def cmd_screen(args):
     from dess.studies.study import write_outputs
     write_outputs(out, "screen", rows, meta)
     fig_screen(rows, out / "screen.png", title=f"N-1 screen, {base.model} model, {base.tf_s:g}-s horizon")
-    lines = table(rows, ["fault_bus", "trip", "controller", "cct_s", "status"])
+    lines = table(rows, ["fault_bus", "trip", "controller", "cct_s", "status", "islands"])
     atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
     if args.json:
         print(json.dumps({"rows": rows}))

@@ -63,7 +63,7 @@ class DaskCluster:
         except ImportError:
             raise UsageError("--scheduler needs dask distributed: pip install 'dask[distributed]'") from None
         try:
-            self.client = Client(address, timeout=timeout_s, set_as_default=False)
+            self.client = Client(address, timeout=timeout_s)
         except (OSError, TimeoutError) as e:
             raise UsageError(f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
                              f"({type(e).__name__})") from None
