@@ -151,7 +151,7 @@ def dask_cluster(dess_env):
                                     "--no-dashboard"], env=dess_env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
     workers = [subprocess.Popen(py + ["distributed.cli.dask_worker", addr, "--nthreads", "1", "--no-dashboard",
-                                      "--nworkers", "1"], env=dess_env, stdout=subprocess.DEVNULL,
+                                      "--no-nanny"], env=dess_env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL) for _ in range(2)]
     procs += workers
     from distributed import Client
@@ -160,13 +160,10 @@ def dask_cluster(dess_env):
             c.wait_for_workers(2, timeout=60)
         yield addr, workers
     finally:
-        for p in reversed(procs):
-            p.terminate()
+        for p in reversed(procs):         # nothing of theirs to keep: no graceful shutdown
+            p.kill()
         for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            p.wait(10)
 
 
 def test_dask_rows_identical_to_local(tmp_path, capsys, dask_cluster):
