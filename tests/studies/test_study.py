@@ -193,3 +193,11 @@ def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
     assert len(rows) == 16 and len(list((out / "points").glob("*.json"))) == 16
     assert main(["study", str(f), "--out", str(tmp_path / "local"), "--json", "--jobs", "2"]) == 0
     assert rows == _rows(capsys)
+
+
+@pytest.mark.parametrize("name, n", [("paper_choices", 64), ("paper_choices_detailed", 160)])
+def test_shipped_paper_choices_studies_load(name, n):
+    from helpers import REPO
+    from dess.studies.study import load_study, points
+    study = load_study(REPO / "studies" / f"{name}.toml")
+    assert len(points(study)) == n and study.compute.what == ("cct",)
