@@ -51,17 +51,18 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         fig.colorbar(im, ax=ax, label=label)
     else:
         x, rest = names[0], names[1:]
-        for combo in itertools.product(*(levels[n] for n in rest)):
+        for n_line, combo in enumerate(itertools.product(*(levels[n] for n in rest))):
             sel = [r for r in rows if all(str(r[n]) == c for n, c in zip(rest, combo))]
             ys = [next((_val(r, key) for r in sel if str(r[x]) == lv), np.nan) for lv in levels[x]]
-            ax.plot(range(len(levels[x])), ys, "o-",
-                    label=", ".join(f"{n}={c}" for n, c in zip(rest, combo)) or None)
+            ax.plot(range(len(levels[x])), ys, "o" + ("-", "--", ":", "-.")[(n_line // 10) % 4],
+                    label=" / ".join(combo) or None)
         ax.set_xticks(range(len(levels[x])), levels[x])
         ax.set_xlabel(x)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        if rest:
-            ax.legend(fontsize=6, ncol=2)
+        if rest:                          # outside the axes, values only; the names as its title
+            ax.legend(fontsize=6, title=" / ".join(rest), title_fontsize=6, loc="upper left",
+                      bbox_to_anchor=(1.01, 1.0), ncol=1 + len(ax.lines) // 25)
     ax.set_title(title or f"{label} over {', '.join(names)}", fontsize=9)
     fig.tight_layout()
     return save(fig, path)
