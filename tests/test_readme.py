@@ -18,6 +18,8 @@ NOT_RUN = {
     "dess paper": "minutes of CCT searches; tests/commands/test_cli_physics.py runs it on a short horizon",
     "dess sweep": "tens of CCT searches; tests/commands/test_cli_physics.py runs a small sweep",
     "dess run [scenario.toml]": "a usage pattern, not a command line",
+    "dess study": "64 CCT searches and more; tests/studies/test_study.py runs small studies, local and on Dask",
+    "dess screen": "about 90 contingencies per controller; tests/studies/test_study.py screens a few branches",
     "dess run --links links.toml": "the README gives no links.toml; tests/studies/test_run_links.py runs one",
     "dess router": "runs until stopped (a hub for several machines); tests/studies/test_run.py",
     "dess plant --run R --access": "hand launch on several machines; tests/log/test_record.py",
