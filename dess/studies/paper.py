@@ -9,10 +9,11 @@ import numpy as np
 
 from dess.config.files import atomic_write_json, atomic_write_text
 from dess.config.scenario import Scenario
-from dess.studies.experiments import cct, clearing_sweep, eig, stderr_progress
+from dess.studies.experiments import cct, eig, stderr_progress
 from dess.studies.kron import kron_data
-from dess.studies.paper_common import PAPER_CCT_S, cct_cell, fmt_s as _fmt, paper_scenario_differences
-from dess.studies.plots import control_text, fig2, fig4, fig5, fig6, model_text
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, fig5_sweeps, fmt_s as _fmt,
+                                       paper_scenario_differences, params_for)
+from dess.studies.plots import control_text, fig2, fig4, fig6, model_text
 from dess.studies.simulate import simulate
 from plant_server.metrics import controller_fields
 CONFIGS = [("none", "paper", "forward"), ("local", "paper", "forward"), ("pfl", "paper", "forward"),
@@ -50,7 +51,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     rows = []
     for model in ("terminal", "swing"):
         for ctrl, topo, integ in configs:
-            sc = base.replace(controller=ctrl, params=_params(base, ctrl), topology=topo, storage_model=model, integrator=integ)
+            sc = base.replace(controller=ctrl, params=params_for(base, ctrl), topology=topo, storage_model=model, integrator=integ)
             prog = None if quiet else stderr_progress(f"CCT {model:8s} {ctrl:5s} {topo:15s} {integ:8s}")
             r = cct(sc, tol=tol, progress=prog)
             if prog:
@@ -70,7 +71,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     short = {}
     if short_tf > base.t_fault_s + tol:
         for ctrl, topo, integ in configs:
-            sc = base.replace(controller=ctrl, params=_params(base, ctrl), topology=topo, storage_model="terminal", integrator=integ,
+            sc = base.replace(controller=ctrl, params=params_for(base, ctrl), topology=topo, storage_model="terminal", integrator=integ,
                               tf_s=short_tf)
             short[(ctrl, topo, integ)] = cct(sc, tol=tol).to_dict()
     for r in rows:
@@ -80,16 +81,8 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
     ccts = [r["cct_s"] for r in rows if r["cct_s"] is not None]
     hi = max(ccts + [base.clear_s]) + 0.02
     clear_times = np.round(np.arange(0.05, hi + 1e-9, 0.005), 4)
-    sweeps = {}
-    for ctrl in ("none", "local", "pfl", "coop"):
-        sc = base.replace(controller=ctrl, params=_params(base, ctrl))
-        prog = None if quiet else stderr_progress(f"Fig. 5 sweep {ctrl:5s}")
-        sweeps[ctrl] = clearing_sweep(sc, clear_times, progress=prog)
-        if prog:
-            prog.close()
-    fig5(sweeps, out / "fig5.png", sc=base,
-         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
-              f"{base.topology} graph, {base.integrator}-Euler integral")
+    sweeps = fig5_sweeps(base, [(c, c, {}) for c in ("none", "local", "pfl", "coop")], clear_times,
+                         out, quiet)
     res = simulate(base)
     fig4(res, out / "fig4.png")
     buses, B = kron_data()
@@ -243,8 +236,3 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
               f"cleared after {base.clear_s * 1e3:.0f} ms), fig5.png (stabilisation vs clearing time), "
               "fig6.png (eigenvalues: s-plane and the sampled-data loop in the z-plane).", ""]
     return "\n".join(lines)
-
-
-def _params(base, ctrl) -> dict:
-    """--param / [control.params] belong to the scenario's own controller, not to the others."""
-    return base.params if ctrl == base.controller else {}

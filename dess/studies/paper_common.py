@@ -53,3 +53,27 @@ def cct_sort_key(r: dict) -> float:
     if st == "stable_to_limit":
         return r.get("t_max_s", 1.0) + 1.0
     return -1.0
+
+
+def params_for(base: Scenario, ctrl: str) -> dict:
+    """--param / [control.params] belong to the scenario's own controller, not to the others."""
+    return base.params if ctrl == base.controller else {}
+
+
+def fig5_sweeps(base: Scenario, runs, clear_times, out, quiet: bool) -> dict:
+    """Fig. 5: a clearing-time sweep per (name, controller, changes) of ``runs`` and the figure
+    (``out``/fig5.png); the sweeps by name."""
+    from dess.studies.experiments import clearing_sweep, stderr_progress
+    from dess.studies.plots import fig5
+    sweeps = {}
+    for name, ctrl, changes in runs:
+        sc = base.replace(controller=ctrl, params=params_for(base, ctrl), **changes)
+        prog = None if quiet else stderr_progress(f"Fig. 5 sweep {name:8s}")
+        sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
+        if prog:
+            prog.close()
+    fig5(sweeps, out / "fig5.png", sc=base,
+         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
+              f"{base.topology} graph, {base.integrator}-Euler integral")
+    return sweeps
+

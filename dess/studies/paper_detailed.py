@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.files import atomic_write_json, atomic_write_text
-from dess.studies.paper_common import PAPER_CCT_S, cct_cell, cct_sort_key, fmt_s, paper_scenario_differences
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, fig5_sweeps, fmt_s,
+                                       paper_scenario_differences, params_for)
 # (label, controller, pss in service with a storage controller, integrator)
 CONFIGS = [("open loop", "none", "none", "forward"), ("MB-PSS (PSS4B)", "pss", "none", "forward"),
            ("conventional PSS (PSS1A)", "none", "pss1a", "forward"),
@@ -59,8 +60,8 @@ def plant_cct(sc, tol=1e-3, hi=0.5, **plant_kw):
 
 
 def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
-    from dess.studies.experiments import cct, clearing_sweep, stderr_progress
-    from dess.studies.plots import control_text, fig4, fig5, fig6, model_text
+    from dess.studies.experiments import cct, stderr_progress
+    from dess.studies.plots import control_text, fig4, fig6, model_text
     from dess.studies.simulate import simulate
     from plant_server.detailed.linear import eig_detailed
     t0 = time.time()
@@ -70,7 +71,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     base = base.replace(model="detailed")
     rows = []
     for label, ctrl, pss, integ in CONFIGS:
-        sc = base.replace(controller=ctrl, params=_params(base, ctrl), pss=pss, integrator=integ)
+        sc = base.replace(controller=ctrl, params=params_for(base, ctrl), pss=pss, integrator=integ)
         prog = None if quiet else stderr_progress(f"CCT detailed {label:34s}")
         r = cct(sc, tol=tol, progress=prog)
         if prog:
@@ -86,19 +87,11 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     ccts = [r["cct_s"] for r in rows if r["cct_s"] is not None]
     hi = max(ccts + [base.clear_s]) + 0.02
     clear_times = np.round(np.arange(0.05, hi + 1e-9, 0.005), 4)
-    sweeps = {}
-    for name, ctrl, pss in FIG5:
-        sc = base.replace(controller=ctrl, params=_params(base, ctrl), pss=pss)
-        prog = None if quiet else stderr_progress(f"Fig. 5 sweep {name:8s}")
-        sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
-        if prog:
-            prog.close()
-    fig5(sweeps, out / "fig5.png", sc=base,
-         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
-              f"{base.topology} graph, {base.integrator}-Euler integral")
+    sweeps = fig5_sweeps(base, [(name, ctrl, {"pss": pss}) for name, ctrl, pss in FIG5], clear_times,
+                         out, quiet)
     sens = []
     for label, changes, kw in SENSITIVITY:
-        r = plant_cct(base.replace(controller="pss", params=_params(base, "pss"), pss="none", **changes), tol=tol, **kw)
+        r = plant_cct(base.replace(controller="pss", params=params_for(base, "pss"), pss="none", **changes), tol=tol, **kw)
         sens.append({"label": label, **r.to_dict(), "describe": r.describe()})
         log(f"MB-PSS CCT, {label}: {r.describe()}")
     res = simulate(base)
@@ -239,8 +232,3 @@ def markdown(rows, report, base) -> str:
         "",
     ]
     return "\n".join(lines)
-
-
-def _params(base, ctrl) -> dict:
-    """--param / [control.params] belong to the scenario's own controller, not to the others."""
-    return base.params if ctrl == base.controller else {}

@@ -83,7 +83,8 @@ def test_markdown_stable_to_limit_is_not_a_cct():
 def drawn(monkeypatch):
     """The scenarios dess paper draws Fig. 4, 5 and 6 from."""
     got = {}
-    real4, real5 = paper.fig4, paper.fig5
+    from dess.studies import plots
+    real4, real5 = paper.fig4, plots.fig5
 
     def fig4(res, path, **kw):
         got["fig4"] = res.scenario
@@ -94,7 +95,7 @@ def drawn(monkeypatch):
         got["fig5_controllers"] = list(sweeps)
         return real5(sweeps, path, sc=sc, **kw)
     monkeypatch.setattr(paper, "fig4", fig4)
-    monkeypatch.setattr(paper, "fig5", fig5)
+    monkeypatch.setattr(plots, "fig5", fig5)          # drawn by paper_common.fig5_sweeps
     return got
 
 
