@@ -243,25 +243,6 @@ def effective_params(sc, plugin: Plugin | None = None) -> dict:
     return out
 
 
-def parse_param_text(spec: str, prm: Parameter | None, text: str):
-    """A ``--param`` value as the parameter's type (from its default)."""
-    t = text.strip()
-    d = None if prm is None else prm.default
-    if isinstance(d, bool) or d is None or d is _REQUIRED:
-        if t.lower() in ("true", "false"):
-            return t.lower() == "true"
-        if isinstance(d, bool):
-            return t
-    if isinstance(d, str):
-        return text
-    for cast in (int, float):
-        try:
-            return cast(t)
-        except ValueError:
-            pass
-    return text
-
-
 def build(sc, agent_id: int):
     """A fresh controller instance for agent ``agent_id`` (UsageError with one line if
     ``__init__`` refuses its parameters)."""
