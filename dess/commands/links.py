@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.numbers import NONNEG, number
 
 
 def _graph(args):
@@ -49,13 +50,7 @@ def _graph(args):
 
 
 def _number(name, v):
-    if v is None:
-        return None
-    try:
-        x = float(v)
-    except ValueError:
-        raise UsageError(f"--{name} must be a number, got {v!r}") from None
-    return x
+    return None if v is None else number(f"--{name}", v)
 
 
 def build_changes(args, graph) -> list:
@@ -80,10 +75,7 @@ def build_changes(args, graph) -> list:
     if args.reset:
         d["reset"] = True
     if args.at is not None:
-        at = _number("at", args.at)
-        if not (math.isfinite(at) and at >= 0):
-            raise UsageError(f"--at must be a simulated time >= 0 s, got {args.at!r}")
-        d["at_s"] = at
+        d["at_s"] = number("--at", args.at, ok=NONNEG[0], must="be a simulated time >= 0 s")
     return [change_from_dict(d, graph, src="dess links set")]
 
 
