@@ -32,6 +32,7 @@ import secrets
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.files import atomic_write_bytes
 
 HUB_USER = "hub"
 FIXED_ROLES = ("plant", "recorder", "links", "launcher")
@@ -139,18 +140,7 @@ def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary:
 
 def _write_private(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically, readable by its owner only (0600)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o600)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, text.encode("utf-8"), mode=0o600)
 
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
