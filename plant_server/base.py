@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dess.config.scenario import Scenario
-from plant_server.case import Case, check_event, load_case
+from plant_server.case import Case, case_for, check_event, load_case
 from plant_server.model import clip_setpoints, spread
 from plant_server.network import Network, Topology
 from plant_server.powerflow import solve_power_flow
@@ -75,7 +75,7 @@ class PlantBase:
         """Case, power flow and network (shared per case); the event checked against the case;
         the loop counters."""
         self.sc = sc
-        self.case, self.pf, self.net = _shared_network(case)
+        self.case, self.pf, self.net = _shared_network(case if case is not None else case_for(sc))
         check_event(self.case, sc)
         self.n_gen = self.case.n_gen
         self.stop_when_unstable = stop_when_unstable

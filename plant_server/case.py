@@ -98,6 +98,20 @@ def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines
     return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach)
 
 
+_CASES: dict = {}
+
+
+def case_for(sc) -> Case:
+    """The case a scenario names (``sc.case``, ``sc.dyr``), loaded once per process."""
+    key = (sc.case, getattr(sc, "dyr", None))
+    hit = _CASES.get(key)
+    if hit is None:
+        if sc.case != "ieee39":
+            raise UsageError(f"unknown case {sc.case!r} (ieee39, or a .raw / .m file)")
+        hit = _CASES[key] = load_case()
+    return hit
+
+
 def islands(case: Case, open_lines=()) -> list[list[int]]:
     """Bus sets connected through in-service branches once ``open_lines`` (pairs A-B) are opened:
     a sorted list of sorted bus-number lists (one entry when the network stays connected)."""

@@ -136,6 +136,10 @@ class Scenario:
     stale_limit_s: float = param(0.5, "links", "a neighbour value older than this leaves the consensus terms",
                                  unit="s", flag="--stale-limit-s", range=POSITIVE, metavar="S")
     # --- model ---
+    case: str = param("ieee39", "model", "grid case: ieee39 (built in) or a file: PSS/E .raw (v32/33, dynamics from "
+                      "--dyr) or MATPOWER .m", flag="--case", kind="str", metavar="NAME|FILE")
+    dyr: str | None = param(None, "model", "PSS/E dynamic data for a .raw case", flag="--dyr", kind="str",
+                            optional=True, metavar="FILE")
     model: str = param("classical", "model", "classical (eqs. 1-4) | detailed (sub-transient machines, exciters)",
                        flag="--model", kind="str", choices=MODELS)
     machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis", flag="--machine",
