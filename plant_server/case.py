@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,27 @@ class Case:
     gen: dict[str, np.ndarray]       # columns of case39_gen.csv
     branch: dict[str, np.ndarray]    # columns of case39_branch.csv
     mach: dict[str, np.ndarray]      # columns of machines_athay.csv, ordered as gen
+    name: str = "ieee39"             # the case's name in summaries and JSON
+    # generators as PSS/E identifies them, (bus, machine id), in gen order; None: (bus, "1") each
+    machine_ids: tuple | None = None
+    # circuit id of each branch (PSS/E CKT), in branch order; None: "1" each
+    circuits: tuple | None = None
+    # dynamic data by (bus, machine id) (plant_server.cases.psse_dyr); {} when the case has none
+    dyn: dict = field(default_factory=dict)
+    notes: tuple = ()                # what the readers said about the case (summary / warnings)
+
+    @property
+    def gen_ids(self) -> list[tuple[int, str]]:
+        """(bus, machine id) of each generator, in gen order (agent i = gen_ids[i - 1])."""
+        if self.machine_ids is not None:
+            return [(int(b), str(m)) for b, m in self.machine_ids]
+        return [(int(b), "1") for b in self.gen_buses]
+
+    @property
+    def branch_ckts(self) -> list[str]:
+        if self.circuits is not None:
+            return [str(c) for c in self.circuits]
+        return ["1"] * len(self.branch["fbus"])
 
     @property
     def bus_ids(self) -> np.ndarray:
