@@ -1,0 +1,185 @@
+"""PSS/E dynamic data (.dyr): the records dess models, by machine, in a neutral structure.
+
+A record is ``IBUS 'MODEL' ID con1 con2 ... /``: it ends with '/', may span lines, and several
+may share a line (text after the last '/' of a line is a comment). The result, stable for the
+plants that map it (classical: ``plant_server.cases.dynamics``; detailed: plant_server.detailed):
+
+    dyn[(bus, machine_id)] = {
+        "machine":  {"model": "GENROU", "Td10": ..., "Td20": ..., ..., "S12": ...},
+        "exciter":  {"model": "IEEEX1", "TR": ..., ...},
+        "pss":      {"model": "IEEEST", "MODE": ..., "BUSR": ..., "A1": ..., ...},
+        "governor": {"model": "TGOV1", "R": ..., ...},
+    }
+
+bus is the int bus number, machine_id the PSS/E machine id as text without quotes or blanks
+("1", "G1"); a role is absent when the file has no record of it for that machine. Parameter
+names are PSS/E's CON/ICON names in PSS/E order (as the PSS/E model library lists them; the
+ANDES spelling for the machine constants: Td10 = T'do, Td20 = T''do, Xd1 = X'd, Xd2 = X''d,
+S10 = S(1.0), S12 = S(1.2)); values are floats (ICONs too), in pu on the MACHINE base (MBASE of
+the raw generator record) and seconds, as in the file. Nothing is converted here.
+
+Records of other models are counted in ``unsupported`` (model -> number of records): the caller
+warns once or refuses them (``--strict``). Disturbance records ANDES accepts in a dyr (Toggle,
+Fault) are counted in ``ignored``: events come from the scenario.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dess.config.errors import UsageError
+
+# model -> (role, parameter names in file order)
+MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "GENCLS": ("machine", ("H", "D")),
+    "GENROU": ("machine", ("Td10", "Td20", "Tq10", "Tq20", "H", "D", "Xd", "Xq", "Xd1", "Xq1", "Xd2", "Xl",
+                           "S10", "S12")),
+    "GENSAL": ("machine", ("Td10", "Td20", "Tq20", "H", "D", "Xd", "Xq", "Xd1", "Xd2", "Xl", "S10", "S12")),
+    "SEXS": ("exciter", ("TATB", "TB", "K", "TE", "EMIN", "EMAX")),
+    "EXST1": ("exciter", ("TR", "VIMAX", "VIMIN", "TC", "TB", "KA", "TA", "VRMAX", "VRMIN", "KC", "KF", "TF")),
+    # PSS/E order (ICONs UEL, VOS first); ANDES 2.0's psse-dyr.yaml lists TB before TC, TB1 before TC1
+    "ESST1A": ("exciter", ("UEL", "VOS", "TR", "VIMAX", "VIMIN", "TC", "TB", "TC1", "TB1", "KA", "TA", "VAMAX",
+                           "VAMIN", "VRMAX", "VRMIN", "KC", "KF", "TF", "KLR", "ILR")),
+    "IEEEX1": ("exciter", ("TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF1", "SWITCH",
+                           "E1", "SE1", "E2", "SE2")),
+    "IEEEST": ("pss", ("MODE", "BUSR", "A1", "A2", "A3", "A4", "A5", "A6", "T1", "T2", "T3", "T4", "T5", "T6",
+                       "KS", "LSMAX", "LSMIN", "VCU", "VCL")),
+    "TGOV1": ("governor", ("R", "T1", "VMAX", "VMIN", "T2", "T3", "DT")),
+}
+DISTURBANCES = ("TOGGLE", "FAULT")     # ANDES's event records in a dyr: ignored
+ROLES = ("machine", "exciter", "pss", "governor")
+
+_TOKEN = re.compile(r"'[^']*'|\"[^\"]*\"|[^\s,']+")
+
+
+@dataclass
+class DyrData:
+    path: str
+    dyn: dict = field(default_factory=dict)          # (bus, mid) -> {role: {"model": ..., params}}
+    lines: dict = field(default_factory=dict)        # (bus, mid) -> first line number naming it
+    unsupported: dict = field(default_factory=dict)  # model -> count
+    ignored: dict = field(default_factory=dict)      # disturbance model -> count
+
+    def notes(self) -> list[str]:
+        out = []
+        if self.unsupported:
+            what = ", ".join(f"{m} ({n})" for m, n in sorted(self.unsupported.items()))
+            out.append(f"{Path(self.path).name}: records dess does not model, ignored: {what}")
+        if self.ignored:
+            what = ", ".join(f"{m} ({n})" for m, n in sorted(self.ignored.items()))
+            out.append(f"{Path(self.path).name}: disturbance records ignored (events come from the scenario): {what}")
+        return out
+
+
+def _records(text: str):
+    """(first line number, tokens) of each '/'-terminated record."""
+    toks: list[str] = []
+    start = None
+    for n, line in enumerate(text.splitlines(), 1):
+        rest = line
+        while True:
+            body, slash, rest = _split_slash(rest)
+            words = _TOKEN.findall(body)
+            if words and start is None:
+                start = n
+            toks += words
+            if not slash:
+                break
+            if toks:
+                yield start, toks
+            toks, start = [], None
+    if toks:
+        yield start, toks       # a last record without its '/': the caller reports it
+
+
+def _split_slash(s: str):
+    """(text before the first '/' outside quotes, whether there was one, the rest)."""
+    q = None
+    for i, ch in enumerate(s):
+        if q:
+            if ch == q:
+                q = None
+        elif ch in "'\"":
+            q = ch
+        elif ch == "/":
+            return s[:i], True, s[i + 1:]
+    return s, False, ""
+
+
+def _unquote(t: str) -> str:
+    return t.strip("'\"").strip()
+
+
+def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
+    out = DyrData(path=str(path))
+    ended = text.rstrip().endswith("/") or not text.strip()
+    recs = list(_records(text))
+    for idx, (ln, toks) in enumerate(recs):
+        where = f"{path}:{ln}"
+        if idx == len(recs) - 1 and not ended:
+            raise UsageError(f"{where}: record without its closing '/'")
+        if len(toks) < 2:
+            raise UsageError(f"{where}: a dyr record is BUS 'MODEL' ID values... /, got {' '.join(toks)!r}")
+        model = _unquote(toks[1]).upper()
+        if model in DISTURBANCES:
+            out.ignored[model] = out.ignored.get(model, 0) + 1
+            continue
+        try:
+            bus = int(toks[0])
+        except ValueError:
+            raise UsageError(f"{where}: bus number expected, got {toks[0]!r}") from None
+        if len(toks) < 3:
+            raise UsageError(f"{where}: {model} record without a machine id")
+        mid = _unquote(toks[2])
+        if model not in MODELS:
+            out.unsupported[model] = out.unsupported.get(model, 0) + 1
+            continue
+        role, names = MODELS[model]
+        vals = toks[3:]
+        if len(vals) != len(names):
+            raise UsageError(f"{where}: {model} has {len(names)} parameters ({', '.join(names)}), "
+                             f"got {len(vals)}")
+        try:
+            nums = [float(v.replace("D", "E").replace("d", "e")) for v in vals]
+        except ValueError:
+            bad = next(v for v in vals if not _is_number(v))
+            raise UsageError(f"{where}: {model} parameter is not a number: {bad!r}") from None
+        key = (bus, mid)
+        entry = out.dyn.setdefault(key, {})
+        out.lines.setdefault(key, ln)
+        if role in entry:
+            raise UsageError(f"{where}: machine {mid!r} at bus {bus} has a second {role} record "
+                             f"({model} after {entry[role]['model']})")
+        entry[role] = {"model": model, **dict(zip(names, nums))}
+    return out
+
+
+def _is_number(v: str) -> bool:
+    try:
+        float(v.replace("D", "E").replace("d", "e"))
+        return True
+    except ValueError:
+        return False
+
+
+def read_dyr(path) -> DyrData:
+    p = Path(path)
+    try:
+        text = p.read_text(errors="replace")
+    except OSError as e:
+        raise UsageError(f"cannot read dyr file {p}: {e.strerror or e}") from None
+    return parse_dyr(text, str(p))
+
+
+def check_against(dd: DyrData, gen_ids) -> None:
+    """UsageError (one line) if the dyr names a machine the raw lacks."""
+    have = {(int(b), str(m)) for b, m in gen_ids}
+    buses = {b for b, _ in have}
+    for key, ln in sorted(dd.lines.items(), key=lambda kv: kv[1]):
+        if key not in have:
+            bus, mid = key
+            if bus not in buses:
+                raise UsageError(f"{dd.path}:{ln}: bus {bus} has no generator in the raw case")
+            ids = ", ".join(sorted(m for b, m in have if b == bus))
+            raise UsageError(f"{dd.path}:{ln}: no machine {mid!r} at bus {bus} in the raw case (it has {ids})")
