@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -83,15 +84,37 @@ class Case:
     def bus_index(self, bus: int) -> int:
         idx = np.nonzero(self.bus_ids == int(bus))[0]
         if len(idx) == 0:
-            raise UsageError(f"unknown bus {bus} (case has buses {self.bus_ids.min()}..{self.bus_ids.max()})")
+            raise UsageError(f"unknown bus {bus} (case {self.name} has {self.n_bus} buses, "
+                             f"{self.bus_ids.min()}..{self.bus_ids.max()})")
         return int(idx[0])
 
-    def branch_index(self, a: int, b: int) -> int:
+    def branch_index(self, a: int, b: int, ckt: str | None = None) -> int:
+        """The branch A-B (circuit ``ckt``; None: the only circuit between A and B). UsageError
+        when there is none, or when A-B has parallel circuits and none is named."""
         f, t = self.branch["fbus"].astype(int), self.branch["tbus"].astype(int)
         idx = np.nonzero(((f == a) & (t == b)) | ((f == b) & (t == a)))[0]
         if len(idx) == 0:
-            raise UsageError(f"no line {a}-{b} in the case")
-        return int(idx[0])
+            raise UsageError(f"no line {a}-{b} in the case {self.name}")
+        cks = self.branch_ckts
+        if ckt is None:
+            if len(idx) > 1:
+                raise UsageError(f"line {a}-{b} of case {self.name} has {len(idx)} parallel circuits "
+                                 f"({', '.join(cks[i] for i in idx)}): name one as {a}-{b}:CKT")
+            return int(idx[0])
+        hit = [i for i in idx if cks[i] == str(ckt)]
+        if not hit:
+            raise UsageError(f"no circuit {ckt!r} on line {a}-{b} of case {self.name} "
+                             f"(circuits {', '.join(cks[i] for i in idx)})")
+        return int(hit[0])
+
+    def line_index(self, item) -> int:
+        """The branch of a trip item: (A, B) or (A, B, CKT)."""
+        return self.branch_index(int(item[0]), int(item[1]), str(item[2]) if len(item) > 2 else None)
+
+
+def line_text(item) -> str:
+    """A trip item as written on the command line: A-B or A-B:CKT."""
+    return f"{int(item[0])}-{int(item[1])}" + (f":{item[2]}" if len(item) > 2 else "")
 
 
 def check_event(case: Case, sc) -> None:
@@ -99,8 +122,11 @@ def check_event(case: Case, sc) -> None:
     check of a scenario against case data; ``sc`` needs ``fault_bus`` and ``trip``)."""
     if sc.fault_bus is not None:
         case.bus_index(sc.fault_bus)
-    for a, b in sc.trip:
-        case.branch_index(a, b)
+    for item in sc.trip:
+        case.line_index(item)
+    if not ({"xdp_pu", "H_s"} <= set(case.mach)):
+        raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): a PSS/E .raw case needs --dyr"
+                         f"{'' if str(getattr(sc, 'case', '')).endswith('.raw') else ' (a MATPOWER case gives the power flow only)'}")
 
 
 def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines: str = "machines_athay.csv") -> Case:
@@ -123,18 +149,28 @@ _CASES: dict = {}
 
 
 def case_for(sc) -> Case:
-    """The case a scenario names (``sc.case``, ``sc.dyr``), loaded once per process."""
-    key = (sc.case, getattr(sc, "dyr", None))
+    """The case a scenario names (``sc.case``: ieee39 or a .raw / .m file; ``sc.dyr``;
+    ``sc.strict``), loaded once per process; the readers' notes go to stderr once."""
+    strict = bool(getattr(sc, "strict", False))
+    key = (sc.case, getattr(sc, "dyr", None), strict)
     hit = _CASES.get(key)
     if hit is None:
-        if sc.case != "ieee39":
-            raise UsageError(f"unknown case {sc.case!r} (ieee39, or a .raw / .m file)")
-        hit = _CASES[key] = load_case()
+        if sc.case == "ieee39":
+            if getattr(sc, "dyr", None):
+                raise UsageError("--dyr goes with a PSS/E .raw case (--case FILE.raw); ieee39 has its own data")
+            hit = load_case()
+        else:
+            from plant_server.cases.registry import load_case_file
+            hit = load_case_file(sc.case, getattr(sc, "dyr", None), strict=strict)
+            for note in hit.notes:
+                sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
+        _CASES[key] = hit
     return hit
 
 
 def islands(case: Case, open_lines=()) -> list[list[int]]:
-    """Bus sets connected through in-service branches once ``open_lines`` (pairs A-B) are opened:
+    """Bus sets connected through in-service branches once ``open_lines`` (trip items (A, B) or
+    (A, B, CKT): one circuit each) are opened:
     a sorted list of sorted bus-number lists (one entry when the network stays connected)."""
     ids = case.bus_ids
     parent = list(range(case.n_bus))
@@ -146,9 +182,9 @@ def islands(case: Case, open_lines=()) -> list[list[int]]:
         return i
 
     on = case.branch["status"] > 0
-    for a, b in open_lines:
+    for item in open_lines:
         on = on.copy()
-        on[case.branch_index(a, b)] = False
+        on[case.line_index(item)] = False
     pos = {int(b): i for i, b in enumerate(ids)}
     for f, t, ok in zip(case.branch["fbus"].astype(int), case.branch["tbus"].astype(int), on):
         if ok:

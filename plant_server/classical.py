@@ -20,8 +20,10 @@ class Plant(PlantBase):
         ng = self.n_gen
         gi = self.net.gen_idx
         m = c.mach
+        # damping: the case's own (a dyr's D, system base; ieee39 has none) plus --D on every machine
+        D = np.asarray(m.get("D_pu", np.zeros(ng)), float) + sc.D_pu
         self.params: MachineParams = initialise(self.pf.V[gi], self.pf.S_gen, m["xdp_pu"], m["H_s"],
-                                                np.full(ng, sc.D_pu), sc.storage_model, sc.v_floor_pu)
+                                                D, sc.storage_model, sc.v_floor_pu)
         # P_m = P_e of our network at the initial state (differs from the power flow's P_g only by
         # its convergence mismatch, < 1e-9 pu), so a no-fault run is an exact equilibrium
         Z0 = self.net.zr(Topology(), self.params.xdp)

@@ -2,11 +2,11 @@
 
 Loads are constant admittances at their power-flow voltage; each classical machine is a voltage
 E'∠δ behind j x'_d connected to its terminal bus. For a network topology (pre-fault, fault-on,
-post-fault) we precompute, once, the 10x10 complex matrix ``Zr`` with
+post-fault) we precompute, once, the n_gen x n_gen complex matrix ``Zr`` with
 
     V_b = Zr @ (y_g * E + I_s)          (terminal-bus voltages from the injected currents)
 
-where ``y_g = 1/(j x'_d)`` and ``I_s`` is the storage current at each terminal bus. The 39-bus
+where ``y_g = 1/(j x'_d)`` and ``I_s`` is the storage current at each terminal bus. The bus
 admittance matrix is factorised with a sparse LU per topology and cached.
 """
 from __future__ import annotations
@@ -24,12 +24,13 @@ from plant_server.powerflow import PowerFlowResult, build_ybus
 @dataclass(frozen=True)
 class Topology:
     """A network state: which lines are open and which bus is faulted (with what impedance)."""
-    open_lines: tuple[tuple[int, int], ...] = ()
+    open_lines: tuple[tuple, ...] = ()       # trip items (A, B) or (A, B, CKT)
     fault_bus: int | None = None
     fault_z: complex = 0j          # pu; 0 = solid (bolted) fault
 
     def key(self):
-        return (tuple(sorted(tuple(sorted(l)) for l in self.open_lines)), self.fault_bus, complex(self.fault_z))
+        lines = (tuple(sorted(map(int, l[:2]))) + tuple(str(c) for c in l[2:]) for l in self.open_lines)
+        return (tuple(sorted(lines)), self.fault_bus, complex(self.fault_z))
 
 
 @dataclass
@@ -50,9 +51,9 @@ class Network:
         """Bus admittance with loads (no machines), lines of ``topo`` opened."""
         c = self.case
         on = c.branch["status"] > 0
-        for a, b in topo.open_lines:
+        for item in topo.open_lines:
             on = on.copy()
-            on[c.branch_index(a, b)] = False
+            on[c.line_index(item)] = False
         return (build_ybus(c, on) + sp.diags(self.y_load)).tocsc()
 
     def zr(self, topo: Topology, xdp: np.ndarray) -> np.ndarray:

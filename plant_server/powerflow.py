@@ -1,7 +1,11 @@
 """AC power flow, Newton-Raphson in polar form (MATPOWER's formulation, no Q limits).
 
 The published case39 solution was solved without enforcing generator Q limits (MATPOWER notes
-a Qmin violation at bus 37), so neither do we.
+a Qmin violation at bus 37), so neither do we. A case that does not converge is a UsageError
+naming the case, the mismatch and the iterations.
+
+Several machines on one bus: each keeps its scheduled P_g (the swing bus's machines share the
+bus's balance in proportion to their MVA base, as does every bus's Q).
 """
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from dess.config.errors import UsageError
 from plant_server.case import Case
 
 
@@ -76,8 +81,9 @@ def solve_power_flow(case: Case, tol: float = 1e-10, max_iter: int = 20) -> Powe
         err = np.max(np.abs(F))
         if err < tol:
             break
-        if it == max_iter:
-            raise RuntimeError(f"power flow did not converge (mismatch {err:.2e} pu)")
+        if it == max_iter or not np.isfinite(err):
+            raise UsageError(f"power flow of case {case.name} did not converge: mismatch {err:.3g} pu after "
+                             f"{it} Newton-Raphson iterations")
         Ibus = Y @ V
         dV = sp.diags(V)
         dVn = sp.diags(V / np.abs(V))
@@ -92,6 +98,14 @@ def solve_power_flow(case: Case, tol: float = 1e-10, max_iter: int = 20) -> Powe
         Vm[pq] += dx[len(pvpq):]
         V = Vm * np.exp(1j * Va)
     S_inj = V * np.conj(Y @ V)
-    # generator injection = bus injection + load at that bus (one generator per bus here)
-    S_gen = S_inj[gi] + Sd[gi]
+    # generator injection = bus injection + load at that bus, shared among the bus's machines
+    S_bus = S_inj[gi] + Sd[gi]
+    S_gen = S_bus.copy()
+    if len(np.unique(gi)) < len(gi):
+        w = case.gen["mBase_MVA"] if "mBase_MVA" in case.gen else np.ones(len(gi))
+        Pg = case.gen["Pg_MW"] / case.base_mva
+        wsum = np.zeros(nb); np.add.at(wsum, gi, w)
+        psum = np.zeros(nb); np.add.at(psum, gi, Pg)
+        share = w / wsum[gi]
+        S_gen = (Pg + (S_bus.real - psum[gi]) * share) + 1j * S_bus.imag * share
     return PowerFlowResult(V=V, S_gen=S_gen, iterations=it, mismatch=float(err))

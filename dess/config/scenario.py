@@ -55,7 +55,7 @@ class Param:
     """How one scenario field is read, checked and offered on the command line.
 
     kind: float | int | str | bool | bus (a bus number, 'none' on the command line = None) |
-    lines (pairs of buses, ``--trip A-B`` repeatable). The TOML section is where the field is
+    lines (pairs of buses with an optional circuit id, ``--trip A-B[:CKT]`` repeatable). The TOML section is where the field is
     documented and grouped; a file may put any key at the top level or in any section."""
     section: str
     help: str
@@ -86,8 +86,9 @@ class Scenario:
     t_fault_s: float = param(0.5, "event", "fault inception time", unit="s", flag="--t-fault", metavar="S",
                              range=NONNEG, label="fault time")
     clear_s: float = param(0.1, "event", "fault duration until clearing", unit="s", flag="--clear", metavar="S")
-    trip: list = param([[16, 17]], "event", "line opened at clearing (repeatable; 'none')", flag="--trip",
-                       kind="lines", metavar="A-B", default_text="16-17")
+    trip: list = param([[16, 17]], "event", "line opened at clearing, A-B or A-B:CKT where parallel circuits "
+                       "exist (repeatable; 'none')", flag="--trip", kind="lines", metavar="A-B[:CKT]",
+                       default_text="16-17")
     fault_r_pu: float = param(0.0, "event", "fault resistance (0: solid)", unit="pu", flag="--fault-r", metavar="PU",
                               range=NONNEG, label="fault resistance")
     fault_x_pu: float = param(0.0, "event", "fault reactance (0: solid)", unit="pu", flag="--fault-x", metavar="PU")
@@ -140,6 +141,8 @@ class Scenario:
                       "--dyr) or MATPOWER .m", flag="--case", kind="str", metavar="NAME|FILE")
     dyr: str | None = param(None, "model", "PSS/E dynamic data for a .raw case", flag="--dyr", kind="str",
                             optional=True, metavar="FILE")
+    strict: bool = param(False, "model", "refuse a dyr record dess does not model (default: ignore it, with one "
+                         "warning listing them)", flag="--strict", kind="bool")
     model: str = param("classical", "model", "classical (eqs. 1-4) | detailed (sub-transient machines, exciters)",
                        flag="--model", kind="str", choices=MODELS)
     machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis", flag="--machine",
@@ -172,7 +175,7 @@ class Scenario:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["trip"] = [list(map(int, l)) for l in self.trip]
+        d["trip"] = [[int(l[0]), int(l[1]), *map(str, l[2:])] for l in self.trip]   # [a, b] as before
         if not d["params"]:
             del d["params"]          # a built-in with its scenario fields: as before
         return d
@@ -288,13 +291,20 @@ def _params(v) -> dict:
     return out
 
 
-def _pair(l) -> list[int]:
-    if isinstance(l, (list, tuple)) and len(l) == 2:
+def _pair(l) -> list:
+    """A tripped line: [A, B] or [A, B, CKT] (CKT: the circuit id as text, as PSS/E writes it)."""
+    if isinstance(l, (list, tuple)) and len(l) in (2, 3):
         try:
-            return [integer(l[0]), integer(l[1])]
+            out = [integer(l[0]), integer(l[1])]
         except (TypeError, ValueError):
-            pass
-    raise UsageError(f"a tripped line is a pair of buses, got {l!r}")
+            out = None
+        if out is not None:
+            if len(l) == 2:
+                return out
+            ckt = str(l[2]).strip().strip("'\"").strip() if isinstance(l[2], (str, int)) else ""
+            if ckt:
+                return out + [ckt]
+    raise UsageError(f"a tripped line is a pair of buses and an optional circuit id, got {l!r}")
 
 
 def check_detailed_options(sc) -> None:
@@ -371,13 +381,18 @@ def add_scenario_arguments(p, scenario_option: bool = True):
 
 
 def _line(s: str):
+    """--trip A-B or A-B:CKT (the older A:B still means A-B)."""
     if s.lower() in ("none", ""):
         return None
     try:
-        a, b = s.replace(":", "-").split("-")
-        return [int(a), int(b)]
+        if "-" not in s and s.count(":") == 1:
+            a, b = s.split(":")
+            return [int(a), int(b)]
+        ab, _, ckt = s.partition(":")
+        a, b = ab.split("-")
+        return [int(a), int(b)] + ([ckt.strip()] if ckt.strip() else [])
     except ValueError:
-        raise UsageError(f"a line is written A-B (e.g. 16-17), got {s!r}") from None
+        raise UsageError(f"a line is written A-B or A-B:CKT (e.g. 16-17, 7-8:2), got {s!r}") from None
 
 
 def _from_text(p: Param, s):

@@ -1,0 +1,44 @@
+"""The classical machine table (``Case.mach``: x'_d, H, D on the system base) from dyr records.
+
+GENCLS: H and D from the record, x'_d = ZSORCE's X of the raw generator record (as ANDES
+does: GENCLS has no reactance of its own). GENROU / GENSAL: x'_d = X'd and H (and D) from the
+record. Every value is on the machine base MBASE in the file and is converted here to the
+system base S_b: x_sys = x S_b / MBASE, H_sys = H MBASE / S_b, D_sys = D MBASE / S_b (D in pu
+power per pu speed).
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from dess.config.errors import UsageError
+
+
+def classical_table(case, dyn: dict, dyr_name: str) -> tuple[dict, list[str]]:
+    """(mach columns in generator order, notes for the summary)."""
+    sb = case.base_mva
+    mb = np.asarray(case.gen["mBase_MVA"], float)
+    xdp, H, D, models = [], [], [], Counter()
+    for k, key in enumerate(case.gen_ids):
+        rec = dyn.get(key, {}).get("machine")
+        if rec is None:
+            raise UsageError(f"{dyr_name}: no machine record (GENCLS, GENROU, GENSAL) for machine "
+                             f"{key[1]!r} at bus {key[0]}")
+        m = rec["model"]
+        models[m] += 1
+        x = case.gen["zx_pu"][k] if m == "GENCLS" else rec["Xd1"]
+        if not x > 0:
+            raise UsageError(f"{dyr_name}: machine {key[1]!r} at bus {key[0]} has x'd = {x} "
+                             f"({'ZSORCE X of the raw' if m == 'GENCLS' else m + ' Xd1'}): must be positive")
+        if not rec["H"] > 0:
+            raise UsageError(f"{dyr_name}: machine {key[1]!r} at bus {key[0]} has H = {rec['H']}: must be positive")
+        xdp.append(x * sb / mb[k])
+        H.append(rec["H"] * mb[k] / sb)
+        D.append(rec["D"] * mb[k] / sb)
+    what = ", ".join(f"{n} {m}" for m, n in sorted(models.items()))
+    notes = [f"classical machines from {dyr_name} ({what}): x'd "
+             f"{'(GENCLS: the raw ZSORCE X) ' if models['GENCLS'] else ''}and H, D converted from "
+             f"each machine's MBASE to the {sb:g} MVA system base"]
+    return {"bus": case.gen["bus"].copy(), "xdp_pu": np.array(xdp), "H_s": np.array(H),
+            "D_pu": np.array(D)}, notes
