@@ -42,7 +42,8 @@ class PlantCounters:
 
 def scenario_events(sc) -> list[tuple[float, str]]:
     """(time, description) of the scenario's events, as ``Plant`` applies them."""
-    trips = ", ".join(f"{a}-{b}" for a, b in sc.trip)
+    from plant_server.case import line_text
+    trips = ", ".join(line_text(l) for l in sc.trip)
     out = []
     if sc.fault_bus is not None:
         out.append((sc.t_fault_s, f"fault at bus {sc.fault_bus}"))

@@ -56,14 +56,13 @@ def _check_out(args, default=None):
 
 def _prepare(args):
     """Scenario from args, checked against the case (bus, lines, topology) before any output."""
-    from plant_server.case import check_event
-    from plant_server.plant import _shared_network
+    from plant_server.case import case_for, check_event
     from topology.graph import load_graph
     from agents.plugins import check
     sc = scenario_from_args(args)
     check(sc)                     # the controller loads, takes its parameters (one line otherwise)
     load_graph(sc.topology)
-    check_event(_shared_network(None)[0], sc)
+    check_event(case_for(sc), sc)   # the scenario's case (read once per process)
     return sc
 
 
@@ -119,9 +118,8 @@ def cmd_cct(args):
          "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}
     if r.status == "islanded":
         # not bad input (exit 0): the answer is that this trip has no CCT; say why on stderr
-        from plant_server.case import island_generators
-        from plant_server.plant import _shared_network
-        d["island_generators"] = island_generators(_shared_network(None)[0], r.islands)
+        from plant_server.case import case_for, island_generators
+        d["island_generators"] = island_generators(case_for(sc), r.islands)
         sys.stderr.write(f"dess cct: {islanding_message(sc, r.islands)}; no CCT (no common frequency "
                          "between islands)\n")
     if args.json:

@@ -64,11 +64,10 @@ def post_fault_islands(sc: Scenario, case=None) -> list[list[int]] | None:
     """The bus sets of the network after sc's trip when it splits the generators into more than
     one island (sorted lists of sorted buses, all islands), else None. An island of loads only
     (no generator) does not count: the machines stay in one synchronous system."""
-    from plant_server.case import island_generators, islands
-    from plant_server.plant import _shared_network
+    from plant_server.case import case_for, island_generators, islands
     if not sc.trip:
         return None
-    c = _shared_network(case)[0]
+    c = case if case is not None else case_for(sc)
     parts = islands(c, sc.trip)
     with_gens = sum(1 for g in island_generators(c, parts) if g)
     return parts if with_gens > 1 else None
@@ -76,15 +75,14 @@ def post_fault_islands(sc: Scenario, case=None) -> list[list[int]] | None:
 
 def islanding_message(sc: Scenario, parts, case=None) -> str:
     """One line: which trip islands the network and what each island holds."""
-    from plant_server.case import island_generators
-    from plant_server.plant import _shared_network
-    c = _shared_network(case)[0]
+    from plant_server.case import case_for, island_generators, line_text
+    c = case if case is not None else case_for(sc)
     gens = island_generators(c, parts)
     main = max(range(len(parts)), key=lambda i: (len(gens[i]), len(parts[i])))
     cut = [f"buses {' '.join(map(str, b))} (" + (f"generator{'s' if len(g) > 1 else ''} "
            f"{', '.join(map(str, g))}" if g else "no generator") + ")"
            for i, (b, g) in enumerate(zip(parts, gens)) if i != main]
-    trip = ", ".join(f"{a}-{b}" for a, b in sc.trip)
+    trip = ", ".join(line_text(l) for l in sc.trip)
     return (f"the trip of {trip} islands the network: {'; '.join(cut)} cut off from the rest "
             f"(generators {', '.join(map(str, gens[main]))})")
 
