@@ -22,7 +22,12 @@ synchronous frame whose origin is the slack-bus voltage angle at t = 0) and omeg
 0.01-s grid, 0..5 s; the header names the event and the CCT bracket [stable, unstable] found
 with 1-ms resolution.
 
+Power flows (tests/data/andes_cases_pflow.csv): ANDES's Newton-Raphson (tol 1e-10, no Q limits,
+constant-power loads) on the raw files (v32 Kundur, WECC, NPCC; v33 ieee39.raw) and the MATPOWER
+cases ANDES ships (case5, case14, case118, case300): Vm, Va per bus.
+
 Usage:  python validation/andes_cases.py [kundur] [wecc]      (both by default)
+        python validation/andes_cases.py --pflow              (the power flows only)
 """
 from __future__ import annotations
 
@@ -217,15 +222,47 @@ def write(name: str, res: dict, bracket, cmd: str) -> Path:
     return path
 
 
+PFLOW_FILES = ("kundur/kundur.raw", "wecc/wecc.raw", "npcc/npcc.raw", "ieee39/ieee39.raw", "matpower/case5.m",
+               "matpower/case14.m", "matpower/case118.m", "matpower/case300.m")
+
+
+def write_pflow(cmd: str) -> Path:
+    _quiet_andes(logging.ERROR)
+    rows = []
+    for f in PFLOW_FILES:
+        ss = andes.load(str(ANDES_CASES / f), default_config=True, no_output=True,
+                        config_option=["PV.pv2pq=0", "PQ.pq2z=0", "PFlow.tol=1e-10"])
+        ss.PFlow.run()
+        if not ss.PFlow.converged:
+            raise RuntimeError(f"ANDES power flow of {f} did not converge")
+        for b, v, a in zip(ss.Bus.idx.v, ss.Bus.v.v, ss.Bus.a.v):
+            rows.append({"case": f, "bus": int(b), "Vm_pu": float(v), "Va_deg": float(np.degrees(a))})
+        print(f"  {f}: {ss.Bus.n} buses, {ss.PFlow.niter} iterations", flush=True)
+    path = OUT_DIR / "andes_cases_pflow.csv"
+    with open(path, "w", newline="") as fh:
+        fh.write(f"# ANDES {andes.__version__} power flows of case files shipped in andes/cases (NR tol 1e-10, no Q "
+                 f"limits: PV.pv2pq=0, constant-power loads: PQ.pq2z=0). Va in degrees, as ANDES's slack sets it.\n")
+        fh.write(f"# Generated {_dt.date.today().isoformat()} by: {cmd}\n")
+        pd.DataFrame(rows).to_csv(fh, index=False, float_format="%.12g", lineterminator="\n")
+    return path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("cases", nargs="*", metavar="CASE", help=f"{', '.join(CASES)} (default: all)")
     ap.add_argument("--no-cct", action="store_true", help="trajectory only (keep the header's bracket as 0 0)")
     ap.add_argument("--guess", type=float, action="append", default=[],
                     help="start the CCT search at [guess - 4 ms, guess + 4 ms] (one per case; ANDES decides)")
+    ap.add_argument("--pflow", action="store_true", help="write tests/data/andes_cases_pflow.csv only")
     a = ap.parse_args(argv)
     cmd = "python validation/andes_cases.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    for n, name in enumerate(a.cases):
+    if a.pflow:
+        print(f"power flows -> {write_pflow(cmd.strip())}")
+        return 0
+    unknown = set(a.cases) - set(CASES)
+    if unknown:
+        ap.error(f"unknown case(s) {', '.join(sorted(unknown))} ({', '.join(CASES)})")
+    for n, name in enumerate(a.cases or list(CASES)):
         res = run(name, CASES[name]["clear"])
         print(f"{name}: ANDES TDS {res['wall_s']:.1f} s wall, max spread {res['max_spread_deg']:.1f} deg, "
               f"{'stable' if res['stable'] else 'unstable'}", flush=True)

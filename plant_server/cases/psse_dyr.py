@@ -1,7 +1,7 @@
 """PSS/E dynamic data (.dyr): the records dess models, by machine, in a neutral structure.
 
-A record is ``IBUS 'MODEL' ID con1 con2 ... /``: it ends with '/', may span lines, and several
-may share a line (text after the last '/' of a line is a comment). The result, stable for the
+A record is ``IBUS 'MODEL' ID con1 con2 ... /``: it ends with '/' and may span lines; the rest
+of the line after the '/' is a comment (as PSS/E reads it: one record per '/'-ended line group). The result, stable for the
 plants that map it (classical: ``plant_server.cases.dynamics``; detailed: plant_server.detailed):
 
     dyn[(bus, machine_id)] = {
@@ -73,24 +73,20 @@ class DyrData:
 
 
 def _records(text: str):
-    """(first line number, tokens) of each '/'-terminated record."""
+    """(first line number, tokens, ended with '/') of each record."""
     toks: list[str] = []
     start = None
     for n, line in enumerate(text.splitlines(), 1):
-        rest = line
-        while True:
-            body, slash, rest = _split_slash(rest)
-            words = _TOKEN.findall(body)
-            if words and start is None:
-                start = n
-            toks += words
-            if not slash:
-                break
-            if toks:
-                yield start, toks
+        body, slash, _comment = _split_slash(line)
+        words = _TOKEN.findall(body)
+        if words and start is None:
+            start = n
+        toks += words
+        if slash and toks:
+            yield start, toks, True
             toks, start = [], None
     if toks:
-        yield start, toks       # a last record without its '/': the caller reports it
+        yield start, toks, False      # a last record without its '/': the caller reports it
 
 
 def _split_slash(s: str):
@@ -113,11 +109,9 @@ def _unquote(t: str) -> str:
 
 def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
     out = DyrData(path=str(path))
-    ended = text.rstrip().endswith("/") or not text.strip()
-    recs = list(_records(text))
-    for idx, (ln, toks) in enumerate(recs):
+    for ln, toks, ended in _records(text):
         where = f"{path}:{ln}"
-        if idx == len(recs) - 1 and not ended:
+        if not ended:
             raise UsageError(f"{where}: record without its closing '/'")
         if len(toks) < 2:
             raise UsageError(f"{where}: a dyr record is BUS 'MODEL' ID values... /, got {' '.join(toks)!r}")

@@ -1,0 +1,124 @@
+"""PSS/E raw and dyr readers on the cases ANDES ships (read from the installed ANDES: GPL-3, not
+copied here) and on small hand-written files."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import andes
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from plant_server.case import case_for, islands
+from plant_server.cases.psse_dyr import parse_dyr, read_dyr
+from plant_server.cases.psse_raw import read_raw
+from plant_server.cases.registry import load_case_file
+from plant_server.powerflow import solve_power_flow
+
+CASES = Path(andes.__file__).parent / "cases"
+KUNDUR, KUNDUR_GENCLS, KUNDUR_FULL = (CASES / "kundur" / f for f in ("kundur.raw", "kundur_gencls.dyr",
+                                                                     "kundur_full.dyr"))
+WECC, WECC_GENCLS = CASES / "wecc" / "wecc.raw", CASES / "wecc" / "wecc_gencls.dyr"
+NPCC, NPCC_FULL = CASES / "npcc" / "npcc.raw", CASES / "npcc" / "npcc_full.dyr"
+IEEE39_RAW = CASES / "ieee39" / "ieee39.raw"
+
+
+def test_raw_versions_and_sizes():
+    k = read_raw(KUNDUR)          # v32
+    assert (k.n_bus, k.n_gen, len(k.branch["fbus"])) == (10, 4, 15)
+    w = read_raw(WECC)
+    assert (w.n_bus, w.n_gen) == (179, 29)
+    n = read_raw(NPCC)
+    assert (n.n_bus, n.n_gen) == (140, 48)
+    e = read_raw(IEEE39_RAW)      # v33
+    assert e.n_bus == 39
+
+
+def test_machines_and_circuits_identified_as_psse_does():
+    n = read_raw(NPCC)
+    # two machines at bus 23 and at bus 54: separate generators with their own ids
+    at23 = [g for g in n.gen_ids if g[0] == 23]
+    assert len(at23) == 2 and len(set(at23)) == 2
+    k = read_raw(KUNDUR)
+    # 7-8 has three parallel circuits '1', '2', '3'
+    assert sorted(c for f, t, c in zip(k.branch["fbus"], k.branch["tbus"], k.branch_ckts)
+                  if {int(f), int(t)} == {7, 8}) == ["1", "2", "3"]
+    with pytest.raises(UsageError, match=r"line 7-8 .* 3 parallel circuits \(1, 2, 3\)"):
+        k.branch_index(7, 8)
+    assert k.branch_index(8, 7, "2") != k.branch_index(7, 8, "1")
+    with pytest.raises(UsageError, match="no circuit '9'"):
+        k.branch_index(7, 8, "9")
+
+
+def test_islanding_is_circuit_aware():
+    k = read_raw(KUNDUR)
+    assert len(islands(k, [(7, 8, "1")])) == 1
+    assert len(islands(k, [(7, 8, "1"), (7, 8, "2"), (7, 8, "3")])) == 2
+
+
+def test_power_flow_matches_the_file_solution():
+    """The raw files carry their solved voltages (rawd32 of a solved case): our NR from the
+    file's data lands on them (within 2e-5 pu and 3e-3 deg: the files give 5 and 4 decimals)."""
+    for raw, dvm, dva in ((KUNDUR, 2e-5, 3e-3), (WECC, 2e-5, 2e-3), (NPCC, 2e-5, 2e-3)):
+        c = read_raw(raw)
+        pf = solve_power_flow(c)
+        assert pf.mismatch < 1e-9
+        assert np.max(np.abs(pf.Vm - c.bus["Vm_pu"])) < dvm, raw.name
+        ref = c.bus_index(int(c.bus_ids[c.bus["type"] == 3][0]))
+        va = pf.Va_deg - pf.Va_deg[ref] - (c.bus["Va_deg"] - c.bus["Va_deg"][ref])
+        assert np.max(np.abs(va)) < dva, raw.name
+
+
+def test_dyr_records_structure():
+    d = read_dyr(NPCC_FULL)
+    assert len(d.dyn) == 48
+    models = sorted({r["machine"]["model"] for r in d.dyn.values()})
+    assert models == ["GENCLS", "GENROU"]
+    n_ex = sum("exciter" in r for r in d.dyn.values())
+    assert n_ex == 24 and all(r["exciter"]["model"] == "IEEEX1" for r in d.dyn.values() if "exciter" in r)
+    g = d.dyn[(21, "1")]
+    assert g["machine"]["model"] == "GENROU" and g["machine"]["H"] == 4.64 and g["machine"]["Xd1"] == 0.36
+    assert g["governor"]["model"] == "TGOV1" and g["governor"]["R"] == 0.03
+    k = read_dyr(KUNDUR_FULL)
+    assert k.unsupported == {"EXDC2": 4} and k.ignored == {"TOGGLE": 1}
+
+
+def test_dyr_record_spans_lines_comment_after_slash():
+    text = ("1 'GENCLS' 1 3.0\n 0.5 / machine 1\n 2 'GENCLS' 'G2' 4.0 0.0 /\n"
+            "2 'TGOV1' G2 0.05 0.5 1.0 0.0 2.1 7.0 0.0 / comment\n 3 'EXDC2 ' 1 1 2 3 /\n")
+    d = parse_dyr(text, "x.dyr")
+    assert d.dyn[(1, "1")]["machine"] == {"model": "GENCLS", "H": 3.0, "D": 0.5}
+    assert d.dyn[(2, "G2")]["governor"]["T3"] == 7.0
+    assert d.unsupported == {"EXDC2": 1}
+    with pytest.raises(UsageError, match=r"x.dyr:1: GENCLS has 2 parameters"):
+        parse_dyr("1 'GENCLS' 1 3.0 /\n", "x.dyr")
+    with pytest.raises(UsageError, match=r"x.dyr:2: record without its closing '/'"):
+        parse_dyr("1 'GENCLS' 1 3.0 0 /\n2 'GENCLS' 1 3.0 0\n", "x.dyr")
+
+
+def test_classical_machines_from_genrou_on_system_base():
+    c = load_case_file(str(NPCC), str(NPCC_FULL))
+    d = read_dyr(NPCC_FULL)
+    k = c.gen_ids.index((21, "1"))
+    mb = c.gen["mBase_MVA"][k]
+    assert c.mach["xdp_pu"][k] == pytest.approx(0.36 * 100 / mb)
+    assert c.mach["H_s"][k] == pytest.approx(4.64 * mb / 100)
+    assert any("GENROU" in n and "system base" in n for n in c.notes)
+    assert c.dyn == d.dyn
+
+
+def test_unsupported_record_warns_once_or_is_refused_when_strict(capsys):
+    sc = Scenario(case=str(KUNDUR), dyr=str(KUNDUR_FULL), trip=[[7, 8, "1"]], fault_bus=7)
+    case_for(sc)
+    err = capsys.readouterr().err
+    assert err.count("EXDC2 (4)") == 1
+    case_for(sc)                              # cached: said once per process
+    assert "EXDC2" not in capsys.readouterr().err
+    with pytest.raises(UsageError, match=r"kundur_full.dyr: records dess does not model \(--strict\): EXDC2 \(4\)"):
+        case_for(sc.replace(strict=True))
+
+
+def test_trip_with_circuit_in_scenario_round_trip():
+    sc = Scenario(trip=[[7, 8, "2"], [16, 17]]).validate()
+    assert sc.to_dict()["trip"] == [[7, 8, "2"], [16, 17]]
+    assert Scenario().to_dict()["trip"] == [[16, 17]]
+    assert Scenario.from_dict(sc.to_dict()).trip == sc.trip
