@@ -7,7 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +127,20 @@ def check_event(case: Case, sc) -> None:
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
         raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): a PSS/E .raw case needs --dyr"
                          f"{'' if str(getattr(sc, 'case', '')).endswith('.raw') else ' (a MATPOWER case gives the power flow only)'}")
+    _announce(case)
+
+
+_SAID: set = set()
+
+
+def _announce(case: Case) -> None:
+    """The readers' notes on stderr, once per case and process, once the scenario fits the case
+    (so bad input stays one line)."""
+    if id(case) in _SAID:
+        return
+    _SAID.add(id(case))
+    for note in case.notes:
+        sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
 
 
 def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines: str = "machines_athay.csv") -> Case:
@@ -161,11 +175,19 @@ def case_for(sc) -> Case:
             hit = load_case()
         else:
             from plant_server.cases.registry import load_case_file
+            from plant_server.powerflow import solve_power_flow
             hit = load_case_file(sc.case, getattr(sc, "dyr", None), strict=strict)
-            for note in hit.notes:
-                sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
+            pf = solve_power_flow(hit)          # UsageError here, before any output, if it diverges
+            hit = replace(hit, notes=hit.notes + (f"case {hit.name}: {hit.n_bus} buses, {hit.n_gen} generators; power "
+                                                  f"flow (Newton-Raphson) converged in {pf.iterations} iterations, "
+                                                  f"mismatch {pf.mismatch:.1e} pu",))
         _CASES[key] = hit
     return hit
+
+
+def case_name(case: str) -> str:
+    """The name of a scenario's case in summaries: ieee39, or the file's stem (npcc for npcc.raw)."""
+    return case if case == "ieee39" else Path(case).stem
 
 
 def islands(case: Case, open_lines=()) -> list[list[int]]:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plant_server.case import case_name
+
 TWO_PI = 2 * np.pi
 
 
@@ -65,6 +67,7 @@ def summarize(res) -> dict:
         "topology": sc.topology,
         "storage_model": sc.storage_model,
         "model": sc.model,
+        "case": case_name(getattr(sc, "case", "ieee39")),
     }
 
 

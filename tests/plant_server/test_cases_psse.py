@@ -8,7 +8,7 @@ import pytest
 import andes
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
-from plant_server.case import case_for, islands
+from plant_server.case import case_for, check_event, islands
 from plant_server.cases.psse_dyr import parse_dyr, read_dyr
 from plant_server.cases.psse_raw import read_raw
 from plant_server.cases.registry import load_case_file
@@ -108,10 +108,10 @@ def test_classical_machines_from_genrou_on_system_base():
 
 def test_unsupported_record_warns_once_or_is_refused_when_strict(capsys):
     sc = Scenario(case=str(KUNDUR), dyr=str(KUNDUR_FULL), trip=[[7, 8, "1"]], fault_bus=7)
-    case_for(sc)
+    check_event(case_for(sc), sc)             # the notes come once the scenario fits the case
     err = capsys.readouterr().err
     assert err.count("EXDC2 (4)") == 1
-    case_for(sc)                              # cached: said once per process
+    check_event(case_for(sc), sc)             # cached: said once per process
     assert "EXDC2" not in capsys.readouterr().err
     with pytest.raises(UsageError, match=r"kundur_full.dyr: records dess does not model \(--strict\): EXDC2 \(4\)"):
         case_for(sc.replace(strict=True))
