@@ -122,3 +122,27 @@ def test_trip_with_circuit_in_scenario_round_trip():
     assert sc.to_dict()["trip"] == [[7, 8, "2"], [16, 17]]
     assert Scenario().to_dict()["trip"] == [[16, 17]]
     assert Scenario.from_dict(sc.to_dict()).trip == sc.trip
+
+
+@pytest.mark.parametrize("raw,dyr", [(KUNDUR, KUNDUR_GENCLS), (WECC, WECC_GENCLS), (NPCC, NPCC_FULL)])
+def test_no_fault_run_stays_at_the_power_flow_equilibrium(raw, dyr):
+    """Machines initialised from our power flow with loads as impedances: no event, no motion."""
+    from dess.studies.simulate import simulate
+    sc = Scenario(case=str(raw), dyr=str(dyr), fault_bus=None, trip=[], tf_s=1.0, controller="none",
+                  topology="none")
+    r = simulate(sc)
+    assert r.delta.shape[1] == case_for(sc).n_gen
+    assert np.max(np.abs(r.delta - r.delta[0])) < 1e-8
+    assert np.max(np.abs(r.d_omega)) < 1e-8
+
+
+def test_npcc_classical_fault_run_48_machines():
+    """NPCC (48 machines, two pairs sharing a bus): GENROU records give x'd and H; a fault at bus
+    30 cleared by opening 30-31 after 0.1 s stays stable over 10 s."""
+    from dess.studies.simulate import simulate
+    sc = Scenario(case=str(NPCC), dyr=str(NPCC_FULL), fault_bus=30, trip=[[30, 31]], controller="none",
+                  topology="none")
+    r = simulate(sc)
+    s = r.summary()
+    assert r.delta.shape[1] == 48 and s["stable"] and s["case"] == "npcc"
+    assert 10 < s["max_angle_spread_deg"] < 180
