@@ -16,7 +16,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dess.config.errors import UsageError
-from plant_server.case import Case
+from plant_server.cases.base import Case
 
 
 def build_ybus(case: Case, in_service: np.ndarray | None = None) -> sp.csc_matrix:

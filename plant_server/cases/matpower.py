@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from plant_server.cases.base import Case
 
 _ASSIGN = re.compile(r"^\s*mpc\.(\w+)\s*=\s*(.*)$")
 NEEDED = {"bus": 13, "gen": 10, "branch": 11}     # minimum columns (version 2)
@@ -103,8 +104,6 @@ def _num(v: str) -> bool:
 
 
 def to_case(mpc: dict, path: str):
-    from plant_server.case import Case
-
     bus, bl = mpc["bus"]
     gen, gl = mpc["gen"]
     br, brl = mpc["branch"]

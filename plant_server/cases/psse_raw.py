@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from plant_server.cases.base import Case
 
 VERSIONS = (32, 33)
 # v32/v33 section order after the buses (the bus section comes first)
@@ -187,8 +188,6 @@ def _v(rev: int, v32: int, v33: int) -> int:
 def to_case(raw: dict, path: str, name: str | None = None):
     """The Case of a parsed raw file: buses, loads and shunts per bus, generators in file order,
     branches (lines, then transformers) with circuit ids."""
-    from plant_server.case import Case
-
     rev, sb, t = raw["version"], raw["sbase"], raw["tables"]
     buses, bpos = [], {}
     for n, toks in t["bus"]:
