@@ -15,7 +15,9 @@ Model (as dess's classical plant):
     t_fault + clear together with a Toggle opening one circuit of a line;
   * integration: implicit trapezoid, fixed step h = 1/1200 s (trajectories) and 1/600 s (the
     CCT bisection, as for IEEE 39), Newton tol 1e-8, up to 50 iterations; no stop criterion:
-    stability is the 180-degree spread of the rotor angles over 5 s, judged here.
+    stability is the 180-degree spread of the rotor angles over 5 s, judged here (a run ANDES
+    cannot finish counts as unstable only if the spread had passed 180 deg before it stopped;
+    otherwise the script stops: stability undecided).
 
 Stored (tests/data/andes_<case>_gencls.csv): rotor angles delta (rad, absolute, in the
 synchronous frame whose origin is the slack-bus voltage angle at t = 0) and omega (pu) on a
@@ -62,7 +64,7 @@ GRID_DT = 0.01
 CASES = {
     "kundur": dict(raw="kundur/kundur.raw", dyr="kundur/kundur_gencls.dyr", fault_bus=7, trip=(7, 8, "1"),
                    clear=0.1),
-    "wecc": dict(raw="wecc/wecc.raw", dyr="wecc/wecc_gencls.dyr", fault_bus=54, trip=(54, 57, "1"), clear=0.1),
+    "wecc": dict(raw="wecc/wecc.raw", dyr="wecc/wecc_gencls.dyr", fault_bus=75, trip=(68, 75, "1"), clear=0.1),
 }
 
 
@@ -151,24 +153,29 @@ def run(name: str, clear: float, h: float = H_STEP, tf: float = TF) -> dict:
     wall = time.perf_counter() - t0
     ts = ss.dae.ts
     t_raw = np.asarray(ts.t, float)
-    if t_raw[-1] < tf - 1e-9:
-        raise RuntimeError(f"ANDES TDS stopped at t={t_raw[-1]:.4f} s")
     order = _order(ss, name)
     x = np.asarray(ts.x, float)
     d = x[:, np.asarray(ss.GENCLS.delta.a)[order]]
     w = x[:, np.asarray(ss.GENCLS.omega.a)[order]]
-    t = np.round(np.arange(int(round(tf / GRID_DT)) + 1) * GRID_DT, 10)
     spread = np.degrees(d.max(axis=1) - d.min(axis=1))
+    if t_raw[-1] < tf - 1e-9:
+        # a run ANDES cannot finish is unstable only if the spread had already passed 180 deg
+        if np.nanmax(spread) >= 180:
+            return {"stable": False, "max_spread_deg": float(np.nanmax(spread)), "stopped_s": float(t_raw[-1])}
+        raise RuntimeError(f"ANDES TDS stopped at t={t_raw[-1]:.4f} s with the spread at "
+                           f"{np.nanmax(spread):.0f} deg: stability undecided")
+    t = np.round(np.arange(int(round(tf / GRID_DT)) + 1) * GRID_DT, 10)
     return {"t": t, "delta": _to_grid(t_raw, d, t), "omega": _to_grid(t_raw, w, t), "wall_s": wall,
             "max_spread_deg": float(spread.max()), "stable": bool(np.all(np.isfinite(spread)) and spread.max() < 180),
             "Vm": np.asarray(ss.Bus.v.v, float), "Va": np.asarray(ss.Bus.a.v, float)}
 
 
 def stable(name: str, clear: float, h: float = H_CCT) -> bool:
-    try:
-        return run(name, clear, h)["stable"]
-    except RuntimeError:
-        return False
+    r = run(name, clear, h)
+    print(f"  {name} clear {clear:.3f} s: {'stable' if r['stable'] else 'unstable'} (max spread "
+          f"{r['max_spread_deg']:.0f} deg{', ANDES stopped at %.3f s' % r['stopped_s'] if 'stopped_s' in r else ''})",
+          flush=True)
+    return r["stable"]
 
 
 def cct_bracket(name: str, lo: float = 0.05, hi: float = 0.6, tol: float = 1e-3) -> tuple[float, float]:

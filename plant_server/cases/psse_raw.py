@@ -240,7 +240,8 @@ def to_case(raw: dict, path: str, name: str | None = None):
         gid.add((b, mid))
         mbase = r.f(8, sb) or sb
         gens.append({"bus": b, "id": mid, "Pg": r.f(2), "Qg": r.f(3), "Qmax": r.f(4, 9999.0), "Qmin": r.f(5, -9999.0),
-                     "Vg": r.f(6, 1.0), "mbase": mbase, "zr": r.f(9, 0.0), "zx": r.f(10, 0.0), "line": n})
+                     "Vg": r.f(6, 1.0), "mbase": mbase, "zr": r.f(9, 0.0), "zx": r.f(10, 0.0), "line": n,
+                     "Pmax": r.f(16, 9999.0), "Pmin": r.f(17, -9999.0)})
     if not gens:
         raise UsageError(f"{path}: no generator in service")
 
@@ -332,6 +333,8 @@ def to_case(raw: dict, path: str, name: str | None = None):
         "Pg_MW": np.array([g["Pg"] for g in gens]), "Qg_MVAr": np.array([g["Qg"] for g in gens]),
         "Vg_pu": np.array([next(h["Vg"] for h in gens if h["bus"] == g["bus"]) for g in gens]),
         "mBase_MVA": np.array([g["mbase"] for g in gens]),
+        "Pmax_MW": np.array([g["Pmax"] for g in gens]), "Pmin_MW": np.array([g["Pmin"] for g in gens]),
+        "Qmax_MVAr": np.array([g["Qmax"] for g in gens]), "Qmin_MVAr": np.array([g["Qmin"] for g in gens]),
         "zr_pu": np.array([g["zr"] for g in gens]), "zx_pu": np.array([g["zx"] for g in gens]),
         "line": np.array([g["line"] for g in gens], float),
     }

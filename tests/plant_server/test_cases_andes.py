@@ -20,7 +20,7 @@ CASES = Path(andes.__file__).parent / "cases"
 # as validation/andes_cases.py CASES
 SETUP = {
     "kundur": dict(raw="kundur/kundur.raw", dyr="kundur/kundur_gencls.dyr", fault_bus=7, trip=[7, 8, "1"]),
-    "wecc": dict(raw="wecc/wecc.raw", dyr="wecc/wecc_gencls.dyr", fault_bus=54, trip=[54, 57, "1"]),
+    "wecc": dict(raw="wecc/wecc.raw", dyr="wecc/wecc_gencls.dyr", fault_bus=75, trip=[68, 75, "1"]),
 }
 
 

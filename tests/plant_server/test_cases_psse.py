@@ -146,3 +146,28 @@ def test_npcc_classical_fault_run_48_machines():
     s = r.summary()
     assert r.delta.shape[1] == 48 and s["stable"] and s["case"] == "npcc"
     assert 10 < s["max_angle_spread_deg"] < 180
+
+
+def test_three_winding_transformer_and_unsupported_version_are_refused(tmp_path):
+    lines = KUNDUR.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("1,     5,     0,'1 '"))
+    lines[k] = lines[k].replace("1,     5,     0,", "1,     5,     6,", 1)
+    p = tmp_path / "k3.raw"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UsageError, match=rf"k3.raw:{k + 1}: three-winding transformer 1-5-6 is not supported"):
+        read_raw(p)
+    lines = KUNDUR.read_text().splitlines()
+    lines[0] = lines[0].replace("  32,", "  34,", 1)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UsageError, match=r"k3.raw:1: PSS/E raw version 34 is not supported \(versions 32, 33\)"):
+        read_raw(p)
+
+
+def test_islanding_after_a_trip_of_every_circuit_is_reported():
+    from dess.studies.experiments import islanding_message, post_fault_islands
+    sc = Scenario(case=str(KUNDUR), dyr=str(KUNDUR_GENCLS), fault_bus=7,
+                  trip=[[7, 8, "1"], [7, 8, "2"], [7, 8, "3"]], controller="none", topology="none")
+    parts = post_fault_islands(sc)
+    assert parts is not None and len(parts) == 2
+    assert "the trip of 7-8:1, 7-8:2, 7-8:3 islands the network" in islanding_message(sc, parts)
+    assert post_fault_islands(sc.replace(trip=[[7, 8, "1"]])) is None
