@@ -1,6 +1,8 @@
-"""Case data: the IEEE 39-bus network (MATPOWER case39) and the machine table (Athay/Pai).
+"""Case data: the built-in IEEE 39-bus network (MATPOWER case39) and machine table (Athay/Pai),
+and ``case_for(sc)``, the one place a scenario's case is loaded (ieee39, or a PSS/E .raw + .dyr
+or MATPOWER .m file through ``plant_server.cases``); the checks of a scenario against its case.
 
-Every number comes from a CSV file in ``plant_server/data`` whose header names its source.
+Every built-in number comes from a CSV file in ``plant_server/data`` whose header names its source.
 """
 from __future__ import annotations
 

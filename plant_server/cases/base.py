@@ -14,10 +14,10 @@ from dess.config.errors import UsageError
 class Case:
     """A power-flow case plus classical machine data, in pu on ``base_mva``."""
     base_mva: float
-    bus: dict[str, np.ndarray]       # columns of case39_bus.csv
-    gen: dict[str, np.ndarray]       # columns of case39_gen.csv
-    branch: dict[str, np.ndarray]    # columns of case39_branch.csv
-    mach: dict[str, np.ndarray]      # columns of machines_athay.csv, ordered as gen
+    bus: dict[str, np.ndarray]       # columns as case39_bus.csv (the readers fill the same names)
+    gen: dict[str, np.ndarray]       # columns as case39_gen.csv (+ mBase_MVA, zr_pu, zx_pu from a raw)
+    branch: dict[str, np.ndarray]    # columns as case39_branch.csv
+    mach: dict[str, np.ndarray]      # classical machine table (xdp_pu, H_s[, D_pu]) in gen order; {}: none
     name: str = "ieee39"             # the case's name in summaries and JSON
     # generators as PSS/E identifies them, (bus, machine id), in gen order; None: (bus, "1") each
     machine_ids: tuple | None = None
