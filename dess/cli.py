@@ -21,6 +21,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.physics",     # simulate, cct, eig, kron, paper
     "dess.commands.runtime",     # run, plant, agent, router  (distributed runtime)
     "dess.commands.record",      # record
+    "dess.commands.recover",     # recover (a truncated MCAP into a complete one)
     "dess.commands.sweep",       # sweep delay / drop
     "dess.commands.replay",      # replay, report, export (MCAP logs)
     "dess.commands.links",       # links set (impairment changes while a run goes)
@@ -37,7 +38,7 @@ COMMANDS = {
     "kron": "dess.commands.physics", "paper": "dess.commands.physics",
     "run": "dess.commands.runtime", "plant": "dess.commands.runtime", "agent": "dess.commands.runtime",
     "router": "dess.commands.runtime",
-    "record": "dess.commands.record",
+    "record": "dess.commands.record", "recover": "dess.commands.recover",
     "sweep": "dess.commands.sweep",
     "replay": "dess.commands.replay", "report": "dess.commands.replay", "export": "dess.commands.replay",
     "links": "dess.commands.links",

@@ -16,7 +16,8 @@ def register(subparsers) -> None:
                     "SIGTERM or after the plant reports done.")
     p.add_argument("--run", required=True, metavar="RUN_ID", help="run id (A-Z a-z 0-9 _ -)")
     p.add_argument("--out", metavar="PATH", default=None,
-                   help="output file (default logs/<run>/run.mcap)")
+                   help="output (default logs/<run>/run.mcap; written as segments <stem>-NNN.mcap "
+                        "unless --segment-s 0)")
     from dess.runtime.transport import add_zenoh_arguments
     add_zenoh_arguments(p)              # --connect / --listen (repeatable), --connect-timeout
     p.add_argument("--mode", choices=("client", "peer", "router"), default=None,
@@ -29,6 +30,9 @@ def register(subparsers) -> None:
                    help="write this file once subscribed (for process supervisors)")
     p.add_argument("--no-stop-after-done", dest="stop_after_done", action="store_false",
                    help="keep recording after the plant's done status")
+    p.add_argument("--segment-s", type=float, default=1.0, metavar="S",
+                   help="close a complete segment file (<stem>-NNN.mcap) every S seconds, so "
+                        "a killed recorder loses at most about S s (default 1; 0: one file)")
     p.add_argument("--print-counts", action="store_true",
                    help="print a one-line JSON summary (message counts) on stdout at the end")
     p.set_defaults(func=_handler)
@@ -71,4 +75,13 @@ def _handler(args: argparse.Namespace) -> int:
     return record_main(RecorderOptions(
         run=args.run, transport=transport, out=args.out, metadata=metadata,
         ready_file=args.ready_file, stop_after_done=args.stop_after_done,
-        print_counts=args.print_counts))
+        print_counts=args.print_counts, segment_s=_segment_s(args.segment_s)))
+
+
+def _segment_s(v: float) -> float | None:
+    import math
+    if v == 0:
+        return None
+    if not (math.isfinite(v) and 0.05 <= v <= 86400):
+        raise UsageError(f"--segment-s must be 0 (one file) or 0.05..86400 s, got {v:g}")
+    return v

@@ -23,17 +23,13 @@ RUN_RECORD = "dess.run"
 
 
 def open_log(path) -> LogData:
-    """Read a log: an ``.mcap`` file, or a run directory holding ``run.mcap``. UsageError if it
-    cannot be read or is not MCAP."""
-    p = Path(path)
-    if p.is_dir():
-        cand = p / "run.mcap"
-        if not cand.is_file():
-            raise UsageError(f"{p} is a directory without run.mcap")
-        p = cand
-    elif not p.exists():
-        raise UsageError(f"{p}: no such file")
-    return read_log(p)
+    """Read a log: an ``.mcap`` file, the base name of a segmented run (``run.mcap`` for
+    ``run-000.mcap``...), or a run directory. UsageError if it cannot be read or is not MCAP."""
+    from dess.log.reader import log_files
+    files = log_files(path)
+    if not files[0].exists():
+        raise UsageError(f"{files[0]}: no such file")
+    return read_log(path)
 
 
 def lost_line(log: LogData) -> str:

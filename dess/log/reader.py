@@ -5,6 +5,12 @@ footer and summary is read with mcap's normal (seeking) reader; anything else - 
 a record cut short, a chunk failing its CRC - is read by a linear scan that keeps every
 complete chunk and stops at the first broken record. ``LogData.complete`` says which case it
 was and ``LogData.lost`` describes what could not be read.
+
+A run written in segments (``run-000.mcap``, ``run-001.mcap``, ... by
+:class:`dess.log.writer.SegmentedRecorder`) is read as one log: :func:`read_log` takes the base
+name (``run.mcap``, whether or not that file exists), a run folder, one file or a list of
+files, and joins the segments in order (messages, channels, metadata; ``lost`` names every
+damaged segment).
 """
 from __future__ import annotations
 
@@ -45,6 +51,7 @@ class LogData:
     complete: bool                                  # valid footer + summary, everything read
     lost: str = ""                                  # "" if complete, else what could not be read
     library: str = ""                               # MCAP header library string
+    files: list[str] = field(default_factory=list)  # the files read (one, or the segments)
 
     def topics(self) -> list[str]:
         return sorted(self.channels)
@@ -67,8 +74,49 @@ def _opname(op: int) -> str:
         return f"opcode 0x{op:02x}"
 
 
-def read_log(path: str | Path) -> LogData:
-    """Read a dess MCAP file. Raises UsageError if it cannot be opened or is not MCAP."""
+def log_files(path) -> list[Path]:
+    """The files of a log: ``path`` a list of files, a run folder (its ``run.mcap`` and
+    segments), or a file / base name (itself if it exists, then its segments ``<stem>-NNN``).
+    UsageError if there is none."""
+    from dess.log.writer import segment_files
+    if isinstance(path, (list, tuple)):
+        files = [Path(x) for x in path]
+        if not files:
+            raise UsageError("no log file given")
+        return files
+    p = Path(path)
+    if p.is_dir():
+        files = segment_files(p / "run.mcap")
+        if not files:
+            raise UsageError(f"{p} is a directory without run.mcap (or run-NNN.mcap segments)")
+        return files
+    files = segment_files(p)
+    return files or [p]
+
+
+def read_log(path) -> LogData:
+    """Read a dess log (one MCAP file, or the segments of one run: see :func:`log_files`).
+    Raises UsageError if a file cannot be opened or is not MCAP."""
+    files = log_files(path)
+    if len(files) == 1:
+        return read_file(files[0])
+    parts = [read_file(f) for f in files]
+    msgs, meta, chans, lost = [], {}, {}, []
+    for f, part in zip(files, parts):
+        msgs.extend(part.messages)
+        meta.update(part.metadata)
+        for t, c in part.channels.items():
+            chans.setdefault(t, c)
+        if not part.complete:
+            lost.append(f"segment {f.name}: {part.lost}")
+    meta.pop("dess.segment", None)
+    base = Path(path) if not isinstance(path, (list, tuple)) else files[0]
+    return LogData(str(base), msgs, meta, chans, not lost, "; ".join(lost), parts[0].library,
+                   [str(f) for f in files])
+
+
+def read_file(path: str | Path) -> LogData:
+    """Read one dess MCAP file. Raises UsageError if it cannot be opened or is not MCAP."""
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -104,7 +152,7 @@ def _read_indexed(p: Path, data: bytes) -> LogData | None:
                                           bytes(sc.data) if sc else b"", dict(ch.metadata))
     except Exception:
         return None
-    return LogData(str(p), msgs, meta, chans, True, "", header.library)
+    return LogData(str(p), msgs, meta, chans, True, "", header.library, [str(p)])
 
 
 def _read_linear(p: Path, data: bytes) -> LogData:
@@ -211,7 +259,8 @@ def _read_linear(p: Path, data: bytes) -> LogData:
         chans[ch.topic] = ChannelInfo(ch.topic, ch.message_encoding, sc.name if sc else "",
                                       sc.encoding if sc else "", bytes(sc.data) if sc else b"",
                                       dict(ch.metadata))
-    return LogData(str(p), msgs, meta, chans, complete, "" if complete else lost, library)
+    return LogData(str(p), msgs, meta, chans, complete, "" if complete else lost, library,
+                   [str(p)])
 
 
 def decoded(log: LogData, run: str | None = None, on_error: str = "skip"

@@ -28,8 +28,10 @@ from typing import Any, Mapping
 
 from dess.config.errors import UsageError
 from dess.runtime import intake
-from dess.log.writer import McapRecorder, SCENARIO_RECORD, config_metadata, normalize_metadata
+from dess.log.writer import (SEGMENT_S, McapRecorder, SCENARIO_RECORD, SegmentedRecorder,
+                             config_metadata, normalize_metadata)
 
+RESTART_RECORD = "dess.recording.restart"    # written by dess run into a restarted recorder's log
 DONE_GRACE_S = 0.3
 SHED_BACKLOG = 20_000              # queued samples beyond which rejected ones are not written
 FINAL_DRAIN_S = 3.0                # at the stop: time to record what is still queued
@@ -77,6 +79,7 @@ class RecorderOptions:
     flush_interval_s: float = 0.5
     chunk_size: int = 64 * 1024
     poll_s: float = 0.002
+    segment_s: float | None = SEGMENT_S  # segment files closed this often (None: one file)
 
     @property
     def out_path(self) -> Path:
@@ -92,8 +95,13 @@ class _Recorder:
         self.wire, self.opts, self.meta, self.session, self.stop = wire, opts, meta, session, stop
         run = opts.run
         self.out = opts.out_path
-        self.rec = McapRecorder(self.out, meta, chunk_size=opts.chunk_size,
-                                flush_interval_s=opts.flush_interval_s)
+        if opts.segment_s:
+            self.rec = SegmentedRecorder(self.out, meta, chunk_size=opts.chunk_size,
+                                         flush_interval_s=opts.flush_interval_s,
+                                         segment_s=opts.segment_s)
+        else:
+            self.rec = McapRecorder(self.out, meta, chunk_size=opts.chunk_size,
+                                    flush_interval_s=opts.flush_interval_s)
         self.status_key = wire.status_key(run)
         self.config_key = wire.config_key(run)
         # no scenario from the caller: take the plant's configuration (heard on the
@@ -108,6 +116,10 @@ class _Recorder:
         self.counts: dict = {}
         self.rejections = intake.Rejections()
         self.status = intake.StatusStream(run, _n_steps(meta), self.rejections)
+        restart = meta.get(RESTART_RECORD) or {}
+        if str(restart.get("last_step", "")).lstrip("-").isdecimal():
+            # a restarted recorder: the plant's stream goes on after the last step logged
+            self.status.newest = int(restart["last_step"])
         self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
         # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
         # Python there), so a flood never backs up into the hub, where real messages would
@@ -250,6 +262,9 @@ class _Recorder:
         counts["not_written"] = self.shed          # rejected during a flood: counted only
         counts["unread"] = unread = self.q.qsize()  # still queued at the stop: not recorded
         counts["lost"] = {"total": sum(lost.values()), "by_key": lost}
+        steps = self.seen.get(self.status_key) or set()
+        counts["first_step"] = min(steps, default=None)   # the plant's steps this recorder
+        counts["last_step"] = max(steps, default=None)    # logged (a restart's gap: before)
         if lost or self.shed or unread:
             sys.stderr.write(f"dess record: warning: {sum(lost.values())} messages of the "
                              f"plant's streams missing, {unread} messages still queued at the "
@@ -261,6 +276,7 @@ class _Recorder:
                              f"--metadata-json)\n")
         self.rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
                                      for k, v in counts.items()})
+        counts["files"] = [str(f) for f in getattr(self.rec, "files", [self.out])]
         self.counts = counts
 
 

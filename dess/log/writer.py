@@ -15,13 +15,23 @@ File layout (read back with :mod:`dess.log.reader`):
   ``dess.versions`` (dess, zenoh, python, mcap, git revision) and, written at a clean close,
   ``dess.recording.end``;
 * zstd chunks, closed and flushed to the OS every ``flush_interval_s`` (default 0.5 s) so a
-  SIGKILLed writer loses at most the open chunk (≈ the last flush interval).
+  SIGKILLed writer loses at most the open chunk (≈ the last flush interval) for dess's own
+  (linear) reader.
+
+:class:`SegmentedRecorder` (what the recorder process uses) writes a run as segment files
+``run-000.mcap``, ``run-001.mcap``, ... (for ``--out run.mcap``), each a complete indexed MCAP
+file closed every ``segment_s`` (default 1 s): after a SIGKILL every closed segment is readable by
+any MCAP reader (``mcap.reader.make_reader``), and only the open one is truncated (read by
+:mod:`dess.log.reader` to its last flushed chunk, rebuilt by ``dess recover``). Every segment
+holds all metadata records known when it opens, plus ``dess.segment`` (its index); a restarted
+recorder continues after the highest index on disk. :func:`segment_files` lists a run's files.
 """
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 import time
 from collections import Counter
 from pathlib import Path
@@ -238,6 +248,149 @@ class McapRecorder:
             self._file.close()
 
     def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------------------------
+# segment files
+
+SEGMENT_S = 1.0                     # a segment is closed (complete, indexed) every second
+SEGMENT_RECORD = "dess.segment"
+
+
+def segment_path(base: str | os.PathLike, index: int) -> Path:
+    """``run.mcap`` -> ``run-007.mcap`` (segment 7)."""
+    b = Path(base)
+    return b.with_name(f"{b.stem}-{index:03d}{b.suffix or '.mcap'}")
+
+
+def _segment_re(base: Path):
+    return re.compile(re.escape(base.stem) + r"-(\d{3,})" + re.escape(base.suffix or ".mcap") + "$")
+
+
+def segment_files(base: str | os.PathLike) -> list[Path]:
+    """The files of the log ``base`` in order: ``base`` itself if it is a file, then its
+    segments ``<stem>-NNN.mcap`` by index (a missing base with no segments: [])."""
+    b = Path(base)
+    out = [b] if b.is_file() else []
+    try:
+        names = list(b.parent.iterdir()) if b.parent.is_dir() else []
+    except OSError:
+        names = []
+    rx = _segment_re(b)
+    segs = sorted((int(m.group(1)), p) for p in names if (m := rx.match(p.name)) and p.is_file())
+    return out + [p for _i, p in segs]
+
+
+def next_segment_index(base: str | os.PathLike) -> int:
+    """One past the highest segment index on disk (0 if none): where a restarted recorder
+    goes on."""
+    b = Path(base)
+    rx = _segment_re(b)
+    try:
+        idx = [int(m.group(1)) for p in b.parent.iterdir() if (m := rx.match(p.name))]
+    except OSError:
+        idx = []
+    return max(idx, default=-1) + 1
+
+
+class SegmentedRecorder:
+    """The :class:`McapRecorder` interface over segment files (see the module docstring):
+    ``write``, ``add_metadata``, ``maybe_flush``, ``flush``, ``close(end_metadata)``,
+    ``counts``, ``n_messages``; ``files`` lists the segments written. The first segment is
+    opened at once (header and metadata on disk); after a segment is closed the next one is
+    opened by the next message, so a quiet recorder leaves no empty truncated file."""
+
+    def __init__(self, base: str | os.PathLike,
+                 metadata: Mapping[str, Mapping[str, str]] | None = None,
+                 chunk_size: int = 64 * 1024, flush_interval_s: float = 0.5,
+                 segment_s: float = SEGMENT_S, *, fsync: bool = False,
+                 first_index: int | None = None):
+        if not (segment_s > 0 and math.isfinite(segment_s)):
+            raise UsageError(f"segment length must be a positive number of seconds, got {segment_s!r}")
+        self.path = Path(base)
+        meta = normalize_metadata(metadata)
+        if "dess.versions" not in meta:
+            meta["dess.versions"] = versions_metadata()      # once (it may ask git)
+        self._meta = meta
+        self._kw = dict(chunk_size=chunk_size, flush_interval_s=flush_interval_s, fsync=fsync,
+                        add_versions=False)
+        self.segment_s = float(segment_s)
+        self.index = next_segment_index(self.path) if first_index is None else int(first_index)
+        self.files: list[Path] = []
+        self.counts: Counter[str] = Counter()
+        self.n_messages = 0
+        self.closed = False
+        self._seg: McapRecorder | None = None
+        self._seg_t0 = 0.0
+        self._open()
+
+    def _open(self) -> None:
+        p = segment_path(self.path, self.index)
+        meta = {**self._meta, SEGMENT_RECORD: {"index": str(self.index), "base": self.path.name}}
+        self._seg = McapRecorder(p, meta, **self._kw)
+        self.files.append(p)
+        self.index += 1
+        self._seg_t0 = time.monotonic()
+
+    @property
+    def current(self) -> Path | None:
+        """The open segment (None between segments)."""
+        return self._seg.path if self._seg is not None else None
+
+    def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        if self.closed:
+            raise ValueError("recorder is closed")
+        if self._seg is None:
+            self._open()
+        self._seg.write(key, payload, log_time_ns, publish_time_ns)
+        self.counts[key] += 1
+        self.n_messages += 1
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        rec = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+               for k, v in data.items()}
+        self._meta[name] = rec                  # and in every later segment
+        if self._seg is not None:
+            self._seg.add_metadata(name, rec)
+
+    def flush(self) -> None:
+        if self._seg is not None:
+            self._seg.flush()
+
+    def rotate(self) -> None:
+        """Close the open segment (complete, indexed); the next message opens another."""
+        if self._seg is not None:
+            self._seg.close()
+            self._seg = None
+
+    def maybe_flush(self, now: float | None = None) -> bool:
+        """Every ``segment_s``: close the open segment if it holds a message; else flush the
+        open chunk every ``flush_interval_s``."""
+        if self.closed or self._seg is None:
+            return False
+        now = time.monotonic() if now is None else now
+        if now - self._seg_t0 >= self.segment_s and self._seg.n_messages:
+            self.rotate()
+            return True
+        return self._seg.maybe_flush(now)
+
+    def close(self, end_metadata: Mapping[str, Any] | None = None) -> None:
+        """Close the open segment with ``dess.recording.end`` (a last segment is opened for
+        it if none is open)."""
+        if self.closed:
+            return
+        if self._seg is None and end_metadata is not None:
+            self._open()
+        self.closed = True
+        if self._seg is not None:
+            self._seg.close(end_metadata=end_metadata)
+            self._seg = None
+
+    def __enter__(self) -> "SegmentedRecorder":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -96,6 +96,10 @@ class StopFlag:
                 self._old[s] = signal.signal(s, self._handler)
 
     def _handler(self, signum, _frame):
+        self.trip(signum)
+
+    def trip(self, signum) -> None:
+        """Stop as signal ``signum`` would (also from another thread)."""
         self.signum = self.signum or signum
         self.event.set()
         if self._wake is not None:
@@ -116,6 +120,37 @@ class StopFlag:
         for s, h in self._old.items():
             signal.signal(s, h)
         self._old = {}
+
+
+CLEANUP_GRACE_S = 10.0     # after its parent died, a process has this long to finish cleanly
+
+
+def watch_parent(stop: "StopFlag", grace_s: float = CLEANUP_GRACE_S,
+                 every_s: float = 0.2) -> threading.Thread | None:
+    """For a child of ``dess run`` (``DESS_PARENT_PID`` in its environment): a daemon thread
+    that, once the parent is gone (its parent pid changed: the launcher was SIGKILLed), stops
+    the process as SIGTERM would and, if its cleanup has not ended ``grace_s`` later, ends it
+    with ``os._exit(1)``. The second line behind ``PR_SET_PDEATHSIG``, which a child can miss
+    (the parent died before the prctl) and which cannot end a cleanup that hangs (a session
+    closing towards a hub that is gone)."""
+    want = os.environ.get("DESS_PARENT_PID", "")
+    if not want.isdecimal() or not want.isascii():
+        return None
+    parent = int(want)
+
+    def watch():
+        while os.getppid() == parent:
+            threading.Event().wait(every_s)
+        sys.stderr.write(f"dess: parent {parent} is gone: stopping\n")
+        stop.trip(signal.SIGTERM)
+        threading.Event().wait(grace_s)
+        sys.stderr.write(f"dess: still not done {grace_s:g} s after the parent died: exit\n")
+        sys.stderr.flush()
+        os._exit(1)
+
+    t = threading.Thread(target=watch, name="dess-watch-parent", daemon=True)
+    t.start()
+    return t
 
 
 def quiet_gc():
@@ -149,9 +184,12 @@ def run_process(transport, build: Callable[[Any, StopFlag], Role], *, alive: str
     ``alive``, freeze the setup out of the collector, write the ready file (``ready_when``:
     "open" as soon as the session listens, "built" once the role is declared), run the role's
     main loop and return what it returns; the role is closed and the session closed (without
-    hanging) whatever happens."""
+    hanging) whatever happens. The signal handlers stay in place until the very end, so a
+    second SIGTERM during the cleanup (the statistics being written) does not kill the process
+    half-way; a supervisor's SIGKILL still ends a cleanup that hangs."""
     from dess.runtime.transport import close_session
     stop = StopFlag(event=stop_event)
+    watch_parent(stop)
     session = role = token = None
     try:
         session = transport.open()
@@ -167,13 +205,15 @@ def run_process(transport, build: Callable[[Any, StopFlag], Role], *, alive: str
             write_ready_file(ready_file, info)
         return role.serve()
     finally:
-        stop.restore()
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception:
-                pass
-        if role is not None:
-            role.close()
-        if session is not None:
-            close_session(session)
+        try:
+            if token is not None:
+                try:
+                    token.undeclare()
+                except Exception:
+                    pass
+            if role is not None:
+                role.close()
+            if session is not None:
+                close_session(session)
+        finally:
+            stop.restore()

@@ -2,8 +2,10 @@
 them, tear them down.
 
 Every child runs in its own process group (a terminal's Ctrl-C reaches only the launcher) and
-gets SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``); its stdout and stderr go to
-``<out>/<name>.log``. :meth:`Supervisor.teardown` stops the plant first, then the agents, and
+gets SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``, and :func:`dess.runtime.process.
+watch_parent` in the child as a second line: ``DESS_PARENT_PID`` in its environment); its stdout
+and stderr go to ``<out>/<name>.log``. :meth:`Child.cause` says how a child ended ("killed by
+SIGKILL", "exited with code 3") with its last lines of output. :meth:`Supervisor.teardown` stops the plant first, then the agents, and
 the recorder last so its log is finalised, with SIGKILL for anything still there after a grace
 period."""
 from __future__ import annotations
@@ -67,6 +69,45 @@ class Child:
         except Exception:
             pass
 
+    def stopped(self) -> bool:
+        """True while the child is stopped (SIGSTOP / SIGTSTP: state T in /proc)."""
+        try:
+            stat = Path(f"/proc/{self.pid}/stat").read_text()
+        except OSError:
+            return False
+        return stat.rpartition(")")[2].split()[:1] == ["T"]
+
+    def cause(self) -> str:
+        """How the child ended, never empty: "killed by SIGKILL" / "exited with code 3" (or
+        "running"), then its last lines of output if there are any."""
+        rc = self.poll()
+        if rc is None:
+            what = "stopped (SIGSTOP)" if self.stopped() else "still running"
+        elif rc < 0:
+            try:
+                what = f"killed by {signal.Signals(-rc).name}"
+            except ValueError:
+                what = f"killed by signal {-rc}"
+        else:
+            what = f"exited with code {rc}"
+        tail = self.tail()
+        return f"{what}; last output: {tail}" if tail else f"{what} (no output)"
+
+    def tail(self, n: int = 3, width: int = 300) -> str:
+        """The last ``n`` non-empty lines of the child's output, joined by " | " (the one-line
+        error first if there is one)."""
+        try:
+            with open(self.log_path, "rb") as f:
+                f.seek(0, 2)
+                f.seek(max(0, f.tell() - 16384))
+                text = f.read().decode(errors="replace")
+        except OSError:
+            return ""
+        lines = [l.strip() for l in text.splitlines() if l.strip()]
+        err = [l for l in lines if l.startswith("dess: error:")]
+        pick = err[-1:] if err else lines[-n:]
+        return " | ".join(l[:width] for l in pick)
+
     def last_line(self) -> str:
         try:
             lines = [l for l in self.log_path.read_text(errors="replace").splitlines()
@@ -87,12 +128,26 @@ class Supervisor:
         pp = env.get("PYTHONPATH", "")
         env["PYTHONPATH"] = str(REPO_ROOT) + (os.pathsep + pp if pp else "")
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env["DESS_PARENT_PID"] = str(os.getpid())     # the children watch it (watch_parent)
         self.env = env
 
     def start(self, name: str, args: list[str]) -> Child:
         c = Child(name, args, self.out / f"{name.replace('/', '-')}.log", self.env)
         self.children[name] = c
         return c
+
+    def restart(self, name: str, args: list[str]) -> Child:
+        """Start ``name`` again (the dead child's log is kept as ``<name>.<n>.log``)."""
+        old = self.children.get(name)
+        if old is not None:
+            old.close()
+            n = sum(1 for p in self.out.glob(f"{name.replace('/', '-')}.*.log")) + 1
+            try:
+                old.log_path.rename(old.log_path.with_suffix(f".{n}.log"))
+                old.log_path = old.log_path.with_suffix(f".{n}.log")
+            except OSError:
+                pass
+        return self.start(name, args)
 
     def agents(self) -> list[Child]:
         return [c for n, c in self.children.items() if n.startswith("agent")]

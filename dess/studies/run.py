@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -247,23 +248,117 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
     return args
 
 
+def _hub_args(o: LaunchOptions, ep: str, out: Path, role: str) -> list[str]:
+    """How a child reaches the hub: its identity's access file, or ``--connect`` with
+    ``--insecure``."""
+    if o.insecure:
+        return ["--connect", ep]
+    return ["--access", str(out / "access" / f"{role}.json5")]
+
+
 def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out: Path,
                    scen_path: Path) -> Child:
-    """The recorder and one agent per generator, clients of the hub (each with its own
-    identity's access file, or ``--connect`` with ``--insecure``); the recorder."""
-    def hub(role):
-        if o.insecure:
-            return ["--connect", ep]
-        return ["--access", str(out / "access" / f"{role}.json5")]
-    rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
-                                 *hub("recorder"), "--metadata-json",
-                                 str(out / "metadata.json"), "--print-counts"])
+    """The recorder and one agent per generator, clients of the hub; the recorder."""
+    rec = sup.start("recorder", recorder_args(run, out, _hub_args(o, ep, out, "recorder")))
     rt = ["--realtime"] if o.realtime else []
     for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
-                                *hub(f"agent-{i}"), *rt,
+                                *_hub_args(o, ep, out, f"agent-{i}"), *rt,
                                 "--stats-out", str(out / f"agent{i}.links.json")])
     return rec
+
+
+def recorder_args(run: str, out: Path, hub: list[str], metadata: Path | None = None) -> list[str]:
+    return ["record", "--run", run, "--out", str(out / "run.mcap"), *hub, "--metadata-json",
+            str(metadata or out / "metadata.json"), "--print-counts"]
+
+
+class RecorderWatch:
+    """The run's recorder, restarted when it dies before the run's end (at most
+    ``MAX_RESTARTS`` times): the segment the dead one left open is rebuilt in place
+    (:func:`dess.log.recover.recover`), and the new recorder gets the launcher's metadata plus
+    ``dess.recording.restart`` (the cause, the step the launcher had seen, the last step in the
+    log) and writes new segments after the old ones. ``restarts`` (in the summary) completes
+    each gap with the first step the new recorder logged."""
+    MAX_RESTARTS = 5
+
+    def __init__(self, sup: Supervisor, child: Child, run: str, out: Path, hub: list[str]):
+        self.sup, self.child, self.run, self.out, self.hub = sup, child, run, out, hub
+        self.restarts: list[dict] = []
+        self.recovered: list[dict] = []
+
+    def repair(self) -> None:
+        """Rebuild every segment a dead recorder left without its summary (in place)."""
+        from dess.log.recover import is_complete, recover
+        from dess.log.writer import segment_files
+        for f in segment_files(self.out / "run.mcap")[-2:]:
+            if not is_complete(f):
+                try:
+                    r = recover(f, in_place=True)
+                except UsageError as e:
+                    r = {"src": str(f), "error": str(e)}
+                self.recovered.append(r)
+
+    def _last_step(self) -> int | None:
+        from dess.log.reader import read_log
+        from dess.log.writer import segment_files
+        key = wire.status_key(self.run)
+        for f in reversed(segment_files(self.out / "run.mcap")):
+            try:
+                ks = [m["k"] for t, _k, m in _decoded(read_log(f), self.run) if t == key]
+            except UsageError:
+                continue
+            if ks:
+                return max(ks)
+        return None
+
+    def restart(self, at_step: int, why: str) -> Child | None:
+        """A new recorder after ``self.child`` died (None: too many restarts)."""
+        self.repair()
+        last = self._last_step()
+        n = len(self.restarts) + 1
+        gap = {"restart": n, "cause": why, "launcher_step": at_step, "last_step": last,
+               "at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               "wall_s": time.time()}
+        self.restarts.append(gap)
+        if n > self.MAX_RESTARTS:
+            gap["not_restarted"] = f"more than {self.MAX_RESTARTS} restarts"
+            return None
+        meta = json.loads((self.out / "metadata.json").read_text())
+        meta["dess.recording.restart"] = {k: v if isinstance(v, str) else json.dumps(v)
+                                          for k, v in gap.items()}
+        mpath = self.out / f"metadata.restart-{n}.json"
+        atomic_write_json(mpath, meta)
+        self.child = self.sup.restart("recorder", recorder_args(self.run, self.out, self.hub,
+                                                                mpath))
+        return self.child
+
+    def gaps(self, counts: dict | None) -> list[dict]:
+        """``restarts`` for the summary: each gap with the steps the log misses (from the
+        last step logged before to the first one logged after)."""
+        from dess.log.reader import read_log
+        steps = set()
+        key = wire.status_key(self.run)
+        try:
+            steps = {m["k"] for t, _k, m in _decoded(read_log(self.out / "run.mcap"), self.run)
+                     if t == key}
+        except UsageError:
+            pass
+        out = []
+        for g in self.restarts:
+            g = dict(g)
+            last = g.get("last_step")
+            after = min((k for k in steps if last is None or k > last), default=None)
+            g["first_step_after"] = after
+            if after is not None:
+                g["missing_steps"] = after - (-1 if last is None else last) - 1
+            out.append(g)
+        return out
+
+
+def _decoded(log, run):
+    from dess.log.reader import decoded
+    return decoded(log, run=run)
 
 
 def _own_agents(o: LaunchOptions, g) -> list[int]:
@@ -285,10 +380,15 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     return write
 
 
-def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
+RECORDER_STOPPED_S = 3.0      # a recorder stopped (SIGSTOP) this long is replaced
+
+
+def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
-    """Follow the run until the plant exits or something fails: (error or None, exit code)."""
+    """Follow the run until the plant exits or something fails: (error or None, exit code).
+    A recorder that dies (or stays stopped) before the run's end is restarted."""
     stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
+    rec_stopped_at = None
     while True:
         while True:
             smp = status_sub.try_recv()
@@ -302,48 +402,98 @@ def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progr
         prc = plant.poll()
         if prc is not None:
             if prc not in (0, 1) or not (out / "summary.json").exists():
-                return f"plant exited with code {prc}: {plant.last_line()}", \
-                    2 if prc == 2 else 1
+                return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
+        rec = recw.child
+        if rec.poll() is None and not progress.done:
+            if rec.stopped():
+                rec_stopped_at = rec_stopped_at or time.monotonic()
+                if time.monotonic() - rec_stopped_at > RECORDER_STOPPED_S:
+                    rec.signal(signal.SIGKILL)
+                    rec.wait(2.0)
+            else:
+                rec_stopped_at = None
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
-            return f"recorder exited with code {rec.rc}: {rec.last_line()}", \
-                2 if rec.rc == 2 else 1
+            if progress.done:            # after the run's end: nothing left to record
+                recw.repair()
+                return f"recorder {rec.cause()}", 2 if rec.rc == 2 else 1
+            why = ("stopped for more than {:g} s, then killed".format(RECORDER_STOPPED_S)
+                   if rec_stopped_at else rec.cause())
+            rec_stopped_at = None
+            if rec.rc == 2 and not progress.started:
+                return f"recorder {why}", 2
+            new = recw.restart(progress.k, why)
+            if new is None:
+                return f"recorder {why} (not restarted: {recw.restarts[-1]['not_restarted']})", 1
+            progress.note(f"recorder {why} at step {progress.k + 1}: restarted (pid {new.pid})")
         for i, c in zip(ids, sup.agents()):
             if c.poll() is not None and not c.reported:
                 c.reported = True
                 if progress.done:
                     continue
                 if not progress.started:
-                    return (f"agent {i} exited with code {c.rc} before the run started: "
-                            f"{c.last_line()}", 2 if c.rc == 2 else 1)
-                progress.note(f"agent {i} (pid {c.pid}) exited with code {c.rc} at step "
+                    return (f"agent {i} {c.cause()} before the run started",
+                            2 if c.rc == 2 else 1)
+                progress.note(f"agent {i} (pid {c.pid}) {c.cause()} at step "
                               f"{progress.k + 1}; the plant applies the failsafe")
         time.sleep(0.02)
 
 
-def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
-            t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
-    """The children's exit, then the plant's summary completed with the launcher's part
-    (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
-    sup.wait_exit([rec], 10.0)          # stops by itself after the final status
-    sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
-    sup.teardown(plant_grace=1.0, agent_grace=2.0, recorder_grace=5.0)
-    summary = json.loads((out / "summary.json").read_text())
-    counts = _recorder_counts(rec)
-    if counts is None:
+def _log_counts(out: Path) -> dict:
+    """Message counts read back from the log (every segment, every recorder's)."""
+    from collections import Counter
+    from dess.log.reader import read_log
+    try:
+        log = read_log(out / "run.mcap")
+    except UsageError:
+        return {}
+    by_kind: Counter = Counter()
+    for topic, *_ in log.messages:
         try:
-            from dess.log.reader import read_log
-            counts = {"messages": read_log(out / "run.mcap").count()}
-        except Exception:
-            counts = {}
-    summary.update({
-        "mcap": str(out / "run.mcap"),
+            by_kind[wire.kind_of(topic)] += 1
+        except wire.WireError:
+            by_kind["unknown"] += 1
+    return {"messages": log.count(), "by_kind": dict(sorted(by_kind.items()))}
+
+
+def _log_part(out: Path, recw: RecorderWatch | None) -> dict:
+    """The summary's log keys: ``mcap`` (every file of the run), the recorder's counts (all
+    recorders' when it was restarted) and ``recorder_restarts`` (the gaps)."""
+    from dess.log.writer import segment_files
+    if recw is not None:
+        recw.repair()
+    counts = (_recorder_counts(recw.child) if recw is not None else None) or {}
+    if recw is None or recw.restarts or not counts:
+        counts = {**counts, **_log_counts(out)}
+    files = [str(f) for f in segment_files(out / "run.mcap")]
+    part = {
+        "mcap": files,
         "messages": counts.get("messages"),
         "messages_by_kind": counts.get("by_kind"),
         "recorder_rejections": counts.get("rejected"),
         "recorder_lost": counts.get("lost"),
         "recorder_not_written": counts.get("not_written"),
         "recorder_unread": counts.get("unread"),
+    }
+    if recw is not None:
+        part["recorder_restarts"] = recw.gaps(counts)
+        if recw.recovered:
+            part["recorder_recovered"] = recw.recovered
+    return part
+
+
+def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
+            t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
+    """The children's exit, then the plant's summary completed with the launcher's part
+    (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
+    sup.wait_exit([recw.child], 10.0)   # stops by itself after the final status
+    sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
+    rec_stuck = recw.child.poll() is None and recw.child.cause()
+    sup.teardown(plant_grace=1.0, agent_grace=2.0, recorder_grace=5.0)
+    rec = recw.child
+    summary = json.loads((out / "summary.json").read_text())
+    summary.update(_log_part(out, recw))
+    summary.update({
         "agents": {str(i): c.pid for i, c in zip(ids, sup.agents())},
         "agent_exit_codes": {str(i): c.rc for i, c in zip(ids, sup.agents())},
         "pids": {"launcher": os.getpid(), "plant": plant.pid, "recorder": rec.pid},
@@ -357,11 +507,39 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
     if external:
         summary["external_agents"] = sorted(external)
     summary.update(_merge_link_stats(out, ids, summary.get("setpoint_links")))
-    summary.setdefault("files", {})["mcap"] = str(out / "run.mcap")
+    summary.setdefault("files", {})["mcap"] = summary["mcap"]
+    error = None
+    if rec_stuck:
+        error = f"recorder did not finish after the run's end ({rec_stuck}): stopped"
+    elif rec.rc not in (0, None):
+        error = f"recorder {rec.cause()}"
+    if error:
+        summary["error"] = error
     atomic_write_json(out / "summary.json", summary)
-    if rec.rc not in (0, None):
-        return summary, f"recorder exited with code {rec.rc}: {rec.last_line()}", 1
+    if error:
+        return summary, error, 1
     return summary, None, 0 if summary.get("complete") else 1
+
+
+def _failure_summary(out: Path, error: str, rc: int, sup: Supervisor, recw, t_start: float):
+    """After a failure: ``summary.json`` with the cause (the plant's summary completed if it
+    wrote one, else the launcher's own), the children's causes of exit, the log's files."""
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        summary = {"complete": False}
+    summary.update({"error": error, "exit_code": rc,
+                    "processes": {n: c.cause() for n, c in sup.children.items()},
+                    "logs": str(out), "wall_total_s": round(time.monotonic() - t_start, 3)})
+    try:
+        summary.update(_log_part(out, recw))
+        summary.setdefault("files", {})["mcap"] = summary["mcap"]
+    except Exception as e:       # noqa: BLE001 - the cause must be written whatever the log
+        summary["log_error"] = f"{type(e).__name__}: {e}"
+    try:
+        atomic_write_json(out / "summary.json", summary)
+    except OSError:
+        pass
 
 
 def launch(o: LaunchOptions) -> int:
@@ -378,7 +556,8 @@ def launch(o: LaunchOptions) -> int:
     sup = Supervisor(out)
     stop = StopFlag()
     rc, error, summary = 1, None, None
-    hub = status_sub = None
+    hub = status_sub = recw = None
+    finished = False
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
                                      stop=stop, access=_access_writer(o, g, run, out))
@@ -394,6 +573,7 @@ def launch(o: LaunchOptions) -> int:
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
+        recw = RecorderWatch(sup, rec, run, out, _hub_args(o, ep, out, "recorder"))
         ids = _own_agents(o, g)
         sec = ("INSECURE: no authentication" if o.insecure
                else "authentication and access control on")
@@ -405,10 +585,11 @@ def launch(o: LaunchOptions) -> int:
                    else f"open its session with {out / 'access' / f'agent-{i}.json5'}")
             progress.note(f"agent {i} is external: the plant waits {o.wait_agents_s:g} s for "
                           f"its token {wire.alive_key(run, f'agent/{i}')} ({how})")
-        error, rc = _supervise(sup, plant, rec, ids, status_sub, progress, stop, run, out)
+        error, rc = _supervise(sup, plant, recw, ids, status_sub, progress, stop, run, out)
         if error is None:
-            summary, error, rc = _finish(sup, plant, rec, ids, ep, out, t_start, o.external,
+            summary, error, rc = _finish(sup, plant, recw, ids, ep, out, t_start, o.external,
                                           o.insecure)
+            finished = True
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
     except PlantStartError as e:
@@ -426,6 +607,8 @@ def launch(o: LaunchOptions) -> int:
         if hub is not None:
             from dess.runtime.transport import close_session
             close_session(hub)
+        if error is not None and rc != 2 and not finished and sup.children:
+            _failure_summary(out, error, rc, sup, recw, t_start)
     if error is not None:
         if rc == 2:
             raise UsageError(error)

@@ -40,8 +40,9 @@ def runtime_log(tmp_path_factory):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout)
-    log = d / "rt1" / "run.mcap"
-    assert log.is_file()
+    log = d / "rt1" / "run.mcap"          # the run's name: its files are run-000.mcap, ...
+    from dess.log.writer import segment_files
+    assert segment_files(log) and summary["mcap"] == [str(f) for f in segment_files(log)]
     return log, summary
 
 
@@ -231,6 +232,10 @@ def test_verify_needs_scenario_used_meas(tmp_path, capsys):
 def _cut(src: Path, dst: Path) -> tuple[int, int]:
     """Cut ``src`` in the middle of its third chunk; (bytes kept, messages before the cut)."""
     from mcap.reader import make_reader
+    from dess.log.recover import rebuild
+    one = dst.with_name("whole.mcap")       # the run's segments as one file of small chunks
+    one.write_bytes(rebuild(read_log(src), chunk_size=4096))
+    src = one
     with open(src, "rb") as f:
         chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert len(chunks) >= 3, "need a log with at least three chunks"
