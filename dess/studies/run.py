@@ -381,6 +381,20 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
 
 
 RECORDER_STOPPED_S = 3.0      # a recorder stopped (SIGSTOP) this long is replaced
+PLANT_STOPPED_S = 5.0         # a plant stopped this long ends the run (the hub is frozen)
+
+
+def _stopped_for(child: Child, since: dict, limit_s: float) -> bool:
+    """True once ``child`` has been stopped (SIGSTOP) for ``limit_s``; then it is killed."""
+    if child.poll() is None and child.stopped():
+        t0 = since.setdefault(child.name, time.monotonic())
+        if time.monotonic() - t0 > limit_s:
+            child.signal(signal.SIGKILL)
+            child.wait(2.0)
+            return True
+    else:
+        since.pop(child.name, None)
+    return False
 
 
 def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
@@ -388,7 +402,8 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
     """Follow the run until the plant exits or something fails: (error or None, exit code).
     A recorder that dies (or stays stopped) before the run's end is restarted."""
     stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
-    rec_stopped_at = None
+    since: dict = {}
+    rec_stopped = False
     while True:
         while True:
             smp = status_sub.try_recv()
@@ -399,27 +414,24 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 progress.status(st)
         if stop:
             return f"interrupted (signal {stop.signum})", 130
+        if _stopped_for(plant, since, PLANT_STOPPED_S):
+            return (f"plant stopped (SIGSTOP) for more than {PLANT_STOPPED_S:g} s at step "
+                    f"{progress.k + 1}, then killed", 1)
         prc = plant.poll()
         if prc is not None:
             if prc not in (0, 1) or not (out / "summary.json").exists():
                 return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
         rec = recw.child
-        if rec.poll() is None and not progress.done:
-            if rec.stopped():
-                rec_stopped_at = rec_stopped_at or time.monotonic()
-                if time.monotonic() - rec_stopped_at > RECORDER_STOPPED_S:
-                    rec.signal(signal.SIGKILL)
-                    rec.wait(2.0)
-            else:
-                rec_stopped_at = None
+        if not progress.done and _stopped_for(rec, since, RECORDER_STOPPED_S):
+            rec_stopped = True
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
                 recw.repair()
                 return f"recorder {rec.cause()}", 2 if rec.rc == 2 else 1
-            why = ("stopped for more than {:g} s, then killed".format(RECORDER_STOPPED_S)
-                   if rec_stopped_at else rec.cause())
-            rec_stopped_at = None
+            why = (f"stopped (SIGSTOP) for more than {RECORDER_STOPPED_S:g} s, then killed"
+                   if rec_stopped else rec.cause())
+            rec_stopped = False
             if rec.rc == 2 and not progress.started:
                 return f"recorder {why}", 2
             new = recw.restart(progress.k, why)

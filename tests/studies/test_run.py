@@ -123,8 +123,10 @@ def test_lockstep_equals_in_process(lockstep_run):
     assert sorted(map(int, s["agents"])) == list(range(1, 11))
     assert len(set(s["agents"].values())) == 10
     out = cwd / "logs" / "ls1"
-    assert {"run.mcap", "summary.json", "trajectory.npz", "scenario.json"} <= \
+    assert {"run-000.mcap", "summary.json", "trajectory.npz", "scenario.json"} <= \
         {p.name for p in out.iterdir()}
+    from dess.log.writer import segment_files           # the summary names every segment
+    assert [cwd / f for f in s["mcap"]] == [cwd / f for f in segment_files(out / "run.mcap")]
     assert json.loads((out / "summary.json").read_text())["mcap"] == s["mcap"]
     sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
     assert sc.tf_s == 3.0
@@ -140,7 +142,7 @@ def test_lockstep_equals_in_process(lockstep_run):
 def test_mcap_channels_counts_and_values(lockstep_run):
     cwd, s, _ = lockstep_run
     run, n = "ls1", 90
-    log = read_log(cwd / s["mcap"])
+    log = read_log([cwd / f for f in s["mcap"]])
     assert log.complete, log.lost
     expected = ({wire.meas_key(run, i) for i in range(1, 11)}
                 | {wire.setpoint_key(run, i) for i in range(1, 11)} | {wire.status_key(run)})
@@ -342,7 +344,9 @@ def test_plant_crash_tears_down_and_finalises_log(tmp_path):
     os.kill(plant_pid, signal.SIGKILL)
     rc = L.finish(timeout=30)
     assert rc == 1, "\n".join(L.lines)
-    assert any("plant exited with code -9" in l for l in L.lines), L.lines
+    assert any("plant killed by SIGKILL" in l for l in L.lines), L.lines
+    s = json.loads((tmp_path / "logs/crash1/summary.json").read_text())   # written anyway
+    assert s["error"].startswith("plant killed by SIGKILL") and not s["complete"]
     for pid in [rec_pid, *agents.values()]:
         assert not _alive(pid), pid
     log = read_log(tmp_path / "logs/crash1/run.mcap")

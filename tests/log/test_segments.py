@@ -1,0 +1,161 @@
+"""Segment files (dess.log.writer.SegmentedRecorder) and ``dess recover`` (dess.log.recover): a
+SIGKILLed writer leaves files the mcap library's default reader opens, with at most about one
+second lost; any truncated file is rebuilt into a complete indexed one."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import msgpack
+import pytest
+from mcap.reader import make_reader
+
+from dess.config.errors import UsageError
+from dess.log.reader import read_log
+from dess.log.recover import recover
+from dess.log.writer import McapRecorder, SegmentedRecorder, segment_files
+from helpers import subprocess_env
+
+
+def _default_read(path) -> list[int]:
+    """The sequence numbers of every message, with the mcap library's default reader (its
+    summary first: the chunk indexes must be there)."""
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        assert r.get_summary() is not None and r.get_summary().chunk_indexes is not None
+        return [int.from_bytes(m.data, "little") for _s, _c, m in r.iter_messages()]
+
+
+def _seq_log(path, n, seg=None, chunk_size=1024):
+    rec = (SegmentedRecorder(path, {"x": {"y": "z"}}, chunk_size=chunk_size, segment_s=seg)
+           if seg else McapRecorder(path, {"x": {"y": "z"}}, chunk_size=chunk_size))
+    for i in range(n):
+        rec.write(f"dess/s1/gen/{i % 3 + 1}/meas", i.to_bytes(8, "little"),
+                  1_700_000_000_000_000_000 + i, i)
+    return rec
+
+
+def test_segments_are_one_log(tmp_path):
+    rec = _seq_log(tmp_path / "run.mcap", 0, seg=0.05)
+    n = 0
+    for _ in range(6):
+        for _ in range(50):
+            rec.write("dess/s1/plant/status", n.to_bytes(8, "little"), n, n)
+            n += 1
+        time.sleep(0.06)
+        rec.maybe_flush()
+    rec.add_metadata("late", {"a": 1})
+    rec.close(end_metadata={"messages": str(n)})
+    files = segment_files(tmp_path / "run.mcap")
+    assert [f.name for f in files] == [f"run-{i:03d}.mcap" for i in range(len(files))]
+    assert len(files) >= 6 and files == rec.files
+    seen = [s for f in files for s in _default_read(f)]           # every file on its own
+    assert seen == list(range(n))
+    for via in (tmp_path / "run.mcap", tmp_path, files):           # base name, folder, list
+        log = read_log(via)
+        assert log.complete and log.count() == n and len(log.files) == len(files)
+        assert log.metadata["x"] == {"y": "z"} and log.metadata["dess.recording.end"]
+        assert "dess.segment" not in log.metadata
+    with open(files[-1], "rb") as f:                              # later records: later files
+        meta = {m.name for m in make_reader(f).iter_metadata()}
+    assert {"x", "late", "dess.versions", "dess.segment", "dess.recording.end"} <= meta
+
+
+_KILLED = textwrap.dedent('''
+    import sys, time
+    from dess.log.writer import SegmentedRecorder
+    rec = SegmentedRecorder(sys.argv[1], {"x": {"y": "z"}}, chunk_size=4096)
+    print("started", flush=True)
+    seq = 0
+    while True:
+        rec.write("dess/s1/gen/1/meas", seq.to_bytes(8, "little"), time.time_ns(), seq)
+        seq += 1
+        rec.maybe_flush()
+        time.sleep(0.001)
+''')
+
+
+def test_sigkilled_segmented_writer_default_reader_loses_about_one_second(tmp_path):
+    base = tmp_path / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED, str(base)], env=subprocess_env(),
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "started"
+        time.sleep(3.3)
+        kill_ns = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    files = segment_files(base)
+    closed, last = files[:-1], files[-1]
+    assert len(closed) >= 2
+    seen = [s for f in closed for s in _default_read(f)]          # the default reader
+    assert seen == list(range(len(seen))) and len(seen) > 1000
+    with pytest.raises(Exception):
+        _default_read(last)                                       # the open one: truncated
+    log = read_log(base)                                          # dess: up to the last flush
+    n = log.count()
+    assert [int.from_bytes(m[3], "little") for m in log.messages] == list(range(n))
+    assert not log.complete and last.name in log.lost
+    lost_default = (kill_ns - read_log(closed).messages[-1][1]) / 1e9
+    lost_dess = (kill_ns - log.messages[-1][1]) / 1e9
+    assert 0 <= lost_dess <= lost_default <= 1.3, (lost_dess, lost_default)
+    r = recover(last, in_place=True)                              # and the open one rebuilt
+    assert not r["complete"] and r["messages"] == n - len(seen)
+    assert [s for f in files for s in _default_read(f)] == list(range(n))
+
+
+def test_recover_any_truncation(tmp_path):
+    src = tmp_path / "whole.mcap"
+    _seq_log(src, 3000).close()
+    data = src.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    counts = []
+    for off in list(range(8, len(data), max(1, len(data) // 60))) + [len(data) - 1, len(data)]:
+        cut.write_bytes(data[:off])
+        try:
+            part = read_log(cut)
+        except UsageError:
+            assert off < 8                                       # not even the magic
+            continue
+        r = recover(cut, tmp_path / "rec.mcap")
+        assert r["messages"] == part.count() and r["complete"] == part.complete
+        got = _default_read(tmp_path / "rec.mcap")                # complete and indexed
+        assert got == list(range(len(got)))                       # a prefix, nothing reordered
+        back = read_log(tmp_path / "rec.mcap")
+        assert back.complete and back.metadata.get("x") == part.metadata.get("x")
+        assert set(back.channels) <= set(read_log(src).channels)
+        counts.append(r["messages"])
+    assert counts == sorted(counts) and counts[-1] == 3000 and counts[0] == 0
+
+
+def test_cli_recover_one_line(tmp_path):
+    src = tmp_path / "run-004.mcap"
+    _seq_log(src, 2000).close()
+    data = src.read_bytes()
+    src.write_bytes(data[:len(data) * 2 // 3])
+    n = read_log(src).count()
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "recover", str(src)], cwd=tmp_path,
+                       env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"recovered {n} messages")
+    assert "lost: file truncated at byte" in lines[0]
+    out = tmp_path / "run-004.recovered.mcap"
+    assert len(_default_read(out)) == n
+    assert json.loads(read_log(out).metadata["dess.recovered"]["messages"]) == n
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("not mcap\n")
+    for argv in ([str(junk)], [str(tmp_path / "missing.mcap")], [str(src), "--out", str(src)]):
+        r = subprocess.run([sys.executable, "-m", "dess.cli", "recover", *argv], cwd=tmp_path,
+                           env=subprocess_env(), capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
+        assert r.stderr.startswith("dess: error:") and r.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "run-004.mcap",
+                                                          "run-004.recovered.mcap"]
