@@ -117,9 +117,12 @@ class _Recorder:
         self.rejections = intake.Rejections()
         self.status = intake.StatusStream(run, _n_steps(meta), self.rejections)
         restart = meta.get(RESTART_RECORD) or {}
-        if str(restart.get("last_step", "")).lstrip("-").isdecimal():
-            # a restarted recorder: the plant's stream goes on after the last step logged
-            self.status.newest = int(restart["last_step"])
+        # a restarted recorder: the plant's stream goes on at its first status after the last
+        # step logged (the gap: however long the restart took), not after three in a row
+        self.resume_after = None
+        last = str(restart.get("last_step", ""))
+        if restart:
+            self.resume_after = int(last) if last.isdecimal() and last.isascii() else -1
         self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
         # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
         # Python there), so a flood never backs up into the hub, where real messages would
@@ -191,6 +194,10 @@ class _Recorder:
             self.rec.write(key, payload, log_ns, log_ns)
             return
         self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
+        if kind == "status" and self.resume_after is not None and m["k"] > self.resume_after \
+                and key == self.status_key:
+            self.status.newest = m["k"] - 1     # resume the plant's stream here
+            self.resume_after = None
         if (kind == "meas" or kind == "status") \
                 and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])

@@ -111,6 +111,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
         raise UsageError(f"{log.path}: no used records for run {run} (controller "
                          f"{sc.controller!r} needs them to know which neighbour values went in)")
     dead = _dead_steps(rm)
+    logged = {msg["k"] for msg, _raw in rm.status}   # steps the recording holds (gaps:
+    #                                                     a recorder restarted mid-run)
     agents = sorted({i for i, _k in rm.setpoints} | {i for i, _k in rm.used})
     first: Mismatch | None = None
     n_mis = 0
@@ -131,6 +133,14 @@ def verify(log: LogData, run: str | None = None) -> dict:
         for k in steps:
             sps = rm.setpoints.get((i, k), [])
             if lost_at is not None:
+                a_unchecked += len(sps)
+                continue
+            gap = (next((x for x in range(prev_k + 1, k) if x not in logged), None)
+                   if logged and prev_k is not None and k > prev_k + 1 else None)
+            if gap is not None:     # the agent stepped its controller where the log is blind
+                lost_at = k
+                reasons[i] = (f"agent {i} from step {k}: steps from {gap} are not in the log "
+                              f"(a gap in the recording)")
                 a_unchecked += len(sps)
                 continue
             # a restarted agent (new process) starts from a fresh controller

@@ -380,7 +380,7 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     return write
 
 
-RECORDER_STOPPED_S = 3.0      # a recorder stopped (SIGSTOP) this long is replaced
+RECORDER_STOPPED_S = 2.0      # a recorder stopped (SIGSTOP) this long is replaced
 PLANT_STOPPED_S = 5.0         # a plant stopped this long ends the run (the hub is frozen)
 
 
@@ -503,6 +503,9 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
     rec_stuck = recw.child.poll() is None and recw.child.cause()
     sup.teardown(plant_grace=1.0, agent_grace=2.0, recorder_grace=5.0)
     rec = recw.child
+    late = recw.restarts and rec.rc == 2     # restarted as the run ended: the hub was gone
+    if late:
+        recw.restarts[-1]["not_restarted"] = f"the run ended first: {rec.cause()}"
     summary = json.loads((out / "summary.json").read_text())
     summary.update(_log_part(out, recw))
     summary.update({
@@ -523,7 +526,7 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
     error = None
     if rec_stuck:
         error = f"recorder did not finish after the run's end ({rec_stuck}): stopped"
-    elif rec.rc not in (0, None):
+    elif rec.rc not in (0, None) and not late:
         error = f"recorder {rec.cause()}"
     if error:
         summary["error"] = error

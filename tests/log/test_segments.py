@@ -113,11 +113,12 @@ def test_sigkilled_segmented_writer_default_reader_loses_about_one_second(tmp_pa
 
 def test_recover_any_truncation(tmp_path):
     src = tmp_path / "whole.mcap"
-    _seq_log(src, 3000).close()
+    _seq_log(src, 1000, chunk_size=512).close()
     data = src.read_bytes()
+    whole = read_log(src)
     cut = tmp_path / "cut.mcap"
     counts = []
-    for off in list(range(8, len(data), max(1, len(data) // 60))) + [len(data) - 1, len(data)]:
+    for off in list(range(8, len(data), len(data) // 25)) + [len(data) - 1, len(data)]:
         cut.write_bytes(data[:off])
         try:
             part = read_log(cut)
@@ -130,9 +131,10 @@ def test_recover_any_truncation(tmp_path):
         assert got == list(range(len(got)))                       # a prefix, nothing reordered
         back = read_log(tmp_path / "rec.mcap")
         assert back.complete and back.metadata.get("x") == part.metadata.get("x")
-        assert set(back.channels) <= set(read_log(src).channels)
+        assert set(back.channels) <= set(whole.channels)
         counts.append(r["messages"])
-    assert counts == sorted(counts) and counts[-1] == 3000 and counts[0] == 0
+    assert counts == sorted(counts) and counts[-1] == 1000 and counts[0] == 0
+    assert len(set(counts)) > 15                                  # cuts in many chunks
 
 
 def test_cli_recover_one_line(tmp_path):

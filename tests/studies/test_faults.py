@@ -1,0 +1,239 @@
+"""Faults of a real ``dess run``: SIGKILL and SIGSTOP (with or without SIGCONT) of the plant,
+the recorder, an agent and the launcher. Each run ends with a summary naming the cause and a
+clear exit code; a dead recorder is restarted and the gap recorded; every MCAP file the run
+leaves opens with the mcap library's default reader; no process outlives the launcher."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from dess.log.reader import read_log
+from helpers import subprocess_env
+
+pytestmark = pytest.mark.xdist_group("faults")      # real-time runs: one at a time
+
+
+class Launch:
+    """``dess run`` in the background (stderr collected line by line)."""
+
+    def __init__(self, cwd, run, *args):
+        self.cwd, self.run = Path(cwd), run
+        self.out = self.cwd / "logs" / run
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "dess.cli", "run", "--run", run, "--no-fig", "--json",
+             *map(str, args)], cwd=cwd, env=subprocess_env(), stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+        self.stdout = ""
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, pattern, timeout=60.0):
+        rx = re.compile(pattern)
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            for l in list(self.lines):
+                m = rx.search(l)
+                if m:
+                    return m
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.01)
+        raise AssertionError(f"no {pattern!r} on stderr:\n" + "\n".join(self.lines))
+
+    def pids(self) -> dict:
+        m = self.wait_for(r"hub (\S+); plant pid (\d+), recorder pid (\d+), agents (.*)$")
+        agents = {f"agent{a}": int(b) for a, b in (x.split(":") for x in m[4].split())}
+        return {"plant": int(m[2]), "recorder": int(m[3]), **agents}
+
+    def going(self, after_s: float):
+        """Once the run goes (its first step line), ``after_s`` more (real time: 30 steps/s)."""
+        self.wait_for(r"step \d+/\d+")
+        time.sleep(after_s)
+
+    def finish(self, timeout=90) -> int:
+        out = []
+        reader = threading.Thread(target=lambda: out.append(self.proc.stdout.read()), daemon=True)
+        reader.start()
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+        reader.join(10)
+        self._t.join(10)
+        self.stdout = out[0] if out else ""
+        return self.proc.returncode
+
+    def summary(self) -> dict:
+        return json.loads((self.out / "summary.json").read_text())
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _default_reader_counts(files) -> int:
+    """Every file opened with the mcap library's default reader (summary and messages)."""
+    n = 0
+    for f in files:
+        with open(f, "rb") as fh:
+            r = make_reader(fh)
+            assert r.get_summary() is not None, f
+            n += sum(1 for _ in r.iter_messages())
+    return n
+
+
+def _no_tmp(out: Path):
+    assert not [p.name for p in out.rglob("*") if ".tmp" in p.name]
+
+
+def test_recorder_sigkill_is_restarted_and_the_gap_recorded(tmp_path):
+    L = Launch(tmp_path, "rk1", "--tf", "3", "--realtime")
+    pid = L.pids()
+    L.going(0.67)
+    os.kill(pid["recorder"], signal.SIGKILL)
+    L.wait_for(r"recorder killed by SIGKILL .*restarted \(pid \d+\)")
+    rc = L.finish()
+    assert rc == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
+    assert s["complete"] and s["steps"] == 90
+    (gap,) = s["recorder_restarts"]
+    assert gap["cause"].startswith("killed by SIGKILL")
+    assert gap["last_step"] is not None and gap["first_step_after"] > gap["last_step"]
+    assert gap["missing_steps"] == gap["first_step_after"] - gap["last_step"] - 1 >= 0
+    files = [tmp_path / f for f in s["mcap"]]
+    assert files == sorted(files) and len(files) >= 3
+    assert _default_reader_counts(files) == s["messages"] == read_log(files).count()
+    log = read_log(L.out / "run.mcap")
+    assert log.complete
+    restart = log.metadata["dess.recording.restart"]
+    assert restart["cause"].startswith("killed by SIGKILL") and restart["restart"] == "1"
+    assert json.loads(log.metadata["dess.recording.end"]["first_step"]) == gap["first_step_after"]
+    assert (L.out / "recorder.1.log").is_file() and (L.out / "recorder.log").is_file()
+    v = subprocess.run([sys.executable, "-m", "dess.cli", "replay", L.out / "run.mcap",
+                        "--verify", "--json"], cwd=tmp_path, env=subprocess_env(),
+                       capture_output=True, text=True, timeout=60)
+    assert v.returncode == 0 and json.loads(v.stdout)["ok"], v.stdout + v.stderr
+    _no_tmp(L.out)
+
+
+def test_stopped_recorder_and_agents(tmp_path):
+    """The recorder SIGSTOPped for good is killed and replaced; agent 3 SIGSTOPped for good is
+    the gate's (misses, failsafe); agent 5 stopped 0.5 s then SIGCONTed goes on."""
+    L = Launch(tmp_path, "st1", "--tf", "6", "--realtime", "--failsafe-after", "2")
+    pid = L.pids()
+    L.going(0.50)
+    for who in ("recorder", "agent3", "agent5"):
+        os.kill(pid[who], signal.SIGSTOP)
+    time.sleep(0.5)
+    os.kill(pid["agent5"], signal.SIGCONT)
+    L.wait_for(r"recorder stopped \(SIGSTOP\) for more than 2 s, then killed .*restarted")
+    rc = L.finish()
+    assert rc == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
+    assert s["complete"] and s["steps"] == 180
+    (gap,) = s["recorder_restarts"]
+    assert gap["cause"].startswith("stopped (SIGSTOP)") and gap["first_step_after"] > 0
+    assert s["misses_by_agent"]["3"] >= 2
+    assert any(e["event"].startswith("failsafe") and e["i"] == 3 for e in s["presence_events"])
+    assert s["agent_exit_codes"]["3"] == -signal.SIGKILL       # never woke: killed at the end
+    assert s["agent_exit_codes"]["5"] == 0
+    assert _default_reader_counts([tmp_path / f for f in s["mcap"]]) == s["messages"]
+    assert not _alive(pid["agent3"]) and not _alive(pid["recorder"])
+
+
+def test_plant_sigkill_summary_names_the_cause(tmp_path):
+    L = Launch(tmp_path, "pk1", "--tf", "6", "--realtime")
+    pid = L.pids()
+    L.going(0.33)
+    os.kill(pid["plant"], signal.SIGKILL)
+    rc = L.finish()
+    assert rc == 1
+    err = [l for l in L.lines if l.startswith("dess: error:")]
+    assert len(err) == 1 and "plant killed by SIGKILL" in err[0], L.lines
+    s = L.summary()
+    assert not s["complete"] and s["error"].startswith("plant killed by SIGKILL")
+    assert s["processes"]["plant"].startswith("killed by SIGKILL")
+    assert s["messages"] > 0 and _default_reader_counts([tmp_path / f for f in s["mcap"]]) \
+        == s["messages"]
+    for p in pid.values():
+        assert not _alive(p), p
+    _no_tmp(L.out)
+
+
+def test_plant_sigstop_ends_the_run_with_the_cause(tmp_path):
+    L = Launch(tmp_path, "ps1", "--tf", "20", "--realtime")
+    pid = L.pids()
+    L.going(0.33)
+    os.kill(pid["plant"], signal.SIGSTOP)
+    rc = L.finish()
+    assert rc == 1
+    s = L.summary()
+    assert s["error"].startswith("plant stopped (SIGSTOP) for more than 5 s") and \
+        not s["complete"]
+    for p in pid.values():
+        assert not _alive(p), p
+
+
+def test_launcher_and_plant_sigstop_then_sigcont_the_run_finishes(tmp_path):
+    L = Launch(tmp_path, "lc1", "--tf", "3", "--realtime")
+    pid = L.pids()
+    L.going(0.33)
+    os.kill(L.proc.pid, signal.SIGSTOP)
+    os.kill(pid["plant"], signal.SIGSTOP)
+    time.sleep(1.0)
+    os.kill(pid["plant"], signal.SIGCONT)
+    os.kill(L.proc.pid, signal.SIGCONT)
+    rc = L.finish()
+    assert rc == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
+    assert s["complete"] and s["steps"] == 90 and s["recorder_restarts"] == []
+    assert _default_reader_counts([tmp_path / f for f in s["mcap"]]) == s["messages"]
+
+
+def test_launcher_sigkill_leaves_no_process_and_no_tmp_file(tmp_path):
+    L = Launch(tmp_path, "lk1", "--tf", "20", "--realtime")
+    pid = L.pids()
+    L.going(0.33)
+    os.kill(L.proc.pid, signal.SIGKILL)
+    L.proc.wait(10)
+    t_end = time.monotonic() + 20
+    while any(_alive(p) for p in pid.values()) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert not [n for n, p in pid.items() if _alive(p)]
+    _no_tmp(L.out)
+    # the agents wrote their statistics in full, under their own handlers
+    for i in range(1, 11):
+        json.loads((L.out / f"agent{i}.links.json").read_text())
+    # what the recorder left: closed segments open with the default reader, the open one is
+    # read to its last flush and rebuilt by dess recover
+    from dess.log.writer import segment_files
+    files = segment_files(L.out / "run.mcap")
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "recover", files[-1], "--in-place"],
+                       cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and r.stdout.startswith("recovered "), r.stderr
+    assert _default_reader_counts(files) == read_log(L.out).count() > 0
