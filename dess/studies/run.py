@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -35,6 +34,8 @@ from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
 from dess.runtime.process import StopFlag
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
+from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_S, RecorderWatch,
+                                     failure_summary, log_part, recorder_args, stopped_for)
 
 
 @dataclass
@@ -141,21 +142,6 @@ def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
             raise UsageError(why)
         raise PlantStartError(f"plant did not start listening on {ep} (exit code {rc}): {why}")
     raise UsageError("no free localhost port for the plant after 5 tries")
-
-
-def _recorder_counts(child: Child) -> dict | None:
-    try:
-        text = child.log_path.read_text(errors="replace")
-    except OSError:
-        return None
-    for line in reversed(text.splitlines()):
-        line = line.strip()
-        if line.startswith("{"):
-            try:
-                return json.loads(line)
-            except json.JSONDecodeError:
-                continue
-    return None
 
 
 def _absolute_paths(sc):
@@ -268,99 +254,6 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
     return rec
 
 
-def recorder_args(run: str, out: Path, hub: list[str], metadata: Path | None = None) -> list[str]:
-    return ["record", "--run", run, "--out", str(out / "run.mcap"), *hub, "--metadata-json",
-            str(metadata or out / "metadata.json"), "--print-counts"]
-
-
-class RecorderWatch:
-    """The run's recorder, restarted when it dies before the run's end (at most
-    ``MAX_RESTARTS`` times): the segment the dead one left open is rebuilt in place
-    (:func:`dess.log.recover.recover`), and the new recorder gets the launcher's metadata plus
-    ``dess.recording.restart`` (the cause, the step the launcher had seen, the last step in the
-    log) and writes new segments after the old ones. ``restarts`` (in the summary) completes
-    each gap with the first step the new recorder logged."""
-    MAX_RESTARTS = 5
-
-    def __init__(self, sup: Supervisor, child: Child, run: str, out: Path, hub: list[str]):
-        self.sup, self.child, self.run, self.out, self.hub = sup, child, run, out, hub
-        self.restarts: list[dict] = []
-        self.recovered: list[dict] = []
-
-    def repair(self) -> None:
-        """Rebuild every segment a dead recorder left without its summary (in place)."""
-        from dess.log.recover import is_complete, recover
-        from dess.log.writer import segment_files
-        for f in segment_files(self.out / "run.mcap")[-2:]:
-            if not is_complete(f):
-                try:
-                    r = recover(f, in_place=True)
-                except UsageError as e:
-                    r = {"src": str(f), "error": str(e)}
-                self.recovered.append(r)
-
-    def _last_step(self) -> int | None:
-        from dess.log.reader import read_log
-        from dess.log.writer import segment_files
-        key = wire.status_key(self.run)
-        for f in reversed(segment_files(self.out / "run.mcap")):
-            try:
-                ks = [m["k"] for t, _k, m in _decoded(read_log(f), self.run) if t == key]
-            except UsageError:
-                continue
-            if ks:
-                return max(ks)
-        return None
-
-    def restart(self, at_step: int, why: str) -> Child | None:
-        """A new recorder after ``self.child`` died (None: too many restarts)."""
-        self.repair()
-        last = self._last_step()
-        n = len(self.restarts) + 1
-        gap = {"restart": n, "cause": why, "launcher_step": at_step, "last_step": last,
-               "at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-               "wall_s": time.time()}
-        self.restarts.append(gap)
-        if n > self.MAX_RESTARTS:
-            gap["not_restarted"] = f"more than {self.MAX_RESTARTS} restarts"
-            return None
-        meta = json.loads((self.out / "metadata.json").read_text())
-        meta["dess.recording.restart"] = {k: v if isinstance(v, str) else json.dumps(v)
-                                          for k, v in gap.items()}
-        mpath = self.out / f"metadata.restart-{n}.json"
-        atomic_write_json(mpath, meta)
-        self.child = self.sup.restart("recorder", recorder_args(self.run, self.out, self.hub,
-                                                                mpath))
-        return self.child
-
-    def gaps(self, counts: dict | None) -> list[dict]:
-        """``restarts`` for the summary: each gap with the steps the log misses (from the
-        last step logged before to the first one logged after)."""
-        from dess.log.reader import read_log
-        steps = set()
-        key = wire.status_key(self.run)
-        try:
-            steps = {m["k"] for t, _k, m in _decoded(read_log(self.out / "run.mcap"), self.run)
-                     if t == key}
-        except UsageError:
-            pass
-        out = []
-        for g in self.restarts:
-            g = dict(g)
-            last = g.get("last_step")
-            after = min((k for k in steps if last is None or k > last), default=None)
-            g["first_step_after"] = after
-            if after is not None:
-                g["missing_steps"] = after - (-1 if last is None else last) - 1
-            out.append(g)
-        return out
-
-
-def _decoded(log, run):
-    from dess.log.reader import decoded
-    return decoded(log, run=run)
-
-
 def _own_agents(o: LaunchOptions, g) -> list[int]:
     """The agent ids the launcher starts itself (``--external-agent``: the others)."""
     return [i for i in g.ids if i not in o.external]
@@ -380,23 +273,6 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     return write
 
 
-RECORDER_STOPPED_S = 2.0      # a recorder stopped (SIGSTOP) this long is replaced
-PLANT_STOPPED_S = 5.0         # a plant stopped this long ends the run (the hub is frozen)
-
-
-def _stopped_for(child: Child, since: dict, limit_s: float) -> bool:
-    """True once ``child`` has been stopped (SIGSTOP) for ``limit_s``; then it is killed."""
-    if child.poll() is None and child.stopped():
-        t0 = since.setdefault(child.name, time.monotonic())
-        if time.monotonic() - t0 > limit_s:
-            child.signal(signal.SIGKILL)
-            child.wait(2.0)
-            return True
-    else:
-        since.pop(child.name, None)
-    return False
-
-
 def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code).
@@ -414,7 +290,7 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 progress.status(st)
         if stop:
             return f"interrupted (signal {stop.signum})", 130
-        if _stopped_for(plant, since, PLANT_STOPPED_S):
+        if stopped_for(plant, since, PLANT_STOPPED_S):
             return (f"plant stopped (SIGSTOP) for more than {PLANT_STOPPED_S:g} s at step "
                     f"{progress.k + 1}, then killed", 1)
         prc = plant.poll()
@@ -423,7 +299,7 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
         rec = recw.child
-        if not progress.done and _stopped_for(rec, since, RECORDER_STOPPED_S):
+        if not progress.done and stopped_for(rec, since, RECORDER_STOPPED_S):
             rec_stopped = True
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
@@ -451,49 +327,6 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
         time.sleep(0.02)
 
 
-def _log_counts(out: Path) -> dict:
-    """Message counts read back from the log (every segment, every recorder's)."""
-    from collections import Counter
-    from dess.log.reader import read_log
-    try:
-        log = read_log(out / "run.mcap")
-    except UsageError:
-        return {}
-    by_kind: Counter = Counter()
-    for topic, *_ in log.messages:
-        try:
-            by_kind[wire.kind_of(topic)] += 1
-        except wire.WireError:
-            by_kind["unknown"] += 1
-    return {"messages": log.count(), "by_kind": dict(sorted(by_kind.items()))}
-
-
-def _log_part(out: Path, recw: RecorderWatch | None) -> dict:
-    """The summary's log keys: ``mcap`` (every file of the run), the recorder's counts (all
-    recorders' when it was restarted) and ``recorder_restarts`` (the gaps)."""
-    from dess.log.writer import segment_files
-    if recw is not None:
-        recw.repair()
-    counts = (_recorder_counts(recw.child) if recw is not None else None) or {}
-    if recw is None or recw.restarts or not counts:
-        counts = {**counts, **_log_counts(out)}
-    files = [str(f) for f in segment_files(out / "run.mcap")]
-    part = {
-        "mcap": files,
-        "messages": counts.get("messages"),
-        "messages_by_kind": counts.get("by_kind"),
-        "recorder_rejections": counts.get("rejected"),
-        "recorder_lost": counts.get("lost"),
-        "recorder_not_written": counts.get("not_written"),
-        "recorder_unread": counts.get("unread"),
-    }
-    if recw is not None:
-        part["recorder_restarts"] = recw.gaps(counts)
-        if recw.recovered:
-            part["recorder_recovered"] = recw.recovered
-    return part
-
-
 def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
             t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
@@ -507,7 +340,7 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
     if late:
         recw.restarts[-1]["not_restarted"] = f"the run ended first: {rec.cause()}"
     summary = json.loads((out / "summary.json").read_text())
-    summary.update(_log_part(out, recw))
+    summary.update(log_part(out, recw))
     summary.update({
         "agents": {str(i): c.pid for i, c in zip(ids, sup.agents())},
         "agent_exit_codes": {str(i): c.rc for i, c in zip(ids, sup.agents())},
@@ -534,27 +367,6 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
     if error:
         return summary, error, 1
     return summary, None, 0 if summary.get("complete") else 1
-
-
-def _failure_summary(out: Path, error: str, rc: int, sup: Supervisor, recw, t_start: float):
-    """After a failure: ``summary.json`` with the cause (the plant's summary completed if it
-    wrote one, else the launcher's own), the children's causes of exit, the log's files."""
-    try:
-        summary = json.loads((out / "summary.json").read_text())
-    except (OSError, ValueError):
-        summary = {"complete": False}
-    summary.update({"error": error, "exit_code": rc,
-                    "processes": {n: c.cause() for n, c in sup.children.items()},
-                    "logs": str(out), "wall_total_s": round(time.monotonic() - t_start, 3)})
-    try:
-        summary.update(_log_part(out, recw))
-        summary.setdefault("files", {})["mcap"] = summary["mcap"]
-    except Exception as e:       # noqa: BLE001 - the cause must be written whatever the log
-        summary["log_error"] = f"{type(e).__name__}: {e}"
-    try:
-        atomic_write_json(out / "summary.json", summary)
-    except OSError:
-        pass
 
 
 def launch(o: LaunchOptions) -> int:
@@ -623,7 +435,7 @@ def launch(o: LaunchOptions) -> int:
             from dess.runtime.transport import close_session
             close_session(hub)
         if error is not None and rc != 2 and not finished and sup.children:
-            _failure_summary(out, error, rc, sup, recw, t_start)
+            failure_summary(out, error, rc, sup, recw, t_start)
     if error is not None:
         if rc == 2:
             raise UsageError(error)

@@ -1,0 +1,207 @@
+"""The fault handling of ``dess run`` (:mod:`dess.studies.run`): the recorder restarted when
+it dies or stays stopped (:class:`RecorderWatch`: the segment it left open rebuilt, the gap
+recorded in the log and the summary), a plant or recorder frozen by SIGSTOP found and killed
+(:func:`stopped_for`), the summary's log part over every segment and every recorder
+(:func:`log_part`) and the summary written with the cause after a failure
+(:func:`failure_summary`)."""
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+from dess.config.errors import UsageError
+from dess.config.files import atomic_write_json
+from dess.runtime import wire
+from dess.runtime.supervisor import Child, Supervisor
+
+
+def _recorder_counts(child: Child) -> dict | None:
+    """The recorder's one-line JSON counts (its last line of output starting with "{")."""
+    try:
+        text = child.log_path.read_text(errors="replace")
+    except OSError:
+        return None
+    for line in reversed(text.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except json.JSONDecodeError:
+                continue
+    return None
+
+
+def recorder_args(run: str, out: Path, hub: list[str], metadata: Path | None = None) -> list[str]:
+    return ["record", "--run", run, "--out", str(out / "run.mcap"), *hub, "--metadata-json",
+            str(metadata or out / "metadata.json"), "--print-counts"]
+
+
+class RecorderWatch:
+    """The run's recorder, restarted when it dies before the run's end (at most
+    ``MAX_RESTARTS`` times): the segment the dead one left open is rebuilt in place
+    (:func:`dess.log.recover.recover`), and the new recorder gets the launcher's metadata plus
+    ``dess.recording.restart`` (the cause, the step the launcher had seen, the last step in the
+    log) and writes new segments after the old ones. ``restarts`` (in the summary) completes
+    each gap with the first step the new recorder logged."""
+    MAX_RESTARTS = 5
+
+    def __init__(self, sup: Supervisor, child: Child, run: str, out: Path, hub: list[str]):
+        self.sup, self.child, self.run, self.out, self.hub = sup, child, run, out, hub
+        self.restarts: list[dict] = []
+        self.recovered: list[dict] = []
+
+    def repair(self) -> None:
+        """Rebuild every segment a dead recorder left without its summary (in place)."""
+        from dess.log.recover import is_complete, recover
+        from dess.log.writer import segment_files
+        for f in segment_files(self.out / "run.mcap")[-2:]:
+            if not is_complete(f):
+                try:
+                    r = recover(f, in_place=True)
+                except UsageError as e:
+                    r = {"src": str(f), "error": str(e)}
+                self.recovered.append(r)
+
+    def _last_step(self) -> int | None:
+        from dess.log.reader import read_log
+        from dess.log.writer import segment_files
+        key = wire.status_key(self.run)
+        for f in reversed(segment_files(self.out / "run.mcap")):
+            try:
+                ks = [m["k"] for t, _k, m in _decoded(read_log(f), self.run) if t == key]
+            except UsageError:
+                continue
+            if ks:
+                return max(ks)
+        return None
+
+    def restart(self, at_step: int, why: str) -> Child | None:
+        """A new recorder after ``self.child`` died (None: too many restarts)."""
+        self.repair()
+        last = self._last_step()
+        n = len(self.restarts) + 1
+        gap = {"restart": n, "cause": why, "launcher_step": at_step, "last_step": last,
+               "at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               "wall_s": time.time()}
+        self.restarts.append(gap)
+        if n > self.MAX_RESTARTS:
+            gap["not_restarted"] = f"more than {self.MAX_RESTARTS} restarts"
+            return None
+        meta = json.loads((self.out / "metadata.json").read_text())
+        meta["dess.recording.restart"] = {k: v if isinstance(v, str) else json.dumps(v)
+                                          for k, v in gap.items()}
+        mpath = self.out / f"metadata.restart-{n}.json"
+        atomic_write_json(mpath, meta)
+        self.child = self.sup.restart("recorder", recorder_args(self.run, self.out, self.hub,
+                                                                mpath))
+        return self.child
+
+    def gaps(self, counts: dict | None) -> list[dict]:
+        """``restarts`` for the summary: each gap with the steps the log misses (from the
+        last step logged before to the first one logged after)."""
+        from dess.log.reader import read_log
+        steps = set()
+        key = wire.status_key(self.run)
+        try:
+            steps = {m["k"] for t, _k, m in _decoded(read_log(self.out / "run.mcap"), self.run)
+                     if t == key}
+        except UsageError:
+            pass
+        out = []
+        for g in self.restarts:
+            g = dict(g)
+            last = g.get("last_step")
+            after = min((k for k in steps if last is None or k > last), default=None)
+            g["first_step_after"] = after
+            if after is not None:
+                g["missing_steps"] = after - (-1 if last is None else last) - 1
+            out.append(g)
+        return out
+
+
+def _decoded(log, run):
+    from dess.log.reader import decoded
+    return decoded(log, run=run)
+
+
+RECORDER_STOPPED_S = 2.0      # a recorder stopped (SIGSTOP) this long is replaced
+PLANT_STOPPED_S = 5.0         # a plant stopped this long ends the run (the hub is frozen)
+
+
+def stopped_for(child: Child, since: dict, limit_s: float) -> bool:
+    """True once ``child`` has been stopped (SIGSTOP) for ``limit_s``; then it is killed."""
+    if child.poll() is None and child.stopped():
+        t0 = since.setdefault(child.name, time.monotonic())
+        if time.monotonic() - t0 > limit_s:
+            child.signal(signal.SIGKILL)
+            child.wait(2.0)
+            return True
+    else:
+        since.pop(child.name, None)
+    return False
+
+
+def _log_counts(out: Path) -> dict:
+    """Message counts read back from the log (every segment, every recorder's)."""
+    from collections import Counter
+    from dess.log.reader import read_log
+    try:
+        log = read_log(out / "run.mcap")
+    except UsageError:
+        return {}
+    by_kind: Counter = Counter()
+    for topic, *_ in log.messages:
+        try:
+            by_kind[wire.kind_of(topic)] += 1
+        except wire.WireError:
+            by_kind["unknown"] += 1
+    return {"messages": log.count(), "by_kind": dict(sorted(by_kind.items()))}
+
+
+def log_part(out: Path, recw: RecorderWatch | None) -> dict:
+    """The summary's log keys: ``mcap`` (every file of the run), the recorder's counts (all
+    recorders' when it was restarted) and ``recorder_restarts`` (the gaps)."""
+    from dess.log.writer import segment_files
+    if recw is not None:
+        recw.repair()
+    counts = (_recorder_counts(recw.child) if recw is not None else None) or {}
+    if recw is None or recw.restarts or not counts:
+        counts = {**counts, **_log_counts(out)}
+    files = [str(f) for f in segment_files(out / "run.mcap")]
+    part = {
+        "mcap": files,
+        "messages": counts.get("messages"),
+        "messages_by_kind": counts.get("by_kind"),
+        "recorder_rejections": counts.get("rejected"),
+        "recorder_lost": counts.get("lost"),
+        "recorder_not_written": counts.get("not_written"),
+        "recorder_unread": counts.get("unread"),
+    }
+    if recw is not None:
+        part["recorder_restarts"] = recw.gaps(counts)
+        if recw.recovered:
+            part["recorder_recovered"] = recw.recovered
+    return part
+
+
+def failure_summary(out: Path, error: str, rc: int, sup: Supervisor, recw, t_start: float):
+    """After a failure: ``summary.json`` with the cause (the plant's summary completed if it
+    wrote one, else the launcher's own), the children's causes of exit, the log's files."""
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        summary = {"complete": False}
+    summary.update({"error": error, "exit_code": rc,
+                    "processes": {n: c.cause() for n, c in sup.children.items()},
+                    "logs": str(out), "wall_total_s": round(time.monotonic() - t_start, 3)})
+    try:
+        summary.update(log_part(out, recw))
+        summary.setdefault("files", {})["mcap"] = summary["mcap"]
+    except Exception as e:       # noqa: BLE001 - the cause must be written whatever the log
+        summary["log_error"] = f"{type(e).__name__}: {e}"
+    try:
+        atomic_write_json(out / "summary.json", summary)
+    except OSError:
+        pass
