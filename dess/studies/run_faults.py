@@ -52,11 +52,12 @@ class RecorderWatch:
         self.restarts: list[dict] = []
         self.recovered: list[dict] = []
 
-    def repair(self) -> None:
-        """Rebuild every segment a dead recorder left without its summary (in place)."""
+    def repair(self, files=None) -> None:
+        """Rebuild (in place) every segment a dead recorder left without its summary: among
+        ``files`` (default: the last two on disk, once no recorder writes)."""
         from dess.log.recover import is_complete, recover
         from dess.log.writer import segment_files
-        for f in segment_files(self.out / "run.mcap")[-2:]:
+        for f in (segment_files(self.out / "run.mcap")[-2:] if files is None else files):
             if not is_complete(f):
                 try:
                     r = recover(f, in_place=True)
@@ -64,11 +65,11 @@ class RecorderWatch:
                     r = {"src": str(f), "error": str(e)}
                 self.recovered.append(r)
 
-    def _last_step(self) -> int | None:
+    def _last_step(self, files) -> int | None:
+        """The newest plant status step in ``files`` (the dead recorder's last segments)."""
         from dess.log.reader import read_log
-        from dess.log.writer import segment_files
         key = wire.status_key(self.run)
-        for f in reversed(segment_files(self.out / "run.mcap")):
+        for f in reversed(files):
             try:
                 ks = [m["k"] for t, _k, m in _decoded(read_log(f), self.run) if t == key]
             except UsageError:
@@ -78,45 +79,49 @@ class RecorderWatch:
         return None
 
     def restart(self, at_step: int, why: str) -> Child | None:
-        """A new recorder after ``self.child`` died (None: too many restarts)."""
-        self.repair()
-        last = self._last_step()
+        """A new recorder after ``self.child`` died (None: too many restarts); started first
+        (the gap is the restart's time), then the dead one's open segment is rebuilt."""
+        from dess.log.writer import segment_files
         n = len(self.restarts) + 1
-        gap = {"restart": n, "cause": why, "launcher_step": at_step, "last_step": last,
-               "at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-               "wall_s": time.time()}
+        gap = {"restart": n, "cause": why, "launcher_step": at_step,
+               "at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         self.restarts.append(gap)
+        old = segment_files(self.out / "run.mcap")[-2:]       # the dead recorder's last files
+        if n <= self.MAX_RESTARTS:
+            meta = json.loads((self.out / "metadata.json").read_text())
+            meta["dess.recording.restart"] = {k: v if isinstance(v, str) else json.dumps(v)
+                                              for k, v in gap.items()}
+            mpath = self.out / f"metadata.restart-{n}.json"
+            atomic_write_json(mpath, meta)
+            self.child = self.sup.restart("recorder", recorder_args(self.run, self.out,
+                                                                    self.hub, mpath))
+        self.repair(old)
+        gap["last_step"] = self._last_step(old)
         if n > self.MAX_RESTARTS:
             gap["not_restarted"] = f"more than {self.MAX_RESTARTS} restarts"
             return None
-        meta = json.loads((self.out / "metadata.json").read_text())
-        meta["dess.recording.restart"] = {k: v if isinstance(v, str) else json.dumps(v)
-                                          for k, v in gap.items()}
-        mpath = self.out / f"metadata.restart-{n}.json"
-        atomic_write_json(mpath, meta)
-        self.child = self.sup.restart("recorder", recorder_args(self.run, self.out, self.hub,
-                                                                mpath))
         return self.child
 
     def gaps(self, counts: dict | None) -> list[dict]:
-        """``restarts`` for the summary: each gap with the steps the log misses (from the
-        last step logged before to the first one logged after)."""
+        """``restarts`` for the summary: each gap with the steps the log misses, from the last
+        step logged before to the first one logged after, and the simulated time between."""
         from dess.log.reader import read_log
-        steps = set()
+        t_of: dict[int, float] = {}
         key = wire.status_key(self.run)
         try:
-            steps = {m["k"] for t, _k, m in _decoded(read_log(self.out / "run.mcap"), self.run)
-                     if t == key}
+            t_of = {m["k"]: m["t"] for t, _k, m in
+                    _decoded(read_log(self.out / "run.mcap"), self.run) if t == key}
         except UsageError:
             pass
         out = []
         for g in self.restarts:
             g = dict(g)
             last = g.get("last_step")
-            after = min((k for k in steps if last is None or k > last), default=None)
+            after = min((k for k in t_of if last is None or k > last), default=None)
             g["first_step_after"] = after
             if after is not None:
                 g["missing_steps"] = after - (-1 if last is None else last) - 1
+                g["gap_s"] = round(t_of[after] - t_of.get(last, 0.0), 6)  # simulated
             out.append(g)
         return out
 

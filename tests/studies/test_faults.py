@@ -124,6 +124,7 @@ def test_recorder_sigkill_is_restarted_and_the_gap_recorded(tmp_path):
     assert gap["cause"].startswith("killed by SIGKILL")
     assert gap["last_step"] is not None and gap["first_step_after"] > gap["last_step"]
     assert gap["missing_steps"] == gap["first_step_after"] - gap["last_step"] - 1 >= 0
+    assert gap["gap_s"] == pytest.approx((gap["missing_steps"] + 1) / 30, abs=1e-6)
     files = [tmp_path / f for f in s["mcap"]]
     assert files == sorted(files) and len(files) >= 3
     assert _default_reader_counts(files) == s["messages"] == read_log(files).count()
