@@ -34,6 +34,8 @@ from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
 from dess.runtime.process import StopFlag
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
+from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_S, RecorderWatch,
+                                     failure_summary, log_part, recorder_args, stopped_for)
 
 
 @dataclass
@@ -142,21 +144,6 @@ def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
     raise UsageError("no free localhost port for the plant after 5 tries")
 
 
-def _recorder_counts(child: Child) -> dict | None:
-    try:
-        text = child.log_path.read_text(errors="replace")
-    except OSError:
-        return None
-    for line in reversed(text.splitlines()):
-        line = line.strip()
-        if line.startswith("{"):
-            try:
-                return json.loads(line)
-            except json.JSONDecodeError:
-                continue
-    return None
-
-
 def _absolute_paths(sc):
     ch = {}
     if str(sc.topology).endswith(".toml"):
@@ -247,21 +234,22 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
     return args
 
 
+def _hub_args(o: LaunchOptions, ep: str, out: Path, role: str) -> list[str]:
+    """How a child reaches the hub: its identity's access file, or ``--connect`` with
+    ``--insecure``."""
+    if o.insecure:
+        return ["--connect", ep]
+    return ["--access", str(out / "access" / f"{role}.json5")]
+
+
 def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out: Path,
                    scen_path: Path) -> Child:
-    """The recorder and one agent per generator, clients of the hub (each with its own
-    identity's access file, or ``--connect`` with ``--insecure``); the recorder."""
-    def hub(role):
-        if o.insecure:
-            return ["--connect", ep]
-        return ["--access", str(out / "access" / f"{role}.json5")]
-    rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
-                                 *hub("recorder"), "--metadata-json",
-                                 str(out / "metadata.json"), "--print-counts"])
+    """The recorder and one agent per generator, clients of the hub; the recorder."""
+    rec = sup.start("recorder", recorder_args(run, out, _hub_args(o, ep, out, "recorder")))
     rt = ["--realtime"] if o.realtime else []
     for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
-                                *hub(f"agent-{i}"), *rt,
+                                *_hub_args(o, ep, out, f"agent-{i}"), *rt,
                                 "--stats-out", str(out / f"agent{i}.links.json")])
     return rec
 
@@ -285,10 +273,13 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     return write
 
 
-def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progress,
+def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
                stop, run: str, out: Path) -> tuple[str | None, int]:
-    """Follow the run until the plant exits or something fails: (error or None, exit code)."""
+    """Follow the run until the plant exits or something fails: (error or None, exit code).
+    A recorder that dies (or stays stopped) before the run's end is restarted."""
     stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
+    since: dict = {}
+    rec_stopped = False
     while True:
         while True:
             smp = status_sub.try_recv()
@@ -299,51 +290,58 @@ def _supervise(sup: Supervisor, plant: Child, rec: Child, ids, status_sub, progr
                 progress.status(st)
         if stop:
             return f"interrupted (signal {stop.signum})", 130
+        if stopped_for(plant, since, PLANT_STOPPED_S):
+            return (f"plant stopped (SIGSTOP) for more than {PLANT_STOPPED_S:g} s at step "
+                    f"{progress.k + 1}, then killed", 1)
         prc = plant.poll()
         if prc is not None:
             if prc not in (0, 1) or not (out / "summary.json").exists():
-                return f"plant exited with code {prc}: {plant.last_line()}", \
-                    2 if prc == 2 else 1
+                return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
+        rec = recw.child
+        if not progress.done and stopped_for(rec, since, RECORDER_STOPPED_S):
+            rec_stopped = True
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
-            return f"recorder exited with code {rec.rc}: {rec.last_line()}", \
-                2 if rec.rc == 2 else 1
+            if progress.done:            # after the run's end: nothing left to record
+                recw.repair()
+                return f"recorder {rec.cause()}", 2 if rec.rc == 2 else 1
+            why = (f"stopped (SIGSTOP) for more than {RECORDER_STOPPED_S:g} s, then killed"
+                   if rec_stopped else rec.cause())
+            rec_stopped = False
+            if rec.rc == 2 and not progress.started:
+                return f"recorder {why}", 2
+            new = recw.restart(progress.k, why)
+            if new is None:
+                return f"recorder {why} (not restarted: {recw.restarts[-1]['not_restarted']})", 1
+            progress.note(f"recorder {why} at step {progress.k + 1}: restarted (pid {new.pid})")
         for i, c in zip(ids, sup.agents()):
             if c.poll() is not None and not c.reported:
                 c.reported = True
                 if progress.done:
                     continue
                 if not progress.started:
-                    return (f"agent {i} exited with code {c.rc} before the run started: "
-                            f"{c.last_line()}", 2 if c.rc == 2 else 1)
-                progress.note(f"agent {i} (pid {c.pid}) exited with code {c.rc} at step "
+                    return (f"agent {i} {c.cause()} before the run started",
+                            2 if c.rc == 2 else 1)
+                progress.note(f"agent {i} (pid {c.pid}) {c.cause()} at step "
                               f"{progress.k + 1}; the plant applies the failsafe")
         time.sleep(0.02)
 
 
-def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
+def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
             t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
     (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
-    sup.wait_exit([rec], 10.0)          # stops by itself after the final status
+    sup.wait_exit([recw.child], 10.0)   # stops by itself after the final status
     sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
+    rec_stuck = recw.child.poll() is None and recw.child.cause()
     sup.teardown(plant_grace=1.0, agent_grace=2.0, recorder_grace=5.0)
+    rec = recw.child
+    late = recw.restarts and rec.rc == 2     # restarted as the run ended: the hub was gone
+    if late:
+        recw.restarts[-1]["not_restarted"] = f"the run ended first: {rec.cause()}"
     summary = json.loads((out / "summary.json").read_text())
-    counts = _recorder_counts(rec)
-    if counts is None:
-        try:
-            from dess.log.reader import read_log
-            counts = {"messages": read_log(out / "run.mcap").count()}
-        except Exception:
-            counts = {}
+    summary.update(log_part(out, recw))
     summary.update({
-        "mcap": str(out / "run.mcap"),
-        "messages": counts.get("messages"),
-        "messages_by_kind": counts.get("by_kind"),
-        "recorder_rejections": counts.get("rejected"),
-        "recorder_lost": counts.get("lost"),
-        "recorder_not_written": counts.get("not_written"),
-        "recorder_unread": counts.get("unread"),
         "agents": {str(i): c.pid for i, c in zip(ids, sup.agents())},
         "agent_exit_codes": {str(i): c.rc for i, c in zip(ids, sup.agents())},
         "pids": {"launcher": os.getpid(), "plant": plant.pid, "recorder": rec.pid},
@@ -357,10 +355,17 @@ def _finish(sup: Supervisor, plant: Child, rec: Child, ids, ep: str, out: Path,
     if external:
         summary["external_agents"] = sorted(external)
     summary.update(_merge_link_stats(out, ids, summary.get("setpoint_links")))
-    summary.setdefault("files", {})["mcap"] = str(out / "run.mcap")
+    summary.setdefault("files", {})["mcap"] = summary["mcap"]
+    error = None
+    if rec_stuck:
+        error = f"recorder did not finish after the run's end ({rec_stuck}): stopped"
+    elif rec.rc not in (0, None) and not late:
+        error = f"recorder {rec.cause()}"
+    if error:
+        summary["error"] = error
     atomic_write_json(out / "summary.json", summary)
-    if rec.rc not in (0, None):
-        return summary, f"recorder exited with code {rec.rc}: {rec.last_line()}", 1
+    if error:
+        return summary, error, 1
     return summary, None, 0 if summary.get("complete") else 1
 
 
@@ -378,7 +383,8 @@ def launch(o: LaunchOptions) -> int:
     sup = Supervisor(out)
     stop = StopFlag()
     rc, error, summary = 1, None, None
-    hub = status_sub = None
+    hub = status_sub = recw = None
+    finished = False
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
                                      stop=stop, access=_access_writer(o, g, run, out))
@@ -394,6 +400,7 @@ def launch(o: LaunchOptions) -> int:
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
+        recw = RecorderWatch(sup, rec, run, out, _hub_args(o, ep, out, "recorder"))
         ids = _own_agents(o, g)
         sec = ("INSECURE: no authentication" if o.insecure
                else "authentication and access control on")
@@ -405,10 +412,11 @@ def launch(o: LaunchOptions) -> int:
                    else f"open its session with {out / 'access' / f'agent-{i}.json5'}")
             progress.note(f"agent {i} is external: the plant waits {o.wait_agents_s:g} s for "
                           f"its token {wire.alive_key(run, f'agent/{i}')} ({how})")
-        error, rc = _supervise(sup, plant, rec, ids, status_sub, progress, stop, run, out)
+        error, rc = _supervise(sup, plant, recw, ids, status_sub, progress, stop, run, out)
         if error is None:
-            summary, error, rc = _finish(sup, plant, rec, ids, ep, out, t_start, o.external,
+            summary, error, rc = _finish(sup, plant, recw, ids, ep, out, t_start, o.external,
                                           o.insecure)
+            finished = True
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
     except PlantStartError as e:
@@ -426,6 +434,8 @@ def launch(o: LaunchOptions) -> int:
         if hub is not None:
             from dess.runtime.transport import close_session
             close_session(hub)
+        if error is not None and rc != 2 and not finished and sup.children:
+            failure_summary(out, error, rc, sup, recw, t_start)
     if error is not None:
         if rc == 2:
             raise UsageError(error)
