@@ -29,7 +29,8 @@ GOOD = {
 _NEST = [1]
 for _ in range(12):
     _NEST = [_NEST]
-WEIRD = [None, True, False, 0, -1, 1, 10, 11, 2**31 - 1, 2**31, 2**63 - 1, -2**63, 2**64 - 1,
+N_AGENTS = 10          # the fuzzed runs are IEEE 39's: the receivers check ids 1..10
+WEIRD = [None, True, False, 0, -1, 1, 10, 11, 10000, 10001, 2**31 - 1, 2**31, 2**63 - 1, -2**63, 2**64 - 1,
          1e308, -1e308, float("nan"), float("inf"), -float("inf"), -0.0, 5e-324, 0.5,
          "", "²", "٣", "01", "3", "1" * 300, "plant", "a\n", b"", b"\x00\xff", [], [1] * 1001,
          [None], ["²"], [{}], {}, {"²": 1}, {"3": "x"}, {"01": 1}, {1: 2}, {b"k": 1},
@@ -108,7 +109,7 @@ def check_decoded(kind: str, payload: bytes, run: str) -> bool:
     """The decoder's contract: a WireError with a known reason, or a message whose fields all
     have their types and ranges. True if accepted."""
     try:
-        out = wire.decode(kind, payload, run=run)
+        out = wire.decode(kind, payload, run=run, n=N_AGENTS)
     except wire.WireError as e:
         assert e.reason in wire.REASONS, e.reason
         return False
@@ -118,13 +119,15 @@ def check_decoded(kind: str, payload: bytes, run: str) -> bool:
             assert not req, name
             continue
         x = out[name]
-        if typ in ("int", "float"):
+        if typ == "id":
+            assert type(x) is int and 1 <= x <= N_AGENTS, (name, x)
+        elif typ in ("int", "float"):
             assert type(x) is (int if typ == "int" else float), (name, x)
             assert (lo is None or lo <= x) and (hi is None or x <= hi), (name, x)
         elif typ == "bool":
             assert type(x) is bool
         elif typ == "used":
-            assert all(j in {str(i) for i in range(1, wire.N_GEN + 1)} for j in x), x
+            assert all(j in {str(i) for i in range(1, N_AGENTS + 1)} for j in x), x
             assert all(s is None or (type(s) is int and 0 <= s <= wire.MAX_STEP)
                        for s in x.values()), x
         elif typ == "floatlist":
@@ -160,7 +163,7 @@ def hostile_burst(run: str, rng: random.Random, n: int):
         ops = [rng.choice(OPS) for _ in range(rng.randrange(1, 3))]
         for p in expand(kind, run, (ops, BYTE_OPS, rng.randrange(1 << 30)), 20):
             try:
-                wire.decode(kind, p, run=run)
+                wire.decode(kind, p, run=run, n=N_AGENTS)
             except wire.WireError:
                 out.append((rng.choice(keys[kind]), p))
     return out[:n]

@@ -32,10 +32,11 @@ class Rejections:
                 "by_sender": dict(sorted(self.by_sender.items()))}
 
 
-def sender_of(key) -> str:
-    """Who a key claims to come from: ``plant``, ``agent/<i>``, ``links`` or ``unknown``."""
+def sender_of(key, n: int | None = None) -> str:
+    """Who a key claims to come from: ``plant``, ``agent/<i>`` (i in 1..n, the run's agents),
+    ``links`` or ``unknown``."""
     try:
-        _run, kind, i = parse_key(key)
+        _run, kind, i = parse_key(key, n)
     except WireError:
         return "unknown"
     if kind in ("setpoint", "used"):

@@ -1,7 +1,7 @@
 """The wire: Zenoh key expressions, message schemas and msgpack encode/decode.
 
 Everything that crosses a process boundary goes through this module. Keys (``<run>`` is a
-short run id, ``<i>`` a generator / agent id 1..10)::
+short run id, ``<i>`` a generator / agent id 1..N, the case's generators in its order)::
 
     dess/<run>/gen/<i>/meas         plant -> agent i and its neighbours
     dess/<run>/agent/<i>/setpoint   agent i -> plant: P_s(k), and in ``used`` which step's
@@ -28,6 +28,11 @@ newer sender can add fields without breaking an older receiver.
 and the log tools: replay/verify, report, export), with one size limit (:data:`MAX_PAYLOAD`).
 Nothing a peer sends makes it raise anything but :class:`WireError`, whose ``reason`` (one of
 :data:`REASONS`) the receivers count per sender (:mod:`dess.runtime.intake`).
+
+Agent ids: a receiver passes the run's number of agents ``n`` (the case's generators: the plant
+knows it from its case, an agent from its graph, the recorder from the config message) to
+:func:`parse_key`, :func:`decode`, :func:`decode_key` and :func:`check`, which then accept ids
+1..n only; without it, ids up to the sanity bound :data:`MAX_AGENTS`.
 """
 from __future__ import annotations
 
@@ -40,7 +45,7 @@ import msgpack
 from dess.runtime.wire_schema import json_schema
 
 VERSION = 1
-N_GEN = 10                      # generator / agent ids are 1..N_GEN (IEEE 39-bus: 10 machines)
+MAX_AGENTS = 10000              # sanity bound on agent ids when a receiver does not give n
 
 KINDS = ("meas", "setpoint", "used", "status", "links", "config")
 
@@ -61,7 +66,22 @@ REASONS = ("size", "msgpack", "map", "version", "run", "missing", "type", "range
            "ahead", "time", "sequence", "kind", "internal")
 
 _RUN_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}\Z")
-_ID_STRS = frozenset(str(j) for j in range(1, N_GEN + 1))
+
+
+@functools.lru_cache(maxsize=16)
+def _id_strs(n: int) -> frozenset:
+    """The ids 1..n as the strings a key or a ``used`` map carries (exactly "1".."n": not "²",
+    "01", " 3")."""
+    return frozenset(str(j) for j in range(1, n + 1))
+
+
+def _n(n) -> int:
+    """The number of agents a receiver checks ids against (None: the sanity bound)."""
+    if n is None:
+        return MAX_AGENTS
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AGENTS:
+        raise ValueError(f"number of agents must be 1..{MAX_AGENTS}, got {n!r}")
+    return n
 
 
 class WireError(ValueError):
@@ -124,13 +144,16 @@ def all_keys(run: str) -> str:
     return f"dess/{run}/**"
 
 
-def parse_key(key) -> tuple[str, str, int | None]:
-    """``(run, kind, i)`` of a data key (``i`` is None for status, config and links);
-    WireError else."""
+def parse_key(key, n: int | None = None) -> tuple[str, str, int | None]:
+    """``(run, kind, i)`` of a data key (``i`` is None for status, config and links; else
+    1..``n``, the run's number of agents); WireError else."""
     key = str(key)
     if len(key) > MAX_KEY:
         raise WireError(f"key of {len(key)} characters", "key")
-    return _parse_key(key)
+    out = _parse_key(key)
+    if n is not None and out[2] is not None and out[2] > n:
+        raise WireError(f"not a dess data key: {key!r} (agents are 1..{n})", "key")
+    return out
 
 
 @functools.lru_cache(maxsize=4096)       # a run has a few dozen keys, parsed once each
@@ -149,7 +172,7 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
         head, idx, tail = rest
         kind = {("gen", "meas"): "meas", ("agent", "setpoint"): "setpoint",
                 ("agent", "used"): "used"}.get((head, tail))
-        if kind is not None and idx in _ID_STRS:        # "1".."10" only ("²" is a digit too)
+        if kind is not None and idx in _id_strs(MAX_AGENTS):    # "1".."N" only ("²" is a digit too)
             return run, kind, int(idx)
     raise WireError(f"not a dess data key: {key!r}", "key")
 
@@ -169,7 +192,8 @@ _COMMON = [
     ("k", "int", True, 0, MAX_STEP, "control step; t_k = k * Ts"),
     ("t", "float", True, 0.0, MAX_T_S, "simulated time of step k, s"),
 ]
-_ID = ("i", "int", True, 1, N_GEN, "generator / agent id (generator i at bus 29+i)")
+_ID = ("i", "id", True, 1, MAX_AGENTS,
+       "generator / agent id 1..N (the case's generators in its order; receivers check N)")
 
 FIELDS: dict[str, list[tuple]] = {
     "meas": _COMMON + [
@@ -204,9 +228,9 @@ FIELDS: dict[str, list[tuple]] = {
         ("failsafe", "intlist", False, None, None, "agents whose setpoint is the failsafe"),
         ("mode", "str", False, None, None, "lockstep or realtime"),
         ("delta", "floatlist", False, -MAX_ANGLE, MAX_ANGLE,
-         "rotor angles after step k (at t_(k+1)), rad, generator 1..n"),
+         "rotor angles after step k (at t_(k+1)), rad, generator 1..N"),
         ("d_omega", "floatlist", False, -MAX_D_OMEGA, MAX_D_OMEGA,
-         "rotor speed deviations after step k (at t_(k+1)), rad/s, generator 1..n"),
+         "rotor speed deviations after step k (at t_(k+1)), rad/s, generator 1..N"),
         ("spread_max", "float", False, 0.0, MAX_ANGLE,
          "largest rotor-angle spread (max - min) over the integration steps of "
          "[t_k, t_(k+1)], rad"),
@@ -231,6 +255,10 @@ FIELDS: dict[str, list[tuple]] = {
         ("options", "map", False, None, None,
          "the plant's runtime options (mode, speed, deadline_ms, failsafe, failsafe_after, "
          "hub, agents): metadata record dess.run"),
+        ("graph", "map", False, None, None,
+         "the run's communication graph: name, agents (N: ids 1..N) and links, a list of [j, i] "
+         "(agent i receives generator j's measurement), so an agent started by hand can take "
+         "its neighbours from here"),
         ("versions", "map", False, None, None,
          "versions of the plant's software (dess, zenoh, python, git revision)"),
     ],
@@ -239,7 +267,7 @@ FIELDS: dict[str, list[tuple]] = {
 SCHEMAS: dict[str, dict] = {
     # JSON Schema patterns are ECMA-262, where $ (no multiline flag) ends the string like \Z
     kind: json_schema(kind, FIELDS[kind], version=VERSION, run_pattern=_RUN_RE.pattern.replace("\\Z", "$"),
-                      max_list=MAX_LIST, n_gen=N_GEN, max_step=MAX_STEP) for kind in KINDS}
+                      max_list=MAX_LIST, n_gen=MAX_AGENTS, max_step=MAX_STEP) for kind in KINDS}
 
 
 # --------------------------------------------------------------------------- encode
@@ -248,7 +276,7 @@ def _coerce(typ: str, value):
     """Convert numpy scalars and friends into the plain types msgpack writes."""
     if typ == "float":
         return float(value)
-    if typ == "int":
+    if typ in ("int", "id"):
         return int(value)
     if typ == "bool":
         return bool(value)
@@ -263,7 +291,7 @@ def _coerce(typ: str, value):
     return value
 
 
-_PLAIN = {"float": float, "int": int, "bool": bool, "str": str, "run": str}
+_PLAIN = {"float": float, "int": int, "id": int, "bool": bool, "str": str, "run": str}
 # per kind: (name, the plain type a value already has if it needs no conversion, or None)
 _ENCODE = {kind: tuple((name, typ, _PLAIN.get(typ)) for name, typ, *_r in spec)
            for kind, spec in FIELDS.items()}
@@ -294,7 +322,7 @@ def encode(kind: str, msg: dict) -> bytes:
 
 # --------------------------------------------------------------------------- decode
 
-def _check(kind: str, name: str, typ: str, lo, hi, value):
+def _check(kind: str, name: str, typ: str, lo, hi, value, n: int = MAX_AGENTS):
     where = f"{kind}.{name}"
     if typ == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -305,6 +333,12 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
     elif typ == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise WireError(f"{where}: expected an integer, got {type(value).__name__}", "type")
+    elif typ == "id":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise WireError(f"{where}: expected an integer, got {type(value).__name__}", "type")
+        if not 1 <= value <= n:
+            raise WireError(f"{where}: agent {value} outside 1..{n}", "id")
+        return value
     elif typ == "bool":
         if not isinstance(value, bool):
             raise WireError(f"{where}: expected a boolean, got {type(value).__name__}", "type")
@@ -320,11 +354,12 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
     elif typ == "used":
         if not isinstance(value, dict):
             raise WireError(f"{where}: expected a map, got {type(value).__name__}", "type")
-        if len(value) > N_GEN:
+        if len(value) > n:
             raise WireError(f"{where}: too many entries")
+        ids = _id_strs(n)
         out = {}
         for j, s in value.items():
-            if j not in _ID_STRS:                 # exactly "1".."10" (not "²", "01", 3)
+            if j not in ids:                      # exactly "1".."n" (not "²", "01", 3)
                 raise WireError(f"{where}: bad neighbour id {j!r}", "id")
             if s is not None and (isinstance(s, bool) or not isinstance(s, int)
                                   or not 0 <= s <= MAX_STEP):
@@ -359,8 +394,8 @@ def _check(kind: str, name: str, typ: str, lo, hi, value):
             if typ == "strlist" and not isinstance(x, str):
                 raise WireError(f"{where}: expected strings, got {type(x).__name__}", "type")
             if typ == "intlist" and (isinstance(x, bool) or not isinstance(x, int)
-                                     or not 1 <= x <= N_GEN):
-                raise WireError(f"{where}: expected ids 1..{N_GEN}, got {x!r}", "id")
+                                     or not 1 <= x <= n):
+                raise WireError(f"{where}: expected ids 1..{n}, got {x!r}", "id")
             if typ == "maplist" and not isinstance(x, dict):
                 raise WireError(f"{where}: expected maps, got {type(x).__name__}", "type")
         return value
@@ -397,11 +432,12 @@ def _check_json_like(where: str, value, depth: int) -> None:
     raise WireError(f"{where}: {type(value).__name__} is not a JSON value", "type")
 
 
-def decode(kind: str, payload, run: str | None = None) -> dict:
+def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> dict:
     """Validated message map (known fields only) from msgpack ``payload``; WireError if bad.
 
     ``payload`` may be ``bytes``/``bytearray``/``memoryview`` or a ``zenoh.ZBytes``. With
-    ``run`` given, a message from another run is rejected.
+    ``run`` given, a message from another run is rejected; with ``n`` (the run's number of
+    agents), an agent id outside 1..n.
     """
     spec = FIELDS.get(kind)
     if spec is None:
@@ -417,27 +453,29 @@ def decode(kind: str, payload, run: str | None = None) -> dict:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
         raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
-    return check(kind, obj, run=run)
+    return check(kind, obj, run=run, n=n)
 
 
-def decode_key(key, payload, run: str | None = None) -> tuple[str, int | None, dict]:
+def decode_key(key, payload, run: str | None = None,
+               n: int | None = None) -> tuple[str, int | None, dict]:
     """``(kind, i, msg)`` of a sample on a data key: :func:`parse_key` + :func:`decode`, and
     the id in the message must be the key's. WireError (only) else."""
-    r, kind, i = parse_key(key)
+    r, kind, i = parse_key(key, n)
     if run is not None and r != run:
         raise WireError(f"key {str(key)!r} of another run", "run")
-    msg = decode(kind, payload, run=run)
+    msg = decode(kind, payload, run=run, n=n)
     if i is not None and msg["i"] != i:
         raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
     return kind, i, msg
 
 
-def _fast_used(x) -> bool:
-    """Accept-only check of a ``used`` map: ids "1".."N_GEN" -> a step number or nil."""
-    if type(x) is not dict or len(x) > N_GEN:
+def _fast_used(x, n: int) -> bool:
+    """Accept-only check of a ``used`` map: ids "1".."n" -> a step number or nil."""
+    if type(x) is not dict or len(x) > n:
         return False
+    ids = _id_strs(n)
     for j, s in x.items():
-        if j not in _ID_STRS or not (s is None or (type(s) is int and 0 <= s <= MAX_STEP)):
+        if j not in ids or not (s is None or (type(s) is int and 0 <= s <= MAX_STEP)):
             return False
     return True
 
@@ -464,7 +502,7 @@ def _fast_checker(kind: str):
     spec = FIELDS[kind]
     if any(typ not in plain for _n, typ, *_r in spec):
         return None
-    lines = ["def fast(obj, run):",
+    lines = [f"def fast(obj, run, n={MAX_AGENTS}):",
              "    if type(obj) is not dict:",
              "        return None",
              "    get = obj.get"]
@@ -474,12 +512,14 @@ def _fast_checker(kind: str):
         test = f"type({x}) is not {plain[typ]}"
         if typ == "floatlist":
             test += f" or not floats_ok({x}, {lo!r}, {hi!r})"
+        elif typ == "id":
+            test += f" or not 1 <= {x} <= n"                         # the run's agents
         elif lo is not None:
             test += f" or not {lo!r} <= {x} <= {hi!r}"             # NaN fails too
         if typ == "run":
             test += f" or ({x} != run if run is not None else not match({x}))"
         if typ == "used":
-            test += f" or not used_ok({x})"
+            test += f" or not used_ok({x}, n)"
         lines.append(f"    {x} = get({name!r})")
         if req:
             lines += [f"    if {test}:", "        return None"]
@@ -496,15 +536,17 @@ def _fast_checker(kind: str):
     return ns["fast"]
 
 
-def check(kind: str, obj, run: str | None = None) -> dict:
-    """The checks of :func:`decode` applied to an already-unpacked message map."""
+def check(kind: str, obj, run: str | None = None, n: int | None = None) -> dict:
+    """The checks of :func:`decode` applied to an already-unpacked message map (agent ids
+    1..``n``; None: up to :data:`MAX_AGENTS`)."""
+    n = MAX_AGENTS if n is None else n
     fast = _FAST.get(kind)
     if fast is not None:
-        out = fast(obj, run)
+        out = fast(obj, run, n)
         if out is not None:
             return out
     try:
-        return _check_full(kind, obj, run)
+        return _check_full(kind, obj, run, _n(n))
     except WireError:
         raise
     except Exception as e:         # noqa: BLE001 - a bug here must not stop a receiver
@@ -512,7 +554,7 @@ def check(kind: str, obj, run: str | None = None) -> dict:
             from None
 
 
-def _check_full(kind: str, obj, run: str | None) -> dict:
+def _check_full(kind: str, obj, run: str | None, n: int) -> dict:
     spec = FIELDS.get(kind)
     if spec is None:
         raise WireError(f"unknown message kind {kind!r}", "kind")
@@ -527,7 +569,7 @@ def _check_full(kind: str, obj, run: str | None) -> dict:
             if req:
                 raise WireError(f"{kind}: missing field {name!r}", "missing")
             continue
-        out[name] = _check(kind, name, typ, lo, hi, obj[name])
+        out[name] = _check(kind, name, typ, lo, hi, obj[name], n)
     if run is not None and out["run"] != run:
         raise WireError(f"{kind}: run {out['run']!r}, expected {run!r}", "run")
     return out

@@ -3,8 +3,16 @@ generated from the field table ``dess.runtime.wire.FIELDS`` (passed in: this mod
 nothing of dess)."""
 from __future__ import annotations
 
-_JSON_TYPE = {"int": "integer", "float": "number", "bool": "boolean", "str": "string",
-              "run": "string"}
+_JSON_TYPE = {"int": "integer", "id": "integer", "float": "number", "bool": "boolean",
+              "str": "string", "run": "string"}
+
+
+def _ids_pattern(n: int) -> str:
+    """A regular expression for exactly the decimal strings "1".."n" (no leading zeros)."""
+    digits = len(str(n))
+    if n == 10 ** (digits - 1):                          # 10, 100, ..., 10000
+        return f"^([1-9][0-9]{{0,{digits - 2}}}|{n})$"
+    return f"^({'|'.join(map(str, range(1, n + 1)))})$"
 
 
 def json_schema(kind: str, fields, *, version: int, run_pattern: str, max_list: int,
@@ -21,7 +29,7 @@ def json_schema(kind: str, fields, *, version: int, run_pattern: str, max_list: 
                 p["maxLength"] = 256
         elif typ == "used":       # exactly the ids 1..n_gen, as the decoder accepts them
             p = {"type": "object", "maxProperties": n_gen, "additionalProperties": False,
-                 "patternProperties": {f"^({'|'.join(map(str, range(1, n_gen + 1)))})$": {
+                 "patternProperties": {_ids_pattern(n_gen): {
                      "type": ["integer", "null"], "minimum": 0, "maximum": max_step}}}
         elif typ == "strlist":
             p = {"type": "array", "items": {"type": "string"}, "maxItems": max_list}

@@ -57,9 +57,9 @@ def test_crafted_keys_and_issue_messages_rejected():
         stream = intake.StatusStream(RUN, fuzz.N_STEPS, rej)
         stream.newest = 20
         try:
-            kind, _i, msg = wire.decode_key(key, payload, run=RUN)
+            kind, _i, msg = wire.decode_key(key, payload, run=RUN, n=fuzz.N_AGENTS)
         except wire.WireError as e:
-            rej.add(e.reason, intake.sender_of(key))
+            rej.add(e.reason, intake.sender_of(key, fuzz.N_AGENTS))
             continue
         if kind == "status":                     # a done in mid-run: not the plant's stream
             assert stream.offer(payload) is None

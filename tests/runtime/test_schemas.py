@@ -51,10 +51,10 @@ GOOD = {
                "events": ["fault at bus 17"], "dead": [2], "delta": [0.1, 0.2]},
 }
 BROKEN = [   # (kind, field, value): each the decoder rejects
-    ("meas", "d_omega", "0.1"), ("meas", "d_omega", 2e4), ("meas", "i", 11), ("meas", "i", 0),
+    ("meas", "d_omega", "0.1"), ("meas", "d_omega", 2e4), ("meas", "i", 10001), ("meas", "i", 0),
     ("meas", "k", -1), ("meas", "k", True), ("meas", "v", 2), ("meas", "run", "a b"),
     ("meas", "run", ""), ("setpoint", "P_s", None), ("setpoint", "saturated", 0),
-    ("setpoint", "used", {"11": 3}), ("setpoint", "used", {"4": -1}),
+    ("setpoint", "used", {"10001": 3}), ("setpoint", "used", {"4": -1}),
     ("setpoint", "used", {"4": "3"}), ("setpoint", "used", {"04": 3}),
     ("setpoint", "used", [3]), ("setpoint", "rejected", -2), ("status", "events", [1]),
     ("status", "dead", [0]), ("status", "delta", ["x"]), ("status", "done", "yes"),

@@ -43,11 +43,49 @@ def test_keys():
     assert wire.config_key(RUN) == "dess/r1/plant/config"
     assert wire.kind_of(wire.config_key(RUN)) == "config"
     assert wire.parse_key("dess/r1/gen/7/meas") == ("r1", "meas", 7)
-    for bad in ["dess/r1/alive/plant", "dess/r1/gen/11/meas", "dess/r1/gen/0/meas",
+    for bad in ["dess/r1/alive/plant", "dess/r1/gen/10001/meas", "dess/r1/gen/0/meas",
                 "dess/r1/gen/x/meas", "dess/r1/gen/07/meas", "foo/r1/plant/status",
-                "dess/r1/plant/status/x", "dess"]:
+                "dess/r1/plant/status/x", "dess/r1/gen/\u00b2/meas", "dess"]:
         with pytest.raises(WireError):
             wire.kind_of(bad)
+
+
+def test_keys_of_the_runs_agents():
+    """Ids 1..n of the run (the case's generators); without n up to the sanity bound."""
+    assert wire.parse_key("dess/r1/gen/48/meas", 48) == ("r1", "meas", 48)
+    assert wire.parse_key("dess/r1/agent/10000/setpoint") == ("r1", "setpoint", 10000)
+    assert wire.parse_key("dess/r1/plant/status", 4) == ("r1", "status", None)
+    for key, n in [("dess/r1/gen/11/meas", 10), ("dess/r1/gen/5/meas", 4),
+                   ("dess/r1/agent/49/setpoint", 48)]:
+        with pytest.raises(WireError) as e:
+            wire.parse_key(key, n)
+        assert e.value.reason == "key" and f"agents are 1..{n}" in str(e.value)
+    with pytest.raises(WireError):
+        wire.decode_key("dess/r1/gen/5/meas", wire.encode("meas", {**GOOD["meas"], "i": 5}),
+                        run=RUN, n=4)
+
+
+@pytest.mark.parametrize("n", [3, 4, 48, 10000])
+def test_ids_checked_against_the_runs_agents(n):
+    meas = {**GOOD["meas"], "i": n}
+    assert wire.decode("meas", wire.encode("meas", meas), run=RUN, n=n)["i"] == n
+    with pytest.raises(WireError) as e:
+        wire.decode("meas", wire.encode("meas", {**meas, "i": n + 1}), run=RUN, n=n)
+    assert e.value.reason == "id" and f"outside 1..{n}" in str(e.value)
+    used = {str(j): 0 for j in range(1, n + 1)} if n < 100 else {str(n): 0, "1": None}
+    sp = {**GOOD["setpoint"], "i": 1, "used": used}
+    assert wire.decode("setpoint", wire.encode("setpoint", sp), run=RUN, n=n)["used"] == used
+    for bad in [{str(n + 1): 0}, {"0": 0}, {f"0{n}": 0}]:      # packed as is (encode normalises)
+        with pytest.raises(WireError) as e:
+            wire.decode("setpoint", msgpack.packb({"v": 1, **sp, "used": bad}), run=RUN, n=n)
+        assert e.value.reason == "id"
+    st = {**GOOD["status"], "dead": [n]}
+    assert wire.decode("status", wire.encode("status", st), run=RUN, n=n)["dead"] == [n]
+    with pytest.raises(WireError):
+        wire.decode("status", wire.encode("status", {**st, "dead": [n + 1]}), run=RUN, n=n)
+    # without n: the sanity bound
+    with pytest.raises(WireError):
+        wire.decode("meas", wire.encode("meas", {**meas, "i": wire.MAX_AGENTS + 1}), run=RUN)
 
 
 def test_run_id():
@@ -105,13 +143,13 @@ def test_reject_garbage(payload):
     {"run": "other"}, {"run": 5}, {"run": _DEL},
     {"k": -1}, {"k": 1.5}, {"k": "3"}, {"k": True}, {"k": _DEL}, {"k": 2**40},
     {"t": float("nan")}, {"t": float("inf")}, {"t": -1.0}, {"t": "0"},
-    {"i": 0}, {"i": 11}, {"i": _DEL}, {"i": 2.0},
+    {"i": 0}, {"i": 11}, {"i": 10001}, {"i": _DEL}, {"i": 2.0},
     {"d_omega": float("nan")}, {"d_omega": float("-inf")}, {"d_omega": 1e9},
     {"d_omega": None}, {"d_omega": True}, {"d_omega": [1.0]}, {"P_e": _DEL},
 ])
 def test_reject_bad_meas(changes):
     with pytest.raises(WireError):
-        wire.decode("meas", _packed("meas", **changes), run=RUN)
+        wire.decode("meas", _packed("meas", **changes), run=RUN, n=10)
 
 
 @pytest.mark.parametrize("kind,changes", [
@@ -137,7 +175,7 @@ def test_reject_bad_meas(changes):
 ])
 def test_reject_bad_other(kind, changes):
     with pytest.raises(WireError):
-        wire.decode(kind, _packed(kind, **changes), run=RUN)
+        wire.decode(kind, _packed(kind, **changes), run=RUN, n=10)
 
 
 def test_setpoint_carries_used_map():
