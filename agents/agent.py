@@ -1,7 +1,9 @@
 """The agent process (``dess agent --id N``): one generator's storage controller over Zenoh.
 
 Agent i subscribes to its own generator's measurement key and to its neighbours' (per the
-topology file), and to nothing else; plus the plant's liveliness token, to know when the run
+run's graph: ``--graph FILE``, the resolved graph ``dess run`` writes for its agents, else the
+scenario's topology resolved for its case by :func:`topology.for_case.graph_for`), and to
+nothing else; the agents of the run are the graph's 1..N (the case's generators); plus the plant's liveliness token, to know when the run
 is over. Callbacks only queue samples; one loop does the work:
 
 * on its own meas(k): lockstep - wait (at most ``neighbour_wait_ms``) until every neighbour's
@@ -57,16 +59,18 @@ DEFAULT_WAIT_PLANT_S = 120.0
 _HISTORY = 8                      # neighbour values kept per neighbour (by step)
 
 
-def parse_agent_id(value) -> int:
-    """The agent id as an int 1..N_GEN; UsageError otherwise."""
+def parse_agent_id(value, n: int | None = None) -> int:
+    """The agent id as an int 1..n (the case's generators; None: the wire's sanity bound);
+    UsageError otherwise."""
+    top = n or wire.MAX_AGENTS
     try:
         i = int(str(value).strip())
         if str(value).strip() != str(i):
             raise ValueError
     except ValueError:
-        raise UsageError(f"unknown agent id {value!r}: agents are 1..{wire.N_GEN}") from None
-    if not 1 <= i <= wire.N_GEN:
-        raise UsageError(f"unknown agent id {i}: agents are 1..{wire.N_GEN}")
+        raise UsageError(f"unknown agent id {value!r}: agents are 1..{top}") from None
+    if not 1 <= i <= top:
+        raise UsageError(f"unknown agent id {i}: agents are 1..{top} of the case")
     return i
 
 
@@ -80,6 +84,7 @@ class AgentOptions:
     wait_plant_s: float = DEFAULT_WAIT_PLANT_S
     quiet: bool = False                 # no exit report on stderr
     stats_out: str | None = None        # the per-link statistics (JSON) at exit
+    graph: str | None = None            # the run's resolved graph (TOML; dess run writes it)
 
     def check(self) -> "AgentOptions":
         wire.run_id_arg(self.run)
@@ -92,16 +97,16 @@ class Agent:
     def __init__(self, i: int, sc, opts: AgentOptions, session, *, graph=None,
                  stop: StopFlag | None = None):
         from agents.core import AgentCore
-        from topology.graph import load_graph
 
         import zenoh
         self._zenoh = zenoh
-        g = graph if graph is not None else load_graph(sc.topology)
+        g = graph if graph is not None else agent_graph(sc, opts)
         if i not in g.ids:
             raise UsageError(f"agent {i} is not in topology {g.name!r} (agents "
                              f"{', '.join(map(str, g.ids))})")
         self.i, self.sc, self.run, self.session, self.opts = i, sc, opts.run, session, opts
         self.neighbours = list(g.neighbours(i))
+        self.n = g.n                     # the run's agents 1..n: what the decoder accepts
         self.core = AgentCore(i, sc, self.neighbours)
         # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
         # in-process bus does, so a lockstep run with impairments reproduces `dess simulate`
@@ -186,7 +191,7 @@ class Agent:
         return self.rejections.total
 
     def _reject(self, e: "wire.WireError", key: str, what: str = "reject"):
-        self.rejections.add(e.reason, intake.sender_of(key), str(e))
+        self.rejections.add(e.reason, intake.sender_of(key, self.n), str(e))
         self.warn(what, f"rejected message on {key}: {e}")
 
     def _take(self, item, now: float):
@@ -250,7 +255,7 @@ class Agent:
     def _on_meas(self, j, smp, t_arr):
         newest = self.own[-1][0]["k"] if self.own else self.last_k
         try:
-            m = wire.decode("meas", smp.payload, run=self.run)
+            m = wire.decode("meas", smp.payload, run=self.run, n=self.n)
             if m["i"] != j:
                 raise wire.WireError(f"generator id {m['i']} on generator {j}'s key", "id")
             intake.check_step(m, newest, self.n_steps, self.Ts_s)
@@ -421,15 +426,23 @@ class Agent:
                    f"output held)" if self.core.faults else ""))
 
 
+def agent_graph(sc, opts: AgentOptions):
+    """The run's graph: ``opts.graph`` (a file: no numpy), else the scenario's for its case."""
+    if opts.graph:
+        from topology.graph import load_graph
+        return load_graph(opts.graph)
+    from topology.for_case import graph_for
+    return graph_for(sc)
+
+
 def main(i, sc, opts: AgentOptions) -> int:
     """Run agent ``i`` until the plant is gone; returns 0. UsageError on bad input."""
-    from topology.graph import load_graph
-
     i = parse_agent_id(i)
     opts.check()
-    g = load_graph(sc.topology)
+    g = agent_graph(sc, opts)
     if i not in g.ids:
-        raise UsageError(f"agent {i} is not in topology {g.name!r}")
+        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents "
+                         f"1..{g.n}")
     return run_process(opts.transport,
                        lambda session, stop: Agent(i, sc, opts, session, graph=g, stop=stop),
                        alive=wire.alive_key(opts.run, f"agent/{i}"))

@@ -106,6 +106,10 @@ def case_for(sc) -> Case:
     key = (sc.case, getattr(sc, "dyr", None))
     hit = _CASES.get(key)
     if hit is None:
+        if sc.case != "ieee39" and Path(sc.case).is_dir():     # CSV tables D/<D>_bus.csv ...
+            d = Path(sc.case)
+            hit = _CASES[key] = load_case(d, d.name, "machines.csv")
+            return hit
         if sc.case != "ieee39":
             raise UsageError(f"unknown case {sc.case!r} (ieee39, or a .raw / .m file)")
         hit = _CASES[key] = load_case()

@@ -6,7 +6,7 @@ Protocol (keys in :mod:`dess.runtime.wire`):
 1. Declare the liveliness token ``alive/plant``; wait until every agent of the topology has
    declared ``alive/agent/<i>`` (and the recorder, with ``wait_recorder``); give up after
    ``wait_agents_s`` naming who is missing.
-2. Step k: publish meas(k) of generator i on ``gen/<i>/meas`` (i = 1..10).
+2. Step k: publish meas(k) of generator i on ``gen/<i>/meas`` (i = 1..N, the case's generators).
 3. Lockstep: wait for setpoint(k) from every live agent that is not in failsafe, up to a
    wall-clock deadline (``deadline_ms`` after meas(k) went out). Real time: meas(k) goes out at
    wall time t0 + k Ts / speed and setpoints are taken until the deadline inside the period.
@@ -70,7 +70,6 @@ from plant_server.sequencer import LinkSequencer
 
 _ALIVE, _WAKE, _CTL = 1, 2, 3
 LINGER_S = 5.0                   # the hub waits at most this long for the recorder to leave
-_AGENT_IDS = frozenset(str(i) for i in range(1, wire.N_GEN + 1))
 
 
 class PlantServer:
@@ -79,7 +78,7 @@ class PlantServer:
     def __init__(self, sc, opts: PlantOptions, session, *, agent_ids=None,
                  stop: StopFlag | None = None):
         from plant_server.plant import make_plant
-        from topology.graph import load_graph
+        from topology.for_case import graph_for
         from dess.runtime.links import PLANT, Receiver
         from dess.runtime.links_config import links_for_scenario
 
@@ -87,8 +86,8 @@ class PlantServer:
         self._zenoh = zenoh
         self.opts = opts.check()
         self.sc, self.run, self.session = sc, opts.run, session
-        self.graph = load_graph(sc.topology)
         self.plant = make_plant(sc)
+        self.graph = graph_for(sc, self.plant.case)
         # compile (or load from numba's cache) the integrator's kernels now, while the agents
         # start, not inside step 0: on a fresh install that took ~1.4 s in the first step
         # (a stall in real time, a wrong steps/s in lockstep). A throwaway plant takes a step.
@@ -96,6 +95,8 @@ class PlantServer:
         warm.measure()
         warm.advance(np.zeros(warm.n_gen))
         self.ids = sorted(agent_ids if agent_ids is not None else self.graph.ids)
+        self.n = self.plant.n_gen                # the run's agents 1..n: what the decoder accepts
+        self._agent_ids = frozenset(str(i) for i in range(1, self.n + 1))
         if len(self.ids) != self.plant.n_gen or self.ids != list(range(1, self.plant.n_gen + 1)):
             raise UsageError(f"the plant needs one agent per generator 1..{self.plant.n_gen}")
         self.warn = Warner("plant")
@@ -121,7 +122,7 @@ class PlantServer:
         self._rows_d, self._rows_w = _trace_rows(self.plant)
         self.config = {"run": self.run, "k": 0, "t": 0.0, "scenario": sc.to_dict(),
                        "options": run_record(opts, opts.transport.hub, self.ids),
-                       "versions": _versions(sc)}
+                       "versions": _versions(sc), "graph": graph_message(self.graph)}
         self._config_payload = wire.encode("config", self.config)
         self._declare()
 
@@ -185,7 +186,7 @@ class PlantServer:
             self._reject("internal", "", f"{type(e).__name__} handling a sample: {e}")
 
     def _reject(self, why: str, key: str, detail: str):
-        self.counters.reject(why, intake.sender_of(key), detail)
+        self.counters.reject(why, intake.sender_of(key, self.n), detail)
         self.warn("reject", f"rejected message on {key[:wire.MAX_KEY]!r}: {detail}")
 
     def _on_links(self, smp):
@@ -206,7 +207,7 @@ class PlantServer:
     def _on_setpoint(self, smp):
         key = str(smp.key_expr)
         try:
-            kind, i, msg = wire.decode_key(key, smp.payload, run=self.run)
+            kind, i, msg = wire.decode_key(key, smp.payload, run=self.run, n=self.n)
             if kind != "setpoint" or not self.gate.knows(i):
                 raise wire.WireError(f"unexpected key {key[:wire.MAX_KEY]!r}", "key")
         except wire.WireError as e:
@@ -228,7 +229,7 @@ class PlantServer:
         if not who.startswith("agent/"):
             return
         idx = who[len("agent/"):]
-        i = int(idx) if idx in _AGENT_IDS else None       # "agent/3" only (not "agent/٣")
+        i = int(idx) if idx in self._agent_ids else None  # "agent/3" only (not "agent/٣")
         if i is None or not self.gate.knows(i):
             self.warn("unknown-agent", f"ignoring liveliness of unknown agent {who[:64]!r}")
             return
@@ -423,9 +424,9 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
     ``opts.out_dir``/summary.json (default ``logs/<run>``) with the trajectory and the figure
     (``figure(result, path)``, optional). UsageError on bad input, RuntimeFailure if the agents
     do not show up."""
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     opts.check()
-    load_graph(sc.topology)                      # UsageError before any network activity
+    graph_for(sc)                                # UsageError before any network activity
     srv = None
 
     def build(session, stop):
@@ -444,6 +445,11 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
 
 
 __all__ = ["PlantServer", "PlantOptions", "main"]
+
+
+def graph_message(g) -> dict:
+    """The graph as the config message carries it (``graph``): name, agents, links [j, i]."""
+    return {"name": g.name, "agents": g.n, "links": [[j, i] for j, i in sorted(g.links)]}
 
 
 def _versions(sc) -> dict:

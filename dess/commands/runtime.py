@@ -84,8 +84,8 @@ def scenario_from_cli(args):
 
 
 def _check_topology(sc):
-    from topology.graph import load_graph
-    return load_graph(sc.topology)
+    from topology.for_case import graph_for
+    return graph_for(sc)
 
 
 # ---------------------------------------------------------------------------- handlers
@@ -146,14 +146,15 @@ def _plant_handler(args) -> int:
 def _agent_handler(args) -> int:
     from agents.agent import AgentOptions, main, parse_agent_id
     from dess.runtime.process import RuntimeFailure
+    from agents.agent import agent_graph
     i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
-    g = _check_topology(sc)
-    if i not in g.ids:
-        raise UsageError(f"agent {i} is not in topology {g.name!r}")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
-                        quiet=args.quiet, stats_out=args.stats_out)
+                        quiet=args.quiet, stats_out=args.stats_out, graph=args.graph)
+    g = agent_graph(sc, opts)
+    if i not in g.ids:
+        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     try:
         return main(i, sc, opts)
     except RuntimeFailure as e:
@@ -203,7 +204,7 @@ def _router_handler(args) -> int:
 def register(subparsers) -> None:
     # ---- run
     p = subparsers.add_parser(
-        "run", help="run plant, ten agents and recorder as processes over an embedded Zenoh",
+        "run", help="run plant, one agent per generator and recorder as processes over an embedded Zenoh",
         description="Start the plant process as the run's embedded Zenoh hub on a free "
                     "localhost port, then one agent process per generator and the MCAP "
                     "recorder as its clients; run the scenario (lockstep by default); write "
@@ -220,7 +221,7 @@ def register(subparsers) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-fig", action="store_true", help="do not draw fig4.png")
     p.add_argument("--external-agent", action="append", metavar="N", default=None,
-                   help="do not start agent N: an agent you start yourself (any language, "
+                   help="do not start agent N (1..N of the case): an agent you start yourself (any language, "
                         "docs/protocol.md) connects to the hub (give --port) and takes its "
                         "place; the plant waits --wait-agents s for it (repeatable)")
     p.add_argument("--insecure", action="store_true",
@@ -255,7 +256,13 @@ def register(subparsers) -> None:
         "agent", help="one agent process (storage controller of generator N)",
         description="Subscribe to generator N's measurement and its neighbours' (per the "
                     "topology), compute the controller, publish the setpoint.")
-    p.add_argument("--id", required=True, metavar="N", help="agent / generator id (1..10)")
+    p.add_argument("--id", required=True, metavar="I",
+                   help="agent / generator id: 1..N of the case (its N generators in the case's "
+                        "order; ieee39: 1..10)")
+    p.add_argument("--graph", metavar="FILE", default=None,
+                   help="the run's communication graph as a TOML file (dess run writes "
+                        "logs/<run>/graph.toml for its agents; dess graph writes one); default: "
+                        "the scenario's topology for its case")
     _add_scenario(p)
     _add_run_id(p)
     _add_zenoh(p)

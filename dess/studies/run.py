@@ -2,8 +2,9 @@
 
 The plant process is the run's Zenoh hub: the launcher starts it (``python -m dess.cli plant
 ... --listen tcp/127.0.0.1:PORT``, a session in router mode) on a free localhost port, waits
-until it listens (its ``--ready-file``), then starts the recorder and ten agents as separate OS
-processes, all Zenoh clients of the plant; the launcher itself follows the run's status as a
+until it listens (its ``--ready-file``), then starts the recorder and one agent per generator
+of the case (N of them) as separate OS processes, each given the run's resolved graph
+(``graph.toml``, so an agent loads no case and no numpy), all Zenoh clients of the plant; the launcher itself follows the run's status as a
 client too. Every measurement and every setpoint crosses one hop (plant <-> agent) instead
 of two through a separate router (measured: about 1.2x the lockstep throughput, and the
 router's CPU is gone). The plant waits until every agent and the recorder are present, runs
@@ -161,6 +162,10 @@ def _absolute_paths(sc):
     ch = {}
     if str(sc.topology).endswith(".toml"):
         ch["topology"] = str(Path(sc.topology).resolve())
+    for name in ("case", "dyr"):                    # a case file or folder, not a built-in name
+        v = getattr(sc, name, None)
+        if v and Path(v).exists():
+            ch[name] = str(Path(v).resolve())
     if getattr(sc, "links_file", None):
         ch["links_file"] = str(Path(sc.links_file).resolve())
     return sc.replace(**ch) if ch else sc
@@ -210,12 +215,13 @@ def _prepare(o: LaunchOptions):
     """Everything checked before anything starts or is written: (scenario with absolute
     paths, graph, plant options, output folder); UsageError (one line) otherwise."""
     from plant_server.options import check_options
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     from dess.runtime.links_config import links_for_scenario
+    from plant_server.case import case_for, check_event
     sc = o.scenario
-    g = load_graph(sc.topology)                              # UsageError: missing topology
-    from plant_server.case import check_event, load_case
-    check_event(load_case(), sc)                             # UsageError: unknown bus / line
+    case = case_for(sc)                                      # UsageError: a bad case
+    g = graph_for(sc, case)                                  # UsageError: missing topology
+    check_event(case, sc)                                    # UsageError: unknown bus / line
     links_for_scenario(sc, g)                                # UsageError: bad links file
     sc = _absolute_paths(sc)     # scenario.json must not depend on the children's cwd
     check_options(o.deadline_ms, o.failsafe, o.failsafe_after, o.realtime, o.speed,
@@ -226,7 +232,7 @@ def _prepare(o: LaunchOptions):
         raise UsageError(f"{out} already exists: choose another --run")
     bad = [i for i in o.external if i not in g.ids]
     if bad:
-        raise UsageError(f"--external-agent {bad[0]}: not an agent of topology {g.name!r}")
+        raise UsageError(f"--external-agent {bad[0]}: not an agent of the case (agents 1..{g.n})")
     if o.port is not None and not 0 < o.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {o.port}")
     if o.port is not None:
@@ -261,7 +267,7 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
     rt = ["--realtime"] if o.realtime else []
     for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
-                                *hub(f"agent-{i}"), *rt,
+                                "--graph", str(out / "graph.toml"), *hub(f"agent-{i}"), *rt,
                                 "--stats-out", str(out / f"agent{i}.links.json")])
     return rec
 
@@ -374,6 +380,9 @@ def launch(o: LaunchOptions) -> int:
     out.mkdir(parents=True, exist_ok=True)
     scen_path = out / "scenario.json"
     atomic_write_json(scen_path, sc.to_dict())
+    from dess.config.files import atomic_write_text
+    from topology.graph import graph_toml
+    atomic_write_text(out / "graph.toml", graph_toml(g))     # the agents' graph (no case, no numpy)
     progress = Progress(run, sc.n_steps, not o.quiet)
     sup = Supervisor(out)
     stop = StopFlag()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from agents.core import AgentCore
 from plant_server.plant import SimResult, make_plant
-from topology.graph import load_graph
+from topology.for_case import graph_for
 
 from dess.config.scenario import Scenario
 
@@ -87,16 +87,17 @@ class ImpairedBus:
         return out
 
 
-def make_agents(sc: Scenario, graph=None, n_gen: int = 10) -> dict[int, AgentCore]:
-    g = graph or load_graph(sc.topology)
-    ids = range(1, n_gen + 1)
+def make_agents(sc: Scenario, graph=None, n_gen: int | None = None) -> dict[int, AgentCore]:
+    """One AgentCore per generator 1..n_gen (default: the graph's agents, the case's)."""
+    g = graph or graph_for(sc)
+    ids = range(1, (n_gen or g.n) + 1)
     return {i: AgentCore(i, sc, [j for j in g.neighbours(i) if j <= n_gen]) for i in ids}
 
 
 def simulate(sc: Scenario, stop_when_unstable: bool = False, case=None) -> SimResult:
     """Run the scenario in one process; returns the plain result object."""
-    graph = load_graph(sc.topology)
     plant = make_plant(sc, case=case, stop_when_unstable=stop_when_unstable)
+    graph = graph_for(sc, plant.case)
     agents = make_agents(sc, graph, plant.n_gen)
     order = sorted(agents)
     from dess.runtime.links_config import links_for_scenario

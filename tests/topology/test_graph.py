@@ -32,7 +32,7 @@ def test_paper_graph_is_the_literal_rule_and_splits_in_two():
 
 
 @pytest.mark.parametrize("d,msg", [
-    ({"edges": [[1, 11]]}, "unknown generator 11"),
+    ({"edges": [[1, 11]]}, "agent 11 is not in the case \\(agents are 1..10\\)"),
     ({"edges": [[2, 2]]}, "self loop"),
     ({"links": [[3, 4]]}, "asymmetric two-way link 3->4"),
     ({"edges": "x"}, "list"),
@@ -40,7 +40,7 @@ def test_paper_graph_is_the_literal_rule_and_splits_in_two():
 ])
 def test_bad_graph_files(d, msg):
     with pytest.raises(UsageError, match=msg):
-        graph_from_dict(d)
+        graph_from_dict(d, n=10)
 
 
 def test_one_way_links_allowed_when_declared():
