@@ -1,7 +1,7 @@
 """``dess access init``: the identities of a run started by hand or with docker compose.
 
-    dess access init --run R --agents 10 --out access/ [--connect tcp/router:7447]
-                     [--listen tcp/0.0.0.0:7447] [--hub-dir /app/access] [--topology T]
+    dess access init --run R --out access/ [--case C [--dyr F] | --agents N] [--topology T]
+                     [--connect tcp/router:7447] [--listen tcp/0.0.0.0:7447] [--hub-dir /app/access]
 
 writes into ``--out`` (created 0700, every file 0600): ``plant.json5``, ``recorder.json5``,
 ``agent-<i>.json5``, ``links.json5``, ``launcher.json5`` - each a complete Zenoh client
@@ -9,7 +9,10 @@ configuration (``--connect``, that identity's fresh user/password) for ``--acces
 the process commands - and ``hub.json5`` (``dess router --access``: ``--listen``, the user
 dictionary ``users.txt``, the access control rules of ``dess.runtime.access``). ``--hub-dir``
 is the folder as the hub sees it (in a container: where it is mounted), for the dictionary's
-path. The same files ``dess run`` writes into ``logs/<run>/access/`` for each run.
+path. The same files ``dess run`` writes into ``logs/<run>/access/`` for each run. The agents
+are 1..N, N the case's generators (``--case``, default ieee39: 10) or ``--agents N``, any N;
+each may read the measurements of its neighbours in ``--topology`` for them (ring, complete,
+none and files for any N; paper / paper-connected: the case's).
 """
 from __future__ import annotations
 
@@ -22,16 +25,23 @@ from dess.config.errors import UsageError
 def _handler(args) -> int:
     from dess.runtime import access
     from dess.runtime.transport import DEFAULT_ENDPOINT, _endpoints
-    from dess.runtime.wire import N_GEN, run_id_arg
-    from topology.graph import load_graph
+    from dess.runtime.wire import MAX_AGENTS, run_id_arg
+    from topology.graph import GENERATED, load_graph
     run = run_id_arg(args.run)
-    if not 1 <= args.agents <= N_GEN:
-        raise UsageError(f"--agents must be 1..{N_GEN}, got {args.agents}")
-    g = load_graph(args.topology)
-    ids = list(range(1, args.agents + 1))
+    if args.agents is not None and not 1 <= args.agents <= MAX_AGENTS:
+        raise UsageError(f"--agents must be 1..{MAX_AGENTS}, got {args.agents}")
+    if args.agents is not None and args.case is None and (
+            args.topology in GENERATED or args.topology.endswith(".toml")):
+        g = load_graph(args.topology, args.agents)          # N agents, no case needed
+    else:
+        from dess.config.scenario import Scenario
+        from topology.for_case import graph_for
+        g = graph_for(Scenario(case=args.case or "ieee39", dyr=args.dyr, topology=args.topology))
+    ids = list(range(1, (args.agents or g.n) + 1))
     missing = [i for i in ids if i not in g.ids]
     if missing:
-        raise UsageError(f"agents {missing} are not in topology {g.name!r}")
+        raise UsageError(f"--agents {len(ids)}: the case has agents 1..{g.n} (graph {g.name!r}); "
+                         f"give --case, or a --topology for any N (ring, complete, none, a file)")
     connect = _endpoints(args.connect or [DEFAULT_ENDPOINT], "connect")
     listen = _endpoints(args.listen or [DEFAULT_ENDPOINT], "listen")
     out = Path(args.out)
@@ -61,8 +71,11 @@ def register(subparsers) -> None:
     s = sub.add_parser("init", help="write the access files of a run",
                        description=__doc__.split("\n\n")[1] if __doc__ else None)
     s.add_argument("--run", required=True, metavar="RUN_ID", help="the run's id")
-    s.add_argument("--agents", type=int, default=10, metavar="N",
-                   help="agents 1..N (default 10)")
+    s.add_argument("--agents", type=int, default=None, metavar="N",
+                   help="agents 1..N (default: the case's N generators, ieee39: 10)")
+    s.add_argument("--case", default=None, metavar="NAME|FILE",
+                   help="the grid case whose generators are the agents (default ieee39)")
+    s.add_argument("--dyr", default=None, metavar="FILE", help="PSS/E dynamic data of a .raw case")
     s.add_argument("--out", required=True, metavar="DIR", help="folder for the files")
     s.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="the hub as the clients reach it (default tcp/127.0.0.1:7447)")

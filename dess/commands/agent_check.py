@@ -50,7 +50,7 @@ def register(subparsers) -> None:
                     "check); run the other agents in process; report what agent N does wrong "
                     "(late, malformed, wrong key, missing used map, wrong step tag, ...). "
                     "Exit 0: it conforms; 1: it does not; 2: bad input.")
-    p.add_argument("--id", required=True, metavar="N", help="the agent under test (1..10)")
+    p.add_argument("--id", required=True, metavar="N", help="the agent under test: 1..N of the case (ieee39: 1..10)")
     p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
                    help="scenario TOML (or a run's scenario.json); default the paper's")
     from dess.config.scenario import add_scenario_arguments

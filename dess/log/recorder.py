@@ -56,6 +56,17 @@ def _n_steps(meta: dict) -> int | None:
         return None
 
 
+def _n_agents(recs: dict) -> int | None:
+    """The run's number of agents from a ``dess.run`` record (its ``agents`` list), else None
+    (then the decoder checks ids against its sanity bound only)."""
+    from dess.log.writer import RUN_RECORD
+    try:
+        agents = json.loads(recs[RUN_RECORD]["json"])["agents"]
+        return max(int(a) for a in agents) if agents else None
+    except Exception:                   # noqa: BLE001 - no record, or not of this shape
+        return None
+
+
 def default_out_path(run_id: str) -> Path:
     return Path("logs") / run_id / "run.mcap"
 
@@ -108,6 +119,7 @@ class _Recorder:
         self.counts: dict = {}
         self.rejections = intake.Rejections()
         self.status = intake.StatusStream(run, _n_steps(meta), self.rejections)
+        self.n = _n_agents(meta)               # agent ids 1..n (None until the config says)
         self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
         # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
         # Python there), so a flood never backs up into the hub, where real messages would
@@ -132,6 +144,8 @@ class _Recorder:
                 self.rec.add_metadata(name, r)
         if self.status.n_steps is None:
             self.status.n_steps = _n_steps(recs)
+        if self.n is None:
+            self.n = _n_agents(recs)
         self.want_config = False
         self.config_from = how
 
@@ -169,9 +183,9 @@ class _Recorder:
         key = str(sample.key_expr)
         payload = sample.payload.to_bytes()
         try:
-            kind, _i, m = wire.decode_key(key, payload, run=self.opts.run)
+            kind, _i, m = wire.decode_key(key, payload, run=self.opts.run, n=self.n)
         except wire.WireError as e:
-            self.rejections.add(e.reason, intake.sender_of(key), str(e))
+            self.rejections.add(e.reason, intake.sender_of(key, self.n), str(e))
             if shedding:                        # a flood: what the decoder rejects is not kept
                 self.shed += 1
                 return

@@ -2,7 +2,7 @@
 log alone.
 
 Speeds ``d_omega`` at the sample instants t_k come from the ``meas`` messages. Rotor angles come
-from the plant status field ``delta`` (10 floats, rad, the state after step k, i.e. at t_{k+1});
+from the plant status field ``delta`` (one float per generator of the case, rad, the state after step k, i.e. at t_{k+1});
 the status also carries the speeds after the step (so the rows reach t_N, the end of the
 horizon) and the largest angle spread and speed deviation over the step's integration steps
 (``spread_max``, ``d_omega_max``), from which the report takes the maximum angle spread, the
@@ -85,14 +85,14 @@ class LogResult:
 def reconstruct(log: LogData, run: str | None = None):
     """(SimResult-like result at the sample instants, notes dict) from the log alone."""
     import numpy as np
-    from plant_server.case import load_case
+    from plant_server.case import case_for
 
     run = pick_run(log, run)
     sc = scenario_of(log)
     rm = index_run(log, run, sc.n_steps)
     if not rm.meas:
         raise UsageError(f"{log.path}: no meas messages for run {run}: no speeds to report")
-    case = load_case()
+    case = case_for(sc)                     # the log's case (UsageError: not on this machine)
     ids = sorted({i for i, _k in rm.meas})
     n_gen = case.n_gen
     if ids[-1] > n_gen:

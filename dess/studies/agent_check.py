@@ -80,11 +80,11 @@ class Findings:
 
 
 def _prepare(o: CheckOptions):
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     sc = o.scenario
-    g = load_graph(sc.topology)
+    g = graph_for(sc)
     if o.agent not in g.ids:
-        raise UsageError(f"agent {o.agent} is not in topology {g.name!r}")
+        raise UsageError(f"agent {o.agent} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     if getattr(sc, "links_file", None):
         raise UsageError("dess agent-check runs with ideal links: drop --links")
     wire.run_id_arg(o.run)
@@ -100,6 +100,7 @@ class _Checker:
         import zenoh
         from dess.studies.simulate import make_agents
         from plant_server.plant import make_plant
+        from plant_server.server import graph_message
         self.z, self.o, self.sc, self.s = zenoh, o, sc, session
         self.i, self.run = o.agent, o.run
         self.plant = make_plant(sc)
@@ -141,7 +142,7 @@ class _Checker:
             "options": {"run": run, "mode": "lockstep", "deadline_ms": o.deadline_ms,
                         "hub": list(o.listen)[0], "agents": list(g.ids),
                         "checker": "dess agent-check"},
-            "versions": versions_metadata()})
+            "versions": versions_metadata(), "graph": graph_message(g)})
         self.qbl = session.declare_queryable(wire.config_key(run), self._on_query)
         self.pub_config = session.declare_publisher(wire.config_key(run))
 
@@ -186,7 +187,7 @@ class _Checker:
     def _on_setpoint(self, smp) -> None:
         k_now = max(self.k, 0)
         try:
-            msg = wire.decode("setpoint", smp.payload.to_bytes())
+            msg = wire.decode("setpoint", smp.payload.to_bytes(), n=self.plant.n_gen)
         except wire.WireError as e:
             self.f.add("malformed", k_now, str(e))
             return
