@@ -27,6 +27,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.controllers", # controllers (built-ins and plug-ins, with their parameters)
     "dess.commands.agent_check", # agent-check, schemas (agents in other languages)
     "dess.commands.access",      # access init (identities and the hub's ACL)
+    "dess.commands.compose",     # compose (docker-compose.yml for a scenario's case)
     "dess.commands.study",       # study, screen (parameter studies, N-1 screening; local or Dask)
 ]
 
@@ -43,7 +44,7 @@ COMMANDS = {
     "links": "dess.commands.links",
     "controllers": "dess.commands.controllers",
     "agent-check": "dess.commands.agent_check", "schemas": "dess.commands.agent_check",
-    "access": "dess.commands.access",
+    "access": "dess.commands.access", "compose": "dess.commands.compose",
     "study": "dess.commands.study", "screen": "dess.commands.study",
 }
 

@@ -132,3 +132,49 @@ def test_dockerfile_entrypoint_is_dess():
     text = (REPO / "Dockerfile").read_text()
     assert re.search(r'^ENTRYPOINT \["dess"\]', text, re.M)
     assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11", text, re.M)
+
+
+def test_committed_file_is_dess_compose_of_its_scenario(monkeypatch):
+    from dess.commands.compose import compose_text
+    monkeypatch.chdir(REPO)
+    assert (REPO / "docker-compose.yml").read_text() == compose_text("scenarios/compose.toml"), \
+        "run: dess compose > docker-compose.yml"
+
+
+def test_compose_scales_to_the_case(tmp_path):
+    """Kundur's four machines (tests/data/kundur): four agent services, each command a valid
+    dess command, and the access service writes the identities of exactly those agents with
+    the case's derived graph as their read permissions."""
+    import json
+    from dess.cli import main
+    from dess.commands.compose import compose_text
+    scen = tmp_path / "k.toml"
+    kundur = REPO / "tests" / "data" / "kundur"
+    scen.write_text(f'[model]\ncase = "{kundur}"\n[event]\nfault_bus = 8\ntrip = [[8, 9]]\n')
+    doc = yaml.safe_load(compose_text(str(scen)))
+    svcs = doc["services"]
+    assert set(svcs) == {"access", "router", "plant", "recorder", "agent1", "agent2", "agent3",
+                         "agent4"}
+    parser = build_parser()
+    for name, svc in svcs.items():
+        a = parser.parse_args(_cmd(svc))
+        if a.command == "agent":
+            assert a.id == name[len("agent"):] and a.access == f"access/agent-{a.id}.json5"
+            assert a.scenario_file == str(scen)
+    argv = _cmd(svcs["access"])
+    assert argv[argv.index("--case") + 1] == str(kundur) and "--agents" in argv
+    i = argv.index("--out")
+    out = tmp_path / "access"
+    assert main([*argv[:i + 1], str(out), *argv[i + 2:]]) == 0
+    assert sorted(p.stem for p in out.glob("agent-*.json5")) == [f"agent-{i}" for i in range(1, 5)]
+    hub = json.loads((out / "hub.json5").read_text())
+    from dess.config.scenario import Scenario
+    from topology.for_case import graph_for
+    g = graph_for(Scenario(case=str(kundur)))
+    rules = {r["id"]: r for r in hub["access_control"]["rules"]}
+    for i in g.ids:                  # agent i may read the measurements of its graph neighbours
+        keys = {k for r in rules.values() if f"agent-{i}" in r["id"] for k in r["key_exprs"]}
+        for j in g.neighbours(i):
+            assert f"dess/compose/gen/{j}/meas" in keys, (i, j, keys)
+        for j in set(g.ids) - set(g.neighbours(i)) - {i}:
+            assert f"dess/compose/gen/{j}/meas" not in keys, (i, j)

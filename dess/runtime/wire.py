@@ -42,6 +42,7 @@ import re
 
 import msgpack
 
+from dess.runtime.wire_fast import fast_checker, id_strs as _id_strs
 from dess.runtime.wire_schema import json_schema
 
 VERSION = 1
@@ -66,13 +67,6 @@ REASONS = ("size", "msgpack", "map", "version", "run", "missing", "type", "range
            "ahead", "time", "sequence", "kind", "internal")
 
 _RUN_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}\Z")
-
-
-@functools.lru_cache(maxsize=16)
-def _id_strs(n: int) -> frozenset:
-    """The ids 1..n as the strings a key or a ``used`` map carries (exactly "1".."n": not "²",
-    "01", " 3")."""
-    return frozenset(str(j) for j in range(1, n + 1))
 
 
 def _n(n) -> int:
@@ -469,73 +463,6 @@ def decode_key(key, payload, run: str | None = None,
     return kind, i, msg
 
 
-def _fast_used(x, n: int) -> bool:
-    """Accept-only check of a ``used`` map: ids "1".."n" -> a step number or nil."""
-    if type(x) is not dict or len(x) > n:
-        return False
-    ids = _id_strs(n)
-    for j, s in x.items():
-        if j not in ids or not (s is None or (type(s) is int and 0 <= s <= MAX_STEP)):
-            return False
-    return True
-
-
-def _fast_floats(x: list, lo: float, hi: float) -> bool:
-    """Accept-only check of a float list: at most MAX_LIST floats, each in [lo, hi]."""
-    if len(x) > MAX_LIST:
-        return False
-    for v in x:
-        if type(v) is not float or not lo <= v <= hi:
-            return False
-    return True
-
-
-def _fast_checker(kind: str):
-    """A quick accept-only check for the flat kinds (and ``used`` maps): every field present
-    with exactly its plain type and inside its range. Anything else goes to the full check
-    (which accepts an int for a float, or raises the precise WireError).
-
-    Generated from :data:`FIELDS` as straight-line code, one test per field (the hot path of
-    every process: the agents decode each measurement they hear, the plant each setpoint)."""
-    plain = ({typ: t.__name__ for typ, t in _PLAIN.items() if typ != "str"}
-             | {"used": "dict", "floatlist": "list"})
-    spec = FIELDS[kind]
-    if any(typ not in plain for _n, typ, *_r in spec):
-        return None
-    lines = [f"def fast(obj, run, n={MAX_AGENTS}):",
-             "    if type(obj) is not dict:",
-             "        return None",
-             "    get = obj.get"]
-    required, optional = [], []
-    for n, (name, typ, req, lo, hi, _desc) in enumerate(spec):
-        x = f"x{n}"
-        test = f"type({x}) is not {plain[typ]}"
-        if typ == "floatlist":
-            test += f" or not floats_ok({x}, {lo!r}, {hi!r})"
-        elif typ == "id":
-            test += f" or not 1 <= {x} <= n"                         # the run's agents
-        elif lo is not None:
-            test += f" or not {lo!r} <= {x} <= {hi!r}"             # NaN fails too
-        if typ == "run":
-            test += f" or ({x} != run if run is not None else not match({x}))"
-        if typ == "used":
-            test += f" or not used_ok({x}, n)"
-        lines.append(f"    {x} = get({name!r})")
-        if req:
-            lines += [f"    if {test}:", "        return None"]
-            required.append(f"{name!r}: {x}")
-        else:
-            lines += [f"    if {x} is not None and ({test}):", "        return None"]
-            optional.append((name, x))
-    lines.append("    out = {" + ", ".join(required) + "}")
-    for name, x in optional:
-        lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]
-    lines.append("    return out")
-    ns = {"match": _RUN_RE.match, "used_ok": _fast_used, "floats_ok": _fast_floats}
-    exec(compile("\n".join(lines), f"<dess.runtime.wire fast check: {kind}>", "exec"), ns)
-    return ns["fast"]
-
-
 def check(kind: str, obj, run: str | None = None, n: int | None = None) -> dict:
     """The checks of :func:`decode` applied to an already-unpacked message map (agent ids
     1..``n``; None: up to :data:`MAX_AGENTS`)."""
@@ -575,5 +502,7 @@ def _check_full(kind: str, obj, run: str | None, n: int) -> dict:
     return out
 
 
-_FAST = {kind: f for kind in KINDS if (f := _fast_checker(kind)) is not None}
+_FAST = {kind: f for kind in KINDS
+         if (f := fast_checker(kind, FIELDS[kind], _PLAIN, _RUN_RE.match, MAX_AGENTS, MAX_STEP,
+                               MAX_LIST)) is not None}
 
