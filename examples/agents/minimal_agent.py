@@ -3,12 +3,13 @@
 of dess. It is one generator's storage controller in a `dess run` (started with
 ``--external-agent N``) or under `dess agent-check`; the same steps port to C, C++ or Rust.
 
-    python minimal_agent.py --id 3 --neighbours 2,10 --run RUN --connect tcp/127.0.0.1:7447
+    python minimal_agent.py --id 3 --run RUN --connect tcp/127.0.0.1:7447 [--neighbours 2,10]
 
 What it does (the section of docs/protocol.md in brackets):
   1. opens a Zenoh client session to the run's hub                          [Sessions]
-  2. subscribes to its own and its neighbours' measurements                  [Keys]
-  3. asks the plant for the run's configuration (gains, Ts, limits)          [config]
+  2. asks the plant for the run's configuration (gains, Ts, limits, and the
+     graph: its neighbours, unless --neighbours names them)                  [config]
+  3. subscribes to its own and its neighbours' measurements                  [Keys]
   4. declares its liveliness token: from now on the plant waits for it       [Liveliness]
   5. per step k: waits for meas(k) of itself and of every neighbour (at most
      200 ms), runs the scenario's control law, publishes setpoint(k) with
@@ -38,10 +39,10 @@ NEIGHBOUR_WAIT_S = 0.2
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--id", type=int, required=True, help="generator / agent id 1..10")
-    p.add_argument("--neighbours", default="",
-                   help="comma-separated ids whose measurements this agent receives (the "
-                        "run's topology; e.g. paper: 3 -> 2,10)")
+    p.add_argument("--id", type=int, required=True, help="generator / agent id 1..N of the case")
+    p.add_argument("--neighbours", default=None,
+                   help="comma-separated ids whose measurements this agent receives (default: "
+                        "the run's graph, from the plant's config message)")
     p.add_argument("--run", required=True, help="run id")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the hub's endpoint")
     p.add_argument("--zenoh-config", default=None,
@@ -49,7 +50,8 @@ def parse_args(argv=None):
                         "run with access files gave you; --connect is ignored then")
     p.add_argument("--wait", type=float, default=60.0, help="give up after S s without a plant")
     a = p.parse_args(argv)
-    a.neighbours = sorted(int(x) for x in a.neighbours.split(",") if x.strip())
+    if a.neighbours is not None:
+        a.neighbours = sorted(int(x) for x in a.neighbours.split(",") if x.strip())
     return a
 
 
@@ -125,6 +127,9 @@ def main(argv=None) -> int:
     i, run = a.id, a.run
     session = open_session(a)
     q: queue.SimpleQueue = queue.SimpleQueue()
+    config = get_config(session, run, a.wait)
+    if a.neighbours is None:            # the run's graph: agent i receives j for each [j, i]
+        a.neighbours = sorted(j for j, r in config.get("graph", {}).get("links", []) if r == i)
     ids = [i] + a.neighbours
     subs = [session.declare_subscriber(f"dess/{run}/gen/{j}/meas", q.put) for j in ids]
     plant = {"seen": False, "gone": False}
@@ -137,7 +142,7 @@ def main(argv=None) -> int:
 
     subs.append(session.liveliness().declare_subscriber(f"dess/{run}/alive/plant", on_plant,
                                                          history=True))
-    sc = get_config(session, run, a.wait)["scenario"]
+    sc = config["scenario"]
     law = Law(sc)
     neighbours = a.neighbours if law.name == "coop" else []    # only coop uses them
     stale_steps = sc["stale_limit_s"] / sc["Ts_s"]

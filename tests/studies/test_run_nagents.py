@@ -106,3 +106,42 @@ def test_agents_and_graphs_the_case_lacks(tmp_path):
     _one_line(r, "agent 5 is not in the case")
     r = dess("agent", "--id", "11", "--run", "x", "--connect", "tcp/127.0.0.1:9", cwd=tmp_path)
     _one_line(r, "agent 11 is not in the case: graph 'paper' has agents 1..10")
+
+
+def test_external_agent_takes_its_neighbours_from_the_config(tmp_path):
+    """The minimal agent (docs/protocol.md only) without --neighbours: it reads the graph from
+    the plant's config message; the Kundur run with it as agent 2 equals dess simulate."""
+    import os
+    import time
+    from dess.runtime.transport import free_port
+    repo = Path(__file__).resolve().parents[2]
+    run = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", *ARGS, "--run", "ext4",
+                            "--port", str(free_port()), "--external-agent", "2", "--json",
+                            "--no-fig", "--quiet"], cwd=tmp_path, env=subprocess_env(),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    access = tmp_path / "logs" / "ext4" / "access" / "agent-2.json5"
+    t_end = time.monotonic() + 60
+    while not access.exists() and run.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.05)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    agent = subprocess.Popen([sys.executable, str(repo / "examples" / "agents" / "minimal_agent.py"),
+                              "--id", "2", "--run", "ext4", "--zenoh-config", str(access),
+                              "--wait", "60"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    out, err = run.communicate(timeout=120)
+    _a_out, a_err = agent.communicate(timeout=30)
+    assert run.returncode == 0, err
+    assert agent.returncode == 0, a_err
+    s = json.loads(out)
+    assert s["complete"] and s["external_agents"] == [2] and s["rejected_messages"] == 0
+    logs = tmp_path / "logs" / "ext4"
+    sc = Scenario.from_dict(json.loads((logs / "scenario.json").read_text()))
+    ref = simulate(sc)
+    tr = np.load(logs / "trajectory.npz")
+    assert np.array_equal(tr["P_s"], ref.P_s) and np.array_equal(tr["delta"], ref.delta)
+    from topology.for_case import graph_for
+    nb = graph_for(sc).neighbours(2)
+    log = read_log(logs / "run.mcap")
+    sp2 = [m for t, kind, m in decoded(log, run="ext4") if t == wire.setpoint_key("ext4", 2)]
+    assert len(sp2) == 60
+    assert all(set(m["used"]) == {str(j) for j in nb} | {"2"} for m in sp2)
