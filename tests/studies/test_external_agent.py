@@ -151,7 +151,7 @@ def test_agent_check_names_the_fault(tmp_path, fault, named, detail):
 
 
 def test_agent_check_bad_input(tmp_path):
-    for args, msg in ((["--id", "11"], "unknown agent id 11"),
+    for args, msg in ((["--id", "11"], "agent 11 is not in the case"),
                       (["--id", "3", "--run", "a b"], "bad run id"),
                       (["--id", "3", "--steps", "0"], "steps")):
         p = _dess(tmp_path, "agent-check", *args)
