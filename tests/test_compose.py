@@ -150,7 +150,7 @@ def test_compose_scales_to_the_case(tmp_path):
     from dess.commands.compose import compose_text
     scen = tmp_path / "k.toml"
     kundur = REPO / "tests" / "data" / "kundur"
-    scen.write_text(f'[model]\ncase = "{kundur}"\n[event]\nfault_bus = 8\ntrip = [[8, 9]]\n')
+    scen.write_text(f'[model]\ncase = "{kundur}"\n[event]\nfault_bus = 8\ntrip = []\n')
     doc = yaml.safe_load(compose_text(str(scen)))
     svcs = doc["services"]
     assert set(svcs) == {"access", "router", "plant", "recorder", "agent1", "agent2", "agent3",

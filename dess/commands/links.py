@@ -33,11 +33,14 @@ from dess.config.numbers import NONNEG, number
 
 
 def _graph(args):
-    """--topology, else the run's scenario.json under --logs (if this machine has it), else
-    the paper's graph."""
+    """--topology, else the run's graph.toml (the resolved graph dess run gives its agents)
+    or scenario.json under --logs (if this machine has them), else the paper's graph."""
     from topology.graph import load_graph
     if args.topology:
         return load_graph(args.topology)
+    g = Path(args.logs) / args.run / "graph.toml"
+    if g.is_file():
+        return load_graph(str(g))
     p = Path(args.logs) / args.run / "scenario.json"
     if p.is_file():
         try:

@@ -157,7 +157,9 @@ def cmd_kron(args):
     from topology.graph import connect_components, derive_strongest
     from dess.studies.plots import fig2
     out = _check_out(args)
-    buses, B = kron_data()
+    from dess.config.scenario import Scenario
+    from plant_server.case import case_for
+    buses, B = kron_data(case_for(Scenario(case=args.case, dyr=args.dyr)))
     g = derive_strongest(B, k=2)
     gc, added = connect_components(g, B)
     d = {"buses": buses, "abs_B": B.tolist(), "graph_strongest_2": [list(e) for e in g.edges()],
@@ -219,6 +221,8 @@ def register(sub):
     p = sub.add_parser("kron", help="Kron-reduced susceptance at the terminal buses (Fig. 2), derived graph")
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", metavar="DIR", help="write Fig. 2 and kron.json here")
+    p.add_argument("--case", default="ieee39", metavar="NAME|FILE", help="grid case (default ieee39)")
+    p.add_argument("--dyr", default=None, metavar="FILE", help="PSS/E dynamic data of a .raw case")
     p.set_defaults(func=cmd_kron)
 
     p = sub.add_parser("paper", help="the paper's whole comparison into logs/paper/")

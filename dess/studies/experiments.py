@@ -209,10 +209,10 @@ def eig(sc: Scenario, form: str = "exact") -> dict:
         return eig_detailed(sc)
     from plant_server.linear import closed_loop, eigenvalues, linearize, sampled_closed_loop, spectral_radius
     from plant_server.plant import Plant
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     plant = Plant(sc)
     lm = linearize(plant, form)
-    L = load_graph(sc.topology).laplacian()
+    L = graph_for(sc, plant.case).laplacian()
     ev_o = eigenvalues(lm.A_o)
     ev_c = eigenvalues(closed_loop(lm, sc, L))
     tol = 1e-7

@@ -55,9 +55,9 @@ def sweep(base: Scenario, what: str, vals: list[float], ctrls: list[str], tol: f
     if what == "delay" and "coop" in ctrls:
         from plant_server.linear import delay_margin, linearize
         from plant_server.plant import Plant
-        from topology.graph import load_graph
+        from topology.for_case import graph_for
         lm = linearize(Plant(base))
-        L = load_graph(base.topology).laplacian()
+        L = graph_for(base).laplacian()
         sc = base.replace(controller="coop", params=_params(base, "coop"))
         d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
         m, rhos, _ = delay_margin(lm, sc, L, d_max)
@@ -77,9 +77,9 @@ def _plugin_margins(base, plugins, vals) -> dict:
     from agents.plugins import describe, resolve
     from plant_server.linear import delay_margin, linearize
     from plant_server.plant import Plant
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     lm = linearize(Plant(base))
-    L = load_graph(base.topology).laplacian()
+    L = graph_for(base).laplacian()
     d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
     out = {}
     for c in plugins:

@@ -143,10 +143,10 @@ def eig_detailed(sc) -> dict:
     """``dess eig`` on the detailed model: the same keys as dess.studies.experiments.eig."""
     from plant_server.metrics import controller_fields
     from plant_server.detailed import DetailedPlant
-    from topology.graph import load_graph
+    from topology.for_case import graph_for
     plant = DetailedPlant(sc.replace(fault_bus=None, trip=[], tf_s=sc.Ts_s))
     lm = linearize(plant)
-    L = load_graph(sc.topology).laplacian()
+    L = graph_for(sc, plant.case).laplacian()
 
     def srt(ev):
         return ev[np.lexsort((ev.imag, ev.real))]

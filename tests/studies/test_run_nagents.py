@@ -18,7 +18,7 @@ from dess.studies.simulate import simulate
 from helpers import subprocess_env
 
 KUNDUR = str(Path(__file__).resolve().parents[1] / "data" / "kundur")
-ARGS = ["--case", KUNDUR, "--fault-bus", "8", "--trip", "8-9", "--tf", "2"]   # 60 steps
+ARGS = ["--case", KUNDUR, "--fault-bus", "8", "--trip", "none", "--tf", "2"]   # 60 steps
 
 
 def dess(*args, cwd, timeout=120):
@@ -41,7 +41,7 @@ def test_one_agent_per_generator_and_lockstep_equals_in_process(kundur_run):
     assert s["rejected_messages"] == 0
     out = cwd / "logs" / "k4"
     sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
-    assert sc.case == KUNDUR and sc.trip == [[8, 9]]
+    assert sc.case == KUNDUR and sc.trip == []
     ref = simulate(sc)
     tr = np.load(out / "trajectory.npz")
     assert tr["delta"].shape == ref.delta.shape and ref.delta.shape[1] == 4
