@@ -59,6 +59,23 @@ def _tree(root: int) -> list[int]:
     return out
 
 
+def _cpu_s(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            v = f.read().split(")")[-1].split()
+        return (int(v[11]) + int(v[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _cmd(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def _rss_mb(pid: int) -> float:
     try:
         with open(f"/proc/{pid}/status") as f:
@@ -92,19 +109,42 @@ def run_once(cwd: Path, args: list[str]) -> dict:
     rd = threading.Thread(target=lambda: out.append(p.stdout.read()), daemon=True)
     rd.start()
     peak, n_proc = 0.0, 0
+    cpu: dict[int, float] = {}               # pid -> the last CPU seconds seen
+    role: dict[int, str] = {}
     while p.poll() is None:
         pids = _tree(p.pid)
         rss = sum(_rss_mb(q) for q in pids)
         if rss > peak:
             peak, n_proc = rss, len(pids)
+        for q in pids:
+            c = _cpu_s(q)
+            if c is not None:
+                cpu[q] = c
+                if q not in role:
+                    cmd = _cmd(q)
+                    role[q] = ("agent" if " agent " in cmd else "plant" if " plant " in cmd
+                               else "recorder" if " record " in cmd else "launcher")
         time.sleep(0.1)
     wall = time.monotonic() - t0
     rd.join(10)
     th.join(10)
     if p.returncode != 0:
         sys.exit(f"dess run failed ({p.returncode}):\n" + "".join(lines[-20:]))
+    by_role: dict[str, list[float]] = {}
+    for q, c in cpu.items():
+        by_role.setdefault(role.get(q, "launcher"), []).append(c)
     return {"summary": json.loads(out[0]), "wall_s": wall, "peak_rss_mb": peak,
-            "processes_at_peak": n_proc, **marks}
+            "processes_at_peak": n_proc, "cpu_by_role": by_role, **marks}
+
+
+def agents_loop_cpu(run_dir: Path) -> list[float]:
+    """Each agent's CPU inside its loop (its exit report in agent<i>.log)."""
+    out = []
+    for f in run_dir.glob("agent*.log"):
+        m = re.search(r"cpu ([0-9.]+) s", f.read_text(errors="replace"))
+        if m:
+            out.append(float(m[1]))
+    return out
 
 
 def importtime(top: int = 15) -> None:
@@ -158,6 +198,16 @@ def main(argv=None) -> int:
         print(f"  peak memory {r['peak_rss_mb']:.0f} MB summed RSS over {r['processes_at_peak']} "
               f"processes ({r['peak_rss_mb'] / max(1, r['processes_at_peak']):.0f} MB each on "
               f"average; shared pages counted in each)")
+        cr = r["cpu_by_role"]
+        print("  CPU by role (s, sampled every 0.1 s): " + ", ".join(
+            f"{k} {sum(v):.1f}" + (f" ({len(v)} processes)" if len(v) > 1 else "")
+            for k, v in sorted(cr.items())))
+        loop = agents_loop_cpu(Path(d) / "logs" / "bench")
+        if loop and cr.get("agent"):
+            tot = sum(cr["agent"])
+            print(f"  agents: {tot / len(cr['agent']):.2f} s CPU each, of which "
+                  f"{sum(loop) / len(loop):.2f} s in the loop and {(tot - sum(loop)) / len(cr['agent']):.2f} s "
+                  f"start-up and exit (python, imports, session, declarations)")
         if not a.no_compare:
             import numpy as np
             from dess.config.scenario import Scenario

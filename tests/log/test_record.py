@@ -504,3 +504,13 @@ def test_cli_record_non_utf8_metadata_json(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and "not UTF-8" in r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]     # nothing written
+
+
+def test_recorder_takes_the_runs_agents_from_the_run_record():
+    """The recorder checks agent ids against the run's N (the dess.run record's agents, given
+    by dess run or taken from the plant's config); None (the sanity bound) until it knows."""
+    from dess.log.recorder import _n_agents
+    from dess.log.writer import RUN_RECORD, normalize_metadata
+    assert _n_agents(normalize_metadata({RUN_RECORD: {"agents": [1, 2, 3, 4]}})) == 4
+    assert _n_agents(normalize_metadata({RUN_RECORD: {"agents": list(range(1, 49))}})) == 48
+    assert _n_agents({}) is None and _n_agents(normalize_metadata({RUN_RECORD: {}})) is None
