@@ -99,6 +99,9 @@ def case_for(sc) -> Case:
             if getattr(sc, "dyr", None):
                 raise UsageError("--dyr goes with a PSS/E .raw case (--case FILE.raw); ieee39 has its own data")
             hit = load_case()
+        elif Path(sc.case).is_dir():        # CSV tables D/<D>_bus.csv, _gen, _branch, machines.csv
+            d = Path(sc.case)
+            hit = replace(load_case(d, d.name, "machines.csv"), name=d.name)
         else:
             from plant_server.cases.registry import load_case_file
             from plant_server.powerflow import solve_power_flow
