@@ -19,9 +19,10 @@ is over. Callbacks only queue samples; one loop does the work:
   in-process bus: every physically received message is offered once with its simulated send
   time and released at the first step at or after its arrival, so a lockstep run with
   impairments still reproduces ``dess simulate`` bit for bit.
-* link changes while the run goes: the agent subscribes to ``ctl/links`` and applies the
-  plant's confirmations (``origin = "plant"``; requests from ``dess links set`` go to the
-  plant first, which fixes the step) at their ``at_s``, through the same ``Receiver``; with
+* link changes while the run goes: the agent subscribes to ``ctl/links/<i>`` only, where the
+  plant (the one identity the hub lets put there) confirms the changes of agent i's links
+  (requests from ``dess links set`` go to the plant first, which fixes the step), and applies
+  them at their ``at_s``, through the same ``Receiver``; with
   ideal links so far it switches to the impaired path at that moment (equivalent: the last
   values are held). A bad links message is rejected and counted, never a crash.
 * at exit (``stats_out``) the per-link statistics go to a JSON file, which ``dess run``
@@ -150,7 +151,7 @@ class Agent:
             wire.alive_key(run, "plant"),
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True))
         self.subs.append(s.declare_subscriber(
-            wire.links_key(run),
+            wire.links_key(run, self.i),              # the plant's changes of its links
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False)))
         from dess.runtime.transport import stream_qos
         self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i), **stream_qos())
@@ -215,10 +216,10 @@ class Agent:
 
     def _on_links(self, smp):
         from dess.runtime.links_config import changes_from_wire
-        key = wire.links_key(self.run)
+        key = wire.links_key(self.run, self.i)
         try:
             msg = wire.decode("links", smp.payload, run=self.run)
-            if msg.get("origin") != "plant":        # a request: the plant confirms it
+            if msg.get("origin") != "plant":        # not a confirmation (insecure runs only)
                 self.ctl_ignored += 1
                 return
             changes = changes_from_wire(msg, self.graph)

@@ -5,8 +5,10 @@ A request is validated against the graph when it comes (a bad one is refused, th
 counts it); at the next step k the pending requests are confirmed: ``at_s`` is fixed (no
 earlier than t_k; a request that came too late applies from t_k and is marked ``late``), the
 changes of setpoint links (``to = "plant"``) go to the gate's Receiver, and the confirmation
-(``origin = "plant"``, with ``at_k``) is what the caller publishes before meas(k): the agents
-apply only these, so every one of them switches at the same step."""
+(``origin = "plant"``, with ``at_k``) is what the caller publishes before meas(k): in full on
+``ctl/links/confirmed`` and, to each agent whose links it changes, the changes of that agent's
+links on ``ctl/links/<i>`` (:meth:`LinkSequencer.addressed`). Agents apply only these, so
+every one of them switches at the same step, and none sees a change that is not its own."""
 from __future__ import annotations
 
 import math
@@ -27,8 +29,8 @@ class LinkSequencer:
 
     def request(self, msg: dict) -> str | None:
         """Take a decoded links message; the reason it is refused, or None."""
-        if msg.get("origin") == "plant":             # a confirmation (ours)
-            return None
+        if msg.get("origin") == "plant":             # only the plant confirms, on its own keys
+            return "a request may not claim origin \"plant\""
         rid = msg.get("id")
         if rid is not None and rid in self._seen:    # requests are re-sent until confirmed
             return None
@@ -69,3 +71,16 @@ class LinkSequencer:
                          "id": msg.get("id")})
         self.pending = []
         return msgs
+
+    def addressed(self, msg: dict) -> dict[int, dict]:
+        """Agent i -> the confirmation ``msg`` cut to the changes of agent i's links (its own
+        and its neighbours' measurements), for the agents it concerns."""
+        changes = changes_from_wire(msg, self.graph)
+        out = {}
+        for i in self.ids:
+            senders = [i, *self.graph.neighbours(i)]
+            mine = [d for d, c in zip(msg["changes"], changes)
+                    if any(c.targets(j, i) for j in senders)]
+            if mine:
+                out[i] = {**msg, "changes": mine}
+        return out

@@ -20,11 +20,13 @@ Protocol (keys in :mod:`dess.runtime.wire`):
    has *arrived* through the link.
    Impairment changes while the run goes (``links`` messages on ``ctl/links``, e.g. from
    ``dess links set``): the plant is the sequencer. It validates a request against the graph
-   (a bad one is rejected and counted), fixes its ``at_s`` (no earlier than the step about to
-   run; a request that comes too late is applied from that step and marked ``late``), and
-   re-publishes it with ``origin = "plant"`` just before that step's measurements. Agents apply
-   only these confirmations, so all of them switch at the same step (the Zenoh route keeps the
-   order of one session's messages). Changes of setpoint links are applied here.
+   (a bad one, or one claiming ``origin = "plant"``, is rejected and counted), fixes its
+   ``at_s`` (no earlier than the step about to run; a request that comes too late is applied
+   from that step and marked ``late``), and confirms it with ``origin = "plant"`` just before
+   that step's measurements: to agent i on ``ctl/links/<i>`` the changes of i's links, in full
+   on ``ctl/links/confirmed``. Agents apply only their own key (which only the plant may put
+   on), so all of them switch at the same step (the Zenoh route keeps the order of one
+   session's messages). Changes of setpoint links are applied here.
 5. ``Plant.advance`` (``make_plant``: classical or detailed model) applies the setpoints
    (ZOH) and clips them to the storage limit again (defence in depth; clips counted). Status
    goes out on ``plant/status`` (``done`` on the last), with the rotor angles and speeds after
@@ -144,7 +146,10 @@ class PlantServer:
         self.sub_links = s.declare_subscriber(
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False))
-        self.pub_links = s.declare_publisher(wire.links_key(run), **qos)
+        # confirmations: in full (dess links set, the log) and to each agent its own part
+        self.pub_links = s.declare_publisher(wire.links_key(run, "confirmed"), **qos)
+        self.pub_links_to = {i: s.declare_publisher(wire.links_key(run, i), **qos)
+                             for i in self.ids}
         self.pub_config = s.declare_publisher(wire.config_key(run))
         self.qbl_config = s.declare_queryable(wire.config_key(run), self._on_config_query)
 
@@ -161,7 +166,8 @@ class PlantServer:
 
     def close(self):
         for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.sub_links,
-                    self.pub_links, self.pub_config, self.qbl_config, *self.pub_meas.values()):
+                    self.pub_links, self.pub_config, self.qbl_config, *self.pub_meas.values(),
+                    *self.pub_links_to.values()):
             try:
                 obj.undeclare()
             except Exception:
@@ -335,6 +341,8 @@ class PlantServer:
         self._drain()                              # presence changes before the step
         if self.sequencer.pending:                 # link changes: before meas(k)
             for msg in self.sequencer.confirm(k):
+                for i, part in self.sequencer.addressed(msg).items():
+                    self.pub_links_to[i].put(wire.encode("links", part))
                 self.pub_links.put(wire.encode("links", msg))
         gate.begin(k)
         t_pub = time.perf_counter()

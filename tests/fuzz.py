@@ -140,7 +140,8 @@ def hostile_burst(run: str, rng: random.Random, n: int):
     keys = {"meas": [wire.meas_key(run, 3), wire.meas_key(run, 4)],
             "setpoint": [wire.setpoint_key(run, 3), wire.setpoint_key(run, 5)],
             "used": [wire.used_key(run, 3)], "status": [wire.status_key(run)],
-            "links": [wire.links_key(run)], "config": [wire.config_key(run)]}
+            "links": [wire.links_key(run), wire.links_key(run, 3)],    # request; to agent 3
+            "config": [wire.config_key(run)]}
     out = [
         (wire.setpoint_key(run, 3), _pack({"v": 1, "run": run, "k": 5, "t": 5 / 30, "i": 3,
                                            "P_s": 0.0, "saturated": False, "used": {"²": 1}})),

@@ -11,10 +11,11 @@ link). The change applies from simulated time ``--at S`` on (the first step with
 without ``--at``, in a lockstep run two steps after the plant's current step (read from its
 status), in a real-time run at the plant's next step.
 
-The request goes to the plant on ``dess/<run>/ctl/links``; the plant validates it, fixes the
-step and re-publishes it to the agents just before that step's measurements (see
-``plant_server.server``), so every agent applies it at the same step. The command waits for
-that confirmation and prints the step; a run that does not answer is an error (exit 1). Bad
+The request goes to the plant on ``dess/<run>/ctl/links`` (the one key the ``links`` identity
+may put on); the plant validates it, fixes the step and sends each agent whose links it changes
+its part on ``ctl/links/<i>`` just before that step's measurements (see
+``plant_server.server``), so every agent concerned applies it at the same step. The command
+waits for the confirmation on ``ctl/links/confirmed`` and prints the step; a run that does not answer is an error (exit 1). Bad
 input (a link not in the graph, a negative delay, a probability outside [0, 1], an unknown
 distribution, an unreachable endpoint): one line, exit 2.
 """
@@ -139,7 +140,7 @@ def cmd_links_set(args) -> int:
     run = args.run
     rid = secrets.token_hex(6)
     try:
-        sub_links = _Inbox(session, wire.links_key(run))
+        sub_links = _Inbox(session, wire.links_key(run, "confirmed"))
         sub_status = _Inbox(session, wire.status_key(run))
         pub = session.declare_publisher(wire.links_key(run))
         until = time.monotonic() + args.timeout

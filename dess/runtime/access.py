@@ -2,14 +2,21 @@
 
 Every process of a run has an identity (a Zenoh username):
 
-    plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links
-                (the confirmed changes); reads agent/*/setpoint|used and ctl/links;
+    plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links/*
+                (the confirmed changes: ctl/links/confirmed, and ctl/links/<i> those of
+                agent i's links); reads agent/*/setpoint|used and ctl/links (requests);
                 serves plant/config; its token alive/plant; watches alive/**
     recorder    reads dess/<run>/**; asks plant/config; its token alive/recorder
     agent-<i>   publishes only dess/<run>/agent/<i>/... and its token alive/agent/<i>; reads
-                gen/<j>/meas of itself and the neighbours it receives from, ctl/links;
+                gen/<j>/meas of itself and the neighbours it receives from, ctl/links/<i>;
                 watches alive/plant; asks plant/config (its run's scenario)
-    links       ``dess links set``: publishes ctl/links; reads ctl/links and plant/status
+    links       ``dess links set``: publishes ctl/links (requests); reads
+                ctl/links/confirmed and plant/status
+
+Who sent a message is known from its key alone: the hub lets only one identity put on each
+key (Zenoh's sample ``source_info`` and attachments are set by the sender and not checked by
+the hub, so they prove nothing). Hence ``done`` counts only on ``plant/status``, link changes
+an agent obeys only on ``ctl/links/<i>`` (the plant's), requests only on ``ctl/links``.
     launcher    ``dess run`` itself: reads plant/status; watches alive/**
 
 The hub (the plant's session in ``dess run``, ``dess router`` otherwise) holds the user
@@ -77,7 +84,7 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     d = f"dess/{run}"
     if role == "plant":
         return {"pub": [f"{d}/gen/*/meas", f"{d}/plant/status", f"{d}/plant/config",
-                        f"{d}/ctl/links"],
+                        f"{d}/ctl/links/*"],
                 "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links"],
                 "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
                 "serve": [f"{d}/plant/config"]}
@@ -85,7 +92,8 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
         return {"sub": [f"{d}/**"], "token": [f"{d}/alive/recorder"],
                 "watch": [f"{d}/alive/**"], "ask": [f"{d}/plant/config"]}
     if role == "links":
-        return {"pub": [f"{d}/ctl/links"], "sub": [f"{d}/ctl/links", f"{d}/plant/status"],
+        return {"pub": [f"{d}/ctl/links"],
+                "sub": [f"{d}/ctl/links/confirmed", f"{d}/plant/status"],
                 "watch": [f"{d}/alive/plant"]}
     if role == "launcher":
         return {"sub": [f"{d}/plant/status"], "watch": [f"{d}/alive/**"]}
@@ -93,7 +101,7 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
         i = int(role.split("-", 1)[1])
         reads = [i, *sorted(set(neighbours.get(i, ())) - {i})]
         return {"pub": [f"{d}/agent/{i}/setpoint", f"{d}/agent/{i}/used"],
-                "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links"],
+                "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links/{i}"],
                 "token": [f"{d}/alive/agent/{i}"], "watch": [f"{d}/alive/plant"],
                 "ask": [f"{d}/plant/config"]}        # the run's scenario (an agent in any language)
     raise ValueError(f"unknown role {role!r}")

@@ -40,7 +40,9 @@ def sender_of(key) -> str:
         return "unknown"
     if kind in ("setpoint", "used"):
         return f"agent/{i}"
-    return "links" if kind == "links" else "plant"
+    if kind == "links":                  # requests from links; ctl/links/* the plant's
+        return "links" if str(key).endswith("/ctl/links") else "plant"
+    return "plant"
 
 
 def check_step(msg: dict, newest: int, n_steps: int | None, Ts_s: float | None = None,

@@ -14,7 +14,11 @@ short run id, ``<i>`` a generator / agent id 1..10)::
     dess/<run>/plant/config         plant: the run's resolved scenario, runtime options and
                                     versions; put once before step 0 and answered as a
                                     queryable for the whole run (a late recorder asks for it)
-    dess/<run>/ctl/links            runtime impairment changes
+    dess/<run>/ctl/links            runtime impairment changes: requests (dess links set)
+    dess/<run>/ctl/links/confirmed  the plant's confirmations (every change, its step)
+    dess/<run>/ctl/links/<i>        the plant's confirmations for agent i: the changes of
+                                    its links only (the one key agent i reads; only the
+                                    plant may put on ctl/links/*)
     dess/<run>/alive/<who>          liveliness tokens (who: plant, agent/<i>, recorder)
 
 Payloads are msgpack maps. Every map carries ``v`` (wire version), ``run``, ``k`` (control
@@ -111,8 +115,10 @@ def config_key(run: str) -> str:
     return f"dess/{run}/plant/config"
 
 
-def links_key(run: str) -> str:
-    return f"dess/{run}/ctl/links"
+def links_key(run: str, to: int | str | None = None) -> str:
+    """Requests (``to`` None); the plant's confirmations: ``to="confirmed"`` (every change)
+    or ``to=i`` (the changes of agent i's links)."""
+    return f"dess/{run}/ctl/links" if to is None else f"dess/{run}/ctl/links/{to}"
 
 
 def alive_key(run: str, who: str) -> str:
@@ -145,6 +151,9 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
         return run, "config", None
     if len(rest) == 2 and rest == ["ctl", "links"]:
         return run, "links", None
+    if len(rest) == 3 and rest[:2] == ["ctl", "links"] and (
+            rest[2] == "confirmed" or rest[2] in _ID_STRS):   # the plant's confirmations
+        return run, "links", None            # (the messages carry no id: none to match)
     if len(rest) == 3:
         head, idx, tail = rest
         kind = {("gen", "meas"): "meas", ("agent", "setpoint"): "setpoint",

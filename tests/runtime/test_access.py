@@ -110,6 +110,44 @@ def test_each_identity_only_its_part(hub):
         x.undeclare()
 
 
+def test_link_changes_only_from_their_senders_to_their_agents(hub):
+    """Requests only from ``links`` on ctl/links; confirmations only from the plant on
+    ctl/links/* ; agent i reads ctl/links/<i> and nothing else of ctl/links."""
+    _d, _ep, _h, client = hub
+    plant, links, a3, a4, rec = (client(r) for r in ("plant", "links", "agent-3", "agent-4",
+                                                      "recorder"))
+    rx = {"plant": [], "links": [], "a3": [], "a4": [], "rec": []}
+
+    def into(name):
+        return lambda s: rx[name].append((str(s.key_expr), s.payload.to_bytes()))
+    remote = {"allowed_origin": __import__("zenoh").Locality.REMOTE}
+    subs = [plant.declare_subscriber(wire.links_key(RUN), into("plant"), **remote),
+            links.declare_subscriber(wire.links_key(RUN, "confirmed"), into("links"), **remote),
+            a3.declare_subscriber(wire.links_key(RUN, 3), into("a3"), **remote),
+            a4.declare_subscriber(wire.links_key(RUN, 4), into("a4"), **remote),
+            a4.declare_subscriber(wire.links_key(RUN, 3), into("a4"), **remote),  # not its own
+            a4.declare_subscriber(wire.links_key(RUN, "confirmed"), into("a4"), **remote),
+            rec.declare_subscriber(f"dess/{RUN}/ctl/**", into("rec"), **remote)]
+    time.sleep(0.3)
+    links.put(wire.links_key(RUN, 3), b"links as the plant")        # denied
+    links.put(wire.links_key(RUN, "confirmed"), b"links as the plant")
+    a4.put(wire.links_key(RUN), b"agent 4 asks")                    # denied
+    a4.put(wire.links_key(RUN, 3), b"agent 4 to agent 3")           # denied
+    links.put(wire.links_key(RUN), b"request")
+    plant.put(wire.links_key(RUN, 3), b"to 3")
+    plant.put(wire.links_key(RUN, 4), b"to 4")
+    plant.put(wire.links_key(RUN, "confirmed"), b"confirmed")
+    assert _wait(lambda: len(rx["rec"]) >= 4)
+    time.sleep(0.3)
+    assert rx["plant"] == [(wire.links_key(RUN), b"request")]
+    assert rx["a3"] == [(wire.links_key(RUN, 3), b"to 3")]
+    assert rx["a4"] == [(wire.links_key(RUN, 4), b"to 4")]         # not 3's, not the full one
+    assert rx["links"] == [(wire.links_key(RUN, "confirmed"), b"confirmed")]
+    assert sorted(p for _k, p in rx["rec"]) == [b"confirmed", b"request", b"to 3", b"to 4"]
+    for x in subs:
+        x.undeclare()
+
+
 def test_reads_and_queries(hub):
     _d, _ep, h, client = hub
     plant, rec, a4 = client("plant"), client("recorder"), client("agent-4")

@@ -106,7 +106,13 @@ def test_hostile_burst_at_a_live_run(tmp_path):
     assert summ["rejections"]["total"] > 0                            # the plant
     assert summ["rejections"]["by_sender"].get("unknown", 0) > 0      # agent/² keys
     assert summ["rejections"]["by_reason"].get("size", 0) > 0         # the 70-KB setpoint
-    assert all(a["total"] > 0 for a in summ["agent_rejections"].values())
+    # every agent that receives what the burst hits (generator 3's and 4's measurements, the
+    # link changes for agent 3) counted rejections; the others never saw any of it
+    from topology.graph import load_graph
+    g = load_graph("paper")
+    hit = {i for i in g.ids if {3, 4} & {i, *g.neighbours(i)}} | {3}
+    assert all(summ["agent_rejections"][str(i)]["total"] > 0 for i in hit), summ[
+        "agent_rejections"]
     assert summ["agent_rejections"]["3"]["by_reason"].get("ahead", 0) >= 1   # k = 2^31-1
     assert summ["recorder_rejections"]["total"] > 0
     assert rep["source"]["rejected"]["total"] > 0

@@ -145,7 +145,11 @@ def test_links_set_during_lockstep_run(tmp_path):
            wire.encode("links", {"run": run, "k": 0, "t": 0.0, "origin": "cli", "id": "x1",
                                  "changes": [{"link": "5->4", "drop": 7}]}),     # not a prob.
            msgpack.packb({"v": 1, "run": run, "k": 0, "t": 0.0, "origin": "plant",
-                          "changes": [{"link": "5->4", "down": 5}]})]
+                          "changes": [{"link": "5->4", "down": 5}]}),
+           wire.encode("links", {"run": run, "k": 0, "t": 0.0, "origin": "plant",  # a valid
+                                 "changes": [{"link": "all", "drop": 1.0}]})]  # one, as the plant
+    # the links identity speaking as the plant, straight to agent 4 and to everyone: denied
+    forged = [(wire.links_key(run, 4), bad[-1]), (wire.links_key(run, "confirmed"), bad[-1])]
     t_end = time.monotonic() + 60
     links_id = tmp_path / "logs" / run / "access" / "links.json5"   # bad input from an
     for _ in range(100):                   # identity allowed to send it; once the hub listens
@@ -161,6 +165,8 @@ def test_links_set_during_lockstep_run(tmp_path):
         while L.poll() is None and time.monotonic() < t_end:
             for b in bad:
                 pub.put(b)
+            for key, b in forged:
+                s.put(key, b)
             time.sleep(0.05)
     finally:
         s.close()
@@ -181,9 +187,14 @@ def test_links_set_during_lockstep_run(tmp_path):
     assert summ["links"]["5->4"]["dropped"] == 120 - 60                 # from step 60 on
     assert summ["links"]["6->4"]["delayed"] == summ["links"]["4->6"]["delayed"] == 120 - k2
     assert summ["rejected_by_reason"].get("links", 0) > 0                # plant: bad requests
-    assert summ["agent_rejected_messages"].get("4", 0) > 0               # agents: bad ones
-    assert sorted(c["at_k"] for c in summ["link_changes"]) == sorted([60, k2])
+    # each agent got the changes of its own links only, from the plant only: no request, no
+    # bad or forged message reached an agent (5-4 is agent 4's link, 6<->4 agents 4 and 6's)
     out = tmp_path / "logs" / run
+    st = {i: json.loads((out / f"agent{i}.links.json").read_text()) for i in range(1, 11)}
+    assert {i: d["ctl_scheduled"] for i, d in st.items()} == {
+        i: {4: 2, 6: 1}.get(i, 0) for i in range(1, 11)}
+    assert all(d["ctl_ignored"] == 0 and d["rejected"] == 0 for d in st.values()), st
+    assert sorted(c["at_k"] for c in summ["link_changes"]) == sorted([60, k2])
     p = _payloads(out / "run.mcap")
     used4 = {m["k"]: m["used"] for m in p[wire.setpoint_key(run, 4)]}
     used6 = {m["k"]: m["used"] for m in p[wire.setpoint_key(run, 6)]}
