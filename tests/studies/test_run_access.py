@@ -147,3 +147,66 @@ def test_insecure_run_says_so(tmp_path):
     s = json.loads((tmp_path / "logs/ins1/summary.json").read_text())
     assert s["insecure"] is True and s["security"]["insecure"] is True
     assert not (tmp_path / "logs/ins1/access").exists()
+
+
+def test_dead_agent_hidden_by_a_forged_token(tmp_path):
+    """Agent 3 is SIGKILLed mid-run while another session holds a forged ``alive/agent/3``
+    token: without credentials that session is refused; with agent 4's credentials its token
+    is dropped by the hub's ACL. The plant sees agent 3 die at once, counts its misses and puts
+    it in failsafe; the run finishes and ``replay --verify`` passes."""
+    import signal
+    import zenoh
+    run = "atk2"
+    L = Launch(tmp_path, "--tf", "3", "--realtime", "--run", run, "--json", "--no-fig",
+               "--external-agent", "3")
+    hub, _plant, _rec, _agents = L.pids()
+    acc = tmp_path / "logs" / run / "access"
+    out = tmp_path / "logs" / run
+    with pytest.raises(UsageError, match="cannot reach"):     # no credentials: no token at all
+        open_session("client", [hub], [], timeout_s=1.0)
+    forger = zenoh.open(zenoh.Config.from_file(str(acc / "agent-4.json5")))
+    forged = forger.liveliness().declare_token(wire.alive_key(run, "agent/3"))
+    watch = zenoh.open(zenoh.Config.from_file(str(acc / "launcher.json5")))
+    status = watch.declare_subscriber(wire.status_key(run), zenoh.handlers.FifoChannel(4096))
+    agent3 = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "3",
+                               str(out / "scenario.json"), "--run", run, "--realtime",
+                               "--access", str(acc / "agent-3.json5"), "--quiet"],
+                              cwd=tmp_path, env=subprocess_env(), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        k = -1
+        t_end = time.monotonic() + 60
+        while k < 20 and L.proc.poll() is None and time.monotonic() < t_end:
+            smp = status.try_recv()
+            if smp is None:
+                time.sleep(0.005)
+                continue
+            k = wire.decode("status", smp.payload.to_bytes(), run=run)["k"]
+        assert k >= 20, "\n".join(L.lines)
+        agent3.send_signal(signal.SIGKILL)                  # dead, the forged token still up
+        agent3.wait(timeout=10)
+        rc = L.finish()
+    finally:
+        if agent3.poll() is None:
+            agent3.kill()
+        forged.undeclare()
+        close_session(forger)
+        close_session(watch)
+    assert rc == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
+    n = s["n_steps"]
+    assert s["complete"] and s["steps"] == n
+    died = [e for e in s["presence_events"] if e["event"] == "died"]
+    assert [e["i"] for e in died] == [3], s["presence_events"]
+    k_died = died[0]["k"]
+    assert 20 <= k_died < n
+    assert s["dead_at_end"] == [3] and s["failsafe_at_end"] == [3]
+    # a miss of agent 3 in every step from its death on (other agents' misses, if any, are
+    # the real-time loop on a loaded host)
+    assert s["misses_by_agent"]["3"] >= n - k_died - 1   # (it may have answered step k_died)
+    log = read_log(out / "run.mcap")
+    msgs = list(decoded(log, run=run, on_error="none"))
+    sp3 = [m["k"] for _t, kind, m in msgs if kind == "setpoint" and m["i"] == 3]
+    assert sp3 and max(sp3) <= k_died
+    r = dess("replay", "--verify", out / "run.mcap", cwd=tmp_path, timeout=60)
+    assert r.returncode == 0 and "verify OK" in r.stdout, r.stdout + r.stderr
