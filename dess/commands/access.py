@@ -2,6 +2,7 @@
 
     dess access init --run R --agents 10 --out access/ [--connect tcp/router:7447]
                      [--listen tcp/0.0.0.0:7447] [--hub-dir /app/access] [--topology T]
+                     [--tls [--tls-host NAME ...]]
 
 writes into ``--out`` (created 0700, every file 0600): ``plant.json5``, ``recorder.json5``,
 ``agent-<i>.json5``, ``links.json5``, ``launcher.json5`` - each a complete Zenoh client
@@ -10,6 +11,12 @@ the process commands - and ``hub.json5`` (``dess router --access``: ``--listen``
 dictionary ``users.txt``, the access control rules of ``dess.runtime.access``). ``--hub-dir``
 is the folder as the hub sees it (in a container: where it is mounted), for the dictionary's
 path. The same files ``dess run`` writes into ``logs/<run>/access/`` for each run.
+
+``--tls`` (multi-host): also a per-run CA, the hub's certificate (for the hosts of
+``--connect`` and ``--tls-host``, plus 127.0.0.1 and localhost) and a client certificate per
+identity (common name = the role) in ``--out``/tls/; the endpoints default to
+``tls/127.0.0.1:7447``, every client verifies the hub against the run's CA and shows its own
+certificate (mutual TLS), and the hub's ACL matches username and certificate name together.
 """
 from __future__ import annotations
 
@@ -32,8 +39,13 @@ def _handler(args) -> int:
     missing = [i for i in ids if i not in g.ids]
     if missing:
         raise UsageError(f"agents {missing} are not in topology {g.name!r}")
-    connect = _endpoints(args.connect or [DEFAULT_ENDPOINT], "connect")
-    listen = _endpoints(args.listen or [DEFAULT_ENDPOINT], "listen")
+    default = DEFAULT_ENDPOINT.replace("tcp/", "tls/") if args.tls else DEFAULT_ENDPOINT
+    connect = _endpoints(args.connect or [default], "connect")
+    listen = _endpoints(args.listen or [default], "listen")
+    if args.tls_host and not args.tls:
+        raise UsageError("--tls-host needs --tls")
+    if args.tls and not all(e.startswith("tls/") for e in connect + listen):
+        raise UsageError("with --tls every --connect / --listen endpoint must be tls/HOST:PORT")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a folder")
@@ -43,12 +55,14 @@ def _handler(args) -> int:
     neighbours = {i: [j for j in g.neighbours(i) if j in ids] for i in ids}
     try:
         paths = access.write_access_dir(out, run, ids, neighbours, connect, listen,
-                                        hub_dir=args.hub_dir)
+                                        hub_dir=args.hub_dir, tls=args.tls,
+                                        tls_hosts=args.tls_host)
     except OSError as e:
         raise UsageError(f"cannot write {out}: {e.strerror or e}") from None
     sys.stdout.write(f"access files for run {run} in {out}/: hub.json5 (dess router --access), "
-                     + ", ".join(p.name for r, p in paths.items() if r not in ("hub", "users"))
-                     + "\n")
+                     + ", ".join(p.name for r, p in paths.items()
+                                 if r not in ("hub", "users", "tls"))
+                     + (f"; certificates in {paths['tls']}/" if "tls" in paths else "") + "\n")
     return 0
 
 
@@ -73,4 +87,9 @@ def register(subparsers) -> None:
     s.add_argument("--topology", default="paper", metavar="NAME|FILE",
                    help="whose measurements each agent may read (default paper)")
     s.add_argument("--force", action="store_true", help="replace existing access files")
+    s.add_argument("--tls", action="store_true",
+                   help="TLS with a per-run CA and certificates (multi-host; mutual TLS)")
+    s.add_argument("--tls-host", action="append", default=None, metavar="NAME",
+                   help="a name or address the clients reach the hub at (repeatable; "
+                        "besides the --connect hosts, 127.0.0.1 and localhost)")
     s.set_defaults(func=_handler)

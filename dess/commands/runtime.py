@@ -97,7 +97,7 @@ def _run_handler(args) -> int:
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
-        insecure=args.insecure))
+        insecure=args.insecure, tls=args.tls))
 
 
 def _agent_ids(values) -> list[int]:
@@ -227,6 +227,9 @@ def register(subparsers) -> None:
                    help="no authentication and no access control (by default every process "
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "
                         "them, each to its own keys); the summary says so")
+    p.add_argument("--tls", action="store_true",
+                   help="the hub on tls/127.0.0.1:PORT with per-run certificates (a CA, the "
+                        "hub's, one per identity: mutual TLS) in logs/<run>/access/tls/")
     p.set_defaults(func=_run_handler)
 
     # ---- plant

@@ -107,8 +107,9 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     raise ValueError(f"unknown role {role!r}")
 
 
-def acl(run: str, ids, neighbours: dict) -> dict:
-    """The hub's ``access_control`` section: deny by default, each identity its rules."""
+def acl(run: str, ids, neighbours: dict, tls: bool = False) -> dict:
+    """The hub's ``access_control`` section: deny by default, each identity its rules
+    (``tls``: an identity is its username *and* its certificate's common name)."""
     rules, subjects, policies = [], [], []
     for role in roles(ids):
         rids = []
@@ -123,27 +124,46 @@ def acl(run: str, ids, neighbours: dict) -> dict:
                 rules.append({"id": rid, "permission": "allow", "flows": [flow],
                               "messages": messages, "key_exprs": list(ks)})
                 rids.append(rid)
-        subjects.append({"id": role, "usernames": [role]})
+        subj = {"id": role, "usernames": [role]}
+        if tls:                      # both must match (Zenoh ANDs a subject's fields)
+            subj["cert_common_names"] = [role]
+        subjects.append(subj)
         policies.append({"id": role, "rules": rids, "subjects": [role]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
 
 # ---------------------------------------------------------------------------- configurations
-def client_config(role: str, password: str, connect) -> dict:
-    """A complete Zenoh client configuration for ``role`` (``zenoh.Config.from_json5``)."""
+def client_config(role: str, password: str, connect, tls_dir: Path | None = None) -> dict:
+    """A complete Zenoh client configuration for ``role`` (``zenoh.Config.from_json5``);
+    ``tls_dir``: the run's certificates (:mod:`dess.runtime.certs`) - the hub is verified
+    against the run's CA and the client shows its own certificate (mutual TLS)."""
+    tr = {"auth": {"usrpwd": {"user": role, "password": password}}}
+    if tls_dir is not None:
+        tr["link"] = {"tls": {"root_ca_certificate": str(tls_dir / "ca.pem"),
+                              "connect_certificate": str(tls_dir / f"{role}.pem"),
+                              "connect_private_key": str(tls_dir / f"{role}.key"),
+                              "enable_mtls": True, "verify_name_on_connect": True}}
     return {"mode": "client", "connect": {"endpoints": list(connect)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"user": role, "password": password}}}}
+            "transport": tr}
 
 
-def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path) -> dict:
-    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL."""
+def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path,
+               tls_dir: Path | None = None) -> dict:
+    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL;
+    ``tls_dir``: its certificate, and every client must show one of the run's CA (mTLS)."""
+    tr = {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
+                              "dictionary_file": str(dictionary)}}}
+    if tls_dir is not None:
+        tr["link"] = {"tls": {"root_ca_certificate": str(tls_dir / "ca.pem"),
+                              "listen_certificate": str(tls_dir / "hub.pem"),
+                              "listen_private_key": str(tls_dir / "hub.key"),
+                              "enable_mtls": True, "close_link_on_expiration": True}}
     return {"mode": "router", "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
-                                              "dictionary_file": str(dictionary)}}},
-            "access_control": acl(run, ids, neighbours)}
+            "transport": tr,
+            "access_control": acl(run, ids, neighbours, tls=tls_dir is not None)}
 
 
 def _write_private(path: Path, text: str) -> None:
@@ -152,24 +172,37 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
-                     creds: dict | None = None, hub_dir=None) -> dict[str, Path]:
+                     creds: dict | None = None, hub_dir=None, tls: bool = False,
+                     tls_hosts=None) -> dict[str, Path]:
     """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
     and "users" for the hub's configuration and its dictionary (``hub_dir``: ``out`` as
-    the hub sees it, e.g. inside a container; default ``out`` itself)."""
+    the hub sees it, e.g. inside a container; default ``out`` itself). ``tls``: also the
+    run's certificates in ``out/tls/`` (for ``tls_hosts``: the names / addresses the clients
+    reach the hub at, besides those of the ``connect`` endpoints, 127.0.0.1 and localhost),
+    named in every file; with ``hub_dir`` the folder must be mounted there in every
+    container."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     creds = creds or new_credentials(ids)
     _write_private(out / "users.txt", "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
-    dictionary = (Path(hub_dir) if hub_dir else out.resolve()) / "users.txt"
+    base = Path(hub_dir) if hub_dir else out.resolve()
+    dictionary = base / "users.txt"
     paths = {"users": out / "users.txt"}
+    tls_dir = None
+    if tls:
+        from dess.runtime.certs import DEFAULT_HOSTS, write_tls
+        from dess.runtime.transport import parse_endpoint
+        hosts = [*(tls_hosts or ()), *(parse_endpoint(e)[1] for e in connect), *DEFAULT_HOSTS]
+        paths["tls"] = write_tls(out / "tls", roles(ids), hosts)["ca"].parent
+        tls_dir = base / "tls"
     for r in roles(ids):
         paths[r] = out / f"{r}.json5"
-        _write_private(paths[r], json.dumps(client_config(r, creds[r], connect), indent=2)
-                       + "\n")
+        _write_private(paths[r], json.dumps(client_config(r, creds[r], connect, tls_dir),
+                                            indent=2) + "\n")
     paths["hub"] = out / "hub.json5"
     _write_private(paths["hub"], json.dumps(
-        hub_config(run, ids, neighbours, creds, listen, dictionary), indent=2) + "\n")
+        hub_config(run, ids, neighbours, creds, listen, dictionary, tls_dir), indent=2) + "\n")
     return paths
 
 
@@ -197,4 +230,6 @@ def access_summary(conf) -> dict:
     return {"auth": get("transport/auth/usrpwd/user") is not None,
             "user": get("transport/auth/usrpwd/user"),
             "dictionary": get("transport/auth/usrpwd/dictionary_file") is not None,
-            "acl": acl_on}
+            "acl": acl_on,
+            "tls": get("transport/link/tls/root_ca_certificate") is not None,
+            "mtls": bool(get("transport/link/tls/enable_mtls"))}

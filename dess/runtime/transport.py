@@ -129,9 +129,9 @@ PORT_IN_USE = "already in use"         # in every "port taken" message (dess run
 
 
 def check_listen_free(ep: str) -> None:
-    """UsageError (one line) if ``ep`` is a TCP endpoint whose port is taken right now."""
+    """UsageError (one line) if ``ep`` is a TCP (or TLS) endpoint whose port is taken now."""
     proto, host, port = parse_endpoint(ep)
-    if proto == "tcp" and port and port_in_use(host, port):
+    if proto in ("tcp", "tls") and port and port_in_use(host, port):
         raise UsageError(f"cannot listen on {ep}: port {port} {PORT_IN_USE}")
 
 

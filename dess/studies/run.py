@@ -54,6 +54,7 @@ class LaunchOptions:
     fig: bool = True
     external: tuple = ()                # agent ids left to processes started by the user
     insecure: bool = False              # no authentication / access control (explicit)
+    tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
 
 
 def new_run_id() -> str:
@@ -110,7 +111,8 @@ class PlantStartError(RuntimeError):
 
 
 def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
-                     timeout_s: float = 60.0, stop=None, access=None) -> tuple[Child, str]:
+                     timeout_s: float = 60.0, stop=None, access=None,
+                     proto: str = "tcp") -> tuple[Child, str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
     taken by the time the plant binds it); (plant child, endpoint) once it listens (its ready
     file). ``access(ep)``: writes the run's access files for hub endpoint ``ep`` and returns
@@ -121,7 +123,7 @@ def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
     ready = sup.out / "plant.ready.json"
     for _ in range(1 if port is not None else 5):
         p = port if port is not None else zconf.free_port()
-        ep = f"tcp/127.0.0.1:{p}"
+        ep = f"{proto}/127.0.0.1:{p}"
         ready.unlink(missing_ok=True)
         hub = access(ep) if access is not None else ["--listen", ep, "--insecure"]
         plant = sup.start("plant", [*plant_args, *hub, "--ready-file", str(ready)])
@@ -227,6 +229,8 @@ def _prepare(o: LaunchOptions):
     bad = [i for i in o.external if i not in g.ids]
     if bad:
         raise UsageError(f"--external-agent {bad[0]}: not an agent of topology {g.name!r}")
+    if o.tls and o.insecure:
+        raise UsageError("--tls needs the access files: not with --insecure")
     if o.port is not None and not 0 < o.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {o.port}")
     if o.port is not None:
@@ -280,7 +284,7 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
 
     def write(ep: str) -> list[str]:
         paths = access.write_access_dir(out / "access", run, g.ids, neighbours, [ep], [ep],
-                                        creds=creds)
+                                        creds=creds, tls=o.tls)
         return ["--access", str(paths["hub"])]
     return write
 
@@ -381,7 +385,8 @@ def launch(o: LaunchOptions) -> int:
     hub = status_sub = None
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
-                                     stop=stop, access=_access_writer(o, g, run, out))
+                                     stop=stop, access=_access_writer(o, g, run, out),
+                                     proto="tls" if o.tls else "tcp")
         meta = {"dess.scenario": sc.to_dict(), "dess.run": run_record(popts, ep, g.ids)}
         from agents.plugins import plugin_info
         if plugin_info(sc) is not None:         # spec, parameters, source hash of a plug-in
@@ -396,7 +401,7 @@ def launch(o: LaunchOptions) -> int:
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
         ids = _own_agents(o, g)
         sec = ("INSECURE: no authentication" if o.insecure
-               else "authentication and access control on")
+               else "authentication and access control on" + (", TLS" if o.tls else ""))
         progress.note(sec)
         progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
                       + " ".join(f"{i}:{c.pid}" for i, c in zip(ids, sup.agents())))

@@ -210,3 +210,21 @@ def test_dead_agent_hidden_by_a_forged_token(tmp_path):
     assert sp3 and max(sp3) <= k_died
     r = dess("replay", "--verify", out / "run.mcap", cwd=tmp_path, timeout=60)
     assert r.returncode == 0 and "verify OK" in r.stdout, r.stdout + r.stderr
+
+
+def test_run_over_tls(tmp_path):
+    """``dess run --tls``: the hub on tls/, every process a mutual-TLS client with its own
+    certificate; the run equals ``dess simulate`` (the refusals: tests/runtime/
+    test_access_tls.py); --tls with --insecure is bad input."""
+    r = dess("run", "--tf", "1", "--run", "tls1", "--tls", "--json", "--no-fig", "--quiet",
+             cwd=tmp_path, timeout=90)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["complete"] and s["deadline_misses"] == 0
+    assert s["security"]["tls"] and s["security"]["mtls"] and s["security"]["acl"]
+    out = tmp_path / "logs" / "tls1"
+    assert (out / "access" / "tls" / "ca.pem").is_file()
+    sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
+    assert np.array_equal(np.load(out / "trajectory.npz")["P_s"], simulate(sc).P_s)
+    r = dess("run", "--tf", "1", "--tls", "--insecure", cwd=tmp_path, timeout=30)
+    assert r.returncode == 2 and "--tls" in r.stderr and "Traceback" not in r.stderr
