@@ -91,6 +91,8 @@ def summary(srv) -> dict:
         "step_ms": stats_ms(c.step_wall),
         "scenario": srv.sc.to_dict(),
         "security": o.transport.security,
+        # what the hub's ACL dropped, per identity (None: not counted, see acl_log)
+        "acl_drops": srv.acl_denials.summary() if srv.acl_denials is not None else None,
     })
     if o.realtime:
         s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),

@@ -117,6 +117,7 @@ class PlantServer:
         self.stop = stop
         self.recorder_alive = False
         self.aborted = None
+        self.acl_denials = None            # an AclDenials (main, --count-acl-drops)
         self.wall_s = self.cpu_s = 0.0
         self._t_start = time.monotonic()
         self._events = scenario_events(sc)
@@ -435,10 +436,15 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
     opts.check()
     load_graph(sc.topology)                      # UsageError before any network activity
     srv = None
+    denials = None
+    if opts.count_acl_drops and opts.transport.access and opts.transport.listen:
+        from dess.runtime.acl_log import AclDenials
+        denials = AclDenials().start()      # before the session opens
 
     def build(session, stop):
         nonlocal srv
         srv = PlantServer(sc, opts, session, stop=stop)
+        srv.acl_denials = denials
         return srv
 
     # the ready file as soon as the session listens (dess run waits for it to start the

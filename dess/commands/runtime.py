@@ -88,6 +88,10 @@ def _check_topology(sc):
     return load_graph(sc.topology)
 
 
+ACL_DROPS_HELP = ("count what the hub's access control drops, per identity, from Zenoh's "
+                  "trace log (acl_drops in the summary; costs one log line per routed message)")
+
+
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
     from dess.studies.run import LaunchOptions, launch
@@ -97,7 +101,7 @@ def _run_handler(args) -> int:
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
-        insecure=args.insecure, tls=args.tls))
+        insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops))
 
 
 def _agent_ids(values) -> list[int]:
@@ -130,7 +134,8 @@ def _plant_handler(args) -> int:
                         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
                         realtime=args.realtime, speed=args.speed,
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
-                        out_dir=args.out, progress=args.progress, ready_file=args.ready_file)
+                        out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
+                        count_acl_drops=args.count_acl_drops)
     try:
         summary = main(sc, opts, figure=_figure(not args.no_fig))
     except RuntimeFailure as e:
@@ -227,6 +232,7 @@ def register(subparsers) -> None:
                    help="no authentication and no access control (by default every process "
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "
                         "them, each to its own keys); the summary says so")
+    p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
     p.add_argument("--tls", action="store_true",
                    help="the hub on tls/127.0.0.1:PORT with per-run certificates (a CA, the "
                         "hub's, one per identity: mutual TLS) in logs/<run>/access/tls/")
@@ -241,6 +247,7 @@ def register(subparsers) -> None:
     _add_run_id(p)
     _add_zenoh(p)
     _add_timing(p)
+    p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
     p.add_argument("--wait-recorder", action="store_true",
                    help="also wait for the recorder's liveliness token before starting")
     p.add_argument("--ready-file", metavar="FILE", default=None,

@@ -55,6 +55,7 @@ class LaunchOptions:
     external: tuple = ()                # agent ids left to processes started by the user
     insecure: bool = False              # no authentication / access control (explicit)
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
+    count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
 
 
 def new_run_id() -> str:
@@ -248,6 +249,8 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args += ["--deadline-ms", repr(o.deadline_ms)]
     if not o.fig:
         args.append("--no-fig")
+    if o.count_acl_drops:
+        args.append("--count-acl-drops")
     return args
 
 

@@ -3,7 +3,7 @@ with a wrong password (refused), and with another agent's credentials (agent 4's
 setpoints for agent 3, forged ``done`` statuses, forged link changes and a forged liveliness
 token for agent 3 are dropped by the hub's access control; it cannot read what agent 4 may not
 read). The run finishes, its trajectory equals ``dess simulate``, ``replay --verify`` passes,
-and nothing forged is in the log."""
+nothing forged is in the log, and the hub counted what its ACL dropped, per identity."""
 from __future__ import annotations
 
 import json
@@ -47,7 +47,8 @@ def test_attacks_on_a_real_run(tmp_path):
     run = "atk1"
     # agent 10 is started by this test (with its own access file) once the attacker is in:
     # the plant waits for it, so the attacks cannot miss the run however fast lockstep goes
-    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10")
+    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10",
+               "--count-acl-drops")
     hub, _plant, _rec, _agents = L.pids()
     acc = tmp_path / "logs" / run / "access"
     roles = {"plant", "recorder", "links", *(f"agent-{i}" for i in range(1, 11))}
@@ -115,6 +116,14 @@ def test_attacks_on_a_real_run(tmp_path):
     assert summary["security"]["auth"] and summary["security"]["acl"]
     assert summary["insecure"] is False
     assert summary["link_changes"] in ([], None, 0)
+    # the hub counted its ACL drops (--count-acl-drops): all agent 4's, its two tokens, its
+    # three forbidden subscribers, and the puts it made while the plant ran (it went on
+    # putting until the launcher exited, after the plant's summary)
+    drops = summary["acl_drops"]
+    assert drops["by_identity"] == {"agent-4": drops["total"]}
+    assert drops["by_action"]["liveliness_token ingress"] == 2
+    assert drops["by_action"]["declare_subscriber ingress"] == 3
+    assert sent // 4 <= drops["by_action"]["put ingress"] <= sent
     assert seen["own"] > 0                   # the session worked: its own measurements came
     assert seen["status"] == seen["meas3"] == 0      # nothing it may not read ...
     assert seen["keys"] <= may_read, seen["keys"] - may_read
