@@ -19,7 +19,9 @@
 5. security: lockstep steps/s (and, with ``--security-rt S``, the real-time loop p99) with
    authentication and access control on (the default) beside the same run with
    ``--insecure``, alternated ``--security-pairs`` times in this one invocation (best of each
-   kept); the ratio must stay >= 0.9. ``--only-security`` runs just this part.
+   kept); the ratio must stay >= 0.9. Also over TLS (``--tls``) and with the hub counting its
+   ACL drops (``--count-acl-drops``), each against the secure run. ``--only-security`` runs
+   just this part.
 Targets: >= 700 steps/s on 2 cores, <= 10 s total, 0 misses, p99 loop <= 8 ms.
 """
 from __future__ import annotations
@@ -116,16 +118,23 @@ def mcap_writer_cost(n: int = 20000) -> float:
         return (time.perf_counter() - t) / n
 
 
+VARIANTS = (("secure", []), ("insecure", ["--insecure"]), ("tls", ["--tls"]),
+            ("acl-count", ["--count-acl-drops"]))
+
+
 def security_cost(cwd: Path, tf: float, pairs: int, rt_s: float = 0.0) -> dict:
-    """Lockstep steps/s with auth + ACL and with --insecure, alternated ``pairs`` times (best
-    of each), and optionally the real-time loop p99 of each for ``rt_s`` seconds."""
-    best = {"secure": 0.0, "insecure": 0.0}
+    """Lockstep steps/s with auth + ACL, with --insecure, over TLS (mutual, + auth + ACL) and
+    with the ACL drops counted from Zenoh's trace log, alternated ``pairs`` times (best of
+    each), and optionally the real-time loop p99 of secure / insecure for ``rt_s`` seconds."""
+    best = {name: 0.0 for name, _ in VARIANTS}
     for _ in range(pairs):
-        for name, extra in (("secure", []), ("insecure", ["--insecure"])):
+        for name, extra in VARIANTS:
             s, _w, _r = dess_run(cwd, "--tf", tf, "--no-fig", "--quiet", *extra)
             assert s["insecure"] is (name == "insecure")
             best[name] = max(best[name], s["steps_per_s"])
-    res = {"steps_per_s": best, "ratio": best["secure"] / best["insecure"]}
+    res = {"steps_per_s": best, "ratio": best["secure"] / best["insecure"],
+           "tls_ratio": best["tls"] / best["secure"],
+           "count_ratio": best["acl-count"] / best["secure"]}
     if rt_s > 0:
         res["rt_loop_p99_ms"] = {}
         for name, extra in (("secure", []), ("insecure", ["--insecure"])):
@@ -141,6 +150,9 @@ def print_security(cwd: Path, a) -> None:
     print(f"security: lockstep {b['secure']:.0f} steps/s with authentication + access control, "
           f"{b['insecure']:.0f} with --insecure (best of {a.security_pairs} alternated runs "
           f"each): ratio {r['ratio']:.3f} (target >= 0.9)")
+    print(f"  over TLS (--tls, mutual): {b['tls']:.0f} steps/s, {r['tls_ratio']:.3f} of the tcp "
+          f"secure run; counting ACL drops (--count-acl-drops): {b['acl-count']:.0f} steps/s, "
+          f"{r['count_ratio']:.3f} of it")
     if "rt_loop_p99_ms" in r:
         (ps, ms), (pi, mi) = r["rt_loop_p99_ms"]["secure"], r["rt_loop_p99_ms"]["insecure"]
         print(f"  real time {a.security_rt:g} s: loop p99 {ps:.2f} ms / {ms} misses secure, "

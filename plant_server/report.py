@@ -13,6 +13,9 @@ from dess.config.files import atomic_write_json
 from dess.runtime.process import stats_ms
 
 
+PHASES = ("publish", "wait", "advance", "status")
+
+
 @dataclass
 class PlantCounters:
     """Messages and timings of one plant run (the gate counts the setpoints)."""
@@ -25,6 +28,9 @@ class PlantCounters:
     step_wall: list = field(default_factory=list)    # whole step incl. integration, s
     lateness: list = field(default_factory=list)     # real time: tick start - scheduled tick, s
     loop: list = field(default_factory=list)         # real time: scheduled tick -> step done, s
+    # where a step's time goes, s per step: publishing meas(k), waiting for the setpoints,
+    # integrating, the status (what the loop waits for under load)
+    phases: dict = field(default_factory=lambda: {p: [] for p in PHASES})
     overruns: int = 0
 
     def __post_init__(self):
@@ -97,8 +103,29 @@ def summary(srv) -> dict:
     if o.realtime:
         s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),
                          "tick_lateness_ms": stats_ms(c.lateness),
-                         "loop_ms": stats_ms(c.loop), "overruns": c.overruns}
+                         "loop_ms": stats_ms(c.loop), "overruns": c.overruns,
+                         "phase_ms": phase_stats(c), "scheduling": _scheduling()}
     return s
+
+
+def _scheduling() -> dict:
+    from dess.runtime.realtime import current
+    return current()
+
+
+def phase_stats(c: PlantCounters) -> dict:
+    """Each phase's p50 / p99 / max, and its mean over the slowest 1 % of the loops (which
+    phase makes the p99)."""
+    out = {p: stats_ms(v) for p, v in c.phases.items()}
+    n = min(len(c.loop), *(len(v) for v in c.phases.values()))
+    if n:
+        worst = sorted(range(n), key=lambda k: c.loop[k])[-max(1, n // 100):]
+        out["slowest_1pct_mean_ms"] = {
+            "tick_lateness": round(sum(c.lateness[k] for k in worst) / len(worst) * 1e3, 3)
+            if len(c.lateness) >= n else None,
+            **{p: round(sum(v[k] for k in worst) / len(worst) * 1e3, 3)
+               for p, v in c.phases.items()}}
+    return out
 
 
 def write_outputs(out_dir, res, summary: dict, figure=None, warn=None) -> dict:

@@ -346,16 +346,25 @@ class PlantServer:
                     self.pub_links_to[i].put(wire.encode("links", part))
                 self.pub_links.put(wire.encode("links", msg))
         gate.begin(k)
-        t_pub = time.perf_counter()
+        pc = time.perf_counter
+        t_pub = pc()
         self._publish_meas(plant.measure())
+        t_out = pc()
         self._collect((tick if tick is not None else t_pub) + self.deadline_s)
+        t_in = pc()
         if gate.complete():
-            c.rtt.append(time.perf_counter() - t_pub)
+            c.rtt.append(t_in - t_pub)
         P = gate.apply(self._wall())
         row0 = plant._row - 1
         plant.advance(P)
+        t_adv = pc()
         self._status(k, plant.clipped, plant.done, self._events_in(k), row0)
-        t_done = time.perf_counter()
+        t_done = pc()
+        ph = c.phases
+        ph["publish"].append(t_out - t_pub)
+        ph["wait"].append(t_in - t_out)
+        ph["advance"].append(t_adv - t_in)
+        ph["status"].append(t_done - t_adv)
         c.step_wall.append(t_done - t_pub)
         if tick is not None:
             c.loop.append(t_done - tick)

@@ -23,6 +23,10 @@ def _add_timing(p, plant: bool = True):
     g = p.add_argument_group("time and failure")
     g.add_argument("--realtime", action="store_true",
                    help="pace the plant to the wall clock; agents act asynchronously")
+    g.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="real-time scheduling (SCHED_FIFO, priority 1..99) for the plant and "
+                        "the agents: their wake-ups no longer wait behind other processes on "
+                        "a loaded host (needs root or an rtprio limit)")
     if plant:
         g.add_argument("--speed", type=positive_float("speed"), default=1.0, metavar="X",
                        help="real-time speed factor (2 = twice as fast as real time)")
@@ -101,7 +105,8 @@ def _run_handler(args) -> int:
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
-        insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops))
+        insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops,
+        rt_priority=args.rt_priority))
 
 
 def _agent_ids(values) -> list[int]:
@@ -136,6 +141,8 @@ def _plant_handler(args) -> int:
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
                         out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
                         count_acl_drops=args.count_acl_drops)
+    from dess.runtime.realtime import set_priority
+    set_priority(args.rt_priority)            # before the session: Zenoh's threads inherit it
     try:
         summary = main(sc, opts, figure=_figure(not args.no_fig))
     except RuntimeFailure as e:
@@ -159,6 +166,8 @@ def _agent_handler(args) -> int:
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
                         quiet=args.quiet, stats_out=args.stats_out)
+    from dess.runtime.realtime import set_priority
+    set_priority(args.rt_priority)
     try:
         return main(i, sc, opts)
     except RuntimeFailure as e:

@@ -56,6 +56,7 @@ class LaunchOptions:
     insecure: bool = False              # no authentication / access control (explicit)
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
     count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
+    rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
 
 
 def new_run_id() -> str:
@@ -230,6 +231,8 @@ def _prepare(o: LaunchOptions):
     bad = [i for i in o.external if i not in g.ids]
     if bad:
         raise UsageError(f"--external-agent {bad[0]}: not an agent of topology {g.name!r}")
+    from dess.runtime.realtime import probe_priority
+    probe_priority(o.rt_priority)                          # one line now, not in a child
     if o.tls and o.insecure:
         raise UsageError("--tls needs the access files: not with --insecure")
     if o.port is not None and not 0 < o.port < 65536:
@@ -251,6 +254,8 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args.append("--no-fig")
     if o.count_acl_drops:
         args.append("--count-acl-drops")
+    if o.rt_priority is not None:
+        args += ["--rt-priority", str(o.rt_priority)]
     return args
 
 
@@ -265,7 +270,8 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
     rec = sup.start("recorder", ["record", "--run", run, "--out", str(out / "run.mcap"),
                                  *hub("recorder"), "--metadata-json",
                                  str(out / "metadata.json"), "--print-counts"])
-    rt = ["--realtime"] if o.realtime else []
+    rt = (["--realtime"] if o.realtime else []) + (
+        ["--rt-priority", str(o.rt_priority)] if o.rt_priority is not None else [])
     for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
                                 *hub(f"agent-{i}"), *rt,
