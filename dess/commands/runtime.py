@@ -23,6 +23,10 @@ def _add_timing(p, plant: bool = True):
     g = p.add_argument_group("time and failure")
     g.add_argument("--realtime", action="store_true",
                    help="pace the plant to the wall clock; agents act asynchronously")
+    g.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="real-time scheduling (SCHED_FIFO, priority 1..99) for the plant and "
+                        "the agents: their wake-ups no longer wait behind other processes on "
+                        "a loaded host (needs root or an rtprio limit)")
     if plant:
         g.add_argument("--speed", type=positive_float("speed"), default=1.0, metavar="X",
                        help="real-time speed factor (2 = twice as fast as real time)")
@@ -88,6 +92,10 @@ def _check_topology(sc):
     return graph_for(sc)
 
 
+ACL_DROPS_HELP = ("count what the hub's access control drops, per identity, from Zenoh's "
+                  "trace log (acl_drops in the summary; costs one log line per routed message)")
+
+
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
     from dess.studies.run import LaunchOptions, launch
@@ -97,7 +105,8 @@ def _run_handler(args) -> int:
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
-        insecure=args.insecure))
+        insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops,
+        rt_priority=args.rt_priority))
 
 
 def _agent_ids(values) -> list[int]:
@@ -130,7 +139,10 @@ def _plant_handler(args) -> int:
                         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
                         realtime=args.realtime, speed=args.speed,
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
-                        out_dir=args.out, progress=args.progress, ready_file=args.ready_file)
+                        out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
+                        count_acl_drops=args.count_acl_drops)
+    from dess.runtime.realtime import set_priority
+    set_priority(args.rt_priority)            # before the session: Zenoh's threads inherit it
     try:
         summary = main(sc, opts, figure=_figure(not args.no_fig))
     except RuntimeFailure as e:
@@ -155,6 +167,8 @@ def _agent_handler(args) -> int:
     g = agent_graph(sc, opts)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
+    from dess.runtime.realtime import set_priority
+    set_priority(args.rt_priority)
     try:
         return main(i, sc, opts)
     except RuntimeFailure as e:
@@ -228,6 +242,10 @@ def register(subparsers) -> None:
                    help="no authentication and no access control (by default every process "
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "
                         "them, each to its own keys); the summary says so")
+    p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
+    p.add_argument("--tls", action="store_true",
+                   help="the hub on tls/127.0.0.1:PORT with per-run certificates (a CA, the "
+                        "hub's, one per identity: mutual TLS) in logs/<run>/access/tls/")
     p.set_defaults(func=_run_handler)
 
     # ---- plant
@@ -239,6 +257,7 @@ def register(subparsers) -> None:
     _add_run_id(p)
     _add_zenoh(p)
     _add_timing(p)
+    p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
     p.add_argument("--wait-recorder", action="store_true",
                    help="also wait for the recorder's liveliness token before starting")
     p.add_argument("--ready-file", metavar="FILE", default=None,

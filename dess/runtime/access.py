@@ -2,14 +2,21 @@
 
 Every process of a run has an identity (a Zenoh username):
 
-    plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links
-                (the confirmed changes); reads agent/*/setpoint|used and ctl/links;
+    plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links/*
+                (the confirmed changes: ctl/links/confirmed, and ctl/links/<i> those of
+                agent i's links); reads agent/*/setpoint|used and ctl/links (requests);
                 serves plant/config; its token alive/plant; watches alive/**
     recorder    reads dess/<run>/**; asks plant/config; its token alive/recorder
     agent-<i>   publishes only dess/<run>/agent/<i>/... and its token alive/agent/<i>; reads
-                gen/<j>/meas of itself and the neighbours it receives from, ctl/links;
+                gen/<j>/meas of itself and the neighbours it receives from, ctl/links/<i>;
                 watches alive/plant; asks plant/config (its run's scenario)
-    links       ``dess links set``: publishes ctl/links; reads ctl/links and plant/status
+    links       ``dess links set``: publishes ctl/links (requests); reads
+                ctl/links/confirmed and plant/status
+
+Who sent a message is known from its key alone: the hub lets only one identity put on each
+key (Zenoh's sample ``source_info`` and attachments are set by the sender and not checked by
+the hub, so they prove nothing). Hence ``done`` counts only on ``plant/status``, link changes
+an agent obeys only on ``ctl/links/<i>`` (the plant's), requests only on ``ctl/links``.
     launcher    ``dess run`` itself: reads plant/status; watches alive/**
 
 The hub (the plant's session in ``dess run``, ``dess router`` otherwise) holds the user
@@ -77,7 +84,7 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     d = f"dess/{run}"
     if role == "plant":
         return {"pub": [f"{d}/gen/*/meas", f"{d}/plant/status", f"{d}/plant/config",
-                        f"{d}/ctl/links"],
+                        f"{d}/ctl/links/*"],
                 "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links"],
                 "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
                 "serve": [f"{d}/plant/config"]}
@@ -85,7 +92,8 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
         return {"sub": [f"{d}/**"], "token": [f"{d}/alive/recorder"],
                 "watch": [f"{d}/alive/**"], "ask": [f"{d}/plant/config"]}
     if role == "links":
-        return {"pub": [f"{d}/ctl/links"], "sub": [f"{d}/ctl/links", f"{d}/plant/status"],
+        return {"pub": [f"{d}/ctl/links"],
+                "sub": [f"{d}/ctl/links/confirmed", f"{d}/plant/status"],
                 "watch": [f"{d}/alive/plant"]}
     if role == "launcher":
         return {"sub": [f"{d}/plant/status"], "watch": [f"{d}/alive/**"]}
@@ -93,14 +101,15 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
         i = int(role.split("-", 1)[1])
         reads = [i, *sorted(set(neighbours.get(i, ())) - {i})]
         return {"pub": [f"{d}/agent/{i}/setpoint", f"{d}/agent/{i}/used"],
-                "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links"],
+                "sub": [*(f"{d}/gen/{j}/meas" for j in reads), f"{d}/ctl/links/{i}"],
                 "token": [f"{d}/alive/agent/{i}"], "watch": [f"{d}/alive/plant"],
                 "ask": [f"{d}/plant/config"]}        # the run's scenario (an agent in any language)
     raise ValueError(f"unknown role {role!r}")
 
 
-def acl(run: str, ids, neighbours: dict) -> dict:
-    """The hub's ``access_control`` section: deny by default, each identity its rules."""
+def acl(run: str, ids, neighbours: dict, tls: bool = False) -> dict:
+    """The hub's ``access_control`` section: deny by default, each identity its rules
+    (``tls``: an identity is its username *and* its certificate's common name)."""
     rules, subjects, policies = [], [], []
     for role in roles(ids):
         rids = []
@@ -115,27 +124,46 @@ def acl(run: str, ids, neighbours: dict) -> dict:
                 rules.append({"id": rid, "permission": "allow", "flows": [flow],
                               "messages": messages, "key_exprs": list(ks)})
                 rids.append(rid)
-        subjects.append({"id": role, "usernames": [role]})
+        subj = {"id": role, "usernames": [role]}
+        if tls:                      # both must match (Zenoh ANDs a subject's fields)
+            subj["cert_common_names"] = [role]
+        subjects.append(subj)
         policies.append({"id": role, "rules": rids, "subjects": [role]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
 
 # ---------------------------------------------------------------------------- configurations
-def client_config(role: str, password: str, connect) -> dict:
-    """A complete Zenoh client configuration for ``role`` (``zenoh.Config.from_json5``)."""
+def client_config(role: str, password: str, connect, tls_dir: Path | None = None) -> dict:
+    """A complete Zenoh client configuration for ``role`` (``zenoh.Config.from_json5``);
+    ``tls_dir``: the run's certificates (:mod:`dess.runtime.certs`) - the hub is verified
+    against the run's CA and the client shows its own certificate (mutual TLS)."""
+    tr = {"auth": {"usrpwd": {"user": role, "password": password}}}
+    if tls_dir is not None:
+        tr["link"] = {"tls": {"root_ca_certificate": str(tls_dir / "ca.pem"),
+                              "connect_certificate": str(tls_dir / f"{role}.pem"),
+                              "connect_private_key": str(tls_dir / f"{role}.key"),
+                              "enable_mtls": True, "verify_name_on_connect": True}}
     return {"mode": "client", "connect": {"endpoints": list(connect)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"user": role, "password": password}}}}
+            "transport": tr}
 
 
-def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path) -> dict:
-    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL."""
+def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path,
+               tls_dir: Path | None = None) -> dict:
+    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL;
+    ``tls_dir``: its certificate, and every client must show one of the run's CA (mTLS)."""
+    tr = {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
+                              "dictionary_file": str(dictionary)}}}
+    if tls_dir is not None:
+        tr["link"] = {"tls": {"root_ca_certificate": str(tls_dir / "ca.pem"),
+                              "listen_certificate": str(tls_dir / "hub.pem"),
+                              "listen_private_key": str(tls_dir / "hub.key"),
+                              "enable_mtls": True, "close_link_on_expiration": True}}
     return {"mode": "router", "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-            "transport": {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
-                                              "dictionary_file": str(dictionary)}}},
-            "access_control": acl(run, ids, neighbours)}
+            "transport": tr,
+            "access_control": acl(run, ids, neighbours, tls=tls_dir is not None)}
 
 
 def _write_private(path: Path, text: str) -> None:
@@ -144,24 +172,37 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
-                     creds: dict | None = None, hub_dir=None) -> dict[str, Path]:
+                     creds: dict | None = None, hub_dir=None, tls: bool = False,
+                     tls_hosts=None) -> dict[str, Path]:
     """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
     and "users" for the hub's configuration and its dictionary (``hub_dir``: ``out`` as
-    the hub sees it, e.g. inside a container; default ``out`` itself)."""
+    the hub sees it, e.g. inside a container; default ``out`` itself). ``tls``: also the
+    run's certificates in ``out/tls/`` (for ``tls_hosts``: the names / addresses the clients
+    reach the hub at, besides those of the ``connect`` endpoints, 127.0.0.1 and localhost),
+    named in every file; with ``hub_dir`` the folder must be mounted there in every
+    container."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     creds = creds or new_credentials(ids)
     _write_private(out / "users.txt", "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
-    dictionary = (Path(hub_dir) if hub_dir else out.resolve()) / "users.txt"
+    base = Path(hub_dir) if hub_dir else out.resolve()
+    dictionary = base / "users.txt"
     paths = {"users": out / "users.txt"}
+    tls_dir = None
+    if tls:
+        from dess.runtime.certs import DEFAULT_HOSTS, write_tls
+        from dess.runtime.transport import parse_endpoint
+        hosts = [*(tls_hosts or ()), *(parse_endpoint(e)[1] for e in connect), *DEFAULT_HOSTS]
+        paths["tls"] = write_tls(out / "tls", roles(ids), hosts)["ca"].parent
+        tls_dir = base / "tls"
     for r in roles(ids):
         paths[r] = out / f"{r}.json5"
-        _write_private(paths[r], json.dumps(client_config(r, creds[r], connect), indent=2)
-                       + "\n")
+        _write_private(paths[r], json.dumps(client_config(r, creds[r], connect, tls_dir),
+                                            indent=2) + "\n")
     paths["hub"] = out / "hub.json5"
     _write_private(paths["hub"], json.dumps(
-        hub_config(run, ids, neighbours, creds, listen, dictionary), indent=2) + "\n")
+        hub_config(run, ids, neighbours, creds, listen, dictionary, tls_dir), indent=2) + "\n")
     return paths
 
 
@@ -189,4 +230,6 @@ def access_summary(conf) -> dict:
     return {"auth": get("transport/auth/usrpwd/user") is not None,
             "user": get("transport/auth/usrpwd/user"),
             "dictionary": get("transport/auth/usrpwd/dictionary_file") is not None,
-            "acl": acl_on}
+            "acl": acl_on,
+            "tls": get("transport/link/tls/root_ca_certificate") is not None,
+            "mtls": bool(get("transport/link/tls/enable_mtls"))}

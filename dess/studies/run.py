@@ -57,6 +57,9 @@ class LaunchOptions:
     fig: bool = True
     external: tuple = ()                # agent ids left to processes started by the user
     insecure: bool = False              # no authentication / access control (explicit)
+    tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
+    count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
+    rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
 
 
 def new_run_id() -> str:
@@ -113,7 +116,8 @@ class PlantStartError(RuntimeError):
 
 
 def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
-                     timeout_s: float = 60.0, stop=None, access=None) -> tuple[Child, str]:
+                     timeout_s: float = 60.0, stop=None, access=None,
+                     proto: str = "tcp") -> tuple[Child, str]:
     """Start the plant listening on ``port`` (default: a free one; another if that one is
     taken by the time the plant binds it); (plant child, endpoint) once it listens (its ready
     file). ``access(ep)``: writes the run's access files for hub endpoint ``ep`` and returns
@@ -124,7 +128,7 @@ def _start_plant_hub(sup: Supervisor, plant_args: list[str], port: int | None,
     ready = sup.out / "plant.ready.json"
     for _ in range(1 if port is not None else 5):
         p = port if port is not None else zconf.free_port()
-        ep = f"tcp/127.0.0.1:{p}"
+        ep = f"{proto}/127.0.0.1:{p}"
         ready.unlink(missing_ok=True)
         hub = access(ep) if access is not None else ["--listen", ep, "--insecure"]
         plant = sup.start("plant", [*plant_args, *hub, "--ready-file", str(ready)])
@@ -220,6 +224,10 @@ def _prepare(o: LaunchOptions):
     bad = [i for i in o.external if i not in g.ids]
     if bad:
         raise UsageError(f"--external-agent {bad[0]}: not an agent of the case (agents 1..{g.n})")
+    from dess.runtime.realtime import probe_priority
+    probe_priority(o.rt_priority)                          # one line now, not in a child
+    if o.tls and o.insecure:
+        raise UsageError("--tls needs the access files: not with --insecure")
     if o.port is not None and not 0 < o.port < 65536:
         raise UsageError(f"--port must be 1..65535, got {o.port}")
     if o.port is not None:
@@ -237,6 +245,10 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args += ["--deadline-ms", repr(o.deadline_ms)]
     if not o.fig:
         args.append("--no-fig")
+    if o.count_acl_drops:
+        args.append("--count-acl-drops")
+    if o.rt_priority is not None:
+        args += ["--rt-priority", str(o.rt_priority)]
     return args
 
 
@@ -252,7 +264,8 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
                    scen_path: Path) -> Child:
     """The recorder and one agent per generator, clients of the hub; the recorder."""
     rec = sup.start("recorder", recorder_args(run, out, _hub_args(o, ep, out, "recorder")))
-    rt = ["--realtime"] if o.realtime else []
+    rt = (["--realtime"] if o.realtime else []) + (
+        ["--rt-priority", str(o.rt_priority)] if o.rt_priority is not None else [])
     for i in _own_agents(o, g):
         sup.start(f"agent{i}", ["agent", "--id", str(i), str(scen_path), "--run", run,
                                 "--graph", str(out / "graph.toml"), *_hub_args(o, ep, out, f"agent-{i}"), *rt,
@@ -274,7 +287,7 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
 
     def write(ep: str) -> list[str]:
         paths = access.write_access_dir(out / "access", run, g.ids, neighbours, [ep], [ep],
-                                        creds=creds)
+                                        creds=creds, tls=o.tls)
         return ["--access", str(paths["hub"])]
     return write
 
@@ -396,7 +409,8 @@ def launch(o: LaunchOptions) -> int:
     finished = False
     try:
         plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
-                                     stop=stop, access=_access_writer(o, g, run, out))
+                                     stop=stop, access=_access_writer(o, g, run, out),
+                                     proto="tls" if o.tls else "tcp")
         meta = {"dess.scenario": sc.to_dict(), "dess.run": run_record(popts, ep, g.ids)}
         from agents.plugins import plugin_info
         if plugin_info(sc) is not None:         # spec, parameters, source hash of a plug-in
@@ -412,7 +426,7 @@ def launch(o: LaunchOptions) -> int:
         recw = RecorderWatch(sup, rec, run, out, _hub_args(o, ep, out, "recorder"))
         ids = _own_agents(o, g)
         sec = ("INSECURE: no authentication" if o.insecure
-               else "authentication and access control on")
+               else "authentication and access control on" + (", TLS" if o.tls else ""))
         progress.note(sec)
         progress.note(f"hub {ep}; plant pid {plant.pid}, recorder pid {rec.pid}, agents "
                       + " ".join(f"{i}:{c.pid}" for i, c in zip(ids, sup.agents())))
