@@ -186,7 +186,22 @@ def cmd_paper(args):
     sc = _prepare(args)
     if sc.fault_bus is None:
         raise UsageError("dess paper compares critical clearing times: it needs a fault (--fault-bus)")
-    report = run_paper(sc, out, tol=tol, quiet=args.quiet)
+    choices = None
+    if not args.no_choices:           # the paper-choices section: its file checked before any work
+        from dess.studies.paper_choices import STUDY_FILES, prepare
+        study = prepare(sc, args.choices)
+        if study is None:
+            sys.stderr.write(f"dess paper: warning: studies/{STUDY_FILES[sc.model]} is not here (it ships with a "
+                             "source checkout; --choices FILE): the section of the paper's unstated choices is "
+                             "left out\n")
+        else:
+            from dess.studies.executors import make_executor
+            choices = (make_executor(args.jobs, args.scheduler), study)
+    try:
+        report = run_paper(sc, out, tol=tol, quiet=args.quiet, choices=choices)
+    finally:
+        if choices is not None:
+            choices[0].close()
     if args.json:
         _json_out(report)
     else:
@@ -229,4 +244,11 @@ def register(sub):
     p.add_argument("--tol", type=positive_float("tol"), default=0.001, help="CCT resolution, s (default 0.001)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
+    g = p.add_argument_group("the paper's unstated choices (a section of the report, cached in OUT/choices/)")
+    g.add_argument("--no-choices", action="store_true", help="leave the section out (quick runs)")
+    g.add_argument("--choices", metavar="FILE", help="the study to run (default: studies/paper_choices.toml, "
+                   "or paper_choices_detailed.toml with --model detailed)")
+    from dess.config.numbers import whole
+    g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
+    g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
     p.set_defaults(func=cmd_paper)

@@ -114,10 +114,15 @@ class Scenario:
     k_ci: float = param(15.0, "control", "gain k_ci", unit="pu/rad", flag="--k-ci", range=NONNEG)
     alpha: float = param(1.0, "control", "PFL damping gain", unit="pu/(rad/s)", flag="--alpha", range=NONNEG)
     beta: float = param(0.0, "control", "PFL cancellation parameter (agents/controllers.py)", flag="--beta")
-    anti_windup: str = param("none", "control", "none (paper: not stated) | clamp (conditional integration)",
+    # clamp by default: a PI whose output saturates needs an anti-windup, or its integral winds up
+    # while the storage sits at its limit (Astrom & Hagglund, Advanced PID Control, 2006, ch. 3.5);
+    # the paper states none, so "none" stays one flag away (the choices study reports both)
+    anti_windup: str = param("clamp", "control", "clamp (conditional integration: the integral holds while the "
+                             "output is saturated outward) | none (the paper states no anti-windup)",
                              flag="--anti-windup", kind="str", choices=ANTI_WINDUP)
-    integrator: str = param("forward", "control", "discretisation of the PI integral", flag="--integrator",
-                            kind="str", choices=INTEGRATORS)
+    # forward by default: Simulink's discrete-time integrator default (the paper's tool; it states none)
+    integrator: str = param("forward", "control", "discretisation of the PI integral: forward (Simulink's default) "
+                            "| backward", flag="--integrator", kind="str", choices=INTEGRATORS)
     base_mva: float = param(100.0, "control", "storage and controller power base", unit="MVA", flag="--base-mva",
                             range=POSITIVE)
     # --- communication links (dess.runtime.links); None = not set ---
@@ -148,8 +153,11 @@ class Scenario:
                          flag="--exciter", kind="str", choices=EXCITERS)
     pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller",
                      flag="--pss", kind="str", choices=PSS_TYPES)
-    governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines", flag="--governor",
-                           kind="bool")
+    # off by default: the SimPowerSystems 39-bus data script the paper's model is (machines_detailed.csv,
+    # exciters_sexs.csv) has machines, exciters and MB-PSS but no turbine-governor data
+    governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines, with PSS/E example "
+                           "settings (plant_server/detailed/governor.py; the paper's Simulink data have none)",
+                           flag="--governor", kind="bool")
     storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
                                flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
     D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D")

@@ -11,7 +11,7 @@ from dess.config.files import atomic_write_json, atomic_write_text
 from dess.config.scenario import Scenario
 from dess.studies.experiments import cct, eig, stderr_progress
 from dess.studies.kron import kron_data
-from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, fig5_sweeps, fmt_s as _fmt,
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, choices_section, fig5_sweeps, fmt_s as _fmt,
                                        paper_scenario_differences, params_for)
 from dess.studies.plots import control_text, fig2, fig4, fig6, model_text
 from dess.studies.simulate import simulate
@@ -26,14 +26,16 @@ def featured_text(sc: Scenario) -> str:
             f"{sc.integrator} integral")
 
 
-def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
+def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False, choices=None) -> dict:
     """Every configuration of CONFIGS (both storage models) for the CCT tables. The scenario's
     controller, topology, storage model and integrator choose the featured run: Fig. 4 and Fig. 6
     show it, Fig. 5 sweeps every controller on its topology, storage model and integrator, and it
-    is added to the tables when CONFIGS does not contain it."""
+    is added to the tables when CONFIGS does not contain it. ``choices``: (executor, study file
+    or None for the shipped one) to add the section of the paper's unstated choices
+    (dess.studies.paper_choices); None skips it."""
     if base.model == "detailed":
         from dess.studies.paper_detailed import run_paper_detailed
-        return run_paper_detailed(base, out, tol=tol, quiet=quiet)
+        return run_paper_detailed(base, out, tol=tol, quiet=quiet, choices=choices)
     from agents.plugins import resolve
     if not resolve(base.controller).has_linear:
         from dess.config.errors import UsageError
@@ -92,6 +94,7 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s,
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     diffs = paper_scenario_differences(base)
+    ch = choices_section(base, out, choices, quiet)
     report = {"cct": rows, "featured": {"controller": base.controller, **controller_fields(base), "topology": base.topology,
                                         "storage_model": base.storage_model, "integrator": base.integrator},
               "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",
@@ -103,13 +106,17 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False)
               "wall_time_s": round(time.time() - t0, 2)}
     if not diffs:
         report["paper_cct_s"] = PAPER_CCT_S
+    if ch is not None:
+        from dess.studies.paper_choices import to_json
+        report["choices"] = to_json(ch)
     atomic_write_json(out / "results.json", report)
-    atomic_write_text(out / "report.md", _markdown(rows, report, base, configs))
-    log(f"wrote {out}/report.md, results.json, fig2.png, fig4.png, fig5.png, fig6.png")
+    atomic_write_text(out / "report.md", _markdown(rows, report, base, configs, ch))
+    log(f"wrote {out}/report.md, results.json, fig2.png, fig4.png, fig5.png, fig6.png"
+        + (", choices.png" if ch is not None else ""))
     return report
 
 
-def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
+def _markdown(rows, report, base: Scenario, configs=CONFIGS, choices=None) -> str:
     from dess.studies.plots import fault_text, lines_text
 
     def get(model, ctrl, topo, integ="forward"):
@@ -168,6 +175,9 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS) -> str:
     if any(r.get("status") != "found" for r in rows):
         lines += ["", "A cell without a number: the search found no CCT in its range (stable up to the largest "
                   "clearing time tried, or unstable at every one)."]
+    if choices is not None:
+        from dess.studies.paper_choices import markdown as choices_markdown
+        lines += choices_markdown(choices)
     lines += ["", f"## At the clearing time of the scenario ({base.clear_s * 1e3:.0f} ms), storage at the terminal bus", "",
               "| controller | stable | stabilisation time | max abs Δf | final COI Δf | storage saturated (agent-s) |", "|---|---|---|---|---|---|"]
     for ctrl, topo, integ in configs:

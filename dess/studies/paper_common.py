@@ -8,7 +8,8 @@ PAPER_CCT_S = {"pss": 0.235, "pfl": 0.26, "coop": 0.27}      # Sec. IV of the pa
 
 PAPER_SCENARIO_FIELDS = ("fault_bus", "trip", "t_fault_s", "fault_r_pu", "fault_x_pu", "tf_s", "Ts_s", "limit_frac",
                          "k_p", "k_i", "k_cp", "k_ci", "alpha", "beta", "base_mva", "D_pu", "max_angle_deg",
-                         "freq_band_hz", "links_file", "drop", "delay_ms", "jitter_ms", "anti_windup")
+                         "freq_band_hz", "links_file", "drop", "delay_ms", "jitter_ms")
+# not here: what the paper does not state (anti-windup, integrator, storage model: the choices study)
 
 
 def paper_scenario_differences(sc: Scenario) -> list[str]:
@@ -72,8 +73,22 @@ def fig5_sweeps(base: Scenario, runs, clear_times, out, quiet: bool) -> dict:
         sweeps[name] = clearing_sweep(sc, clear_times, progress=prog)
         if prog:
             prog.close()
-    fig5(sweeps, out / "fig5.png", sc=base,
-         note=f"storage at the {'terminal bus' if base.storage_model == 'terminal' else 'swing equation'}, "
-              f"{base.topology} graph, {base.integrator}-Euler integral")
+    fig5(sweeps, out / "fig5.png", sc=base, note=fig5_note(base))
     return sweeps
 
+
+def fig5_note(sc: Scenario) -> str:
+    """The settings a Fig. 5 is drawn on, under its title."""
+    return (f"storage at the {'terminal bus' if sc.storage_model == 'terminal' else 'swing equation'}, "
+            f"{sc.topology} graph, {sc.integrator}-Euler integral, anti-windup {sc.anti_windup}")
+
+
+
+def choices_section(base: Scenario, out, choices, quiet: bool):
+    """The paper-choices section of both reports (dess.studies.paper_choices): ``choices`` is
+    (executor, study from paper_choices.prepare) or None (skipped)."""
+    if choices is None:
+        return None
+    from dess.studies.paper_choices import run_choices
+    executor, study = choices
+    return run_choices(base, out, executor, study, quiet)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.files import atomic_write_json, atomic_write_text
-from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, fig5_sweeps, fmt_s,
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, choices_section, fig5_sweeps, fmt_s,
                                        paper_scenario_differences, params_for)
 # (label, controller, pss in service with a storage controller, integrator)
 CONFIGS = [("open loop", "none", "none", "forward"), ("MB-PSS (PSS4B)", "pss", "none", "forward"),
@@ -59,7 +59,7 @@ def plant_cct(sc, tol=1e-3, hi=0.5, **plant_kw):
     return cct_result(sc, lo, top, runs, tol, hi)
 
 
-def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) -> dict:
+def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False, choices=None) -> dict:
     from dess.studies.experiments import cct, stderr_progress
     from dess.studies.plots import control_text, fig4, fig6, model_text
     from dess.studies.simulate import simulate
@@ -102,6 +102,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     from plant_server.detailed.plant import DetailedPlant
     p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
+    ch = choices_section(base, out, choices, quiet)
     report = {"model": "detailed", "cct": rows, "mbpss_sensitivity": sens,
               "efd0_pu": [float(x) for x in p0.efd0], "gen_buses": [int(b) for b in p0.case.gen_buses],
               "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",
@@ -113,13 +114,17 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False) 
     report.update({"paper_scenario": not diffs, "differs_from_paper": diffs})
     if not diffs:
         report["paper_cct_s"] = PAPER_CCT_S
+    if ch is not None:
+        from dess.studies.paper_choices import to_json
+        report["choices"] = to_json(ch)
     atomic_write_json(out / "results.json", report)
-    atomic_write_text(out / "report.md", markdown(rows, report, base))
-    log(f"wrote {out}/report.md, results.json, fig4.png, fig5.png, fig6.png")
+    atomic_write_text(out / "report.md", markdown(rows, report, base, ch))
+    log(f"wrote {out}/report.md, results.json, fig4.png, fig5.png, fig6.png"
+        + (", choices.png" if ch is not None else ""))
     return report
 
 
-def markdown(rows, report, base) -> str:
+def markdown(rows, report, base, choices=None) -> str:
     from dess.studies.plots import fault_text
 
     def get(label):
@@ -170,6 +175,9 @@ def markdown(rows, report, base) -> str:
     order = " > ".join(f"{n} ({cct_cell(r)})" for n, r in storage)
     paper_order = c(coop) > c(pfl) > c(pss)
     same_1a = pss["status"] == p1a["status"] == "found" and abs(c(p1a) - c(pss)) <= 2 * rows[0]["tol_s"]
+    if choices is not None:
+        from dess.studies.paper_choices import markdown as choices_markdown
+        lines += choices_markdown(choices)
     lines += [
         "",
         "## Notes on each difference",

@@ -56,6 +56,8 @@ class Study:
     base: Scenario
     axes: dict = field(default_factory=dict)        # field name -> list of values
     compute: Compute = field(default_factory=Compute)
+    base_fields: dict = field(default_factory=dict)  # the fields [base] sets (the rest are defaults)
+    path: str = ""                                   # the file it was read from
 
 
 # ------------------------------------------------------------------------------ the file
@@ -125,7 +127,7 @@ def parse_study(d: dict, name: str = "study") -> Study:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise UsageError(f"study {name}: [compute] {k} must be a positive number, got {v!r}")
         opts[k] = float(v)
-    return Study(name, base, axes, Compute(tuple(dict.fromkeys(what)), **opts))
+    return Study(name, base, axes, Compute(tuple(dict.fromkeys(what)), **opts), dict(base_d))
 
 
 def load_study(path) -> Study:
@@ -136,7 +138,9 @@ def load_study(path) -> Study:
         raise UsageError(f"cannot read study file {p}: {e.strerror or e}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UsageError(f"study file {p} is not valid TOML: {e}") from None
-    return parse_study(d, p.stem)
+    st = parse_study(d, p.stem)
+    st.path = str(p)
+    return st
 
 
 def points(study: Study) -> list[tuple[dict, Scenario]]:

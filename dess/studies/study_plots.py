@@ -5,7 +5,7 @@ import itertools
 
 import numpy as np
 
-from dess.studies.plots import plt, save
+from dess.studies.plots import matplotlib, plt, save
 
 # the result a study's figure shows, in this order of preference
 _METRICS = (("cct_s", "CCT (s)"), ("stabilization_time_s", "stabilisation time (s)"),
@@ -23,6 +23,18 @@ def _metric(rows):
 def _val(r, key):
     v = r.get(key)
     return np.nan if v is None or isinstance(v, bool) else float(v)
+
+
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+_DASHES = ("-", "--", ":", "-.")
+
+
+def line_style(n: int) -> dict:
+    """Line ``n``'s look: ten colours, then the next marker and dash with the colours again, so no
+    two of the first 80 lines look the same."""
+    k = n // 10
+    return {"color": plt.get_cmap("tab10")(n % 10), "marker": _MARKERS[k % len(_MARKERS)],
+            "linestyle": _DASHES[k % len(_DASHES)], "markersize": 4}
 
 
 def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
@@ -54,8 +66,7 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         for n_line, combo in enumerate(itertools.product(*(levels[n] for n in rest))):
             sel = [r for r in rows if all(str(r[n]) == c for n, c in zip(rest, combo))]
             ys = [next((_val(r, key) for r in sel if str(r[x]) == lv), np.nan) for lv in levels[x]]
-            ax.plot(range(len(levels[x])), ys, "o" + ("-", "--", ":", "-.")[(n_line // 10) % 4],
-                    label=" / ".join(combo) or None)
+            ax.plot(range(len(levels[x])), ys, **line_style(n_line), label=" / ".join(combo) or None)
         ax.set_xticks(range(len(levels[x])), levels[x])
         ax.set_xlabel(x)
         ax.set_ylabel(label)
@@ -84,3 +95,82 @@ def fig_screen(rows: list[dict], path, title: str = ""):
     ax.set_title(title or "N-1 screen: CCT per contingency", fontsize=9)
     fig.tight_layout()
     return save(fig, path)
+
+
+_CTRL_LOOK = {"none": ("open loop", "0.45", "o"), "pss": ("MB-PSS", "tab:purple", "D"), "pfl": ("PFL", "tab:blue", "s"),
+              "local": ("local PI", "tab:orange", "^"), "coop": ("coop", "tab:red", "*")}
+
+
+def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", paper_ms: dict | None = None):
+    """The paper-choices study at a glance: one row per combination of the unstated choices, the
+    CCT of each controller as a marker on it; the combinations closest to the paper's setting
+    shaded; at the right, whether coop > PFL (> MB-PSS) holds there."""
+    from dess.studies.paper_common import cct_sort_key
+    others = [n for n in axes if n != "controller"]
+    ctrls = [str(c) for c in axes.get("controller", [])]
+    n = len(combos)
+    fig, ax = plt.subplots(figsize=(8.5, 1.6 + 0.24 * n))
+    ys = np.arange(n)[::-1]
+    found = [r["cct_s"] * 1e3 for c in combos for r in c["by"].values() if r.get("status") == "found"]
+    lo, hi = (min(found), max(found)) if found else (0.0, 1000.0)
+    span = max(hi - lo, 10.0)
+    left, right = lo - 0.08 * span, hi + 0.08 * span
+    near_keys = [tuple(str(v[k]) for k in others) for v in near]
+    group = None
+    for y, c in zip(ys, combos):
+        key = tuple(str(c["values"][k]) for k in others)
+        if key in near_keys:
+            ax.axhspan(y - 0.5, y + 0.5, color="gold", alpha=0.25, lw=0)
+        g = key[:1]
+        if group is not None and g != group:
+            ax.axhline(y + 0.5, color="0.5", lw=0.8)
+        group = g
+        ax.plot([left, right], [y, y], color="0.88", lw=0.6, zorder=0)
+        for x in ctrls:
+            r = c["by"].get(x)
+            if r is None:
+                continue
+            name, col, mk = _CTRL_LOOK.get(x, (x, "k", "o"))
+            if r.get("status") == "found":
+                ax.plot(r["cct_s"] * 1e3, y, mk, color=col, ms=7 if mk == "*" else 5, zorder=3)
+            elif r.get("status") == "stable_to_limit":
+                ax.plot(right, y, ">", color=col, ms=5, zorder=3)
+            else:
+                ax.plot(left, y, "<", color=col, ms=5, zorder=3)
+        ok = c["holds"]
+        ax.annotate("yes" if ok else "no", (1.01, y), xycoords=("axes fraction", "data"), va="center",
+                    fontsize=7, color="tab:green" if ok else "tab:red", fontweight="bold")
+    if paper_ms:
+        for x, v in paper_ms.items():
+            name, col, _ = _CTRL_LOOK.get(x, (x, "k", "o"))
+            if x in ctrls:
+                ax.axvline(v, color=col, ls=":", lw=1)
+                ax.annotate(f"paper {name}", (v, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top",
+                            ha="right", fontsize=6, color=col)
+                right = max(right, v + 0.03 * span)
+    ax.set_xlim(left, right)
+    ax.set_ylim(-0.5, n - 0.5)
+    ax.set_yticks(ys, [" / ".join(_short(k, c["values"][k]) for k in others) for c in combos], fontsize=6)
+    ax.set_ylabel(" / ".join(others), fontsize=7)
+    ax.set_xlabel("critical clearing time (ms)")
+    ax.grid(alpha=0.3, axis="x")
+    order = "coop > PFL > MB-PSS" if "pss" in ctrls else "coop > PFL"
+    ax.annotate(f"{order}?", (1.01, 1.0), xycoords="axes fraction", va="bottom", fontsize=7)
+    handles = [matplotlib.lines.Line2D([], [], marker=_CTRL_LOOK.get(x, (x, "k", "o"))[2], ls="none",
+                                       color=_CTRL_LOOK.get(x, (x, "k", "o"))[1], label=_CTRL_LOOK.get(x, (x,))[0])
+               for x in ctrls]
+    if near:
+        handles.append(matplotlib.patches.Patch(color="gold", alpha=0.4, label="closest to the paper's setting"))
+    ax.legend(handles=handles, fontsize=7, ncol=len(handles), loc="lower center", bbox_to_anchor=(0.5, 1.0),
+              frameon=False)
+    ax.set_title(title, fontsize=9, pad=18)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def _short(k, v) -> str:
+    if isinstance(v, bool):
+        return f"{'gov' if k == 'governor' else k} {'on' if v else 'off'}"
+    if k == "tf_s":
+        return f"{v:g} s"
+    return str(v)

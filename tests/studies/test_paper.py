@@ -15,6 +15,8 @@ def test_paper_scenario_is_the_defaults():
     # per-row and featured settings do not make it another scenario
     assert paper_scenario_differences(Scenario(controller="pfl", topology="ring", integrator="backward",
                                                storage_model="swing", clear_s=0.2)) == []
+    # nor do the choices the paper does not state (the paper-choices study runs them all)
+    assert paper_scenario_differences(Scenario(anti_windup="none")) == []
     d = paper_scenario_differences(Scenario(fault_bus=4, trip=[[4, 5]]))
     assert d == ["fault_bus = 4", "trip = 4-5"]
     assert paper_scenario_differences(Scenario(tf_s=5.0)) == ["tf_s = 5.0"]
@@ -99,7 +101,7 @@ def drawn(monkeypatch):
     return got
 
 
-SMALL = ["--tf", "1.5", "--tol", "0.05", "--quiet", "--json"]
+SMALL = ["--tf", "1.5", "--tol", "0.05", "--quiet", "--json", "--no-choices"]   # the choices: test_paper_choices
 
 
 @pytest.mark.parametrize("opt,value,field", [("--controller", "pfl", "controller"), ("--topology", "ring", "topology"),
@@ -138,7 +140,9 @@ def test_paper_other_fault_says_so(tmp_path, capsys, drawn):
 
 @pytest.mark.parametrize("args,msg", [(["--tol", "x"], "--tol must be a number"),
                                       (["--tol", "-1"], "--tol must be > 0"),
-                                      (["--fault-bus", "none"], "needs a fault")])
+                                      (["--fault-bus", "none"], "needs a fault"),
+                                      (["--choices", "no-such.toml"], "cannot read study file no-such.toml"),
+                                      (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler")])
 def test_paper_bad_input(tmp_path, capsys, args, msg):
     out = tmp_path / "p"
     try:

@@ -1,0 +1,68 @@
+"""dess paper's section of the paper's unstated choices: the ordering and its margins from the
+study's rows, the section and its figures, the cache (a second run computes nothing)."""
+import json
+
+from dess.config.scenario import Scenario
+from dess.studies.executors import InProcess
+from dess.studies.paper_choices import closest, combinations, markdown, prepare, run_choices, tallies
+
+AXES = {"controller": ["none", "pss", "pfl", "coop"], "anti_windup": ["none", "clamp"], "governor": [False, True]}
+
+
+def _row(ctrl, aw, gov, ms, status="found"):
+    return {"controller": ctrl, "anti_windup": aw, "governor": gov, "status": status,
+            "cct_s": ms / 1e3 if status == "found" else None, "t_max_s": 1.0}
+
+
+def test_ordering_and_margins_from_the_rows():
+    cct = {("none", False): (30, 183, 217, 106), ("clamp", False): (30, 183, 230, 236),
+           ("none", True): (48, 202, 240, 200), ("clamp", True): (48, 202, 240, 243)}
+    rows = [_row(c, aw, gov, v[k]) for (aw, gov), v in cct.items() for k, c in enumerate(AXES["controller"])]
+    combos = combinations(rows, AXES)
+    by = {(c["values"]["anti_windup"], c["values"]["governor"]): c for c in combos}
+    assert [by[k]["holds"] for k in cct] == [False, True, False, True]
+    assert by[("clamp", False)]["coop_minus_pfl_ms"] == 6 and by[("clamp", False)]["pfl_minus_pss_ms"] == 47
+    assert by[("none", False)]["coop_minus_pfl_ms"] == -111
+    t = {(x["axis"], x["value"]): x for x in tallies(combos, AXES)}
+    assert (t[("anti_windup", "clamp")]["holds"], t[("anti_windup", "clamp")]["of"]) == (2, 2)
+    assert t[("anti_windup", "clamp")]["coop_minus_pfl_ms"] == [3, 6]
+    assert t[("anti_windup", "clamp")]["pfl_minus_pss_ms_where_it_holds"] == [38, 47]
+    assert t[("anti_windup", "none")]["holds"] == 0
+    # the paper's setting has no governors; anti-windup is not stated: both
+    assert [c["values"] for c in closest(combos, Scenario())] == [
+        {"anti_windup": "none", "governor": False}, {"anti_windup": "clamp", "governor": False}]
+    # a search stable to its limit is above every CCT; one without a stable time below all
+    rows[3] = _row("coop", "none", False, 0, status="stable_to_limit")
+    assert combinations(rows, AXES)[0]["holds"] and combinations(rows, AXES)[0]["coop_minus_pfl_ms"] is None
+
+
+STUDY = """
+[base]
+tf_s = 1.5
+[axes]
+controller = ["pfl", "coop"]
+anti_windup = ["none", "clamp"]
+[compute]
+tol = 0.02
+"""
+
+
+def test_section_figures_and_cache(tmp_path):
+    f = tmp_path / "small.toml"
+    f.write_text(STUDY)
+    base = Scenario(tf_s=1.5)
+    out = tmp_path / "p"
+    ch = run_choices(base, out, InProcess(), prepare(base, f), quiet=True, clear_step_s=0.04)
+    assert ch["points"] == 4 and ch["computed"] == 4 and ch["fig5_runs"] == ch["fig5_computed"] > 0
+    for name in ("choices.png", "choices_fig5_none.png", "choices_fig5_clamp.png"):
+        assert (out / name).stat().st_size > 1000
+    md = "\n".join(markdown(ch))
+    holds = sum(c["holds"] for c in ch["combinations"])
+    assert f"The paper's ordering coop > PFL holds in {holds} of 2 combinations" in md
+    for r in ch["rows"]:                     # every CCT of the study is in the table, in ms
+        line = next(l for l in md.splitlines() if l.startswith(f"| {r['anti_windup']} |"))
+        assert f"| {r['cct_s'] * 1e3:.0f} |" in line
+    assert "At the scenario's clearing time (100 ms)" in md and "anti_windup none" in md
+    json.dumps(ch["rows"])                   # results.json takes it
+    again = run_choices(base, out, InProcess(), prepare(base, f), quiet=True, clear_step_s=0.04)
+    assert (again["computed"], again["fig5_computed"]) == (0, 0) and again["rows"] == ch["rows"]
