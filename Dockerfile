@@ -15,7 +15,9 @@ ENV PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 COPY --from=build /wheels /wheels
-RUN pip install /wheels/dess-*.whl && rm -rf /wheels
+# EXTRAS: optional extras of the wheel, e.g. "[cluster]" (dask distributed: compose profile cluster)
+ARG EXTRAS=""
+RUN pip install "$(ls /wheels/dess-*.whl)${EXTRAS}" && rm -rf /wheels
 WORKDIR /app
 RUN mkdir -p /app/logs
 

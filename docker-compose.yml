@@ -120,3 +120,35 @@ services:
     depends_on: *after-access
     command: ["agent", "--id", "10", *scenario, "--run", "compose", "--access", "access/agent-10.json5",
               "--connect-timeout", "30", "--wait-plant", "300"]
+
+  # --- profile cluster: a Dask scheduler and workers for `dess study` / `dess screen` --------
+  #   docker compose --profile cluster up --build dask-scheduler dask-worker study
+  # runs studies/paper_choices.toml on two workers (results in ./logs/study-paper_choices/);
+  # `--scale dask-worker=N` for more. With the scheduler's port published, a dess on the host
+  # (same version as the image) can use it too: dess study FILE --scheduler tcp://localhost:8786.
+  # The image is built with the cluster extra (dask[distributed]); the workers import dess from it.
+  dask-scheduler:
+    image: dess-cluster:latest
+    build: {context: ., args: {EXTRAS: "[cluster]"}}
+    profiles: [cluster]
+    entrypoint: ["dask"]
+    command: ["scheduler", "--port", "8786"]
+    ports: ["8786:8786"]
+
+  dask-worker:
+    image: dess-cluster:latest
+    build: {context: ., args: {EXTRAS: "[cluster]"}}
+    profiles: [cluster]
+    entrypoint: ["dask"]
+    command: ["worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1"]
+    depends_on: {dask-scheduler: {condition: service_started}}
+    deploy: {replicas: 2}
+
+  study:
+    image: dess-cluster:latest
+    build: {context: ., args: {EXTRAS: "[cluster]"}}
+    profiles: [cluster]
+    volumes: ["./logs:/app/logs", "./studies:/app/studies:ro"]
+    command: ["study", "studies/paper_choices.toml", "--scheduler", "tcp://dask-scheduler:8786",
+              "--out", "logs/study-paper_choices"]
+    depends_on: {dask-worker: {condition: service_started}}

@@ -16,8 +16,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def compose():
+def compose_all():
     return yaml.safe_load((REPO / "docker-compose.yml").read_text())
+
+
+@pytest.fixture(scope="module")
+def compose(compose_all):
+    """The run's services (the cluster profile's: test_cluster_profile)."""
+    return {**compose_all, "services": {k: v for k, v in compose_all["services"].items()
+                                        if "cluster" not in v.get("profiles", [])}}
 
 
 def _cmd(service) -> list[str]:
@@ -132,3 +139,24 @@ def test_dockerfile_entrypoint_is_dess():
     text = (REPO / "Dockerfile").read_text()
     assert re.search(r'^ENTRYPOINT \["dess"\]', text, re.M)
     assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11", text, re.M)
+
+
+def test_cluster_profile(compose_all):
+    """profile cluster: a Dask scheduler, workers that reach it by its service name, and a study
+    through it, on an image built with the cluster extra (dask distributed)."""
+    import tomllib
+    svcs = {k: v for k, v in compose_all["services"].items() if "cluster" in v.get("profiles", [])}
+    assert set(svcs) == {"dask-scheduler", "dask-worker", "study"}
+    sched, worker, study = svcs["dask-scheduler"], svcs["dask-worker"], svcs["study"]
+    assert sched["entrypoint"] == worker["entrypoint"] == ["dask"]
+    assert _cmd(sched)[:3] == ["scheduler", "--port", "8786"] and "8786:8786" in sched["ports"]
+    assert _cmd(worker)[:2] == ["worker", "tcp://dask-scheduler:8786"] and worker["deploy"]["replicas"] >= 2
+    a = build_parser().parse_args(_cmd(study))            # a dess subcommand (the image's entrypoint)
+    assert a.command == "study" and a.scheduler == "tcp://dask-scheduler:8786" and "entrypoint" not in study
+    assert "./studies:/app/studies:ro" in study["volumes"] and a.file.startswith("studies/")
+    assert (REPO / a.file).is_file()
+    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    for svc in svcs.values():
+        assert svc["build"]["args"]["EXTRAS"] == "[cluster]" and svc["image"] == "dess-cluster:latest"
+    assert any(d.startswith("dask[distributed]") for d in extras["cluster"])
+    assert re.search(r'^ARG EXTRAS=""', (REPO / "Dockerfile").read_text(), re.M)

@@ -67,9 +67,28 @@ class DaskCluster:
         except (OSError, TimeoutError) as e:
             raise UsageError(f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
                              f"({type(e).__name__})") from None
+        try:                              # a scheduler without workers would wait for ever
+            self.client.wait_for_workers(1, timeout=timeout_s)
+        except (OSError, TimeoutError):
+            self.client.close()
+            raise UsageError(f"the Dask scheduler at {address} has no workers (start one: "
+                             f"dask worker {address})") from None
         n = len(self.client.scheduler_info().get("workers", {}))
         self.workers = n
         self.name = f"Dask scheduler {address} ({n} worker{'s' if n != 1 else ''})"
+
+    def check_code(self, version_fn) -> None:
+        """UsageError unless every worker runs the code this process runs (``version_fn()``, a
+        hash of the sources): a cached point's key names this code, so a worker on other code
+        would file its results under the wrong version."""
+        mine = version_fn()
+        theirs = self.client.run(version_fn)
+        bad = sorted(w for w, v in theirs.items() if v != mine)
+        if bad:
+            self.client.close()
+            raise UsageError(f"{len(bad)} of {len(theirs)} Dask workers run other dess code than this one "
+                             f"({bad[0]}: code version {theirs[bad[0]]}, here {mine}): install the same "
+                             "version on every host")
 
     def run(self, fn, jobs):
         from distributed import as_completed
@@ -89,5 +108,8 @@ class DaskCluster:
 def make_executor(jobs: int = 1, scheduler: str | None = None):
     """The executor for ``--jobs N`` / ``--scheduler ADDR`` (the scheduler wins)."""
     if scheduler:
-        return DaskCluster(scheduler)
+        from dess.studies.study import code_version
+        ex = DaskCluster(scheduler)
+        ex.check_code(code_version)
+        return ex
     return LocalPool(jobs) if jobs > 1 else InProcess()

@@ -144,27 +144,40 @@ def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
     grid = sorted({*np.round(np.arange(0.05, hi + 1e-9, clear_step_s), 4).tolist(), round(base.clear_s, 4)})
     ctrls = list(study.axes.get("controller", [base.controller]))
     sweeps = []
+    fixed = paper_setting(base)
     for c in near:
         sc = study.base.replace(**c["values"])
+        free = {k: v for k, v in c["values"].items() if k not in fixed}       # what the paper leaves open
         sweep = Study(f"{study.name}-fig5", sc, {"controller": ctrls, "clear_s": grid},
                       Compute(("simulate",), study.compute.tol, study.compute.t_max))
-        srows = run(points(sweep), sweep.compute, "Fig. 5 sweep " + _label(c["values"]), "fig5")
+        srows = run(points(sweep), sweep.compute, "Fig. 5 sweep " + _label(free), "fig5")
         by = {str(k): [r for r in srows if str(r["controller"]) == str(k)] for k in ctrls}
-        name = "choices_fig5_" + "_".join(_file(v) for v in c["values"].values()) + ".png"
-        fig5(by, out / name, sc=sc, note="closest to the paper's setting: " + _label(c["values"]) +
-             f"; {fig5_note(sc)}; clearing times every {clear_step_s * 1e3:g} ms")
+        name = "choices_fig5" + "".join(f"_{k}-{_file(v)}" for k, v in free.items()) + ".png"
+        fig5(by, out / name, sc=sc, note=f"{fig5_note(sc)}\n(closest to the paper's setting; clearing times every "
+                                          f"{clear_step_s * 1e3:g} ms)")
         at = {str(k): next((r for r in v if abs(r["clear_s"] - base.clear_s) < 1e-9), None) for k, v in by.items()}
-        sweeps.append({"values": c["values"], "figure": name, "at_clear": at, "rows": srows})
-    fig_choices(combos, study.axes, out / "choices.png", near=[c["values"] for c in near],
+        sweeps.append({"values": c["values"], "free": free, "figure": name, "at_clear": at, "rows": srows})
+    from dess.studies.paper_common import PAPER_CCT_S, paper_scenario_differences
+    paper_ms = None if paper_scenario_differences(base) else {k: v * 1e3 for k, v in PAPER_CCT_S.items()}
+    fig_choices(combos, study.axes, out / "choices.png", near=[c["values"] for c in near], paper_ms=paper_ms,
                 title=f"The paper's unstated choices: CCT per controller ({base.model} model, "
                       f"{study.name}, {len(rows)} points)")
-    return {"study": str(path), "name": study.name, "axes": study.axes, "compute": study.compute.to_dict(),
+    return {"study": _shown(path), "name": study.name, "axes": study.axes, "compute": study.compute.to_dict(),
             "points": len(rows), "computed": computed.get("study", [0, 0])[1],
             "fig5_runs": computed.get("fig5", [0, 0])[0], "fig5_computed": computed.get("fig5", [0, 0])[1], "wall_time_s": round(time.monotonic() - t0, 2),
             "executor": executor.name, "clear_step_s": clear_step_s, "rows": rows, "tallies": tallies(combos, study.axes),
             "combinations": [{k: v for k, v in c.items() if k != "by"} for c in combos],
             "closest": [{k: v for k, v in s.items() if k != "rows"} for s in sweeps],
             "fig5": {s["figure"]: s["rows"] for s in sweeps}, "base": base}
+
+
+def _shown(path) -> str:
+    """A study file as a command line would name it: relative to here when it is below."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def _label(values: dict) -> str:
@@ -232,7 +245,7 @@ def markdown(ch: dict) -> list[str]:
     if not ch["closest"]:
         lines += ["(the study has no combination at the paper's setting)"]
         return lines
-    head = ["controller"] + [_label(s["values"]) for s in ch["closest"]]
+    head = ["controller"] + [_label(s["free"]) or "(the study's only one)" for s in ch["closest"]]
     lines += [f"At the scenario's clearing time ({ms_clear}):", "", "| " + " | ".join(head) + " |",
               "|" + "---|" * len(head)]
     for x in ctrls:
@@ -246,7 +259,7 @@ def markdown(ch: dict) -> list[str]:
     sw = ch["fig5"]
     settled = {f: sum(1 for r in rows if r["stable"] and r["stabilization_time_s"] is not None) for f, rows in sw.items()}
     lines += ["", "Runs that settled in the band, of each sweep (every controller, every clearing time): " +
-              "; ".join(f"{_label(s['values'])}: {settled[s['figure']]} of {len(sw[s['figure']])}"
+              "; ".join(f"{_label(s['free'])}: {settled[s['figure']]} of {len(sw[s['figure']])}"
                         for s in ch["closest"]) + "."]
     return lines
 

@@ -125,7 +125,7 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
         if group is not None and g != group:
             ax.axhline(y + 0.5, color="0.5", lw=0.8)
         group = g
-        ax.plot([left, right], [y, y], color="0.88", lw=0.6, zorder=0)
+        ax.axhline(y, color="0.88", lw=0.6, zorder=0)
         for x in ctrls:
             r = c["by"].get(x)
             if r is None:

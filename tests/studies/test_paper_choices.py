@@ -54,7 +54,7 @@ def test_section_figures_and_cache(tmp_path):
     out = tmp_path / "p"
     ch = run_choices(base, out, InProcess(), prepare(base, f), quiet=True, clear_step_s=0.04)
     assert ch["points"] == 4 and ch["computed"] == 4 and ch["fig5_runs"] == ch["fig5_computed"] > 0
-    for name in ("choices.png", "choices_fig5_none.png", "choices_fig5_clamp.png"):
+    for name in ("choices.png", "choices_fig5_anti_windup-none.png", "choices_fig5_anti_windup-clamp.png"):
         assert (out / name).stat().st_size > 1000
     md = "\n".join(markdown(ch))
     holds = sum(c["holds"] for c in ch["combinations"])

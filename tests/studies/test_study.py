@@ -174,6 +174,33 @@ def test_dask_rows_identical_to_local(tmp_path, capsys, dask_cluster):
     assert main(["study", str(f), "--out", str(tmp_path / "dask"), "--json", "--scheduler", addr]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == local and "Dask scheduler" in io.err and "(2 workers)" in io.err
+    # workers on other code than this process's: refused before any work (os.getpid differs per process)
+    import os
+    from dess.config.errors import UsageError
+    from dess.studies.executors import DaskCluster
+    with pytest.raises(UsageError, match="2 of 2 Dask workers run other dess code"):
+        DaskCluster(addr).check_code(os.getpid)
+
+
+def test_scheduler_without_workers(tmp_path, capsys, dess_env):
+    pytest.importorskip("distributed")
+    port = _free_port()
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], env=dess_env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    try:
+        from distributed import Client
+        Client(f"tcp://127.0.0.1:{port}", timeout=30).close()         # up
+        out = tmp_path / "o"
+        t0 = time.monotonic()
+        assert main(["study", str(_study(tmp_path)), "--out", str(out), "--scheduler",
+                     f"tcp://127.0.0.1:{port}"]) == 2
+        err = capsys.readouterr().err
+        assert time.monotonic() - t0 < 10 and err.count("\n") == 1 and "has no workers" in err
+        assert not out.exists()
+    finally:
+        sched.kill()
+        sched.wait(10)
 
 
 def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
