@@ -122,8 +122,9 @@ services:
               "--connect-timeout", "30", "--wait-plant", "300"]
 
   # --- profile cluster: a Dask scheduler and workers for `dess study` / `dess screen` --------
-  #   docker compose --profile cluster up --build dask-scheduler dask-worker study
-  # runs studies/paper_choices.toml on two workers (results in ./logs/study-paper_choices/);
+  #   docker compose --profile cluster up --build --exit-code-from study dask-scheduler dask-worker study
+  # runs studies/paper_choices.toml on two workers (results in ./logs/study-paper_choices/) and
+  # stops the cluster when the study ends;
   # `--scale dask-worker=N` for more. With the scheduler's port published, a dess on the host
   # (same version as the image) can use it too: dess study FILE --scheduler tcp://localhost:8786.
   # The image is built with the cluster extra (dask[distributed]); the workers import dess from it.
@@ -150,5 +151,5 @@ services:
     profiles: [cluster]
     volumes: ["./logs:/app/logs", "./studies:/app/studies:ro"]
     command: ["study", "studies/paper_choices.toml", "--scheduler", "tcp://dask-scheduler:8786",
-              "--out", "logs/study-paper_choices"]
+              "--scheduler-timeout", "60", "--out", "logs/study-paper_choices"]
     depends_on: {dask-worker: {condition: service_started}}

@@ -153,6 +153,7 @@ def test_cluster_profile(compose_all):
     assert _cmd(worker)[:2] == ["worker", "tcp://dask-scheduler:8786"] and worker["deploy"]["replicas"] >= 2
     a = build_parser().parse_args(_cmd(study))            # a dess subcommand (the image's entrypoint)
     assert a.command == "study" and a.scheduler == "tcp://dask-scheduler:8786" and "entrypoint" not in study
+    assert a.scheduler_timeout >= 30                      # the workers start with it
     assert "./studies:/app/studies:ro" in study["volumes"] and a.file.startswith("studies/")
     assert (REPO / a.file).is_file()
     extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]

@@ -196,7 +196,7 @@ def cmd_paper(args):
                              "left out\n")
         else:
             from dess.studies.executors import make_executor
-            choices = (make_executor(args.jobs, args.scheduler), study)
+            choices = (make_executor(args.jobs, args.scheduler, args.scheduler_timeout), study)
     try:
         report = run_paper(sc, out, tol=tol, quiet=args.quiet, choices=choices)
     finally:
@@ -251,4 +251,6 @@ def register(sub):
     from dess.config.numbers import whole
     g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
     g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
+    from dess.commands.study import scheduler_timeout_arg
+    scheduler_timeout_arg(g)
     p.set_defaults(func=cmd_paper)

@@ -15,7 +15,7 @@ def _run(pts, compute, out, args, label, name, meta):
     from dess.runtime.progress import Progress
     from dess.studies.executors import make_executor
     from dess.studies.study import run_points, write_outputs
-    ex = make_executor(args.jobs, args.scheduler)      # an unreachable scheduler: one line, exit 2
+    ex = make_executor(args.jobs, args.scheduler, args.scheduler_timeout)   # unreachable: one line, exit 2
     t0 = time.monotonic()
     prog = Progress(label, total=None)
     try:
@@ -95,8 +95,15 @@ def cmd_screen(args):
 def _executor_args(p):
     p.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDR", help="a Dask scheduler, tcp://HOST:8786 (instead of --jobs)")
+    scheduler_timeout_arg(p)
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--json", action="store_true", help='print {"rows": [...]}')
+
+
+def scheduler_timeout_arg(p):
+    from dess.config.numbers import positive_float
+    p.add_argument("--scheduler-timeout", type=positive_float("scheduler-timeout"), default=3.0, metavar="S",
+                   help="how long the scheduler and a first worker may take to answer, s (default 3)")
 
 
 def register(sub):

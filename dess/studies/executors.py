@@ -105,11 +105,12 @@ class DaskCluster:
         self.client.close()
 
 
-def make_executor(jobs: int = 1, scheduler: str | None = None):
-    """The executor for ``--jobs N`` / ``--scheduler ADDR`` (the scheduler wins)."""
+def make_executor(jobs: int = 1, scheduler: str | None = None, timeout_s: float = CONNECT_TIMEOUT_S):
+    """The executor for ``--jobs N`` / ``--scheduler ADDR`` (the scheduler wins; it and a first
+    worker must answer within ``timeout_s``)."""
     if scheduler:
         from dess.studies.study import code_version
-        ex = DaskCluster(scheduler)
+        ex = DaskCluster(scheduler, timeout_s)
         ex.check_code(code_version)
         return ex
     return LocalPool(jobs) if jobs > 1 else InProcess()

@@ -46,7 +46,9 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         return None
     vals = {n: [r[n] for r in rows] for n in names}
     levels = {n: list(dict.fromkeys(map(str, vals[n]))) for n in names}
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    n_lines = int(np.prod([len(levels[n]) for n in names[1:]])) if len(names) != 2 else 0
+    legend_cols = 1 + n_lines // 25 if len(names) > 1 else 0
+    fig, ax = plt.subplots(figsize=(7 + 2.6 * legend_cols, 4.5))       # room for the legend outside
     if len(names) == 2:
         a, b = names
         grid = np.full((len(levels[a]), len(levels[b])), np.nan)
@@ -73,7 +75,7 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         ax.grid(alpha=0.3)
         if rest:                          # outside the axes, values only; the names as its title
             ax.legend(fontsize=6, title=" / ".join(rest), title_fontsize=6, loc="upper left",
-                      bbox_to_anchor=(1.01, 1.0), ncol=1 + len(ax.lines) // 25)
+                      bbox_to_anchor=(1.01, 1.0), ncol=legend_cols)
     ax.set_title(title or f"{label} over {', '.join(names)}", fontsize=9)
     fig.tight_layout()
     return save(fig, path)

@@ -228,3 +228,15 @@ def test_shipped_paper_choices_studies_load(name, n):
     from dess.studies.study import load_study, points
     study = load_study(REPO / "studies" / f"{name}.toml")
     assert len(points(study)) == n and study.compute.what == ("cct",)
+
+
+def test_study_figure_lines_look_different_past_ten(tmp_path):
+    """No two of a study figure's first 80 lines share colour, marker and dash (matplotlib's
+    colour cycle repeats after ten)."""
+    from dess.studies.study_plots import fig_study, line_style
+    looks = [tuple(str(v) for v in line_style(n).values()) for n in range(80)]
+    assert len(set(looks)) == 80
+    rows = [{"a": a, "b": b, "c": c, "cct_s": 0.1 + 0.01 * b + 0.001 * c} for a in range(2) for b in range(4)
+            for c in range(4)]
+    fig_study(rows, {"a": [0, 1], "b": [0, 1, 2, 3], "c": [0, 1, 2, 3]}, tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 1000
