@@ -43,7 +43,7 @@ CASES = {
     "eig_coop": ["eig", "--json"],
     "eig_detailed": ["eig", "--model", "detailed", "--json"],
     "kron": ["kron", "--json"],
-    "paper_short": ["paper", "--tf", "2", "--tol", "0.01", "--json", "--quiet", "--out", "{tmp}/paper"],
+    "paper_short": ["paper", "--tf", "2", "--tol", "0.01", "--json", "--quiet", "--no-choices", "--out", "{tmp}/paper"],
     "run_links": ["run", "--tf", "2", "--links", "{tmp}/links.toml", "--json", "--quiet", "--no-fig",
                   "--run", "gold1", "--logs", "{tmp}/logs"],
     "run_detailed": ["run", "--model", "detailed", "--tf", "1", "--json", "--quiet", "--no-fig",

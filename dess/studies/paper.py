@@ -230,7 +230,9 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS, choices=None) -> st
               "strongest link between the groups).",
               f"- **Discretisation.** Controllers are sampled every {base.Ts_s:.4f} s with zero-order hold; the integral of "
               "eq. (15) is forward Euler unless a row says backward; anti-windup "
-              f"{base.anti_windup} (the paper states none; `anti_windup = \"clamp\"` is an option).",
+              f"{base.anti_windup} (the paper states none; the default clamps, since a saturated PI needs an "
+              "anti-windup; `--anti-windup none` is the alternative, and the section on the paper's unstated "
+              "choices reports both).",
               "- **Integral terms and the post-fault equilibrium.** ∫k_ci e_d = k_ci L Δδ holds the *relative* rotor "
               "angles at their pre-fault values, and ∫k_i e_l = k_i Δδ the absolute angles. "
               + (f"After line{'s' if len(base.trip) > 1 else ''} {lines_text(base.trip)} "

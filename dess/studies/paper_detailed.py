@@ -143,7 +143,7 @@ def markdown(rows, report, base, choices=None) -> str:
         f"{base.max_angle_deg:g} deg over {base.tf_s:g} s, resolution {rows[0]['tol_s'] * 1e3:g} ms. Storage: "
         f"{'terminal-bus current injection' if base.storage_model == 'terminal' else 'swing-equation storage model'}, "
         f"limit {base.limit_frac * 100:g} % of P_m, Ts = {base.Ts_s:.4f} s, gains k_p = {base.k_p:.4f}, k_i = {base.k_i:g}, "
-        f"k_cp = {base.k_cp:.4f}, k_ci = {base.k_ci:g}, {base.topology} graph. "
+        f"k_cp = {base.k_cp:.4f}, k_ci = {base.k_ci:g}, {base.topology} graph, anti-windup {base.anti_windup}. "
         "As in the paper, the MB-PSS is off in the storage rows unless the row says + MB-PSS.",
         "",
         f"The table runs every configuration below (each row sets controller, PSS and integrator). Featured run "

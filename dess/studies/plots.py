@@ -51,7 +51,7 @@ def control_text(sc) -> str:
     if sc.controller == "coop":
         s += f", {sc.topology} graph"
     if sc.controller in ("coop", "local"):
-        s += f", {sc.integrator}-Euler integral"
+        s += f", {sc.integrator}-Euler integral, anti-windup {sc.anti_windup}"
     return s
 
 

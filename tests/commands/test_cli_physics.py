@@ -106,7 +106,7 @@ def test_scenario_toml_sections(tmp_path, capsys):
 
 def test_paper_writes_report_and_figures(tmp_path, capsys):
     out = tmp_path / "paper"
-    assert main(["paper", "--out", str(out), "--tol", "0.01", "--quiet", "--json"]) == 0
+    assert main(["paper", "--out", str(out), "--tol", "0.01", "--quiet", "--json", "--no-choices"]) == 0   # choices: test_paper_choices
     d = json.loads(capsys.readouterr().out)
     for f in ("report.md", "results.json", "fig2.png", "fig4.png", "fig5.png", "fig6.png"):
         assert (out / f).stat().st_size > 1000, f

@@ -14,7 +14,7 @@ def test_texts_follow_the_scenario():
     assert model_text(Scenario()) == "classical model (D = 0)"
     assert "GENROU" in model_text(Scenario(model="detailed"))
     assert control_text(Scenario(topology="ring", integrator="backward")) == \
-        "cooperative (eq. 15), storage at the terminal bus, ring graph, backward-Euler integral"
+        "cooperative (eq. 15), storage at the terminal bus, ring graph, backward-Euler integral, anti-windup clamp"
     assert control_text(Scenario(controller="none")) == "open loop"
 
 

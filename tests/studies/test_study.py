@@ -129,9 +129,23 @@ def test_screen_ranked_with_islands(tmp_path, capsys):
         assert (out / name).stat().st_size > 0
 
 
-def test_screen_unknown_branch(tmp_path, capsys):
-    assert main(["screen", "--branches", "1-3", "--out", str(tmp_path / "sc")]) == 2
-    assert "no line 1-3" in capsys.readouterr().err
+@pytest.mark.parametrize("args, msg", [
+    (["--branches", "1-3"], "no line 1-3"),
+    (["--branches", "1-x"], "--branches is a comma list of A-B"),
+    (["--controller", "nosuch"], "unknown controller 'nosuch'"),
+    (["--tf", "abc"], "--tf must be a number"),
+    (["--jobs", "0"], "--jobs must be >= 1"),
+    (["--scheduler", "localhost"], "--scheduler is an address like tcp://HOST:8786"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler at tcp://127.0.0.1:9"),
+])
+def test_screen_bad_input(tmp_path, capsys, args, msg):
+    out = tmp_path / "sc"
+    try:
+        rc = main(["screen", *args, "--out", str(out)])
+    except SystemExit as e:             # argparse's own one-line error
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2 and msg in err and err.count("\n") == 1 and not out.exists()
 
 
 # ------------------------------------------------------------------------------ Dask
