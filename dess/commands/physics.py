@@ -209,6 +209,12 @@ def cmd_paper(args):
     return 0
 
 
+def scheduler_timeout_arg(p):
+    from dess.config.numbers import positive_float
+    p.add_argument("--scheduler-timeout", type=positive_float("scheduler-timeout"), default=3.0, metavar="S",
+                   help="how long the scheduler and a first worker may take to answer, s (default 3)")
+
+
 def register(sub):
     p = sub.add_parser("simulate", help="run one scenario in process")
     add_scenario_arguments(p)
@@ -251,6 +257,5 @@ def register(sub):
     from dess.config.numbers import whole
     g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
     g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
-    from dess.commands.study import scheduler_timeout_arg
     scheduler_timeout_arg(g)
     p.set_defaults(func=cmd_paper)

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from dess.commands.physics import _check_out, _prepare
+from dess.commands.physics import _check_out, _prepare, scheduler_timeout_arg
 from dess.config.numbers import whole
 
 
@@ -98,12 +98,6 @@ def _executor_args(p):
     scheduler_timeout_arg(p)
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--json", action="store_true", help='print {"rows": [...]}')
-
-
-def scheduler_timeout_arg(p):
-    from dess.config.numbers import positive_float
-    p.add_argument("--scheduler-timeout", type=positive_float("scheduler-timeout"), default=3.0, metavar="S",
-                   help="how long the scheduler and a first worker may take to answer, s (default 3)")
 
 
 def register(sub):

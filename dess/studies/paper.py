@@ -11,7 +11,7 @@ from dess.config.files import atomic_write_json, atomic_write_text
 from dess.config.scenario import Scenario
 from dess.studies.experiments import cct, eig, stderr_progress
 from dess.studies.kron import kron_data
-from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, choices_section, fig5_sweeps, fmt_s as _fmt,
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, fig5_sweeps, fmt_s as _fmt,
                                        paper_scenario_differences, params_for)
 from dess.studies.plots import control_text, fig2, fig4, fig6, model_text
 from dess.studies.simulate import simulate
@@ -94,7 +94,8 @@ def run_paper(base: Scenario, out: Path, tol: float = 1e-3, quiet: bool = False,
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s,
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     diffs = paper_scenario_differences(base)
-    ch = choices_section(base, out, choices, quiet)
+    from dess.studies.paper_choices import section
+    ch = section(base, out, choices, quiet)
     report = {"cct": rows, "featured": {"controller": base.controller, **controller_fields(base), "topology": base.topology,
                                         "storage_model": base.storage_model, "integrator": base.integrator},
               "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",

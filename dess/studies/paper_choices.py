@@ -108,6 +108,15 @@ def prepare(base: Scenario, path=None):
     return study
 
 
+def section(base: Scenario, out, choices, quiet: bool):
+    """The section's data for both paper reports: ``choices`` is (executor, study from
+    :func:`prepare`), or None (left out: None)."""
+    if choices is None:
+        return None
+    executor, study = choices
+    return run_choices(base, out, executor, study, quiet)
+
+
 def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
                 clear_step_s: float = CLEAR_STEP_S) -> dict:
     """Run ``study`` (from :func:`prepare`), then Fig. 5 sweeps of its combinations closest to the
@@ -162,10 +171,11 @@ def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
     fig_choices(combos, study.axes, out / "choices.png", near=[c["values"] for c in near], paper_ms=paper_ms,
                 title=f"The paper's unstated choices: CCT per controller ({base.model} model, "
                       f"{study.name}, {len(rows)} points)")
+    n_study, n_fig5 = computed.get("study", [0, 0]), computed.get("fig5", [0, 0])
     return {"study": _shown(path), "name": study.name, "axes": study.axes, "compute": study.compute.to_dict(),
-            "points": len(rows), "computed": computed.get("study", [0, 0])[1],
-            "fig5_runs": computed.get("fig5", [0, 0])[0], "fig5_computed": computed.get("fig5", [0, 0])[1], "wall_time_s": round(time.monotonic() - t0, 2),
-            "executor": executor.name, "clear_step_s": clear_step_s, "rows": rows, "tallies": tallies(combos, study.axes),
+            "points": len(rows), "computed": n_study[1], "fig5_runs": n_fig5[0], "fig5_computed": n_fig5[1],
+            "wall_time_s": round(time.monotonic() - t0, 2), "executor": executor.name, "clear_step_s": clear_step_s,
+            "rows": rows, "tallies": tallies(combos, study.axes),
             "combinations": [{k: v for k, v in c.items() if k != "by"} for c in combos],
             "closest": [{k: v for k, v in s.items() if k != "rows"} for s in sweeps],
             "fig5": {s["figure"]: s["rows"] for s in sweeps}, "base": base}

@@ -83,12 +83,3 @@ def fig5_note(sc: Scenario) -> str:
             f"{sc.topology} graph, {sc.integrator}-Euler integral, anti-windup {sc.anti_windup}")
 
 
-
-def choices_section(base: Scenario, out, choices, quiet: bool):
-    """The paper-choices section of both reports (dess.studies.paper_choices): ``choices`` is
-    (executor, study from paper_choices.prepare) or None (skipped)."""
-    if choices is None:
-        return None
-    from dess.studies.paper_choices import run_choices
-    executor, study = choices
-    return run_choices(base, out, executor, study, quiet)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.files import atomic_write_json, atomic_write_text
-from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, choices_section, fig5_sweeps, fmt_s,
+from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, fig5_sweeps, fmt_s,
                                        paper_scenario_differences, params_for)
 # (label, controller, pss in service with a storage controller, integrator)
 CONFIGS = [("open loop", "none", "none", "forward"), ("MB-PSS (PSS4B)", "pss", "none", "forward"),
@@ -102,7 +102,8 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False, 
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     from plant_server.detailed.plant import DetailedPlant
     p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
-    ch = choices_section(base, out, choices, quiet)
+    from dess.studies.paper_choices import section
+    ch = section(base, out, choices, quiet)
     report = {"model": "detailed", "cct": rows, "mbpss_sensitivity": sens,
               "efd0_pu": [float(x) for x in p0.efd0], "gen_buses": [int(b) for b in p0.case.gen_buses],
               "eig": {k: e[k] for k in ("open_max_real", "closed_max_real", "closed_asymptotically_stable",

@@ -107,7 +107,6 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
     """The paper-choices study at a glance: one row per combination of the unstated choices, the
     CCT of each controller as a marker on it; the combinations closest to the paper's setting
     shaded; at the right, whether coop > PFL (> MB-PSS) holds there."""
-    from dess.studies.paper_common import cct_sort_key
     others = [n for n in axes if n != "controller"]
     ctrls = [str(c) for c in axes.get("controller", [])]
     n = len(combos)
