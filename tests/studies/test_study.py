@@ -129,9 +129,23 @@ def test_screen_ranked_with_islands(tmp_path, capsys):
         assert (out / name).stat().st_size > 0
 
 
-def test_screen_unknown_branch(tmp_path, capsys):
-    assert main(["screen", "--branches", "1-3", "--out", str(tmp_path / "sc")]) == 2
-    assert "no line 1-3" in capsys.readouterr().err
+@pytest.mark.parametrize("args, msg", [
+    (["--branches", "1-3"], "no line 1-3"),
+    (["--branches", "1-x"], "--branches is a comma list of A-B"),
+    (["--controller", "nosuch"], "unknown controller 'nosuch'"),
+    (["--tf", "abc"], "--tf must be a number"),
+    (["--jobs", "0"], "--jobs must be >= 1"),
+    (["--scheduler", "localhost"], "--scheduler is an address like tcp://HOST:8786"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler at tcp://127.0.0.1:9"),
+])
+def test_screen_bad_input(tmp_path, capsys, args, msg):
+    out = tmp_path / "sc"
+    try:
+        rc = main(["screen", *args, "--out", str(out)])
+    except SystemExit as e:             # argparse's own one-line error
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2 and msg in err and err.count("\n") == 1 and not out.exists()
 
 
 # ------------------------------------------------------------------------------ Dask
@@ -174,6 +188,33 @@ def test_dask_rows_identical_to_local(tmp_path, capsys, dask_cluster):
     assert main(["study", str(f), "--out", str(tmp_path / "dask"), "--json", "--scheduler", addr]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == local and "Dask scheduler" in io.err and "(2 workers)" in io.err
+    # workers on other code than this process's: refused before any work (os.getpid differs per process)
+    import os
+    from dess.config.errors import UsageError
+    from dess.studies.executors import DaskCluster
+    with pytest.raises(UsageError, match="2 of 2 Dask workers run other dess code"):
+        DaskCluster(addr).check_code(os.getpid)
+
+
+def test_scheduler_without_workers(tmp_path, capsys, dess_env):
+    pytest.importorskip("distributed")
+    port = _free_port()
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], env=dess_env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    try:
+        from distributed import Client
+        Client(f"tcp://127.0.0.1:{port}", timeout=30).close()         # up
+        out = tmp_path / "o"
+        t0 = time.monotonic()
+        assert main(["study", str(_study(tmp_path)), "--out", str(out), "--scheduler",
+                     f"tcp://127.0.0.1:{port}"]) == 2
+        err = capsys.readouterr().err
+        assert time.monotonic() - t0 < 10 and err.count("\n") == 1 and "has no workers" in err
+        assert not out.exists()
+    finally:
+        sched.kill()
+        sched.wait(10)
 
 
 def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
@@ -201,3 +242,15 @@ def test_shipped_paper_choices_studies_load(name, n):
     from dess.studies.study import load_study, points
     study = load_study(REPO / "studies" / f"{name}.toml")
     assert len(points(study)) == n and study.compute.what == ("cct",)
+
+
+def test_study_figure_lines_look_different_past_ten(tmp_path):
+    """No two of a study figure's first 80 lines share colour, marker and dash (matplotlib's
+    colour cycle repeats after ten)."""
+    from dess.studies.study_plots import fig_study, line_style
+    looks = [tuple(str(v) for v in line_style(n).values()) for n in range(80)]
+    assert len(set(looks)) == 80
+    rows = [{"a": a, "b": b, "c": c, "cct_s": 0.1 + 0.01 * b + 0.001 * c} for a in range(2) for b in range(4)
+            for c in range(4)]
+    fig_study(rows, {"a": [0, 1], "b": [0, 1, 2, 3], "c": [0, 1, 2, 3]}, tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 1000
