@@ -159,7 +159,7 @@ def test_compose_scales_to_the_case(tmp_path):
     kundur = REPO / "tests" / "data" / "kundur"
     scen.write_text(f'[model]\ncase = "{kundur}"\n[event]\nfault_bus = 8\ntrip = []\n')
     doc = yaml.safe_load(compose_text(str(scen)))
-    svcs = doc["services"]
+    svcs = {k: v for k, v in doc["services"].items() if not v.get("profiles")}   # not the cluster's
     assert set(svcs) == {"access", "router", "plant", "recorder", "agent1", "agent2", "agent3",
                          "agent4"}
     parser = build_parser()

@@ -192,7 +192,7 @@ def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen
     tls_dir = None
     if tls:
         from dess.runtime.certs import DEFAULT_HOSTS, write_tls
-        from dess.runtime.transport import parse_endpoint
+        from dess.runtime.endpoints import parse_endpoint
         hosts = [*(tls_hosts or ()), *(parse_endpoint(e)[1] for e in connect), *DEFAULT_HOSTS]
         paths["tls"] = write_tls(out / "tls", roles(ids), hosts)["ca"].parent
         tls_dir = base / "tls"
