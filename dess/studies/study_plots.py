@@ -156,7 +156,7 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
     ax.set_xlabel("critical clearing time (ms)")
     ax.grid(alpha=0.3, axis="x")
     order = "coop > PFL > MB-PSS" if "pss" in ctrls else "coop > PFL"
-    ax.annotate(f"{order}?", (1.01, 1.0), xycoords="axes fraction", va="bottom", fontsize=7)
+    ax.annotate("holds?", (1.01, 1.0), xycoords="axes fraction", va="bottom", fontsize=7)
     handles = [matplotlib.lines.Line2D([], [], marker=_CTRL_LOOK.get(x, (x, "k", "o"))[2], ls="none",
                                        color=_CTRL_LOOK.get(x, (x, "k", "o"))[1], label=_CTRL_LOOK.get(x, (x,))[0])
                for x in ctrls]
@@ -164,7 +164,8 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
         handles.append(matplotlib.patches.Patch(color="gold", alpha=0.4, label="closest to the paper's setting"))
     ax.legend(handles=handles, fontsize=7, ncol=len(handles), loc="lower center", bbox_to_anchor=(0.5, 1.0),
               frameon=False)
-    ax.set_title(title, fontsize=9, pad=18)
+    ax.set_title(f"{title}\nat the right: does the paper's ordering {order} hold?" if title else
+                 f"does the paper's ordering {order} hold?", fontsize=9, pad=18)
     fig.tight_layout()
     return save(fig, path)
 
