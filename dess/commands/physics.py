@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json
-from dess.config.numbers import positive_float
+from dess.config.numbers import positive_float, whole
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
 
@@ -210,7 +210,7 @@ def cmd_paper(args):
 
 
 def scheduler_timeout_arg(p):
-    from dess.config.numbers import positive_float
+    """--scheduler-timeout of paper, study and screen."""
     p.add_argument("--scheduler-timeout", type=positive_float("scheduler-timeout"), default=3.0, metavar="S",
                    help="how long the scheduler and a first worker may take to answer, s (default 3)")
 
@@ -254,7 +254,6 @@ def register(sub):
     g.add_argument("--no-choices", action="store_true", help="leave the section out (quick runs)")
     g.add_argument("--choices", metavar="FILE", help="the study to run (default: studies/paper_choices.toml, "
                    "or paper_choices_detailed.toml with --model detailed)")
-    from dess.config.numbers import whole
     g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
     g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
     scheduler_timeout_arg(g)

@@ -115,7 +115,7 @@ class Scenario:
     alpha: float = param(1.0, "control", "PFL damping gain", unit="pu/(rad/s)", flag="--alpha", range=NONNEG)
     beta: float = param(0.0, "control", "PFL cancellation parameter (agents/controllers.py)", flag="--beta")
     # clamp by default: a PI whose output saturates needs an anti-windup, or its integral winds up
-    # while the storage sits at its limit (Astrom & Hagglund, Advanced PID Control, 2006, ch. 3.5);
+    # while the storage sits at its limit (Astrom & Hagglund, Advanced PID Control, ISA 2006, "Integrator windup");
     # the paper states none, so "none" stays one flag away (the choices study reports both)
     anti_windup: str = param("clamp", "control", "clamp (conditional integration: the integral holds while the "
                              "output is saturated outward) | none (the paper states no anti-windup)",

@@ -219,10 +219,11 @@ def markdown(ch: dict) -> list[str]:
     rows = {(_key(r, others), str(r["controller"])): r for r in ch["rows"]}
     lines = ["", "## The paper's unstated choices", "",
              f"`{Path(ch['study']).name}` ({ch['points']} CCT searches and {ch['fig5_runs']} Fig. 5 runs; "
-             f"{ch['computed']} and {ch['fig5_computed']} of them computed here, the rest read from `choices/points/`; "
-             f"{ch['wall_time_s']:.1f} s on {ch['executor']}; `dess study {ch['study']}` runs the same searches) over this report's scenario: every combination of the choices the paper does not "
-             "state, for every controller; nothing is tuned. CCT in ms "
-             f"(resolution {ch['compute']['tol'] * 1e3:g} ms, search to {ch['compute']['t_max']:g} s). Figure: "
+             f"{ch['computed']} and {ch['fig5_computed']} of them computed here, the rest read from "
+             f"`choices/points/`; {ch['wall_time_s']:.1f} s on {ch['executor']}) over this report's scenario: "
+             "every combination of the choices the paper does not state, for every controller; nothing is tuned. "
+             f"CCT in ms (resolution {ch['compute']['tol'] * 1e3:g} ms, search to {ch['compute']['t_max']:g} s). "
+             f"`dess study {ch['study']}` runs the same searches on the study's own base scenario. Figure: "
              "choices.png.", "",
              f"**The paper's ordering {order} holds in {held} of {len(combos)} combinations.**", ""]
     for t in ch["tallies"]:
