@@ -13,7 +13,9 @@
 2. total wall time of ``dess run`` for the 10-s paper scenario, process start included
    (target <= 10 s), with fig4.png;
 3. real time at 30 Hz (speed 1) for ``--rt-seconds``: deadline misses (target 0), loop
-   latency p99 (target <= 8 ms), tick lateness;
+   latency p99 (target <= 8 ms), tick lateness, where the slowest loops went (publish / wait
+   for the setpoints / integrate / status); with ``--rt-priority N`` also the same run under
+   SCHED_FIFO (``--only-realtime``: just this part);
 4. recorder cost per message: the recorder process's CPU during the run / messages recorded,
    and the MCAP writer alone (in process);
 5. security: lockstep steps/s (and, with ``--security-rt S``, the real-time loop p99) with
@@ -159,6 +161,25 @@ def print_security(cwd: Path, a) -> None:
               f"{pi:.2f} ms / {mi} misses insecure")
 
 
+def print_realtime(s3: dict, seconds: float, load: float) -> None:
+    r = s3["realtime"]
+    sch = r.get("scheduling") or {}
+    print(f"real time 30 Hz for {seconds:g} s ({s3['steps']} steps; scheduling "
+          f"{sch.get('policy')} {sch.get('priority')}; load average {load:.1f}): deadline misses "
+          f"{s3['deadline_misses']} (target 0), loop p50 {r['loop_ms']['p50']:.2f} ms p99 "
+          f"{r['loop_ms']['p99']:.2f} ms max {r['loop_ms']['max']:.2f} ms (target p99 <= 8), "
+          f"tick lateness p99 {r['tick_lateness_ms']['p99']:.3f} ms, overruns "
+          f"{r['overruns']}, late setpoints {s3['late_setpoints']}")
+    print(f"  round trip p50 {s3['round_trip_ms']['p50']:.2f} ms p99 "
+          f"{s3['round_trip_ms']['p99']:.2f} ms")
+    ph = r.get("phase_ms")
+    if ph:
+        w = ph["slowest_1pct_mean_ms"]
+        print("  where the slowest 1 % of the loops went (mean ms): " + ", ".join(
+            f"{k} {v}" for k, v in w.items()) + "; p99 per phase: " + ", ".join(
+            f"{k} {ph[k]['p99']}" for k in ("publish", "wait", "advance", "status")))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rt-seconds", type=float, default=10.0,
@@ -171,10 +192,21 @@ def main(argv=None):
     ap.add_argument("--security-rt", type=float, default=0.0, metavar="S",
                     help="also compare the real-time loop p99 for S seconds (default: skip)")
     ap.add_argument("--only-security", action="store_true", help="run only the security part")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="also run the real-time part with --rt-priority N (SCHED_FIFO)")
+    ap.add_argument("--only-realtime", action="store_true", help="run only the real-time part")
     a = ap.parse_args(argv)
     if a.only_security:
         with tempfile.TemporaryDirectory() as d:
             print_security(Path(d), a)
+        return
+    if a.only_realtime:
+        with tempfile.TemporaryDirectory() as d:
+            for prio in (None, a.rt_priority) if a.rt_priority else (None,):
+                extra = ["--rt-priority", prio] if prio else []
+                s3, _w, _r = dess_run(Path(d), "--realtime", "--tf", a.rt_seconds, "--no-fig",
+                                      "--quiet", *extra)
+                print_realtime(s3, a.rt_seconds, os.getloadavg()[0])
         return
     print(f"dess runtime benchmark: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -222,16 +254,12 @@ def main(argv=None):
         print(f"dess run (10-s paper scenario, start + run + teardown + fig4): {wall2:.2f} s "
               f"wall (target <= 10 s); stable={s2['stable']} "
               f"stabilization_time_s={s2['stabilization_time_s']}")
-        # 3. real time at 30 Hz
-        s3, wall3, _ = dess_run(cwd, "--realtime", "--tf", a.rt_seconds, "--no-fig", "--quiet")
-        r = s3["realtime"]
-        print(f"real time 30 Hz for {a.rt_seconds:g} s ({s3['steps']} steps): deadline misses "
-              f"{s3['deadline_misses']} (target 0), loop p50 {r['loop_ms']['p50']:.2f} ms p99 "
-              f"{r['loop_ms']['p99']:.2f} ms max {r['loop_ms']['max']:.2f} ms (target p99 <= 8), "
-              f"tick lateness p99 {r['tick_lateness_ms']['p99']:.3f} ms, overruns "
-              f"{r['overruns']}, late setpoints {s3['late_setpoints']}")
-        print(f"  round trip p50 {s3['round_trip_ms']['p50']:.2f} ms p99 "
-              f"{s3['round_trip_ms']['p99']:.2f} ms")
+        # 3. real time at 30 Hz (and, with --rt-priority, the same under SCHED_FIFO)
+        for prio in (None, a.rt_priority) if a.rt_priority else (None,):
+            extra = ["--rt-priority", prio] if prio else []
+            s3, wall3, _ = dess_run(cwd, "--realtime", "--tf", a.rt_seconds, "--no-fig",
+                                    "--quiet", *extra)
+            print_realtime(s3, a.rt_seconds, os.getloadavg()[0])
         ag3 = agents_cpu_s(cwd / s3["logs"])
         if ag3 is not None and s3["steps"] and ag is not None:
             print(f"  CPU per step: 10 agents {ag3 / s3['steps'] * 1e3:.2f} ms, plant "
