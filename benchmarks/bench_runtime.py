@@ -124,14 +124,16 @@ VARIANTS = (("secure", []), ("insecure", ["--insecure"]), ("tls", ["--tls"]),
             ("acl-count", ["--count-acl-drops"]))
 
 
-def security_cost(cwd: Path, tf: float, pairs: int, rt_s: float = 0.0) -> dict:
+def security_cost(cwd: Path, tf: float, pairs: int, rt_s: float = 0.0, prio=None) -> dict:
     """Lockstep steps/s with auth + ACL, with --insecure, over TLS (mutual, + auth + ACL) and
     with the ACL drops counted from Zenoh's trace log, alternated ``pairs`` times (best of
-    each), and optionally the real-time loop p99 of secure / insecure for ``rt_s`` seconds."""
+    each), and optionally the real-time loop p99 of secure / insecure for ``rt_s`` seconds;
+    ``prio``: every run with --rt-priority (less noise from other load on the host)."""
+    pr = ["--rt-priority", prio] if prio else []
     best = {name: 0.0 for name, _ in VARIANTS}
     for _ in range(pairs):
         for name, extra in VARIANTS:
-            s, _w, _r = dess_run(cwd, "--tf", tf, "--no-fig", "--quiet", *extra)
+            s, _w, _r = dess_run(cwd, "--tf", tf, "--no-fig", "--quiet", *extra, *pr)
             assert s["insecure"] is (name == "insecure")
             best[name] = max(best[name], s["steps_per_s"])
     res = {"steps_per_s": best, "ratio": best["secure"] / best["insecure"],
@@ -140,18 +142,20 @@ def security_cost(cwd: Path, tf: float, pairs: int, rt_s: float = 0.0) -> dict:
     if rt_s > 0:
         res["rt_loop_p99_ms"] = {}
         for name, extra in (("secure", []), ("insecure", ["--insecure"])):
-            s, _w, _r = dess_run(cwd, "--realtime", "--tf", rt_s, "--no-fig", "--quiet", *extra)
+            s, _w, _r = dess_run(cwd, "--realtime", "--tf", rt_s, "--no-fig", "--quiet", *extra,
+                                 *pr)
             res["rt_loop_p99_ms"][name] = (s["realtime"]["loop_ms"]["p99"],
                                            s["deadline_misses"])
     return res
 
 
 def print_security(cwd: Path, a) -> None:
-    r = security_cost(cwd, a.lockstep_tf, a.security_pairs, a.security_rt)
+    r = security_cost(cwd, a.lockstep_tf, a.security_pairs, a.security_rt, a.rt_priority)
     b = r["steps_per_s"]
     print(f"security: lockstep {b['secure']:.0f} steps/s with authentication + access control, "
           f"{b['insecure']:.0f} with --insecure (best of {a.security_pairs} alternated runs "
-          f"each): ratio {r['ratio']:.3f} (target >= 0.9)")
+          f"each{', all with --rt-priority ' + str(a.rt_priority) if a.rt_priority else ''}): "
+          f"ratio {r['ratio']:.3f} (target >= 0.9)")
     print(f"  over TLS (--tls, mutual): {b['tls']:.0f} steps/s, {r['tls_ratio']:.3f} of the tcp "
           f"secure run; counting ACL drops (--count-acl-drops): {b['acl-count']:.0f} steps/s, "
           f"{r['count_ratio']:.3f} of it")
