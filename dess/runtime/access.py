@@ -192,8 +192,7 @@ def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen
     tls_dir = None
     if tls:
         from dess.runtime.certs import DEFAULT_HOSTS, write_tls
-        from dess.runtime.transport import parse_endpoint
-        hosts = [*(tls_hosts or ()), *(parse_endpoint(e)[1] for e in connect), *DEFAULT_HOSTS]
+        hosts = [*(tls_hosts or ()), *(_host(e) for e in connect), *DEFAULT_HOSTS]
         paths["tls"] = write_tls(out / "tls", roles(ids), hosts)["ca"].parent
         tls_dir = base / "tls"
     for r in roles(ids):
@@ -204,6 +203,11 @@ def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen
     _write_private(paths["hub"], json.dumps(
         hub_config(run, ids, neighbours, creds, listen, dictionary, tls_dir), indent=2) + "\n")
     return paths
+
+
+def _host(ep: str) -> str:
+    """The host of a ``proto/host:port[?meta]`` endpoint (checked by the caller)."""
+    return str(ep).split("/", 1)[-1].split("?")[0].split("#")[0].rsplit(":", 1)[0].strip("[]")
 
 
 def load_access(path) -> "object":
