@@ -190,6 +190,10 @@ def _router_handler(args) -> int:
     connect, listen = list(t.connect), list(t.listen)
     t0 = time.monotonic()
     stop = StopFlag()
+    denials = None
+    if args.count_acl_drops and t.access:
+        from dess.runtime.acl_log import AclDenials
+        denials = AclDenials().start()         # before the session opens
     session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
     try:
         sec = t.security
@@ -211,6 +215,10 @@ def _router_handler(args) -> int:
     finally:
         stop.restore()
         session.close()
+        if denials is not None:                 # what the ACL dropped, per identity
+            import json
+            time.sleep(0.2)                     # the reader thread's last lines
+            sys.stderr.write(f"dess router: ACL drops {json.dumps(denials.summary())}\n")
     return 0
 
 
@@ -297,6 +305,8 @@ def register(subparsers) -> None:
     _add_zenoh(p, default_listen="tcp/127.0.0.1:7447")
     p.add_argument("--ready-file", metavar="FILE", default=None,
                    help="write this file once listening")
+    p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP + "; printed "
+                   "on stderr at exit")
     p.add_argument("--duration", type=positive_float("duration"), default=None, metavar="S",
                    help="exit after S seconds (default: run until SIGINT/SIGTERM)")
     p.set_defaults(func=_router_handler)

@@ -191,3 +191,36 @@ def test_listening_needs_access_or_insecure(tmp_path):
     ready = json.loads((tmp_path / "r.json").read_text())
     assert ready["listen"] == ["tcp/127.0.0.1:7447"] and ready["security"]["insecure"]
     assert "WITHOUT authentication" in r.stderr
+
+
+def test_router_counts_acl_drops(tmp_path):
+    """``dess router --count-acl-drops``: what its ACL dropped, per identity, on stderr at exit
+    (from Zenoh's own trace log: dess.runtime.acl_log)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    r = dess("access", "init", "--run", RUN, "--agents", "4", "--out", tmp_path / "a",
+             "--connect", ep, "--listen", ep, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    ready = tmp_path / "ready.json"
+    p = subprocess.Popen([sys.executable, "-m", "dess.cli", "router", "--access",
+                          str(tmp_path / "a" / "hub.json5"), "--count-acl-drops", "--duration",
+                          "4", "--ready-file", str(ready)], cwd=tmp_path, env=subprocess_env(),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait(ready.is_file, timeout=20)
+        a4 = TransportOptions(access=str(tmp_path / "a" / "agent-4.json5")).open()
+        for _ in range(5):
+            a4.put(wire.setpoint_key(RUN, 3), b"forged")        # denied: 5 drops
+        a4.put(wire.setpoint_key(RUN, 4), b"own")               # allowed
+        t = a4.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))   # denied
+        time.sleep(0.5)
+        t.undeclare()
+        close_session(a4)
+        _out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    line = [l for l in err.splitlines() if "ACL drops" in l]
+    assert line, err
+    d = json.loads(line[0].split("ACL drops ", 1)[1])
+    assert d["by_identity"] == {"agent-4": 6} and d["total"] == 6
+    assert d["by_action"] == {"put ingress": 5, "liveliness_token ingress": 1}
