@@ -408,7 +408,11 @@ class PlantServer:
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict:
-        return report.summary(self)
+        from topology.for_case import origin
+        s = report.summary(self)
+        s["graph"] = {"name": self.graph.name, "agents": self.graph.n,
+                      "links": len(self.graph.links), "origin": origin(self.sc)}
+        return s
 
 
 def _trace_rows(plant):

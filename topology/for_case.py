@@ -49,6 +49,19 @@ def derived_graph(name: str, case, case_name: str = "") -> Graph:
                  "derived: topology.graph.connect_components(paper, |B_kron|)")
 
 
+def origin(sc) -> str:
+    """Where the scenario's graph comes from, for summaries: a file, generated for N, derived
+    from the case's Kron reduction, or IEEE 39's published file."""
+    topo = str(sc.topology)
+    if topo.endswith(".toml"):
+        return f"file {topo}"
+    if topo in GENERATED:
+        return "generated for the case's agents"
+    if topo in DERIVED and getattr(sc, "case", PUBLISHED_CASE) != PUBLISHED_CASE:
+        return f"derived from the Kron reduction of case {Path(str(sc.case)).name}"
+    return f"published file topology/{topo}.toml"
+
+
 def graph_for(sc, case=None) -> Graph:
     """The graph of scenario ``sc`` (``sc.topology``) for its case (``case``: the loaded
     ``plant_server.case.case_for(sc)``, loaded here if not given); UsageError if the graph names

@@ -443,7 +443,10 @@ def launch(o: LaunchOptions) -> int:
     if o.json:
         sys.stdout.write(to_json(summary, indent=2, sort_keys=True) + "\n")
     else:
-        sys.stdout.write(one_line(summary) + f"; messages {summary['messages']}; "
+        g = summary.get("graph") or {}
+        derived = (f"graph {g['name']} {g['origin']}; "
+                   if str(g.get("origin", "")).startswith("derived") else "")
+        sys.stdout.write(one_line(summary) + f"; messages {summary['messages']}; " + derived
                          + ("INSECURE (no authentication, no access control); "
                             if o.insecure else "") +
                          f"logs {out}/ ({summary['wall_total_s']:.1f} s)\n")

@@ -53,6 +53,8 @@ def test_one_agent_per_generator_and_lockstep_equals_in_process(kundur_run):
     from topology.graph import load_graph
     g = load_graph(str(out / "graph.toml"))
     assert g.links == graph_for(sc).links and g.ids == (1, 2, 3, 4)
+    assert s["graph"] == {"name": "paper", "agents": 4, "links": len(g.links),
+                          "origin": "derived from the Kron reduction of case kundur"}
 
 
 def test_log_of_four_agents_and_the_graph_in_the_config(kundur_run):
