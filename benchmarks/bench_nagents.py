@@ -108,14 +108,18 @@ def run_once(cwd: Path, args: list[str]) -> dict:
     out: list[str] = []
     rd = threading.Thread(target=lambda: out.append(p.stdout.read()), daemon=True)
     rd.start()
-    peak, n_proc = 0.0, 0
+    peak, n_proc, peak_by_role = 0.0, 0, {}
     cpu: dict[int, float] = {}               # pid -> the last CPU seconds seen
     role: dict[int, str] = {}
     while p.poll() is None:
         pids = _tree(p.pid)
-        rss = sum(_rss_mb(q) for q in pids)
+        each = {q: _rss_mb(q) for q in pids}
+        rss = sum(each.values())
         if rss > peak:
             peak, n_proc = rss, len(pids)
+            peak_by_role = {}
+            for q, m in each.items():
+                peak_by_role.setdefault(role.get(q, "?"), []).append(m)
         for q in pids:
             c = _cpu_s(q)
             if c is not None:
@@ -134,7 +138,8 @@ def run_once(cwd: Path, args: list[str]) -> dict:
     for q, c in cpu.items():
         by_role.setdefault(role.get(q, "launcher"), []).append(c)
     return {"summary": json.loads(out[0]), "wall_s": wall, "peak_rss_mb": peak,
-            "processes_at_peak": n_proc, "cpu_by_role": by_role, **marks}
+            "processes_at_peak": n_proc, "cpu_by_role": by_role,
+            "rss_by_role_at_peak": peak_by_role, **marks}
 
 
 def agents_loop_cpu(run_dir: Path) -> list[float]:
@@ -197,7 +202,9 @@ def main(argv=None) -> int:
         print(f"  lockstep loop {s['steps_per_s']} steps/s ({s['wall_s']:.1f} s for the steps)")
         print(f"  peak memory {r['peak_rss_mb']:.0f} MB summed RSS over {r['processes_at_peak']} "
               f"processes ({r['peak_rss_mb'] / max(1, r['processes_at_peak']):.0f} MB each on "
-              f"average; shared pages counted in each)")
+              f"average; shared pages counted in each): " + ", ".join(
+                  f"{k} {sum(v) / len(v):.0f} MB" + (f" x {len(v)}" if len(v) > 1 else "")
+                  for k, v in sorted(r["rss_by_role_at_peak"].items())))
         cr = r["cpu_by_role"]
         print("  CPU by role (s, sampled every 0.1 s): " + ", ".join(
             f"{k} {sum(v):.1f}" + (f" ({len(v)} processes)" if len(v) > 1 else "")
