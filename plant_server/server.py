@@ -124,6 +124,11 @@ class PlantServer:
                        "options": run_record(opts, opts.transport.hub, self.ids),
                        "versions": _versions(sc), "graph": graph_message(self.graph)}
         self._config_payload = wire.encode("config", self.config)
+        if len(self._config_payload) > wire.MAX_PAYLOAD:     # a very large graph: name and N only
+            self.config["graph"] = {k: v for k, v in self.config["graph"].items() if k != "links"}
+            self._config_payload = wire.encode("config", self.config)
+            self.warn("config", f"the graph's {len(self.graph.links)} links do not fit the config "
+                                f"message ({wire.MAX_PAYLOAD} bytes): left out")
         self._declare()
 
     # ------------------------------------------------------------------ zenoh plumbing
