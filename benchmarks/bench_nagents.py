@@ -124,7 +124,7 @@ def run_once(cwd: Path, args: list[str]) -> dict:
             c = _cpu_s(q)
             if c is not None:
                 cpu[q] = c
-                if q not in role:
+                if q not in role or (role[q] == "launcher" and q != p.pid):   # forked, not exec'd yet
                     cmd = _cmd(q)
                     role[q] = ("agent" if " agent " in cmd else "plant" if " plant " in cmd
                                else "recorder" if " record " in cmd else "launcher")
