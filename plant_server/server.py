@@ -127,6 +127,11 @@ class PlantServer:
                        "options": run_record(opts, opts.transport.hub, self.ids),
                        "versions": _versions(sc), "graph": graph_message(self.graph)}
         self._config_payload = wire.encode("config", self.config)
+        if len(self._config_payload) > wire.MAX_PAYLOAD:     # a very large graph: name and N only
+            self.config["graph"] = {k: v for k, v in self.config["graph"].items() if k != "links"}
+            self._config_payload = wire.encode("config", self.config)
+            self.warn("config", f"the graph's {len(self.graph.links)} links do not fit the config "
+                                f"message ({wire.MAX_PAYLOAD} bytes): left out")
         self._declare()
 
     # ------------------------------------------------------------------ zenoh plumbing
@@ -426,7 +431,11 @@ class PlantServer:
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict:
-        return report.summary(self)
+        from topology.for_case import origin
+        s = report.summary(self)
+        s["graph"] = {"name": self.graph.name, "agents": self.graph.n,
+                      "links": len(self.graph.links), "origin": origin(self.sc)}
+        return s
 
 
 def _trace_rows(plant):
