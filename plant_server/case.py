@@ -82,7 +82,8 @@ def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines
             raise UsageError(f"no machine data for generator at bus {b}")
         order.append(int(hit[0]))
     mach = {k: v[order] for k, v in mach_raw.items()}
-    return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach)
+    return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach,
+                name="ieee39" if prefix == "case39" else prefix)
 
 
 _CASES: dict = {}

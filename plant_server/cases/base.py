@@ -21,7 +21,7 @@ class Case:
     name: str = "ieee39"             # the case's name in summaries and JSON
     # generators as PSS/E identifies them, (bus, machine id), in gen order; None: (bus, "1") each
     machine_ids: tuple | None = None
-    # circuit id of each branch (PSS/E CKT), in branch order; None: "1" each
+    # circuit id of each branch (PSS/E CKT), in branch order; None: numbered per bus pair
     circuits: tuple | None = None
     # dynamic data by (bus, machine id) (plant_server.cases.psse_dyr); {} when the case has none
     dyn: dict = field(default_factory=dict)
@@ -36,9 +36,17 @@ class Case:
 
     @property
     def branch_ckts(self) -> list[str]:
+        """Circuit id of each branch: the file's, else the k-th branch between the same two
+        buses is circuit "k" (as MATPOWER numbers parallel branches)."""
         if self.circuits is not None:
             return [str(c) for c in self.circuits]
-        return ["1"] * len(self.branch["fbus"])
+        seen: dict = {}
+        out = []
+        for f, t in zip(self.branch["fbus"].astype(int), self.branch["tbus"].astype(int)):
+            key = (min(f, t), max(f, t))
+            seen[key] = seen.get(key, 0) + 1
+            out.append(str(seen[key]))
+        return out
 
     @property
     def bus_ids(self) -> np.ndarray:

@@ -13,7 +13,8 @@ DATA = Path(__file__).resolve().parents[1] / "data" / "smib"
 
 def test_equal_area_cct_within_1ms():
     case = load_case(DATA, prefix="smib", machines="smib_machines.csv")
-    sc = Scenario(controller="none", topology="none", fault_bus=1, trip=[[1, 2]], t_fault_s=0.1, tf_s=5.0)
+    sc = Scenario(controller="none", topology="none", fault_bus=1, trip=[[1, 2, "1"]], t_fault_s=0.1,
+                  tf_s=5.0)                         # one of the two parallel lines 1-2
     p = Plant(sc, case=case).params
     E1, E2 = p.Emag
     Pm, H = p.Pm[0], 5.0
