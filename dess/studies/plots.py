@@ -19,7 +19,8 @@ CTRL_NAMES = {"none": "open loop", "local": "local PI", "pfl": "PFL", "coop": "c
 
 
 def lines_text(trip) -> str:
-    return ", ".join("-".join(map(str, l)) for l in trip)
+    from plant_server.case import line_text
+    return ", ".join(line_text(l) for l in trip)          # A-B, or A-B:CKT
 
 
 def fault_text(sc, clear: bool = True) -> str:
