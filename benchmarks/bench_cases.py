@@ -39,13 +39,16 @@ CASES = {
 
 
 def timeit(fn, repeat):
+    """(median wall, median CPU seconds of this process): on a loaded host the CPU time is the
+    better estimate of the quiet wall time (a descheduled process does not count it)."""
     fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+        cs.append(time.process_time() - c)
+    return statistics.median(ts), statistics.median(cs)
 
 
 def split(sc):
@@ -86,18 +89,19 @@ def main():
         sc = Scenario(case=c["case"], dyr=c["dyr"], fault_bus=c["fault_bus"], trip=c["trip"], controller=a.controller,
                       topology=topo)
         case = case_for(sc)
-        med = timeit(lambda: simulate(sc), a.repeat)
+        med, cpu = timeit(lambda: simulate(sc), a.repeat)
         parts = [statistics.median(x) for x in zip(*(split(sc) for _ in range(a.repeat)))]
-        rows[name] = (case.n_gen, case.n_bus, med, parts)
-    g0, b0, t0, _ = rows["ieee39"]
-    print(f"  {'case':7s} {'mach':>4s} {'buses':>5s} {'ms':>8s} {'x ieee39':>8s} {'ms/mach':>8s} {'x':>5s} "
+        rows[name] = (case.n_gen, case.n_bus, med, cpu, parts)
+    g0, b0, t0, _, _ = rows["ieee39"]
+    print(f"  {'case':7s} {'mach':>4s} {'buses':>5s} {'ms':>8s} {'cpu ms':>7s} {'x ieee39':>8s} {'ms/mach':>8s} {'x':>5s} "
           f"{'ms/bus':>7s} {'x':>5s} | setup   measure agents  advance (ms)")
-    for name, (g, b, t, (tc, tm, ta, tv)) in rows.items():
-        print(f"  {name:7s} {g:4d} {b:5d} {t * 1e3:8.1f} {t / t0:8.2f} {t * 1e3 / g:8.2f} {(t / g) / (t0 / g0):5.2f} "
-              f"{t * 1e3 / b:7.3f} {(t / b) / (t0 / b0):5.2f} | {tc * 1e3:6.1f} {tm * 1e3:7.1f} {ta * 1e3:6.1f} "
-              f"{tv * 1e3:7.1f}")
+    for name, (g, b, t, cpu, (tc, tm, ta, tv)) in rows.items():
+        print(f"  {name:7s} {g:4d} {b:5d} {t * 1e3:8.1f} {cpu * 1e3:7.1f} {t / t0:8.2f} {t * 1e3 / g:8.2f} "
+              f"{(t / g) / (t0 / g0):5.2f} {t * 1e3 / b:7.3f} {(t / b) / (t0 / b0):5.2f} | {tc * 1e3:6.1f} "
+              f"{tm * 1e3:7.1f} {ta * 1e3:6.1f} {tv * 1e3:7.1f}")
     t_npcc = rows["npcc"][2]
-    print(f"  NPCC: {t_npcc * 1e3:.1f} ms   [target <= 100 ms on 2 cores: {'met' if t_npcc <= 0.1 else 'NOT met'}]")
+    print(f"  NPCC: {t_npcc * 1e3:.1f} ms wall, {rows['npcc'][3] * 1e3:.1f} ms CPU   [target <= 100 ms on 2 cores: "
+          f"{'met' if t_npcc <= 0.1 else 'NOT met'} in this window]")
 
 
 if __name__ == "__main__":
