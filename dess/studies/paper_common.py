@@ -3,6 +3,7 @@ share: the paper's scenario and its CCTs, and how a CCT is written in a table.""
 from __future__ import annotations
 
 from dess.config.scenario import Scenario
+from plant_server.case import line_text
 
 PAPER_CCT_S = {"pss": 0.235, "pfl": 0.26, "coop": 0.27}      # Sec. IV of the paper
 
@@ -20,11 +21,16 @@ def paper_scenario_differences(sc: Scenario) -> list[str]:
     for f in PAPER_SCENARIO_FIELDS:
         a, b = getattr(sc, f), getattr(ref, f)
         if f == "trip":
-            a, b = sorted(tuple(sorted(l)) for l in a), sorted(tuple(sorted(l)) for l in b)
+            a, b = sorted(_line_key(l) for l in a), sorted(_line_key(l) for l in b)
         if a != b:
-            out.append(f"trip = {', '.join('-'.join(map(str, l)) for l in sc.trip) or 'none'}" if f == "trip"
+            out.append(f"trip = {', '.join(line_text(l) for l in sc.trip) or 'none'}" if f == "trip"
                        else f"{f} = {getattr(sc, f)}")
     return out
+
+
+def _line_key(item) -> tuple:
+    """A trip item as a sortable key, the two buses in order (A-B is B-A), then the circuit."""
+    return (*sorted(int(x) for x in item[:2]), *(str(x) for x in item[2:]))
 
 
 def fmt_s(x, unit="s", nd=3):

@@ -146,9 +146,7 @@ def load_study(path) -> Study:
 def points(study: Study) -> list[tuple[dict, Scenario]]:
     """(axis values, scenario) per point of the cartesian product, each scenario validated and
     checked against the case; the base's --param values stay with the base's controller."""
-    from plant_server.case import check_event
-    from plant_server.plant import _shared_network
-    case = _shared_network(None)[0]
+    from plant_server.case import case_for, check_event
     names = list(study.axes)
     out = []
     for combo in itertools.product(*(study.axes[n] for n in names)):
@@ -159,7 +157,7 @@ def points(study: Study) -> list[tuple[dict, Scenario]]:
             sc = study.base.replace(**ch)
         except UsageError as e:
             raise UsageError(f"study {study.name}, point {_label(dict(zip(names, combo)))}: {e}") from None
-        check_event(case, sc)
+        check_event(case_for(sc), sc)
         out.append((dict(zip(names, combo)), sc))
     return out
 
