@@ -20,7 +20,7 @@ def test_base_image_pinned_by_version_and_digest():
 def test_image_installs_the_wheel_not_the_tree():
     text = (ROOT / "Dockerfile").read_text()
     assert re.search(r"pip wheel --no-deps -w /wheels", text)
-    assert re.search(r"pip install /wheels/dess-\*\.whl", text)
+    assert re.search(r"pip install \"\$\(ls /wheels/dess-\*\.whl\)\$\{EXTRAS\}\"", text)   # + optional extras
     assert not re.search(r"pip install (-e )?/(app|src)\b", text)
 
 

@@ -169,7 +169,7 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
     if len(rest) == 2 and rest == ["ctl", "links"]:
         return run, "links", None
     if len(rest) == 3 and rest[:2] == ["ctl", "links"] and (
-            rest[2] == "confirmed" or rest[2] in _ID_STRS):   # the plant's confirmations
+            rest[2] == "confirmed" or rest[2] in _id_strs(MAX_AGENTS)):   # the plant's confirmations
         return run, "links", None            # (the messages carry no id: none to match)
     if len(rest) == 3:
         head, idx, tail = rest

@@ -60,7 +60,7 @@ def test_one_agent_per_generator_and_lockstep_equals_in_process(kundur_run):
 def test_log_of_four_agents_and_the_graph_in_the_config(kundur_run):
     cwd, s = kundur_run
     run, n = "k4", 60
-    log = read_log(cwd / s["mcap"])
+    log = read_log([cwd / f for f in s["mcap"]])       # the run's segment files
     expected = ({wire.meas_key(run, i) for i in range(1, 5)}
                 | {wire.setpoint_key(run, i) for i in range(1, 5)} | {wire.status_key(run)})
     assert set(log.topics()) == expected | {wire.config_key(run)}
@@ -77,7 +77,7 @@ def test_log_of_four_agents_and_the_graph_in_the_config(kundur_run):
 
 def test_replay_report_export_read_the_log(kundur_run, tmp_path):
     cwd, s = kundur_run
-    mcap = cwd / s["mcap"]
+    mcap = cwd / "logs" / "k4"                 # the run folder: the log tools read its segments
     r = dess("replay", mcap, "--verify", cwd=cwd)
     assert r.returncode == 0, r.stderr
     assert "240 of 240 setpoints of 4 agents reproduced bit for bit" in r.stdout + r.stderr
