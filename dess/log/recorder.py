@@ -46,6 +46,14 @@ def _wire():
 # --------------------------------------------------------------------------------------------
 # the recorder process
 
+def _kind(wire, key: str) -> str:
+    """The kind of a key (``meas``, ``setpoint``...), "unknown" if it has none."""
+    try:
+        return wire.kind_of(key)
+    except wire.WireError:
+        return "unknown"
+
+
 def _n_steps(meta: dict) -> int | None:
     """The run's number of steps from the ``dess.scenario`` record given, else None."""
     rec = meta.get(SCENARIO_RECORD)
@@ -130,6 +138,7 @@ class _Recorder:
         # (counted), and nothing real is dropped without being counted
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.shed = 0
+        self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
             wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False))
 
@@ -189,6 +198,7 @@ class _Recorder:
             self.rejections.add(e.reason, intake.sender_of(key), str(e))
             if shedding:                        # a flood: what the decoder rejects is not kept
                 self.shed += 1
+                self.shed_by[_kind(wire, key)] += 1
                 return
             self.n_bad_t += 1
             self.rec.write(key, payload, log_ns, log_ns)
@@ -267,7 +277,17 @@ class _Recorder:
         lost = self.lost()
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
-        counts["unread"] = unread = self.q.qsize()  # still queued at the stop: not recorded
+        unread_by: Counter[str] = Counter()          # still queued at the stop: not recorded
+        while True:
+            try:
+                unread_by[_kind(wire, str(self.q.get_nowait().key_expr))] += 1
+            except queue.Empty:
+                break
+            except Exception:                   # noqa: BLE001 - a sample without a key
+                unread_by["unknown"] += 1
+        counts["unread"] = unread = sum(unread_by.values())
+        counts["not_written_by_kind"] = dict(sorted(self.shed_by.items()))
+        counts["unread_by_kind"] = dict(sorted(unread_by.items()))
         counts["lost"] = {"total": sum(lost.values()), "by_key": lost}
         steps = self.seen.get(self.status_key) or set()
         counts["first_step"] = min(steps, default=None)   # the plant's steps this recorder

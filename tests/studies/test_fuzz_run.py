@@ -93,11 +93,16 @@ def test_hostile_burst_at_a_live_run(tmp_path):
     sent = []
 
     def attack(s, running):
+        import zenoh
         pubs = {}
         for key, payload in burst:
             if not running():
                 break
-            pub = pubs.get(key) or pubs.setdefault(key, s.declare_publisher(key))
+            # BLOCK: every message of the burst leaves this session (with the default DROP,
+            # a loaded host's Zenoh drops what follows the 70-KB setpoint in this session's own
+            # queue, and the receivers never see the crafted keys the checks below count)
+            pub = pubs.get(key) or pubs.setdefault(key, s.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK))
             pub.put(payload)
             sent.append(key)
 
@@ -110,6 +115,7 @@ def test_hostile_burst_at_a_live_run(tmp_path):
     assert summ["agent_rejections"]["3"]["by_reason"].get("ahead", 0) >= 1   # k = 2^31-1
     assert summ["recorder_rejections"]["total"] > 0
     assert rep["source"]["rejected"]["total"] > 0
+    assert sum(summ["recorder_not_written_by_kind"].values()) == summ["recorder_not_written"]
 
 
 def test_flood_the_recorder_keeps_every_real_message(tmp_path):
