@@ -76,7 +76,8 @@ def test_every_fast_readme_command_runs_as_written(tmp_path, monkeypatch, capsys
     r = _dess(["run", "--json"], tmp_path)
     assert r.returncode == 0, r.stderr
     run_id = json.loads(r.stdout)["run"]
-    assert (tmp_path / "logs" / run_id / "run.mcap").is_file()
+    from dess.log.writer import segment_files          # logs/R/run.mcap: its segment files
+    assert segment_files(tmp_path / "logs" / run_id / "run.mcap")
 
     live = [c for c in cmds if c.startswith("dess links set")]
     done = set(live)

@@ -334,7 +334,7 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
     sup.wait_exit([recw.child], 10.0)   # stops by itself after the final status
     sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
     rec_stuck = recw.child.poll() is None and recw.child.cause()
-    sup.teardown(plant_grace=1.0, agent_grace=2.0, recorder_grace=5.0)
+    sup.teardown(plant_grace=1.0, agent_grace=5.0, recorder_grace=5.0)   # time to clean up
     rec = recw.child
     late = recw.restarts and rec.rc == 2     # restarted as the run ended: the hub was gone
     if late:
@@ -352,6 +352,9 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
         "logs": str(out),
         "wall_total_s": round(time.monotonic() - t_start, 3),
     })
+    failed = {n: c.cause() for n, c in sup.children.items() if c.rc not in (0, None)}
+    if failed:                          # an agent killed mid-run, ...: how each one ended
+        summary["process_failures"] = failed
     if external:
         summary["external_agents"] = sorted(external)
     summary.update(_merge_link_stats(out, ids, summary.get("setpoint_links")))

@@ -161,6 +161,7 @@ def test_stopped_recorder_and_agents(tmp_path):
     assert s["misses_by_agent"]["3"] >= 2
     assert any(e["event"].startswith("failsafe") and e["i"] == 3 for e in s["presence_events"])
     assert s["agent_exit_codes"]["3"] == -signal.SIGKILL       # never woke: killed at the end
+    assert s["process_failures"]["agent3"].startswith("killed by SIGKILL")
     assert s["agent_exit_codes"]["5"] == 0
     assert _default_reader_counts([tmp_path / f for f in s["mcap"]]) == s["messages"]
     assert not _alive(pid["agent3"]) and not _alive(pid["recorder"])
