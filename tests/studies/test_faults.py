@@ -95,6 +95,18 @@ def _alive(pid):
         return False
 
 
+def _state(pid, log: Path) -> str:
+    """What a process left alive is doing (its state, its threads' wait channels, its output)."""
+    try:
+        st = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+        th = [Path(f"/proc/{pid}/task/{t}/comm").read_text().strip() + ":" +
+              Path(f"/proc/{pid}/task/{t}/wchan").read_text() for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError as e:
+        return str(e)
+    tail = log.read_text(errors="replace")[-400:] if log.is_file() else ""
+    return f"state {st}, threads {th[:8]}, output ...{tail}"
+
+
 def _default_reader_counts(files) -> int:
     """Every file opened with the mcap library's default reader (summary and messages)."""
     n = 0
@@ -225,7 +237,8 @@ def test_launcher_sigkill_leaves_no_process_and_no_tmp_file(tmp_path):
     t_end = time.monotonic() + 20
     while any(_alive(p) for p in pid.values()) and time.monotonic() < t_end:
         time.sleep(0.1)
-    assert not [n for n, p in pid.items() if _alive(p)]
+    left = {n: _state(p, L.out / f"{n}.log") for n, p in pid.items() if _alive(p)}
+    assert not left, left
     _no_tmp(L.out)
     # the agents wrote their statistics in full, under their own handlers
     for i in range(1, 11):
