@@ -44,8 +44,14 @@ def _is_not_run(cmd: str) -> bool:
     return any(cmd.startswith(p) for p in NOT_RUN)
 
 
+def _andes_cases() -> str:
+    """The README's ``$A``: the case folder of the installed ANDES (a test dependency)."""
+    import andes
+    return str(Path(andes.__file__).parent / "cases")
+
+
 def _argv(cmd: str, **subst) -> list[str]:
-    words = shlex.split(cmd)
+    words = shlex.split(cmd.replace("$A/", _andes_cases() + "/"))
     assert words[0] == "dess"
     out = []
     for w in words[1:]:
