@@ -51,8 +51,8 @@ def check_event(case: Case, sc) -> None:
     for item in sc.trip:
         case.line_index(item)
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
-        raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): a PSS/E .raw case needs --dyr"
-                         f"{'' if str(getattr(sc, 'case', '')).endswith('.raw') else ' (a MATPOWER case gives the power flow only)'}")
+        raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): give them in PSS/E dynamic data, "
+                         f"--dyr FILE (a .raw or MATPOWER .m case gives the network and power flow only)")
     _announce(case)
 
 

@@ -11,7 +11,8 @@ SUFFIXES = (".raw", ".m")
 
 
 def load_case_file(path: str, dyr: str | None = None, strict: bool = False):
-    """The Case of ``path`` with the classical machine table from ``dyr`` (a .raw's); a record
+    """The Case of ``path`` with the classical machine table from ``dyr`` (PSS/E dynamic data,
+    for a .raw or a MATPOWER .m whose bus numbers and machine ids it names); a record
     dess does not model is a note (a warning), or with ``strict`` a UsageError."""
     p = Path(path)
     suffix = p.suffix.lower()
@@ -19,13 +20,12 @@ def load_case_file(path: str, dyr: str | None = None, strict: bool = False):
         raise UsageError(f"unknown case {path!r} (ieee39, or a PSS/E .raw or MATPOWER .m file)")
     if not p.is_file():
         raise UsageError(f"case file {path} not found")
-    if suffix == ".m":
-        if dyr:
-            raise UsageError("--dyr goes with a PSS/E .raw case, not a MATPOWER .m file")
+    if suffix == ".m":                  # machine ids "1", "2", ... per bus, as PSS/E numbers them
         from plant_server.cases.matpower import read_m
-        return read_m(p)
-    from plant_server.cases.psse_raw import read_raw
-    case = read_raw(p)
+        case = read_m(p)
+    else:
+        from plant_server.cases.psse_raw import read_raw
+        case = read_raw(p)
     if not dyr:
         return case
     from plant_server.cases.dynamics import classical_table

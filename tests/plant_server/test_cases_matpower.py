@@ -59,8 +59,25 @@ def test_matpower_case_has_no_dynamics_and_bad_files_name_the_line(tmp_path):
     sc = Scenario(case=str(CASES / "matpower" / "case14.m"), fault_bus=4, trip=[[4, 5]])
     with pytest.raises(UsageError, match="no machine dynamics"):
         check_event(case_for(sc), sc)
-    with pytest.raises(UsageError, match="--dyr goes with a PSS/E .raw"):
-        case_for(sc.replace(dyr="x.dyr"))
+    with pytest.raises(UsageError, match="x.dyr"):
+        case_for(sc.replace(dyr="x.dyr"))          # a dyr goes with an .m too: this one is missing
     text = (CASES / "matpower" / "case5.m").read_text().replace("\t2\t1\t300\t98.61", "\t2\t1\t3x0\t98.61", 1)
     with pytest.raises(UsageError, match=r"x.m:2\d: mpc.bus value is not a number: '3x0'"):
         parse_m(text, "x.m")
+
+
+def test_matpower_case_with_pss_e_dynamics_simulates():
+    """A MATPOWER case takes its machines from a dyr naming its buses (machine id "1" per bus,
+    as PSS/E numbers a bus's first machine): case14.m with ANDES's ieee14.dyr (5 GENROU) gives
+    the same classical machines as ieee14.raw with that dyr, and a fault run."""
+    from dess.studies.simulate import simulate
+    dyr = str(CASES / "ieee14" / "ieee14.dyr")
+    m = case_for(Scenario(case=str(CASES / "matpower" / "case14.m"), dyr=dyr, fault_bus=4, trip=[[4, 5]]))
+    raw = case_for(Scenario(case=str(CASES / "ieee14" / "ieee14.raw"), dyr=dyr, fault_bus=4, trip=[[4, 5]]))
+    assert m.gen_ids == raw.gen_ids == [(1, "1"), (2, "1"), (3, "1"), (6, "1"), (8, "1")]
+    for col in ("H_s", "xdp_pu"):
+        np.testing.assert_allclose(m.mach[col], raw.mach[col], rtol=1e-12)
+    sc = Scenario(case=str(CASES / "matpower" / "case14.m"), dyr=dyr, fault_bus=4, trip=[[4, 5]], tf_s=1.0,
+                  clear_s=0.05, controller="none")
+    r = simulate(sc)
+    assert r.delta.shape[1] == 5 and np.isfinite(r.delta).all()
