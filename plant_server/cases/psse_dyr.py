@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from plant_server.cases.psse_text import split_slash
 
 # model -> (role, parameter names in file order)
 MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -77,7 +78,7 @@ def _records(text: str):
     toks: list[str] = []
     start = None
     for n, line in enumerate(text.splitlines(), 1):
-        body, slash, _comment = _split_slash(line)
+        body, slash, _comment = split_slash(line)
         words = _TOKEN.findall(body)
         if words and start is None:
             start = n
@@ -87,20 +88,6 @@ def _records(text: str):
             toks, start = [], None
     if toks:
         yield start, toks, False      # a last record without its '/': the caller reports it
-
-
-def _split_slash(s: str):
-    """(text before the first '/' outside quotes, whether there was one, the rest)."""
-    q = None
-    for i, ch in enumerate(s):
-        if q:
-            if ch == q:
-                q = None
-        elif ch in "'\"":
-            q = ch
-        elif ch == "/":
-            return s[:i], True, s[i + 1:]
-    return s, False, ""
 
 
 def _unquote(t: str) -> str:

@@ -30,6 +30,7 @@ import numpy as np
 
 from dess.config.errors import UsageError
 from plant_server.cases.base import Case
+from plant_server.cases.psse_text import split_slash
 
 VERSIONS = (32, 33)
 # v32/v33 section order after the buses (the bus section comes first)
@@ -59,22 +60,9 @@ class _Src:
         return self.i, self.lines[self.i - 1]
 
 
-def _strip_comment(line: str) -> str:
-    q = None
-    for i, ch in enumerate(line):
-        if q:
-            if ch == q:
-                q = None
-        elif ch in "'\"":
-            q = ch
-        elif ch == "/":
-            return line[:i]
-    return line
-
-
 def fields(line: str) -> list[str]:
     """The comma- or blank-separated fields of a record line (quotes kept off; '/' comments cut)."""
-    body = _strip_comment(line).strip()
+    body = split_slash(line)[0].strip()
     out = []
     pos = 0
     while pos < len(body):
