@@ -17,3 +17,55 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     env.update(extra)
     return env
+
+
+class DessProcess:
+    """``python -m dess.cli ARGS`` in the background: stderr collected line by line (a thread),
+    ``wait_for`` a line, ``finish`` with the return code and all of stdout."""
+
+    def __init__(self, cwd, *args):
+        import subprocess
+        import sys
+        import threading
+        self.proc = subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                                     env=subprocess_env(), stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+        self.stdout = ""
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, pattern, timeout=30.0):
+        import re
+        import time
+        rx = re.compile(pattern)
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            for line in list(self.lines):
+                m = rx.search(line)
+                if m:
+                    return m
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.01)
+        raise AssertionError(f"no {pattern!r} on stderr:\n" + "\n".join(self.lines))
+
+    def finish(self, timeout=60) -> int:
+        import subprocess
+        import threading
+        out = []
+        reader = threading.Thread(target=lambda: out.append(self.proc.stdout.read()), daemon=True)
+        reader.start()
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+        reader.join(10)
+        self._t.join(10)
+        self.stdout = out[0] if out else ""
+        return self.proc.returncode

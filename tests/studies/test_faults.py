@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -18,42 +16,21 @@ import pytest
 from mcap.reader import make_reader
 
 from dess.log.reader import read_log
-from helpers import subprocess_env
+from helpers import DessProcess, subprocess_env
 
 pytestmark = pytest.mark.xdist_group("faults")      # real-time runs: one at a time
 
 
-class Launch:
+class Launch(DessProcess):
     """``dess run`` in the background (stderr collected line by line)."""
 
     def __init__(self, cwd, run, *args):
         self.cwd, self.run = Path(cwd), run
         self.out = self.cwd / "logs" / run
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "dess.cli", "run", "--run", run, "--no-fig", "--json",
-             *map(str, args)], cwd=cwd, env=subprocess_env(), stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-        self.stdout = ""
-
-    def _read(self):
-        for line in self.proc.stderr:
-            self.lines.append(line.rstrip("\n"))
+        super().__init__(cwd, "run", "--run", run, "--no-fig", "--json", *args)
 
     def wait_for(self, pattern, timeout=60.0):
-        rx = re.compile(pattern)
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            for l in list(self.lines):
-                m = rx.search(l)
-                if m:
-                    return m
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.01)
-        raise AssertionError(f"no {pattern!r} on stderr:\n" + "\n".join(self.lines))
+        return super().wait_for(pattern, timeout)
 
     def pids(self) -> dict:
         m = self.wait_for(r"hub (\S+); plant pid (\d+), recorder pid (\d+), agents (.*)$")
@@ -66,18 +43,7 @@ class Launch:
         time.sleep(after_s)
 
     def finish(self, timeout=90) -> int:
-        out = []
-        reader = threading.Thread(target=lambda: out.append(self.proc.stdout.read()), daemon=True)
-        reader.start()
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            raise
-        reader.join(10)
-        self._t.join(10)
-        self.stdout = out[0] if out else ""
-        return self.proc.returncode
+        return super().finish(timeout)
 
     def summary(self) -> dict:
         return json.loads((self.out / "summary.json").read_text())

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -23,7 +21,7 @@ from dess.log.reader import decoded, read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import subprocess_env
+from helpers import DessProcess, subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
@@ -34,54 +32,16 @@ def dess(*args, cwd, timeout=60):
                           env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
-class Launch:
+class Launch(DessProcess):
     """``dess run`` in the background; stderr collected line by line."""
 
     def __init__(self, cwd, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", *map(str, args)],
-                                     cwd=cwd, env=subprocess_env(), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-        self.stdout = ""
-
-    def _read(self):
-        for line in self.proc.stderr:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, pattern, timeout=30.0):
-        rx = re.compile(pattern)
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            for l in list(self.lines):
-                m = rx.search(l)
-                if m:
-                    return m
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.01)
-        raise AssertionError(f"no {pattern!r} on stderr:\n" + "\n".join(self.lines))
+        super().__init__(cwd, "run", *args)
 
     def pids(self):
         m = self.wait_for(r"hub (\S+); plant pid (\d+), recorder pid (\d+), agents (.*)$")
         agents = {int(a): int(b) for a, b in (x.split(":") for x in m[4].split())}
         return m[1], int(m[2]), int(m[3]), agents
-
-    def finish(self, timeout=60):
-        out = []
-        reader = threading.Thread(target=lambda: out.append(self.proc.stdout.read()),
-                                  daemon=True)
-        reader.start()
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            raise
-        reader.join(10)
-        self._t.join(10)
-        self.stdout = out[0] if out else ""
-        return self.proc.returncode
 
 
 def _alive(pid):
