@@ -14,6 +14,13 @@ IEEE DC1A (``dc1a``; IEEE Std 421.5 type DC1A, Athay data in plant_server/data/e
     T_A dV_R/dt = K_A y - V_R,  V_R in [V_RMIN, V_RMAX] (non-windup)
     T_E dE_fd/dt = V_R - (K_E + S_E(E_fd)) E_fd,  S_E = B (E_fd - A)^2 / E_fd for E_fd > A (else 0)
 ``none``: E_fd constant at its initial value.
+Options of both types for the PSS/E dyr models (plant_server/detailed/dyr.py maps the records; all off for ieee39):
+    VRSCALE = 1: the regulator limits are V_t V_RMIN, V_t V_RMAX (ANDES IEEEX1, derived from its EXDC2);
+    static type: E_fd = clip(V_R, s E_MIN, s E_MAX), s = V_t if ESCALE = 1 else 1 (ieee39 / SEXS: E = V_R limits);
+    static type with K_F != 0: the rate feedback of DC1A on E_fd (EXST1);
+    VILIM = 1: the error u (with V_s and the rate feedback) clipped to [V_IMIN, V_IMAX] before the lead-lag.
+A limit that moves with V_t is enforced on the state at the first stage of every RK4 step (the exact V_t of the
+step's start); constant limits are enforced after the step as before.
 Non-windup limits: the state derivative is zeroed when the state is at a limit and would move outward; the
 output is clipped so that a Runge-Kutta stage never applies a value beyond the limit.
 """
@@ -24,18 +31,20 @@ import numpy as np
 from plant_server.case import DATA_DIR, read_table
 from dess.config.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from plant_server.detailed.layout import (EFD, P_EFD0, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA, P_TB, P_TC, P_TE, P_TF, P_TR,
-                     P_VREF, P_VRMAX, P_VRMIN, VM, VR, XLL, XVF)
+from plant_server.detailed.layout import (EFD, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
+                                         P_TB, P_TC, P_TE, P_TF, P_TR, P_VILIM, P_VIMAX, P_VIMIN, P_VREF, P_VRMAX,
+                                         P_VRMIN, P_VRSCALE, VM, VR, XLL, XVF)
 
 
 @njit()
-def exciter_output(X, P, i):
-    """E_fd applied to machine i."""
+def exciter_output(X, P, i, vt):
+    """E_fd applied to machine i (vt: its terminal voltage, for limits that move with it)."""
     typ = P[P_EXC, i]
     if typ == 1.0:
         v = X[VR, i]
-        lo = P[P_VRMIN, i]
-        hi = P[P_VRMAX, i]
+        s = vt if P[P_ESCALE, i] != 0.0 else 1.0
+        lo = s * P[P_EMIN, i]
+        hi = s * P[P_EMAX, i]
         return lo if v < lo else (hi if v > hi else v)
     if typ == 2.0:
         return X[EFD, i]
@@ -50,7 +59,9 @@ def _nonwindup(x, f, lo, hi):
 
 
 @njit()
-def exciter_derivs(X, P, i, Vt, Vs, DX):
+def exciter_derivs(X, P, i, Vt, Vs, DX, project):
+    """Exciter rows of DX. ``project`` (the first RK4 stage): a regulator state beyond limits that move with
+    V_t is first set onto them (X in place)."""
     typ = P[P_EXC, i]
     DX[VM, i] = 0.0
     DX[XLL, i] = 0.0
@@ -66,11 +77,24 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
     else:
         vm = Vt
     u = P[P_VREF, i] - vm + Vs
-    efd = X[EFD, i]
+    sv = Vt if P[P_VRSCALE, i] != 0.0 else 1.0
+    lo = sv * P[P_VRMIN, i]
+    hi = sv * P[P_VRMAX, i]
+    if project and sv != 1.0:
+        v = X[VR, i]
+        X[VR, i] = lo if v < lo else (hi if v > hi else v)
     if typ == 2.0:
+        efd = X[EFD, i]
         tf = P[P_TF, i]
         u -= P[P_KF, i] / tf * (efd - X[XVF, i])
         DX[XVF, i] = (efd - X[XVF, i]) / tf
+    elif P[P_KF, i] != 0.0:                      # static exciter with rate feedback on E_fd (EXST1)
+        efd = exciter_output(X, P, i, Vt)
+        tf = P[P_TF, i]
+        u -= P[P_KF, i] / tf * (efd - X[XVF, i])
+        DX[XVF, i] = (efd - X[XVF, i]) / tf
+    if P[P_VILIM, i] != 0.0:
+        u = P[P_VIMIN, i] if u < P[P_VIMIN, i] else (P[P_VIMAX, i] if u > P[P_VIMAX, i] else u)
     tb = P[P_TB, i]
     if tb > 0.0:
         xll = X[XLL, i]
@@ -78,11 +102,10 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
         y = xll + P[P_TC, i] / tb * (u - xll)
     else:
         y = u
-    lo = P[P_VRMIN, i]
-    hi = P[P_VRMAX, i]
     vr = X[VR, i]
     DX[VR, i] = _nonwindup(vr, (P[P_KA, i] * y - vr) / P[P_TA, i], lo, hi)
     if typ == 2.0:
+        efd = X[EFD, i]
         vrc = lo if vr < lo else (hi if vr > hi else vr)
         a = P[P_SATA, i]
         se = P[P_SATB, i] * (efd - a) ** 2 / efd if (efd > a and efd > 0.0) else 0.0
@@ -93,7 +116,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
 def project_exciter(X, P, i):
     """Clamp the non-windup regulator state into its limits after an integration step (a Runge-Kutta step can
     end slightly beyond a limit; without this the state would sit outside and delay the output's return)."""
-    if P[P_EXC, i] != 0.0:
+    if P[P_EXC, i] != 0.0 and P[P_VRSCALE, i] == 0.0:      # V_t-scaled limits: at the next first stage
         lo = P[P_VRMIN, i]
         hi = P[P_VRMAX, i]
         v = X[VR, i]
@@ -136,8 +159,8 @@ def fill_exciter_params(P: np.ndarray, exciter: str, buses, data_dir=DATA_DIR):
         P[P_TC, i] = t["Tc_s"][k]
         if exciter == "sexs":
             P[P_EXC, i] = 1.0
-            P[P_VRMIN, i] = t["Emin_pu"][k]
-            P[P_VRMAX, i] = t["Emax_pu"][k]
+            P[P_VRMIN, i] = P[P_EMIN, i] = t["Emin_pu"][k]
+            P[P_VRMAX, i] = P[P_EMAX, i] = t["Emax_pu"][k]
         else:
             P[P_EXC, i] = 2.0
             P[P_VRMIN, i] = t["VRmin_pu"][k]
@@ -162,15 +185,24 @@ def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarra
         ka = P[P_KA, i]
         if typ == 1.0:
             vr = efd0[i]
+            s = Vt0[i] if P[P_ESCALE, i] else 1.0
+            if not (s * P[P_EMIN, i] <= vr <= s * P[P_EMAX, i]):
+                warn.append(f"machine {i + 1}: initial E_fd {vr:.3f} pu outside its output limits "
+                            f"[{s * P[P_EMIN, i]:g}, {s * P[P_EMAX, i]:g}]")
+            X[XVF, i] = efd0[i]
         else:
             a, b = P[P_SATA, i], P[P_SATB, i]
             se = b * (efd0[i] - a) ** 2 / efd0[i] if (efd0[i] > a and efd0[i] > 0) else 0.0
             vr = (P[P_KE, i] + se) * efd0[i]
             X[EFD, i] = efd0[i]
             X[XVF, i] = efd0[i]
-        if not (P[P_VRMIN, i] <= vr <= P[P_VRMAX, i]):
+        sv = Vt0[i] if P[P_VRSCALE, i] else 1.0
+        if not (sv * P[P_VRMIN, i] <= vr <= sv * P[P_VRMAX, i]):
             warn.append(f"machine {i + 1}: initial regulator output {vr:.3f} pu outside "
-                        f"[{P[P_VRMIN, i]:g}, {P[P_VRMAX, i]:g}]")
+                        f"[{sv * P[P_VRMIN, i]:g}, {sv * P[P_VRMAX, i]:g}]")
+        if P[P_VILIM, i] and not (P[P_VIMIN, i] <= vr / ka <= P[P_VIMAX, i]):
+            warn.append(f"machine {i + 1}: initial regulator input {vr / ka:.4f} pu outside "
+                        f"[{P[P_VIMIN, i]:g}, {P[P_VIMAX, i]:g}]")
         X[VR, i] = vr
         X[XLL, i] = vr / ka                       # lead-lag in steady state: output = input = V_R / K_A
         P[P_VREF, i] = Vt0[i] + vr / ka

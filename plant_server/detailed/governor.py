@@ -31,12 +31,13 @@ def init_governor(X, P, Pm0):
     X[GOV1] = Pm0
     X[GOV2] = Pm0
     warn = []
-    if np.any(P[P_GOV] > 0):
-        for i in np.nonzero((Pm0 > P[P_GVMAX]) | (Pm0 < P[P_GVMIN]))[0]:
+    on = P[P_GOV] > 0
+    if np.any(on):
+        for i in np.nonzero(on & ((Pm0 > P[P_GVMAX]) | (Pm0 < P[P_GVMIN])))[0]:
             warn.append(f"machine {i + 1}: P_m = {Pm0[i]:.3f} pu is outside the valve limits "
                         f"[{P[P_GVMIN, i]:g}, {P[P_GVMAX, i]:g}]; limits widened to include it")
-        P[P_GVMAX] = np.maximum(P[P_GVMAX], Pm0)
-        P[P_GVMIN] = np.minimum(P[P_GVMIN], Pm0)
+        P[P_GVMAX] = np.where(on, np.maximum(P[P_GVMAX], Pm0), P[P_GVMAX])
+        P[P_GVMIN] = np.where(on, np.minimum(P[P_GVMIN], Pm0), P[P_GVMIN])
     return warn
 
 

@@ -29,14 +29,14 @@ NV = 19
 # ---------------------------------------------------------------- parameter rows
 _names = [
     # machine
-    "MODEL",            # 0 = GENROU (sub-transient, 6th order), 1 = two-axis (4th order)
+    "MODEL",            # 0 = GENROU (sub-transient, 6th order), 1 = two-axis (4th order), 2 = classical (GENCLS)
     "XD", "XQ", "XD1", "XQ1", "XD2", "XQ2", "XL", "TD10", "TQ10", "TD20", "TQ20",
     "GD1", "GQ1", "GD2", "GQ2",          # GENROU coefficients (machines.py)
     "XDI", "XQI",                        # reactances at the network interface (x''_d, x''_q or x'_d, x'_q)
     "XN", "KAPPA",                       # Norton reactance (harmonic mean) and saliency correction coefficient
     "M", "D", "PM0",                     # 2H/omega_s (pu s^2/rad), damping (pu/(rad/s)), P_m setpoint (pu)
     # exciter
-    "EXC",              # 0 = none (constant E_fd), 1 = static (SimPowerSystems), 2 = IEEE DC1A
+    "EXC",              # 0 = none (constant E_fd), 1 = static (SimPowerSystems / SEXS / EXST1 / ESST1A), 2 = DC1A / IEEEX1
     "TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF", "SATA", "SATB", "VREF", "EFD0",
     # stabiliser
     "PSS",              # 0 = none, 1 = PSS4B (MB-PSS), 2 = PSS1A
@@ -45,6 +45,12 @@ _names = [
     # governor
     "GOV",              # 0 = none (P_m constant), 1 = TGOV1
     "KGOV", "GT1", "GT2", "GT3", "GVMAX", "GVMIN", "GDT",
+    # added for the PSS/E dyr models (exciters.py, pss.py); zero = the behaviour of the rows above
+    "VRSCALE",          # 1: the regulator state limits VRMIN/VRMAX are multiplied by V_t (IEEEX1, as ANDES)
+    "ESCALE",           # static exciter: 1 = output clip [EMIN, EMAX] multiplied by V_t (EXST1, ESST1A)
+    "EMAX", "EMIN",     # static exciter: output clip of E_fd (SEXS / ieee39: = VRMAX, VRMIN)
+    "VILIM", "VIMAX", "VIMIN",   # 1: input limiter on the error signal (EXST1, ESST1A)
+    "VSMIN",            # PSS1A / IEEEST: lower output limit (-VSMAX unless the dyr says otherwise)
 ]
 P_MODEL = 0
 P_XD = 1
@@ -113,7 +119,15 @@ P_GT3 = 63
 P_GVMAX = 64
 P_GVMIN = 65
 P_GDT = 66
-NP = 67
+P_VRSCALE = 67
+P_ESCALE = 68
+P_EMAX = 69
+P_EMIN = 70
+P_VILIM = 71
+P_VIMAX = 72
+P_VIMIN = 73
+P_VSMIN = 74
+NP = 75
 PARAM_NAMES = tuple(_names)
 
 # ---------------------------------------------------------------- auxiliary outputs of the right-hand side
@@ -125,3 +139,5 @@ A_PM = 4       # mechanical power (pu)
 A_ID = 5
 A_IQ = 6
 NA = 7
+
+assert len(PARAM_NAMES) == NP and PARAM_NAMES.index("VSMIN") == P_VSMIN

@@ -20,7 +20,9 @@ Two-axis (4th order: delta, omega, e'_q, e'_d; Sauer & Pai, "Power System Dynami
 in the signs above):
     v_q = e'_q - x'_d I_d,  v_d = e'_d + x'_q I_q
     T'_d0 de'_q/dt = E_fd - e'_q - (x_d - x'_d) I_d,    T'_q0 de'_d/dt = -e'_d + (x_q - x'_q) I_q
-Swing (both; as the classical model, eq. 1 of the paper, P_e = air-gap power as in ANDES):
+Classical (GENCLS of a dyr case, MODEL = 2): the two-axis equations with x_d = x_q = x'_d = x'_q = the raw's
+ZSORCE X and e'_q, e'_d frozen at their initial values (e'_d = 0): a constant emf behind x'_d, no exciter.
+Swing (all; as the classical model, eq. 1 of the paper, P_e = air-gap power as in ANDES):
     d delta/dt = d_omega,   M d d_omega/dt = P_m - P_e - D d_omega,   P_e = v_d I_d + v_q I_q
 
 Network interface (both models; x_di, x_qi = x''_d, x''_q for GENROU, x'_d, x'_q for two-axis):
@@ -148,9 +150,14 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
         DX[ED1, i] = -xaqi1q / P[P_TQ10, i]
         DX[PSIKD, i] = (-pkd + eq1 - (xd1 - xl) * Id) / P[P_TD20, i]
         DX[PSIKQ, i] = (-pkq + ed1 + (xq1 - xl) * Iq) / P[P_TQ20, i]
-    else:                                        # two-axis
+    elif P[P_MODEL, i] == 1.0:                   # two-axis
         DX[EQ1, i] = (Efd - eq1 - (xd - xd1) * Id) / P[P_TD10, i]
         DX[ED1, i] = (-ed1 + (xq - xq1) * Iq) / P[P_TQ10, i]
+        DX[PSIKD, i] = 0.0
+        DX[PSIKQ, i] = 0.0
+    else:                                        # classical (GENCLS): |E'| constant behind x'_d
+        DX[EQ1, i] = 0.0
+        DX[ED1, i] = 0.0
         DX[PSIKD, i] = 0.0
         DX[PSIKQ, i] = 0.0
 

@@ -30,6 +30,7 @@ from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
+from plant_server.detailed.dyr import fill_from_dyr
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
 from plant_server.detailed.pss import fill_pss_params
 
@@ -77,13 +78,24 @@ class DetailedPlant(PlantBase):
         c = self.case
         n = self.n_gen
         gi = self.net.gen_idx
-        self.mdata = machine_data or load_machine_data(c)
         self.pss_type = effective_pss(sc)
         P = np.zeros((NP, n))
-        fill_machine_params(P, self.mdata, sc.machine, sc.D_pu, OMEGA_S)
-        fill_exciter_params(P, sc.exciter, c.gen_buses)
-        fill_pss_params(P, self.pss_type, settings4b=pss_settings)
-        fill_governor_params(P, bool(sc.governor), c.gen["Pmax_MW"] / c.base_mva, c.base_mva)
+        self.notes: list[str] = []
+        self.models = None
+        if c.dyn and machine_data is None:
+            # a PSS/E case: every machine's models and data from its dyr records (dyr.py), none from ieee39's tables
+            info, self.notes = fill_from_dyr(P, c, sc, self.pss_type, OMEGA_S, pss_settings)
+            self.models = {r: dict(v) for r, v in info["models"].items()}
+            self.mdata = {"H_s": info["H_s"]}
+        else:
+            if machine_data is None and c.name != "ieee39":
+                raise UsageError(f"the detailed model needs each machine's dynamic data: case {c.name} has none "
+                                 f"(a PSS/E .raw with --dyr FILE); the ieee39 tables are not used for other cases")
+            self.mdata = machine_data or load_machine_data(c)
+            fill_machine_params(P, self.mdata, sc.machine, sc.D_pu, OMEGA_S)
+            fill_exciter_params(P, sc.exciter, c.gen_buses)
+            fill_pss_params(P, self.pss_type, settings4b=pss_settings)
+            fill_governor_params(P, bool(sc.governor), c.gen["Pmax_MW"] / c.base_mva, c.base_mva)
         from plant_server.detailed import layout as _lay
         for name, v in (param_overrides or {}).items():
             row = getattr(_lay, "P_" + name, None)
@@ -202,4 +214,6 @@ class DetailedPlant(PlantBase):
                       "V_s": self._aux[:r, A_VS].copy(), "P_m": self._aux[:r, A_PM].copy(),
                       "machine": self.sc.machine, "exciter": self.sc.exciter, "pss": self.pss_type,
                       "governor": bool(self.sc.governor)}
+        if self.models is not None:          # a dyr case: the models in use, by role
+            res.detail["dyr_models"] = self.models
         return res

@@ -18,6 +18,7 @@ The two speed transducers of the full PSS4B are ideal here (the speed deviation 
 
 PSS1A (``pss1a``, IEEE Std 421.5 single-input PSS, speed input):
     V_s = K_s * s T_w/(1 + s T_w) * (1 + s T_1)/(1 + s T_2) * (1 + s T_3)/(1 + s T_4),  |V_s| <= 0.1 pu
+(lower limit P_VSMIN = -0.1 here; a dyr's IEEEST sets its own, plant_server/detailed/dyr.py)
 with the settings of Kundur, "Power System Stability and Control" (1994), Example 12.4 (thyristor exciter with
 K_A = 200, like ours): K_s = 20, T_w = 1.4 s, T_1 = 0.154 s, T_2 = 0.033 s, one lead-lag (T_3 = T_4 = 0). Not tuned
 for this system; a conventional-PSS reference point only.
@@ -29,7 +30,7 @@ import math
 from dess.config.scenario import PSS_TYPES  # the names (dess.scenario owns them)
 from plant_server.model import njit
 from plant_server.detailed.layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
-                     P_TW, P_VHMAX, P_VIMAX, P_VLMAX, P_VSMAX, PSS0)
+                     P_TW, P_VHMAX, P_VIMAX, P_VLMAX, P_VSMAX, P_VSMIN, PSS0)
 
 PSS4B_R = 1.2
 PSS4B = {"G": 1.0, "FL": 0.2, "KL": 30.0, "FI": 1.25, "KI": 40.0, "FH": 12.0, "KH": 160.0,
@@ -56,6 +57,7 @@ def fill_pss_params(P, pss: str, settings4b: dict | None = None, settings1a: dic
     c = {**PSS1A, **(settings1a or {})}
     P[P_KS], P[P_TW], P[P_T1], P[P_T2], P[P_T3], P[P_T4] = c["KS"], c["TW"], c["T1"], c["T2"], c["T3"], c["T4"]
     P[P_VSMAX] = s["VSMAX"] if pss == "pss4b" else c["VSMAX"]
+    P[P_VSMIN] = -P[P_VSMAX]
 
 
 @njit()
@@ -101,5 +103,7 @@ def pss_output_and_derivs(X, P, i, u, DX):
         DX[PSS0, i] = (u - xw) / tw
         y, DX[PSS0 + 1, i] = _leadlag(X[PSS0 + 1, i], y, P[P_T1, i], P[P_T2, i])
         y, DX[PSS0 + 2, i] = _leadlag(X[PSS0 + 2, i], y, P[P_T3, i], P[P_T4, i])
-        return _clip(y, P[P_VSMAX, i])
+        lo = P[P_VSMIN, i]
+        hi = P[P_VSMAX, i]
+        return lo if y < lo else (hi if y > hi else y)
     return 0.0

@@ -1,0 +1,274 @@
+"""The detailed model's parameter rows from a case's PSS/E dyr records (``Case.dyn``, read by
+plant_server/cases/psse_dyr.py: PSS/E parameters on the machine base MBASE of the raw's generator record).
+
+Per machine, what each record becomes (S_b: system base, M_B: the machine's MBASE, z = S_b / M_B):
+
+* GENROU -> MODEL 0 (machines.py, the ANDES/OpenIPSL form), reactances x z, x''_q = x''_d (PSS/E GENROU has one
+  X''), H M_B/S_b, D M_B/S_b (pu power per pu speed), R_a = 0 (the raw's ZSORCE R must be 0).
+  ``--machine twoaxis``: MODEL 1 with the same x_d, x_q, x'_d, x'_q, T'_d0, T'_q0 (sub-transient dropped).
+* GENSAL -> MODEL 0 with x'_q = x_q (and T'_q0 = 1 s, unused): e'_d then stays 0 and the q-axis damper obeys
+  T''_q0 dpsi''_q/dt = -psi''_q + (x_q - x''_q) I_q, GENSAL's single q-axis circuit; x''_q = x''_d; the d axis is
+  GENROU's. Not checked against ANDES (ANDES 2.0 has no GENSAL).
+* GENCLS -> MODEL 2: constant emf behind x'_d = the raw's ZSORCE X (as ANDES), H and D from the record; no exciter
+  or stabiliser even if the file gives one (a warning); a TGOV1 acts on its P_m as on any machine (as ANDES).
+* Saturation (GENROU/GENSAL S10, S12): not modelled. S10 = 0 (or S12 = 0) is no saturation, as in ANDES; other
+  values are a warning (refused with --strict).
+* IEEEX1 -> EXC 2 (exciters.py, DC1A) with regulator limits V_t VRMIN, V_t VRMAX as ANDES 2.0's IEEEX1 (derived
+  from its EXDC2), TF = TF1, E_fd saturation from (E1, SE1, E2, SE2) (none when SE1 or SE2 is 0); SWITCH ignored.
+* SEXS -> EXC 1: lead-lag T_C = TA/TB x T_B over T_B, K / (1 + s T_E) held in [EMIN, EMAX] (non-windup), T_R = 0.
+* EXST1 -> EXC 1: T_R, input limiter [VIMIN, VIMAX], lead-lag T_C/T_B, K_A/(1 + s T_A) without state limits, E_fd
+  clipped to [V_t VRMIN, V_t VRMAX], rate feedback s K_F/(1 + s T_F) of E_fd. K_C (rectifier loading): warning.
+* ESST1A -> EXC 1: as EXST1 with the regulator held in [VAMIN, VAMAX] (non-windup) and E_fd clipped to
+  [V_t VRMIN, V_t VRMAX]; PSS at the summing point (VOS = 1). Not modelled (warning): a second lead-lag with
+  TC1 != TB1, K_C, the field-current limiter (K_LR), a UEL, VOS = 2.
+* IEEEST -> PSS 2 (pss.py, PSS1A form), speed input (MODE 1; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
+  two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
+  cut-off VCU/VCL.
+* TGOV1 -> GOV 1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
+
+The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
+two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
+tables are never used); ``pss`` none (default) = the file's IEEEST records unused, pss1a = the file's IEEEST
+records (IEEEST is PSS1A), pss4b = dess's MB-PSS settings on every machine with an exciter; ``governor`` off
+(default) = no governor, on = the file's TGOV1 records (machines without one keep P_m constant); ``D`` unused
+(the file's D).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from dess.config.errors import UsageError
+from plant_server.detailed import layout as L
+from plant_server.detailed.exciters import quad_saturation
+from plant_server.detailed.pss import fill_pss_params
+
+BIG = 1e9        # "no limit"
+
+MACHINE_MODELS = ("GENROU", "GENSAL", "GENCLS")
+
+
+def _name(key) -> str:
+    return f"machine {key[1]!r} at bus {key[0]}"
+
+
+class _Notes:
+    """Warnings collected once per kind (with the machines they concern); --strict turns them into a refusal."""
+
+    def __init__(self, dyr_name: str, strict: bool):
+        self.dyr, self.strict = dyr_name, strict
+        self.kinds: dict[str, list] = {}
+
+    def add(self, what: str, key) -> None:
+        self.kinds.setdefault(what, []).append(key)
+
+    def lines(self) -> list[str]:
+        out = []
+        for what, keys in self.kinds.items():
+            who = ", ".join(f"{b}:{m}" for b, m in keys[:6]) + (f" and {len(keys) - 6} more" if len(keys) > 6 else "")
+            out.append(f"{self.dyr}: {what}, not modelled by the detailed plant (ignored): {who}")
+        if self.strict and out:
+            raise UsageError(out[0].replace("(ignored)", "(--strict)"))
+        return out
+
+
+def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
+                  pss_settings: dict | None = None) -> tuple[dict, list[str]]:
+    """Every row of P from ``case.dyn`` for the scenario's choices (module docstring). Returns (info, notes):
+    info = {"H_s": system-base inertia per machine, "models": {role: Counter of models in use}}."""
+    dyn = case.dyn
+    dyr_name = Path(sc.dyr).name if getattr(sc, "dyr", None) else "dyr"
+    notes = _Notes(dyr_name, bool(getattr(sc, "strict", False)))
+    sb = float(case.base_mva)
+    mb = np.asarray(case.gen["mBase_MVA"], float)
+    n = case.n_gen
+    H = np.zeros(n)
+    used = {r: Counter() for r in ("machine", "exciter", "pss", "governor")}
+    if pss_type == "pss4b":
+        fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
+    else:
+        fill_pss_params(P, "none")
+    for k, key in enumerate(case.gen_ids):
+        rec = dyn.get(key, {})
+        z = sb / mb[k]
+        m = rec.get("machine")
+        if m is None:
+            raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
+        H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
+                        omega_s, notes)
+        used["machine"][m["model"] + (" as two-axis" if P[L.P_MODEL, k] == 1.0 else "")] += 1
+        classical = m["model"] == "GENCLS"
+        for role in ("exciter", "pss"):
+            if classical and role in rec:
+                notes.add(f"{rec[role]['model']} on a GENCLS machine", key)
+        exc = rec.get("exciter")
+        P[L.P_EXC, k] = 0.0
+        if exc is not None and not classical and sc.exciter != "none":
+            _exciter(P, k, key, exc, notes)
+            used["exciter"][exc["model"]] += 1
+        pss = rec.get("pss")
+        if pss_type == "pss1a":
+            P[L.P_PSS, k] = 0.0
+            if pss is not None and not classical and P[L.P_EXC, k] != 0.0:
+                _ieeest(P, k, key, pss, notes)
+                used["pss"]["IEEEST"] += 1
+        elif pss_type == "pss4b":
+            if P[L.P_EXC, k] == 0.0:
+                P[L.P_PSS, k] = 0.0
+            else:
+                used["pss"]["PSS4B (dess settings)"] += 1
+        gov = rec.get("governor")
+        P[L.P_GOV, k] = 0.0
+        if gov is not None and sc.governor:
+            _tgov1(P, k, key, gov, mb[k] / sb)
+            used["governor"]["TGOV1"] += 1
+    out = notes.lines()
+    n_ieeest = sum(1 for r in dyn.values() if r.get("pss", {}).get("model") == "IEEEST")
+    if n_ieeest and pss_type != "pss1a":
+        out.append(f"{dyr_name}: {n_ieeest} IEEEST records not used (--pss {pss_type}; --pss pss1a uses them)")
+    n_gov = sum(1 for r in dyn.values() if "governor" in r)
+    if n_gov and not sc.governor:
+        out.append(f"{dyr_name}: {n_gov} governor records not used (--governor uses them)")
+    if sc.exciter == "dc1a":
+        out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
+                   "(--exciter none removes them)")
+    return {"H_s": H, "models": used}, out
+
+
+def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
+    """Machine rows of column k; returns H on the system base."""
+    model = m["model"]
+    if not m["H"] > 0:
+        raise UsageError(f"dyr: {_name(key)} has H = {m['H']:g}: must be positive")
+    if zr != 0:
+        notes.add("armature resistance (raw ZSORCE R)", key)
+    P[L.P_M, k] = 2.0 * m["H"] * zi / omega_s
+    P[L.P_D, k] = m["D"] * zi / omega_s
+    P[L.P_KAPPA, k] = 0.0
+    if model == "GENCLS":
+        x = zx * z
+        if not x > 0:
+            raise UsageError(f"dyr: GENCLS {_name(key)} has ZSORCE X = {zx:g} in the raw: must be positive")
+        P[L.P_MODEL, k] = 2.0
+        for r in (L.P_XD, L.P_XQ, L.P_XD1, L.P_XQ1, L.P_XD2, L.P_XQ2, L.P_XDI, L.P_XQI, L.P_XN):
+            P[r, k] = x
+        P[L.P_XL, k] = 0.0
+        for r in (L.P_TD10, L.P_TQ10, L.P_TD20, L.P_TQ20):
+            P[r, k] = 1.0                       # unused: the fluxes are frozen
+        return m["H"] * zi
+    xd, xq, xd1, xd2, xl = (m["Xd"] * z, m["Xq"] * z, m["Xd1"] * z, m["Xd2"] * z, m["Xl"] * z)
+    if model == "GENROU":
+        xq1, tq10 = m["Xq1"] * z, m["Tq10"]
+    else:                                       # GENSAL: no q-axis transient circuit
+        xq1, tq10 = xq, 1.0
+    xq2 = xd2
+    ok = (xl < xd2 < xd1 <= xd) and (xd2 < xq1 <= xq)
+    if not ok:
+        raise UsageError(f"dyr: {model} {_name(key)} must have Xl < X''d < X'd <= Xd and X''d < X'q <= Xq "
+                         f"(Xd {m['Xd']:g}, Xq {m['Xq']:g}, X'd {m['Xd1']:g}, X''d {m['Xd2']:g}, Xl {m['Xl']:g})")
+    for name in ("Td10", "Td20", "Tq20") + (("Tq10",) if model == "GENROU" else ()):
+        if not m[name] > 0:
+            raise UsageError(f"dyr: {model} {_name(key)} has {name} = {m[name]:g}: must be positive")
+    if m["S10"] != 0 and m["S12"] != 0:
+        notes.add("machine saturation (S10, S12)", key)
+    P[L.P_XD, k], P[L.P_XQ, k], P[L.P_XD1, k], P[L.P_XQ1, k] = xd, xq, xd1, xq1
+    P[L.P_XD2, k], P[L.P_XQ2, k], P[L.P_XL, k] = xd2, xq2, xl
+    P[L.P_TD10, k], P[L.P_TQ10, k], P[L.P_TD20, k], P[L.P_TQ20, k] = m["Td10"], tq10, m["Td20"], m["Tq20"]
+    if choice == "twoaxis":
+        P[L.P_MODEL, k] = 1.0
+        xdi, xqi = xd1, xq1
+    else:
+        P[L.P_MODEL, k] = 0.0
+        P[L.P_GD1, k] = (xd2 - xl) / (xd1 - xl)
+        P[L.P_GQ1, k] = (xq2 - xl) / (xq1 - xl)
+        P[L.P_GD2, k] = (xd1 - xd2) / (xd1 - xl) ** 2
+        P[L.P_GQ2, k] = (xq1 - xq2) / (xq1 - xl) ** 2
+        xdi, xqi = xd2, xq2
+    P[L.P_XDI, k], P[L.P_XQI, k] = xdi, xqi
+    P[L.P_XN, k] = 2.0 / (1.0 / xdi + 1.0 / xqi)
+    P[L.P_KAPPA, k] = 0.5 * (1.0 / xdi - 1.0 / xqi)
+    return m["H"] * zi
+
+
+def _positive(key, model, e, *names):
+    for nm in names:
+        if not e[nm] > 0:
+            raise UsageError(f"dyr: {model} of {_name(key)} has {nm} = {e[nm]:g}: dess needs it positive")
+
+
+def _exciter(P, k, key, e, notes) -> None:
+    model = e["model"]
+    for r in (L.P_VRSCALE, L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR):
+        P[r, k] = 0.0
+    P[L.P_TF, k] = 1.0
+    P[L.P_VIMAX, k], P[L.P_VIMIN, k] = BIG, -BIG
+    if model == "IEEEX1":
+        _positive(key, model, e, "KA", "TA", "TE", "TF1")
+        P[L.P_EXC, k] = 2.0
+        P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
+        P[L.P_VRMAX, k], P[L.P_VRMIN, k], P[L.P_VRSCALE, k] = e["VRMAX"], e["VRMIN"], 1.0
+        P[L.P_KE, k], P[L.P_TE, k], P[L.P_KF, k], P[L.P_TF, k] = e["KE"], e["TE"], e["KF"], e["TF1"]
+        if e["SE1"] > 0 and e["SE2"] > 0 and e["E1"] > 0 and e["E2"] > 0 and e["E1"] != e["E2"]:
+            P[L.P_SATA, k], P[L.P_SATB, k] = quad_saturation(e["E1"], e["SE1"], e["E2"], e["SE2"])
+        elif e["SE1"] or e["SE2"]:
+            notes.add("IEEEX1 saturation with one point at zero", key)
+        return
+    P[L.P_EXC, k] = 1.0
+    if model == "SEXS":
+        _positive(key, model, e, "K", "TE")
+        P[L.P_TB, k], P[L.P_TC, k] = e["TB"], e["TATB"] * e["TB"]
+        P[L.P_KA, k], P[L.P_TA, k] = e["K"], e["TE"]
+        P[L.P_VRMIN, k] = P[L.P_EMIN, k] = e["EMIN"]
+        P[L.P_VRMAX, k] = P[L.P_EMAX, k] = e["EMAX"]
+        return
+    if model not in ("EXST1", "ESST1A"):
+        raise UsageError(f"dyr: exciter {model} of {_name(key)} is not mapped to the detailed model")
+    _positive(key, model, e, "KA", "TA")
+    P[L.P_TR, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["TB"], e["TC"]
+    P[L.P_KA, k], P[L.P_TA, k] = e["KA"], e["TA"]
+    P[L.P_VILIM, k], P[L.P_VIMAX, k], P[L.P_VIMIN, k] = 1.0, e["VIMAX"], e["VIMIN"]
+    P[L.P_ESCALE, k], P[L.P_EMAX, k], P[L.P_EMIN, k] = 1.0, e["VRMAX"], e["VRMIN"]
+    if e["KF"] != 0:
+        _positive(key, model, e, "TF")
+        P[L.P_KF, k], P[L.P_TF, k] = e["KF"], e["TF"]
+    if e["KC"] != 0:
+        notes.add(f"{model} rectifier loading K_C", key)
+    if model == "EXST1":
+        P[L.P_VRMAX, k], P[L.P_VRMIN, k] = BIG, -BIG
+        return
+    P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VAMAX"], e["VAMIN"]
+    if e["TC1"] != e["TB1"]:
+        notes.add("ESST1A second lead-lag (TC1 != TB1)", key)
+    if e["KLR"] != 0:
+        notes.add("ESST1A field current limiter (KLR)", key)
+    if e["UEL"] not in (0, 1):
+        notes.add("ESST1A under-excitation limiter input (UEL)", key)
+    if e["VOS"] == 2:
+        notes.add("ESST1A stabiliser at the output (VOS = 2)", key)
+
+
+def _ieeest(P, k, key, s, notes) -> None:
+    if int(s["MODE"]) != 1:
+        raise UsageError(f"dyr: IEEEST of {_name(key)} has MODE {int(s['MODE'])}: dess feeds a stabiliser the "
+                         f"machine's speed deviation only (MODE 1)")
+    if any(s[a] != 0 for a in ("A1", "A2", "A3", "A4", "A5", "A6")):
+        notes.add("IEEEST filter A1..A6", key)
+    if s["VCU"] != 0 or s["VCL"] != 0:
+        notes.add("IEEEST output cut-off VCU/VCL", key)
+    _positive(key, "IEEEST", s, "T6")
+    P[L.P_PSS, k] = 2.0
+    P[L.P_KS, k] = s["KS"] * s["T5"] / s["T6"]
+    P[L.P_TW, k] = s["T6"]
+    P[L.P_T1, k], P[L.P_T2, k], P[L.P_T3, k], P[L.P_T4, k] = s["T1"], s["T2"], s["T3"], s["T4"]
+    P[L.P_VSMAX, k], P[L.P_VSMIN, k] = s["LSMAX"], s["LSMIN"]
+
+
+def _tgov1(P, k, key, g, zi) -> None:
+    _positive(key, "TGOV1", g, "R", "T1", "T3")
+    P[L.P_GOV, k] = 1.0
+    P[L.P_KGOV, k] = zi / g["R"]
+    P[L.P_GT1, k], P[L.P_GT2, k], P[L.P_GT3, k] = g["T1"], g["T2"], g["T3"]
+    P[L.P_GVMAX, k], P[L.P_GVMIN, k] = g["VMAX"] * zi, g["VMIN"] * zi
+    P[L.P_GDT, k] = g["DT"] * zi

@@ -1,0 +1,234 @@
+"""ANDES reference for the dess *detailed* model on a PSS/E case: NPCC 140-bus, 48 machines.
+
+The case files are ANDES's own (``andes/cases/npcc/npcc.raw`` + ``npcc_full.dyr``: 27 GENROU, 21 GENCLS, 24 IEEEX1,
+29 TGOV1), read from the installed ANDES (GPL-3: not copied into the repository); dess reads the same files with
+plant_server.cases and maps the records with plant_server/detailed/dyr.py.
+
+Model (both sides):
+  * machines as in the file: GENROU (S10 = S12 = 0 in the file: no saturation on either side; ANDES corrects S12 = 0
+    to 1, which is its "no saturation"), GENCLS with x'd = the raw ZSORCE X, R_a = 0 (ZSORCE R = 0);
+  * variants (``--variant``): ``full`` = IEEEX1 exciters + TGOV1 governors as in the file; ``noexc`` = the IEEEX1
+    records removed (dess: --exciter none); ``nogov`` = the TGOV1 records removed (dess: governor off); ``bare`` =
+    both removed. ANDES gets a copy of the dyr without the removed records;
+  * power flow: ANDES Newton-Raphson, tol 1e-10, no Q limits; loads constant impedance in the TDS (p2z = q2z = 1);
+  * event: three-phase fault (rf = 0, xf = 1e-8 pu) at bus 16 at t = 0.5 s, cleared after ``clear`` s together with
+    the opening of line 16-17 (bus 16 feeds the GENROU + IEEEX1 + TGOV1 unit at bus 27);
+  * ANDES integration: implicit trapezoid, fixed h = 1/1200 s (trajectory), 1/600 s (CCT bisection), Newton tol 1e-8;
+    stability = 180-degree rotor-angle spread over 5 s, judged here (as validation/andes_cases.py).
+
+Stored (tests/data/andes_npcc_<variant>.csv): delta (rad, absolute, slack-bus voltage angle 0 at t = 0) per machine
+(raw generator order, labelled bus_id) on a 0.02-s grid over 0..5 s; the header names the event and the CCT bracket.
+
+Usage:  python validation/andes_npcc.py [--variant full|noexc|nogov|bare ...] [--no-cct] [--guess S]
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(REPO))
+
+import andes  # noqa: E402
+
+import andes_cases as AC  # noqa: E402  (helpers: quiet logging, grid interpolation, ANDES line index)
+
+OUT_DIR = REPO / "tests" / "data"
+RAW = AC.ANDES_CASES / "npcc" / "npcc.raw"
+DYR = AC.ANDES_CASES / "npcc" / "npcc_full.dyr"
+FAULT_BUS = 16
+TRIP = (16, 17, "1")
+CLEAR = 0.1
+T_FAULT = 0.5
+TF = 5.0
+GRID_DT = 0.02
+H_STEP = 1.0 / 1200.0
+H_CCT = 1.0 / 600.0
+VARIANTS = {"full": (), "noexc": ("IEEEX1",), "nogov": ("TGOV1",), "bare": ("IEEEX1", "TGOV1")}
+AC.CASES["npcc"] = dict(raw="npcc/npcc.raw", dyr="npcc/npcc_full.dyr", fault_bus=FAULT_BUS, trip=TRIP, clear=CLEAR)
+
+
+def dyr_without(models, folder: str) -> Path:
+    """A copy of the dyr without the records of ``models`` (records end with '/', may span lines)."""
+    text = DYR.read_text()
+    recs = [r for r in text.split("/") if r.strip()]
+    keep = [r for r in recs if not any(re.search(rf"'\s*{m}\s*'", r, re.I) for m in models)]
+    out = Path(folder) / DYR.name
+    out.write_text("/".join(keep) + "/\n")
+    return out
+
+
+def build(variant: str, clear: float | None, h: float, tmp: str):
+    AC._quiet_andes()
+    AC._CURRENT["name"] = "npcc"
+    opts = ["PQ.p2p=0", "PQ.p2i=0", "PQ.p2z=1", "PQ.q2q=0", "PQ.q2i=0", "PQ.q2z=1", "PQ.pq2z=0",
+            "PV.pv2pq=0", "PFlow.tol=1e-10", "TDS.method=trapezoid", "TDS.fixt=1", "TDS.shrinkt=1",
+            f"TDS.tstep={h!r}", f"TDS.tol={AC.TDS_TOL!r}", "TDS.max_iter=50", "TDS.criteria=0", "TDS.no_tqdm=1"]
+    ss = andes.load(str(RAW), addfile=str(dyr_without(VARIANTS[variant], tmp)), setup=False, default_config=True,
+                    no_output=True, config_option=opts)
+    if clear is not None:
+        tc = T_FAULT + clear
+        ss.add("Fault", dict(idx="F1", bus=FAULT_BUS, tf=T_FAULT, tc=tc, xf=AC.FAULT_XF, rf=0.0))
+        ss.add("Toggle", dict(idx="T1", model="Line", dev=AC._line_idx(ss, *TRIP), t=tc))
+    ss.setup()
+    return ss
+
+
+def _delta_addresses(ss) -> np.ndarray:
+    """State addresses of every machine's delta in the raw's generator order (bus, machine id)."""
+    from plant_server.cases.psse_raw import read_raw
+    case = read_raw(RAW)
+    where = {}
+    for name in ("GENROU", "GENCLS"):
+        g = getattr(ss, name)
+        for k in range(g.n):
+            gen = g.gen.v[k]
+            for mdl in (ss.PV, ss.Slack):
+                ids = list(mdl.idx.v)
+                if gen in ids:
+                    j = ids.index(gen)
+                    where[(int(mdl.bus.v[j]), str(mdl.subidx.v[j]).strip())] = int(g.delta.a[k])
+    return np.array([where[gid] for gid in case.gen_ids])
+
+
+def run(variant: str, clear: float, h: float = H_STEP, tf: float = TF) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        ss = build(variant, clear, h, tmp)
+    ss.PFlow.run()
+    if not ss.PFlow.converged:
+        raise RuntimeError("ANDES power flow did not converge")
+    ss.TDS.config.tf = tf
+    t0 = time.perf_counter()
+    ss.TDS.run()
+    wall = time.perf_counter() - t0
+    ts = ss.dae.ts
+    t_raw = np.asarray(ts.t, float)
+    x = np.asarray(ts.x, float)
+    d = x[:, _delta_addresses(ss)]
+    spread = np.degrees(d.max(axis=1) - d.min(axis=1))
+    reached = float(t_raw[-1])
+    sep = bool(np.any(~np.isfinite(spread)) or spread.max() >= 180)
+    t = np.round(np.arange(int(round(tf / GRID_DT)) + 1) * GRID_DT, 10)
+    grid = AC._to_grid(t_raw, d, t) if reached >= tf - 1e-9 else None
+    return {"t": t, "delta": grid, "wall_s": wall, "reached_s": reached, "max_spread_deg": float(np.nanmax(spread)),
+            "stable": (not sep) and reached >= tf - 1e-9}
+
+
+def stable(variant: str, clear: float, h: float = H_CCT) -> bool:
+    """A run that stops early after the machines separated is unstable; one that stops before raises."""
+    r = run(variant, clear, h)
+    if r["reached_s"] < TF - 1e-9 and r["max_spread_deg"] < 180:
+        raise RuntimeError(f"ANDES TDS (clear {clear:.3f} s) stopped at {r['reached_s']:.3f} s before any loss "
+                           f"of synchronism")
+    return r["stable"]
+
+
+def cct_bracket(variant: str, lo: float, hi: float, tol: float = 1e-3) -> tuple[float, float]:
+    while not stable(variant, lo):
+        lo, hi = max(0.01, lo - 2 * (hi - lo)), lo
+    while stable(variant, hi):
+        lo, hi = hi, hi + 2 * (hi - lo)
+    lo_k, hi_k = round(lo / tol), round(hi / tol)
+    while hi_k - lo_k > 1:
+        mid = (lo_k + hi_k) // 2
+        if stable(variant, mid * tol):
+            lo_k = mid
+        else:
+            hi_k = mid
+        print(f"  npcc {variant} CCT bracket [{lo_k * tol:.3f}, {hi_k * tol:.3f}] s", flush=True)
+    return lo_k * tol, hi_k * tol
+
+
+def write(variant: str, res: dict, bracket, clear: float, cmd: str) -> Path:
+    from plant_server.cases.psse_raw import read_raw
+    case = read_raw(RAW)
+    cols = {"t_s": res["t"]}
+    for j, (b, m) in enumerate(case.gen_ids):
+        cols[f"delta_{b}_{m}_rad"] = res["delta"][:, j]
+    removed = ", ".join(VARIANTS[variant]) or "none"
+    hdr = [
+        f"# ANDES {andes.__version__} reference for the dess detailed model: npcc/npcc.raw + npcc_full.dyr from the "
+        f"ANDES package, records removed: {removed}; GENROU (no saturation: S10=S12=0 in the file), GENCLS "
+        "(xd1 = raw ZSORCE X); loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
+        f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
+        f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}. tf={TF:g} s.",
+        f"# Integrator: implicit trapezoid, h=1/{round(1 / H_STEP)} s, Newton tol {AC.TDS_TOL:g}; linear "
+        f"interpolation to a {GRID_DT:g}-s grid. delta absolute (rad), slack-bus voltage angle 0 at t=0.",
+        f"# CCT bracket (h=1/{round(1 / H_CCT)} s, 180-deg spread over {TF:g} s, 1-ms grid): stable "
+        f"{bracket[0]:.3f} s, unstable {bracket[1]:.3f} s",
+        f"# Generated {_dt.date.today().isoformat()} by: {cmd}",
+    ]
+    path = OUT_DIR / f"andes_npcc_{variant}.csv"
+    with open(path, "w", newline="") as fh:
+        fh.write("\n".join(hdr) + "\n")
+        pd.DataFrame(cols).to_csv(fh, index=False, float_format="%.10g", lineterminator="\n")
+    return path
+
+
+# --------------------------------------------------------------------------------------------- dess side
+def dess_scenario(variant: str, clear: float, tf: float = TF):
+    from dess.config.scenario import Scenario
+    drop = VARIANTS[variant]
+    return Scenario(case=str(RAW), dyr=str(DYR), model="detailed", controller="none", pss="none",
+                    exciter="none" if "IEEEX1" in drop else "sexs", governor="TGOV1" not in drop,
+                    fault_bus=FAULT_BUS, trip=[list(TRIP)], t_fault_s=T_FAULT, clear_s=clear,
+                    fault_x_pu=AC.FAULT_XF, tf_s=tf)
+
+
+def dess_run(variant: str, clear: float, tf: float = TF):
+    from plant_server.detailed import DetailedPlant
+    p = DetailedPlant(dess_scenario(variant, clear, tf))
+    while not p.done:
+        p.advance(np.zeros(p.n_gen))
+    return p.result()
+
+
+def compare(ref_t, ref_delta, res) -> dict:
+    ours = np.column_stack([np.interp(ref_t, res.t, res.delta[:, i]) for i in range(res.delta.shape[1])])
+    d = np.degrees(ours - ref_delta)
+    j = np.unravel_index(np.argmax(np.abs(d)), d.shape)
+    return {"max_abs_deg": float(np.max(np.abs(d))), "at_t_s": float(ref_t[j[0]]), "machine": int(j[1])}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="(repeatable; default: all)")
+    ap.add_argument("--clear", type=float, default=CLEAR)
+    ap.add_argument("--no-cct", action="store_true")
+    ap.add_argument("--guess", type=float, default=None, help="CCT search starts at [guess - 4 ms, guess + 4 ms]")
+    ap.add_argument("--no-write", action="store_true")
+    a = ap.parse_args(argv)
+    cmd = "python validation/andes_npcc.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    for variant in a.variant or list(VARIANTS):
+        res = run(variant, a.clear)
+        print(f"npcc {variant}: ANDES TDS {res['wall_s']:.1f} s wall, reached {res['reached_s']:.3f} s, max spread "
+              f"{res['max_spread_deg']:.1f} deg", flush=True)
+        ours = dess_run(variant, a.clear)
+        if res["delta"] is not None:
+            c = compare(res["t"], res["delta"], ours)
+            print(f"npcc {variant}: dess vs ANDES max |d delta| = {c['max_abs_deg']:.3f} deg (machine "
+                  f"{c['machine'] + 1}, t = {c['at_t_s']:.2f} s)", flush=True)
+        bracket = (0.0, 0.0)
+        if not a.no_cct:
+            g = a.guess if a.guess is not None else 0.2
+            bracket = cct_bracket(variant, g - 0.004, g + 0.004)
+            print(f"npcc {variant}: ANDES CCT bracket {bracket}", flush=True)
+        if not a.no_write and res["delta"] is not None:
+            print(f"wrote {write(variant, res, bracket, a.clear, cmd.strip())}")
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONPATH", str(REPO))
+    sys.exit(main())
