@@ -1,5 +1,5 @@
 """Detailed-model benchmark: one 10-s run of the detailed IEEE 39-bus model (GENROU + static exciter,
-the paper's bus-17 fault), a CCT search, and ANDES's same 10-s run (GENROU + ESST1A set up as our static exciter,
+the paper's bus-17 fault), one of NPCC 140-bus with its dyr models (48 machines), a CCT search, and ANDES's same 10-s run (GENROU + ESST1A set up as our static exciter,
 validation/andes_genrou.py) as a ratio measured in the same process.
 
     python benchmarks/bench_detailed.py [--repeat N] [--no-andes] [--andes-h 1/1200,1/480]
@@ -30,6 +30,17 @@ from bench_physics import timeit  # noqa: E402  (one timing helper for all bench
 
 
 
+def npcc_scenario():
+    """The NPCC detailed scenario of validation/andes_npcc.py (full models), or None without ANDES's case files."""
+    try:
+        sys.path.insert(0, str(ROOT / "validation"))
+        import andes_npcc
+    except Exception as e:  # ANDES not installed
+        print(f"  NPCC: not measured ({type(e).__name__}: {e})")
+        return None
+    return andes_npcc.dess_scenario("full", andes_npcc.CLEAR, tf=10.0)
+
+
 def plant_only(sc):
     p = DetailedPlant(sc)
     z = np.zeros(p.n_gen)
@@ -58,6 +69,13 @@ def main():
         med, best = timeit(fn, a.repeat)
         res[label.strip()] = med
         print(f"  10-s run, {label}: {med * 1e3:7.1f} ms (best {best * 1e3:.1f}) = {10 / med:5.0f}x real time")
+    npcc = npcc_scenario()
+    if npcc is not None:     # NPCC 140-bus, 48 machines, every model from npcc_full.dyr (validation/andes_npcc.py)
+        med, best = timeit(lambda: plant_only(npcc), a.repeat)
+        ieee = res["plant only, GENROU+SEXS, PSS off"]
+        print(f"  10-s run, NPCC 48 machines (27 GENROU + 21 GENCLS, 24 IEEEX1, 29 TGOV1), plant only: "
+              f"{med * 1e3:7.1f} ms (best {best * 1e3:.1f}) = {10 / med:5.0f}x real time; per machine "
+              f"{med / 48 * 1e3:.2f} ms vs IEEE 39 {ieee / 10 * 1e3:.2f} ms ({med / 48 / (ieee / 10):.2f}x)")
     med, best = timeit(lambda: cct(base.replace(controller="pss"), tol=1e-3), max(2, a.repeat // 5))
     print(f"  CCT search to 1 ms, MB-PSS: {med:6.2f} s (best {best:.2f})")
     if a.no_andes:

@@ -1,0 +1,122 @@
+"""The detailed plant on PSS/E cases: models and data from the dyr (plant_server/detailed/dyr.py), never the ieee39
+tables; NPCC 140-bus (48 machines) against ANDES 2.0 (references by validation/andes_npcc.py; the case files are
+read from the installed ANDES, which is in the test extras)."""
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import andes
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from plant_server.detailed import DetailedPlant
+from plant_server.detailed import layout as L
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+CASES = Path(andes.__file__).parent / "cases"
+NPCC_RAW, NPCC_DYR = CASES / "npcc" / "npcc.raw", CASES / "npcc" / "npcc_full.dyr"
+KUNDUR_RAW = CASES / "kundur" / "kundur.raw"
+
+
+def run(sc):
+    p = DetailedPlant(sc)
+    z = np.zeros(p.n_gen)
+    while not p.done:
+        p.advance(z)
+    return p, p.result()
+
+
+def npcc(**kw):
+    base = dict(case=str(NPCC_RAW), dyr=str(NPCC_DYR), model="detailed", controller="none", governor=True,
+                tf_s=1.0, fault_bus=None, trip=[])
+    return Scenario(**{**base, **kw})
+
+
+def test_npcc_every_machine_from_the_dyr_on_the_system_base():
+    p = DetailedPlant(npcc())
+    assert p.models == {"machine": {"GENROU": 27, "GENCLS": 21}, "exciter": {"IEEEX1": 24}, "pss": {},
+                        "governor": {"TGOV1": 29}}
+    c = p.case
+    k = c.gen_ids.index((21, "1"))          # GENROU 21 '1', MBASE 750: Xd 1.905, X''d 0.2327, H 4.64 (npcc_full.dyr)
+    z = 100.0 / 750.0
+    assert p.P[L.P_MODEL, k] == 0 and p.P[L.P_XD, k] == pytest.approx(1.905 * z)
+    assert p.P[L.P_XN, k] == pytest.approx(0.2327 * z) and p.P[L.P_KAPPA, k] == 0
+    assert p.P[L.P_M, k] * 2 * np.pi * 60 / 2 == pytest.approx(4.64 / z)
+    assert p.P[L.P_EXC, k] == 2 and p.P[L.P_VRSCALE, k] == 1 and p.P[L.P_KA, k] == 50   # IEEEX1
+    assert p.P[L.P_KGOV, k] == pytest.approx(7.5 / 0.03)                                 # TGOV1 R = 0.03 on 750 MVA
+    j = c.gen_ids.index((53, "1"))           # GENCLS: x'd = the raw's ZSORCE X
+    assert p.P[L.P_MODEL, j] == 2 and p.P[L.P_EXC, j] == 0
+    assert p.P[L.P_XN, j] == pytest.approx(c.gen["zx_pu"][j] * 100.0 / c.gen["mBase_MVA"][j])
+    assert p.init_residual < 1e-9
+
+
+def test_npcc_scenario_fields_remove_the_files_models():
+    p = DetailedPlant(npcc(exciter="none", governor=False))
+    assert not np.any(p.P[L.P_EXC]) and not np.any(p.P[L.P_GOV])
+    assert any("governor records not used" in n for n in p.notes)
+    p = DetailedPlant(npcc(pss="pss4b"))
+    assert np.array_equal(p.P[L.P_PSS] != 0, p.P[L.P_EXC] != 0)     # MB-PSS only where there is an exciter
+
+
+def test_npcc_no_fault_stays_at_equilibrium():
+    _, r = run(npcc())
+    assert np.max(np.abs(r.delta - r.delta[0])) < 1e-9
+
+
+def test_a_case_without_dyr_is_refused_not_given_ieee39_data():
+    with pytest.raises(UsageError, match="--dyr"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), model="detailed", fault_bus=None, trip=[]))
+
+
+KUNDUR_DYR = """\
+1 'GENSAL' 1  8.0 0.03 0.05 6.5 0.0 1.8 1.7 0.3 0.25 0.2 0.0 0.0 /
+1 'SEXS' 1  0.1 10.0 200.0 0.05 -5.0 5.0 /
+2 'GENROU' 1  8.0 0.03 0.4 0.05 6.5 0.0 1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /
+2 'EXST1' 1  0.01 0.2 -0.2 1.0 10.0 200.0 0.02 5.0 -5.0 0.0 0.0 1.0 /
+2 'IEEEST' 1  1 0  0 0 0 0 0 0  0.15 0.03 0.0 0.0 10.0 10.0  20.0 0.1 -0.08 0.0 0.0 /
+3 'GENROU' 1  8.0 0.03 0.4 0.05 6.175 0.0 1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /
+3 'ESST1A' 1  1 1 0.01 0.2 -0.2 1.0 10.0 1.0 1.0 200.0 0.02 6.0 -6.0 5.0 -5.0 0.0 0.0 1.0 0.0 0.0 /
+3 'TGOV1' 1  0.05 0.49 33.0 0.4 2.1 7.0 0.0 /
+4 'GENCLS' 1  6.175 0.0 /
+"""
+
+
+def test_gensal_sexs_exst1_esst1a_ieeest_start_in_equilibrium_and_ride_a_fault(tmp_path):
+    dyr = tmp_path / "kundur_mixed.dyr"
+    dyr.write_text(KUNDUR_DYR)
+    sc = Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", controller="none", pss="pss1a",
+                  governor=True, fault_bus=None, trip=[], tf_s=1.0)
+    p, r = run(sc)
+    P = p.P
+    assert p.models["machine"] == {"GENSAL": 1, "GENROU": 2, "GENCLS": 1}
+    assert list(P[L.P_EXC]) == [1, 1, 1, 0] and list(P[L.P_PSS]) == [0, 2, 0, 0] and list(P[L.P_GOV]) == [0, 0, 1, 0]
+    assert P[L.P_XQ1, 0] == P[L.P_XQ, 0]                                  # GENSAL: no q-axis transient circuit
+    assert P[L.P_TC, 0] == pytest.approx(0.1 * 10.0) and P[L.P_ESCALE, 0] == 0       # SEXS
+    assert P[L.P_VILIM, 1] == 1 and P[L.P_ESCALE, 1] == 1 and P[L.P_VRMAX, 1] > 1e8  # EXST1
+    assert (P[L.P_VRMAX, 2], P[L.P_EMAX, 2]) == (6.0, 5.0)                         # ESST1A: VA and VR limits
+    assert P[L.P_KS, 1] == pytest.approx(20.0) and (P[L.P_VSMAX, 1], P[L.P_VSMIN, 1]) == (0.1, -0.08)  # IEEEST
+    assert p.init_residual < 1e-9 and not p.warnings
+    assert np.max(np.abs(r.delta - r.delta[0])) < 1e-9
+    _, r = run(sc.replace(fault_bus=7, trip=[[7, 8, "1"]], clear_s=0.05, tf_s=2.0))
+    assert r.summary()["stable"] and np.all(np.isfinite(r.delta))
+
+
+# ------------------------------------------------------------------------------------------- NPCC against ANDES
+def load_ref(variant):
+    text = (DATA / f"andes_npcc_{variant}.csv").read_text()
+    m = re.search(r"stable ([0-9.]+) s, unstable ([0-9.]+) s", text)
+    lines = [ln for ln in text.splitlines(keepends=True) if not ln.startswith("#")]
+    head = lines[0].strip().split(",")
+    data = np.loadtxt(io.StringIO("".join(lines[1:])), delimiter=",")
+    cols = [i for i, h in enumerate(head) if h.startswith("delta_")]
+    return data[:, 0], data[:, cols], (float(m.group(1)), float(m.group(2)))
+
+
+def andes_scenario(variant, clear_s=0.1):
+    """As validation/andes_npcc.py dess_scenario."""
+    exc = variant in ("full", "nogov")
+    gov = variant in ("full", "noexc")
+    return npcc(exciter="sexs" if exc else "none", governor=gov, pss="none", fault_bus=16, trip=[[16, 17, "1"]],
+                t_fault_s=0.5, clear_s=clear_s, fault_x_pu=1e-8, tf_s=5.0)
