@@ -38,7 +38,7 @@ def npcc_scenario():
     except Exception as e:  # ANDES not installed
         print(f"  NPCC: not measured ({type(e).__name__}: {e})")
         return None
-    return andes_npcc.dess_scenario("full", andes_npcc.CLEAR, tf=10.0)
+    return andes_npcc.dess_scenario("full", andes_npcc.CLEAR["full"], tf=10.0)
 
 
 def plant_only(sc):

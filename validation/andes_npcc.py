@@ -12,7 +12,8 @@ Model (both sides):
     both removed. ANDES gets a copy of the dyr without the removed records;
   * power flow: ANDES Newton-Raphson, tol 1e-10, no Q limits; loads constant impedance in the TDS (p2z = q2z = 1);
   * event: three-phase fault (rf = 0, xf = 1e-8 pu) at bus 16 at t = 0.5 s, cleared after ``clear`` s together with
-    the opening of line 16-17 (bus 16 feeds the GENROU + IEEEX1 + TGOV1 unit at bus 27);
+    the opening of line 16-17 (bus 16 feeds the GENROU + IEEEX1 + TGOV1 unit at bus 27); the stored trajectory
+    clears after 0.1 s (bare: 0.05 s, its CCT is below 0.1 s);
   * ANDES integration: implicit trapezoid, fixed h = 1/1200 s (trajectory), 1/600 s (CCT bisection), Newton tol 1e-8;
     stability = 180-degree rotor-angle spread over 5 s, judged here (as validation/andes_cases.py).
 
@@ -49,14 +50,14 @@ RAW = AC.ANDES_CASES / "npcc" / "npcc.raw"
 DYR = AC.ANDES_CASES / "npcc" / "npcc_full.dyr"
 FAULT_BUS = 16
 TRIP = (16, 17, "1")
-CLEAR = 0.1
+CLEAR = {"full": 0.1, "noexc": 0.1, "nogov": 0.1, "bare": 0.05}   # clearing of the stored trajectory (stable)
 T_FAULT = 0.5
 TF = 5.0
 GRID_DT = 0.02
 H_STEP = 1.0 / 1200.0
 H_CCT = 1.0 / 600.0
 VARIANTS = {"full": (), "noexc": ("IEEEX1",), "nogov": ("TGOV1",), "bare": ("IEEEX1", "TGOV1")}
-AC.CASES["npcc"] = dict(raw="npcc/npcc.raw", dyr="npcc/npcc_full.dyr", fault_bus=FAULT_BUS, trip=TRIP, clear=CLEAR)
+AC.CASES["npcc"] = dict(raw="npcc/npcc.raw", dyr="npcc/npcc_full.dyr", fault_bus=FAULT_BUS, trip=TRIP, clear=0.1)
 
 
 def dyr_without(models, folder: str) -> Path:
@@ -204,28 +205,34 @@ def compare(ref_t, ref_delta, res) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="(repeatable; default: all)")
-    ap.add_argument("--clear", type=float, default=CLEAR)
+    ap.add_argument("--clear", type=float, default=None, help="clearing of the trajectory (default: CLEAR)")
     ap.add_argument("--no-cct", action="store_true")
-    ap.add_argument("--guess", type=float, default=None, help="CCT search starts at [guess - 4 ms, guess + 4 ms]")
+    ap.add_argument("--guess", type=float, default=None,
+                    help="CCT search starts at [guess - 4 ms, guess + 4 ms] (default: dess's CCT)")
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args(argv)
     cmd = "python validation/andes_npcc.py " + " ".join(sys.argv[1:] if argv is None else argv)
     for variant in a.variant or list(VARIANTS):
-        res = run(variant, a.clear)
+        clear = a.clear if a.clear is not None else CLEAR[variant]
+        res = run(variant, clear)
         print(f"npcc {variant}: ANDES TDS {res['wall_s']:.1f} s wall, reached {res['reached_s']:.3f} s, max spread "
               f"{res['max_spread_deg']:.1f} deg", flush=True)
-        ours = dess_run(variant, a.clear)
+        ours = dess_run(variant, clear)
         if res["delta"] is not None:
             c = compare(res["t"], res["delta"], ours)
             print(f"npcc {variant}: dess vs ANDES max |d delta| = {c['max_abs_deg']:.3f} deg (machine "
                   f"{c['machine'] + 1}, t = {c['at_t_s']:.2f} s)", flush=True)
         bracket = (0.0, 0.0)
         if not a.no_cct:
-            g = a.guess if a.guess is not None else 0.2
+            g = a.guess
+            if g is None:
+                from dess.studies.experiments import cct
+                g = round(cct(dess_scenario(variant, clear), tol=1e-4).lo_s, 3)
+                print(f"npcc {variant}: dess CCT {g:.3f} s: the ANDES search starts there", flush=True)
             bracket = cct_bracket(variant, g - 0.004, g + 0.004)
             print(f"npcc {variant}: ANDES CCT bracket {bracket}", flush=True)
         if not a.no_write and res["delta"] is not None:
-            print(f"wrote {write(variant, res, bracket, a.clear, cmd.strip())}")
+            print(f"wrote {write(variant, res, bracket, clear, cmd.strip())}")
     return 0
 
 

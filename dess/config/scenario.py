@@ -145,13 +145,17 @@ class Scenario:
                          "warning listing them)", flag="--strict", kind="bool")
     model: str = param("classical", "model", "classical (eqs. 1-4) | detailed (sub-transient machines, exciters)",
                        flag="--model", kind="str", choices=MODELS)
-    machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis", flag="--machine",
+    machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis; a --dyr case: genrou = the file's machines, "
+                         "twoaxis = its GENROU/GENSAL as two-axis", flag="--machine",
                          kind="str", choices=MACHINES, label="machine model")
-    exciter: str = param("sexs", "model", "detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none",
+    exciter: str = param("sexs", "model", "detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none; a --dyr case: "
+                         "its own exciters unless none",
                          flag="--exciter", kind="str", choices=EXCITERS)
-    pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller",
+    pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller; "
+                     "a --dyr case: pss1a = its IEEEST records, none drops them",
                      flag="--pss", kind="str", choices=PSS_TYPES)
-    governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines", flag="--governor",
+    governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines; a --dyr case: "
+                           "its TGOV1 records (off: none)", flag="--governor",
                            kind="bool")
     storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
                                flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
