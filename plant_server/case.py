@@ -1,18 +1,21 @@
-"""Case data: the IEEE 39-bus network (MATPOWER case39) and the machine table (Athay/Pai).
+"""Case data: the built-in IEEE 39-bus network (MATPOWER case39) and machine table (Athay/Pai),
+and ``case_for(sc)``, the one place a scenario's case is loaded (ieee39, or a PSS/E .raw + .dyr
+or MATPOWER .m file through ``plant_server.cases``); the checks of a scenario against its case.
 
-Every number comes from a CSV file in ``plant_server/data`` whose header names its source.
+Every built-in number comes from a CSV file in ``plant_server/data`` whose header names its source.
 """
 from __future__ import annotations
 
 import csv
 import io
 import sys
-from dataclasses import dataclass, field
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from dess.config.errors import UsageError
+from plant_server.cases.base import Case  # noqa: F401  (the case structure; re-exported here)
 
 DATA_DIR = Path(__file__).parent / "data"
 
@@ -35,83 +38,6 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-@dataclass(frozen=True)
-class Case:
-    """A power-flow case plus classical machine data, in pu on ``base_mva``."""
-    base_mva: float
-    bus: dict[str, np.ndarray]       # columns of case39_bus.csv
-    gen: dict[str, np.ndarray]       # columns of case39_gen.csv
-    branch: dict[str, np.ndarray]    # columns of case39_branch.csv
-    mach: dict[str, np.ndarray]      # columns of machines_athay.csv, ordered as gen
-    name: str = "ieee39"             # the case's name in summaries and JSON
-    # generators as PSS/E identifies them, (bus, machine id), in gen order; None: (bus, "1") each
-    machine_ids: tuple | None = None
-    # circuit id of each branch (PSS/E CKT), in branch order; None: "1" each
-    circuits: tuple | None = None
-    # dynamic data by (bus, machine id) (plant_server.cases.psse_dyr); {} when the case has none
-    dyn: dict = field(default_factory=dict)
-    notes: tuple = ()                # what the readers said about the case (summary / warnings)
-
-    @property
-    def gen_ids(self) -> list[tuple[int, str]]:
-        """(bus, machine id) of each generator, in gen order (agent i = gen_ids[i - 1])."""
-        if self.machine_ids is not None:
-            return [(int(b), str(m)) for b, m in self.machine_ids]
-        return [(int(b), "1") for b in self.gen_buses]
-
-    @property
-    def branch_ckts(self) -> list[str]:
-        if self.circuits is not None:
-            return [str(c) for c in self.circuits]
-        return ["1"] * len(self.branch["fbus"])
-
-    @property
-    def bus_ids(self) -> np.ndarray:
-        return self.bus["bus"].astype(int)
-
-    @property
-    def gen_buses(self) -> np.ndarray:
-        return self.gen["bus"].astype(int)
-
-    @property
-    def n_bus(self) -> int:
-        return len(self.bus["bus"])
-
-    @property
-    def n_gen(self) -> int:
-        return len(self.gen["bus"])
-
-    def bus_index(self, bus: int) -> int:
-        idx = np.nonzero(self.bus_ids == int(bus))[0]
-        if len(idx) == 0:
-            raise UsageError(f"unknown bus {bus} (case {self.name} has {self.n_bus} buses, "
-                             f"{self.bus_ids.min()}..{self.bus_ids.max()})")
-        return int(idx[0])
-
-    def branch_index(self, a: int, b: int, ckt: str | None = None) -> int:
-        """The branch A-B (circuit ``ckt``; None: the only circuit between A and B). UsageError
-        when there is none, or when A-B has parallel circuits and none is named."""
-        f, t = self.branch["fbus"].astype(int), self.branch["tbus"].astype(int)
-        idx = np.nonzero(((f == a) & (t == b)) | ((f == b) & (t == a)))[0]
-        if len(idx) == 0:
-            raise UsageError(f"no line {a}-{b} in the case {self.name}")
-        cks = self.branch_ckts
-        if ckt is None:
-            if len(idx) > 1:
-                raise UsageError(f"line {a}-{b} of case {self.name} has {len(idx)} parallel circuits "
-                                 f"({', '.join(cks[i] for i in idx)}): name one as {a}-{b}:CKT")
-            return int(idx[0])
-        hit = [i for i in idx if cks[i] == str(ckt)]
-        if not hit:
-            raise UsageError(f"no circuit {ckt!r} on line {a}-{b} of case {self.name} "
-                             f"(circuits {', '.join(cks[i] for i in idx)})")
-        return int(hit[0])
-
-    def line_index(self, item) -> int:
-        """The branch of a trip item: (A, B) or (A, B, CKT)."""
-        return self.branch_index(int(item[0]), int(item[1]), str(item[2]) if len(item) > 2 else None)
-
-
 def line_text(item) -> str:
     """A trip item as written on the command line: A-B or A-B:CKT."""
     return f"{int(item[0])}-{int(item[1])}" + (f":{item[2]}" if len(item) > 2 else "")
@@ -127,6 +53,20 @@ def check_event(case: Case, sc) -> None:
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
         raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): a PSS/E .raw case needs --dyr"
                          f"{'' if str(getattr(sc, 'case', '')).endswith('.raw') else ' (a MATPOWER case gives the power flow only)'}")
+    _announce(case)
+
+
+_SAID: set = set()
+
+
+def _announce(case: Case) -> None:
+    """The readers' notes on stderr, once per case and process, once the scenario fits the case
+    (so bad input stays one line)."""
+    if id(case) in _SAID:
+        return
+    _SAID.add(id(case))
+    for note in case.notes:
+        sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
 
 
 def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines: str = "machines_athay.csv") -> Case:
@@ -142,7 +82,8 @@ def load_case(directory: Path | str = DATA_DIR, prefix: str = "case39", machines
             raise UsageError(f"no machine data for generator at bus {b}")
         order.append(int(hit[0]))
     mach = {k: v[order] for k, v in mach_raw.items()}
-    return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach)
+    return Case(base_mva=100.0, bus=bus, gen=gen, branch=branch, mach=mach,
+                name="ieee39" if prefix == "case39" else prefix)
 
 
 _CASES: dict = {}
@@ -161,11 +102,19 @@ def case_for(sc) -> Case:
             hit = load_case()
         else:
             from plant_server.cases.registry import load_case_file
+            from plant_server.powerflow import solve_power_flow
             hit = load_case_file(sc.case, getattr(sc, "dyr", None), strict=strict)
-            for note in hit.notes:
-                sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
+            pf = solve_power_flow(hit)          # UsageError here, before any output, if it diverges
+            hit = replace(hit, notes=hit.notes + (f"case {hit.name}: {hit.n_bus} buses, {hit.n_gen} generators; power "
+                                                  f"flow (Newton-Raphson) converged in {pf.iterations} iterations, "
+                                                  f"mismatch {pf.mismatch:.1e} pu",))
         _CASES[key] = hit
     return hit
+
+
+def case_name(case: str) -> str:
+    """The name of a scenario's case in summaries: ieee39, or the file's stem (npcc for npcc.raw)."""
+    return case if case == "ieee39" else Path(case).stem
 
 
 def islands(case: Case, open_lines=()) -> list[list[int]]:

@@ -8,7 +8,7 @@ import pytest
 import andes
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
-from plant_server.case import case_for, islands
+from plant_server.case import case_for, check_event, islands
 from plant_server.cases.psse_dyr import parse_dyr, read_dyr
 from plant_server.cases.psse_raw import read_raw
 from plant_server.cases.registry import load_case_file
@@ -108,10 +108,10 @@ def test_classical_machines_from_genrou_on_system_base():
 
 def test_unsupported_record_warns_once_or_is_refused_when_strict(capsys):
     sc = Scenario(case=str(KUNDUR), dyr=str(KUNDUR_FULL), trip=[[7, 8, "1"]], fault_bus=7)
-    case_for(sc)
+    check_event(case_for(sc), sc)             # the notes come once the scenario fits the case
     err = capsys.readouterr().err
     assert err.count("EXDC2 (4)") == 1
-    case_for(sc)                              # cached: said once per process
+    check_event(case_for(sc), sc)             # cached: said once per process
     assert "EXDC2" not in capsys.readouterr().err
     with pytest.raises(UsageError, match=r"kundur_full.dyr: records dess does not model \(--strict\): EXDC2 \(4\)"):
         case_for(sc.replace(strict=True))
@@ -122,3 +122,52 @@ def test_trip_with_circuit_in_scenario_round_trip():
     assert sc.to_dict()["trip"] == [[7, 8, "2"], [16, 17]]
     assert Scenario().to_dict()["trip"] == [[16, 17]]
     assert Scenario.from_dict(sc.to_dict()).trip == sc.trip
+
+
+@pytest.mark.parametrize("raw,dyr", [(KUNDUR, KUNDUR_GENCLS), (WECC, WECC_GENCLS), (NPCC, NPCC_FULL)])
+def test_no_fault_run_stays_at_the_power_flow_equilibrium(raw, dyr):
+    """Machines initialised from our power flow with loads as impedances: no event, no motion."""
+    from dess.studies.simulate import simulate
+    sc = Scenario(case=str(raw), dyr=str(dyr), fault_bus=None, trip=[], tf_s=1.0, controller="none",
+                  topology="none")
+    r = simulate(sc)
+    assert r.delta.shape[1] == case_for(sc).n_gen
+    assert np.max(np.abs(r.delta - r.delta[0])) < 1e-8
+    assert np.max(np.abs(r.d_omega)) < 1e-8
+
+
+def test_npcc_classical_fault_run_48_machines():
+    """NPCC (48 machines, two pairs sharing a bus): GENROU records give x'd and H; a fault at bus
+    30 cleared by opening 30-31 after 0.1 s stays stable over 10 s."""
+    from dess.studies.simulate import simulate
+    sc = Scenario(case=str(NPCC), dyr=str(NPCC_FULL), fault_bus=30, trip=[[30, 31]], controller="none",
+                  topology="none")
+    r = simulate(sc)
+    s = r.summary()
+    assert r.delta.shape[1] == 48 and s["stable"] and s["case"] == "npcc"
+    assert 10 < s["max_angle_spread_deg"] < 180
+
+
+def test_three_winding_transformer_and_unsupported_version_are_refused(tmp_path):
+    lines = KUNDUR.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("1,     5,     0,'1 '"))
+    lines[k] = lines[k].replace("1,     5,     0,", "1,     5,     6,", 1)
+    p = tmp_path / "k3.raw"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UsageError, match=rf"k3.raw:{k + 1}: three-winding transformer 1-5-6 is not supported"):
+        read_raw(p)
+    lines = KUNDUR.read_text().splitlines()
+    lines[0] = lines[0].replace("  32,", "  34,", 1)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UsageError, match=r"k3.raw:1: PSS/E raw version 34 is not supported \(versions 32, 33\)"):
+        read_raw(p)
+
+
+def test_islanding_after_a_trip_of_every_circuit_is_reported():
+    from dess.studies.experiments import islanding_message, post_fault_islands
+    sc = Scenario(case=str(KUNDUR), dyr=str(KUNDUR_GENCLS), fault_bus=7,
+                  trip=[[7, 8, "1"], [7, 8, "2"], [7, 8, "3"]], controller="none", topology="none")
+    parts = post_fault_islands(sc)
+    assert parts is not None and len(parts) == 2
+    assert "the trip of 7-8:1, 7-8:2, 7-8:3 islands the network" in islanding_message(sc, parts)
+    assert post_fault_islands(sc.replace(trip=[[7, 8, "1"]])) is None
