@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_server.detailed.kernel import evaluate
-from plant_server.detailed.layout import A_PE, DELTA, DW, NV
+from plant_server.detailed.layout import A_PE, DELTA, DW, ED1, EQ1, NV, P_MODEL, PSIKD, PSIKQ
 
 
 @dataclass
@@ -63,6 +63,9 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         Dpe[:, i] = (pp - pm) / (2 * h)
     keep = np.nonzero(np.any(J != 0, axis=0) | np.any(J != 0, axis=1) | np.any(Bs != 0, axis=1))[0]
     keep = np.union1d(keep, [k for k, (r, _) in enumerate(full) if r in (DELTA, DW)])
+    # a classical (GENCLS) machine's frozen emf is a constant, not a state (it would add a zero eigenvalue)
+    frozen = {k for k, (r, i) in enumerate(full) if p.P[P_MODEL, i] == 2.0 and r in (EQ1, ED1, PSIKD, PSIKQ)}
+    keep = np.array([k for k in keep if k not in frozen], dtype=int)
     states = [full[k] for k in keep]
     A = J[np.ix_(keep, keep)]
     B = Bs[keep] * p.scale
