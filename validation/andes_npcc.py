@@ -14,7 +14,8 @@ Model (both sides):
   * event: three-phase fault (rf = 0, xf = 1e-8 pu) at bus 16 at t = 0.5 s, cleared after ``clear`` s together with
     the opening of line 16-17 (bus 16 feeds the GENROU + IEEEX1 + TGOV1 unit at bus 27); the stored trajectory
     clears after 0.1 s (bare: 0.05 s, its CCT is below 0.1 s);
-  * ANDES integration: implicit trapezoid, fixed h = 1/1200 s (trajectory), 1/600 s (CCT bisection), Newton tol 1e-8;
+  * ANDES opens the line one step (h) after the fault is removed (see build: simultaneous events misbehave);
+  * ANDES integration: implicit trapezoid, fixed h = 1/600 s (trajectory and CCT), Newton tol 1e-8;
     stability = 180-degree rotor-angle spread over 5 s, judged here (as validation/andes_cases.py).
 
 Stored (tests/data/andes_npcc_<variant>.csv): delta (rad, absolute, slack-bus voltage angle 0 at t = 0) per machine
@@ -54,7 +55,7 @@ CLEAR = {"full": 0.1, "noexc": 0.1, "nogov": 0.1, "bare": 0.05}   # clearing of 
 T_FAULT = 0.5
 TF = 5.0
 GRID_DT = 0.02
-H_STEP = 1.0 / 1200.0
+H_STEP = 1.0 / 600.0     # (1/1200 s did not fit in the time of a 2-core shared machine; see the README note)
 H_CCT = 1.0 / 600.0
 VARIANTS = {"full": (), "noexc": ("IEEEX1",), "nogov": ("TGOV1",), "bare": ("IEEEX1", "TGOV1")}
 AC.CASES["npcc"] = dict(raw="npcc/npcc.raw", dyr="npcc/npcc_full.dyr", fault_bus=FAULT_BUS, trip=TRIP, clear=0.1)
@@ -81,7 +82,11 @@ def build(variant: str, clear: float | None, h: float, tmp: str):
     if clear is not None:
         tc = T_FAULT + clear
         ss.add("Fault", dict(idx="F1", bus=FAULT_BUS, tf=T_FAULT, tc=tc, xf=AC.FAULT_XF, rf=0.0))
-        ss.add("Toggle", dict(idx="T1", model="Line", dev=AC._line_idx(ss, *TRIP), t=tc))
+        # the line opens one ANDES step after the fault is removed: with both events at the same instant ANDES 2.0
+        # goes on into a loss of synchronism that neither event alone produces (measured: bare models, clear 0.05 s:
+        # simultaneous -> spread > 180 deg at 0.83 s; fault only, trip only, or trip one step later -> within
+        # 0.165 deg of dess over 2 s). dess opens it at the clearing instant.
+        ss.add("Toggle", dict(idx="T1", model="Line", dev=AC._line_idx(ss, *TRIP), t=tc + h))
     ss.setup()
     return ss
 
@@ -163,7 +168,8 @@ def write(variant: str, res: dict, bracket, clear: float, cmd: str) -> Path:
         f"ANDES package, records removed: {removed}; GENROU (no saturation: S10=S12=0 in the file), GENCLS "
         "(xd1 = raw ZSORCE X); loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
-        f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}. tf={TF:g} s.",
+        f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]} one ANDES step later "
+        f"(simultaneous events misbehave in ANDES 2.0, see validation/andes_npcc.py). tf={TF:g} s.",
         f"# Integrator: implicit trapezoid, h=1/{round(1 / H_STEP)} s, Newton tol {AC.TDS_TOL:g}; linear "
         f"interpolation to a {GRID_DT:g}-s grid. delta absolute (rad), slack-bus voltage angle 0 at t=0.",
         f"# CCT bracket (h=1/{round(1 / H_CCT)} s, 180-deg spread over {TF:g} s, 1-ms grid): stable "
