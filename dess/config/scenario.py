@@ -150,17 +150,20 @@ class Scenario:
                          "warning listing them)", flag="--strict", kind="bool")
     model: str = param("classical", "model", "classical (eqs. 1-4) | detailed (sub-transient machines, exciters)",
                        flag="--model", kind="str", choices=MODELS)
-    machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis", flag="--machine",
+    machine: str = param("genrou", "model", "detailed model: genrou (6th order) | twoaxis; a --dyr case: genrou = the file's machines, "
+                         "twoaxis = its GENROU/GENSAL as two-axis", flag="--machine",
                          kind="str", choices=MACHINES, label="machine model")
-    exciter: str = param("sexs", "model", "detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none",
+    exciter: str = param("sexs", "model", "detailed model: sexs (static, SimPowerSystems 39-bus) | dc1a | none; a --dyr case: "
+                         "its own exciters unless none",
                          flag="--exciter", kind="str", choices=EXCITERS)
-    pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller",
+    pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller; "
+                     "a --dyr case: pss1a = its IEEEST records, none drops them",
                      flag="--pss", kind="str", choices=PSS_TYPES)
     # off by default: the SimPowerSystems 39-bus data script the paper's model is (machines_detailed.csv,
     # exciters_sexs.csv) has machines, exciters and MB-PSS but no turbine-governor data
     governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines, with PSS/E example "
-                           "settings (plant_server/detailed/governor.py; the paper's Simulink data have none)",
-                           flag="--governor", kind="bool")
+                           "settings (plant_server/detailed/governor.py; the paper's Simulink data have none); "
+                           "a --dyr case: its TGOV1 records (off: none)", flag="--governor", kind="bool")
     storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
                                flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
     D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D")
