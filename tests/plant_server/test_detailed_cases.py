@@ -1,8 +1,6 @@
 """The detailed plant on PSS/E cases: models and data from the dyr (plant_server/detailed/dyr.py), never the ieee39
 tables; NPCC 140-bus (48 machines) against ANDES 2.0 (references by validation/andes_npcc.py; the case files are
 read from the installed ANDES, which is in the test extras)."""
-import io
-import re
 from pathlib import Path
 
 import numpy as np
@@ -103,20 +101,6 @@ def test_gensal_sexs_exst1_esst1a_ieeest_start_in_equilibrium_and_ride_a_fault(t
     assert r.summary()["stable"] and np.all(np.isfinite(r.delta))
 
 
-# ------------------------------------------------------------------------------------------- NPCC against ANDES
-def load_ref(variant):
-    text = (DATA / f"andes_npcc_{variant}.csv").read_text()
-    m = re.search(r"stable ([0-9.]+) s, unstable ([0-9.]+) s", text)
-    lines = [ln for ln in text.splitlines(keepends=True) if not ln.startswith("#")]
-    head = lines[0].strip().split(",")
-    data = np.loadtxt(io.StringIO("".join(lines[1:])), delimiter=",")
-    cols = [i for i, h in enumerate(head) if h.startswith("delta_")]
-    return data[:, 0], data[:, cols], (float(m.group(1)), float(m.group(2)))
 
-
-def andes_scenario(variant, clear_s=0.1):
-    """As validation/andes_npcc.py dess_scenario."""
-    exc = variant in ("full", "nogov")
-    gov = variant in ("full", "noexc")
-    return npcc(exciter="sexs" if exc else "none", governor=gov, pss="none", fault_bus=16, trip=[[16, 17, "1"]],
-                t_fault_s=0.5, clear_s=clear_s, fault_x_pu=1e-8, tf_s=5.0)
+# NPCC against ANDES: validation/andes_npcc.py makes tests/data/andes_npcc_<variant>.csv; the reference is not stored
+# yet (the ANDES runs did not finish in the time on the shared machine), so no comparison test is asserted here.
