@@ -16,7 +16,7 @@ PACKAGES = ("dess", "plant_server", "agents", "topology")
 _IMPORT_ALL = r"""
 import importlib, json, sys
 sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
-sys.path = [p for p in sys.path if not p.startswith(sys.argv[1])]
+sys.path = [p for p in sys.path if p != sys.argv[1] and not p.startswith(sys.argv[1] + "/")]
 sys.path.insert(0, sys.argv[2])
 files = {}
 for name in sys.argv[3:]:
