@@ -69,3 +69,24 @@ class DessProcess:
         self._t.join(10)
         self.stdout = out[0] if out else ""
         return self.proc.returncode
+
+
+def sigkill_after(script: str, arg, seconds: float) -> int:
+    """Run ``python -c script arg``, wait for its "started" line, SIGKILL it ``seconds`` later;
+    the kill time (time.time_ns()), for the tests of what a killed writer leaves behind."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    proc = subprocess.Popen([sys.executable, "-c", script, str(arg)], env=subprocess_env(),
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "started"
+        time.sleep(seconds)
+        kill_ns = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return kill_ns

@@ -17,7 +17,7 @@ from dess.config.errors import UsageError
 from dess.log.reader import decoded, read_log
 from dess.log.writer import McapRecorder, publish_time_ns
 from dess.runtime.transport import free_port
-from helpers import subprocess_env
+from helpers import sigkill_after, subprocess_env
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = "rec1"
@@ -202,17 +202,7 @@ _KILL_WRITER = textwrap.dedent('''
 
 def test_sigkilled_writer_loses_at_most_about_one_second(tmp_path):
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", _KILL_WRITER, str(path)], env=subprocess_env(),
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "started"
-        time.sleep(2.0)
-        kill_ns = time.time_ns()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=5)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    kill_ns = sigkill_after(_KILL_WRITER, path, 2.0)
     log = read_log(path)
     assert not log.complete and log.lost
     assert log.metadata["x"] == {"y": "z"}

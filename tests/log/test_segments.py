@@ -4,13 +4,11 @@ second lost; any truncated file is rebuilt into a complete indexed one."""
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import textwrap
 import time
 
-import msgpack
 import pytest
 from mcap.reader import make_reader
 
@@ -18,7 +16,7 @@ from dess.config.errors import UsageError
 from dess.log.reader import read_log
 from dess.log.recover import recover
 from dess.log.writer import McapRecorder, SegmentedRecorder, segment_files
-from helpers import subprocess_env
+from helpers import sigkill_after, subprocess_env
 
 
 def _default_read(path) -> list[int]:
@@ -81,17 +79,7 @@ _KILLED = textwrap.dedent('''
 
 def test_sigkilled_segmented_writer_default_reader_loses_about_one_second(tmp_path):
     base = tmp_path / "run.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", _KILLED, str(base)], env=subprocess_env(),
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "started"
-        time.sleep(3.3)
-        kill_ns = time.time_ns()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=5)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    kill_ns = sigkill_after(_KILLED, base, 3.3)
     files = segment_files(base)
     closed, last = files[:-1], files[-1]
     assert len(closed) >= 2
