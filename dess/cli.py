@@ -30,6 +30,7 @@ SUBCOMMAND_MODULES = [
     "dess.commands.access",      # access init (identities and the hub's ACL)
     "dess.commands.compose",     # compose (docker-compose.yml for a scenario's case)
     "dess.commands.study",       # study, screen (parameter studies, N-1 screening; local or Dask)
+    "dess.commands.view",        # view (a run in Foxglove: live, or from its log)
 ]
 
 
@@ -47,6 +48,7 @@ COMMANDS = {
     "agent-check": "dess.commands.agent_check", "schemas": "dess.commands.agent_check",
     "access": "dess.commands.access", "compose": "dess.commands.compose",
     "study": "dess.commands.study", "screen": "dess.commands.study",
+    "view": "dess.commands.view",
 }
 
 

@@ -106,7 +106,20 @@ def _run_handler(args) -> int:
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
         insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops,
-        rt_priority=args.rt_priority))
+        rt_priority=args.rt_priority, **_live_options(args)))
+
+
+def _live_options(args) -> dict:
+    """``--live [PORT]`` / ``--live-host`` / ``--live-allow-remote``, checked before anything
+    starts (a non-loopback bind without the flag is one line, exit 2)."""
+    if args.live is None:
+        if args.live_host != "127.0.0.1" or args.live_allow_remote:
+            raise UsageError("--live-host / --live-allow-remote go with --live [PORT]")
+        return {}
+    from dess.log.live import check_bind, check_port
+    return {"live_port": check_port(args.live),
+            "live_host": check_bind(args.live_host, args.live_allow_remote),
+            "live_allow_remote": bool(args.live_allow_remote)}
 
 
 def _agent_ids(values) -> list[int]:
@@ -251,6 +264,11 @@ def register(subparsers) -> None:
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "
                         "them, each to its own keys); the summary says so")
     p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
+    p.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve the run live to Foxglove (WebSocket, default port 8765; 0: any "
+                        "free port): a read-only observer process, `dess view`")
+    from dess.commands.view import add_live_arguments
+    add_live_arguments(p)
     p.add_argument("--tls", action="store_true",
                    help="the hub on tls/127.0.0.1:PORT with per-run certificates (a CA, the "
                         "hub's, one per identity: mutual TLS) in logs/<run>/access/tls/")

@@ -12,6 +12,8 @@ Every process of a run has an identity (a Zenoh username):
                 watches alive/plant; asks plant/config (its run's scenario)
     links       ``dess links set``: publishes ctl/links (requests); reads
                 ctl/links/confirmed and plant/status
+    observer    the live view (``dess view --run``): reads dess/<run>/**, asks plant/config;
+                publishes nothing, declares no token (read only)
 
 Who sent a message is known from its key alone: the hub lets only one identity put on each
 key (Zenoh's sample ``source_info`` and attachments are set by the sender and not checked by
@@ -42,7 +44,7 @@ from dess.config.errors import UsageError
 from dess.config.files import atomic_write_bytes
 
 HUB_USER = "hub"
-FIXED_ROLES = ("plant", "recorder", "links", "launcher")
+FIXED_ROLES = ("plant", "recorder", "links", "launcher", "observer")
 
 
 def agent_role(i: int) -> str:
@@ -51,7 +53,7 @@ def agent_role(i: int) -> str:
 
 def roles(ids) -> list[str]:
     """Every identity of a run with agents ``ids``."""
-    return ["plant", "recorder", *(agent_role(i) for i in ids), "links", "launcher"]
+    return ["plant", "recorder", *(agent_role(i) for i in ids), "links", "launcher", "observer"]
 
 
 def new_credentials(ids) -> dict[str, str]:
@@ -97,6 +99,8 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
                 "watch": [f"{d}/alive/plant"]}
     if role == "launcher":
         return {"sub": [f"{d}/plant/status"], "watch": [f"{d}/alive/**"]}
+    if role == "observer":
+        return {"sub": [f"{d}/**"], "ask": [f"{d}/plant/config"]}
     if role.startswith("agent-"):
         i = int(role.split("-", 1)[1])
         reads = [i, *sorted(set(neighbours.get(i, ())) - {i})]

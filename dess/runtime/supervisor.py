@@ -160,8 +160,9 @@ class Supervisor:
             c.wait(t_end - time.monotonic())
 
     def teardown(self, plant_grace=3.0, agent_grace=2.0, recorder_grace=5.0):
-        """Plant first, then the agents, the recorder last; SIGKILL what is left."""
-        plant = [c for n, c in self.children.items() if n == "plant"]
+        """Plant (and a live view) first, then the agents, the recorder last; SIGKILL what is
+        left."""
+        plant = [c for n, c in self.children.items() if n in ("plant", "view")]   # view: --live
         rec = [c for n, c in self.children.items() if n == "recorder"]
         self._stop(plant, plant_grace)
         self._stop(self.agents(), agent_grace)

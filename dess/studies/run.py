@@ -60,6 +60,9 @@ class LaunchOptions:
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
     count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
     rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
+    live_port: int | None = None        # --live: a Foxglove view of the run (dess view) on this port
+    live_host: str = "127.0.0.1"
+    live_allow_remote: bool = False
 
 
 def new_run_id() -> str:
@@ -273,6 +276,27 @@ def _start_clients(sup: Supervisor, o: LaunchOptions, g, run: str, ep: str, out:
     return rec
 
 
+def _start_view(sup: Supervisor, o: LaunchOptions, run: str, ep: str, out: Path, progress):
+    """``--live``: the observer (``dess view --run``) serving the run to Foxglove; the launcher
+    waits until it listens (at most 20 s) so a viewer can connect before step 0. Not waited for
+    by the plant, and never fatal: a view that fails is noted and the run goes on."""
+    ready = out / "view.ready.json"
+    args = ["view", "--run", run, *_hub_args(o, ep, out, "observer"),
+            *(["--insecure"] if o.insecure else []), "--port", str(o.live_port),
+            "--host", o.live_host, *(["--allow-remote"] if o.live_allow_remote else []),
+            "--ready-file", str(ready)]
+    child = sup.start("view", args)
+    if wait_ready(child, ready, 20.0):
+        try:
+            url = json.loads(ready.read_text())["url"]
+        except (OSError, ValueError, KeyError):
+            url = f"port {o.live_port}"
+        progress.note(f"live view {url} (Foxglove: Open connection -> Foxglove WebSocket; "
+                      f"layout docs/foxglove_layout.json)")
+    else:
+        progress.note(f"live view did not start ({child.cause()}); the run goes on without it")
+
+
 def _own_agents(o: LaunchOptions, g) -> list[int]:
     """The agent ids the launcher starts itself (``--external-agent``: the others)."""
     return [i for i in g.ids if i not in o.external]
@@ -425,6 +449,8 @@ def launch(o: LaunchOptions) -> int:
                            out / "access" / "launcher.json5")
         status_sub = hub.declare_subscriber(wire.status_key(run),
                                             zenoh.handlers.FifoChannel(4096))
+        if o.live_port is not None:
+            _start_view(sup, o, run, ep, out, progress)
         rec = _start_clients(sup, o, g, run, ep, out, scen_path)
         recw = RecorderWatch(sup, rec, run, out, _hub_args(o, ep, out, "recorder"))
         ids = _own_agents(o, g)
