@@ -82,8 +82,12 @@ def register(subparsers) -> None:
     p.add_argument("log", metavar="LOG.mcap", help="the log (or a run directory with run.mcap)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (default: beside the log)")
-    p.add_argument("--format", choices=("all", "json", "csv"), default=None,
-                   help="what to write: all (default), json (the MCAP copy) or csv")
+    p.add_argument("--format", choices=("all", "json", "foxglove", "csv"), default=None,
+                   help="what to write: all (default), json (the MCAP copy, receive times), "
+                        "foxglove (<stem>.foxglove.mcap: simulated time, derived channels, "
+                        "events) or csv")
+    p.add_argument("--foxglove", action="store_const", dest="format", const="foxglove",
+                   help="only the Foxglove-ready MCAP (= --format foxglove)")
     p.add_argument("--json", dest="json_out", metavar="OUT.mcap", default=None,
                    help="deprecated: write the JSON-encoded MCAP copy to this file "
                         "(use --out DIR --format json)")
@@ -257,6 +261,12 @@ def export_paths(log_path, out_dir=None) -> tuple:
     return d / f"{lp.stem}.json.mcap", d / f"{lp.stem}-csv"
 
 
+def foxglove_path(log_path, out_dir=None):
+    """The Foxglove-ready MCAP that ``dess export`` writes: <DIR>/<stem>.foxglove.mcap."""
+    j, _c = export_paths(log_path, out_dir)
+    return j.with_name(j.name.replace(".json.mcap", ".foxglove.mcap"))
+
+
 def _export(args) -> int:
     from dess.log.export import export_csv, export_json
     from dess.log.index import open_log
@@ -274,6 +284,8 @@ def _export(args) -> int:
         j, c = export_paths(args.log, args.out)
         json_out = j if fmt in (None, "all", "json") else None
         csv_dir = c if fmt in (None, "all", "csv") else None
+    fox_out = foxglove_path(args.log, args.out) if fmt in (None, "all", "foxglove") and \
+        args.json_out is None and args.csv_dir is None else None
     log = open_log(args.log)
     if args.json_out is not None:
         sys.stderr.write("dess export: warning: --json FILE is deprecated; use --out DIR "
@@ -284,6 +296,12 @@ def _export(args) -> int:
         out["json"] = export_json(log, json_out)
         sys.stdout.write(f"export: {out['json']['messages']} messages on "
                          f"{out['json']['topics']} topics -> {out['json']['out']} (json)\n")
+    if fox_out:
+        from dess.log.foxglove import export_foxglove
+        out["foxglove"] = export_foxglove(log, fox_out)
+        sys.stdout.write(f"export: {out['foxglove']['logged'] + out['foxglove']['events']} messages on "
+                         f"{out['foxglove']['channels']} channels -> {out['foxglove']['out']} "
+                         f"(foxglove: simulated time, derived channels, events)\n")
     if csv_dir:
         out["csv"] = export_csv(log, csv_dir)
         sys.stdout.write(f"export: {out['csv']['messages']} messages -> {out['csv']['files']} "

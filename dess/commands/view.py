@@ -48,6 +48,11 @@ def register(subparsers) -> None:
                    help="with LOG: exit once served (default: keep serving until Ctrl-C)")
     p.add_argument("--keep-serving", action="store_true",
                    help="live: keep serving after the run is done (default: exit)")
+    p.add_argument("--write-layout", metavar="FILE", default=None,
+                   help="write a Foxglove layout for --agents N agents to FILE and exit "
+                        "(docs/foxglove_layout.json is the one for 10)")
+    p.add_argument("--agents", type=int, default=10, metavar="N",
+                   help="with --write-layout: the number of agents (default 10)")
     p.add_argument("--ready-file", metavar="FILE", default=None,
                    help="write this JSON file ({port, url}) once the server listens")
     from dess.runtime.transport import add_zenoh_arguments
@@ -57,9 +62,20 @@ def register(subparsers) -> None:
 
 def _handler(args: argparse.Namespace) -> int:
     from dess.log.live import ServeOptions, check_bind, check_port
+    if args.write_layout is not None:
+        if not 1 <= args.agents <= 10000:
+            raise UsageError(f"--agents must be 1..10000, got {args.agents}")
+        from dess.config.files import atomic_write_text
+        from dess.log.foxglove import layout
+        try:
+            atomic_write_text(args.write_layout, layout(args.agents))
+        except OSError as e:
+            raise UsageError(f"cannot write {args.write_layout}: {e.strerror or e}") from None
+        sys.stdout.write(f"view: layout for {args.agents} agents -> {args.write_layout}\n")
+        return 0
     from dess.runtime.process import check_ready_file
     check_ready_file(args.ready_file)
-    opts = ServeOptions(host=check_bind(args.live_host, args.live_allow_remote),
+    opts = ServeOptions(host=check_bind(args.live_host, args.live_allow_remote, "--allow-remote"),
                         port=check_port(args.port), allow_remote=args.live_allow_remote,
                         ready_file=args.ready_file)
     if args.log is not None:

@@ -311,3 +311,38 @@ def export_foxglove(log, out_path, run: str | None = None) -> dict:
         tmp.unlink(missing_ok=True)
         raise
     return {"out": str(out), "run": run, "channels": len(view.channels) + 1, **view.counts}
+
+
+def layout(n_agents: int = 10) -> str:
+    """A Foxglove layout (JSON, foxglove-sdk's layout types) for a run of ``n_agents`` agents:
+    rotor angles to the centre of inertia with their spread, the frequencies with the band, each
+    agent's storage power as a fraction of its limit, and the events."""
+    import foxglove.layouts as fl
+    ids = range(1, int(n_agents) + 1)
+
+    def plot(title, series, y_label):
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(
+            paths=series, show_legend=True, legend_display="left", y_axis_label=y_label,
+            x_axis_val="timestamp", is_synced=True))
+
+    angles = plot("Rotor angles to the centre of inertia, deg", [
+        fl.PlotSeries(value="/dess/angles.spread_deg", label="spread", color="#000000", line_size=2),
+        *(fl.PlotSeries(value=f"/dess/angles.delta_coi_deg[{i - 1}]", label=f"G{i}") for i in ids)],
+        "deg")
+    freq = plot("Frequency deviation, Hz (band dashed)", [
+        fl.PlotSeries(value="/dess/frequency.f_coi_hz", label="COI", color="#000000", line_size=2),
+        fl.PlotSeries(value="/dess/frequency.band_hz", label="+band", color="#888888", line_style="dashed"),
+        fl.PlotSeries(value="/dess/frequency.band_hz.@negative", label="-band", color="#888888",
+                      line_style="dashed"),
+        *(fl.PlotSeries(value=f"/dess/frequency.f_dev_hz[{i - 1}]", label=f"G{i}") for i in ids)],
+        "Hz")
+    storage = plot("Storage power / its limit", [
+        fl.PlotSeries(value=f"/dess/storage/{i}.frac", label=f"agent {i}", line_interpolation="step")
+        for i in ids], "P_s / limit")
+    events = fl.LogPanel(title="Events", config=fl.LogConfig(topic_to_render=EVENTS_TOPIC))
+    content = fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=3, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(proportion=1, content=angles), fl.SplitItem(proportion=1, content=freq),
+            fl.SplitItem(proportion=1, content=storage)])),
+        fl.SplitItem(proportion=1, content=events)])
+    return json.dumps(json.loads(fl.Layout(content=content).to_json()), indent=1, sort_keys=True) + "\n"

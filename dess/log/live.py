@@ -32,7 +32,7 @@ DONE_GRACE_S = 1.0                  # after the plant's done: serve the last mes
 CONFIG_EVERY_S = 0.5
 
 
-def check_bind(host: str, allow_remote: bool) -> str:
+def check_bind(host: str, allow_remote: bool, flag: str = "--live-allow-remote") -> str:
     """``host`` if the server may bind there: loopback always, anything else only with
     ``allow_remote``; UsageError (one line) otherwise."""
     try:
@@ -42,7 +42,7 @@ def check_bind(host: str, allow_remote: bool) -> str:
     loop = all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
     if not loop and not allow_remote:
         raise UsageError(f"the live view binds to loopback only; {host} is reachable from other "
-                         f"machines: give --live-allow-remote to serve it there")
+                         f"machines: give {flag} to serve it there")
     return host
 
 
