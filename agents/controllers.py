@@ -104,10 +104,19 @@ class Coop:
         return self.law.step(own["d_omega"], [float(m["d_omega"]) for m in neighbours.values()],
                              own["P_e"], own["P_m"], own["limit"])
 
-    def linear(self, n_neighbours):
-        c = self.law        # forward integral: z = k_i Δδ + k_ci Σ_j (Δδ_i - Δδ_j)
-        return {"d_omega": -(c.k_p + c.k_cp * n_neighbours), "nb_d_omega": c.k_cp,
-                "d_delta": -(c.k_i + c.k_ci * n_neighbours), "nb_d_delta": c.k_ci}
+    def linear_form(self, n_neighbours):
+        """(A, B, C, D) of eq. (14)-(15) as step() computes it, state z, inputs (agents.linear)
+        [d_omega, P_e, P_m] own then per neighbour. Clamp inactive (below saturation)."""
+        c, m = self.law, 3 * (1 + n_neighbours)
+        a, b = [0.0] * m, [0.0] * m        # u = -(a y + z [+ b y]),  z_{k+1} = z_k + b y
+        a[0] = c.k_p + c.k_cp * n_neighbours
+        b[0] = c.Ts * (c.k_i + c.k_ci * n_neighbours)
+        for j in range(n_neighbours):
+            a[3 * (j + 1)] = -c.k_cp
+            b[3 * (j + 1)] = -c.Ts * c.k_ci
+        back = c.integrator == "backward"
+        D = [-(x + (z if back else 0.0)) for x, z in zip(a, b)]
+        return [[1.0]], [b], [[-1.0]], [D]
 
 
 class Local(Coop):
@@ -132,8 +141,14 @@ class Pfl:
     def step(self, own, neighbours):
         return self.law.step(own["d_omega"], [], own["P_e"], own["P_m"], own["limit"])
 
-    def linear(self, n_neighbours):      # u = ΔP_e - α Δω - β Δδ (P_m constant)
-        return {"P_e": 1.0, "d_omega": -self.law.alpha, "d_delta": -self.law.beta}
+    def linear_form(self, n_neighbours):
+        """u = P_e - P_m - alpha d_omega - beta Δδ, Δδ_{k+1} = Δδ_k + Ts d_omega: the state only
+        where beta != 0 (with beta = 0 it is never read)."""
+        c = self.law
+        D = [[-c.alpha, 1.0, -1.0]]
+        if c.beta == 0:
+            return [], [], [], D
+        return [[1.0]], [[c.Ts, 0.0, 0.0]], [[-c.beta]], D
 
 
 class Off:
@@ -147,8 +162,8 @@ class Off:
     def step(self, own, neighbours):
         return 0.0
 
-    def linear(self, n_neighbours):
-        return {}
+    def linear_form(self, n_neighbours):
+        return [], [], [], [[0.0] * 3 * (1 + n_neighbours)]
 
 
 class Pss(Off):

@@ -2,7 +2,7 @@
 
 A controller is a class ``C(agent_id, Ts, **params)`` with ``step(own, neighbours) -> float``
 (the unsaturated command, pu on the storage base) and optionally ``uses_neighbours = True`` and
-``linear(n_neighbours) -> dict``. Its parameters and their defaults are the keyword parameters
+``linear_form(n_neighbours) -> (A, B, C, D)`` (agents.linear; derived from step() when absent). Its parameters and their defaults are the keyword parameters
 of ``__init__`` after ``agent_id`` and ``Ts``. It imports nothing of dess.
 
 A scenario's ``controller`` names one, resolved in this order:
@@ -26,7 +26,6 @@ from pathlib import Path
 from dess.config.errors import UsageError
 
 GROUP = "dess.controllers"
-LINEAR_KEYS = ("d_omega", "d_delta", "P_e", "nb_d_omega", "nb_d_delta", "nb_P_e")
 _REQUIRED = inspect.Parameter.empty
 
 
@@ -63,7 +62,12 @@ class Plugin:
 
     @property
     def has_linear(self) -> bool:
-        return callable(getattr(self.cls, "linear", None))
+        """Every law has a linear form: declared, or derived from its step() (linear_law)."""
+        return True
+
+    @property
+    def declares_linear(self) -> bool:
+        return callable(getattr(self.cls, "linear_form", None)) or callable(getattr(self.cls, "linear", None))
 
     def parameter(self, name: str) -> Parameter | None:
         return next((p for p in self.parameters if p.name == name), None)
@@ -243,6 +247,26 @@ def effective_params(sc, plugin: Plugin | None = None) -> dict:
     return out
 
 
+def check_gain_flags(sc, given: dict, controllers=None) -> None:
+    """A built-in law's gain given as its scenario flag (``given``: {field: flag}, e.g. k_cp: --k-cp)
+    is refused, as ``--param`` is, when no law of ``controllers`` (default: the scenario's) takes
+    it: UsageError with one line naming the flag."""
+    from agents.controllers import BUILTINS
+    gains = {f for c in BUILTINS.values() for f in getattr(c, "scenario_fields", ())}
+    plugins = [resolve(c) for c in (controllers or [sc.controller])]
+    for name, flag in given.items():
+        if name not in gains or any(p.builtin and name in p.cls.scenario_fields for p in plugins):
+            continue
+        p = plugins[0]
+        if len(plugins) > 1:
+            raise UsageError(f"{flag} is a gain of none of the controllers {', '.join(q.spec for q in plugins)}")
+        if p.parameter(name) is not None:
+            raise UsageError(f"controller {p.spec!r}: {flag} sets a built-in law's {name}; give it to this "
+                             f"law as --param {name}=VALUE")
+        takes = ", ".join(q.name for q in p.parameters) or "no parameters"
+        raise UsageError(f"controller {p.spec!r} takes no parameter {name!r} (given as {flag}; it takes {takes})")
+
+
 def build(sc, agent_id: int):
     """A fresh controller instance for agent ``agent_id`` (UsageError with one line if
     ``__init__`` refuses its parameters)."""
@@ -301,28 +325,88 @@ def plugin_info(sc) -> dict | None:
 
 
 # ------------------------------------------------------------------------------ linear form
-def linear_gains(sc, agent_id: int, n_neighbours: int) -> dict:
-    """The controller's ``linear(n_neighbours)`` gains of agent ``agent_id`` (keys LINEAR_KEYS,
-    missing = 0). UsageError (one line) if the law has no linear form."""
+MAX_DERIVED_ORDER = 12        # states a law's derived form may have (its memory in samples)
+CHECK_SAMPLES = 60            # samples of step()'s response every form is checked on (2 s at Ts = 2/60)
+
+
+def _declared(p: Plugin, law, n: int, Ts: float):
+    """The LinearLaw a law declares (linear_form, or the older gain dict linear()), or None."""
+    from agents.linear import GAIN_KEYS, from_gains, from_matrices
+    m = 3 * (1 + n)
+    if callable(getattr(law, "linear_form", None)):
+        try:
+            A, B, C, D = law.linear_form(n)
+            return from_matrices(A, B, C, D, m, Ts)
+        except Exception as e:
+            raise UsageError(f"controller {p.spec!r}: linear_form({n}) must give (A, B, C, D) over {m} inputs "
+                             f"(docs/controllers.md): {type(e).__name__}: {e}") from None
+    if callable(getattr(law, "linear", None)):
+        try:
+            g = law.linear(n)
+        except Exception as e:
+            raise UsageError(f"controller {p.spec!r}: linear({n}) failed: {type(e).__name__}: {e}") from None
+        if not isinstance(g, dict):
+            raise UsageError(f"controller {p.spec!r}: linear() must return a dict of gains, got {type(g).__name__}")
+        bad = sorted(set(g) - set(GAIN_KEYS))
+        if bad:
+            raise UsageError(f"controller {p.spec!r}: linear() returned unknown gain {bad[0]!r} "
+                             f"({', '.join(GAIN_KEYS)})")
+        for k, v in g.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise UsageError(f"controller {p.spec!r}: linear() gain {k} must be a finite number, got {v!r}")
+        return from_gains({k: float(v) for k, v in g.items()}, n, Ts)
+    return None
+
+
+def linear_law(sc, agent_id: int, neighbour_ids=(), P_m: dict | None = None, check: bool = True):
+    """The discrete-time linear form (agents.linear.LinearLaw) of agent ``agent_id``'s law with the
+    parameters that run (effective_params), over its own and its neighbours' measurements.
+
+    A declared form is checked against the finite-difference linearisation of the law's own
+    ``step()`` at the operating point (d_omega = 0, P_e = P_m = ``P_m[id]`` storage pu, default 1);
+    a law that declares none gets the minimal realisation of that linearisation. UsageError (one
+    line) when they disagree, when step() fails, or when the law's memory is too long to derive."""
+    from agents.linear import disagreement, input_names, realise, step_markov
     p = resolve(sc.controller)
-    if not p.has_linear:
-        raise UsageError(f"controller {p.spec!r} has no linear form (define linear(n_neighbours) on "
-                         f"{p.cls.__name__}; docs/controllers.md): no linear analysis")
-    ctrl = build(sc, agent_id)
+    nb = tuple(int(j) for j in neighbour_ids) if p.uses_neighbours else ()
+    n = len(nb)
+    pm = P_m or {}
+    y0 = [0.0, pm.get(agent_id, 1.0), pm.get(agent_id, 1.0)]
+    for j in nb:
+        y0 += [0.0, pm.get(j, 1.0), pm.get(j, 1.0)]
+    declared = _declared(p, build(sc, agent_id), n, sc.Ts_s)
+    if declared is not None and not check:
+        return declared
+    N = max(CHECK_SAMPLES, 2 * (declared.n_states if declared is not None else 0) + 4)
     try:
-        g = ctrl.linear(n_neighbours)
+        H = step_markov(lambda: build(sc, agent_id), y0, n, sc.Ts_s, N, sc.limit_frac, agent_id, nb)
+    except UsageError:
+        raise
     except Exception as e:
-        raise UsageError(f"controller {p.spec!r}: linear({n_neighbours}) failed: {type(e).__name__}: {e}") from None
-    if not isinstance(g, dict):
-        raise UsageError(f"controller {p.spec!r}: linear() must return a dict of gains, got {type(g).__name__}")
-    bad = sorted(set(g) - set(LINEAR_KEYS))
-    if bad:
-        raise UsageError(f"controller {p.spec!r}: linear() returned unknown gain {bad[0]!r} "
-                         f"({', '.join(LINEAR_KEYS)})")
-    out = {}
-    for k in LINEAR_KEYS:
-        v = g.get(k, 0.0)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise UsageError(f"controller {p.spec!r}: linear() gain {k} must be a finite number, got {v!r}")
-        out[k] = float(v)
-    return out
+        raise UsageError(f"controller {p.spec!r}: step() failed while it was linearised: "
+                         f"{type(e).__name__}: {e}") from None
+    if declared is not None:
+        err, k, c = disagreement(declared, H)
+        if err > 1e-6:
+            raise UsageError(f"controller {p.spec!r}: its declared linear form disagrees with its step() "
+                             f"(agent {agent_id}, sample {k}, input {input_names(n)[c]}: relative difference "
+                             f"{err:.2g}); fix the form or drop it to have it derived")
+        return declared
+    try:
+        law = realise(H[:2 * MAX_DERIVED_ORDER + 2], sc.Ts_s)
+    except ValueError as e:
+        raise UsageError(f"controller {p.spec!r}: no linear form can be derived from step() ({e}); "
+                         "declare linear_form(n_neighbours) (docs/controllers.md)") from None
+    err, k, c = disagreement(law, H)        # the samples after those it was realised from
+    if err > 1e-6:
+        raise UsageError(f"controller {p.spec!r}: no linear form can be derived from step() (its response "
+                         f"at sample {k} to input {input_names(n)[c]} is not that of a linear law with at most "
+                         f"{MAX_DERIVED_ORDER} states); declare linear_form(n_neighbours) (docs/controllers.md)")
+    return law
+
+
+def linear_origin(sc) -> str:
+    """Where the analysed form comes from: "declared", "gains" (linear()) or "step()" (derived)."""
+    p = resolve(sc.controller)
+    law = _declared(p, build(sc, 1), 0, sc.Ts_s)
+    return "step()" if law is None else law.origin

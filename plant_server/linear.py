@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant_server import loop
+from plant_server.loop import PlantLinear
 from plant_server.model import MachineParams
 from plant_server.plant import Plant
 
@@ -33,6 +35,7 @@ class LinearModel:
     scale: float           # storage pu -> system pu
     form: str
     dPe_dPs: np.ndarray    # ∂P_e/∂P_s (system pu): -K_Ps with storage at the bus, 0 in the swing model
+    P_m0: np.ndarray       # mechanical power at the operating point, storage pu (the laws' operating point)
 
 
 def _exact_gradients(p: MachineParams, Zr: np.ndarray, V: np.ndarray):
@@ -97,30 +100,24 @@ def linearize(plant: Plant, form: str = "exact") -> LinearModel:
     A_o = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K_dd, -Minv @ np.diag(p.D)]])   # eq. (13)
     B_o = np.vstack([np.zeros((n, n)), Minv @ K_Ps * plant.scale])
     dPe_dPs = -K_Ps if p.inject else np.zeros((n, n))
-    return LinearModel(A_o, B_o, K_dd, K_Ps, p.M.copy(), p.D.copy(), plant.scale, form, dPe_dPs)
+    return LinearModel(A_o, B_o, K_dd, K_Ps, p.M.copy(), p.D.copy(), plant.scale, form, dPe_dPs,
+                       p.Pm / plant.scale)
 
 
-def feedback_gain(lm: LinearModel, sc, L: np.ndarray) -> np.ndarray:
-    """F with ΔP_s = F x for the scenario's controller (continuous time, no saturation)."""
+def plant_form(lm: LinearModel) -> PlantLinear:
+    """The plant as plant_server.loop composes it: measured d_omega, P_e (storage pu: K_dd Δδ/s +
+    ∂P_e/∂P_s ΔP_s) and P_m (constant in the classical model); Δδ the angle states."""
     n = len(lm.M)
-    I = np.eye(n)
-    if sc.controller == "none":
-        return np.zeros((n, 2 * n))
-    if sc.controller in ("coop", "local"):
-        kcp, kci = (sc.k_cp, sc.k_ci) if sc.controller == "coop" else (0.0, 0.0)
-        return -np.hstack([sc.k_i * I + kci * L, sc.k_p * I + kcp * L])          # eq. (17)
-    if sc.controller == "pfl":
-        # ΔP_s = ΔP_e/s - α Δω - β Δδ (storage pu), ΔP_e = K_dd Δδ + (∂P_e/∂P_s) s ΔP_s
-        s = lm.scale
-        lhs = I - lm.dPe_dPs
-        rhs = np.hstack([lm.K_dd / s - sc.beta * I, -sc.alpha * I])
-        return np.linalg.solve(lhs, rhs)
-    return plugin_feedback_gain(lm, plugin_gains(sc, L), L)
+    I, Z = np.eye(n), np.zeros((n, n))
+    Cm = np.vstack([np.hstack([Z, I]), np.hstack([lm.K_dd / lm.scale, Z]), np.zeros((n, 2 * n))])
+    Dm = np.vstack([Z, lm.dPe_dPs, Z])
+    return PlantLinear(lm.A_o, lm.B_o, Cm, Dm, np.hstack([I, Z]), lm.P_m0)
 
 
 def closed_loop(lm: LinearModel, sc, L: np.ndarray) -> np.ndarray:
-    """A_c = A_o + B_o F (eqs. 18-20 for coop)."""
-    return lm.A_o + lm.B_o @ feedback_gain(lm, sc, L)
+    """A_c, the continuous-time loop with the scenario's law (eqs. 18-20 for coop;
+    plant_server.loop.continuous)."""
+    return loop.continuous(plant_form(lm), loop.continuous_laws_for(sc, L, lm.P_m0))
 
 
 def eigenvalues(A: np.ndarray) -> np.ndarray:
@@ -130,160 +127,22 @@ def eigenvalues(A: np.ndarray) -> np.ndarray:
 
 def discretize(lm: LinearModel, Ts: float):
     """Zero-order-hold discretisation (A_d, B_d) of the open loop over one sample period."""
-    from scipy.linalg import expm
-    nx, nu = lm.B_o.shape
-    Mx = np.zeros((nx + nu, nx + nu))
-    Mx[:nx, :nx] = lm.A_o * Ts
-    Mx[:nx, nx:] = lm.B_o * Ts
-    E = expm(Mx)
-    return E[:nx, :nx], E[:nx, nx:]
+    return loop.zoh(lm.A_o, lm.B_o, Ts)
 
 
 def sampled_closed_loop(lm: LinearModel, sc, L: np.ndarray, delay_steps: int = 0) -> np.ndarray:
     """The sampled-data closed loop as one discrete-time map Φ (period sc.Ts_s, ZOH, no saturation),
-    with the controller exactly as agents/controllers.py implements it.
-
-    coop/local: state [x; z; w_{k-1}; ...; w_{k-d}] (z the PI integrals, w the speeds remembered
-    for ``delay_steps`` = d periods of delay on every neighbour link); pfl: [x; u_{k-1}] (P_e is
-    measured with the previous setpoint still applied); none: x."""
-    n = len(lm.M)
-    I = np.eye(n)
-    Ad, Bd = discretize(lm, sc.Ts_s)
-    Cw = np.hstack([np.zeros((n, n)), I])
-    Cd = np.hstack([I, np.zeros((n, n))])
-    if sc.controller == "none":
-        return Ad
-    if sc.controller in ("coop", "local"):
-        kcp, kci = (sc.k_cp, sc.k_ci) if sc.controller == "coop" else (0.0, 0.0)
-        d = int(delay_steps)
-        A_adj = np.diag(np.diag(L)) - L
-        Dg = np.diag(np.diag(L))
-        # e_d = Dg w_k - A w_{k-d}: own speed now, neighbours' d periods old
-        own = sc.k_p * I + kcp * Dg
-        own_z = sc.Ts_s * (sc.k_i * I + kci * Dg)
-        nb = -kcp * A_adj
-        nb_z = -sc.Ts_s * kci * A_adj
-        nx = 2 * n + n + d * n
-        Phi = np.zeros((nx, nx))
-        back = sc.integrator == "backward"
-        # u = -(P_own w_k + P_nb w_{k-d} + z [+ dz]),  dz = Z_own w_k + Z_nb w_{k-d}
-        U = np.zeros((n, nx))
-        Zr = np.zeros((n, nx))
-        U[:, :2 * n] = -(own + (own_z if back else 0)) @ Cw
-        Zr[:, :2 * n] = own_z @ Cw
-        U[:, 2 * n:3 * n] = -I
-        Zr[:, 2 * n:3 * n] = I
-        col = slice(0, 2 * n) if d == 0 else slice(3 * n + (d - 1) * n, 3 * n + d * n)
-        if d == 0:
-            U[:, col] += -(nb + (nb_z if back else 0)) @ Cw
-            Zr[:, col] += nb_z @ Cw
-        else:
-            U[:, col] += -(nb + (nb_z if back else 0))
-            Zr[:, col] += nb_z
-        Phi[:2 * n, :2 * n] = Ad
-        Phi[:2 * n] += Bd @ U
-        Phi[2 * n:3 * n] = Zr
-        if d > 0:                     # shift register of past speeds
-            Phi[3 * n:4 * n, :2 * n] = Cw
-            for m in range(1, d):
-                Phi[3 * n + m * n:3 * n + (m + 1) * n, 3 * n + (m - 1) * n:3 * n + m * n] = I
-        return Phi
-    if sc.controller == "pfl":
-        s = lm.scale
-        Fx = (lm.K_dd / s - sc.beta * I) @ Cd - sc.alpha * Cw     # β Δδ: the agent's own integral of Δω
-        Fu = lm.dPe_dPs
-        top = np.hstack([Ad + Bd @ Fx, Bd @ Fu])
-        bot = np.hstack([Fx, Fu])
-        return np.vstack([top, bot])
-    return plugin_sampled_closed_loop(lm, sc.Ts_s, plugin_gains(sc, L), L, delay_steps)
-
-
-# ------------------------------------------------------------------ plug-in controllers
-# A plug-in's ``linear(n_neighbours)`` gives per agent i the gains of its linearised law
-#   u_i = g_w Δω_i + g_d Δδ_i + g_e ΔP_e,i + Σ_{j in N_i} (h_w Δω_j + h_d Δδ_j + h_e ΔP_e,j)
-# (keys d_omega, d_delta, P_e, nb_d_omega, nb_d_delta, nb_P_e; docs/controllers.md). Δδ_i is the
-# agent's own integral of Δω_i (forward Euler, Ts Σ_{m<k} Δω_m, in the sampled loop).
-def _adjacency(L: np.ndarray) -> np.ndarray:
-    A = np.diag(np.diag(L)) - L
-    return (np.abs(A) > 0).astype(float)
-
-
-def plugin_gains(sc, L: np.ndarray) -> dict:
-    """{key: (own gains (n,), neighbour gains (n,))} of every agent; UsageError (one line) if the
-    law has no linear form."""
-    from agents.plugins import LINEAR_KEYS, linear_gains
-    A = _adjacency(L)
-    rows = [linear_gains(sc, i + 1, int(A[i].sum())) for i in range(len(L))]
-    return {k: np.array([r[k] for r in rows]) for k in LINEAR_KEYS}
-
-
-def _gain_mats(g: dict, L: np.ndarray):
-    A = _adjacency(L)
-    own = [np.diag(g[k]) for k in ("d_omega", "d_delta", "P_e")]
-    nb = [np.diag(g["nb_" + k]) @ A for k in ("d_omega", "d_delta", "P_e")]
-    return own, nb
-
-
-def plugin_feedback_gain(lm: LinearModel, g: dict, L: np.ndarray) -> np.ndarray:
-    """F (ΔP_s = F x) of a plug-in's linear form; ΔP_e = K_dd/s Δδ + (∂P_e/∂P_s) ΔP_s."""
-    (ow, od, oe), (nw, nd, ne) = _gain_mats(g, L)
-    Ge = oe + ne
-    n = len(lm.M)
-    lhs = np.eye(n) - Ge @ lm.dPe_dPs
-    rhs = np.hstack([od + nd + Ge @ lm.K_dd / lm.scale, ow + nw])
-    return np.linalg.solve(lhs, rhs)
-
-
-def plugin_sampled_closed_loop(lm: LinearModel, Ts: float, g: dict, L: np.ndarray,
-                               delay_steps: int = 0) -> np.ndarray:
-    """One-period map of a plug-in's linear form. State [x; z; u_{k-1}; y_{k-1}; ...; y_{k-d}]
-    with z the agents' integrals of Δω (forward Euler), y = [Δω; z; ΔP_e] the measurement a
-    neighbour sends (ΔP_e at t_k with u_{k-1} still applied), d periods old on every neighbour link."""
-    n = len(lm.M)
-    I, Z = np.eye(n), np.zeros((n, n))
-    d = int(delay_steps)
-    Ad, Bd = discretize(lm, Ts)
-    (ow, od, oe), (nw, nd, ne) = _gain_mats(g, L)
-    nx = 4 * n + 3 * n * d
-    Cy = np.zeros((3 * n, nx))
-    Cy[:n, n:2 * n] = I                                   # Δω
-    Cy[n:2 * n, 2 * n:3 * n] = I                          # z
-    Cy[2 * n:, :n] = lm.K_dd / lm.scale                   # ΔP_e = K_dd/s Δδ + ∂P_e/∂P_s u_{k-1}
-    Cy[2 * n:, 3 * n:4 * n] = lm.dPe_dPs
-    Own, Nb = np.hstack([ow, od, oe]), np.hstack([nw, nd, ne])
-    K = Own @ Cy
-    if d == 0:
-        K = K + Nb @ Cy
-    else:
-        K[:, 4 * n + 3 * n * (d - 1):] += Nb
-    Phi = np.zeros((nx, nx))
-    Phi[:2 * n, :2 * n] = Ad
-    Phi[:2 * n] += Bd @ K
-    Phi[2 * n:3 * n, 2 * n:3 * n] = I
-    Phi[2 * n:3 * n, n:2 * n] = Ts * I
-    Phi[3 * n:4 * n] = K
-    if d > 0:
-        Phi[4 * n:7 * n] = Cy
-        for m in range(1, d):
-            a = 4 * n + 3 * n * m
-            Phi[a:a + 3 * n, a - 3 * n:a] = np.eye(3 * n)
-    return Phi
+    with ``delay_steps`` periods of delay on every neighbour link and each agent's law in the
+    linear form of the code that runs (plant_server.loop.sampled)."""
+    return loop.sampled(plant_form(lm), loop.laws_for(sc, L, lm.P_m0), delay_steps)
 
 
 def delay_margin(lm: LinearModel, sc, L: np.ndarray, d_max: int = 30, tol: float = 1e-9):
     """Largest d (periods of delay on every neighbour link) for which the sampled-data loop does not
-    grow (spectral radius <= 1 + tol), scanning d = 0..d_max; returns (d or None, [rho(d)])."""
-    rhos = [spectral_radius(sampled_closed_loop(lm, sc, L, d)) for d in range(d_max + 1)]
-    ok = [d for d, r in enumerate(rhos) if r <= 1 + tol]
-    # the margin is the end of the first run of stable d starting at 0
-    m = None
-    for d, r in enumerate(rhos):
-        if r <= 1 + tol:
-            m = d
-        else:
-            break
-    return m, rhos, ok
+    grow (spectral radius <= 1 + tol), scanning d = 0..d_max; returns (d or None, [rho(d)], [d ok]).
+    d == d_max: no crossing in the range (the margin is beyond the largest delay tried)."""
+    r = loop.delay_margin(plant_form(lm), loop.laws_for(sc, L, lm.P_m0), d_max, tol)
+    return r["periods"], r["rhos"], r["ok"]
 
 
-def spectral_radius(Phi: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(Phi))))
+spectral_radius = loop.spectral_radius

@@ -54,13 +54,18 @@ def _check_out(args, default=None):
     return None if out is None else check_out_dir(out)
 
 
-def _prepare(args):
-    """Scenario from args, checked against the case (bus, lines, topology) before any output."""
+def _prepare(args, controllers=None):
+    """Scenario from args, checked against the case (bus, lines, topology) before any output.
+    ``controllers``: the laws that will run (a list; True: the scenario's), whose gain flags
+    (--k-cp, ...) are checked as --param is; None: not checked (commands that run several laws)."""
     from plant_server.case import case_for, check_event
     from topology.graph import load_graph
-    from agents.plugins import check
+    from agents.plugins import check, check_gain_flags
+    from dess.config.scenario import flags_given
     sc = scenario_from_args(args)
     check(sc)                     # the controller loads, takes its parameters (one line otherwise)
+    if controllers is not None:
+        check_gain_flags(sc, flags_given(args), None if controllers is True else controllers)
     load_graph(sc.topology)
     check_event(case_for(sc), sc)   # the scenario's case (read once per process)
     return sc
@@ -73,7 +78,7 @@ def cmd_simulate(args):
     from dess.studies.experiments import islanding_message, post_fault_islands
     from dess.studies.trajectories import write_trajectories
     out = _check_out(args)
-    sc = _prepare(args)
+    sc = _prepare(args, controllers=True)
     parts = post_fault_islands(sc)
     if parts is not None:
         sys.stderr.write(f"dess simulate: warning: {islanding_message(sc, parts)}; the angle-spread "
@@ -108,7 +113,7 @@ def cmd_simulate(args):
 # ------------------------------------------------------------------------------ cct
 def cmd_cct(args):
     from dess.studies.experiments import cct, islanding_message, stderr_progress
-    sc = _prepare(args)
+    sc = _prepare(args, controllers=True)
     prog = None if args.quiet else stderr_progress(f"CCT {_label(sc)}")
     r = cct(sc, tol=args.tol, t_max=args.t_max, progress=prog)
     if prog:
@@ -134,8 +139,10 @@ def cmd_eig(args):
     from dess.studies.experiments import eig
     from dess.studies.plots import fig6
     out = _check_out(args)
-    sc = _prepare(args)
+    sc = _prepare(args, controllers=True)
     d = eig(sc, form=args.form)
+    from agents.plugins import effective_params
+    integ = effective_params(sc).get("integrator")      # the law's own, --param or --integrator
     if out is not None:
         fig6(d["open"], d["closed"], out / "fig6.png", label=f"{_label(sc)}, {sc.topology} graph",
              sampled=d.get("sampled_eigs"), Ts_s=sc.Ts_s, detailed=sc.model == "detailed")
@@ -147,7 +154,7 @@ def cmd_eig(args):
               f"max Re = {d['closed_max_real']:.4g} 1/s -> "
               f"{'asymptotically stable' if d['closed_asymptotically_stable'] else 'not asymptotically stable'}; "
               f"sampled every {sc.Ts_s:.4f} s"
-              f"{f' ({sc.integrator} integral)' if sc.controller in ('coop', 'local') else ''}: spectral radius "
+              f"{f' ({integ} integral)' if integ else ''}: spectral radius "
               f"{d['sampled_spectral_radius']:.4f} -> {'unstable' if d['sampled_spectral_radius'] > 1 + 1e-9 else 'not growing'}")
     return 0
 

@@ -80,10 +80,11 @@ def _transport(args, need=True, what="this process"):
 def scenario_from_cli(args):
     """The scenario: positional file (TOML, or JSON written by ``dess run``) or --scenario,
     with the scenario options on top."""
-    from agents.plugins import check
-    from dess.config.scenario import scenario_from_args
+    from agents.plugins import check, check_gain_flags
+    from dess.config.scenario import flags_given, scenario_from_args
     sc = scenario_from_args(args)
     check(sc)         # every process loads the controller before anything starts (one line if not)
+    check_gain_flags(sc, flags_given(args))     # --k-cp for a law without k_cp: as --param k_cp is
     return sc
 
 

@@ -33,14 +33,14 @@ def cmd_sweep(args):
     from dess.studies.plots import fig_sweep
     from dess.studies.sweep import sweep, table
     out = _check_out(args, default=Path("logs") / f"sweep-{args.what}")
-    base = _prepare(args)
+    ctrls = [c.strip() for c in args.controllers.split(",")]
+    base = _prepare(args, controllers=ctrls)
     vals = _values(args.values or DEFAULTS[args.what], args.what)
     if args.what == "drop" and any(not 0 <= v <= 1 for v in vals):
         raise UsageError("drop values must be probabilities in [0, 1]")
     if args.what == "delay" and any(v < 0 for v in vals):
         raise UsageError("delay values must not be negative")
     jobs, tol = args.jobs, args.tol
-    ctrls = [c.strip() for c in args.controllers.split(",")]
     from agents.plugins import check
     for c in ctrls:               # every controller loads and takes its parameters, before any work
         check(base.replace(controller=c, params=base.params if c == base.controller else {}))
@@ -57,10 +57,9 @@ def cmd_sweep(args):
         print(json.dumps(report))
     else:
         print("\n".join(lines))
-        if "linear_delay_margin_periods" in report:
-            m = report["linear_delay_margin_periods"]
-            print(f"linear delay margin (coop, {base.integrator} integral): "
-                  + ("none: unstable even without delay" if m is None else f"{m} periods = {m * base.Ts_s * 1e3:.1f} ms"))
+        from dess.studies.sweep import margin_text
+        for c, info in report.get("linear_delay_margin", {}).items():
+            print(margin_text(c, info))
         print(f"wrote {out}/sweep_{args.what}.{{md,json,png}}")
     return 0
 

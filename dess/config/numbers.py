@@ -42,6 +42,20 @@ def integer(value) -> int:
     return int(value)
 
 
+def fraction(value) -> float:
+    """A float from a number or its text, or from a fraction written P/Q ("2/60", as --help
+    shows the sample period); ValueError otherwise."""
+    if isinstance(value, str) and "/" in value:
+        p, _, q = value.partition("/")
+        q = float(q)
+        if q == 0:
+            raise ValueError(value)
+        return float(p) / q
+    if isinstance(value, bool):
+        raise ValueError(value)
+    return float(value)
+
+
 def _number_type(name: str, cast, ok, must: str, kind: str = "a number"):
     def conv(s):
         return number(f"--{name}", s, cast=cast, ok=ok, must=must, kind=kind, error=argparse.ArgumentTypeError)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, integer, number
+from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, fraction, integer, number
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # built-ins; pss: MB-PSS, no storage (detailed model)
 # a plug-in: module:Class (module importable from PYTHONPATH) or a name registered under the
@@ -68,6 +68,7 @@ class Param:
     optional: bool = False               # None allowed: "not set"
     metavar: str | None = None
     default_text: str = ""               # the default as --help shows it (default: the value)
+    fraction: bool = False               # float that may be written P/Q ("2/60"), file and flag
 
 
 def param(default, section: str, help: str, **kw):
@@ -104,7 +105,8 @@ class Scenario:
     topology: str = param("paper", "control", "graph name (paper, paper-connected, ring, complete, none) or .toml path",
                           flag="--topology", kind="str")
     Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold)", unit="s", flag="--Ts", metavar="S",
-                        range=POSITIVE, label="sample period Ts", default_text="2/60")
+                        range=POSITIVE, label="sample period Ts", default_text="2/60",
+                        fraction=True)
     limit_frac: float = param(0.10, "control", "storage limit |P_s,i| <= limit_frac * P_m,i", flag="--limit-frac",
                               range=NONNEG)
     k_p: float = param(100.0 / (2 * math.pi * 60), "control", "gain k_p, eq. (15)", unit="pu/(rad/s)", flag="--k-p",
@@ -249,13 +251,16 @@ def _alternatives(names) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
 
 
+_FRACTION = {"cast": fraction, "kind": "a number or a fraction P/Q"}
+
+
 def _checked(name: str, p: Param, v):
     """The value of field ``name`` as its kind, or UsageError with one line."""
     label = p.label or name
     if v is None and (p.optional or p.kind == "bus"):
         return None
     if p.kind == "float":
-        v = number(name, v)
+        v = number(name, v, **_FRACTION) if p.fraction else number(name, v)
     elif p.kind == "int":
         v = number(name, v, cast=integer, kind="an integer")
     elif p.kind == "bus":
@@ -409,7 +414,7 @@ def _line(s: str):
 def _from_text(p: Param, s):
     """A value given on the command line, as its field's kind (UsageError names the flag)."""
     if p.kind == "float":
-        return number(p.flag, s)
+        return number(p.flag, s, **_FRACTION) if p.fraction else number(p.flag, s)
     if p.kind == "int":
         return number(p.flag, s, cast=integer, kind="an integer")
     if p.kind == "bus":
@@ -439,6 +444,12 @@ def _param_text(text: str):
         except ValueError:
             pass
     return text
+
+
+def flags_given(args) -> dict[str, str]:
+    """{field: flag} of the scenario options given on the command line (not the file's values)."""
+    return {name: p.flag for name, p in PARAMS.items()
+            if p.flag and getattr(args, name, None) not in (None, [])}
 
 
 def scenario_from_args(args, path: str | None = None) -> Scenario:

@@ -15,6 +15,7 @@ from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from plant_server.metrics import controller_fields
+from agents.plugins import effective_params
 
 
 def is_stable(sc: Scenario, case=None) -> bool:
@@ -222,7 +223,7 @@ def eig(sc: Scenario, form: str = "exact") -> dict:
     return {"sampled_spectral_radius": rho,
             "sampled_stable": bool(rho < 1 + 1e-9 and sc.controller != "none"),
             "sampled_eigs": [[float(e.real), float(e.imag)] for e in ev_d],
-            "Ts_s": sc.Ts_s, "integrator": sc.integrator,"open": [[float(e.real), float(e.imag)] for e in ev_o],
+            "Ts_s": sc.Ts_s, "integrator": effective_params(sc).get("integrator", sc.integrator),"open": [[float(e.real), float(e.imag)] for e in ev_o],
             "closed": [[float(e.real), float(e.imag)] for e in ev_c],
             "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "form": form,
             "storage_model": sc.storage_model,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
 
+from agents.plugins import describe, resolve
 from dess.config.scenario import Scenario
 from dess.studies.experiments import cct, post_fault_islands
 
@@ -52,48 +53,75 @@ def sweep(base: Scenario, what: str, vals: list[float], ctrls: list[str], tol: f
     parts = post_fault_islands(base)
     if parts is not None:
         report["islands"] = parts
-    if what == "delay" and "coop" in ctrls:
-        from plant_server.linear import delay_margin, linearize
-        from plant_server.plant import Plant
-        from topology.for_case import graph_for
-        lm = linearize(Plant(base))
-        L = graph_for(base).laplacian()
-        sc = base.replace(controller="coop", params=_params(base, "coop"))
-        d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
-        m, rhos, _ = delay_margin(lm, sc, L, d_max)
-        report["linear_delay_margin_periods"] = m
-        report["linear_delay_margin_ms"] = None if m is None else m * base.Ts_s * 1e3
-        report["linear_spectral_radius_by_delay_periods"] = rhos
-        report["integrator"] = base.integrator
-    plugins = [c for c in ctrls if c not in ("none", "local", "coop", "pfl", "pss")]
+    if what == "delay":
+        margins = linear_delay_margins(base, ctrls, vals)
+        report["linear_delay_margin"] = margins
+        if "coop" in margins and "periods" in margins["coop"]:      # the keys before every law had one
+            c = margins["coop"]
+            report["linear_delay_margin_periods"] = c["periods"]
+            report["linear_delay_margin_ms"] = c["ms"]
+            report["linear_spectral_radius_by_delay_periods"] = c["spectral_radius_by_delay_periods"]
+            report["integrator"] = c.get("integrator", base.integrator)
+    plugins = [c for c in ctrls if not resolve(c).builtin]
     if what == "delay" and plugins:
-        report["controller_plugins"] = _plugin_margins(base, plugins, vals)
+        report["controller_plugins"] = {c: {**describe(base.replace(controller=c, params=_params(base, c))),
+                                            **report["linear_delay_margin"][c]} for c in plugins}
     return report, by_ctrl
 
 
-def _plugin_margins(base, plugins, vals) -> dict:
-    """Per plug-in: spec, parameters, source hash, and its linear delay margin (or why not)."""
-    import numpy as np
-    from agents.plugins import describe, resolve
-    from plant_server.linear import delay_margin, linearize
+def _linear_plant(base):
+    """The plant's linearisation in the form plant_server.loop composes, for the scenario's model."""
+    if base.model == "detailed":
+        from plant_server.detailed import DetailedPlant
+        from plant_server.detailed.linear import linearize, plant_form
+        plant = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
+        return plant_form(linearize(plant)), plant.case
+    from plant_server.linear import linearize, plant_form
     from plant_server.plant import Plant
+    plant = Plant(base)
+    return plant_form(linearize(plant)), plant.case
+
+
+def linear_delay_margins(base, ctrls, vals) -> dict:
+    """Per controller: its sampled loop's linear delay margin (d periods on every neighbour link,
+    d = 0 .. the largest delay tried; plant_server.loop.delay_margin), each law in the linear form of
+    its own code. ``beyond_largest_tried``: no delay tried makes the loop grow."""
+    import numpy as np
+    from agents.plugins import effective_params
+    from plant_server import loop
     from topology.for_case import graph_for
-    lm = linearize(Plant(base))
-    L = graph_for(base).laplacian()
-    d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3)))
+    pl, case = _linear_plant(base)
+    L = graph_for(base, case).laplacian()
+    d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3) - 1e-9)) if vals else 0
     out = {}
-    for c in plugins:
+    for c in ctrls:
         sc = base.replace(controller=c, params=_params(base, c))
-        info = describe(sc)
-        if resolve(c).has_linear:
-            m, rhos, _ = delay_margin(lm, sc, L, d_max)
-            info.update(linear_delay_margin_periods=m, linear_spectral_radius_by_delay_periods=rhos,
-                        linear_delay_margin_ms=None if m is None else m * base.Ts_s * 1e3)
-        else:
-            info["linear_delay_margin_periods"] = None
-            info["linear_note"] = f"controller {c!r} has no linear form"
+        r = loop.delay_margin(pl, loop.laws_for(sc, L, pl.P_m0), d_max)
+        m = r["periods"]
+        info = {"periods": m, "ms": None if m is None else m * base.Ts_s * 1e3,
+                "beyond_largest_tried": r["beyond"], "largest_tried_periods": d_max,
+                "largest_tried_ms": d_max * base.Ts_s * 1e3, "spectral_radius_by_delay_periods": r["rhos"],
+                "uses_neighbours": resolve(c).uses_neighbours}
+        integ = effective_params(sc).get("integrator")
+        if integ:
+            info["integrator"] = integ
         out[c] = info
     return out
+
+
+def margin_text(c: str, info: dict) -> str:
+    """One line: a law's linear delay margin as ``dess sweep delay`` prints it."""
+    law = f"{c}{', ' + info['integrator'] + ' integral' if info.get('integrator') else ''}"
+    m = info["periods"]
+    if m is None:
+        what = "none: the sampled loop grows even without delay"
+    elif info["beyond_largest_tried"]:
+        what = (f"beyond the largest delay tried ({info['largest_tried_periods']} periods = "
+                f"{info['largest_tried_ms']:.1f} ms)")
+    else:
+        what = f"{m} periods = {info['ms']:.1f} ms"
+    tail = "" if info["uses_neighbours"] else " (no neighbour links: delay does not enter)"
+    return f"linear delay margin ({law}): {what}{tail}"
 
 
 def cell(r) -> str:

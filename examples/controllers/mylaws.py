@@ -2,6 +2,7 @@
 
     dess simulate --controller mylaws:PConsensus              # examples/controllers on PYTHONPATH
     dess simulate --controller mylaws:PowerSharing --param k_e=0.5
+    dess eig --controller mylaws:FilteredDroop --param T_f=0.2    # linear form derived from step()
 """
 
 
@@ -17,7 +18,7 @@ class PConsensus:
         e_d = sum(w - m["d_omega"] for m in neighbours.values())
         return -(self.k_p * w + self.k_cp * e_d)  # unsaturated command, pu; dess saturates it
 
-    def linear(self, n_neighbours):             # optional: for dess eig and the delay margin
+    def linear(self, n_neighbours):             # optional (else derived from step()): gains
         return {"d_omega": -(self.k_p + self.k_cp * n_neighbours), "nb_d_omega": self.k_cp}
 
 
@@ -39,5 +40,31 @@ class PowerSharing:
         e = sum(imb - (m["P_e"] - m["P_m"]) for m in neighbours.values())
         return -self.k_p * own["d_omega"] + self.k_e * e
 
-    def linear(self, n_neighbours):             # P_m constant: ΔP_e terms only
-        return {"d_omega": -self.k_p, "P_e": self.k_e * n_neighbours, "nb_P_e": -self.k_e}
+    def linear(self, n_neighbours):             # P_m moves with a governor (--model detailed)
+        n, k = n_neighbours, self.k_e
+        return {"d_omega": -self.k_p, "P_e": k * n, "P_m": -k * n, "nb_P_e": -k, "nb_P_m": k}
+
+
+class FilteredDroop:
+    """A droop on the speed seen through a first-order low-pass filter (time constant T_f, the
+    filter discretised by forward Euler), with no linear form declared: dess derives it from step()
+    (docs/controllers.md).
+
+        w_f,k+1 = w_f,k + Ts / T_f (dω_k - w_f,k),    u_k = -k_p w_f,k
+    """
+
+    def __init__(self, agent_id, Ts, k_p=0.2653, T_f=0.1):
+        self.k_p, self.a, self.w_f = k_p, Ts / T_f, 0.0
+
+    def step(self, own, neighbours):
+        u = -self.k_p * self.w_f
+        self.w_f += self.a * (own["d_omega"] - self.w_f)
+        return u
+
+
+class FilteredDroopDeclared(FilteredDroop):
+    """FilteredDroop with its state-space form declared (A, B, C, D over the inputs
+    [dω, P_e, P_m] of its own, then per neighbour): xi = w_f."""
+
+    def linear_form(self, n_neighbours):
+        return [[1 - self.a]], [[self.a, 0.0, 0.0]], [[-self.k_p]], [[0.0, 0.0, 0.0]]

@@ -1,13 +1,14 @@
 """Linearisation of the detailed model at its pre-fault equilibrium, and the closed loops of ``dess eig``.
 
     d x/dt = A x + B u,     u = Delta P_s (storage pu),   x = the active states (layout.py rows in use)
-    Delta d_omega = C_w x,  Delta delta = C_d x,  Delta P_e (system pu) = C_pe x + D_pe u * scale
+    Delta d_omega = C_w x,  Delta delta = C_d x,  Delta P_e (system pu) = C_pe x + D_pe u * scale,
+    Delta P_m (system pu) = C_pm x + D_pm u * scale   (the governors move P_m; the laws may read it)
 
-A, B, C_pe, D_pe by central finite differences of the compiled right-hand side (the same code the simulator
-integrates; the model is smooth at the equilibrium: no limiter is active there). The controllers enter exactly
-as in plant_server/linear.py (eqs. 17-20 for the continuous closed loop; the sampled-data loop with ZOH and the
-controller as implemented in agents/controllers.py), with the machines' own Delta delta as the integral of
-Delta omega (eq. 16). The MB-PSS / PSS1A, exciters and governors are part of A.
+A, B, C_pe, D_pe, C_pm, D_pm by central finite differences of the compiled right-hand side (the same code the
+simulator integrates; the model is smooth at the equilibrium: no limiter is active there). The controllers
+enter through plant_server.loop, as for the classical model: each law in the linear form of its own code
+(eqs. 17-20 for the continuous closed loop; the sampled-data loop with ZOH). The MB-PSS / PSS1A, exciters and
+governors are part of A.
 """
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant_server import loop
 from plant_server.detailed.kernel import evaluate
-from plant_server.detailed.layout import A_PE, DELTA, DW, ED1, EQ1, NV, P_MODEL, PSIKD, PSIKQ
+from plant_server.detailed.layout import A_PE, A_PM, DELTA, DW, ED1, EQ1, NV, P_MODEL, PSIKD, PSIKQ
+from plant_server.loop import PlantLinear
 
 
 @dataclass
@@ -29,6 +32,9 @@ class DetailedLinearModel:
     D_pe: np.ndarray       # dP_e/dP_s, system pu per system pu
     states: list           # (row, machine) of each state in x
     scale: float           # storage pu -> system pu
+    C_pm: np.ndarray = None  # P_m, system pu
+    D_pm: np.ndarray = None  # dP_m/dP_s, system pu per system pu
+    P_m0: np.ndarray = None  # P_m at the equilibrium, storage pu (the laws' operating point)
 
 
 def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
@@ -40,27 +46,27 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
 
     def f(X, u):
         DX, aux, _ = evaluate(X, p.P, Z, u, p.inject, p.v_floor, p.V)
-        return DX.ravel(), aux[A_PE].copy()
+        return DX.ravel(), aux[[A_PE, A_PM]].copy()
 
     full = [(r, i) for r in range(NV) for i in range(n)]
     J = np.zeros((len(full), len(full)))
-    Jpe = np.zeros((n, len(full)))
+    Jpe = np.zeros((2 * n, len(full)))
     for c, (r, i) in enumerate(full):
         h = eps * max(1.0, abs(X0[r, i]))
         Xp = X0.copy(); Xp[r, i] += h
         Xm = X0.copy(); Xm[r, i] -= h
         (fp, pp), (fm, pm) = f(Xp, zero), f(Xm, zero)
         J[:, c] = (fp - fm) / (2 * h)
-        Jpe[:, c] = (pp - pm) / (2 * h)
+        Jpe[:, c] = (pp - pm).ravel() / (2 * h)
     Bs = np.zeros((len(full), n))
-    Dpe = np.zeros((n, n))
+    Dpe = np.zeros((2 * n, n))
     for i in range(n):
         h = 1e-6
         up = zero.copy(); up[i] = h
         um = zero.copy(); um[i] = -h
         (fp, pp), (fm, pm) = f(X0, up), f(X0, um)
         Bs[:, i] = (fp - fm) / (2 * h)
-        Dpe[:, i] = (pp - pm) / (2 * h)
+        Dpe[:, i] = (pp - pm).ravel() / (2 * h)
     keep = np.nonzero(np.any(J != 0, axis=0) | np.any(J != 0, axis=1) | np.any(Bs != 0, axis=1))[0]
     keep = np.union1d(keep, [k for k, (r, _) in enumerate(full) if r in (DELTA, DW)])
     # a classical (GENCLS) machine's frozen emf is a constant, not a state (it would add a zero eigenvalue)
@@ -76,74 +82,30 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
             Cw[i, c] = 1.0
         elif r == DELTA:
             Cd[i, c] = 1.0
-    return DetailedLinearModel(A, B, Cw, Cd, Jpe[:, keep], Dpe, states, p.scale)
+    return DetailedLinearModel(A, B, Cw, Cd, Jpe[:n, keep], Dpe[:n], states, p.scale, Jpe[n:, keep], Dpe[n:],
+                               p.P_m0 / p.scale)
 
 
-def feedback(lm: DetailedLinearModel, sc, L: np.ndarray):
-    """(F, G) with u = F x + G u (G != 0 only for PFL, whose measured P_e contains u): continuous time."""
-    n = lm.C_w.shape[0]
-    I = np.eye(n)
-    if sc.controller in ("none", "pss"):
-        return np.zeros((n, lm.A.shape[0])), np.zeros((n, n))
-    if sc.controller in ("coop", "local"):
-        kcp, kci = (sc.k_cp, sc.k_ci) if sc.controller == "coop" else (0.0, 0.0)
-        F = -((sc.k_p * I + kcp * L) @ lm.C_w + (sc.k_i * I + kci * L) @ lm.C_d)       # eq. (17)
-        return F, np.zeros((n, n))
-    if sc.controller == "pfl":
-        F = lm.C_pe / lm.scale - sc.alpha * lm.C_w - sc.beta * lm.C_d
-        return F, lm.D_pe
-    (ow, od, oe), (nw, nd, ne) = _plugin(sc, L)       # a plug-in's linear(n_neighbours)
-    Ge = oe + ne
-    return (ow + nw) @ lm.C_w + (od + nd) @ lm.C_d + Ge @ lm.C_pe / lm.scale, Ge @ lm.D_pe
-
-
-def _plugin(sc, L):
-    from plant_server.linear import _gain_mats, plugin_gains
-    return _gain_mats(plugin_gains(sc, L), L)
+def plant_form(lm: DetailedLinearModel) -> PlantLinear:
+    """The plant as plant_server.loop composes it (measured d_omega, P_e and P_m in storage pu)."""
+    Cm = np.vstack([lm.C_w, lm.C_pe / lm.scale, lm.C_pm / lm.scale])
+    Dm = np.vstack([np.zeros_like(lm.D_pe), lm.D_pe, lm.D_pm])
+    return PlantLinear(lm.A, lm.B, Cm, Dm, lm.C_d, lm.P_m0)
 
 
 def closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarray:
-    F, G = feedback(lm, sc, L)
-    Fx = np.linalg.solve(np.eye(G.shape[0]) - G, F)
-    return lm.A + lm.B @ Fx
+    """The continuous-time loop with the scenario's law (plant_server.loop.continuous)."""
+    return loop.continuous(plant_form(lm), loop.continuous_laws_for(sc, L, lm.P_m0))
 
 
-def sampled_closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarray:
-    """One-period map of the sampled-data loop (ZOH, controller as implemented), as plant_server.linear."""
-    from scipy.linalg import expm
-    nx, nu = lm.B.shape
-    Mx = np.zeros((nx + nu, nx + nu))
-    Mx[:nx, :nx] = lm.A * sc.Ts_s
-    Mx[:nx, nx:] = lm.B * sc.Ts_s
-    E = expm(Mx)
-    Ad, Bd = E[:nx, :nx], E[:nx, nx:]
-    n = nu
-    I = np.eye(n)
-    if sc.controller in ("none", "pss"):
-        return Ad
-    if sc.controller in ("coop", "local"):
-        kcp, kci = (sc.k_cp, sc.k_ci) if sc.controller == "coop" else (0.0, 0.0)
-        Kw = (sc.k_p * I + kcp * L) @ lm.C_w
-        Kz = sc.Ts_s * (sc.k_i * I + kci * L) @ lm.C_w
-        Kx = Kw + (Kz if sc.integrator == "backward" else 0)
-        return np.vstack([np.hstack([Ad - Bd @ Kx, -Bd]), np.hstack([Kz, I])])
-    if sc.controller == "pfl":
-        Fx = lm.C_pe / lm.scale - sc.beta * lm.C_d - sc.alpha * lm.C_w
-        Fu = lm.D_pe
-        return np.vstack([np.hstack([Ad + Bd @ Fx, Bd @ Fu]), np.hstack([Fx, Fu])])
-    # a plug-in's linear form, no delay: state [x; z; u_{k-1}], z the forward integrals of Δω
-    (ow, od, oe), (nw, nd, ne) = _plugin(sc, L)
-    Gw, Gd, Ge = ow + nw, od + nd, oe + ne
-    Z = np.zeros((n, n))
-    Kx = Gw @ lm.C_w + Ge @ lm.C_pe / lm.scale
-    Ku = Ge @ lm.D_pe
-    return np.vstack([np.hstack([Ad + Bd @ Kx, Bd @ Gd, Bd @ Ku]),
-                      np.hstack([sc.Ts_s * lm.C_w, I, Z]),
-                      np.hstack([Kx, Gd, Ku])])
+def sampled_closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray, delay_steps: int = 0) -> np.ndarray:
+    """One-period map of the sampled-data loop (ZOH, each law as its code runs; plant_server.loop)."""
+    return loop.sampled(plant_form(lm), loop.laws_for(sc, L, lm.P_m0), delay_steps)
 
 
 def eig_detailed(sc) -> dict:
     """``dess eig`` on the detailed model: the same keys as dess.studies.experiments.eig."""
+    from agents.plugins import effective_params
     from plant_server.metrics import controller_fields
     from plant_server.detailed import DetailedPlant
     from topology.for_case import graph_for
@@ -164,7 +126,7 @@ def eig_detailed(sc) -> dict:
     return {"sampled_spectral_radius": rho,
             "sampled_stable": bool(rho < 1 + 1e-9 and sc.controller != "none"),
             "sampled_eigs": [[float(e.real), float(e.imag)] for e in ev_d],
-            "Ts_s": sc.Ts_s, "integrator": sc.integrator,
+            "Ts_s": sc.Ts_s, "integrator": effective_params(sc).get("integrator", sc.integrator),
             "open": [[float(e.real), float(e.imag)] for e in ev_o],
             "closed": [[float(e.real), float(e.imag)] for e in ev_c],
             "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "form": "detailed (finite-difference Jacobian)",

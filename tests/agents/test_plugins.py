@@ -1,7 +1,6 @@
 """Controller plug-ins in process: the contract of docs/controllers.md (the issue's exact class),
 the registry (built-ins, module:Class, an entry point of an installed distribution), parameters
-from --param and [control.params], bad input as one line, faults held and counted, and the
-linear form (the generic path reproduces the built-ins' hand-written loops)."""
+from --param and [control.params], bad input as one line, faults held and counted (the linear form: tests/agents/test_linear_form.py)."""
 from __future__ import annotations
 
 import argparse
@@ -131,32 +130,3 @@ def test_faults_reach_the_simulate_summary():
     from dess.studies.simulate import simulate
     res = simulate(parse("--controller", "badlaws:Raises", "--tf", "0.3", "--fault-bus", "none", "--trip", "none"))
     assert res.controller_faults["1"]["count"] == 3 and "RuntimeError: boom" in res.controller_faults["1"]["first"]
-
-
-def test_linear_form_generic_path_reproduces_the_builtins():
-    from plant_server.linear import (feedback_gain, linearize, plugin_feedback_gain, plugin_gains,
-                                     plugin_sampled_closed_loop, sampled_closed_loop, spectral_radius)
-    from plant_server.plant import Plant
-    from topology.graph import load_graph
-    sc = Scenario()
-    lm, L = linearize(Plant(sc)), load_graph(sc.topology).laplacian()
-    for ctrl, delays in (("coop", (0, 3)), ("local", (0,)), ("pfl", (0,))):
-        s = sc.replace(controller=ctrl)
-        g = plugin_gains(s, L)
-        assert np.allclose(plugin_feedback_gain(lm, g, L), feedback_gain(lm, s, L), atol=1e-12)
-        for d in delays:
-            assert spectral_radius(plugin_sampled_closed_loop(lm, s.Ts_s, g, L, d)) == \
-                pytest.approx(spectral_radius(sampled_closed_loop(lm, s, L, d)), abs=1e-9)
-    # the issue's law has the same linear form as coop without integral: example PConsensus
-    p = sc.replace(controller="mylaws:PConsensus")
-    q = sc.replace(controller="coop", k_i=0.0, k_ci=0.0, k_p=0.2653, k_cp=0.0796)
-    assert np.allclose(feedback_gain(lm, p, L), feedback_gain(lm, q, L), atol=1e-12)
-
-
-def test_no_linear_form_is_one_line_not_the_builtin():
-    from dess.studies.experiments import eig
-    with pytest.raises(UsageError, match=r"'badlaws:NoLinear' has no linear form") as e:
-        eig(parse("--controller", "badlaws:NoLinear"))
-    assert "\n" not in str(e.value)
-    d = eig(parse("--controller", "mylaws:PConsensus"))
-    assert d["controller"] == "mylaws:PConsensus" and d["controller_plugin"]["source_sha256"]

@@ -50,3 +50,25 @@ class NoLinear:
 
     def step(self, own, neighbours):
         return 0.0
+
+
+class WrongLinear:
+    """Declares a linear form that is not its step(): the gain on d_omega is off by 10 %."""
+    def __init__(self, agent_id, Ts, k=0.2):
+        self.k = k
+
+    def step(self, own, neighbours):
+        return -self.k * own["d_omega"]
+
+    def linear_form(self, n_neighbours):
+        return [], [], [], [[-1.1 * self.k, 0.0, 0.0]]
+
+
+class LongMemory:
+    """Its output is its speed 40 samples ago: a memory too long to derive a linear form from."""
+    def __init__(self, agent_id, Ts):
+        self.past = [0.0] * 40
+
+    def step(self, own, neighbours):
+        self.past.append(own["d_omega"])
+        return -0.1 * self.past.pop(0)
