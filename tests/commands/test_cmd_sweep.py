@@ -33,3 +33,22 @@ def test_sweep_unwritable_out(capsys):
     assert main(["sweep", "drop", "--values", "0", "--out", "/proc/dess-x"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--out /proc/dess-x" in err
+
+
+def test_sweep_delay_prints_every_laws_delay_margin(tmp_path, capsys, monkeypatch):
+    """Issue 21: each law's linear delay margin, not coop's only, and "beyond the largest delay
+    tried" where no delay tried makes the sampled loop grow (a plug-in's included)."""
+    from pathlib import Path
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples" / "controllers"))
+    out = tmp_path / "sw"
+    assert main(["sweep", "delay", "--values", "0,100", "--controllers", "coop,local,mylaws:FilteredDroop",
+                 "--integrator", "backward", "--fault-r", "1", "--tf", "2", "--out", str(out)]) == 0
+    lines = [l for l in capsys.readouterr().out.splitlines() if l.startswith("linear delay margin")]
+    assert lines[0].startswith("linear delay margin (coop, backward integral): ")
+    assert lines[1] == ("linear delay margin (local, backward integral): beyond the largest delay tried "
+                        "(3 periods = 100.0 ms) (no neighbour links: delay does not enter)")
+    assert lines[2].startswith("linear delay margin (mylaws:FilteredDroop): beyond the largest delay tried")
+    d = json.loads((out / "sweep_delay.json").read_text())
+    assert set(d["linear_delay_margin"]) == {"coop", "local", "mylaws:FilteredDroop"}
+    assert d["linear_delay_margin_periods"] == d["linear_delay_margin"]["coop"]["periods"]
+    assert d["controller_plugins"]["mylaws:FilteredDroop"]["beyond_largest_tried"] is True
