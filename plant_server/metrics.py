@@ -1,13 +1,21 @@
 """Run metrics: stability, stabilisation time, extremes, storage use.
 
 Stability criterion (settable in the scenario): the run is stable when the largest rotor-angle
-difference between any two machines stays below ``max_angle_deg`` over the whole horizon.
-Stabilisation time: from fault inception until every machine's speed is within
-60 +/- ``freq_band_hz`` Hz and stays there until the horizon; None if that never happens
-(or the run is unstable). With classical machines and no governors the post-fault frequency of
-the whole system can drift (loads are constant admittances, nothing restores P_m = P_load), so a
-run can be stable by the angle criterion and still never enter the band: then the time is None
-and ``final_freq_dev_hz`` shows the drift.
+difference between any two machines stays below ``max_angle_deg`` over the whole horizon tf.
+
+Stabilisation time. The paper (Sec. IV): "the time between fault inception and the time when
+the speed of all generators is returned to the synchronous frequency of 60 Hz within a tolerance
+of 0.05 Hz". Read on a finite record, "returned" needs a rule for the end of the data; ours: the
+instant T after which every machine's speed stays within 60 +/- ``freq_band_hz`` Hz up to tf,
+counted only if the data show it held there for at least ``settle_dwell_s`` (T + dwell <= tf);
+otherwise the run is "not settled by tf" (None). So an answer never rests on data beyond the
+horizon: a longer horizon can only confirm it (same T) or, if the speeds leave the band again
+after tf, replace it. (Before, "settled" meant inside the band at the last sample: a speed
+passing through the band just before tf counted, and one run gave 9.47 s at tf 10, never at tf
+15 and 19.35 s at tf 20.) None too when the run is unstable. With classical machines and no
+governors the post-fault frequency of the whole system can drift (loads are constant
+admittances, nothing restores P_m = P_load), so a run can be stable by the angle criterion and
+still never enter the band: ``final_freq_dev_hz`` shows the drift.
 """
 from __future__ import annotations
 
@@ -18,20 +26,42 @@ from plant_server.case import case_name
 TWO_PI = 2 * np.pi
 
 
-def stabilization_time(t: np.ndarray, d_omega: np.ndarray, t_fault: float, band_hz: float):
+def stabilization_time(t: np.ndarray, d_omega: np.ndarray, t_fault: float, band_hz: float,
+                       dwell_s: float = 0.0):
+    """Seconds from ``t_fault`` to the instant after which every machine stays within ``band_hz``
+    up to t[-1], if it stayed there at least ``dwell_s`` (else None: not settled by t[-1])."""
     dev = np.max(np.abs(d_omega), axis=1) / TWO_PI          # Hz, worst machine, per row
     out = dev > band_hz
     after = t >= t_fault - 1e-12
-    if out[-1]:
-        return None
     idx = np.nonzero(out & after)[0]
     if len(idx) == 0:
-        return 0.0
-    r = idx[-1]                                              # last row outside the band
-    # linear interpolation of the crossing back into the band between rows r and r+1
-    d0, d1 = dev[r], dev[r + 1]
-    frac = (d0 - band_hz) / (d0 - d1) if d0 != d1 else 1.0
-    return float(t[r] + frac * (t[r + 1] - t[r]) - t_fault)
+        t_in = float(t_fault)                               # never left the band after the fault
+    elif idx[-1] == len(t) - 1:
+        return None                                          # outside at the last sample
+    else:
+        r = idx[-1]                                          # last row outside the band
+        # linear interpolation of the crossing back into the band between rows r and r+1
+        d0, d1 = dev[r], dev[r + 1]
+        frac = (d0 - band_hz) / (d0 - d1) if d0 != d1 else 1.0
+        t_in = float(t[r] + frac * (t[r + 1] - t[r]))
+    if t[-1] - t_in < dwell_s - 1e-9:
+        return None                                          # inside, but not for the dwell yet
+    return t_in - t_fault
+
+
+def stabilisation_text(st, of) -> str:
+    """The one wording of a stabilisation time, in every output: the time, or "not settled by
+    tf". ``of``: the run's scenario, or its summary (:func:`summarize`)."""
+    if st is not None:
+        return f"{st:.2f} s"
+    tf, band, dwell = ((of["horizon_s"], of["stabilisation_band_hz"], of["stabilisation_dwell_s"])
+                       if isinstance(of, dict) else (of.tf_s, of.freq_band_hz, of.settle_dwell_s))
+    return f"not settled by tf = {tf:g} s (±{band:g} Hz, {dwell:g}-s dwell)"
+
+
+def stabilisation_definition(sc) -> str:
+    return (f"from fault inception until every speed stays within 60 ± {sc.freq_band_hz:g} Hz up to tf, "
+            f"held for at least {sc.settle_dwell_s:g} s before tf = {sc.tf_s:g} s")
 
 
 def summarize(res) -> dict:
@@ -40,7 +70,7 @@ def summarize(res) -> dict:
     max_spread_deg = float(np.rad2deg(np.max(spread)))
     stable = bool(res.unstable_time_s is None and max_spread_deg < sc.max_angle_deg)
     t_ref = sc.t_fault_s if sc.fault_bus is not None or sc.trip else 0.0
-    st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz) if stable else None
+    st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz, sc.settle_dwell_s) if stable else None
     Ps = res.P_s                                # (n_steps, n_gen) storage pu, as applied
     lim = res.limit_pu[None, :]
     sat = np.abs(Ps) >= lim * (1 - 1e-9)
@@ -61,6 +91,9 @@ def summarize(res) -> dict:
         "saturated_time_s_per_agent": [float(x) for x in np.sum(sat, axis=0) * Ts],
         "clipped": int(res.clipped),
         "criterion": f"max rotor-angle spread < {sc.max_angle_deg:g} deg over {sc.tf_s:g} s",
+        "stabilisation": stabilisation_definition(sc),
+        "stabilisation_band_hz": sc.freq_band_hz,
+        "stabilisation_dwell_s": sc.settle_dwell_s,
         "horizon_s": sc.tf_s,
         "controller": sc.controller,
         **controller_fields(sc),

@@ -11,6 +11,7 @@ from dess.config.files import atomic_write_json
 from dess.config.numbers import positive_float, whole
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
+from plant_server.metrics import stabilisation_text
 
 
 def _json_out(obj):
@@ -99,7 +100,7 @@ def cmd_simulate(args):
     else:
         st = s["stabilization_time_s"]
         print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
-              f"stabilisation time {'never within ±%g Hz' % sc.freq_band_hz if st is None else f'{st:.3f} s'}; "
+              f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
               f"final COI Δf {s['final_freq_dev_hz']:+.3f} Hz; storage saturated {s['saturated_time_s']:.2f} agent-s")
     return 0

@@ -219,6 +219,7 @@ def _replay(args) -> int:
 # ---------------------------------------------------------------------------- report
 
 def _report(args) -> int:
+    from plant_server.metrics import stabilisation_text
     from dess.log.index import open_log
     from dess.log.report import report
     log = open_log(args.log)
@@ -235,7 +236,7 @@ def _report(args) -> int:
         return 0
     st = r["stabilization_time_s"]
     line = (f"report: run {src['run']}: {'stable' if r['stable'] else 'UNSTABLE'}, stabilisation "
-            f"{'-' if st is None else f'{st:.2f} s'}, max angle spread "
+            f"{stabilisation_text(st, r)}, max angle spread "
             f"{r['max_angle_spread_deg']:.1f} deg"
             f"{' (approximated)' if src.get('angles_approximated') else ''}, max freq dev "
             f"{r['max_freq_dev_hz']:.4f} Hz, {src['steps_recorded']}/{src['n_steps']} steps"

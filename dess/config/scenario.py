@@ -166,14 +166,25 @@ class Scenario:
                            "a --dyr case: its TGOV1 records (off: none)", flag="--governor", kind="bool")
     storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
                                flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
-    D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D")
+    D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D", range=NONNEG,
+                        label="damping D")
     dt_max_s: float = param(1.0 / 120.0, "model", "largest RK4 step; steps land on events and samples", unit="s",
                             range=POSITIVE, label="step dt_max_s")
     v_floor_pu: float = param(0.1, "model", "storage current limit below this terminal voltage", unit="pu")
     # --- stability criterion and metrics ---
-    max_angle_deg: float = param(180.0, "criterion", "unstable once max |delta_i - delta_j| exceeds this",
-                                 unit="deg", flag="--max-angle-deg", range=ANGLE_RANGE)
-    freq_band_hz: float = param(0.05, "criterion", "stabilisation band around 60 Hz", unit="Hz", range=POSITIVE)
+    # the paper states no criterion; 180 deg counts recoverable swings (peaks of 190-224 deg on the
+    # detailed model) as losses, 270 or 360 deg is a loss-of-synchronism criterion (the choices study has both)
+    max_angle_deg: float = param(180.0, "criterion", "stability criterion, judged over the horizon tf: unstable once "
+                                 "max |delta_i - delta_j| exceeds this (180: the default; 270 or 360: loss of "
+                                 "synchronism)", unit="deg", flag="--max-angle-deg", metavar="DEG", range=ANGLE_RANGE)
+    freq_band_hz: float = param(0.05, "criterion", "stabilisation band around 60 Hz (the paper's, after NERC's "
+                                "frequency trigger level)", unit="Hz", range=POSITIVE)
+    # a stabilisation time counts only when the data show the band held this long before the horizon:
+    # 2 s is longer than one period of the slowest electromechanical mode of IEEE 39 (0.62 Hz, 1.6 s),
+    # so a swing passing through the band between two peaks is not taken for settling
+    settle_dwell_s: float = param(2.0, "criterion", "stabilisation counts only if every machine then stays in the "
+                                  "band at least this long before tf (else: not settled by tf)", unit="s",
+                                  flag="--settle-dwell", metavar="S", range=NONNEG, label="settle dwell")
 
     # ----------------------------------------------------------------------------------
     @property

@@ -239,13 +239,14 @@ def report_paths(log_path, out_dir=None) -> tuple[Path, Path]:
 
 def fig4_title(log: LogData, res: LogResult, summary: dict, notes: dict) -> str:
     """The title of a report's Fig. 4: the log, the run and what it shows."""
+    from plant_server.metrics import stabilisation_text
     sc = res.scenario
     st = summary["stabilization_time_s"]
     cp = recorded_controller(log)
     ctrl = sc.controller if cp is None else f"{cp.get('spec')} [{(cp.get('source_sha256') or '')[:12]}]"
     return (f"from log {Path(log.path).name} (run {notes['run']}): {ctrl}, fault bus "
             f"{sc.fault_bus}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
-            f"{'never' if st is None else f'{st:.2f} s'}"
+            f"{stabilisation_text(st, sc)}"
             + ("; angles approximated" if notes["angles_approximated"] else "")
             + ("" if log.complete else "; log truncated"))
 

@@ -15,7 +15,7 @@ from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, fig5_sweeps, fmt_s
                                        paper_scenario_differences, params_for)
 from dess.studies.plots import control_text, fig2, fig4, fig6, model_text
 from dess.studies.simulate import simulate
-from plant_server.metrics import controller_fields
+from plant_server.metrics import controller_fields, stabilisation_text
 CONFIGS = [("none", "paper", "forward"), ("local", "paper", "forward"), ("pfl", "paper", "forward"),
            ("coop", "paper", "forward"), ("coop", "paper-connected", "forward"), ("coop", "paper", "backward")]
 
@@ -184,7 +184,7 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS, choices=None) -> st
     for ctrl, topo, integ in configs:
         r = get("terminal", ctrl, topo, integ)
         lines.append(f"| {ctrl} ({topo}{', ' + integ + ' integral' if ctrl in ('coop', 'local') else ''}) | {r['stable_at_clear']} | "
-                     f"{_fmt(r['stabilization_time_s']) if r['stabilization_time_s'] is not None else f'never within ±{base.freq_band_hz:g} Hz'} | "
+                     f"{stabilisation_text(r['stabilization_time_s'], base)} | "
                      f"{r['max_freq_dev_hz']:.3f} Hz | {r['final_freq_dev_hz']:+.3f} Hz | {r['saturated_time_s']:.1f} |")
     e = report["eig"]
     lines += ["", "## Eigenvalues (Fig. 6) and the sampled-data loop", "",
@@ -219,7 +219,7 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS, choices=None) -> st
               "- **Frequency drift.** With no governors and constant-admittance loads nothing restores the "
               "generation-load balance after the fault, so the centre-of-inertia frequency drifts (final COI Δf in "
               f"the table). Runs that are angle-stable may then never enter the ±{base.freq_band_hz:g} Hz band: their "
-              "stabilisation time is reported as never (Fig. 5 marks them in the row above the curves, apart from "
+              "stabilisation time is reported as not settled by tf (Fig. 5 marks them in the row above the curves, apart from "
               "the runs that lose synchronism). The integral terms of local/coop fight "
               "this drift and sit at their limits much of the time (saturated agent-seconds; Fig. 4, bottom).",
               f"- **Storage base.** The paper gives its gains in pu without naming the power base; we use "

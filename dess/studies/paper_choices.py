@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.scenario import Scenario
+from plant_server.metrics import stabilisation_text
 
 STUDY_FILES = {"classical": "paper_choices.toml", "detailed": "paper_choices_detailed.toml"}
 STUDY_DIR = Path(__file__).resolve().parents[2] / "studies"
@@ -264,8 +265,7 @@ def markdown(ch: dict) -> list[str]:
         for s in ch["closest"]:
             r = s["at_clear"].get(x)
             cells.append("—" if r is None else "lost synchronism" if not r["stable"] else
-                         f"never within ±{base.freq_band_hz:g} Hz" if r["stabilization_time_s"] is None else
-                         f"{r['stabilization_time_s']:.2f} s")
+                         stabilisation_text(r["stabilization_time_s"], base))
         lines.append(f"| {NAMES.get(x, x)} | " + " | ".join(cells) + " |")
     sw = ch["fig5"]
     settled = {f: sum(1 for r in rows if r["stable"] and r["stabilization_time_s"] is not None) for f, rows in sw.items()}

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.files import atomic_write_json, atomic_write_text
+from plant_server.metrics import stabilisation_text
 from dess.studies.paper_common import (PAPER_CCT_S, cct_cell, cct_sort_key, fig5_sweeps, fmt_s,
                                        paper_scenario_differences, params_for)
 # (label, controller, pss in service with a storage controller, integrator)
@@ -167,7 +168,7 @@ def markdown(rows, report, base, choices=None) -> str:
         rho = r["sampled_spectral_radius"]
         lines.append(f"| {r['label']} | " + (f"{paper.get(r['label'], '—')} | " if is_paper else "") +
                      f"{cct_cell(r)} | {r['stable_at_clear']} | "
-                     f"{f'never within ±{base.freq_band_hz:g} Hz' if st is None else f'{st:.2f} s'} | "
+                     f"{stabilisation_text(st, base)} | "
                      f"{rho:.4f}{' (unstable)' if rho > 1 + 1e-9 else ''} |")
     pss, pfl, coop, op = get("MB-PSS (PSS4B)"), get("PFL"), get("coop (eq. 15)"), get("open loop")
     p1a, loc = get("conventional PSS (PSS1A)"), get("local PI")

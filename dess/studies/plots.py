@@ -188,10 +188,11 @@ def fig4(res, path, title=None):
             a.axvline(sc.t_fault_s, c="tab:red", lw=0.7, ls=":")
     for a in (a1, a2, a3):
         a.grid(alpha=0.25)
+    from plant_server.metrics import stabilisation_text
     s = res.summary()
     st = s["stabilization_time_s"]
     verdict = ("stable" if s["stable"] else "LOST SYNCHRONISM") + \
-              f", stabilisation {'never (±%g Hz)' % sc.freq_band_hz if st is None else f'{st:.2f} s'}"
+              f", stabilisation {stabilisation_text(st, sc)}"
     a1.set_title(title or f"{model_text(sc)}; {control_text(sc)}\n{fault_text(sc)}: {verdict}", fontsize=9)
     h, lab = a1.get_legend_handles_labels()
     a3.legend(h, lab, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
@@ -222,7 +223,7 @@ def fig5(sweeps: dict, path, sc=None, note=""):
     top.grid(alpha=0.3, axis="x")
     band = sc.freq_band_hz if sc is not None else 0.05
     top.legend(handles=[matplotlib.lines.Line2D([], [], marker="o", mfc="none", c="0.3", ls="none",
-                                                label=f"in synchronism, did not settle in ±{band:g} Hz"),
+                                                label=f"in synchronism, not settled by tf (±{band:g} Hz)"),
                         matplotlib.lines.Line2D([], [], marker="x", c="0.3", ls="none", label="lost synchronism")],
                fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
     ax.set_xlabel("clearing time (ms)"); ax.set_ylabel("stabilisation time (s)")
