@@ -114,6 +114,8 @@ def cmd_cct(args):
     r = cct(sc, tol=args.tol, t_max=args.t_max, progress=prog)
     if prog:
         prog.close()
+    for w in r.warnings:
+        sys.stderr.write(f"dess cct: warning: {w}\n")
     from plant_server.metrics import controller_fields
     d = {**r.to_dict(), "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "fault_bus": sc.fault_bus,
          "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}

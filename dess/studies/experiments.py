@@ -23,6 +23,11 @@ def is_stable(sc: Scenario, case=None) -> bool:
 
 # what a CCT search found; only "found" carries a critical clearing time
 CCT_STATUS = ("found", "stable_to_limit", "unstable_everywhere", "islanded")
+# The least time after the clearing over which a stable verdict means something: one swing of
+# the slowest electromechanical mode of IEEE 39 (0.62 Hz, `dess eig --controller none`) takes
+# 1.6 s, and a machine still swinging away is not yet out of step. A CCT judged over less is
+# reported with a warning (``CCTResult.warnings``).
+JUDGE_MIN_S = 2.0
 
 
 @dataclass
@@ -37,6 +42,29 @@ class CCTResult:
     t_max_s: float = 1.0       # top of the search range (clearing time)
     status: str = "found"      # one of CCT_STATUS
     islands: list | None = None   # bus sets of the post-fault network when the trip islands it
+    t_max_asked_s: float | None = None   # the search limit asked for, when the horizon cut it to t_max_s
+    t_fault_s: float = 0.0
+
+    @property
+    def judged_s(self) -> float | None:
+        """How long after the clearing the verdict at the CCT (or at t_max) was judged, s."""
+        c = self.cct_s if self.status == "found" else self.t_max_s if self.status == "stable_to_limit" else None
+        return None if c is None else self.horizon_s - self.t_fault_s - c
+
+    @property
+    def warnings(self) -> list[str]:
+        """One line each: the search limit cut by the horizon; a verdict judged too soon after the clearing."""
+        out = []
+        if self.t_max_asked_s is not None:
+            out.append(f"the search limit is cut from {self.t_max_asked_s:g} s to {self.t_max_s:g} s: the horizon "
+                       f"tf = {self.horizon_s:g} s ends {self.t_max_s:g} s after the fault")
+        j = self.judged_s
+        if j is not None and j < JUDGE_MIN_S - 1e-9:
+            what = f"the CCT {self.cct_s:.3f} s" if self.status == "found" else f"stable up to {self.t_max_s:g} s"
+            out.append(f"{what} is judged only {j:.2f} s after the clearing (tf = {self.horizon_s:g} s; one swing "
+                       f"of IEEE 39's slowest mode takes 1.6 s): give --tf of at least "
+                       f"{self.t_fault_s + (self.t_max_asked_s or self.t_max_s) + JUDGE_MIN_S:g} s")
+        return out
 
     def describe(self) -> str:
         """One line: the CCT, or what the search found instead."""
@@ -57,6 +85,9 @@ class CCTResult:
             d["stable_up_to_s"] = self.t_max_s
         if self.islands is not None:
             d["islands"] = self.islands
+        d["judged_after_clearing_s"] = self.judged_s
+        if self.warnings:
+            d["warnings"] = self.warnings
         return d
 
 
@@ -113,7 +144,8 @@ def cct_result(sc: Scenario, lo, hi, runs: int, tol: float, t_max: float) -> CCT
         status, val = "stable_to_limit", None
     else:
         status, val = "found", round(lo, max(0, int(-math.floor(math.log10(tol)))))
-    return CCTResult(val, lo, hi, runs, sc.tf_s, _criterion(sc), tol, t_max_s=t_max, status=status)
+    return CCTResult(val, lo, hi, runs, sc.tf_s, _criterion(sc), tol, t_max_s=t_max, status=status,
+                     t_fault_s=sc.t_fault_s)
 
 
 def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case=None) -> CCTResult:
@@ -122,13 +154,15 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
         raise UsageError(f"--tol must be a positive number, got {tol}")
     if sc.fault_bus is None:
         raise UsageError("a CCT needs a fault (--fault-bus)")
+    asked = t_max
     t_max = min(t_max, sc.tf_s - sc.t_fault_s)
+    asked = asked if t_max < asked else None
     parts = post_fault_islands(sc, case)
     if parts is not None:
         # generators in different islands have no common frequency: the angle-spread criterion
         # (and so a CCT) means nothing there, whatever the clearing time
         return CCTResult(None, None, None, 0, sc.tf_s, _criterion(sc), tol, t_max_s=t_max,
-                         status="islanded", islands=parts)
+                         status="islanded", islands=parts, t_max_asked_s=asked, t_fault_s=sc.t_fault_s)
     runs = 0
 
     def stable(c):
@@ -168,7 +202,9 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
         lo, hi = a, b
     if lo is not None and hi is not None:
         bisect(stable, lo, hi, tol, moved)
-    return cct_result(sc, lo, hi, runs, tol, t_max)
+    r = cct_result(sc, lo, hi, runs, tol, t_max)
+    r.t_max_asked_s = asked
+    return r
 
 
 class _RunProgress:

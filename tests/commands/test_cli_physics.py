@@ -123,3 +123,28 @@ def test_paper_writes_report_and_figures(tmp_path, capsys):
     models = {(r["storage_model"], r["controller"]) for r in d["cct"]}
     assert ("swing", "coop") in models and ("terminal", "pfl") in models
     assert all(r["horizon_s"] == 10 for r in d["cct"])
+
+
+def test_cct_says_when_the_horizon_is_too_short_to_judge(capsys):
+    """--tf 1: the search limit (1 s) is cut to the 0.5 s the horizon leaves after the fault, and
+    the CCT found is judged a fraction of a second after its clearing: two warnings, one line each."""
+    rc, out, err = run_main(capsys, "cct", "--tf", "1.0", "--tol", "0.01", "--quiet", "--json")
+    assert rc == 0
+    d = json.loads(out)
+    lines = err.strip().splitlines()
+    assert len(lines) == 2 and all(l.startswith("dess cct: warning: ") for l in lines)
+    assert "the search limit is cut from 1 s to 0.5 s" in lines[0] and d["t_max_s"] == 0.5
+    assert d["judged_after_clearing_s"] == pytest.approx(0.5 - d["cct_s"]) and d["judged_after_clearing_s"] < 2
+    assert "give --tf of at least 3.5 s" in lines[1] and d["warnings"] == [l[len("dess cct: warning: "):] for l in lines]
+    rc, out, err = run_main(capsys, "cct", "--controller", "none", "--tol", "0.01", "--quiet", "--json")
+    assert rc == 0 and err == "" and "warnings" not in json.loads(out)
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["cct", "--D", "-1"], "damping D must not be negative, got -1"),
+    (["simulate", "--settle-dwell", "-1"], "settle dwell must not be negative"),
+    (["cct", "--max-angle-deg", "400"], "max_angle_deg must be in (0, 360]"),
+])
+def test_refused_scenario_values(capsys, args, msg):
+    rc, _, err = run_main(capsys, *args)
+    assert rc == 2 and msg in err and err.count("\n") == 1
