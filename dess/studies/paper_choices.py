@@ -1,7 +1,9 @@
 """The paper's unstated choices, as a section of ``dess paper``'s report: the shipped study
 (studies/paper_choices.toml, or paper_choices_detailed.toml on the detailed model) run over the
-report's scenario, where the paper's ordering coop > PFL (> MB-PSS) holds and by how many ms, and
-the stabilisation times (Fig. 5) of the combinations closest to the paper's setting.
+report's scenario, where the paper's ordering coop > PFL (> MB-PSS) holds and by how many ms;
+where its "coop stabilises faster" holds (the stabilisation time at the scenario's clearing time,
+a study point's ``simulate`` output) beside the sampled loop's spectral radius (its ``eig``
+output); and the stabilisation times (Fig. 5) of the combinations closest to the paper's setting.
 
 Every point goes through dess.studies.study (same cache, ``OUT/choices/points``): a second
 ``dess paper`` into the same folder computes nothing again, and an interrupted one keeps what
@@ -15,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.scenario import Scenario
-from plant_server.metrics import stabilisation_text
+from plant_server.metrics import stabilisation_definition, stabilisation_text
 
 STUDY_FILES = {"classical": "paper_choices.toml", "detailed": "paper_choices_detailed.toml"}
 STUDY_DIR = Path(__file__).resolve().parents[2] / "studies"
@@ -23,8 +25,9 @@ NAMES = {"none": "open loop", "pss": "MB-PSS", "pfl": "PFL", "local": "local PI"
 # The paper's setting, where it is known or implied: its 10-s horizon (the scenario's), storage
 # at the terminal bus (the paper's model), forward-Euler integral (Simulink's discrete-time
 # integrator default), no governors (the SimPowerSystems 39-bus data script, which the paper's
-# model is, lists machines, exciters and MB-PSS but no turbine-governor data). Anti-windup is
-# not stated: the closest combinations are both.
+# model is, lists machines, exciters and MB-PSS but no turbine-governor data), its sampling
+# period (2/60 s) and storage limit (10 % of P_m), both the scenario's. Anti-windup and the
+# stability criterion are not stated: the closest combinations are all of them.
 CLEAR_STEP_S = 0.01                  # the Fig. 5 sweeps of this section (the report's own: 5 ms)
 
 
@@ -34,7 +37,8 @@ def default_study(model: str) -> Path | None:
 
 
 def paper_setting(base: Scenario) -> dict:
-    return {"tf_s": base.tf_s, "storage_model": "terminal", "integrator": "forward", "governor": False}
+    return {"tf_s": base.tf_s, "storage_model": "terminal", "integrator": "forward", "governor": False,
+            "Ts_s": base.Ts_s, "limit_frac": base.limit_frac}
 
 
 def _key(r: dict, names) -> tuple:
@@ -51,9 +55,23 @@ def _ahead(a, b) -> bool:
     return a is not None and b is not None and cct_sort_key(a) > cct_sort_key(b)
 
 
+def _settle_s(r):
+    """A row's stabilisation time at the scenario's clearing time (its ``simulate`` output); None
+    when it did not settle by tf, lost synchronism or was not simulated."""
+    return None if r is None or not r.get("stable") else r.get("stabilization_time_s")
+
+
+def _settles_faster(a, b) -> bool:
+    """Run a settles and b does not, or a settles sooner (b missing: nothing to beat)."""
+    sa = _settle_s(a)
+    return sa is not None and (b is None or _settle_s(b) is None or sa < _settle_s(b))
+
+
 def combinations(rows: list[dict], axes: dict) -> list[dict]:
     """One entry per combination of the axes other than the controller: its values, the row of
-    each controller, whether coop > PFL (> MB-PSS) holds, and the margins in ms."""
+    each controller, whether coop > PFL (> MB-PSS) holds, and the margins in ms; whether coop
+    stabilises faster than PFL (and MB-PSS), where the rows were simulated, and coop's sampled
+    spectral radius, where the rows have it."""
     others = [n for n in axes if n != "controller"]
     ctrls = [str(c) for c in axes.get("controller", [])]
     out = {}
@@ -68,6 +86,11 @@ def combinations(rows: list[dict], axes: dict) -> list[dict]:
                                   else round(_cct_ms(coop) - _cct_ms(pfl), 3))
         c["pfl_minus_pss_ms"] = (None if _cct_ms(pfl) is None or _cct_ms(pss) is None
                                  else round(_cct_ms(pfl) - _cct_ms(pss), 3))
+        if coop is not None and "stabilization_time_s" in coop:
+            c["settle_s"] = {k: _settle_s(v) for k, v in by.items()}
+            c["settles_faster"] = _settles_faster(coop, pfl) and ("pss" not in ctrls or _settles_faster(coop, pss))
+        if coop is not None and "sampled_spectral_radius" in coop:
+            c["coop_spectral_radius"] = coop["sampled_spectral_radius"]
     return list(out.values())
 
 
@@ -81,9 +104,16 @@ def tallies(combos: list[dict], axes: dict) -> list[dict]:
             held = [c for c in sel if c["holds"]]
             d = [c["coop_minus_pfl_ms"] for c in sel if c["coop_minus_pfl_ms"] is not None]
             dp = [c["pfl_minus_pss_ms"] for c in held if c["pfl_minus_pss_ms"] is not None]
-            out.append({"axis": n, "value": v, "holds": len(held), "of": len(sel),
-                        "coop_minus_pfl_ms": [min(d), max(d)] if d else None,
-                        "pfl_minus_pss_ms_where_it_holds": [min(dp), max(dp)] if dp else None})
+            t = {"axis": n, "value": v, "holds": len(held), "of": len(sel),
+                 "coop_minus_pfl_ms": [min(d), max(d)] if d else None,
+                 "pfl_minus_pss_ms_where_it_holds": [min(dp), max(dp)] if dp else None}
+            if any("settles_faster" in c for c in sel):
+                t["settles_faster"] = sum(bool(c.get("settles_faster")) for c in sel)
+                t["coop_settles"] = sum(c.get("settle_s", {}).get("coop") is not None for c in sel)
+            rho = [c["coop_spectral_radius"] for c in sel if c.get("coop_spectral_radius") is not None]
+            if rho:
+                t["coop_spectral_radius"] = [min(rho), max(rho)]
+            out.append(t)
     return out
 
 
@@ -162,7 +192,7 @@ def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
                       Compute(("simulate",), study.compute.tol, study.compute.t_max))
         srows = run(points(sweep), sweep.compute, "Fig. 5 sweep " + _label(free), "fig5")
         by = {str(k): [r for r in srows if str(r["controller"]) == str(k)] for k in ctrls}
-        name = "choices_fig5" + "".join(f"_{k}-{_file(v)}" for k, v in free.items()) + ".png"
+        name = "choices_fig5" + "".join(f"_{k}-{_file(k, v)}" for k, v in free.items()) + ".png"
         fig5(by, out / name, sc=sc, note=f"{fig5_note(sc)}\n(closest to the paper's setting; clearing times every "
                                           f"{clear_step_s * 1e3:g} ms)")
         at = {str(k): next((r for r in v if abs(r["clear_s"] - base.clear_s) < 1e-9), None) for k, v in by.items()}
@@ -196,13 +226,21 @@ def _label(values: dict) -> str:
 
 
 def _unit(k, v):
+    if k == "Ts_s" and abs(1 / v - round(1 / v)) < 1e-6:
+        return f"1/{round(1 / v)} s"                 # 2/60 s = 1/30 s
+    if k == "max_angle_deg":
+        return f"{v:g} deg"
+    if k == "limit_frac":
+        return f"{v * 100:g} % of P_m"
     return f"{v:g} s" if k == "tf_s" else ("on" if v is True else "off" if v is False else str(v))
 
 
-def _file(v) -> str:
+def _file(k, v) -> str:
     if isinstance(v, bool):
         return "on" if v else "off"
-    return f"{v:g}s" if isinstance(v, float) else str(v)
+    if k == "Ts_s" and abs(1 / v - round(1 / v)) < 1e-6:
+        return f"1_{round(1 / v)}s"
+    return (f"{v:g}s" if k.endswith("_s") else f"{v:g}") if isinstance(v, float) else str(v)
 
 
 # ------------------------------------------------------------------------------ the report's section
@@ -247,6 +285,7 @@ def markdown(ch: dict) -> list[str]:
             cells.append("—" if c["pfl_minus_pss_ms"] is None else f"{c['pfl_minus_pss_ms']:+.0f}")
         cells.append("yes" if c["holds"] else "no")
         lines.append("| " + " | ".join(cells) + " |")
+    lines += settle_markdown(ch, base, others, ctrls, rows)
     ms_clear = f"{base.clear_s * 1e3:.0f} ms"
     lines += ["", f"### Stabilisation times (Fig. 5) closest to the paper's setting", "",
               f"The paper's setting where it is known or implied: {base.tf_s:g}-s horizon, storage at the terminal bus, "
@@ -272,6 +311,49 @@ def markdown(ch: dict) -> list[str]:
     lines += ["", "Runs that settled in the band, of each sweep (every controller, every clearing time): " +
               "; ".join(f"{_label(s['free'])}: {settled[s['figure']]} of {len(sw[s['figure']])}"
                         for s in ch["closest"]) + "."]
+    return lines
+
+
+def settle_markdown(ch: dict, base: Scenario, others, ctrls, rows) -> list[str]:
+    """Where the paper's "coop stabilises faster" holds: each combination's stabilisation times
+    at the scenario's clearing time and coop's sampled spectral radius (nothing when the study
+    computes no ``simulate``)."""
+    combos = [c for c in ch["combinations"] if "settles_faster" in c]
+    if not combos:
+        return []
+    has_pss = "pss" in ctrls
+    rivals = "PFL and the MB-PSS" if has_pss else "PFL"
+    n = sum(c["settles_faster"] for c in combos)
+    lines = ["", f"### Where \"coop stabilises faster\" holds ({base.clear_s * 1e3:.0f}-ms clearing)", "",
+             f"Stabilisation time ({stabilisation_definition(base)}), each point simulated at the scenario's "
+             f"clearing time; a run not settled by tf or out of synchronism is slower than one that settles. "
+             "ρ: coop's sampled-loop spectral radius (`dess eig`: above 1, small-signal unstable; 1, a neutral "
+             "common-angle mode).", "",
+             f"**Coop stabilises faster than {rivals} in {n} of {len(combos)} combinations** "
+             f"(it settles at all in {sum(c['settle_s'].get('coop') is not None for c in combos)}).", ""]
+    for t in ch["tallies"]:
+        if "settles_faster" not in t:
+            continue
+        rho = t.get("coop_spectral_radius")
+        lines.append(f"- {t['axis']} = {_unit(t['axis'], t['value'])}: faster in {t['settles_faster']} of {t['of']}; "
+                     f"coop settles in {t['coop_settles']}" + (f"; ρ from {rho[0]:.4f} to {rho[1]:.4f}" if rho else ""))
+
+    def cell(r):
+        if r is None:
+            return "—"
+        if not r.get("stable"):
+            return "lost synchronism"
+        st = r.get("stabilization_time_s")
+        return "not settled by tf" if st is None else f"{st:.2f}"
+    head = others + [f"{NAMES.get(c, c)} (s)" for c in ctrls] + ["ρ (coop)", "coop faster?"]
+    lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in combos:
+        k = tuple(str(c["values"][n]) for n in others)
+        rho = c.get("coop_spectral_radius")
+        lines.append("| " + " | ".join([_unit(n, c["values"][n]) for n in others]
+                                       + [cell(rows.get((k, x))) for x in ctrls]
+                                       + ["—" if rho is None else f"{rho:.4f}", "yes" if c["settles_faster"] else "no"])
+                     + " |")
     return lines
 
 

@@ -66,3 +66,54 @@ def test_section_figures_and_cache(tmp_path):
     json.dumps(ch["rows"])                   # results.json takes it
     again = run_choices(base, out, InProcess(), prepare(base, f), quiet=True, clear_step_s=0.04)
     assert (again["computed"], again["fig5_computed"]) == (0, 0) and again["rows"] == ch["rows"]
+
+
+def test_settles_faster_and_spectral_radius_from_the_rows():
+    axes = {"controller": ["pss", "pfl", "coop"], "Ts_s": [2 / 60, 1 / 120]}
+
+    def row(ctrl, ts, st, stable=True, rho=1.0):
+        return {"controller": ctrl, "Ts_s": ts, "status": "found", "cct_s": 0.2, "stable": stable,
+                "stabilization_time_s": st, "sampled_spectral_radius": rho}
+    rows = [row("pss", 2 / 60, 4.9), row("pfl", 2 / 60, 2.6), row("coop", 2 / 60, None, rho=1.0632),
+            row("pss", 1 / 120, None, stable=False), row("pfl", 1 / 120, None), row("coop", 1 / 120, 4.1)]
+    by = {c["values"]["Ts_s"]: c for c in combinations(rows, axes)}
+    assert not by[2 / 60]["settles_faster"] and by[2 / 60]["coop_spectral_radius"] == 1.0632
+    assert by[1 / 120]["settles_faster"]           # the rivals did not settle (one lost synchronism)
+    assert by[1 / 120]["settle_s"] == {"pss": None, "pfl": None, "coop": 4.1}
+    t = {(x["axis"], x["value"]): x for x in tallies(list(by.values()), axes)}
+    assert (t[("Ts_s", 1 / 120)]["settles_faster"], t[("Ts_s", 2 / 60)]["coop_settles"]) == (1, 0)
+    # a study without simulate: no such entries
+    assert "settles_faster" not in combinations([{k: v for k, v in r.items() if k != "stabilization_time_s"}
+                                                 for r in rows], axes)[0]
+
+
+SETTLE_STUDY = """
+[axes]
+controller = ["pfl", "coop"]
+integrator = ["forward", "backward"]
+[compute]
+what = ["cct", "simulate", "eig"]
+tol = 0.05
+t_max = 0.3
+"""
+
+
+def test_section_stabilisation_and_spectral_radius_measured(tmp_path):
+    """A tiny study with the measured outputs: coop's forward-Euler integral has ρ = 1.063 and
+    does not settle by tf 10; its backward-Euler integral has ρ = 1.000 and settles in about 4.3 s,
+    after PFL (about 2.6 s): coop stabilises faster in neither combination."""
+    f = tmp_path / "settle.toml"
+    f.write_text(SETTLE_STUDY)
+    base = Scenario()
+    ch = run_choices(base, tmp_path / "p", InProcess(), prepare(base, f), quiet=True, clear_step_s=0.1)
+    by = {c["values"]["integrator"]: c for c in ch["combinations"]}
+    assert abs(by["forward"]["coop_spectral_radius"] - 1.0632) < 1e-3
+    assert abs(by["backward"]["coop_spectral_radius"] - 1.0) < 1e-6
+    assert by["forward"]["settle_s"]["coop"] is None and 4.0 < by["backward"]["settle_s"]["coop"] < 4.5
+    assert 2.3 < by["forward"]["settle_s"]["pfl"] < 2.9
+    assert not by["forward"]["settles_faster"] and not by["backward"]["settles_faster"]
+    md = "\n".join(markdown(ch))
+    assert "**Coop stabilises faster than PFL in 0 of 2 combinations** (it settles at all in 1)" in md
+    assert "| forward | " in md and "| not settled by tf | 1.0632 | no |" in md
+    assert "- integrator = backward: faster in 0 of 1; coop settles in 1; ρ from 1.0000 to 1.0000" in md
+    assert "not settled by tf = 10 s (±0.05 Hz, 2-s dwell)" in md      # Fig. 5 table, the one wording

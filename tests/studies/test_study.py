@@ -236,12 +236,13 @@ def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
     assert rows == _rows(capsys)
 
 
-@pytest.mark.parametrize("name, n", [("paper_choices", 64), ("paper_choices_detailed", 160)])
+@pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 160)])
 def test_shipped_paper_choices_studies_load(name, n):
+    """Both measure the CCT, the stabilisation time and the spectral radius at every point."""
     from helpers import REPO
     from dess.studies.study import load_study, points
     study = load_study(REPO / "studies" / f"{name}.toml")
-    assert len(points(study)) == n and study.compute.what == ("cct",)
+    assert len(points(study)) == n and study.compute.what == ("cct", "simulate", "eig")
 
 
 def test_study_figure_lines_look_different_past_ten(tmp_path):
