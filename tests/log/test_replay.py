@@ -355,6 +355,14 @@ def test_report_uses_status_delta(tmp_path, capsys):
     assert (tmp_path / "d.report.json").is_file() and (tmp_path / "d.fig4.png").is_file()
 
 
+def test_report_says_not_settled_as_every_command_does(tmp_path, capsys):
+    """dess report's line used "stabilisation -": it now has the one wording (metrics.stabilisation_text)."""
+    p = tmp_path / "w.mcap"
+    synth_log(p, tf_s=1.5, with_delta=True)
+    rc, out, err = _cli(capsys, "report", p, "--no-fig")
+    assert rc == 0 and "stabilisation not settled by tf = 1.5 s (±0.05 Hz, 2-s dwell)," in out
+
+
 # ------------------------------------------------------------------------------- export
 
 def test_export_json_and_csv(synth, tmp_path, capsys):
