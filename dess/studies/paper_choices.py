@@ -290,8 +290,9 @@ def markdown(ch: dict) -> list[str]:
     lines += ["", f"### Stabilisation times (Fig. 5) closest to the paper's setting", "",
               f"The paper's setting where it is known or implied: {base.tf_s:g}-s horizon, storage at the terminal bus, "
               "forward-Euler integral (Simulink's default), no governors (the SimPowerSystems 39-bus data script "
-              "the paper's model comes from lists machines, exciters and the MB-PSS, no turbine-governor data); "
-              "anti-windup is not stated, so both. Clearing times every "
+              "the paper's model comes from lists machines, exciters and the MB-PSS, no turbine-governor data), "
+              f"sampled every {_unit('Ts_s', base.Ts_s)}, storage limit {_unit('limit_frac', base.limit_frac)}; "
+              "anti-windup and the stability criterion are not stated, so every value the study has. Clearing times every "
               f"{ch['clear_step_s'] * 1e3:g} ms; figures " + ", ".join(s["figure"] for s in ch["closest"]) + ".", ""]
     if not ch["closest"]:
         lines += ["(the study has no combination at the paper's setting)"]
