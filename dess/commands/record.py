@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     p.add_argument("--run", required=True, metavar="RUN_ID", help="run id (A-Z a-z 0-9 _ -)")
     p.add_argument("--out", metavar="PATH", default=None,
                    help="output (default logs/<run>/run.mcap; written as segments <stem>-NNN.mcap "
-                        "unless --segment-s 0)")
+                        "unless --segment-s 0, joined into it at a clean close)")
     from dess.runtime.transport import add_zenoh_arguments
     add_zenoh_arguments(p)              # --connect / --listen (repeatable), --connect-timeout
     p.add_argument("--mode", choices=("client", "peer", "router"), default=None,

@@ -6,10 +6,11 @@ a record cut short, a chunk failing its CRC - is read by a linear scan that keep
 complete chunk and stops at the first broken record. ``LogData.complete`` says which case it
 was and ``LogData.lost`` describes what could not be read.
 
-A run written in segments (``run-000.mcap``, ``run-001.mcap``, ... by
-:class:`dess.log.writer.SegmentedRecorder`) is read as one log: :func:`read_log` takes the base
-name (``run.mcap``, whether or not that file exists), a run folder, one file or a list of
-files, and joins the segments in order (messages, channels, metadata; ``lost`` names every
+A clean run's log is one file, ``run.mcap`` (the recorder joins its segments at its close).
+A run whose recorder crashed leaves segments (``run-000.mcap``, ``run-001.mcap``, ... by
+:class:`dess.log.writer.SegmentedRecorder`); they are read as one log: :func:`read_log` takes the
+base name (``run.mcap``: the file itself when it exists, else its segments), a run folder, one
+file or a list of files, and joins the segments in order (messages, channels, metadata; ``lost`` names every
 damaged segment).
 """
 from __future__ import annotations
@@ -86,11 +87,13 @@ def log_files(path) -> list[Path]:
         return files
     p = Path(path)
     if p.is_dir():
-        files = segment_files(p / "run.mcap")
-        if not files:
-            raise UsageError(f"{p} is a directory without run.mcap (or run-NNN.mcap segments)")
-        return files
-    files = segment_files(p)
+        p = p / "run.mcap"
+        if not segment_files(p):
+            raise UsageError(f"{p.parent} is a directory without run.mcap (or run-NNN.mcap "
+                             f"segments)")
+    if p.is_file():                 # a joined log (a clean run): the one file, nothing else
+        return [p]
+    files = segment_files(p)        # a crashed run: its segments
     return files or [p]
 
 

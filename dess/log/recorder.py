@@ -325,6 +325,10 @@ class _Recorder:
         self.rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
                                      for k, v in counts.items()})
         counts["files"] = [str(f) for f in getattr(self.rec, "files", [self.out])]
+        if getattr(self.rec, "join_error", ""):      # the segments stay: dess recover joins them
+            counts["join_error"] = self.rec.join_error
+            sys.stderr.write(f"dess record: warning: could not join the segments into "
+                             f"{self.out}: {self.rec.join_error}\n")
         self.counts = counts
 
 

@@ -37,7 +37,7 @@ def _seq_log(path, n, seg=None, chunk_size=1024):
     return rec
 
 
-def test_segments_are_one_log(tmp_path):
+def test_segments_are_one_log_and_one_file_after_a_clean_close(tmp_path):
     rec = _seq_log(tmp_path / "run.mcap", 0, seg=0.05)
     n = 0
     for _ in range(6):
@@ -46,21 +46,40 @@ def test_segments_are_one_log(tmp_path):
             n += 1
         time.sleep(0.06)
         rec.maybe_flush()
-    rec.add_metadata("late", {"a": 1})
-    rec.close(end_metadata={"messages": str(n)})
-    files = segment_files(tmp_path / "run.mcap")
+    files = segment_files(tmp_path / "run.mcap")                  # while it writes: segments
     assert [f.name for f in files] == [f"run-{i:03d}.mcap" for i in range(len(files))]
     assert len(files) >= 6 and files == rec.files
-    seen = [s for f in files for s in _default_read(f)]           # every file on its own
-    assert seen == list(range(n))
-    for via in (tmp_path / "run.mcap", tmp_path, files):           # base name, folder, list
+    seen = [s for f in files[:-1] for s in _default_read(f)]      # every closed one on its own
+    assert seen == list(range(len(seen))) and seen
+    log = read_log(tmp_path / "run.mcap")                         # the segments as one log
+    assert log.count() == n and len(log.files) == len(files)
+    rec.add_metadata("late", {"a": 1})
+    rec.close(end_metadata={"messages": str(n)})
+    # a clean close: ONE standard MCAP file, run.mcap, and no segment left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+    assert rec.joined == tmp_path / "run.mcap" and rec.files == [rec.joined]
+    assert _default_read(tmp_path / "run.mcap") == list(range(n))  # the mcap library's reader
+    for via in (tmp_path / "run.mcap", tmp_path, [tmp_path / "run.mcap"]):
         log = read_log(via)
-        assert log.complete and log.count() == n and len(log.files) == len(files)
+        assert log.complete and log.count() == n and log.files == [str(tmp_path / "run.mcap")]
         assert log.metadata["x"] == {"y": "z"} and log.metadata["dess.recording.end"]
-        assert "dess.segment" not in log.metadata
-    with open(files[-1], "rb") as f:                              # later records: later files
+        assert log.metadata["late"] == {"a": "1"} and "dess.segment" not in log.metadata
+        joined = json.loads(log.metadata["dess.joined"]["segments"])     # (+ the end's own)
+        assert joined[:len(files)] == [f.name for f in files]
+    with open(tmp_path / "run.mcap", "rb") as f:
         meta = {m.name for m in make_reader(f).iter_metadata()}
-    assert {"x", "late", "dess.versions", "dess.segment", "dess.recording.end"} <= meta
+    assert {"x", "late", "dess.versions", "dess.recording.end", "dess.joined"} <= meta
+
+
+def test_join_keeps_the_segments_when_it_cannot_write(tmp_path):
+    """The join is atomic: the file cannot be written (here a folder in its place), the
+    segments stay, the error is said."""
+    rec = _seq_log(tmp_path / "run.mcap", 10, seg=0.05)
+    (tmp_path / "run.mcap").mkdir()
+    rec.close(end_metadata={})
+    assert rec.joined is None and rec.join_error
+    assert [f.name for f in segment_files(tmp_path / "run.mcap")] == ["run-000.mcap"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temporary file
 
 
 _KILLED = textwrap.dedent('''

@@ -83,10 +83,14 @@ def test_lockstep_equals_in_process(lockstep_run):
     assert sorted(map(int, s["agents"])) == list(range(1, 11))
     assert len(set(s["agents"].values())) == 10
     out = cwd / "logs" / "ls1"
-    assert {"run-000.mcap", "summary.json", "trajectory.npz", "scenario.json"} <= \
-        {p.name for p in out.iterdir()}
-    from dess.log.writer import segment_files           # the summary names every segment
-    assert [cwd / f for f in s["mcap"]] == [cwd / f for f in segment_files(out / "run.mcap")]
+    names = {p.name for p in out.iterdir()}
+    assert {"run.mcap", "summary.json", "trajectory.npz", "scenario.json"} <= names
+    assert not [n for n in names if n.startswith("run-")]  # a clean run: ONE log file, no segment
+    assert [cwd / f for f in s["mcap"]] == [out / "run.mcap"]
+    from mcap.reader import make_reader                  # a standard MCAP file, indexed
+    with open(out / "run.mcap", "rb") as f:
+        r = make_reader(f)
+        assert r.get_summary().statistics.message_count == s["messages"]
     assert json.loads((out / "summary.json").read_text())["mcap"] == s["mcap"]
     sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
     assert sc.tf_s == 3.0
