@@ -161,9 +161,14 @@ def _agent_handler(args) -> int:
     from agents.agent import agent_graph
     i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
+    from dess.config.scenario import PARAMS
+    explicit = tuple(n for n, p in PARAMS.items()
+                     if p.flag and getattr(args, n, None) not in (None, []))
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
-                        quiet=args.quiet, stats_out=args.stats_out, graph=args.graph)
+                        quiet=args.quiet, stats_out=args.stats_out, graph=args.graph,
+                        explicit=explicit,
+                        scenario_file=args.scenario_file or getattr(args, "scenario", None))
     g = agent_graph(sc, opts)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
@@ -283,7 +288,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "agent", help="one agent process (storage controller of generator N)",
         description="Subscribe to generator N's measurement and its neighbours' (per the "
-                    "topology), compute the controller, publish the setpoint.")
+                    "topology), compute the controller, publish the setpoint. The scenario "
+                    "is the plant's (plant/config): a scenario option or file given here must "
+                    "match it, or the agent refuses (exit 2).")
     p.add_argument("--id", required=True, metavar="I",
                    help="agent / generator id: 1..N of the case (its N generators in the case's "
                         "order; ieee39: 1..10)")
