@@ -50,6 +50,7 @@ _names = [
     "EMAX", "EMIN",     # static exciter: output clip of E_fd (SEXS / ieee39: = VRMAX, VRMIN)
     "VILIM", "VIMAX", "VIMIN",   # 1: input limiter on the error signal (EXST1, ESST1A)
     "VSMIN",            # PSS1A / IEEEST: lower output limit (-VSMAX unless the dyr says otherwise)
+    "VBIMAX",           # PSS4B intermediate-band limit (its own row: "VIMAX" is the exciter's input limit)
 ]
 P_MODEL = 0
 P_XD = 1
@@ -125,7 +126,8 @@ P_VILIM = 70
 P_VIMAX = 71
 P_VIMIN = 72
 P_VSMIN = 73
-NP = 74
+P_VBIMAX = 74
+NP = 75
 PARAM_NAMES = tuple(_names)
 
 # ---------------------------------------------------------------- auxiliary outputs of the right-hand side

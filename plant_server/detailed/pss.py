@@ -30,7 +30,7 @@ import math
 from dess.config.scenario import PSS_TYPES  # the names (dess.scenario owns them)
 from plant_server.model import njit
 from plant_server.detailed.layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
-                     P_TW, P_VHMAX, P_VIMAX, P_VLMAX, P_VSMAX, P_VSMIN, PSS0)
+                     P_TW, P_VBIMAX, P_VHMAX, P_VLMAX, P_VSMAX, P_VSMIN, PSS0)
 
 PSS4B_R = 1.2
 PSS4B = {"G": 1.0, "FL": 0.2, "KL": 30.0, "FI": 1.25, "KI": 40.0, "FH": 12.0, "KH": 160.0,
@@ -53,7 +53,7 @@ def fill_pss_params(P, pss: str, settings4b: dict | None = None, settings1a: dic
     P[P_KL], P[P_KI], P[P_KH] = k * s["KL"], k * s["KI"], k * s["KH"]
     (P[P_AL], P[P_BL]), (P[P_AI], P[P_BI]), (P[P_AH], P[P_BH]) = (
         band_time_constants(s["FL"]), band_time_constants(s["FI"]), band_time_constants(s["FH"]))
-    P[P_VLMAX], P[P_VIMAX], P[P_VHMAX] = s["VLMAX"], s["VIMAX"], s["VHMAX"]
+    P[P_VLMAX], P[P_VBIMAX], P[P_VHMAX] = s["VLMAX"], s["VIMAX"], s["VHMAX"]
     c = {**PSS1A, **(settings1a or {})}
     P[P_KS], P[P_TW], P[P_T1], P[P_T2], P[P_T3], P[P_T4] = c["KS"], c["TW"], c["T1"], c["T2"], c["T3"], c["T4"]
     P[P_VSMAX] = s["VSMAX"] if pss == "pss4b" else c["VSMAX"]
@@ -86,7 +86,7 @@ def pss_output_and_derivs(X, P, i, u, DX):
             if b == 0:
                 a, bb, k, lim = P[P_AL, i], P[P_BL, i], P[P_KL, i], P[P_VLMAX, i]
             elif b == 1:
-                a, bb, k, lim = P[P_AI, i], P[P_BI, i], P[P_KI, i], P[P_VIMAX, i]
+                a, bb, k, lim = P[P_AI, i], P[P_BI, i], P[P_KI, i], P[P_VBIMAX, i]
             else:
                 a, bb, k, lim = P[P_AH, i], P[P_BH, i], P[P_KH, i], P[P_VHMAX, i]
             s1 = X[PSS0 + 2 * b, i]

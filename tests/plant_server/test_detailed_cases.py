@@ -203,3 +203,20 @@ def test_ieeet1_is_ieeex1_without_its_lead_lag():
     a, b = DetailedPlant(_npcc_dess("full")), DetailedPlant(_npcc_dess("ieeet1"))
     assert b.models["exciter"] == {"IEEET1": 24}
     assert np.array_equal(a.P, b.P)
+
+
+def test_pss4b_band_limits_are_not_the_exciters_input_limits(tmp_path):
+    """PSS4B's intermediate-band limit (0.15 pu) has its own parameter row: it used to share one with the exciter
+    input limiter (EXST1/ESST1A VIMAX, 1e9 elsewhere) and took that value on a dyr case. Low band driven to +0.075,
+    intermediate band to its negative limit: V_s = 0.075 - 0.15 on every machine with an exciter."""
+    from plant_server.detailed.pss import pss_output_and_derivs
+    dyr = tmp_path / "kundur_mixed.dyr"
+    dyr.write_text(KUNDUR_DYR)
+    p = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", controller="none", pss="pss4b",
+                               fault_bus=None, trip=[], tf_s=0.1))
+    X = np.zeros_like(p.X)
+    X[L.PSS0 + 1] = 10.0                          # band L lag state: k_L s2 far beyond +V_LMAX
+    X[L.PSS0 + 3] = -10.0                         # band I: far beyond -V_IMAX
+    DX = np.zeros_like(X)
+    vs = [pss_output_and_derivs(X, p.P, i, 0.0, DX) for i in range(3)]
+    assert vs == pytest.approx([0.075 - 0.15] * 3)
