@@ -101,29 +101,29 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
                         omega_s, notes)
-        used["machine"][m["model"] + (" as two-axis" if P[L.P_MODEL, k] == 1.0 else "")] += 1
+        used["machine"][m["model"] + (" as two-axis" if P[L.P_MODEL, k] == L.MODEL_TWOAXIS else "")] += 1
         classical = m["model"] == "GENCLS"
         for role in ("exciter", "pss"):
             if classical and role in rec:
                 notes.add(f"{rec[role]['model']} on a GENCLS machine", key)
         exc = rec.get("exciter")
-        P[L.P_EXC, k] = 0.0
+        P[L.P_EXC, k] = L.EXC_NONE
         if exc is not None and not classical and sc.exciter != "none":
             _exciter(P, k, key, exc, notes)
             used["exciter"][exc["model"]] += 1
         pss = rec.get("pss")
         if pss_type == "pss1a":
-            P[L.P_PSS, k] = 0.0
-            if pss is not None and not classical and P[L.P_EXC, k] != 0.0:
+            P[L.P_PSS, k] = L.PSS_NONE
+            if pss is not None and not classical and P[L.P_EXC, k] != L.EXC_NONE:
                 _ieeest(P, k, key, pss, notes)
                 used["pss"]["IEEEST"] += 1
         elif pss_type == "pss4b":
-            if P[L.P_EXC, k] == 0.0:
-                P[L.P_PSS, k] = 0.0
+            if P[L.P_EXC, k] == L.EXC_NONE:
+                P[L.P_PSS, k] = L.PSS_NONE
             else:
                 used["pss"]["PSS4B (dess settings)"] += 1
         gov = rec.get("governor")
-        P[L.P_GOV, k] = 0.0
+        P[L.P_GOV, k] = L.GOV_NONE
         if gov is not None and sc.governor:
             _tgov1(P, k, key, gov, mb[k] / sb)
             used["governor"]["TGOV1"] += 1
@@ -154,7 +154,7 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
         x = zx * z
         if not x > 0:
             raise UsageError(f"dyr: GENCLS {_name(key)} has ZSORCE X = {zx:g} in the raw: must be positive")
-        P[L.P_MODEL, k] = 2.0
+        P[L.P_MODEL, k] = L.MODEL_GENCLS
         for r in (L.P_XD, L.P_XQ, L.P_XD1, L.P_XQ1, L.P_XD2, L.P_XQ2, L.P_XDI, L.P_XQI, L.P_XN):
             P[r, k] = x
         P[L.P_XL, k] = 0.0
@@ -180,10 +180,10 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     P[L.P_XD2, k], P[L.P_XQ2, k], P[L.P_XL, k] = xd2, xq2, xl
     P[L.P_TD10, k], P[L.P_TQ10, k], P[L.P_TD20, k], P[L.P_TQ20, k] = m["Td10"], tq10, m["Td20"], m["Tq20"]
     if choice == "twoaxis":
-        P[L.P_MODEL, k] = 1.0
+        P[L.P_MODEL, k] = L.MODEL_TWOAXIS
         xdi, xqi = xd1, xq1
     else:
-        P[L.P_MODEL, k] = 0.0
+        P[L.P_MODEL, k] = L.MODEL_GENROU
         P[L.P_GD1, k] = (xd2 - xl) / (xd1 - xl)
         P[L.P_GQ1, k] = (xq2 - xl) / (xq1 - xl)
         P[L.P_GD2, k] = (xd1 - xd2) / (xd1 - xl) ** 2
@@ -211,7 +211,7 @@ def _exciter(P, k, key, e, notes) -> None:
         e = {**e, "TB": 0.0, "TC": 0.0, "TF1": e["TF"], "VRMAX": e["VRMAX"] or 999.0}
     if model in ("IEEEX1", "IEEET1"):
         _positive(key, model, e, "KA", "TA", "TE", "TF1")
-        P[L.P_EXC, k] = 2.0
+        P[L.P_EXC, k] = L.EXC_DC1A
         P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
         P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VRMAX"], e["VRMIN"]
         P[L.P_KE, k], P[L.P_TE, k], P[L.P_KF, k], P[L.P_TF, k] = e["KE"], e["TE"], e["KF"], e["TF1"]
@@ -220,7 +220,7 @@ def _exciter(P, k, key, e, notes) -> None:
         elif e["SE1"] or e["SE2"]:
             notes.add(f"{model} saturation with one point at zero", key)
         return
-    P[L.P_EXC, k] = 1.0
+    P[L.P_EXC, k] = L.EXC_STATIC
     if model == "SEXS":
         _positive(key, model, e, "K", "TE")
         P[L.P_TB, k], P[L.P_TC, k] = e["TB"], e["TATB"] * e["TB"]
@@ -263,7 +263,7 @@ def _ieeest(P, k, key, s, notes) -> None:
     if s["VCU"] != 0 or s["VCL"] != 0:
         notes.add("IEEEST output cut-off VCU/VCL", key)
     _positive(key, "IEEEST", s, "T6")
-    P[L.P_PSS, k] = 2.0
+    P[L.P_PSS, k] = L.PSS_PSS1A
     P[L.P_KS, k] = s["KS"] * s["T5"] / s["T6"]
     P[L.P_TW, k] = s["T6"]
     P[L.P_T1, k], P[L.P_T2, k], P[L.P_T3, k], P[L.P_T4, k] = s["T1"], s["T2"], s["T3"], s["T4"]
@@ -272,7 +272,7 @@ def _ieeest(P, k, key, s, notes) -> None:
 
 def _tgov1(P, k, key, g, zi) -> None:
     _positive(key, "TGOV1", g, "R", "T1", "T3")
-    P[L.P_GOV, k] = 1.0
+    P[L.P_GOV, k] = L.GOV_TGOV1
     P[L.P_KGOV, k] = zi / g["R"]
     P[L.P_GT1, k], P[L.P_GT2, k], P[L.P_GT3, k] = g["T1"], g["T2"], g["T3"]
     P[L.P_GVMAX, k], P[L.P_GVMIN, k] = g["VMAX"] * zi, g["VMIN"] * zi

@@ -28,7 +28,7 @@ import numpy as np
 from plant_server.case import DATA_DIR, read_table
 from dess.config.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from plant_server.detailed.layout import (EFD, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
+from plant_server.detailed.layout import (EFD, EXC_DC1A, EXC_NONE, EXC_STATIC, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
                                          P_TB, P_TC, P_TE, P_TF, P_TR, P_VILIM, P_VIMAX, P_VIMIN, P_VREF, P_VRMAX,
                                          P_VRMIN, VM, VR, XLL, XVF)
 
@@ -37,13 +37,13 @@ from plant_server.detailed.layout import (EFD, P_EFD0, P_EMAX, P_EMIN, P_ESCALE,
 def exciter_output(X, P, i, vt):
     """E_fd applied to machine i (vt: its terminal voltage, for limits that move with it)."""
     typ = P[P_EXC, i]
-    if typ == 1.0:
+    if typ == EXC_STATIC:
         v = X[VR, i]
         s = vt if P[P_ESCALE, i] != 0.0 else 1.0
         lo = s * P[P_EMIN, i]
         hi = s * P[P_EMAX, i]
         return lo if v < lo else (hi if v > hi else v)
-    if typ == 2.0:
+    if typ == EXC_DC1A:
         return X[EFD, i]
     return P[P_EFD0, i]
 
@@ -64,7 +64,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
     DX[VR, i] = 0.0
     DX[EFD, i] = 0.0
     DX[XVF, i] = 0.0
-    if typ == 0.0:
+    if typ == EXC_NONE:
         return
     tr = P[P_TR, i]
     if tr > 0.0:
@@ -75,7 +75,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
     u = P[P_VREF, i] - vm + Vs
     lo = P[P_VRMIN, i]
     hi = P[P_VRMAX, i]
-    if typ == 2.0:
+    if typ == EXC_DC1A:
         efd = X[EFD, i]
         tf = P[P_TF, i]
         u -= P[P_KF, i] / tf * (efd - X[XVF, i])
@@ -96,7 +96,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
         y = u
     vr = X[VR, i]
     DX[VR, i] = _nonwindup(vr, (P[P_KA, i] * y - vr) / P[P_TA, i], lo, hi)
-    if typ == 2.0:
+    if typ == EXC_DC1A:
         efd = X[EFD, i]
         vrc = lo if vr < lo else (hi if vr > hi else vr)
         a = P[P_SATA, i]
@@ -108,7 +108,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
 def project_exciter(X, P, i):
     """Clamp the non-windup regulator state into its limits after an integration step (a Runge-Kutta step can
     end slightly beyond a limit; without this the state would sit outside and delay the output's return)."""
-    if P[P_EXC, i] != 0.0:
+    if P[P_EXC, i] != EXC_NONE:
         lo = P[P_VRMIN, i]
         hi = P[P_VRMAX, i]
         v = X[VR, i]
@@ -136,7 +136,7 @@ def fill_exciter_params(P: np.ndarray, exciter: str, buses, data_dir=DATA_DIR):
     """Exciter rows of P. ``exciter``: sexs | dc1a | none. Units missing from a table get no exciter."""
     if exciter not in EXCITERS:
         raise ValueError(f"unknown exciter {exciter!r} ({', '.join(EXCITERS)})")
-    P[P_EXC] = 0.0
+    P[P_EXC] = EXC_NONE
     if exciter == "none":
         return
     t = read_table(data_dir / f"exciters_{exciter}.csv")
@@ -150,11 +150,11 @@ def fill_exciter_params(P: np.ndarray, exciter: str, buses, data_dir=DATA_DIR):
         P[P_TB, i] = t["Tb_s"][k]
         P[P_TC, i] = t["Tc_s"][k]
         if exciter == "sexs":
-            P[P_EXC, i] = 1.0
+            P[P_EXC, i] = EXC_STATIC
             P[P_VRMIN, i] = P[P_EMIN, i] = t["Emin_pu"][k]
             P[P_VRMAX, i] = P[P_EMAX, i] = t["Emax_pu"][k]
         else:
-            P[P_EXC, i] = 2.0
+            P[P_EXC, i] = EXC_DC1A
             P[P_VRMIN, i] = t["VRmin_pu"][k]
             P[P_VRMAX, i] = t["VRmax_pu"][k]
             P[P_KE, i] = t["Ke"][k]
@@ -171,11 +171,11 @@ def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarra
     P[P_EFD0] = efd0
     for i in range(X.shape[1]):
         typ = P[P_EXC, i]
-        if typ == 0.0:
+        if typ == EXC_NONE:
             continue
         X[VM, i] = Vt0[i]
         ka = P[P_KA, i]
-        if typ == 1.0:
+        if typ == EXC_STATIC:
             vr = efd0[i]
             s = Vt0[i] if P[P_ESCALE, i] else 1.0
             if not (s * P[P_EMIN, i] <= vr <= s * P[P_EMAX, i]):

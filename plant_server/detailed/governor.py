@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from plant_server.model import njit
-from plant_server.detailed.layout import GOV1, GOV2, P_GDT, P_GOV, P_GT1, P_GT2, P_GT3, P_GVMAX, P_GVMIN, P_KGOV, P_PM0
+from plant_server.detailed.layout import GOV1, GOV2, GOV_NONE, GOV_TGOV1, P_GDT, P_GOV, P_GT1, P_GT2, P_GT3, P_GVMAX, P_GVMIN, P_KGOV, P_PM0
 
 TGOV1 = {"R": 0.05, "Sn_MVA": 1000.0, "T1": 0.5, "T2": 3.0, "T3": 10.0, "Dt": 0.0}
 
 
 def fill_governor_params(P, on: bool, Pmax_pu: np.ndarray, base_mva: float = 100.0, settings: dict | None = None):
     s = {**TGOV1, **(settings or {})}
-    P[P_GOV] = 1.0 if on else 0.0
+    P[P_GOV] = GOV_TGOV1 if on else GOV_NONE
     P[P_KGOV] = s["Sn_MVA"] / base_mva / s["R"]
     P[P_GT1], P[P_GT2], P[P_GT3], P[P_GDT] = s["T1"], s["T2"], s["T3"], s["Dt"]
     P[P_GVMAX] = Pmax_pu
@@ -31,7 +31,7 @@ def init_governor(X, P, Pm0):
     X[GOV1] = Pm0
     X[GOV2] = Pm0
     warn = []
-    on = P[P_GOV] > 0
+    on = P[P_GOV] != GOV_NONE
     if np.any(on):
         for i in np.nonzero(on & ((Pm0 > P[P_GVMAX]) | (Pm0 < P[P_GVMIN])))[0]:
             warn.append(f"machine {i + 1}: P_m = {Pm0[i]:.3f} pu is outside the valve limits "
@@ -44,7 +44,7 @@ def init_governor(X, P, Pm0):
 @njit()
 def governor_pm(X, P, i, dw_pu, DX):
     """P_m of machine i; writes the governor rows of DX."""
-    if P[P_GOV, i] == 0.0:
+    if P[P_GOV, i] == GOV_NONE:
         DX[GOV1, i] = 0.0
         DX[GOV2, i] = 0.0
         return P[P_PM0, i]
@@ -65,7 +65,7 @@ def governor_pm(X, P, i, dw_pu, DX):
 @njit()
 def project_governor(X, P, i):
     """Clamp the valve state into its non-windup limits after an integration step."""
-    if P[P_GOV, i] != 0.0:
+    if P[P_GOV, i] != GOV_NONE:
         lo = P[P_GVMIN, i]
         hi = P[P_GVMAX, i]
         v = X[GOV1, i]

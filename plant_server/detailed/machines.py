@@ -20,7 +20,7 @@ Two-axis (4th order: delta, omega, e'_q, e'_d; Sauer & Pai, "Power System Dynami
 in the signs above):
     v_q = e'_q - x'_d I_d,  v_d = e'_d + x'_q I_q
     T'_d0 de'_q/dt = E_fd - e'_q - (x_d - x'_d) I_d,    T'_q0 de'_d/dt = -e'_d + (x_q - x'_q) I_q
-Classical (GENCLS of a dyr case, MODEL = 2): the two-axis equations with x_d = x_q = x'_d = x'_q = the raw's
+Classical (GENCLS of a dyr case, MODEL_GENCLS): the two-axis equations with x_d = x_q = x'_d = x'_q = the raw's
 ZSORCE X and e'_q, e'_d frozen at their initial values (e'_d = 0): a constant emf behind x'_d, no exciter.
 Swing (all; as the classical model, eq. 1 of the paper, P_e = air-gap power as in ANDES):
     d delta/dt = d_omega,   M d d_omega/dt = P_m - P_e - D d_omega,   P_e = v_d I_d + v_q I_q
@@ -40,7 +40,7 @@ import math
 import numpy as np
 
 from plant_server.model import njit, zr_apply
-from plant_server.detailed.layout import (A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D, P_GD1, P_GD2, P_GQ1, P_GQ2, P_KAPPA, P_M,
+from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D, P_GD1, P_GD2, P_GQ1, P_GQ2, P_KAPPA, P_M,
                      P_MODEL, P_TD10, P_TD20, P_TQ10, P_TQ20, P_XD, P_XD1, P_XDI, P_XL, P_XN, P_XQ, P_XQ1, P_XQI,
                      PSIKD, PSIKQ)
 
@@ -51,7 +51,7 @@ FP_MAXIT = 500
 @njit()
 def interface_emf(X, P, i):
     """(E_d, E_q) behind the interface reactances: sub-transient (GENROU) or transient (two-axis)."""
-    if P[P_MODEL, i] == 0.0:
+    if P[P_MODEL, i] == MODEL_GENROU:
         gd1 = P[P_GD1, i]
         gq1 = P[P_GQ1, i]
         return (gq1 * X[ED1, i] + (1.0 - gq1) * X[PSIKQ, i],
@@ -136,7 +136,7 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
     xq1 = P[P_XQ1, i]
     eq1 = X[EQ1, i]
     ed1 = X[ED1, i]
-    if P[P_MODEL, i] == 0.0:                     # GENROU
+    if P[P_MODEL, i] == MODEL_GENROU:
         xl = P[P_XL, i]
         gd1 = P[P_GD1, i]
         gq1 = P[P_GQ1, i]
@@ -150,7 +150,7 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
         DX[ED1, i] = -xaqi1q / P[P_TQ10, i]
         DX[PSIKD, i] = (-pkd + eq1 - (xd1 - xl) * Id) / P[P_TD20, i]
         DX[PSIKQ, i] = (-pkq + ed1 + (xq1 - xl) * Iq) / P[P_TQ20, i]
-    elif P[P_MODEL, i] == 1.0:                   # two-axis
+    elif P[P_MODEL, i] == MODEL_TWOAXIS:
         DX[EQ1, i] = (Efd - eq1 - (xd - xd1) * Id) / P[P_TD10, i]
         DX[ED1, i] = (-ed1 + (xq - xq1) * Iq) / P[P_TQ10, i]
         DX[PSIKD, i] = 0.0
@@ -173,7 +173,7 @@ def equilibrium_states(P: np.ndarray, V: np.ndarray, I: np.ndarray):
     vd, vq, Id, Iq = Vdq.real, Vdq.imag, Idq.real, Idq.imag
     ed1 = (xq - xq1) * Iq
     eq1 = vq + xd1 * Id
-    genrou = P[P_MODEL] == 0
+    genrou = P[P_MODEL] == MODEL_GENROU
     pkd = np.where(genrou, eq1 - (xd1 - xl) * Id, 0.0)
     pkq = np.where(genrou, ed1 + (xq1 - xl) * Iq, 0.0)
     efd = eq1 + (xd - xd1) * Id
@@ -186,7 +186,7 @@ def fill_machine_params(P: np.ndarray, m: dict, model: str, D_pu: float, omega_s
     xd2, xq2, xl = m["xdpp_pu"], m["xqpp_pu"], m["xl_pu"]
     if np.any(m["Ra_pu"] != 0):
         raise ValueError("the detailed model assumes R_a = 0 (as the Athay/Pai data)")
-    P[P_MODEL] = 0.0 if model == "genrou" else 1.0
+    P[P_MODEL] = code("MODEL", model)
     P[P_XD], P[P_XQ], P[P_XD1], P[P_XQ1] = xd, xq, xd1, xq1
     P[P_XL] = xl
     P[P_TD10], P[P_TQ10] = m["Td0p_s"], m["Tq0p_s"]

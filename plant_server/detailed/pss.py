@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import math
 
-from dess.config.scenario import PSS_TYPES  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from plant_server.detailed.layout import (P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
+from plant_server.detailed.layout import (PSS_PSS1A, PSS_PSS4B, code, P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
                      P_TW, P_VBIMAX, P_VHMAX, P_VLMAX, P_VSMAX, P_VSMIN, PSS0)
 
 PSS4B_R = 1.2
@@ -45,9 +44,7 @@ def band_time_constants(F: float, R: float = PSS4B_R) -> tuple[float, float]:
 
 
 def fill_pss_params(P, pss: str, settings4b: dict | None = None, settings1a: dict | None = None):
-    if pss not in PSS_TYPES:
-        raise ValueError(f"unknown PSS {pss!r} ({', '.join(PSS_TYPES)})")
-    P[P_PSS] = float(PSS_TYPES.index(pss))
+    P[P_PSS] = code("PSS", pss)
     s = {**PSS4B, **(settings4b or {})}
     k = s["G"] * (PSS4B_R + 1.0)
     P[P_KL], P[P_KI], P[P_KH] = k * s["KL"], k * s["KI"], k * s["KH"]
@@ -80,7 +77,7 @@ def pss_output_and_derivs(X, P, i, u, DX):
     typ = P[P_PSS, i]
     for r in range(6):
         DX[PSS0 + r, i] = 0.0
-    if typ == 1.0:
+    if typ == PSS_PSS4B:
         vs = 0.0
         for b in range(3):
             if b == 0:
@@ -96,7 +93,7 @@ def pss_output_and_derivs(X, P, i, u, DX):
             DX[PSS0 + 2 * b + 1, i] = (y1 - s2) / bb
             vs += _clip(k * s2, lim)
         return _clip(vs, P[P_VSMAX, i])
-    if typ == 2.0:
+    if typ == PSS_PSS1A:
         xw = X[PSS0, i]
         tw = P[P_TW, i]
         y = P[P_KS, i] * (u - xw)

@@ -220,3 +220,14 @@ def test_pss4b_band_limits_are_not_the_exciters_input_limits(tmp_path):
     DX = np.zeros_like(X)
     vs = [pss_output_and_derivs(X, p.P, i, 0.0, DX) for i in range(3)]
     assert vs == pytest.approx([0.075 - 0.15] * 3)
+
+
+def test_layout_is_derived_from_the_names():
+    """Every state, parameter and kind is a name; rows and codes are their positions (no hand numbering)."""
+    from dess.config.scenario import PSS_TYPES
+    assert [getattr(L, "P_" + n) for n in L.PARAM_NAMES] == list(range(L.NP))
+    assert [getattr(L, n) for n in L.STATE_NAMES] == list(range(L.NV))
+    assert L.KINDS["PSS"] == PSS_TYPES
+    assert (L.code("EXC", "dc1a"), L.EXC_DC1A, L.kind("MODEL", L.MODEL_GENCLS)) == (2.0, 2.0, "gencls")
+    with pytest.raises(ValueError, match="unknown EXC kind 'x' \\(none, static, dc1a"):
+        L.code("EXC", "x")
