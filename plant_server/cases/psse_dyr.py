@@ -5,13 +5,13 @@ of the line after the '/' is a comment (as PSS/E reads it: one record per '/'-en
 plants that map it (classical: ``plant_server.cases.dynamics``; detailed: plant_server.detailed):
 
     dyn[(bus, machine_id)] = {
-        "machine":  {"model": "GENROU", "Td10": ..., "Td20": ..., ..., "S12": ...},
+        "machine":  {"model": "GENROU", "line": 12, "Td10": ..., "Td20": ..., ..., "S12": ...},
         "exciter":  {"model": "IEEEX1", "TR": ..., ...},
         "pss":      {"model": "IEEEST", "MODE": ..., "BUSR": ..., "A1": ..., ...},
         "governor": {"model": "TGOV1", "R": ..., ...},
     }
 
-bus is the int bus number, machine_id the PSS/E machine id as text without quotes or blanks
+("line": the record's first line in the file, for messages about it). bus is the int bus number, machine_id the PSS/E machine id as text without quotes or blanks
 ("1", "G1"); a role is absent when the file has no record of it for that machine. Parameter
 names are PSS/E's CON/ICON names in PSS/E order (as the PSS/E model library lists them; the
 ANDES spelling for the machine constants: Td10 = T'do, Td20 = T''do, Xd1 = X'd, Xd2 = X''d,
@@ -134,7 +134,7 @@ def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
         if role in entry:
             raise UsageError(f"{where}: machine {mid!r} at bus {bus} has a second {role} record "
                              f"({model} after {entry[role]['model']})")
-        entry[role] = {"model": model, **dict(zip(names, nums))}
+        entry[role] = {"model": model, "line": ln, **dict(zip(names, nums))}
     return out
 
 

@@ -11,8 +11,10 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   GENROU's. Not checked against ANDES (ANDES 2.0 has no GENSAL).
 * GENCLS -> MODEL 2: constant emf behind x'_d = the raw's ZSORCE X (as ANDES), H and D from the record; no exciter
   or stabiliser even if the file gives one (a warning); a TGOV1 acts on its P_m as on any machine (as ANDES).
-* Saturation (GENROU/GENSAL S10, S12): not modelled. S10 = 0 (or S12 = 0) is no saturation, as in ANDES; other
-  values are a warning (refused with --strict).
+* Saturation (GENROU/GENSAL S10 = S(1.0), S12 = S(1.2)): quadratic S_e(psi) = B (psi - A)^2 / psi through
+  (1.0, S10), (1.2, S12) (machines.py; ANDES's ExcQuadSat), GENROU on |psi''|, GENSAL on |psi''_d|. S10 = 0 is no
+  saturation (as ANDES); S10 < 0, S12 < 0, or S10 > 0 with 1.2 S12 <= S10 (no quadratic through the points; ANDES
+  would read S12 = 0 as 1) are refused with the record's line. --machine twoaxis drops it (a warning).
 * IEEEX1 -> EXC 2 (exciters.py, DC1A) with constant regulator limits VRMIN, VRMAX (PSS/E's IEEEX1; ANDES 2.0
   declares V_t-scaled ones but integrates these), TF = TF1, E_fd saturation from (E1, SE1, E2, SE2) (none when SE1
   or SE2 is 0); SWITCH ignored.
@@ -174,8 +176,13 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     for name in ("Td10", "Td20", "Tq20") + (("Tq10",) if model == "GENROU" else ()):
         if not m[name] > 0:
             raise UsageError(f"dyr: {model} {_name(key)} has {name} = {m[name]:g}: must be positive")
-    if m["S10"] != 0 and m["S12"] != 0:
-        notes.add("machine saturation (S10, S12)", key)
+    sa, sb = _saturation(key, m, notes.dyr)
+    if sb and choice == "twoaxis":
+        notes.add("machine saturation (S10, S12) under --machine twoaxis", key)
+        sa = sb = 0.0
+    P[L.P_MSA, k], P[L.P_MSB, k] = sa, sb
+    P[L.P_GQD, k] = (xq - xl) / (xd - xl) if model == "GENROU" else 0.0
+    P[L.P_SATD, k] = 1.0 if model == "GENSAL" else 0.0
     P[L.P_XD, k], P[L.P_XQ, k], P[L.P_XD1, k], P[L.P_XQ1, k] = xd, xq, xd1, xq1
     P[L.P_XD2, k], P[L.P_XQ2, k], P[L.P_XL, k] = xd2, xq2, xl
     P[L.P_TD10, k], P[L.P_TQ10, k], P[L.P_TD20, k], P[L.P_TQ20, k] = m["Td10"], tq10, m["Td20"], m["Tq20"]
@@ -193,6 +200,25 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     P[L.P_XN, k] = 2.0 / (1.0 / xdi + 1.0 / xqi)
     P[L.P_KAPPA, k] = 0.5 * (1.0 / xdi - 1.0 / xqi)
     return m["H"] * zi
+
+
+def _where(key, rec, dyr: str) -> str:
+    """``file:line: MODEL of machine 'id' at bus b`` for a message about one record."""
+    return f"{dyr}:{rec.get('line', '?')}: {rec['model']} of {_name(key)}"
+
+
+def _saturation(key, m, dyr: str) -> tuple[float, float]:
+    """(A, B) of the machine's quadratic saturation from S10, S12 (module docstring); (0, 0) for none."""
+    s10, s12 = m["S10"], m["S12"]
+    if s10 < 0 or s12 < 0:
+        raise UsageError(f"{_where(key, m, dyr)}: saturation S(1.0) = {s10:g}, S(1.2) = {s12:g}: must not be negative")
+    if s10 == 0:
+        return 0.0, 0.0
+    if not 1.2 * s12 > s10:
+        raise UsageError(f"{_where(key, m, dyr)}: saturation S(1.0) = {s10:g}, S(1.2) = {s12:g}: no quadratic "
+                         f"saturation passes through them (needs 1.2 S(1.2) > S(1.0))")
+    a, b = quad_saturation(1.0, s10, 1.2, s12)
+    return float(a), float(b)
 
 
 def _positive(key, model, e, *names):

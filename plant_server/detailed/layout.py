@@ -59,6 +59,9 @@ PARAMS = {
         "XDI", "XQI",                        # reactances at the network interface (x''_d, x''_q or x'_d, x'_q)
         "XN", "KAPPA",                       # Norton reactance (harmonic mean) and saliency correction coefficient
         "M", "D", "PM0",                     # 2H/omega_s (pu s^2/rad), damping (pu/(rad/s)), P_m setpoint (pu)
+        "MSA", "MSB",                        # saturation S_e(psi) = MSB (psi - MSA)^2 / psi for psi > MSA (MSB = 0: none)
+        "GQD",                               # its q-axis share (x_q - x_l)/(x_d - x_l) (GENROU; 0: GENSAL)
+        "SATD",                              # 1: S_e of |psi''_d| (GENSAL), 0: of |psi''| (GENROU)
     ),
     "exciter": (
         "EXC",                               # selector (KINDS["EXC"])

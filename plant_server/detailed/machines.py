@@ -6,20 +6,28 @@ a network phasor X = X_re + j X_im is seen in the rotor frame as x_d + j x_q = X
 (ANDES: v_d = |V| sin(delta - theta), v_q = |V| cos(delta - theta)); the q axis points along delta, so for a
 classical machine delta is the angle of E'. Generator convention for the stator currents I_d, I_q; R_a = 0.
 
-GENROU (round rotor, sub-transient, 6th order: delta, omega, e'_q, e'_d, psi_kd, psi_kq; PSS/E GENROU without
-saturation, in the form of ANDES 2.0 andes/models/synchronous/genrou.py, itself after OpenIPSL GENROU.mo):
+GENROU (round rotor, sub-transient, 6th order: delta, omega, e'_q, e'_d, psi_kd, psi_kq; PSS/E GENROU in the form
+of ANDES 2.0 andes/models/synchronous/genrou.py, itself after OpenIPSL GENROU.mo):
     gamma_d1 = (x''_d - x_l)/(x'_d - x_l),  gamma_d2 = (x'_d - x''_d)/(x'_d - x_l)^2   (same for q with x'_q, x''_q)
     psi''_d = gamma_d1 e'_q + (1 - gamma_d1) psi_kd        (= E''_q, the q-axis sub-transient emf)
     psi''_q = gamma_q1 e'_d + (1 - gamma_q1) psi_kq        (= E''_d in the sign convention above)
     stator:  v_q = psi''_d - x''_d I_d,   v_d = psi''_q + x''_q I_q
-    T'_d0  de'_q/dt   = E_fd - X_ad I_fd,  X_ad I_fd = e'_q + (x_d - x'_d)(gamma_d1 I_d - gamma_d2 psi_kd + gamma_d2 e'_q)
+    T'_d0  de'_q/dt   = E_fd - X_ad I_fd,
+           X_ad I_fd = e'_q + (x_d - x'_d)(gamma_d1 I_d - gamma_d2 psi_kd + gamma_d2 e'_q) + S_e psi''_d
     T''_d0 dpsi_kd/dt = -psi_kd + e'_q - (x'_d - x_l) I_d
-    T'_q0  de'_d/dt   = -X_aq I_1q, X_aq I_1q = e'_d + (x_q - x'_q)(gamma_q2 e'_d - gamma_q2 psi_kq - gamma_q1 I_q)
+    T'_q0  de'_d/dt   = -X_aq I_1q,
+           X_aq I_1q = e'_d + (x_q - x'_q)(gamma_q2 e'_d - gamma_q2 psi_kq - gamma_q1 I_q) + S_e gamma_qd psi''_q
     T''_q0 dpsi_kq/dt = -psi_kq + e'_d + (x'_q - x_l) I_q
+    saturation (PSS/E GENROU, quadratic, ANDES ExcQuadSat(1.0, S10, 1.2, S12)): S_e = B (psi - A)^2 / psi for
+    psi = |psi''| = sqrt(psi''_d^2 + psi''_q^2) > A, else 0, with S_e(1.0) = S10, S_e(1.2) = S12 (exciters.py's
+    quad_saturation), gamma_qd = (x_q - x_l)/(x_d - x_l).
+GENSAL (PSS/E; as GENROU with x'_q = x_q, plant_server/detailed/dyr.py): saturation on the d axis only, S_e of
+    |psi''_d| (gamma_qd = 0). ANDES 2.0 has no GENSAL: checked against nothing.
 Two-axis (4th order: delta, omega, e'_q, e'_d; Sauer & Pai, "Power System Dynamics and Stability", 1998, sec. 7.1,
 in the signs above):
     v_q = e'_q - x'_d I_d,  v_d = e'_d + x'_q I_q
     T'_d0 de'_q/dt = E_fd - e'_q - (x_d - x'_d) I_d,    T'_q0 de'_d/dt = -e'_d + (x_q - x'_q) I_q
+    (no saturation: --machine twoaxis drops it, as it drops the sub-transient circuits)
 Classical (GENCLS of a dyr case, MODEL_GENCLS): the two-axis equations with x_d = x_q = x'_d = x'_q = the raw's
 ZSORCE X and e'_q, e'_d frozen at their initial values (e'_d = 0): a constant emf behind x'_d, no exciter.
 Swing (all; as the classical model, eq. 1 of the paper, P_e = air-gap power as in ANDES):
@@ -40,7 +48,8 @@ import math
 import numpy as np
 
 from plant_server.model import njit, zr_apply
-from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D, P_GD1, P_GD2, P_GQ1, P_GQ2, P_KAPPA, P_M,
+from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D,
+                     P_GD1, P_GD2, P_GQ1, P_GQ2, P_GQD, P_KAPPA, P_XD2, P_XQ2, P_M, P_MSA, P_MSB, P_SATD,
                      P_MODEL, P_TD10, P_TD20, P_TQ10, P_TQ20, P_XD, P_XD1, P_XDI, P_XL, P_XN, P_XQ, P_XQ1, P_XQI,
                      PSIKD, PSIKQ)
 
@@ -146,6 +155,15 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
         pkq = X[PSIKQ, i]
         xadifd = eq1 + (xd - xd1) * (gd1 * Id - gd2 * pkd + gd2 * eq1)
         xaqi1q = ed1 + (xq - xq1) * (gq2 * ed1 - gq2 * pkq - gq1 * Iq)
+        b = P[P_MSB, i]
+        if b != 0.0:                             # saturation (module docstring)
+            psd = gd1 * eq1 + (1.0 - gd1) * pkd
+            psq = gq1 * ed1 + (1.0 - gq1) * pkq
+            psi = abs(psd) if P[P_SATD, i] != 0.0 else math.sqrt(psd * psd + psq * psq)
+            a = P[P_MSA, i]
+            se = b * (psi - a) ** 2 / psi if psi > a else 0.0
+            xadifd += se * psd
+            xaqi1q += se * P[P_GQD, i] * psq
         DX[EQ1, i] = (Efd - xadifd) / P[P_TD10, i]
         DX[ED1, i] = -xaqi1q / P[P_TQ10, i]
         DX[PSIKD, i] = (-pkd + eq1 - (xd1 - xl) * Id) / P[P_TD20, i]
@@ -164,19 +182,39 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
 
 def equilibrium_states(P: np.ndarray, V: np.ndarray, I: np.ndarray):
     """Machine states at the operating point with terminal voltage V and current I (complex, network frame),
-    every derivative zero. Returns (X_rows dict, E_fd, P_e). The rotor angle is the angle of V + j x_q I
-    (the q axis, exact in steady state for any sub-transient data)."""
-    xd, xq, xd1, xq1, xl = P[P_XD], P[P_XQ], P[P_XD1], P[P_XQ1], P[P_XL]
-    delta = np.angle(V + 1j * xq * I)
-    rot = np.exp(-1j * (delta - np.pi / 2))
-    Vdq, Idq = V * rot, I * rot
-    vd, vq, Id, Iq = Vdq.real, Vdq.imag, Idq.real, Idq.imag
-    ed1 = (xq - xq1) * Iq
-    eq1 = vq + xd1 * Id
+    every derivative zero. Returns (X_rows dict, E_fd, P_e). The rotor angle is the q axis: without saturation the
+    angle of V + j x_q I (exact in steady state for any sub-transient data); with it, de'_d/dt = 0 reads
+    v_d - x_q I_q + k psi''_q = 0, k = S_e gamma_qd, psi''_q = v_d - x''_q I_q, so the q axis is the angle of
+    (1 + k) V + j (x_q + k x''_q) I, iterated on S_e(psi'') (as ANDES's GENROU delta0; k = 0 for GENSAL)."""
+    xd, xq, xd1, xq1, xl, xd2, xq2 = P[P_XD], P[P_XQ], P[P_XD1], P[P_XQ1], P[P_XL], P[P_XD2], P[P_XQ2]
     genrou = P[P_MODEL] == MODEL_GENROU
+    sat = genrou & (P[P_MSB] != 0.0)
+    k = np.zeros(len(V))
+    se = np.zeros(len(V))
+    for _ in range(100):
+        delta = np.angle((1.0 + k) * V + 1j * (xq + k * xq2) * I)
+        rot = np.exp(-1j * (delta - np.pi / 2))
+        Vdq, Idq = V * rot, I * rot
+        vd, vq, Id, Iq = Vdq.real, Vdq.imag, Idq.real, Idq.imag
+        if not np.any(sat):
+            break
+        psd = vq + xd2 * Id                      # psi''_d, psi''_q in steady state (machine_derivs)
+        psq = vd - xq2 * Iq
+        psi = np.where(P[P_SATD] != 0.0, np.abs(psd), np.hypot(psd, psq))
+        a, b = P[P_MSA], P[P_MSB]
+        se = np.where(sat & (psi > a), b * (psi - a) ** 2 / np.where(psi > 0, psi, 1.0), 0.0)
+        k_new = se * P[P_GQD]
+        if np.max(np.abs(k_new - k)) < 1e-15:
+            k = k_new
+            break
+        k = k_new
+    ed1 = (xq - xq1) * Iq - k * (vd - xq2 * Iq)
+    eq1 = vq + xd1 * Id
     pkd = np.where(genrou, eq1 - (xd1 - xl) * Id, 0.0)
     pkq = np.where(genrou, ed1 + (xq1 - xl) * Iq, 0.0)
     efd = eq1 + (xd - xd1) * Id
+    if np.any(sat):
+        efd = efd + se * (vq + xd2 * Id)
     return {DELTA: delta, EQ1: eq1, ED1: ed1, PSIKD: pkd, PSIKQ: pkq}, efd, vd * Id + vq * Iq
 
 
@@ -191,7 +229,6 @@ def fill_machine_params(P: np.ndarray, m: dict, model: str, D_pu: float, omega_s
     P[P_XL] = xl
     P[P_TD10], P[P_TQ10] = m["Td0p_s"], m["Tq0p_s"]
     P[P_TD20], P[P_TQ20] = m["Td0pp_s"], m["Tq0pp_s"]
-    from plant_server.detailed.layout import P_XD2, P_XQ2
     P[P_XD2], P[P_XQ2] = xd2, xq2
     if model == "genrou":
         bad = ~((xl < xd2) & (xd2 < xd1) & (xl < xq2) & (xq2 < xq1) & (xd1 <= xd) & (xq1 <= xq))

@@ -96,8 +96,9 @@ def test_dyr_record_spans_lines_comment_after_slash():
     text = ("1 'GENCLS' 1 3.0\n 0.5 / machine 1\n 2 'GENCLS' 'G2' 4.0 0.0 /\n"
             "2 'TGOV1' G2 0.05 0.5 1.0 0.0 2.1 7.0 0.0 / comment\n 3 'EXDC2 ' 1 1 2 3 /\n")
     d = parse_dyr(text, "x.dyr")
-    assert d.dyn[(1, "1")]["machine"] == {"model": "GENCLS", "H": 3.0, "D": 0.5}
+    assert d.dyn[(1, "1")]["machine"] == {"model": "GENCLS", "line": 1, "H": 3.0, "D": 0.5}
     assert d.dyn[(2, "G2")]["governor"]["T3"] == 7.0
+    assert d.dyn[(2, "G2")]["governor"]["line"] == 4          # the record's first line, for messages
     assert d.unsupported == {"EXDC2": 1}
     with pytest.raises(UsageError, match=r"x.dyr:1: GENCLS has 2 parameters"):
         parse_dyr("1 'GENCLS' 1 3.0 /\n", "x.dyr")

@@ -231,3 +231,55 @@ def test_layout_is_derived_from_the_names():
     assert (L.code("EXC", "dc1a"), L.EXC_DC1A, L.kind("MODEL", L.MODEL_GENCLS)) == (2.0, 2.0, "gencls")
     with pytest.raises(ValueError, match="unknown EXC kind 'x' \\(none, static, dc1a"):
         L.code("EXC", "x")
+
+
+# Single models against ANDES on Kundur (validation/andes_models.py: the four GENROU of kundur_full.dyr, no exciter,
+# no governor, plus the variant's model on every machine; fault at bus 7 at 0.5 s, cleared with 7-8:1 opened).
+def _models_run(variant, tmp_path, **kw):
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
+    import andes_models as AM
+    sc = Scenario(case=str(AM.RAW), dyr=str(AM.variant_dyr(variant, tmp_path)), model="detailed", controller="none",
+                  governor=True, fault_bus=AM.FAULT_BUS, trip=[list(AM.TRIP)], t_fault_s=AM.T_FAULT,
+                  clear_s=AM.CLEAR.get(variant, 0.1), fault_x_pu=AC_FAULT_XF, tf_s=AM.TF, **kw)
+    return run(sc)
+
+
+AC_FAULT_XF = 1e-8
+
+
+def _models_difference_deg(variant, r):
+    import pandas as pd
+    ref = pd.read_csv(DATA / f"andes_kundur_{variant}.csv", comment="#")
+    t = ref["t_s"].to_numpy()
+    ours = np.column_stack([np.interp(t, r.t, r.delta[:, i]) for i in range(r.delta.shape[1])])
+    return np.abs(np.degrees(ours - ref[[c for c in ref.columns if c.startswith("delta_")]].to_numpy()))
+
+
+def test_genrou_saturation_matches_andes_on_kundur(tmp_path):
+    """GENROU S(1.0) = 0.09, S(1.2) = 0.38 on Kundur's four machines: initial rotor angles within 1e-4 deg of ANDES's
+    (measured 5e-5; saturation moves them by 2.6-2.8 deg), the 5-s swing within 0.05 deg (measured 0.016; without
+    saturation dess is 218 deg away: the machines separate)."""
+    p, r = _models_run("sat", tmp_path)
+    assert p.init_residual < 1e-9 and not p.notes
+    assert np.all(p.P[L.P_MSB] > 0) and np.all(p.P[L.P_GQD] > 0)
+    d = _models_difference_deg("sat", r)
+    assert d[0].max() < 1e-4
+    assert d.max() < 0.05
+    p0 = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(_plain_dyr(tmp_path)), model="detailed",
+                                fault_bus=None, trip=[]))
+    assert np.degrees(np.abs(p0.X[L.DELTA] - p.X[L.DELTA])).min() > 2.5
+
+
+def _plain_dyr(tmp_path):
+    import andes_models as AM
+    return AM.variant_dyr("plain", tmp_path)
+
+
+@pytest.mark.parametrize("s10,s12,msg", [(0.09, 0.0, "no quadratic"), (0.2, 0.1, "no quadratic"),
+                                         (-0.1, 0.3, "must not be negative")])
+def test_bad_saturation_is_one_line_naming_the_record(tmp_path, s10, s12, msg):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(KUNDUR_DYR.replace("1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /\n3", f"1.8 1.7 0.3 0.55 0.25 0.2 {s10} {s12} /\n3"))
+    with pytest.raises(UsageError, match=rf"bad.dyr:6: GENROU of machine '1' at bus 3: .*{msg}"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))

@@ -1,0 +1,142 @@
+"""ANDES references for single models of the dess detailed model, each alone on Kundur's two-area case.
+
+The case is ANDES's own ``andes/cases/kundur/kundur.raw`` (read from the installed ANDES, GPL-3: not copied); the
+dyr is written here (``variant_dyr``), the same file for ANDES and dess: Kundur's four GENROU records of
+``kundur_full.dyr`` (ANDES's data for Kundur's example 12.6) with, per variant, one model changed or added on every
+machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so a difference is that model's:
+
+  * ``sat``: GENROU saturation S(1.0) = 0.09, S(1.2) = 0.38 (the values of ANDES's ieee14.dyr GENROU records) on
+    every machine. ANDES: ExcQuadSat(1.0, S10, 1.2, S12) on |psi''|, the q axis scaled by (x_q - x_l)/(x_d - x_l).
+
+Both sides: power flow NR tol 1e-10, no Q limits; loads constant impedance in the TDS; a three-phase fault (rf = 0,
+xf = 1e-8 pu) at bus 7 at t = 0.5 s, cleared after CLEAR s with line 7-8 circuit 1 opened; ANDES implicit
+trapezoid at h = 1/1200 s with the pre-fault bus angles as the Newton guess after the clearing (as
+validation/andes_npcc.py, whose ``_restore_angles_too`` it reuses).
+
+Stored (tests/data/andes_kundur_<variant>.csv): delta (rad, absolute, slack-bus voltage angle 0 at t = 0) per
+machine in the raw's generator order on a 0.01-s grid over 0..5 s.
+
+Usage:  python validation/andes_models.py [--variant sat ...]
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(REPO))
+
+import andes  # noqa: E402
+
+import andes_cases as AC  # noqa: E402
+import andes_npcc as AN  # noqa: E402  (the post-fault Newton guess)
+
+OUT_DIR = REPO / "tests" / "data"
+RAW = AC.ANDES_CASES / "kundur" / "kundur.raw"
+BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
+FAULT_BUS, TRIP = 7, (7, 8, "1")
+T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
+H_STEP = 1.0 / 1200.0
+CLEAR = {"sat": 0.1}
+SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
+
+
+def _genrou_records() -> list[list[str]]:
+    """Tokens of kundur_full.dyr's GENROU records (bus 'GENROU' id 14 constants)."""
+    recs = [r.split() for r in BASE_DYR.read_text().split("/") if re.search(r"'\s*GENROU\s*'", r)]
+    assert len(recs) == 4 and all(len(t) == 17 for t in recs)
+    return recs
+
+
+def variant_text(variant: str) -> str:
+    out = []
+    for tok in _genrou_records():
+        tok = list(tok)
+        if variant == "sat":
+            tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
+        out.append(" ".join(tok) + " /")
+    return "\n".join(out) + "\n"
+
+
+def variant_dyr(variant: str, folder: str) -> Path:
+    p = Path(folder) / f"kundur_{variant}.dyr"
+    p.write_text(variant_text(variant))
+    return p
+
+
+def run(variant: str, clear: float, h: float = H_STEP, tf: float = TF) -> dict:
+    AC._quiet_andes()
+    AC._CURRENT["name"] = "kundur"
+    AN._restore_angles_too()
+    with tempfile.TemporaryDirectory() as tmp:
+        ss = andes.load(str(RAW), addfile=str(variant_dyr(variant, tmp)), setup=False, default_config=True,
+                        no_output=True, config_option=AC.andes_options(h))
+        tc = T_FAULT + clear
+        ss.add("Fault", dict(idx="F1", bus=FAULT_BUS, tf=T_FAULT, tc=tc, xf=AC.FAULT_XF, rf=0.0))
+        ss.add("Toggle", dict(idx="T1", model="Line", dev=AC._line_idx(ss, *TRIP), t=tc))
+        ss.setup()
+    t_raw, x, y, wall = AC.run_tds(ss, tf)
+    if t_raw[-1] < tf - 1e-9:
+        raise RuntimeError(f"ANDES stopped at {t_raw[-1]:.3f} s")
+    from plant_server.cases.psse_raw import read_raw
+    case = read_raw(RAW)
+    where = {}
+    g = ss.GENROU
+    for k in range(g.n):
+        for mdl in (ss.PV, ss.Slack):
+            ids = list(mdl.idx.v)
+            if g.gen.v[k] in ids:
+                j = ids.index(g.gen.v[k])
+                where[(int(mdl.bus.v[j]), str(mdl.subidx.v[j]).strip())] = int(g.delta.a[k])
+    d = x[:, [where[gid] for gid in case.gen_ids]]
+    t = np.round(np.arange(int(round(tf / GRID_DT)) + 1) * GRID_DT, 10)
+    return {"t": t, "delta": AC._to_grid(t_raw, d, t), "wall_s": wall, "gen_ids": case.gen_ids}
+
+
+def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
+    cols = {"t_s": res["t"]}
+    for j, (b, m) in enumerate(res["gen_ids"]):
+        cols[f"delta_{b}_{m}_rad"] = res["delta"][:, j]
+    hdr = [
+        f"# ANDES {andes.__version__} reference, one model alone (validation/andes_models.py, variant {variant}): "
+        "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
+        + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "") + "; "
+        "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
+        f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
+        f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "
+        f"angles as the Newton guess after the clearing. tf={TF:g} s.",
+        f"# Integrator: implicit trapezoid, h=1/{round(1 / H_STEP)} s, Newton tol {AC.TDS_TOL:g}; linear "
+        f"interpolation to a {GRID_DT:g}-s grid. delta absolute (rad), slack-bus voltage angle 0 at t=0.",
+        f"# Generated {_dt.date.today().isoformat()} by: {cmd}",
+    ]
+    path = OUT_DIR / f"andes_kundur_{variant}.csv"
+    with open(path, "w", newline="") as fh:
+        fh.write("\n".join(hdr) + "\n")
+        pd.DataFrame(cols).to_csv(fh, index=False, float_format="%.10g", lineterminator="\n")
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", action="append", choices=list(CLEAR), help="(repeatable; default: all)")
+    a = ap.parse_args(argv)
+    cmd = "python validation/andes_models.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    for v in a.variant or list(CLEAR):
+        res = run(v, CLEAR[v])
+        print(f"{v}: ANDES TDS {res['wall_s']:.1f} s wall -> {write(v, res, CLEAR[v], cmd.strip())}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONPATH", str(REPO))
+    sys.exit(main())
