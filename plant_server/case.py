@@ -53,19 +53,23 @@ def check_event(case: Case, sc) -> None:
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
         raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): give them in PSS/E dynamic data, "
                          f"--dyr FILE (a .raw or MATPOWER .m case gives the network and power flow only)")
-    _announce(case)
+    _announce(case, getattr(sc, "model", "classical"))
 
 
 _SAID: set = set()
 
 
-def _announce(case: Case) -> None:
+def _announce(case: Case, model: str = "classical") -> None:
     """The readers' notes on stderr, once per case and process, once the scenario fits the case
-    (so bad input stays one line)."""
+    (so bad input stays one line); a note (model, text) only when that model runs."""
     if id(case) in _SAID:
         return
     _SAID.add(id(case))
     for note in case.notes:
+        if isinstance(note, tuple):
+            if note[0] != model:
+                continue
+            note = note[1]
         sys.stderr.write(f"dess: warning: {note}\n" if "ignored" in note else f"dess: {note}\n")
 
 

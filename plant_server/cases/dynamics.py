@@ -16,7 +16,7 @@ from dess.config.errors import UsageError
 
 
 def classical_table(case, dyn: dict, dyr_name: str) -> tuple[dict, list[str]]:
-    """(mach columns in generator order, notes for the summary)."""
+    """(mach columns in generator order, notes for the summary: text, or (model, text) for one model's runs)."""
     sb = case.base_mva
     mb = np.asarray(case.gen["mBase_MVA"], float)
     xdp, H, D, models = [], [], [], Counter()
@@ -37,8 +37,8 @@ def classical_table(case, dyn: dict, dyr_name: str) -> tuple[dict, list[str]]:
         H.append(rec["H"] * mb[k] / sb)
         D.append(rec["D"] * mb[k] / sb)
     what = ", ".join(f"{n} {m}" for m, n in sorted(models.items()))
-    notes = [f"machines from {dyr_name} ({what}), converted from each machine's MBASE to the {sb:g} MVA system "
-             f"base; --model classical takes x'd{' (GENCLS: the raw ZSORCE X)' if models['GENCLS'] else ''}, "
-             f"H and D from them"]
+    notes = [f"machines from {dyr_name} ({what}), converted from each machine's MBASE to the {sb:g} MVA system base",
+             ("classical", f"--model classical takes x'd{' (GENCLS: the raw ZSORCE X)' if models['GENCLS'] else ''}, "
+                           f"H and D from them")]       # (model, note): said only when that model runs
     return {"bus": case.gen["bus"].copy(), "xdp_pu": np.array(xdp), "H_s": np.array(H),
             "D_pu": np.array(D)}, notes

@@ -18,8 +18,9 @@ ANDES spelling for the machine constants: Td10 = T'do, Td20 = T''do, Xd1 = X'd, 
 S10 = S(1.0), S12 = S(1.2)); values are floats (ICONs too), in pu on the MACHINE base (MBASE of
 the raw generator record) and seconds, as in the file. Nothing is converted here.
 
-Records of other models are counted in ``unsupported`` (model -> number of records): the caller
-warns once or refuses them (``--strict``). Disturbance records ANDES accepts in a dyr (Toggle,
+Records of other models are counted in ``unsupported`` (model -> number of records) and listed per
+machine in ``dyn[key]["dropped"]`` (model names, file order): the caller warns once or refuses them
+(``--strict``). Disturbance records ANDES accepts in a dyr (Toggle,
 Fault) are counted in ``ignored``: events come from the scenario.
 """
 from __future__ import annotations
@@ -117,6 +118,7 @@ def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
         mid = _unquote(toks[2])
         if model not in MODELS:
             out.unsupported[model] = out.unsupported.get(model, 0) + 1
+            out.dyn.setdefault((bus, mid), {}).setdefault("dropped", []).append(model)
             continue
         role, names = MODELS[model]
         vals = toks[3:]

@@ -82,7 +82,8 @@ class _Notes:
 def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
                   pss_settings: dict | None = None) -> tuple[dict, list[str]]:
     """Every row of P from ``case.dyn`` for the scenario's choices (module docstring). Returns (info, notes):
-    info = {"H_s": system-base inertia per machine, "models": {role: Counter of models in use}}."""
+    info = {"H_s": system-base inertia per machine, "models": {role: Counter of models in use},
+            "runs": per machine the models it runs, "dropped": per machine its records not run (with why)}."""
     dyn = case.dyn
     dyr_name = Path(sc.dyr).name if getattr(sc, "dyr", None) else "dyr"
     notes = _Notes(dyr_name, bool(getattr(sc, "strict", False)))
@@ -91,6 +92,9 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     n = case.n_gen
     H = np.zeros(n)
     used = {r: Counter() for r in ("machine", "exciter", "pss", "governor")}
+    runs: list[list[str]] = [[] for _ in range(n)]
+    dropped: list[list[str]] = [[f"{d} (not modelled)" for d in dyn.get(key, {}).get("dropped", [])]
+                                for key in case.gen_ids]
     if pss_type == "pss4b":
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
     else:
@@ -103,32 +107,47 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
                         omega_s, notes)
-        used["machine"][m["model"] + (" as two-axis" if P[L.P_MODEL, k] == L.MODEL_TWOAXIS else "")] += 1
+        mname = m["model"] + (" as two-axis" if P[L.P_MODEL, k] == L.MODEL_TWOAXIS else "")
+        used["machine"][mname] += 1
+        runs[k].append(mname + (" saturated" if P[L.P_MSB, k] else ""))
         classical = m["model"] == "GENCLS"
         for role in ("exciter", "pss"):
             if classical and role in rec:
                 notes.add(f"{rec[role]['model']} on a GENCLS machine", key)
+                dropped[k].append(f"{rec[role]['model']} (GENCLS machine)")
         exc = rec.get("exciter")
         P[L.P_EXC, k] = L.EXC_NONE
         if exc is not None and not classical and sc.exciter != "none":
             _exciter(P, k, key, exc, notes)
             used["exciter"][exc["model"]] += 1
+            runs[k].append(exc["model"])
+        elif exc is not None and not classical:
+            dropped[k].append(f"{exc['model']} (--exciter none)")
         pss = rec.get("pss")
         if pss_type == "pss1a":
             P[L.P_PSS, k] = L.PSS_NONE
             if pss is not None and not classical and P[L.P_EXC, k] != L.EXC_NONE:
                 _ieeest(P, k, key, pss, notes)
                 used["pss"]["IEEEST"] += 1
+                runs[k].append("IEEEST")
+            elif pss is not None and not classical:
+                dropped[k].append(f"{pss['model']} (no exciter)")
         elif pss_type == "pss4b":
             if P[L.P_EXC, k] == L.EXC_NONE:
                 P[L.P_PSS, k] = L.PSS_NONE
             else:
                 used["pss"]["PSS4B (dess settings)"] += 1
+                runs[k].append("PSS4B (dess settings)")
+        if pss is not None and not classical and pss_type != "pss1a":
+            dropped[k].append(f"{pss['model']} (--pss {pss_type})")
         gov = rec.get("governor")
         P[L.P_GOV, k] = L.GOV_NONE
         if gov is not None and sc.governor:
             _tgov1(P, k, key, gov, mb[k] / sb)
             used["governor"]["TGOV1"] += 1
+            runs[k].append(gov["model"])
+        elif gov is not None:
+            dropped[k].append(f"{gov['model']} (--governor off)")
     out = notes.lines()
     n_ieeest = sum(1 for r in dyn.values() if r.get("pss", {}).get("model") == "IEEEST")
     if n_ieeest and pss_type != "pss1a":
@@ -139,7 +158,25 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     if sc.exciter == "dc1a":
         out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
                    "(--exciter none removes them)")
-    return {"H_s": H, "models": used}, out
+    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped}, out
+
+
+def summary_lines(gen_ids, runs, dropped, dyr_name: str) -> list[str]:
+    """The startup lines of a dyr case: machines grouped by the models they run, then by the records they do not
+    (bus:id lists, every machine named)."""
+    def who(keys):
+        return ", ".join(f"{b}:{m}" for b, m in keys)
+    out = [f"detailed model from {dyr_name}, machines (bus:id) by the models they run:"]
+    groups: dict = {}
+    for key, r in zip(gen_ids, runs):
+        groups.setdefault(" + ".join(r), []).append(key)
+    out += [f"  {combo}: {who(keys)}" for combo, keys in groups.items()]
+    off: dict = {}
+    for key, d in zip(gen_ids, dropped):
+        for what in d:
+            off.setdefault(what, []).append(key)
+    out += [f"  record not run, {what}: {who(keys)}" for what, keys in off.items()]
+    return out
 
 
 def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:

@@ -17,6 +17,8 @@ behind the loop contract of plant_server.base.PlantBase (measure / advance / don
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -30,7 +32,7 @@ from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
-from plant_server.detailed.dyr import fill_from_dyr
+from plant_server.detailed.dyr import fill_from_dyr, summary_lines
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
 from plant_server.detailed.pss import fill_pss_params
 
@@ -56,6 +58,19 @@ def load_machine_data(case: Case, path=None) -> dict[str, np.ndarray]:
         for c in _MACH_COLS:
             out[c].append(t[c][hit[0]])
     return {c: np.array(v, float) for c, v in out.items()}
+
+
+_SAID: set = set()
+
+
+def _say_once(key, lines) -> None:
+    """A dyr case's mapping notes (warnings) and per-machine summary on stderr, once per process and choice of
+    models (a CCT search builds the plant many times)."""
+    if key in _SAID:
+        return
+    _SAID.add(key)
+    for line in lines:
+        sys.stderr.write(f"dess: {line}\n")
 
 
 def effective_pss(sc: Scenario) -> str:
@@ -86,6 +101,9 @@ class DetailedPlant(PlantBase):
             # a PSS/E case: every machine's models and data from its dyr records (dyr.py), none from ieee39's tables
             info, self.notes = fill_from_dyr(P, c, sc, self.pss_type, OMEGA_S, pss_settings)
             self.models = {r: dict(v) for r, v in info["models"].items()}
+            self.summary = summary_lines(c.gen_ids, info["runs"], info["dropped"], Path(sc.dyr).name if sc.dyr else "dyr")
+            _say_once((sc.case, sc.dyr, sc.machine, sc.exciter, self.pss_type, bool(sc.governor)),
+                      [f"warning: {n}" for n in self.notes] + self.summary)
             self.mdata = {"H_s": info["H_s"]}
         else:
             if machine_data is None and c.name != "ieee39":

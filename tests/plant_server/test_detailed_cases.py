@@ -283,3 +283,45 @@ def test_bad_saturation_is_one_line_naming_the_record(tmp_path, s10, s12, msg):
     dyr.write_text(KUNDUR_DYR.replace("1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /\n3", f"1.8 1.7 0.3 0.55 0.25 0.2 {s10} {s12} /\n3"))
     with pytest.raises(UsageError, match=rf"bad.dyr:6: GENROU of machine '1' at bus 3: .*{msg}"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+
+
+IEEE14_RAW, IEEE14_DYR = CASES / "ieee14" / "ieee14.raw", CASES / "ieee14" / "ieee14.dyr"
+
+
+def _ieee14(tmp_path, **kw):
+    dyr = tmp_path / "ieee14_copy.dyr"          # a fresh file name: the notes are said once per process and case
+    dyr.write_text(IEEE14_DYR.read_text())
+    return Scenario(case=str(IEEE14_RAW), dyr=str(dyr), model="detailed", controller="none", fault_bus=None,
+                    trip=[], tf_s=0.1, **kw)
+
+
+def test_startup_lines_name_each_machines_models_and_dropped_records(tmp_path, capsys):
+    from plant_server.case import case_for, check_event
+    sc = _ieee14(tmp_path)
+    check_event(case_for(sc), sc)
+    DetailedPlant(sc)
+    err = capsys.readouterr().err
+    assert "--model classical takes" not in err
+    assert "dess:   GENROU saturated: 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   GENROU saturated + EXST1: 2:1\n" in err
+    assert "dess:   record not run, ESST3A (not modelled): 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, TGOV1 (--governor off): 1:1, 6:1, 8:1\n" in err
+    DetailedPlant(sc)                             # once per process
+    assert "GENROU saturated" not in capsys.readouterr().err
+    (tmp_path / "classical").mkdir()
+    dyr = tmp_path / "classical" / "ieee14_copy.dyr"
+    dyr.write_text(IEEE14_DYR.read_text())
+    sc = sc.replace(model="classical", dyr=str(dyr))
+    check_event(case_for(sc), sc)
+    assert "--model classical takes x'd, H and D from them" in capsys.readouterr().err
+
+
+def test_mapping_notes_are_warnings_and_refused_under_strict(tmp_path, capsys):
+    dyr = tmp_path / "kundur_sat.dyr"
+    dyr.write_text(KUNDUR_DYR.replace("1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /\n2", "1.8 1.7 0.3 0.55 0.25 0.2 0.09 0.38 /\n2"))
+    sc = Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", machine="twoaxis", fault_bus=None, trip=[])
+    DetailedPlant(sc)
+    assert ("dess: warning: kundur_sat.dyr: machine saturation (S10, S12) under --machine twoaxis, not modelled by "
+            "the detailed plant (ignored): 2:1\n") in capsys.readouterr().err
+    with pytest.raises(UsageError, match=r"saturation \(S10, S12\) under --machine twoaxis.*\(--strict\): 2:1"):
+        DetailedPlant(sc.replace(strict=True))
