@@ -5,21 +5,22 @@ of the line after the '/' is a comment (as PSS/E reads it: one record per '/'-en
 plants that map it (classical: ``plant_server.cases.dynamics``; detailed: plant_server.detailed):
 
     dyn[(bus, machine_id)] = {
-        "machine":  {"model": "GENROU", "Td10": ..., "Td20": ..., ..., "S12": ...},
+        "machine":  {"model": "GENROU", "line": 12, "Td10": ..., "Td20": ..., ..., "S12": ...},
         "exciter":  {"model": "IEEEX1", "TR": ..., ...},
         "pss":      {"model": "IEEEST", "MODE": ..., "BUSR": ..., "A1": ..., ...},
         "governor": {"model": "TGOV1", "R": ..., ...},
     }
 
-bus is the int bus number, machine_id the PSS/E machine id as text without quotes or blanks
+("line": the record's first line in the file, for messages about it). bus is the int bus number, machine_id the PSS/E machine id as text without quotes or blanks
 ("1", "G1"); a role is absent when the file has no record of it for that machine. Parameter
 names are PSS/E's CON/ICON names in PSS/E order (as the PSS/E model library lists them; the
 ANDES spelling for the machine constants: Td10 = T'do, Td20 = T''do, Xd1 = X'd, Xd2 = X''d,
 S10 = S(1.0), S12 = S(1.2)); values are floats (ICONs too), in pu on the MACHINE base (MBASE of
 the raw generator record) and seconds, as in the file. Nothing is converted here.
 
-Records of other models are counted in ``unsupported`` (model -> number of records): the caller
-warns once or refuses them (``--strict``). Disturbance records ANDES accepts in a dyr (Toggle,
+Records of other models are counted in ``unsupported`` (model -> number of records) and listed per
+machine in ``dyn[key]["dropped"]`` (model names, file order): the caller warns once or refuses them
+(``--strict``). Disturbance records ANDES accepts in a dyr (Toggle,
 Fault) are counted in ``ignored``: events come from the scenario.
 """
 from __future__ import annotations
@@ -117,6 +118,7 @@ def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
         mid = _unquote(toks[2])
         if model not in MODELS:
             out.unsupported[model] = out.unsupported.get(model, 0) + 1
+            out.dyn.setdefault((bus, mid), {}).setdefault("dropped", []).append(model)
             continue
         role, names = MODELS[model]
         vals = toks[3:]
@@ -134,7 +136,7 @@ def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
         if role in entry:
             raise UsageError(f"{where}: machine {mid!r} at bus {bus} has a second {role} record "
                              f"({model} after {entry[role]['model']})")
-        entry[role] = {"model": model, **dict(zip(names, nums))}
+        entry[role] = {"model": model, "line": ln, **dict(zip(names, nums))}
     return out
 
 

@@ -11,8 +11,10 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   GENROU's. Not checked against ANDES (ANDES 2.0 has no GENSAL).
 * GENCLS -> MODEL 2: constant emf behind x'_d = the raw's ZSORCE X (as ANDES), H and D from the record; no exciter
   or stabiliser even if the file gives one (a warning); a TGOV1 acts on its P_m as on any machine (as ANDES).
-* Saturation (GENROU/GENSAL S10, S12): not modelled. S10 = 0 (or S12 = 0) is no saturation, as in ANDES; other
-  values are a warning (refused with --strict).
+* Saturation (GENROU/GENSAL S10 = S(1.0), S12 = S(1.2)): quadratic S_e(psi) = B (psi - A)^2 / psi through
+  (1.0, S10), (1.2, S12) (machines.py; ANDES's ExcQuadSat), GENROU on |psi''|, GENSAL on |psi''_d|. S10 = 0 is no
+  saturation (as ANDES); S10 < 0, S12 < 0, or S10 > 0 with 1.2 S12 <= S10 (no quadratic through the points; ANDES
+  would read S12 = 0 as 1) are refused with the record's line. --machine twoaxis drops it (a warning).
 * IEEEX1 -> EXC 2 (exciters.py, DC1A) with constant regulator limits VRMIN, VRMAX (PSS/E's IEEEX1; ANDES 2.0
   declares V_t-scaled ones but integrates these), TF = TF1, E_fd saturation from (E1, SE1, E2, SE2) (none when SE1
   or SE2 is 0); SWITCH ignored.
@@ -80,7 +82,8 @@ class _Notes:
 def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
                   pss_settings: dict | None = None) -> tuple[dict, list[str]]:
     """Every row of P from ``case.dyn`` for the scenario's choices (module docstring). Returns (info, notes):
-    info = {"H_s": system-base inertia per machine, "models": {role: Counter of models in use}}."""
+    info = {"H_s": system-base inertia per machine, "models": {role: Counter of models in use},
+            "runs": per machine the models it runs, "dropped": per machine its records not run (with why)}."""
     dyn = case.dyn
     dyr_name = Path(sc.dyr).name if getattr(sc, "dyr", None) else "dyr"
     notes = _Notes(dyr_name, bool(getattr(sc, "strict", False)))
@@ -89,6 +92,9 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     n = case.n_gen
     H = np.zeros(n)
     used = {r: Counter() for r in ("machine", "exciter", "pss", "governor")}
+    runs: list[list[str]] = [[] for _ in range(n)]
+    dropped: list[list[str]] = [[f"{d} (not modelled)" for d in dyn.get(key, {}).get("dropped", [])]
+                                for key in case.gen_ids]
     if pss_type == "pss4b":
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
     else:
@@ -101,32 +107,47 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
                         omega_s, notes)
-        used["machine"][m["model"] + (" as two-axis" if P[L.P_MODEL, k] == 1.0 else "")] += 1
+        mname = m["model"] + (" as two-axis" if P[L.P_MODEL, k] == L.MODEL_TWOAXIS else "")
+        used["machine"][mname] += 1
+        runs[k].append(mname + (" saturated" if P[L.P_MSB, k] else ""))
         classical = m["model"] == "GENCLS"
         for role in ("exciter", "pss"):
             if classical and role in rec:
                 notes.add(f"{rec[role]['model']} on a GENCLS machine", key)
+                dropped[k].append(f"{rec[role]['model']} (GENCLS machine)")
         exc = rec.get("exciter")
-        P[L.P_EXC, k] = 0.0
+        P[L.P_EXC, k] = L.EXC_NONE
         if exc is not None and not classical and sc.exciter != "none":
             _exciter(P, k, key, exc, notes)
             used["exciter"][exc["model"]] += 1
+            runs[k].append(exc["model"])
+        elif exc is not None and not classical:
+            dropped[k].append(f"{exc['model']} (--exciter none)")
         pss = rec.get("pss")
         if pss_type == "pss1a":
-            P[L.P_PSS, k] = 0.0
-            if pss is not None and not classical and P[L.P_EXC, k] != 0.0:
+            P[L.P_PSS, k] = L.PSS_NONE
+            if pss is not None and not classical and P[L.P_EXC, k] != L.EXC_NONE:
                 _ieeest(P, k, key, pss, notes)
                 used["pss"]["IEEEST"] += 1
+                runs[k].append("IEEEST")
+            elif pss is not None and not classical:
+                dropped[k].append(f"{pss['model']} (no exciter)")
         elif pss_type == "pss4b":
-            if P[L.P_EXC, k] == 0.0:
-                P[L.P_PSS, k] = 0.0
+            if P[L.P_EXC, k] == L.EXC_NONE:
+                P[L.P_PSS, k] = L.PSS_NONE
             else:
                 used["pss"]["PSS4B (dess settings)"] += 1
+                runs[k].append("PSS4B (dess settings)")
+        if pss is not None and not classical and pss_type != "pss1a":
+            dropped[k].append(f"{pss['model']} (--pss {pss_type})")
         gov = rec.get("governor")
-        P[L.P_GOV, k] = 0.0
+        P[L.P_GOV, k] = L.GOV_NONE
         if gov is not None and sc.governor:
             _tgov1(P, k, key, gov, mb[k] / sb)
             used["governor"]["TGOV1"] += 1
+            runs[k].append(gov["model"])
+        elif gov is not None:
+            dropped[k].append(f"{gov['model']} (--governor off)")
     out = notes.lines()
     n_ieeest = sum(1 for r in dyn.values() if r.get("pss", {}).get("model") == "IEEEST")
     if n_ieeest and pss_type != "pss1a":
@@ -137,7 +158,25 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     if sc.exciter == "dc1a":
         out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
                    "(--exciter none removes them)")
-    return {"H_s": H, "models": used}, out
+    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped}, out
+
+
+def summary_lines(gen_ids, runs, dropped, dyr_name: str) -> list[str]:
+    """The startup lines of a dyr case: machines grouped by the models they run, then by the records they do not
+    (bus:id lists, every machine named)."""
+    def who(keys):
+        return ", ".join(f"{b}:{m}" for b, m in keys)
+    out = [f"detailed model from {dyr_name}, machines (bus:id) by the models they run:"]
+    groups: dict = {}
+    for key, r in zip(gen_ids, runs):
+        groups.setdefault(" + ".join(r), []).append(key)
+    out += [f"  {combo}: {who(keys)}" for combo, keys in groups.items()]
+    off: dict = {}
+    for key, d in zip(gen_ids, dropped):
+        for what in d:
+            off.setdefault(what, []).append(key)
+    out += [f"  record not run, {what}: {who(keys)}" for what, keys in off.items()]
+    return out
 
 
 def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
@@ -154,7 +193,7 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
         x = zx * z
         if not x > 0:
             raise UsageError(f"dyr: GENCLS {_name(key)} has ZSORCE X = {zx:g} in the raw: must be positive")
-        P[L.P_MODEL, k] = 2.0
+        P[L.P_MODEL, k] = L.MODEL_GENCLS
         for r in (L.P_XD, L.P_XQ, L.P_XD1, L.P_XQ1, L.P_XD2, L.P_XQ2, L.P_XDI, L.P_XQI, L.P_XN):
             P[r, k] = x
         P[L.P_XL, k] = 0.0
@@ -174,16 +213,21 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     for name in ("Td10", "Td20", "Tq20") + (("Tq10",) if model == "GENROU" else ()):
         if not m[name] > 0:
             raise UsageError(f"dyr: {model} {_name(key)} has {name} = {m[name]:g}: must be positive")
-    if m["S10"] != 0 and m["S12"] != 0:
-        notes.add("machine saturation (S10, S12)", key)
+    sa, sb = _saturation(key, m, notes.dyr)
+    if sb and choice == "twoaxis":
+        notes.add("machine saturation (S10, S12) under --machine twoaxis", key)
+        sa = sb = 0.0
+    P[L.P_MSA, k], P[L.P_MSB, k] = sa, sb
+    P[L.P_GQD, k] = (xq - xl) / (xd - xl) if model == "GENROU" else 0.0
+    P[L.P_SATD, k] = 1.0 if model == "GENSAL" else 0.0
     P[L.P_XD, k], P[L.P_XQ, k], P[L.P_XD1, k], P[L.P_XQ1, k] = xd, xq, xd1, xq1
     P[L.P_XD2, k], P[L.P_XQ2, k], P[L.P_XL, k] = xd2, xq2, xl
     P[L.P_TD10, k], P[L.P_TQ10, k], P[L.P_TD20, k], P[L.P_TQ20, k] = m["Td10"], tq10, m["Td20"], m["Tq20"]
     if choice == "twoaxis":
-        P[L.P_MODEL, k] = 1.0
+        P[L.P_MODEL, k] = L.MODEL_TWOAXIS
         xdi, xqi = xd1, xq1
     else:
-        P[L.P_MODEL, k] = 0.0
+        P[L.P_MODEL, k] = L.MODEL_GENROU
         P[L.P_GD1, k] = (xd2 - xl) / (xd1 - xl)
         P[L.P_GQ1, k] = (xq2 - xl) / (xq1 - xl)
         P[L.P_GD2, k] = (xd1 - xd2) / (xd1 - xl) ** 2
@@ -193,6 +237,25 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     P[L.P_XN, k] = 2.0 / (1.0 / xdi + 1.0 / xqi)
     P[L.P_KAPPA, k] = 0.5 * (1.0 / xdi - 1.0 / xqi)
     return m["H"] * zi
+
+
+def _where(key, rec, dyr: str) -> str:
+    """``file:line: MODEL of machine 'id' at bus b`` for a message about one record."""
+    return f"{dyr}:{rec.get('line', '?')}: {rec['model']} of {_name(key)}"
+
+
+def _saturation(key, m, dyr: str) -> tuple[float, float]:
+    """(A, B) of the machine's quadratic saturation from S10, S12 (module docstring); (0, 0) for none."""
+    s10, s12 = m["S10"], m["S12"]
+    if s10 < 0 or s12 < 0:
+        raise UsageError(f"{_where(key, m, dyr)}: saturation S(1.0) = {s10:g}, S(1.2) = {s12:g}: must not be negative")
+    if s10 == 0:
+        return 0.0, 0.0
+    if not 1.2 * s12 > s10:
+        raise UsageError(f"{_where(key, m, dyr)}: saturation S(1.0) = {s10:g}, S(1.2) = {s12:g}: no quadratic "
+                         f"saturation passes through them (needs 1.2 S(1.2) > S(1.0))")
+    a, b = quad_saturation(1.0, s10, 1.2, s12)
+    return float(a), float(b)
 
 
 def _positive(key, model, e, *names):
@@ -211,7 +274,7 @@ def _exciter(P, k, key, e, notes) -> None:
         e = {**e, "TB": 0.0, "TC": 0.0, "TF1": e["TF"], "VRMAX": e["VRMAX"] or 999.0}
     if model in ("IEEEX1", "IEEET1"):
         _positive(key, model, e, "KA", "TA", "TE", "TF1")
-        P[L.P_EXC, k] = 2.0
+        P[L.P_EXC, k] = L.EXC_DC1A
         P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
         P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VRMAX"], e["VRMIN"]
         P[L.P_KE, k], P[L.P_TE, k], P[L.P_KF, k], P[L.P_TF, k] = e["KE"], e["TE"], e["KF"], e["TF1"]
@@ -220,7 +283,7 @@ def _exciter(P, k, key, e, notes) -> None:
         elif e["SE1"] or e["SE2"]:
             notes.add(f"{model} saturation with one point at zero", key)
         return
-    P[L.P_EXC, k] = 1.0
+    P[L.P_EXC, k] = L.EXC_STATIC
     if model == "SEXS":
         _positive(key, model, e, "K", "TE")
         P[L.P_TB, k], P[L.P_TC, k] = e["TB"], e["TATB"] * e["TB"]
@@ -263,7 +326,7 @@ def _ieeest(P, k, key, s, notes) -> None:
     if s["VCU"] != 0 or s["VCL"] != 0:
         notes.add("IEEEST output cut-off VCU/VCL", key)
     _positive(key, "IEEEST", s, "T6")
-    P[L.P_PSS, k] = 2.0
+    P[L.P_PSS, k] = L.PSS_PSS1A
     P[L.P_KS, k] = s["KS"] * s["T5"] / s["T6"]
     P[L.P_TW, k] = s["T6"]
     P[L.P_T1, k], P[L.P_T2, k], P[L.P_T3, k], P[L.P_T4, k] = s["T1"], s["T2"], s["T3"], s["T4"]
@@ -272,7 +335,7 @@ def _ieeest(P, k, key, s, notes) -> None:
 
 def _tgov1(P, k, key, g, zi) -> None:
     _positive(key, "TGOV1", g, "R", "T1", "T3")
-    P[L.P_GOV, k] = 1.0
+    P[L.P_GOV, k] = L.GOV_TGOV1
     P[L.P_KGOV, k] = zi / g["R"]
     P[L.P_GT1, k], P[L.P_GT2, k], P[L.P_GT3, k] = g["T1"], g["T2"], g["T3"]
     P[L.P_GVMAX, k], P[L.P_GVMIN, k] = g["VMAX"] * zi, g["VMIN"] * zi

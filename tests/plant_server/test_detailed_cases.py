@@ -203,3 +203,125 @@ def test_ieeet1_is_ieeex1_without_its_lead_lag():
     a, b = DetailedPlant(_npcc_dess("full")), DetailedPlant(_npcc_dess("ieeet1"))
     assert b.models["exciter"] == {"IEEET1": 24}
     assert np.array_equal(a.P, b.P)
+
+
+def test_pss4b_band_limits_are_not_the_exciters_input_limits(tmp_path):
+    """PSS4B's intermediate-band limit (0.15 pu) has its own parameter row: it used to share one with the exciter
+    input limiter (EXST1/ESST1A VIMAX, 1e9 elsewhere) and took that value on a dyr case. Low band driven to +0.075,
+    intermediate band to its negative limit: V_s = 0.075 - 0.15 on every machine with an exciter."""
+    from plant_server.detailed.pss import pss_output_and_derivs
+    dyr = tmp_path / "kundur_mixed.dyr"
+    dyr.write_text(KUNDUR_DYR)
+    p = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", controller="none", pss="pss4b",
+                               fault_bus=None, trip=[], tf_s=0.1))
+    X = np.zeros_like(p.X)
+    X[L.PSS0 + 1] = 10.0                          # band L lag state: k_L s2 far beyond +V_LMAX
+    X[L.PSS0 + 3] = -10.0                         # band I: far beyond -V_IMAX
+    DX = np.zeros_like(X)
+    vs = [pss_output_and_derivs(X, p.P, i, 0.0, DX) for i in range(3)]
+    assert vs == pytest.approx([0.075 - 0.15] * 3)
+
+
+def test_layout_is_derived_from_the_names():
+    """Every state, parameter and kind is a name; rows and codes are their positions (no hand numbering)."""
+    from dess.config.scenario import PSS_TYPES
+    assert [getattr(L, "P_" + n) for n in L.PARAM_NAMES] == list(range(L.NP))
+    assert [getattr(L, n) for n in L.STATE_NAMES] == list(range(L.NV))
+    assert L.KINDS["PSS"] == PSS_TYPES
+    assert (L.code("EXC", "dc1a"), L.EXC_DC1A, L.kind("MODEL", L.MODEL_GENCLS)) == (2.0, 2.0, "gencls")
+    with pytest.raises(ValueError, match="unknown EXC kind 'x' \\(none, static, dc1a"):
+        L.code("EXC", "x")
+
+
+# Single models against ANDES on Kundur (validation/andes_models.py: the four GENROU of kundur_full.dyr, no exciter,
+# no governor, plus the variant's model on every machine; fault at bus 7 at 0.5 s, cleared with 7-8:1 opened).
+def _models_run(variant, tmp_path, **kw):
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
+    import andes_models as AM
+    sc = Scenario(case=str(AM.RAW), dyr=str(AM.variant_dyr(variant, tmp_path)), model="detailed", controller="none",
+                  governor=True, fault_bus=AM.FAULT_BUS, trip=[list(AM.TRIP)], t_fault_s=AM.T_FAULT,
+                  clear_s=AM.CLEAR.get(variant, 0.1), fault_x_pu=AC_FAULT_XF, tf_s=AM.TF, **kw)
+    return run(sc)
+
+
+AC_FAULT_XF = 1e-8
+
+
+def _models_difference_deg(variant, r):
+    import pandas as pd
+    ref = pd.read_csv(DATA / f"andes_kundur_{variant}.csv", comment="#")
+    t = ref["t_s"].to_numpy()
+    ours = np.column_stack([np.interp(t, r.t, r.delta[:, i]) for i in range(r.delta.shape[1])])
+    return np.abs(np.degrees(ours - ref[[c for c in ref.columns if c.startswith("delta_")]].to_numpy()))
+
+
+def test_genrou_saturation_matches_andes_on_kundur(tmp_path):
+    """GENROU S(1.0) = 0.09, S(1.2) = 0.38 on Kundur's four machines: initial rotor angles within 1e-4 deg of ANDES's
+    (measured 5e-5; saturation moves them by 2.6-2.8 deg), the 5-s swing within 0.05 deg (measured 0.016; without
+    saturation dess is 218 deg away: the machines separate)."""
+    p, r = _models_run("sat", tmp_path)
+    assert p.init_residual < 1e-9 and not p.notes
+    assert np.all(p.P[L.P_MSB] > 0) and np.all(p.P[L.P_GQD] > 0)
+    d = _models_difference_deg("sat", r)
+    assert d[0].max() < 1e-4
+    assert d.max() < 0.05
+    p0 = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(_plain_dyr(tmp_path)), model="detailed",
+                                fault_bus=None, trip=[]))
+    assert np.degrees(np.abs(p0.X[L.DELTA] - p.X[L.DELTA])).min() > 2.5
+
+
+def _plain_dyr(tmp_path):
+    import andes_models as AM
+    return AM.variant_dyr("plain", tmp_path)
+
+
+@pytest.mark.parametrize("s10,s12,msg", [(0.09, 0.0, "no quadratic"), (0.2, 0.1, "no quadratic"),
+                                         (-0.1, 0.3, "must not be negative")])
+def test_bad_saturation_is_one_line_naming_the_record(tmp_path, s10, s12, msg):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(KUNDUR_DYR.replace("1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /\n3", f"1.8 1.7 0.3 0.55 0.25 0.2 {s10} {s12} /\n3"))
+    with pytest.raises(UsageError, match=rf"bad.dyr:6: GENROU of machine '1' at bus 3: .*{msg}"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+
+
+IEEE14_RAW, IEEE14_DYR = CASES / "ieee14" / "ieee14.raw", CASES / "ieee14" / "ieee14.dyr"
+
+
+def _ieee14(tmp_path, **kw):
+    dyr = tmp_path / "ieee14_copy.dyr"          # a fresh file name: the notes are said once per process and case
+    dyr.write_text(IEEE14_DYR.read_text())
+    return Scenario(case=str(IEEE14_RAW), dyr=str(dyr), model="detailed", controller="none", fault_bus=None,
+                    trip=[], tf_s=0.1, **kw)
+
+
+def test_startup_lines_name_each_machines_models_and_dropped_records(tmp_path, capsys):
+    from plant_server.case import case_for, check_event
+    sc = _ieee14(tmp_path)
+    check_event(case_for(sc), sc)
+    DetailedPlant(sc)
+    err = capsys.readouterr().err
+    assert "--model classical takes" not in err
+    assert "dess:   GENROU saturated: 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   GENROU saturated + EXST1: 2:1\n" in err
+    assert "dess:   record not run, ESST3A (not modelled): 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, TGOV1 (--governor off): 1:1, 6:1, 8:1\n" in err
+    DetailedPlant(sc)                             # once per process
+    assert "GENROU saturated" not in capsys.readouterr().err
+    (tmp_path / "classical").mkdir()
+    dyr = tmp_path / "classical" / "ieee14_copy.dyr"
+    dyr.write_text(IEEE14_DYR.read_text())
+    sc = sc.replace(model="classical", dyr=str(dyr))
+    check_event(case_for(sc), sc)
+    assert "--model classical takes x'd, H and D from them" in capsys.readouterr().err
+
+
+def test_mapping_notes_are_warnings_and_refused_under_strict(tmp_path, capsys):
+    dyr = tmp_path / "kundur_sat.dyr"
+    dyr.write_text(KUNDUR_DYR.replace("1.8 1.7 0.3 0.55 0.25 0.2 0.0 0.0 /\n2", "1.8 1.7 0.3 0.55 0.25 0.2 0.09 0.38 /\n2"))
+    sc = Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", machine="twoaxis", fault_bus=None, trip=[])
+    DetailedPlant(sc)
+    assert ("dess: warning: kundur_sat.dyr: machine saturation (S10, S12) under --machine twoaxis, not modelled by "
+            "the detailed plant (ignored): 2:1\n") in capsys.readouterr().err
+    with pytest.raises(UsageError, match=r"saturation \(S10, S12\) under --machine twoaxis.*\(--strict\): 2:1"):
+        DetailedPlant(sc.replace(strict=True))
