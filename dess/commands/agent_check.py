@@ -31,13 +31,18 @@ def _check_handler(args) -> int:
 
 
 def _schemas_handler(args) -> int:
+    from dess.config.errors import UsageError
     from dess.runtime import schemas
     if args.check:
         bad = schemas.differences(args.out)
         for name in bad:
             sys.stderr.write(f"dess schemas: {args.out}/{name} differs from the wire module\n")
         return 1 if bad else 0
-    for path in schemas.export(args.out):
+    try:
+        paths = schemas.export(args.out)
+    except OSError as e:           # an unwritable --out (/proc/x, a file, no permission)
+        raise UsageError(f"cannot write schemas into {args.out}: {e.strerror or e}") from None
+    for path in paths:
         sys.stdout.write(f"{path}\n")
     return 0
 

@@ -398,7 +398,10 @@ def launch(o: LaunchOptions) -> int:
     t_start = time.monotonic()
     sc, g, popts, out = _prepare(o)
     run = popts.run
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:           # an unwritable --logs (/proc/x, a file, no permission)
+        raise UsageError(f"cannot create the run folder {out}: {e.strerror or e}") from None
     scen_path = out / "scenario.json"
     atomic_write_json(scen_path, sc.to_dict())
     from dess.config.files import atomic_write_text
