@@ -122,16 +122,36 @@ def _replay(args) -> int:
         if bad:
             raise UsageError(f"--verify publishes nothing: {', '.join(bad)} "
                              f"{'does' if len(bad) == 1 else 'do'} not apply")
+        from dess.log.verify import segment_of
         log = open_log(args.log)
+        seg = segment_of(log)
+        if seg is not None:
+            raise UsageError(seg)
         _warn_lost(log, "replay")
         r = verify(log, args.run)
+        ext = r["external_agents"]
+        ext_s = (f"; agent{'s' if len(ext) > 1 else ''} {', '.join(map(str, ext))} external "
+                 f"(not dess agents: no used map), {r['external_setpoints']} setpoints not "
+                 f"checked" if ext else "")
         if r["checked"] == 0:
             why = "; ".join(r["unchecked_reasons"][:3]) or "no setpoint could be checked"
-            raise UsageError(f"{log.path}: none of {r['setpoints']} setpoints could be checked: {why}")
+            raise UsageError(f"{log.path}: none of {r['setpoints']} setpoints could be checked: "
+                             f"{why}{ext_s}")
         if args.json:
             sys.stdout.write(_dump(r) + "\n")
         for reason in r["unchecked_reasons"]:
             sys.stderr.write(f"dess replay: unchecked: {reason}\n")
+        if ext:
+            sys.stderr.write(f"dess replay: not fully verified: agent{'s' if len(ext) > 1 else ''} "
+                             f"{', '.join(map(str, ext))} sent setpoints without a used map (not "
+                             f"dess agents): their inputs are unknown, their "
+                             f"{r['external_setpoints']} setpoints are not checked\n")
+        for why, g in r["ignored"].items():
+            sys.stderr.write(f"dess replay: ignored by the plant: {g['setpoints']} {why} "
+                             f"setpoint{'s' if g['setpoints'] > 1 else ''} ({g['why']}; "
+                             f"{g['not_reproduced']} not the law's output): not checked\n")
+        n_ign = sum(g["setpoints"] for g in r["ignored"].values())
+        ign_s = f"; {n_ign} ignored by the plant (not checked)" if n_ign else ""
         trunc = "" if log.complete else " (log truncated)"
         rate = r["messages_per_s"]
         rate_s = f", {rate:,.0f} msgs/s" if rate else ""
@@ -155,14 +175,16 @@ def _replay(args) -> int:
             if not args.json:
                 sys.stdout.write(f"verify FAILED: first mismatch {r['first_mismatch_line']}; "
                                  f"{r['mismatches']} of {r['checked']} setpoints differ"
-                                 f"{unchecked}\n")
+                                 f"{unchecked}{ign_s}{ext_s}\n")
             return 1
         if not args.json:
             s0, s1 = r["steps"]
-            sys.stdout.write(f"verify OK: {r['checked']} of {r['setpoints']} setpoints of "
+            part = "verify OK (partly: external agents)" if ext else "verify OK"
+            sys.stdout.write(f"{part}: {r['checked']} of {r['setpoints']} setpoints of "
                              f"{len(r['agents'])} agents reproduced bit for bit (run {r['run']}, "
-                             f"controller {r['controller']}, steps {s0}-{s1}){unchecked}; "
-                             f"{r['messages']} messages in {r['elapsed_s']:.3f} s{rate_s}{trunc}\n")
+                             f"controller {r['controller']}, steps {s0}-{s1}){unchecked}{ign_s}"
+                             f"{ext_s}; {r['messages']} messages in {r['elapsed_s']:.3f} s"
+                             f"{rate_s}{trunc}\n")
         return 0
 
     # ---- publish

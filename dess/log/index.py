@@ -93,6 +93,10 @@ class RunMessages:
     bad: int = 0                                        # rejected (see rejections)
     rejections: intake.Rejections = field(default_factory=intake.Rejections)
     duplicates: int = 0
+    # log positions (index in log.messages), for telling what the plant used from what it ignored
+    setpoint_pos: dict = field(default_factory=lambda: defaultdict(list))  # (i, k) -> [pos, ...]
+    meas_at: dict = field(default_factory=dict)         # k -> position of the first meas of step k
+    status_at: dict = field(default_factory=dict)       # k -> position of the first status of step k
 
 
 def runs_in(log: LogData) -> list[str]:
@@ -125,7 +129,7 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
     continue the plant's status stream (:class:`dess.runtime.intake.StatusStream`)."""
     rm = RunMessages(run)
     stream = intake.StatusStream(run, n_steps, rm.rejections)
-    for topic, _log_ns, _pub_ns, payload in log.messages:
+    for pos, (topic, _log_ns, _pub_ns, payload) in enumerate(log.messages):
         try:
             r, kind, i = wire.parse_key(topic)
         except wire.WireError:
@@ -147,6 +151,7 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
                 continue
         rm.counts[kind] += 1
         if kind == "meas":
+            rm.meas_at.setdefault(msg["k"], pos)
             key = (i, msg["k"])
             if key in rm.meas:
                 rm.duplicates += 1
@@ -154,6 +159,7 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
                 rm.meas[key] = msg
         elif kind == "setpoint":
             rm.setpoints[(i, msg["k"])].append(msg)
+            rm.setpoint_pos[(i, msg["k"])].append(pos)
             if "used" in msg:                    # the used map rides in the setpoint
                 rm.used.setdefault((i, msg["k"]), msg)
         elif kind == "used":                     # older logs: a message of its own
@@ -163,6 +169,7 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
             else:
                 rm.used[key] = msg
         elif kind == "status":
+            rm.status_at.setdefault(msg["k"], pos)
             rm.status.append((msg, msg))          # (decoded, as the fields the report reads)
     return rm
 

@@ -35,7 +35,28 @@ the sequence of calls the agent made:
   from a fresh controller, as a new process starts, and continuing - and the hypothesis that
   reproduces the recorded setpoint of that step is kept (without a setpoint: the fresh one).
 
+What is checked is what the plant used: of the setpoints recorded for agent i at step k, the
+first one inside the plant's window of step k (after the plant's first ``meas`` of step k, before
+its ``status`` of step k, widened by two steps for the recorder's reordering: :func:`classify`), as :class:`plant_server.gate.SetpointGate` keeps
+the first setpoint of the open step. The others were ignored by the plant and are reported
+apart, by reason (``late``: recorded after the plant had moved on; ``duplicate``: a second one in the
+window; ``future``: before the plant opened the step), with how many of them the law does not
+reproduce; they never make verify fail (a late or repeated setpoint from an authorised
+identity - an attacker's or a slow agent's - did not change the run). The used map, the
+``rejected`` counter and the restart test are taken from the used setpoint. The order is the
+recorder's receive order, the plant's but for two messages arriving at the same instant from two
+sessions. Limitation: a step is replayed if any setpoint of it was recorded, so an injected
+setpoint for a step the agent itself skipped (real time) steps the replayed controller once too
+often.
+
+An agent whose setpoints carry no ``used`` map while other agents' do is not a dess agent (an
+*external* agent: every dess agent sends one): its inputs cannot be known, so it is named in
+``external_agents`` and not checked; the others are. One segment file of a segmented log given
+alone (:func:`segment_of`) is refused: its controllers' state at its start is in the earlier
+segments.
+
 Bit for bit: ``P_s`` is compared as IEEE-754 bits (so ``-0.0 != 0.0``) and ``saturated`` as a
+bool.
 """
 from __future__ import annotations
 
@@ -89,12 +110,100 @@ def _dead_steps(rm: RunMessages) -> dict[int, list[int]]:
     return {i: sorted(v) for i, v in out.items()}
 
 
+# why the plant ignored a recorded setpoint (plant_server/gate.py SetpointGate.offer)
+IGNORED = {
+    "late": "recorded after the plant had moved on from its step",
+    "duplicate": "a second setpoint of the same agent and step (the plant keeps the first)",
+    "future": "recorded before the plant opened its step (the plant refuses it)",
+}
+
+
+# The recorder's receive order is not the plant's: in a lockstep run on a loaded host a
+# setpoint(k) is recorded up to one step after the plant's status(k) (measured: 4 runs of
+# 60 steps, 2 cores, at most 1 status of a later step before it). A setpoint is only called
+# late (or future) when it is recorded beyond this many steps of that slack.
+ORDER_SLACK_STEPS = 2
+
+
+def classify(rm: RunMessages, i: int, k: int) -> list[str]:
+    """For each recorded setpoint of agent i at step k (log order): ``"used"`` (the first one
+    recorded inside the plant's window of step k, widened by :data:`ORDER_SLACK_STEPS` on both
+    sides: not before the plant's first meas of step k - slack, not after its status of step
+    k + slack) or why the plant ignored it (a key of :data:`IGNORED`). Without those messages
+    in the log (older logs, a gap, the last steps) that side of the window is open."""
+    open_at = rm.meas_at.get(k - ORDER_SLACK_STEPS) if k >= ORDER_SLACK_STEPS else None
+    close_at = rm.status_at.get(k + ORDER_SLACK_STEPS)
+    out, have = [], False
+    for pos in rm.setpoint_pos.get((i, k), []):
+        if open_at is not None and pos < open_at:
+            out.append("future")
+        elif close_at is not None and pos > close_at:
+            out.append("late")
+        elif have:
+            out.append("duplicate")
+        else:
+            out.append("used")
+            have = True
+    return out
+
+
+def _used_map(rm: RunMessages, i: int, k: int, sps: list, kinds: list):
+    """The ``used`` record of agent i at step k: that of the setpoint the plant used, else of
+    the first ignored one that has one, else an older log's ``used`` message."""
+    order = [m for m, c in zip(sps, kinds) if c == "used"] + \
+            [m for m, c in zip(sps, kinds) if c != "used"]
+    for m in order:
+        if "used" in m:
+            return m
+    return rm.used.get((i, k))
+
+
+def external_agents(rm: RunMessages) -> list[int]:
+    """Agents whose setpoints carry no ``used`` map (and no older-log ``used`` message) while
+    other agents' do: not dess agents (every dess agent sends its ``used`` map), so their inputs,
+    and hence their law, cannot be replayed."""
+    with_used = {i for (i, _k), sps in rm.setpoints.items() if any("used" in m for m in sps)}
+    with_used |= {i for i, _k in rm.used}
+    if not with_used:
+        return []
+    return sorted({i for i, _k in rm.setpoints} - with_used)
+
+
+def segment_of(log: LogData) -> str | None:
+    """If ``log`` is one segment file of a segmented log (``run-003.mcap`` given alone), a line
+    saying so; else None. A segment is a file with the writer's ``dess.segment`` record named
+    ``<base stem>-NNN``, whose index is above 0 or beside which other segments of its log lie."""
+    from pathlib import Path
+
+    from dess.log.writer import SEGMENT_RECORD, segment_files, segment_path
+    rec = log.metadata.get(SEGMENT_RECORD)
+    if rec is None or len(log.files) != 1:
+        return None
+    p = Path(log.files[0])
+    try:
+        index = int(rec.get("index", ""))
+    except ValueError:
+        return None
+    base = p.with_name(rec.get("base") or "run.mcap")
+    if segment_path(base, index).name != p.name:
+        return None
+    files = segment_files(base)
+    if index == 0 and len(files) <= 1:
+        return None                        # the whole log is this one segment
+    where = (f"{len(files)} files of this log are in {p.parent}" if len(files) > 1 else
+             f"the other segments of {base.name} are not beside it")
+    return (f"{p} is segment {index} of the log {base.name} ({where}): its controllers' state "
+            f"at its start is in the earlier segments; verify the whole log ({base} or {p.parent})")
+
+
 def verify(log: LogData, run: str | None = None) -> dict:
     """Re-run every agent's control law on its recorded inputs (see the module docstring).
 
     Returns a dict: ``ok`` (no mismatch), ``checked``, ``setpoints``, ``mismatches``,
-    ``first_mismatch`` (dict or None), ``unchecked`` / ``unchecked_reasons``, per-agent counts,
-    ``elapsed_s``. UsageError if the log lacks what verification needs."""
+    ``first_mismatch`` (dict or None), ``unchecked`` / ``unchecked_reasons``, ``ignored``
+    (setpoints the plant ignored, by reason, and how many of them the law does not reproduce),
+    ``external_agents``, per-agent counts, ``elapsed_s``. UsageError if the log lacks what
+    verification needs."""
     from agents.core import AgentCore
     from agents.plugins import resolve
 
@@ -113,14 +222,21 @@ def verify(log: LogData, run: str | None = None) -> dict:
     dead = _dead_steps(rm)
     logged = {msg["k"] for msg, _raw in rm.status}   # steps the recording holds (gaps:
     #                                                     a recorder restarted mid-run)
-    agents = sorted({i for i, _k in rm.setpoints} | {i for i, _k in rm.used})
+    external = external_agents(rm)
+    agents = sorted(({i for i, _k in rm.setpoints} | {i for i, _k in rm.used}) - set(external))
     first: Mismatch | None = None
     n_mis = 0
     n_checked = 0
     n_unchecked = 0
+    ignored: dict[str, int] = defaultdict(int)        # reason -> setpoints
+    ignored_off: dict[str, int] = defaultdict(int)    # reason -> of which the law differs
     reasons: dict[int, str] = {}
     per_agent = {}
     restarts = {}
+
+    def same(m, P_s, sat) -> bool:
+        return _bits(m["P_s"]) == _bits(P_s) and m["saturated"] == sat
+
     for i in agents:
         steps = sorted({k for (a, k) in rm.setpoints if a == i} | {k for (a, k) in rm.used if a == i})
         core = AgentCore(i, sc, [])          # neighbours only matter for step(), not compute()
@@ -128,10 +244,16 @@ def verify(log: LogData, run: str | None = None) -> dict:
         prev_k = None
         prev_rej = None
         n_restart = 0
-        a_checked = a_mis = a_unchecked = 0
+        a_checked = a_mis = a_unchecked = a_ignored = 0
         dsteps = dead.get(i, [])
         for k in steps:
-            sps = rm.setpoints.get((i, k), [])
+            all_sps = rm.setpoints.get((i, k), [])
+            kinds = classify(rm, i, k)
+            sps = [m for m, c in zip(all_sps, kinds) if c == "used"]    # what the plant used
+            off = [(m, c) for m, c in zip(all_sps, kinds) if c != "used"]
+            a_ignored += len(off)
+            for _m, c in off:
+                ignored[c] += 1
             if lost_at is not None:
                 a_unchecked += len(sps)
                 continue
@@ -144,25 +266,28 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 a_unchecked += len(sps)
                 continue
             # a restarted agent (new process) starts from a fresh controller
-            rej = next((m["rejected"] for m in sps if "rejected" in m), None)
+            ref = sps[0] if sps else (all_sps[0] if all_sps else None)
+            rej = ref.get("rejected") if ref is not None else None
             suspect = prev_k is not None and (
                 any(prev_k <= d < k for d in dsteps)
                 or (rej is not None and prev_rej is not None and rej < prev_rej))
             prev_k = k
             if rej is not None:
                 prev_rej = rej
-            u = rm.used.get((i, k))
+            u = _used_map(rm, i, k, all_sps, kinds)
             own_k = k
             if u is not None and str(i) in u["used"] and u["used"][str(i)] is None:
                 # the agent had never heard its own generator (impaired own link): it sent 0
                 # without stepping its controller (agents/agent.py, dess/studies/simulate.py ImpairedBus)
                 for m in sps:
                     a_checked += 1
-                    if _bits(m["P_s"]) != _bits(0.0) or m["saturated"]:
+                    if not same(m, 0.0, False):
                         a_mis += 1
                         bad = Mismatch(i, k, m["t"], "P_s", m["P_s"], 0.0)
                         if first is None or (bad.step, bad.agent) < (first.step, first.agent):
                             first = bad
+                for m, c in off:
+                    ignored_off[c] += not same(m, 0.0, False)
                 continue
             if u is not None and str(i) in u["used"]:
                 own_k = u["used"][str(i)]
@@ -197,14 +322,15 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 cont = copy.deepcopy(core)
                 P_f, sat_f = fresh.compute(own, vals)
                 P_c, sat_c = cont.compute(own, vals)
-                ref = sps[0] if sps else None
-                if ref is not None and _bits(ref["P_s"]) == _bits(P_c) and ref["saturated"] == sat_c:
+                if ref is not None and same(ref, P_c, sat_c):
                     core, P_s, sat = cont, P_c, sat_c
                 else:
                     core, P_s, sat = fresh, P_f, sat_f
                     n_restart += 1
             else:
                 P_s, sat = core.compute(own, vals)
+            for m, c in off:                  # ignored by the plant: counted, never a mismatch
+                ignored_off[c] += not same(m, P_s, sat)
             for m in sps:
                 a_checked += 1
                 bad = None
@@ -221,9 +347,14 @@ def verify(log: LogData, run: str | None = None) -> dict:
         n_unchecked += a_unchecked
         restarts[i] = n_restart
         per_agent[str(i)] = {"steps": len(steps), "checked": a_checked, "mismatches": a_mis,
-                             "unchecked": a_unchecked, "restarts": n_restart}
+                             "unchecked": a_unchecked, "ignored": a_ignored,
+                             "restarts": n_restart}
     n_sp = sum(len(v) for v in rm.setpoints.values())
-    ks = [k for (_i, k) in rm.setpoints]
+    n_ext = sum(len(v) for (i, _k), v in rm.setpoints.items() if i in external)
+    for i in external:
+        per_agent[str(i)] = {"external": True,
+                             "setpoints": sum(len(v) for (a, _k), v in rm.setpoints.items() if a == i)}
+    ks = [k for (i, k) in rm.setpoints if i not in external]
     elapsed = time.perf_counter() - t0
     revisions = None
     if n_mis:                 # a code change since the recording is the usual explanation
@@ -233,10 +364,13 @@ def verify(log: LogData, run: str | None = None) -> dict:
     out = {
         "log": log.path, "run": run, "complete": log.complete, "lost": log.lost,
         "controller": sc.controller, "agents": agents,
+        "external_agents": external, "external_setpoints": n_ext,
         "steps": [min(ks), max(ks)] if ks else None,
         "messages": len(log.messages), "setpoints": n_sp, "checked": n_checked,
         "mismatches": n_mis, "unchecked": n_unchecked,
         "unchecked_reasons": [reasons[i] for i in sorted(reasons)],
+        "ignored": {c: {"setpoints": ignored[c], "not_reproduced": ignored_off[c],
+                        "why": IGNORED[c]} for c in IGNORED if ignored[c]},
         "first_mismatch": first.as_dict() if first else None,
         "first_mismatch_line": first.line() if first else None,
         "ok": n_mis == 0 and n_checked > 0,

@@ -48,12 +48,16 @@ def runtime_log(tmp_path_factory):
 
 def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
               drop_used=False, legacy_used=False, no_scenario=False, restart=None,
-              restart_dead=True, chunk_size=4096):
+              restart_dead=True, chunk_size=4096, inject=None, external=()):
     """Lockstep run in process, published as the runtime publishes it, recorded with
     McapRecorder. ``restart={i: k}``: agent i restarts (fresh AgentCore) at step k, listed dead
     in the status of step k-1 if ``restart_dead``. ``used`` rides in the setpoint, or with
     ``legacy_used`` in a ``used`` message of its own (older logs); ``drop_used``: neither.
-    Returns the plant's SimResult."""
+    ``inject(k, where, sent, put)``: called before the agents' setpoints of step k
+    (``where="before"``) and after the plant's status of step k (``"after"``) with the setpoint
+    maps sent so far (``sent[(i, k)]``) and ``put(key, payload)``: an authorised identity's
+    extra messages. Agents in ``external`` send no used map and a P_s of their own law (an
+    external agent: here the dess law plus 1e-9). Returns the plant's SimResult."""
     from agents.core import AgentCore
     from dess.config.scenario import Scenario
     from plant_server.plant import Plant
@@ -67,6 +71,7 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
     rec = McapRecorder(path, meta, chunk_size=chunk_size)
     log_ns = 1_800_000_000_000_000_000
     restart = restart or {}
+    sent = {}
 
     def put(key, payload):
         nonlocal log_ns
@@ -79,17 +84,22 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
         for m in meas:
             put(wire.meas_key(run, m["i"]), wire.encode("meas", {**m, "run": run}))
         by_id = {m["i"]: m for m in meas}
+        if inject is not None:
+            inject(k, "before", sent, put)
         P = []
         for i in sorted(agents):
             if restart.get(i) == k:
                 agents[i] = AgentCore(i, sc, g.neighbours(i))
             P_s, sat, used = agents[i].step(by_id[i], {j: by_id[j] for j in g.neighbours(i)}, k)
+            if i in external:
+                P_s = P_s + 1e-9
             P.append(P_s)
             t = by_id[i]["t"]
             sp = {"run": run, "k": k, "t": t, "i": i, "P_s": P_s, "saturated": sat,
                   "rejected": 0}
-            if not (drop_used or legacy_used):
+            if not (drop_used or legacy_used or i in external):
                 sp["used"] = used
+            sent[(i, k)] = sp
             put(wire.setpoint_key(run, i), wire.encode("setpoint", sp))
             if legacy_used and not drop_used:
                 put(wire.used_key(run, i), wire.encode("used", {
@@ -101,6 +111,8 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
         if with_delta:
             st["delta"] = [float(x) for x in plant.delta]
         put(wire.status_key(run), wire.encode("status", st))
+        if inject is not None:
+            inject(k, "after", sent, put)
         log_ns += int(sc.Ts_s * 1e9)
     rec.close()
     return plant.result()
@@ -487,3 +499,102 @@ def test_replay_ctrl_c_stops_cleanly(synth):
     assert p.returncode == 130, err
     assert "interrupted after" in err and "Traceback" not in err
     assert "published" in out
+
+
+# ------------------------------------------------------------------------------- verify: what the plant used
+
+def _forged(sp, **change):
+    return wire.encode("setpoint", {**sp, **change})
+
+
+def test_verify_one_late_setpoint_is_ignored_not_failed(tmp_path, capsys):
+    """Agent 4's identity sends, at step 30, a forged setpoint of step 10: the plant ignored it
+    (late), the run is the clean one; verify checks the 600 used setpoints, reports the late
+    one apart, and exits 0."""
+    def late(k, where, sent, put):
+        if k == 30 and where == "after":
+            put(wire.setpoint_key("syn", 4), _forged(sent[(4, 10)], P_s=0.123))
+    p = tmp_path / "late.mcap"
+    synth_log(p, tf_s=2.0, inject=late)
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 0, out + err
+    assert out.startswith("verify OK: 600 of 601 setpoints of 10 agents reproduced bit for bit")
+    assert "1 ignored by the plant (not checked)" in out
+    assert "ignored by the plant: 1 late setpoint" in err and "1 not the law's output" in err
+    rc, out, _ = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert r["ok"] and r["mismatches"] == 0 and r["checked"] == 600
+    assert r["ignored"]["late"]["setpoints"] == 1 and r["ignored"]["late"]["not_reproduced"] == 1
+    assert r["per_agent"]["4"]["ignored"] == 1
+
+
+def test_verify_flood_gives_no_false_mismatch(tmp_path, capsys):
+    """After every step, agent 4's identity repeats 20 forged setpoints of that step (the plant
+    keeps the first: duplicates) and 20 of five steps before (late)."""
+    def flood(k, where, sent, put):
+        if where == "after":
+            for n in range(20):
+                put(wire.setpoint_key("syn", 4), _forged(sent[(4, k)], P_s=0.001 * n))
+                if k >= 5:
+                    put(wire.setpoint_key("syn", 4), _forged(sent[(4, k - 5)], P_s=-0.001 * n))
+    p = tmp_path / "flood.mcap"
+    synth_log(p, tf_s=2.0, inject=flood)
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 600, err
+    ig = r["ignored"]
+    assert ig["duplicate"]["setpoints"] == 60 * 20 and ig["late"]["setpoints"] == 55 * 20
+    assert ig["duplicate"]["not_reproduced"] == 60 * 20      # none is the law's value
+    assert ig["late"]["not_reproduced"] >= 55 * 19
+
+
+def test_verify_fails_on_a_forged_setpoint_the_plant_used(tmp_path, capsys):
+    """A forged setpoint of the open step that arrives before the agent's own is the one the
+    plant used: a real mismatch, and verify says so (exit 1)."""
+    def first(k, where, sent, put):
+        if k == 20 and where == "before":
+            put(wire.setpoint_key("syn", 4), wire.encode("setpoint", {
+                "run": "syn", "k": 20, "t": 20 * 2 / 60, "i": 4, "P_s": 0.05, "saturated": False}))
+    p = tmp_path / "first.mcap"
+    synth_log(p, tf_s=1.0, inject=first)
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 1 and "agent 4, step 20" in out and "expected P_s=0.05" in out
+    assert "1 ignored by the plant" in out          # the agent's own, second: a duplicate
+
+
+def test_verify_names_external_agents_and_checks_the_others(tmp_path, capsys):
+    p = tmp_path / "ext.mcap"
+    synth_log(p, tf_s=1.0, external=(3,))
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 0, out + err
+    assert out.startswith("verify OK (partly: external agents): 270 of 300 setpoints of 9 agents")
+    assert "agent 3 external (not dess agents: no used map), 30 setpoints not checked" in out
+    assert "not fully verified: agent 3 sent setpoints without a used map" in err
+    rc, out, _ = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert r["external_agents"] == [3] and r["agents"] == [1, 2, 4, 5, 6, 7, 8, 9, 10]
+    assert r["per_agent"]["3"] == {"external": True, "setpoints": 30}
+
+
+def test_verify_refuses_one_segment_of_a_log(tmp_path, capsys):
+    """Segment 1 of a two-segment log, given alone: exit 2 and one line saying what it is; the
+    whole log verifies."""
+    from dess.log.writer import SEGMENT_RECORD
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=1.0)
+    log = read_log(src)
+    d = tmp_path / "r"
+    d.mkdir()
+    half = len(log.messages) // 2
+    for idx, part in enumerate((log.messages[:half], log.messages[half:])):
+        rec = McapRecorder(d / f"run-{idx:03d}.mcap", {**log.metadata, SEGMENT_RECORD: {
+            "index": str(idx), "base": "run.mcap"}}, add_versions=False)
+        for topic, log_ns, pub_ns, payload in part:
+            rec.write(topic, payload, log_ns, pub_ns)
+        rec.close()
+    rc, out, err = _cli(capsys, "replay", d / "run-001.mcap", "--verify")
+    assert rc == 2 and out == "" and err.count("\n") == 1, err
+    assert "run-001.mcap is segment 1 of the log run.mcap" in err and "verify the whole log" in err
+    for whole in (d, d / "run.mcap"):
+        rc, out, err = _cli(capsys, "replay", whole, "--verify")
+        assert rc == 0 and out.startswith("verify OK: 300 of 300"), err
