@@ -25,6 +25,6 @@ def register(subparsers) -> None:
 
 def _handler(args: argparse.Namespace) -> int:
     from dess.log.recover import line, recover
-    r = recover(args.file, args.out, in_place=args.in_place)
+    r = recover(args.file, args.out, in_place=args.in_place, require_messages=True)
     sys.stdout.write((json.dumps(r, sort_keys=True) if args.json else line(r)) + "\n")
     return 0

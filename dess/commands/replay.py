@@ -301,6 +301,9 @@ def _export(args) -> int:
         sys.stderr.write("dess export: warning: --json FILE is deprecated; use --out DIR "
                          "--format json (writes DIR/<stem>.json.mcap)\n")
     _warn_lost(log, "export")
+    if not log.messages:             # nothing to export: say so, write nothing
+        raise UsageError(f"{log.path}: no readable message"
+                         + (f" ({log.lost})" if log.lost else "") + ": nothing to export")
     out = {}
     if json_out:
         out["json"] = export_json(log, json_out)

@@ -53,11 +53,13 @@ def rebuild(log: LogData, chunk_size: int = 64 * 1024) -> bytes:
     return buf.getvalue()
 
 
-def recover(src, out=None, *, in_place: bool = False) -> dict:
+def recover(src, out=None, *, in_place: bool = False, require_messages: bool = False) -> dict:
     """Rebuild ``src`` into ``out`` (default ``<stem>.recovered.mcap``; ``in_place``: replace
     ``src``, atomically). Returns {src, out, messages, complete (src was already whole), lost,
     t_first_s, t_last_s (simulated time of the first / last message kept)}. UsageError (one
-    line) if ``src`` is not MCAP or ``out`` cannot be written; nothing is written then."""
+    line) if ``src`` is not MCAP, holds no readable message (with ``require_messages``, as
+    ``dess recover`` asks; a recorder's own repair rebuilds a segment that holds only its
+    metadata) or ``out`` cannot be written; nothing is written then."""
     src = Path(src)
     if not src.is_file():
         raise UsageError(f"{src}: no such file")
@@ -65,6 +67,9 @@ def recover(src, out=None, *, in_place: bool = False) -> dict:
     dst = src if in_place else Path(out) if out is not None else default_out(src)
     if not in_place and dst.resolve() == src.resolve():
         raise UsageError(f"--out {dst} is the file being recovered (use --in-place)")
+    if require_messages and not log.messages:    # nothing in it to rebuild: write nothing
+        raise UsageError(f"{src}: no readable message" + (f" ({log.lost})" if log.lost else "")
+                         + ": nothing to recover")
     if not log.complete:
         import json
         log.metadata[RECOVERED_RECORD] = {"from": src.name, "lost": log.lost,

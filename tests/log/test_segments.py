@@ -149,3 +149,31 @@ def test_cli_recover_one_line(tmp_path):
         assert r.stderr.startswith("dess: error:") and r.stdout == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "run-004.mcap",
                                                           "run-004.recovered.mcap"]
+
+
+def test_recover_and_export_refuse_a_log_with_no_readable_message(tmp_path):
+    """A segment cut right after its metadata (a recorder killed as it opened it), and a whole
+    MCAP file without messages: ``dess recover`` and ``dess export`` say so in one line, exit 2
+    and write nothing."""
+    whole = tmp_path / "empty.mcap"
+    McapRecorder(whole, {"x": {"a": "1"}}, add_versions=False).close()
+    seg = tmp_path / "run-002.mcap"
+    rec = McapRecorder(seg, {"x": {"a": "1"}}, add_versions=False)
+    rec.flush()
+    seg_bytes = seg.read_bytes()
+    rec.close()
+    seg.write_bytes(seg_bytes)                 # header and metadata only, no footer
+    assert read_log(seg).count() == 0 and not read_log(seg).complete
+    assert read_log(whole).count() == 0 and read_log(whole).complete
+    for f in (seg, whole):
+        before = sorted(p.name for p in tmp_path.iterdir())
+        for argv in (["recover", f], ["export", f, "--out", tmp_path / "ex"]):
+            r = subprocess.run([sys.executable, "-m", "dess.cli", *map(str, argv)], cwd=tmp_path,
+                               env=subprocess_env(), capture_output=True, text=True, timeout=60)
+            assert r.returncode == 2 and r.stdout == "", r.stdout + r.stderr
+            errs = [ln for ln in r.stderr.splitlines() if not ln.startswith("dess export: warning")]
+            assert errs == [f"dess: error: {f}: no readable message"
+                            + (f" ({read_log(f).lost})" if f == seg else "")
+                            + (": nothing to recover" if argv[0] == "recover" else
+                               ": nothing to export")], r.stderr
+        assert sorted(p.name for p in tmp_path.iterdir()) == before
