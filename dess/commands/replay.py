@@ -242,7 +242,7 @@ def _replay(args) -> int:
 
 def _report(args) -> int:
     from dess.log.index import open_log
-    from dess.log.report import report
+    from dess.log.report import events_text, ranges_text, report
     log = open_log(args.log)
     _warn_lost(log, "report")
     draw = None
@@ -252,6 +252,11 @@ def _report(args) -> int:
     src = r["source"]
     if src.get("angles_approximated"):
         sys.stderr.write(f"dess report: note: rotor angles {src['angles']}\n")
+    if src["steps_missing"]:
+        sys.stderr.write(f"dess report: warning: {log.path} lacks steps "
+                         f"{ranges_text(src['steps_missing'])} of run {src['run']} "
+                         f"({src['n_steps'] - src['steps_recorded']} of {src['n_steps']}): "
+                         f"not a complete record of the run\n")
     if args.json:
         sys.stdout.write(_dump(r) + "\n")
         return 0
@@ -262,6 +267,9 @@ def _report(args) -> int:
             f"{' (approximated)' if src.get('angles_approximated') else ''}, max freq dev "
             f"{r['max_freq_dev_hz']:.4f} Hz, {src['steps_recorded']}/{src['n_steps']} steps"
             + ("" if log.complete else " (log truncated)")
+            + (f"; INCOMPLETE: the log lacks steps {ranges_text(src['steps_missing'])} (the "
+               f"metrics cover the recorded steps only)" if src["steps_missing"] else "")
+            + (f"; {ev}" if (ev := events_text(src["runtime_events"])) else "")
             + "; wrote " + ", ".join(r["files"].values()))
     sys.stdout.write(line + "\n")
     return 0

@@ -97,6 +97,7 @@ class RunMessages:
     setpoint_pos: dict = field(default_factory=lambda: defaultdict(list))  # (i, k) -> [pos, ...]
     meas_at: dict = field(default_factory=dict)         # k -> position of the first meas of step k
     status_at: dict = field(default_factory=dict)       # k -> position of the first status of step k
+    links: list = field(default_factory=list)           # the plant's link confirmations, log order
 
 
 def runs_in(log: LogData) -> list[str]:
@@ -168,6 +169,9 @@ def index_run(log: LogData, run: str, n_steps: int | None = None) -> RunMessages
                 rm.duplicates += 1
             else:
                 rm.used[key] = msg
+        elif kind == "links":
+            if msg.get("origin") == "plant":      # what the plant applied (not the requests)
+                rm.links.append(msg)
         elif kind == "status":
             rm.status_at.setdefault(msg["k"], pos)
             rm.status.append((msg, msg))          # (decoded, as the fields the report reads)

@@ -82,6 +82,79 @@ class LogResult:
         return s
 
 
+def step_ranges(steps) -> list[list[int]]:
+    """Sorted steps as closed ranges: [0, 1, 2, 5] -> [[0, 2], [5, 5]]."""
+    out: list[list[int]] = []
+    for k in sorted(steps):
+        if out and k == out[-1][1] + 1:
+            out[-1][1] = k
+        else:
+            out.append([k, k])
+    return out
+
+
+def ranges_text(rs) -> str:
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in rs)
+
+
+def runtime_events(rm, Ts: float) -> list[dict]:
+    """What happened to the run's processes and links, from the plant's statuses (``misses``,
+    ``dead``, ``failsafe``: the same gate as the plant's summary) and its link confirmations:
+    ``{"k", "t", "event", "agents"}`` with event ``misses`` (deadline misses in that step),
+    ``died`` / ``rejoined`` (an agent's liveliness token went / came back), ``failsafe`` /
+    ``responding`` (an agent entered / left the failsafe), ``links`` (a link change applied,
+    with ``changes``). In step order."""
+    out: list[dict] = []
+    prev_m, prev_dead, prev_fs = 0, set(), set()
+    for msg, _raw in sorted(rm.status, key=lambda x: x[0]["k"]):
+        k = msg["k"]
+        t = k * Ts
+        m = msg["misses"]
+        if m > prev_m:
+            out.append({"k": k, "t": t, "event": "misses", "count": m - prev_m})
+        prev_m = max(prev_m, m)
+        for name, cur, prev, up, down in (
+                ("dead", set(msg.get("dead") or []), prev_dead, "died", "rejoined"),
+                ("failsafe", set(msg.get("failsafe") or []), prev_fs, "failsafe", "responding")):
+            if cur - prev:
+                out.append({"k": k, "t": t, "event": up, "agents": sorted(cur - prev)})
+            if prev - cur:
+                out.append({"k": k, "t": t, "event": down, "agents": sorted(prev - cur)})
+            if name == "dead":
+                prev_dead = cur
+            else:
+                prev_fs = cur
+    for msg in rm.links:
+        k = msg.get("k")
+        changes = [c.get("link", "?") + ": " + ", ".join(
+            f"{a}={v}" for a, v in sorted(c.items()) if a not in ("link", "at_s", "at_k"))
+            for c in msg.get("changes") or [] if isinstance(c, dict)]
+        out.append({"k": k, "t": k * Ts, "event": "links", "changes": changes})
+    out.sort(key=lambda e: (e["k"], e["event"] != "links"))
+    return out
+
+
+def events_text(events: list[dict]) -> str:
+    """The runtime events in words, grouped: '12 deadline misses in steps 30-41; agent 4
+    failsafe at t=1.10 s; ...' ('' if none)."""
+    parts = []
+    miss = [e for e in events if e["event"] == "misses"]
+    if miss:
+        n = sum(e["count"] for e in miss)
+        parts.append(f"{n} deadline miss{'es' if n > 1 else ''} in steps "
+                     f"{ranges_text(step_ranges(e['k'] for e in miss))}")
+    words = {"died": "died", "rejoined": "rejoined", "failsafe": "in failsafe",
+             "responding": "out of failsafe"}
+    for e in events:
+        if e["event"] in words:
+            who = ", ".join(map(str, e["agents"]))
+            parts.append(f"agent{'s' if len(e['agents']) > 1 else ''} {who} {words[e['event']]} "
+                         f"at t={e['t']:.2f} s")
+        elif e["event"] == "links":
+            parts.append(f"links at t={e['t']:.2f} s: {'; '.join(e['changes']) or 'change'}")
+    return "; ".join(parts)
+
+
 def reconstruct(log: LogData, run: str | None = None):
     """(SimResult-like result at the sample instants, notes dict) from the log alone."""
     import numpy as np
@@ -211,8 +284,15 @@ def reconstruct(log: LogData, run: str | None = None):
             else:
                 ages[k - s] += 1
     events = [{"k": m["k"], "t": m["t"], "events": m["events"]} for m, _r in rm.status if m["events"]]
+    # the steps the log holds: a plant status or a measurement of the step (a recorder that
+    # joined late lacks the first ones, one restarted mid-run a stretch)
+    present = {m["k"] for m, _r in rm.status if m["k"] < sc.n_steps} | {k for _i, k in rm.meas}
+    done_k = max((m["k"] for m, _r in rm.status if m["done"]), default=None)
+    horizon = sc.n_steps if done_k is None else min(sc.n_steps, done_k + 1)
+    missing = step_ranges(set(range(horizon)) - present)
     notes.update({
-        "run": run, "steps_recorded": n_sp, "n_steps": sc.n_steps, "generators": ids,
+        "run": run, "steps_recorded": len(present & set(range(sc.n_steps))),
+        "steps_missing": missing, "n_steps": sc.n_steps, "generators": ids,
         "meas_missing": missing_meas, "setpoints_missing": sp_missing,
         "angle_extremes": ("over every integration step (plant status spread_max, d_omega_max)"
                            if spread_max is not None and not notes["angles_approximated"]
@@ -225,6 +305,7 @@ def reconstruct(log: LogData, run: str | None = None):
         "deadline_misses": last_status["misses"] if last_status else None,
         "done": bool(last_status["done"]) if last_status else False,
         "events": events,
+        "runtime_events": runtime_events(rm, Ts),
         "neighbour_values": {"used": sum(ages.values()), "not_used": n_none,
                              "age_steps": {str(a): c for a, c in sorted(ages.items())}},
     })
@@ -247,7 +328,9 @@ def fig4_title(log: LogData, res: LogResult, summary: dict, notes: dict) -> str:
             f"{sc.fault_bus}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
             f"{'never' if st is None else f'{st:.2f} s'}"
             + ("; angles approximated" if notes["angles_approximated"] else "")
-            + ("" if log.complete else "; log truncated"))
+            + ("" if log.complete else "; log truncated")
+            + (f"; steps {ranges_text(notes['steps_missing'])} not in the log"
+               if notes["steps_missing"] else ""))
 
 
 def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dict:
@@ -269,7 +352,9 @@ def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dic
     if draw is not None:
         draw(res, f_path, title=fig4_title(log, res, summary, notes))
         files["fig4"] = str(f_path)
-    out = {"log": log.path, "complete": log.complete, "lost": log.lost, **summary,
+    # complete: the file read whole AND every step of the run in it
+    out = {"log": log.path, "complete": log.complete and not notes["steps_missing"],
+           "file_complete": log.complete, "lost": log.lost, **summary,
            "source": notes, "files": files}
     cp = recorded_controller(log)
     if cp is not None:           # a plug-in: its spec, parameters and source hash as recorded

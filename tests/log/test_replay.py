@@ -598,3 +598,70 @@ def test_verify_refuses_one_segment_of_a_log(tmp_path, capsys):
     for whole in (d, d / "run.mcap"):
         rc, out, err = _cli(capsys, "replay", whole, "--verify")
         assert rc == 0 and out.startswith("verify OK: 300 of 300"), err
+
+
+# ------------------------------------------------------------------------------- report: what happened
+
+def test_report_says_misses_failsafe_deaths_rejoins_and_link_changes(tmp_path, capsys):
+    """The plant's statuses say it (misses, failsafe, dead: the gate behind its summary), and
+    its link confirmation: the report says it too, not only "stable"."""
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=2.0)
+
+    def change(topic, payload):
+        if topic != wire.status_key("syn"):
+            return payload
+        m = msgpack.unpackb(payload)
+        k = m["k"]
+        m["misses"] = min(max(k - 29, 0), 3)             # agent 4 misses steps 30-32
+        m["failsafe"] = [4] if 32 <= k < 40 else []
+        m["dead"] = [4] if 40 <= k < 50 else []
+        return msgpack.packb(m, use_bin_type=True)
+
+    p = tmp_path / "events.mcap"
+    rewrite(src, p, change)
+    log = read_log(p)
+    rec = McapRecorder(tmp_path / "ev2.mcap", log.metadata, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+        if topic == wire.status_key("syn") and msgpack.unpackb(payload)["k"] == 29:
+            cut = wire.encode("links", {"run": "syn", "k": 30, "t": 1.0, "origin": "plant",
+                                        "changes": [{"link": "4<->5", "down": True}]})
+            rec.write(wire.links_key("syn"), cut, l + 1, pub)
+    rec.close()
+    rc, out, err = _cli(capsys, "report", tmp_path / "ev2.mcap", "--no-fig")
+    assert rc == 0, err
+    assert ("3 deadline misses in steps 30-32; links at t=1.00 s: 4<->5: down=True; agent 4 in "
+            "failsafe at t=1.07 s; agent 4 died at t=1.33 s; agent 4 out of failsafe at "
+            "t=1.33 s; agent 4 rejoined at t=1.67 s") in out
+    rc, out, _ = _cli(capsys, "report", tmp_path / "ev2.mcap", "--no-fig", "--json")
+    ev = json.loads(out)["source"]["runtime_events"]
+    assert [(e["k"], e["event"]) for e in ev] == [
+        (30, "links"), (30, "misses"), (31, "misses"), (32, "misses"), (32, "failsafe"),
+        (40, "died"), (40, "responding"), (50, "rejoined")]
+
+
+def test_report_of_a_log_missing_its_start_is_not_complete(tmp_path, capsys):
+    """A recorder that joined late: steps 0-19 (the fault included) are not in the log. The
+    report does not say 60/60 steps, complete: it names the steps it lacks."""
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=2.0, with_delta=True)
+    log = read_log(src)
+    p = tmp_path / "late.mcap"
+    rec = McapRecorder(p, log.metadata, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        if msgpack.unpackb(payload)["k"] >= 20:
+            rec.write(topic, payload, l, pub)
+    rec.close()
+    assert read_log(p).complete                          # the file itself is whole
+    rc, out, err = _cli(capsys, "report", p, "--no-fig")
+    assert rc == 0, err
+    assert "40/60 steps; INCOMPLETE: the log lacks steps 0-19" in out and "60/60" not in out
+    assert f"dess report: warning: {p} lacks steps 0-19 of run syn (20 of 60)" in err
+    rc, out, err = _cli(capsys, "report", p, "--no-fig", "--json")
+    r = json.loads(out)
+    assert r["complete"] is False and r["file_complete"] is True
+    assert r["source"]["steps_missing"] == [[0, 19]] and r["source"]["steps_recorded"] == 40
+    rc, out, _ = _cli(capsys, "report", src, "--no-fig", "--json")
+    r = json.loads(out)
+    assert r["complete"] is True and r["source"]["steps_missing"] == []
