@@ -472,6 +472,17 @@ def test_late_recorder_asks_the_plant(tmp_path):
     assert json.loads(log.metadata["dess.scenario"]["json"]) == summary["scenario"]
     assert counts["config"] == "query"
     assert summary["plant_messages"]["config_queries"] >= 1
+    # it lost the first steps (at least step 0, whose status it waited for): the report of its
+    # log is not "complete" and names them
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(log_path), "--json",
+                        "--no-fig"], env=subprocess_env(), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    miss = rep["source"]["steps_missing"]
+    assert rep["complete"] is False and rep["file_complete"] is True
+    assert miss and miss[0][0] == 0 and rep["source"]["steps_recorded"] < 180
+    assert f"lacks steps 0-{miss[0][1]}" in r.stderr
 
 
 def test_recorder_without_a_plant_warns_and_says_so(tmp_path):
