@@ -270,9 +270,31 @@ def _report(args) -> int:
             + (f"; INCOMPLETE: the log lacks steps {ranges_text(src['steps_missing'])} (the "
                f"metrics cover the recorded steps only)" if src["steps_missing"] else "")
             + (f"; {ev}" if (ev := events_text(src["runtime_events"])) else "")
+            + _links_text(src["link_impairments"]) + _values_text(src["neighbour_values"])
             + "; wrote " + ", ".join(r["files"].values()))
     sys.stdout.write(line + "\n")
     return 0
+
+
+def _values_text(nv: dict) -> str:
+    """Neighbour values the agents used stale or not at all ('' if every one was fresh)."""
+    ages = {int(a): c for a, c in nv["age_steps"].items()}
+    old = {a: c for a, c in ages.items() if a > 0}
+    if not old and not nv["not_used"]:
+        return ""
+    parts = [f"{nv['used'] - sum(old.values())} fresh"]
+    if old:
+        parts.append(f"{sum(old.values())} older (up to {max(old)} steps)")
+    if nv["not_used"]:
+        parts.append(f"{nv['not_used']} not used")
+    return "; neighbour values: " + ", ".join(parts)
+
+
+def _links_text(li: dict) -> str:
+    if "unknown" in li:
+        return f"; links: {li['unknown']}"
+    parts = li["links"] + li["changes"]
+    return f"; impaired links: {'; '.join(parts)}" if parts else ""
 
 
 # ---------------------------------------------------------------------------- export

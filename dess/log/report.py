@@ -155,6 +155,46 @@ def events_text(events: list[dict]) -> str:
     return "; ".join(parts)
 
 
+def _spec_text(spec) -> str:
+    """A link's impairments in words: 'drop 0.1, delay 50 ms, down 1.00-4.00 s'."""
+    parts = []
+    if spec.drop:
+        parts.append(f"drop {spec.drop:g}")
+    if spec.ge:
+        parts.append(f"bursts p={spec.ge[0]:g} r={spec.ge[1]:g} loss {spec.ge[2]:g}")
+    if spec.delay_ms:
+        parts.append(f"delay {spec.delay_ms:g} ms")
+    if spec.jitter_ms:
+        parts.append(f"jitter {spec.jitter_ms:g} ms {spec.jitter_dist}")
+    for a, b in spec.down:
+        parts.append(f"down {a:.2f}-{b:.2f} s")
+    return ", ".join(parts)
+
+
+def link_impairments(sc) -> dict:
+    """The run's link configuration (the scenario's links file, read now, and its shorthands;
+    :func:`dess.runtime.links_config.links_for_scenario`) in words: ``{"links": [...],
+    "changes": [...]}`` (empty: ideal links), or ``{"unknown": why}`` if it cannot be read."""
+    from dess.config.errors import UsageError as _UE
+    from dess.runtime.links import PLANT
+    from dess.runtime.links_config import links_for_scenario
+    from topology.graph import load_graph
+    try:
+        cfg = links_for_scenario(sc, load_graph(sc.topology))
+    except (_UE, OSError) as e:
+        return {"unknown": f"the links configuration {sc.links_file or ''} cannot be read now: {e}"}
+    out = []
+    if cfg.default.impaired:
+        out.append(f"every neighbour link: {_spec_text(cfg.default)}")
+    for (j, i), spec in sorted(cfg.overrides.items()):
+        if spec.impaired:
+            out.append(f"{j}->{'plant' if i == PLANT else i}: {_spec_text(spec)}")
+    changes = [f"at t={c.at_s:.2f} s {c.link}: " + ", ".join(
+        f"{a}={v}" for a, v in sorted(c.settings.items())) + (" (reset)" if c.reset else "")
+        for c in cfg.changes if c.at_s is not None]
+    return {"links": out, "changes": changes}
+
+
 def reconstruct(log: LogData, run: str | None = None):
     """(SimResult-like result at the sample instants, notes dict) from the log alone."""
     import numpy as np
@@ -306,6 +346,7 @@ def reconstruct(log: LogData, run: str | None = None):
         "done": bool(last_status["done"]) if last_status else False,
         "events": events,
         "runtime_events": runtime_events(rm, Ts),
+        "link_impairments": link_impairments(sc),
         "neighbour_values": {"used": sum(ages.values()), "not_used": n_none,
                              "age_steps": {str(a): c for a, c in sorted(ages.items())}},
     })
@@ -313,7 +354,12 @@ def reconstruct(log: LogData, run: str | None = None):
 
 
 def report_paths(log_path, out_dir=None) -> tuple[Path, Path]:
+    """``<stem>.report.json`` and ``<stem>.fig4.png`` of the log as named (a run folder: its
+    ``run.mcap``; a segment file read as its log: the log's base name), in ``out_dir``
+    (default: beside the log)."""
     lp = Path(log_path)
+    if lp.is_dir():
+        lp = lp / "run.mcap"
     d = Path(out_dir) if out_dir is not None else lp.parent
     return d / f"{lp.stem}.report.json", d / f"{lp.stem}.fig4.png"
 
@@ -343,7 +389,7 @@ def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dic
     from dess.config.files import atomic_write_json
     res, notes = reconstruct(log, run)
     summary = res.summary()
-    j_path, f_path = report_paths(log.path, out_dir)
+    j_path, f_path = report_paths(_log_name(log), out_dir)
     try:
         j_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -361,6 +407,23 @@ def report(log: LogData, out_dir=None, run: str | None = None, draw=None) -> dic
         out["controller_plugin"] = cp
     atomic_write_json(j_path, out)
     return out
+
+
+def _log_name(log: LogData):
+    """The log's name for its outputs: ``log.path``, but for the only file of a segmented run
+    (``run-000.mcap`` read for ``run.mcap`` or its folder) the run's base name, so the outputs
+    do not depend on the number of segments."""
+    from dess.log.writer import SEGMENT_RECORD, segment_path
+    p = Path(log.path)
+    rec = log.metadata.get(SEGMENT_RECORD)
+    if rec is not None and len(log.files) == 1 and not p.is_dir():
+        try:
+            base = p.with_name(rec.get("base") or "run.mcap")
+            if segment_path(base, int(rec.get("index", ""))).name == p.name:
+                return base
+        except ValueError:
+            pass
+    return log.path
 
 
 def recorded_controller(log: LogData) -> dict | None:

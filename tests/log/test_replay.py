@@ -665,3 +665,52 @@ def test_report_of_a_log_missing_its_start_is_not_complete(tmp_path, capsys):
     rc, out, _ = _cli(capsys, "report", src, "--no-fig", "--json")
     r = json.loads(out)
     assert r["complete"] is True and r["source"]["steps_missing"] == []
+
+
+def test_report_says_the_runs_link_impairments(tmp_path, capsys):
+    """A 3-s cut of agent 4's setpoint link and of 5->4 (a links file, applied by every process
+    from the file: no message in the log): the report names them, from the scenario's links
+    file; a file no longer there is said too."""
+    links = tmp_path / "links.toml"
+    links.write_text('[[link]]\nfrom = 4\nto = "plant"\ndown = [[1.0, 4.0]]\n'
+                     '[[change]]\nat_s = 1.0\nlink = "5->4"\ndrop = 1.0\n')
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=1.0)
+    log = read_log(src)
+    sc = json.loads(log.metadata["dess.scenario"]["json"])
+    p = tmp_path / "cut.mcap"
+    rec = McapRecorder(p, {**log.metadata, "dess.scenario": {**sc, "links_file": str(links)}},
+                       add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+    rec.close()
+    rc, out, err = _cli(capsys, "report", p, "--no-fig")
+    assert rc == 0, err
+    assert ("; impaired links: 4->plant: down 1.00-4.00 s; at t=1.00 s 5->4: drop=1.0; wrote"
+            in out)
+    links.unlink()
+    rc, out, err = _cli(capsys, "report", p, "--no-fig", "--json")
+    li = json.loads(out)["source"]["link_impairments"]
+    assert rc == 0 and "cannot be read now" in li["unknown"] and str(links) in li["unknown"]
+    rc, out, err = _cli(capsys, "report", src, "--no-fig")
+    assert rc == 0 and "impaired links" not in out and "neighbour values" not in out
+
+
+def test_report_file_is_named_after_the_run_not_its_segment(tmp_path, capsys):
+    """A run whose log is one segment ``run-000.mcap``: ``dess report DIR`` and ``dess report
+    DIR/run.mcap`` write ``run.report.json`` in DIR, as for a log of several segments."""
+    from dess.log.writer import SEGMENT_RECORD
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=0.7)
+    log = read_log(src)
+    d = tmp_path / "r1"
+    d.mkdir()
+    rec = McapRecorder(d / "run-000.mcap", {**log.metadata, SEGMENT_RECORD: {
+        "index": "0", "base": "run.mcap"}}, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+    rec.close()
+    for arg in (d, d / "run.mcap"):
+        rc, out, err = _cli(capsys, "report", arg, "--no-fig")
+        assert rc == 0 and out.endswith(f"wrote {d / 'run.report.json'}\n"), out + err
+    assert sorted(x.name for x in d.iterdir()) == ["run-000.mcap", "run.report.json"]
