@@ -126,16 +126,36 @@ def _replay(args) -> int:
         if bad:
             raise UsageError(f"--verify publishes nothing: {', '.join(bad)} "
                              f"{'does' if len(bad) == 1 else 'do'} not apply")
+        from dess.log.verify import segment_of
         log = open_log(args.log)
+        seg = segment_of(log)
+        if seg is not None:
+            raise UsageError(seg)
         _warn_lost(log, "replay")
         r = verify(log, args.run)
+        ext = r["external_agents"]
+        ext_s = (f"; agent{'s' if len(ext) > 1 else ''} {', '.join(map(str, ext))} external "
+                 f"(not dess agents: no used map), {r['external_setpoints']} setpoints not "
+                 f"checked" if ext else "")
         if r["checked"] == 0:
             why = "; ".join(r["unchecked_reasons"][:3]) or "no setpoint could be checked"
-            raise UsageError(f"{log.path}: none of {r['setpoints']} setpoints could be checked: {why}")
+            raise UsageError(f"{log.path}: none of {r['setpoints']} setpoints could be checked: "
+                             f"{why}{ext_s}")
         if args.json:
             sys.stdout.write(_dump(r) + "\n")
         for reason in r["unchecked_reasons"]:
             sys.stderr.write(f"dess replay: unchecked: {reason}\n")
+        if ext:
+            sys.stderr.write(f"dess replay: not fully verified: agent{'s' if len(ext) > 1 else ''} "
+                             f"{', '.join(map(str, ext))} sent setpoints without a used map (not "
+                             f"dess agents): their inputs are unknown, their "
+                             f"{r['external_setpoints']} setpoints are not checked\n")
+        for why, g in r["ignored"].items():
+            sys.stderr.write(f"dess replay: ignored by the plant: {g['setpoints']} {why} "
+                             f"setpoint{'s' if g['setpoints'] > 1 else ''} ({g['why']}; "
+                             f"{g['not_reproduced']} not the law's output): not checked\n")
+        n_ign = sum(g["setpoints"] for g in r["ignored"].values())
+        ign_s = f"; {n_ign} ignored by the plant (not checked)" if n_ign else ""
         trunc = "" if log.complete else " (log truncated)"
         rate = r["messages_per_s"]
         rate_s = f", {rate:,.0f} msgs/s" if rate else ""
@@ -159,14 +179,16 @@ def _replay(args) -> int:
             if not args.json:
                 sys.stdout.write(f"verify FAILED: first mismatch {r['first_mismatch_line']}; "
                                  f"{r['mismatches']} of {r['checked']} setpoints differ"
-                                 f"{unchecked}\n")
+                                 f"{unchecked}{ign_s}{ext_s}\n")
             return 1
         if not args.json:
             s0, s1 = r["steps"]
-            sys.stdout.write(f"verify OK: {r['checked']} of {r['setpoints']} setpoints of "
+            part = "verify OK (partly: external agents)" if ext else "verify OK"
+            sys.stdout.write(f"{part}: {r['checked']} of {r['setpoints']} setpoints of "
                              f"{len(r['agents'])} agents reproduced bit for bit (run {r['run']}, "
-                             f"controller {r['controller']}, steps {s0}-{s1}){unchecked}; "
-                             f"{r['messages']} messages in {r['elapsed_s']:.3f} s{rate_s}{trunc}\n")
+                             f"controller {r['controller']}, steps {s0}-{s1}){unchecked}{ign_s}"
+                             f"{ext_s}; {r['messages']} messages in {r['elapsed_s']:.3f} s"
+                             f"{rate_s}{trunc}\n")
         return 0
 
     # ---- publish
@@ -225,7 +247,7 @@ def _replay(args) -> int:
 def _report(args) -> int:
     from plant_server.metrics import stabilisation_text
     from dess.log.index import open_log
-    from dess.log.report import report
+    from dess.log.report import events_text, ranges_text, report
     log = open_log(args.log)
     _warn_lost(log, "report")
     draw = None
@@ -235,6 +257,11 @@ def _report(args) -> int:
     src = r["source"]
     if src.get("angles_approximated"):
         sys.stderr.write(f"dess report: note: rotor angles {src['angles']}\n")
+    if src["steps_missing"]:
+        sys.stderr.write(f"dess report: warning: {log.path} lacks steps "
+                         f"{ranges_text(src['steps_missing'])} of run {src['run']} "
+                         f"({src['n_steps'] - src['steps_recorded']} of {src['n_steps']}): "
+                         f"not a complete record of the run\n")
     if args.json:
         sys.stdout.write(_dump(r) + "\n")
         return 0
@@ -245,9 +272,34 @@ def _report(args) -> int:
             f"{' (approximated)' if src.get('angles_approximated') else ''}, max freq dev "
             f"{r['max_freq_dev_hz']:.4f} Hz, {src['steps_recorded']}/{src['n_steps']} steps"
             + ("" if log.complete else " (log truncated)")
+            + (f"; INCOMPLETE: the log lacks steps {ranges_text(src['steps_missing'])} (the "
+               f"metrics cover the recorded steps only)" if src["steps_missing"] else "")
+            + (f"; {ev}" if (ev := events_text(src["runtime_events"])) else "")
+            + _links_text(src["link_impairments"]) + _values_text(src["neighbour_values"])
             + "; wrote " + ", ".join(r["files"].values()))
     sys.stdout.write(line + "\n")
     return 0
+
+
+def _values_text(nv: dict) -> str:
+    """Neighbour values the agents used stale or not at all ('' if every one was fresh)."""
+    ages = {int(a): c for a, c in nv["age_steps"].items()}
+    old = {a: c for a, c in ages.items() if a > 0}
+    if not old and not nv["not_used"]:
+        return ""
+    parts = [f"{nv['used'] - sum(old.values())} fresh"]
+    if old:
+        parts.append(f"{sum(old.values())} older (up to {max(old)} steps)")
+    if nv["not_used"]:
+        parts.append(f"{nv['not_used']} not used")
+    return "; neighbour values: " + ", ".join(parts)
+
+
+def _links_text(li: dict) -> str:
+    if "unknown" in li:
+        return f"; links: {li['unknown']}"
+    parts = li["links"] + li["changes"]
+    return f"; impaired links: {'; '.join(parts)}" if parts else ""
 
 
 # ---------------------------------------------------------------------------- export
@@ -292,6 +344,9 @@ def _export(args) -> int:
         sys.stderr.write("dess export: warning: --json FILE is deprecated; use --out DIR "
                          "--format json (writes DIR/<stem>.json.mcap)\n")
     _warn_lost(log, "export")
+    if not log.messages:             # nothing to export: say so, write nothing
+        raise UsageError(f"{log.path}: no readable message"
+                         + (f" ({log.lost})" if log.lost else "") + ": nothing to export")
     out = {}
     if json_out:
         out["json"] = export_json(log, json_out)

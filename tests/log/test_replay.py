@@ -48,12 +48,16 @@ def runtime_log(tmp_path_factory):
 
 def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
               drop_used=False, legacy_used=False, no_scenario=False, restart=None,
-              restart_dead=True, chunk_size=4096):
+              restart_dead=True, chunk_size=4096, inject=None, external=()):
     """Lockstep run in process, published as the runtime publishes it, recorded with
     McapRecorder. ``restart={i: k}``: agent i restarts (fresh AgentCore) at step k, listed dead
     in the status of step k-1 if ``restart_dead``. ``used`` rides in the setpoint, or with
     ``legacy_used`` in a ``used`` message of its own (older logs); ``drop_used``: neither.
-    Returns the plant's SimResult."""
+    ``inject(k, where, sent, put)``: called before the agents' setpoints of step k
+    (``where="before"``) and after the plant's status of step k (``"after"``) with the setpoint
+    maps sent so far (``sent[(i, k)]``) and ``put(key, payload)``: an authorised identity's
+    extra messages. Agents in ``external`` send no used map and a P_s of their own law (an
+    external agent: here the dess law plus 1e-9). Returns the plant's SimResult."""
     from agents.core import AgentCore
     from dess.config.scenario import Scenario
     from plant_server.plant import Plant
@@ -67,6 +71,7 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
     rec = McapRecorder(path, meta, chunk_size=chunk_size)
     log_ns = 1_800_000_000_000_000_000
     restart = restart or {}
+    sent = {}
 
     def put(key, payload):
         nonlocal log_ns
@@ -79,17 +84,22 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
         for m in meas:
             put(wire.meas_key(run, m["i"]), wire.encode("meas", {**m, "run": run}))
         by_id = {m["i"]: m for m in meas}
+        if inject is not None:
+            inject(k, "before", sent, put)
         P = []
         for i in sorted(agents):
             if restart.get(i) == k:
                 agents[i] = AgentCore(i, sc, g.neighbours(i))
             P_s, sat, used = agents[i].step(by_id[i], {j: by_id[j] for j in g.neighbours(i)}, k)
+            if i in external:
+                P_s = P_s + 1e-9
             P.append(P_s)
             t = by_id[i]["t"]
             sp = {"run": run, "k": k, "t": t, "i": i, "P_s": P_s, "saturated": sat,
                   "rejected": 0}
-            if not (drop_used or legacy_used):
+            if not (drop_used or legacy_used or i in external):
                 sp["used"] = used
+            sent[(i, k)] = sp
             put(wire.setpoint_key(run, i), wire.encode("setpoint", sp))
             if legacy_used and not drop_used:
                 put(wire.used_key(run, i), wire.encode("used", {
@@ -101,6 +111,8 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
         if with_delta:
             st["delta"] = [float(x) for x in plant.delta]
         put(wire.status_key(run), wire.encode("status", st))
+        if inject is not None:
+            inject(k, "after", sent, put)
         log_ns += int(sc.Ts_s * 1e9)
     rec.close()
     return plant.result()
@@ -495,3 +507,218 @@ def test_replay_ctrl_c_stops_cleanly(synth):
     assert p.returncode == 130, err
     assert "interrupted after" in err and "Traceback" not in err
     assert "published" in out
+
+
+# ------------------------------------------------------------------------------- verify: what the plant used
+
+def _forged(sp, **change):
+    return wire.encode("setpoint", {**sp, **change})
+
+
+def test_verify_one_late_setpoint_is_ignored_not_failed(tmp_path, capsys):
+    """Agent 4's identity sends, at step 30, a forged setpoint of step 10: the plant ignored it
+    (late), the run is the clean one; verify checks the 600 used setpoints, reports the late
+    one apart, and exits 0."""
+    def late(k, where, sent, put):
+        if k == 30 and where == "after":
+            put(wire.setpoint_key("syn", 4), _forged(sent[(4, 10)], P_s=0.123))
+    p = tmp_path / "late.mcap"
+    synth_log(p, tf_s=2.0, inject=late)
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 0, out + err
+    assert out.startswith("verify OK: 600 of 601 setpoints of 10 agents reproduced bit for bit")
+    assert "1 ignored by the plant (not checked)" in out
+    assert "ignored by the plant: 1 late setpoint" in err and "1 not the law's output" in err
+    rc, out, _ = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert r["ok"] and r["mismatches"] == 0 and r["checked"] == 600
+    assert r["ignored"]["late"]["setpoints"] == 1 and r["ignored"]["late"]["not_reproduced"] == 1
+    assert r["per_agent"]["4"]["ignored"] == 1
+
+
+def test_verify_flood_gives_no_false_mismatch(tmp_path, capsys):
+    """After every step, agent 4's identity repeats 20 forged setpoints of that step (the plant
+    keeps the first: duplicates) and 20 of five steps before (late)."""
+    def flood(k, where, sent, put):
+        if where == "after":
+            for n in range(20):
+                put(wire.setpoint_key("syn", 4), _forged(sent[(4, k)], P_s=0.001 * n))
+                if k >= 5:
+                    put(wire.setpoint_key("syn", 4), _forged(sent[(4, k - 5)], P_s=-0.001 * n))
+    p = tmp_path / "flood.mcap"
+    synth_log(p, tf_s=2.0, inject=flood)
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 600, err
+    ig = r["ignored"]
+    assert ig["duplicate"]["setpoints"] == 60 * 20 and ig["late"]["setpoints"] == 55 * 20
+    assert ig["duplicate"]["not_reproduced"] == 60 * 20      # none is the law's value
+    assert ig["late"]["not_reproduced"] >= 55 * 19
+
+
+def test_verify_fails_on_a_forged_setpoint_the_plant_used(tmp_path, capsys):
+    """A forged setpoint of the open step that arrives before the agent's own is the one the
+    plant used: a real mismatch, and verify says so (exit 1)."""
+    def first(k, where, sent, put):
+        if k == 20 and where == "before":
+            put(wire.setpoint_key("syn", 4), wire.encode("setpoint", {
+                "run": "syn", "k": 20, "t": 20 * 2 / 60, "i": 4, "P_s": 0.05, "saturated": False}))
+    p = tmp_path / "first.mcap"
+    synth_log(p, tf_s=1.0, inject=first)
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 1 and "agent 4, step 20" in out and "expected P_s=0.05" in out
+    assert "1 ignored by the plant" in out          # the agent's own, second: a duplicate
+
+
+def test_verify_names_external_agents_and_checks_the_others(tmp_path, capsys):
+    p = tmp_path / "ext.mcap"
+    synth_log(p, tf_s=1.0, external=(3,))
+    rc, out, err = _cli(capsys, "replay", p, "--verify")
+    assert rc == 0, out + err
+    assert out.startswith("verify OK (partly: external agents): 270 of 300 setpoints of 9 agents")
+    assert "agent 3 external (not dess agents: no used map), 30 setpoints not checked" in out
+    assert "not fully verified: agent 3 sent setpoints without a used map" in err
+    rc, out, _ = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert r["external_agents"] == [3] and r["agents"] == [1, 2, 4, 5, 6, 7, 8, 9, 10]
+    assert r["per_agent"]["3"] == {"external": True, "setpoints": 30}
+
+
+def test_verify_refuses_one_segment_of_a_log(tmp_path, capsys):
+    """Segment 1 of a two-segment log, given alone: exit 2 and one line saying what it is; the
+    whole log verifies."""
+    from dess.log.writer import SEGMENT_RECORD
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=1.0)
+    log = read_log(src)
+    d = tmp_path / "r"
+    d.mkdir()
+    half = len(log.messages) // 2
+    for idx, part in enumerate((log.messages[:half], log.messages[half:])):
+        rec = McapRecorder(d / f"run-{idx:03d}.mcap", {**log.metadata, SEGMENT_RECORD: {
+            "index": str(idx), "base": "run.mcap"}}, add_versions=False)
+        for topic, log_ns, pub_ns, payload in part:
+            rec.write(topic, payload, log_ns, pub_ns)
+        rec.close()
+    rc, out, err = _cli(capsys, "replay", d / "run-001.mcap", "--verify")
+    assert rc == 2 and out == "" and err.count("\n") == 1, err
+    assert "run-001.mcap is segment 1 of the log run.mcap" in err and "verify the whole log" in err
+    for whole in (d, d / "run.mcap"):
+        rc, out, err = _cli(capsys, "replay", whole, "--verify")
+        assert rc == 0 and out.startswith("verify OK: 300 of 300"), err
+
+
+# ------------------------------------------------------------------------------- report: what happened
+
+def test_report_says_misses_failsafe_deaths_rejoins_and_link_changes(tmp_path, capsys):
+    """The plant's statuses say it (misses, failsafe, dead: the gate behind its summary), and
+    its link confirmation: the report says it too, not only "stable"."""
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=2.0)
+
+    def change(topic, payload):
+        if topic != wire.status_key("syn"):
+            return payload
+        m = msgpack.unpackb(payload)
+        k = m["k"]
+        m["misses"] = min(max(k - 29, 0), 3)             # agent 4 misses steps 30-32
+        m["failsafe"] = [4] if 32 <= k < 40 else []
+        m["dead"] = [4] if 40 <= k < 50 else []
+        return msgpack.packb(m, use_bin_type=True)
+
+    p = tmp_path / "events.mcap"
+    rewrite(src, p, change)
+    log = read_log(p)
+    rec = McapRecorder(tmp_path / "ev2.mcap", log.metadata, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+        if topic == wire.status_key("syn") and msgpack.unpackb(payload)["k"] == 29:
+            cut = wire.encode("links", {"run": "syn", "k": 30, "t": 1.0, "origin": "plant",
+                                        "changes": [{"link": "4<->5", "down": True}]})
+            rec.write(wire.links_key("syn"), cut, l + 1, pub)
+    rec.close()
+    rc, out, err = _cli(capsys, "report", tmp_path / "ev2.mcap", "--no-fig")
+    assert rc == 0, err
+    assert ("3 deadline misses in steps 30-32; links at t=1.00 s: 4<->5: down=True; agent 4 in "
+            "failsafe at t=1.07 s; agent 4 died at t=1.33 s; agent 4 out of failsafe at "
+            "t=1.33 s; agent 4 rejoined at t=1.67 s") in out
+    rc, out, _ = _cli(capsys, "report", tmp_path / "ev2.mcap", "--no-fig", "--json")
+    ev = json.loads(out)["source"]["runtime_events"]
+    assert [(e["k"], e["event"]) for e in ev] == [
+        (30, "links"), (30, "misses"), (31, "misses"), (32, "misses"), (32, "failsafe"),
+        (40, "died"), (40, "responding"), (50, "rejoined")]
+
+
+def test_report_of_a_log_missing_its_start_is_not_complete(tmp_path, capsys):
+    """A recorder that joined late: steps 0-19 (the fault included) are not in the log. The
+    report does not say 60/60 steps, complete: it names the steps it lacks."""
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=2.0, with_delta=True)
+    log = read_log(src)
+    p = tmp_path / "late.mcap"
+    rec = McapRecorder(p, log.metadata, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        if msgpack.unpackb(payload)["k"] >= 20:
+            rec.write(topic, payload, l, pub)
+    rec.close()
+    assert read_log(p).complete                          # the file itself is whole
+    rc, out, err = _cli(capsys, "report", p, "--no-fig")
+    assert rc == 0, err
+    assert "40/60 steps; INCOMPLETE: the log lacks steps 0-19" in out and "60/60" not in out
+    assert f"dess report: warning: {p} lacks steps 0-19 of run syn (20 of 60)" in err
+    rc, out, err = _cli(capsys, "report", p, "--no-fig", "--json")
+    r = json.loads(out)
+    assert r["complete"] is False and r["file_complete"] is True
+    assert r["source"]["steps_missing"] == [[0, 19]] and r["source"]["steps_recorded"] == 40
+    rc, out, _ = _cli(capsys, "report", src, "--no-fig", "--json")
+    r = json.loads(out)
+    assert r["complete"] is True and r["source"]["steps_missing"] == []
+
+
+def test_report_says_the_runs_link_impairments(tmp_path, capsys):
+    """A 3-s cut of agent 4's setpoint link and of 5->4 (a links file, applied by every process
+    from the file: no message in the log): the report names them, from the scenario's links
+    file; a file no longer there is said too."""
+    links = tmp_path / "links.toml"
+    links.write_text('[[link]]\nfrom = 4\nto = "plant"\ndown = [[1.0, 4.0]]\n'
+                     '[[change]]\nat_s = 1.0\nlink = "5->4"\ndrop = 1.0\n')
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=1.0)
+    log = read_log(src)
+    sc = json.loads(log.metadata["dess.scenario"]["json"])
+    p = tmp_path / "cut.mcap"
+    rec = McapRecorder(p, {**log.metadata, "dess.scenario": {**sc, "links_file": str(links)}},
+                       add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+    rec.close()
+    rc, out, err = _cli(capsys, "report", p, "--no-fig")
+    assert rc == 0, err
+    assert ("; impaired links: 4->plant: down 1.00-4.00 s; at t=1.00 s 5->4: drop=1.0; wrote"
+            in out)
+    links.unlink()
+    rc, out, err = _cli(capsys, "report", p, "--no-fig", "--json")
+    li = json.loads(out)["source"]["link_impairments"]
+    assert rc == 0 and "cannot be read now" in li["unknown"] and str(links) in li["unknown"]
+    rc, out, err = _cli(capsys, "report", src, "--no-fig")
+    assert rc == 0 and "impaired links" not in out and "neighbour values" not in out
+
+
+def test_report_file_is_named_after_the_run_not_its_segment(tmp_path, capsys):
+    """A run whose log is one segment ``run-000.mcap``: ``dess report DIR`` and ``dess report
+    DIR/run.mcap`` write ``run.report.json`` in DIR, as for a log of several segments."""
+    from dess.log.writer import SEGMENT_RECORD
+    src = tmp_path / "src.mcap"
+    synth_log(src, tf_s=0.7)
+    log = read_log(src)
+    d = tmp_path / "r1"
+    d.mkdir()
+    rec = McapRecorder(d / "run-000.mcap", {**log.metadata, SEGMENT_RECORD: {
+        "index": "0", "base": "run.mcap"}}, add_versions=False)
+    for topic, l, pub, payload in log.messages:
+        rec.write(topic, payload, l, pub)
+    rec.close()
+    for arg in (d, d / "run.mcap"):
+        rc, out, err = _cli(capsys, "report", arg, "--no-fig")
+        assert rc == 0 and out.endswith(f"wrote {d / 'run.report.json'}\n"), out + err
+    assert sorted(x.name for x in d.iterdir()) == ["run-000.mcap", "run.report.json"]
