@@ -239,7 +239,8 @@ def write(name: str, res: dict, bracket, cmd: str) -> Path:
     return path
 
 
-PFLOW_FILES = ("kundur/kundur.raw", "wecc/wecc.raw", "npcc/npcc.raw", "ieee39/ieee39.raw", "matpower/case5.m",
+PFLOW_FILES = ("kundur/kundur.raw", "wecc/wecc.raw", "npcc/npcc.raw", "ieee39/ieee39.raw", "ieee14/ieee14.raw",
+               "wscc9/wscc9.raw", "matpower/case5.m",
                "matpower/case14.m", "matpower/case118.m", "matpower/case300.m")
 
 

@@ -18,6 +18,22 @@ power flow:
   impedance on the system base (CZ = 1) or the winding base SBASE1-2 (CZ = 2), magnetising
   admittance MAG1 + j MAG2 (CM = 1, system base) at the winding-1 bus; CZ = 3 / CM = 2 are refused.
 
+Record layouts read (PSS/E Program Operation Manual, raw data format; the same in ANDES's and powsybl's
+readers). The fields read sit at the same place in v32 and v33 (v33 only appends: bus NVHI..EVLO, load
+INTRPT, transformer VECGRP); 0-based field numbers:
+* bus:        I 0, 'NAME', BASKV 2, IDE 3, AREA, ZONE, OWNER, VM 7, VA 8
+* load:       I 0, 'ID', STATUS 2, AREA, ZONE, PL 5, QL 6, IP 7, IQ 8, YP 9, YQ 10, OWNER, SCALE
+* fixed shunt: I 0, 'ID', STATUS 2, GL 3, BL 4
+* generator:  I 0, 'ID' 1, PG 2, QG 3, QT 4, QB 5, VS 6, IREG, MBASE 8, ZR 9, ZX 10, RT, XT, GTAP, STAT 14,
+              RMPCT, PT 16, PB 17, O1, F1, ...
+* branch:     I 0, J 1, 'CKT' 2, R 3, X 4, B 5, RATEA, RATEB, RATEC, GI 9, BI 10, GJ 11, BJ 12, ST 13, ...
+* transformer line 1: I 0, J 1, K 2, 'CKT' 3, CW 4, CZ 5, CM 6, MAG1 7, MAG2 8, NMETR, 'NAME', STAT 11, ...;
+  line 2: R1-2 0, X1-2 1, SBASE1-2 2; line 3: WINDV1 0, NOMV1 1, ANG1 2, ...; line 4: WINDV2 0, NOMV2 1
+* switched shunt: I 0, MODSW, ADJM, STAT 3, VSWHI, VSWLO, SWREM, RMPCT, 'RMIDNT', BINIT 9, N1, B1, ...
+  (ADJM and STAT are new in v32; a v31 record would have BINIT at 7, and v34/35 move it again: not read)
+Every status field (load, fixed shunt, generator, branch, transformer, switched shunt) is honoured: 0 is out
+of service.
+
 Errors are one line naming the file and line (UsageError).
 """
 from __future__ import annotations
@@ -169,14 +185,10 @@ def parse_raw(text: str, path: str = "<raw>") -> dict:
     return out
 
 
-def _v(rev: int, v32: int, v33: int) -> int:
-    return v32 if rev == 32 else v33
-
-
 def to_case(raw: dict, path: str, name: str | None = None):
     """The Case of a parsed raw file: buses, loads and shunts per bus, generators in file order,
     branches (lines, then transformers) with circuit ids."""
-    rev, sb, t = raw["version"], raw["sbase"], raw["tables"]
+    sb, t = raw["sbase"], raw["tables"]
     buses, bpos = [], {}
     for n, toks in t["bus"]:
         r = _Rec(toks, f"{path}:{n}", "bus")
@@ -210,10 +222,12 @@ def to_case(raw: dict, path: str, name: str | None = None):
             Gs[k] += r.f(3)
             Bs[k] += r.f(4)
     for n, toks in t["swshunt"]:
+        # v32 and v33 alike: I, MODSW, ADJM, STAT, VSWHI, VSWLO, SWREM, RMPCT, 'RMIDNT', BINIT, N1, B1, ...
+        # (PSS/E POM; ADJM and STAT came in v32: the v31 record, I, MODSW, VSWHI, ..., has BINIT 8th)
         r = _Rec(toks, f"{path}:{n}", "switched shunt")
         k = bus_of(r.i(0), n, "switched shunt")
-        if rev == 32 or r.i(3, 1):
-            Bs[k] += r.f(_v(rev, 7, 9))
+        if r.i(3, 1):
+            Bs[k] += r.f(9)
 
     gens, gid = [], set()
     for n, toks in t["gen"]:

@@ -20,6 +20,8 @@ KUNDUR, KUNDUR_GENCLS, KUNDUR_FULL = (CASES / "kundur" / f for f in ("kundur.raw
 WECC, WECC_GENCLS = CASES / "wecc" / "wecc.raw", CASES / "wecc" / "wecc_gencls.dyr"
 NPCC, NPCC_FULL = CASES / "npcc" / "npcc.raw", CASES / "npcc" / "npcc_full.dyr"
 IEEE39_RAW = CASES / "ieee39" / "ieee39.raw"
+IEEE14_RAW, WSCC9_RAW = CASES / "ieee14" / "ieee14.raw", CASES / "wscc9" / "wscc9.raw"
+PFLOW = Path(__file__).resolve().parents[1] / "data" / "andes_cases_pflow.csv"
 
 
 def test_raw_versions_and_sizes():
@@ -66,6 +68,43 @@ def test_power_flow_matches_the_file_solution():
         ref = c.bus_index(int(c.bus_ids[c.bus["type"] == 3][0]))
         va = pf.Va_deg - pf.Va_deg[ref] - (c.bus["Va_deg"] - c.bus["Va_deg"][ref])
         assert np.max(np.abs(va)) < dva, raw.name
+
+
+def test_switched_shunts_hold_binit_and_stat_in_v32_and_v33(tmp_path):
+    """v32 and v33 switched shunts: I, MODSW, ADJM, STAT, VSWHI, VSWLO, SWREM, RMPCT, RMIDNT, BINIT, ...
+    ieee14.raw (v32) has 19 and 15 Mvar at buses 9 and 14 (not RMPCT's 100), ieee39.raw (v33) 100 and 200
+    at buses 4 and 5; STAT 0 takes a shunt out in either version."""
+    c = read_raw(IEEE14_RAW)
+    assert c.bus["Bs_MVAr"][c.bus_index(9)] == 19.0 and c.bus["Bs_MVAr"][c.bus_index(14)] == 15.0
+    e = read_raw(IEEE39_RAW)
+    assert e.bus["Bs_MVAr"][e.bus_index(4)] == 100.0 and e.bus["Bs_MVAr"][e.bus_index(5)] == 200.0
+    for src, bus in ((IEEE14_RAW, 9), (IEEE39_RAW, 4)):
+        lines = src.read_text().splitlines()
+        k = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith(f"{bus},1,0,1,"))
+        lines[k] = lines[k].replace(f"{bus},1,0,1,", f"{bus},1,0,0,", 1)
+        p = tmp_path / src.name
+        p.write_text("\n".join(lines) + "\n")
+        assert read_raw(p).bus["Bs_MVAr"][c.bus_index(bus) if src is IEEE14_RAW else e.bus_index(bus)] == 0.0
+
+
+@pytest.mark.parametrize("name", ["ieee14/ieee14.raw", "wscc9/wscc9.raw"])
+def test_raw_as_shipped_matches_andes_power_flow(name):
+    """The raw files as ANDES ships them, read here and solved by our NR, against ANDES's own power flow
+    of the same file (tests/data/andes_cases_pflow.csv, validation/andes_cases.py --pflow): within 1e-6 pu
+    and 1e-6 deg. Before the v32 switched-shunt fix ieee14 was 0.32 pu and 6.6 deg off (bus 14). (kundur,
+    wecc, npcc and ieee39 agree to 2e-6 pu but only 1e-5..5e-4 deg: test_cases_matpower holds them at 1e-3.)"""
+    import io
+
+    import pandas as pd
+    lines = [ln for ln in PFLOW.read_text().splitlines(keepends=True) if not ln.startswith("#")]
+    df = pd.read_csv(io.StringIO("".join(lines)))
+    ref = df[df["case"] == name]
+    assert len(ref)
+    c = read_raw(CASES / name)
+    pf = solve_power_flow(c)
+    idx = [c.bus_index(int(b)) for b in ref["bus"]]
+    assert np.max(np.abs(pf.Vm[idx] - ref["Vm_pu"].to_numpy())) < 1e-6
+    assert np.max(np.abs(pf.Va_deg[idx] - ref["Va_deg"].to_numpy())) < 1e-6
 
 
 def test_machines_on_one_bus_share_its_q_as_the_file_does():
