@@ -23,8 +23,9 @@ def _run(pts, compute, out, args, label, name, meta):
             def progress(done, total, text):
                 prog.total = total
                 prog.update(done, text)
+            lead = list(pts[0][0]) if pts else []
             rows, computed = run_points(pts, compute, out, ex, progress=progress,
-                                        on_row=lambda rs: write_outputs(out, name, rs, meta))
+                                        on_row=lambda rs: write_outputs(out, name, rs, meta, lead))
     finally:
         ex.close()
     wall = time.monotonic() - t0
@@ -80,7 +81,7 @@ def cmd_screen(args):
     rows, wall = _run(pts, compute, out, args, "screen", "screen", meta)
     rows = ranked(rows)
     from dess.studies.study import write_outputs
-    write_outputs(out, "screen", rows, meta)
+    write_outputs(out, "screen", rows, meta, ["fault_bus", "trip", "controller"])
     fig_screen(rows, out / "screen.png", title=f"N-1 screen, {base.model} model, {base.tf_s:g}-s horizon")
     lines = table(rows, ["fault_bus", "trip", "controller", "cct_s", "status", "islands"])
     atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")

@@ -235,14 +235,11 @@ def run_points(pts: list[tuple[dict, Scenario]], compute: Compute, out: Path, ex
     rows: list[dict | None] = [None] * len(pts)
     todo = []
     for i, ((vals, _), key) in enumerate(zip(pts, keys)):
-        f = cache / f"{key}.json"
-        if f.exists():
-            try:
-                rows[i] = {**_row_values(vals), **json.loads(f.read_text())}
-                continue
-            except (OSError, json.JSONDecodeError):
-                pass
-        todo.append(i)
+        cached = _read_point(cache / f"{key}.json", vals)
+        if cached is not None:
+            rows[i] = {**_row_values(vals), **cached}
+        else:
+            todo.append(i)
     done, total, t0 = 0, len(todo), time.monotonic()
     if progress:
         progress(0, total, f"{len(pts) - total} of {len(pts)} cached")
@@ -267,23 +264,49 @@ def run_points(pts: list[tuple[dict, Scenario]], compute: Compute, out: Path, ex
     return [r for r in rows if r is not None], total
 
 
+def _read_point(f: Path, vals: dict) -> dict | None:
+    """A cached point's row, or None (compute it): absent, or unreadable - not UTF-8 JSON, not an
+    object (``[]``, ``null``, ``"x"``) - which is said once on stderr and then overwritten."""
+    try:
+        text = f.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        why = e.strerror or str(e)
+    else:
+        try:
+            d = json.loads(text.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            why = f"not JSON ({e.__class__.__name__})"
+        else:
+            if isinstance(d, dict):
+                return d
+            why = f"a JSON {type(d).__name__ if d is not None else 'null'}, not an object"
+    import sys
+    sys.stderr.write(f"dess study: warning: cached point {f} ({_label(vals)}) is unreadable ({why}): "
+                     f"computing it again\n")
+    return None
+
+
 def _row_values(vals: dict) -> dict:
     return {k: (_text(v) if k == "trip" else v) for k, v in vals.items()}
 
 
 # ------------------------------------------------------------------------------ outputs
-def columns(rows: list[dict]) -> list[str]:
-    cols: dict = {}
-    for r in rows:
-        cols.update(dict.fromkeys(r))
-    return list(cols)
+def columns(rows: list[dict], lead=()) -> list[str]:
+    """The CSV's columns, fixed whatever order the rows' keys came in (a resumed study reads its
+    points back from JSON written with sorted keys): ``lead`` (the axes, in the file's order), then
+    every other key in alphabetical order, ``scenario_hash`` last."""
+    keys = set().union(*rows) if rows else set()
+    rest = sorted(keys - set(lead) - {"scenario_hash"})
+    return [c for c in lead if c in keys] + rest + (["scenario_hash"] if "scenario_hash" in keys else [])
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict], lead=()) -> None:
     import csv
     import io
     buf = io.StringIO()
-    cols = columns(rows)
+    cols = columns(rows, lead)
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     for r in rows:
@@ -292,10 +315,11 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
-def write_outputs(out: Path, name: str, rows: list[dict], meta: dict) -> None:
-    """``name``.json ({rows, ...meta}) and ``name``.csv, each written whole."""
+def write_outputs(out: Path, name: str, rows: list[dict], meta: dict, lead=()) -> None:
+    """``name``.json ({rows, ...meta}) and ``name``.csv (columns: ``lead``, the rest sorted), each
+    written whole."""
     atomic_write_json(out / f"{name}.json", {**meta, "rows": rows})
-    write_csv(out / f"{name}.csv", rows)
+    write_csv(out / f"{name}.csv", rows, lead)
 
 
 def table(rows: list[dict], cols: list[str]) -> list[str]:

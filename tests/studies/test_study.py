@@ -43,17 +43,39 @@ def test_study_rows_files_and_resume(tmp_path, capsys):
     for name in ("study.csv", "study.json", "study.md", "study.png"):
         assert (out / name).stat().st_size > 0
     assert json.loads((out / "study.json").read_text())["rows"] == json.loads(json.dumps(rows))
-    assert (out / "study.csv").read_text().splitlines()[0].startswith("controller,anti_windup,cct_s")
+    csv = (out / "study.csv").read_text()
+    assert csv.splitlines()[0] == "controller,anti_windup,cct_s,runs,status,scenario_hash"
     assert len(list((out / "points").glob("*.json"))) == 4
-    # in process: the same rows; all cached, nothing computed
+    # in process: the same rows; all cached, nothing computed; the CSV byte for byte (columns included)
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == rows and "(0 computed, 4 cached)" in io.err
+    assert (out / "study.csv").read_text() == csv
     # one point lost: only that one is computed again, to the same result
     next((out / "points").glob("*.json")).unlink()
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == rows and "(1 computed, 3 cached)" in io.err
+    assert (out / "study.csv").read_text() == csv
+
+
+def test_corrupted_cache_points_are_computed_again_with_a_warning(tmp_path, capsys):
+    """A cached point that is not UTF-8 JSON, or JSON but not an object, is said and recomputed."""
+    f, out = _study(tmp_path, '[base]\ntf_s = 2.0\n[axes]\ncontroller = ["none", "pfl", "local", "coop"]\nanti_windup = ["none", "clamp"]\n'
+                              '[compute]\nwhat = ["eig"]\n'), tmp_path / "o"
+    assert main(["study", str(f), "--out", str(out), "--json"]) == 0
+    rows = _rows(capsys)
+    csv = (out / "study.csv").read_text()
+    files = sorted((out / "points").glob("*.json"))
+    for p, bad in zip(files, (b"\xff\xfe", b"[]", b"null", b'"x"', b'{"cct_s": ')):
+        p.write_bytes(bad)
+    assert main(["study", str(f), "--out", str(out), "--json"]) == 0
+    io = capsys.readouterr()
+    assert json.loads(io.out)["rows"] == rows and "(5 computed, 3 cached)" in io.err
+    assert io.err.count("dess study: warning: cached point") == 5 and "Traceback" not in io.err
+    assert "a JSON list, not an object" in io.err and "not JSON (UnicodeDecodeError)" in io.err
+    assert (out / "study.csv").read_text() == csv
+    assert all(isinstance(json.loads(p.read_text()), dict) for p in files)
 
 
 def test_study_simulate_and_eig(tmp_path, capsys):
