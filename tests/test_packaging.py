@@ -11,16 +11,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dess", "plant_server", "agents", "topology")
 
-# run inside the empty folder: no editable finder, no checkout on sys.path; import every module
-# named on the command line and say where each came from
+# run inside the empty folder: no editable finder, no checkout on sys.path (but the interpreter's own
+# site-packages, even where the environment lives inside the checkout, python3 -m venv .venv); import
+# every module named on the command line and say where each came from, and where the shipped studies are
 _IMPORT_ALL = r"""
 import importlib, json, sys
+root, env = sys.argv[1], (sys.prefix, sys.base_prefix)
 sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
-sys.path = [p for p in sys.path if p != sys.argv[1] and not p.startswith(sys.argv[1] + "/")]
+sys.path = [p for p in sys.path if any(p == e or p.startswith(e + "/") for e in env)
+            or (p != root and not p.startswith(root + "/"))]
 sys.path.insert(0, sys.argv[2])
 files = {}
 for name in sys.argv[3:]:
     files[name] = importlib.import_module(name).__file__
+from dess.studies.paper_choices import default_study
+files["studies"] = {m: str(default_study(m)) for m in ("classical", "detailed")}
 print(json.dumps(files))
 """
 
@@ -52,6 +57,9 @@ def test_wheel_installs_every_module_and_data(tmp_path):
                          capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     files = json.loads(out.stdout)
+    # the study files dess paper runs for its unstated-choices section (package data: a link in the checkout)
+    assert files.pop("studies") == {m: str(target / "dess" / "studies" / "shipped" / f) for m, f in
+                                    (("classical", "paper_choices.toml"), ("detailed", "paper_choices_detailed.toml"))}
     outside = {n: f for n, f in files.items() if not f.startswith(str(target))}
     assert not outside, f"imported from outside the install: {outside}"
     # package data the model and the graphs read at run time

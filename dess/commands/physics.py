@@ -192,9 +192,8 @@ def cmd_paper(args):
         from dess.studies.paper_choices import STUDY_FILES, prepare
         study = prepare(sc, args.choices)
         if study is None:
-            sys.stderr.write(f"dess paper: warning: studies/{STUDY_FILES[sc.model]} is not here (it ships with a "
-                             "source checkout; --choices FILE): the section of the paper's unstated choices is "
-                             "left out\n")
+            sys.stderr.write(f"dess paper: warning: the shipped study {STUDY_FILES[sc.model]} is not installed "
+                             "(--choices FILE): the section of the paper's unstated choices is left out\n")
         else:
             from dess.studies.executors import make_executor
             choices = (make_executor(args.jobs, args.scheduler, args.scheduler_timeout), study)

@@ -17,7 +17,9 @@ import numpy as np
 from dess.config.scenario import Scenario
 
 STUDY_FILES = {"classical": "paper_choices.toml", "detailed": "paper_choices_detailed.toml"}
-STUDY_DIR = Path(__file__).resolve().parents[2] / "studies"
+# the shipped study files: in a checkout a link to the top-level studies/, in a wheel (or image) a copy
+# (package data, pyproject.toml)
+STUDY_DIR = Path(__file__).resolve().parent / "shipped"
 NAMES = {"none": "open loop", "pss": "MB-PSS", "pfl": "PFL", "local": "local PI", "coop": "coop"}
 # The paper's setting, where it is known or implied: its 10-s horizon (the scenario's), storage
 # at the terminal bus (the paper's model), forward-Euler integral (Simulink's discrete-time
