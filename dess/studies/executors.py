@@ -92,7 +92,7 @@ class DaskCluster:
 
     def run(self, fn, jobs):
         from distributed import as_completed
-        futs = [self.client.submit(fn, job, pure=False, key=f"dess-point-{i}-{id(jobs)}")
+        futs = [self.client.submit(_on_worker, fn, job, pure=False, key=f"dess-point-{i}-{id(jobs)}")
                 for i, job in enumerate(jobs)]
         index = {f.key: i for i, f in enumerate(futs)}
         try:
@@ -103,6 +103,18 @@ class DaskCluster:
 
     def close(self):
         self.client.close()
+
+
+def _on_worker(fn, job):
+    """``fn(job)`` on a Dask worker; its one-line error names the worker (a plug-in importable here
+    but not there fails there, and the client's own wording would point at this host)."""
+    try:
+        return fn(job)
+    except UsageError as e:
+        from distributed import get_worker
+        hint = ("; plug-ins must be importable on every worker (install the module there, or put it on the "
+                "worker's PYTHONPATH)" if "no module named" in str(e) else "")
+        raise UsageError(f"on Dask worker {get_worker().address}: {e}{hint}") from None
 
 
 def make_executor(jobs: int = 1, scheduler: str | None = None, timeout_s: float = CONNECT_TIMEOUT_S):

@@ -218,6 +218,19 @@ def test_dask_rows_identical_to_local(tmp_path, capsys, dask_cluster):
         DaskCluster(addr).check_code(os.getpid)
 
 
+def test_plugin_missing_on_a_dask_worker_names_the_worker(tmp_path, capsys, monkeypatch, dask_cluster):
+    """The plug-in imports here (examples/controllers on this process's path) but not on the workers."""
+    from pathlib import Path
+    addr, _ = dask_cluster
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples" / "controllers"))
+    f = _study(tmp_path, '[base]\ntf_s = 2.0\ncontroller = "mylaws:PConsensus"\n[axes]\nclear_s = [0.05, 0.1]\n'
+                         '[compute]\nwhat = ["simulate"]\n')
+    assert main(["study", str(f), "--out", str(tmp_path / "d"), "--scheduler", addr]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("dess: error: on Dask worker tcp://127.0.0.1:") and "no module named 'mylaws'" in err
+    assert "plug-ins must be importable on every worker" in err
+
+
 def test_scheduler_without_workers(tmp_path, capsys, dess_env):
     pytest.importorskip("distributed")
     port = _free_port()
