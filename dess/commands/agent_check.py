@@ -51,9 +51,7 @@ def register(subparsers) -> None:
                     "(late, malformed, wrong key, missing used map, wrong step tag, ...). "
                     "Exit 0: it conforms; 1: it does not; 2: bad input.")
     p.add_argument("--id", required=True, metavar="N", help="the agent under test: 1..N of the case (ieee39: 1..10)")
-    p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
-                   help="scenario TOML (or a run's scenario.json); default the paper's")
-    from dess.config.scenario import add_scenario_arguments
+    from dess.config.scenario import add_scenario_arguments      # SCENARIO or --scenario FILE
     add_scenario_arguments(p)
     p.add_argument("--run", default="check", metavar="RUN_ID",
                    help="run id the agent must use (default check)")

@@ -13,9 +13,7 @@ from dess.config.numbers import positive_float, whole
 
 # ---------------------------------------------------------------------------- option groups
 def _add_scenario(p):
-    p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
-                   help="scenario TOML (or the scenario.json a run wrote); default the paper's")
-    from dess.config.scenario import add_scenario_arguments
+    from dess.config.scenario import add_scenario_arguments      # SCENARIO or --scenario FILE
     add_scenario_arguments(p)
 
 

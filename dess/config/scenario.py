@@ -375,8 +375,10 @@ def add_scenario_arguments(p, scenario_option: bool = True):
             groups[title] = p.add_argument_group(title)
         return groups[title]
 
-    if scenario_option:
-        group("event").add_argument("--scenario", metavar="FILE", help="scenario TOML file")
+    if scenario_option:             # the file, either way on every command: SCENARIO or --scenario FILE
+        p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
+                       help="scenario TOML (or the scenario.json a run wrote; = --scenario FILE); default the paper's")
+        group("event").add_argument("--scenario", metavar="FILE", help="scenario TOML file (= SCENARIO)")
     for name, prm in PARAMS.items():
         if prm.flag is None:
             continue
@@ -444,7 +446,10 @@ def _param_text(text: str):
 def scenario_from_args(args, path: str | None = None) -> Scenario:
     """The scenario file (``path``, else ``args.scenario_file``, else ``--scenario``; TOML or
     JSON) or the defaults, with the options given on the command line on top."""
-    path = path or getattr(args, "scenario_file", None) or getattr(args, "scenario", None)
+    pos, opt = getattr(args, "scenario_file", None), getattr(args, "scenario", None)
+    if path is None and pos and opt and pos != opt:
+        raise UsageError(f"two scenario files, {pos} and --scenario {opt}: give one")
+    path = path or pos or opt
     sc = load_scenario(path) if path else Scenario()
     ch = {}
     for name, p in PARAMS.items():
