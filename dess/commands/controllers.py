@@ -6,13 +6,12 @@ import sys
 
 
 def _spec_list(args):
+    """The controllers asked about (``module:Class`` or a name, each once, in the order given), else
+    every one available: the built-ins, then those registered under dess.controllers."""
     from agents.plugins import available, resolve
-    plugins = available()
-    for spec in args.spec or []:                  # module:Class the user asks about
-        p = resolve(spec)
-        if all(q.spec != p.spec for q in plugins):
-            plugins.append(p)
-    return plugins
+    if not args.spec:
+        return available()
+    return [resolve(spec) for spec in dict.fromkeys(args.spec)]
 
 
 def cmd_controllers(args) -> int:
@@ -28,7 +27,10 @@ def cmd_controllers(args) -> int:
     for r in rows:
         flags = ", ".join(x for x in ("neighbours" if r["uses_neighbours"] else "local",
                                       "linear form" if r["linear"] else "no linear form"))
-        print(f"{r['spec']}  ({r['origin']}; {flags})  {r['doc']}")
+        tag = f" [{r['source_sha256'][:12]}]" if r["source_sha256"] and r["origin"] != "builtin" else ""
+        print(f"{r['spec']}{tag}  ({r['origin']}; {flags})  {r['doc']}")
+        if tag:
+            print(f"    source {r['source_file']} (SHA-256 {r['source_sha256']})")
         for q in r["parameters"]:
             d = "required" if q["required"] else f"default {q['default']!r}"
             via = f"; scenario field {q['name']}" if q["name"] in r["scenario_fields"] else ""
@@ -43,6 +45,7 @@ def register(sub):
                        description="List the built-in controllers and those registered under the entry-point "
                                    "group dess.controllers, with each parameter and its default. Give "
                                    "module:Class to check and describe a plug-in of your own.")
-    p.add_argument("spec", nargs="*", metavar="module:Class", help="also describe these plug-ins")
+    p.add_argument("spec", nargs="*", metavar="module:Class",
+                   help="describe only these (plug-ins or built-in names); default every one available")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_controllers)

@@ -6,6 +6,7 @@ on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` a
 """
 from __future__ import annotations
 
+import re
 import sys
 
 from dess.config.errors import UsageError
@@ -157,14 +158,17 @@ def _agent_handler(args) -> int:
     from agents.agent import AgentOptions, main, parse_agent_id
     from dess.runtime.process import RuntimeFailure
     from agents.agent import agent_graph
-    i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
+    g = agent_graph(sc, AgentOptions(run=args.run, graph=args.graph))
+    text = str(args.id).strip()
+    if not re.fullmatch(r"-?[0-9]+", text):   # not a number: "agents are 1..10", not the wire's bound
+        parse_agent_id(text, g.n)
+    i = int(text)
+    if i not in g.ids:
+        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
                         quiet=args.quiet, stats_out=args.stats_out, graph=args.graph)
-    g = agent_graph(sc, opts)
-    if i not in g.ids:
-        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     from dess.runtime.realtime import set_priority
     set_priority(args.rt_priority)
     try:

@@ -18,7 +18,7 @@ _ADDR_RE = re.compile(r"^(tcp|tls|inproc|ws|wss)://[^\s/]+(:\d+)?$")
 
 class InProcess:
     """Computes one job after the other here (``--jobs 1``)."""
-    name = "in process"
+    name = "this process"          # "... in 29.5 s on this process"
     workers = 1
 
     def run(self, fn, jobs):

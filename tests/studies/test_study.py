@@ -1,6 +1,7 @@
 """dess study and dess screen: rows, files, resuming, bad input, and the same rows on a Dask
 cluster (a scheduler and two workers started here on loopback) as in local processes."""
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -72,6 +73,7 @@ def test_corrupted_cache_points_are_computed_again_with_a_warning(tmp_path, caps
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == rows and "(5 computed, 3 cached)" in io.err
+    assert re.search(r"cached\) in \d+\.\d s on this process\n", io.err)        # not "on in process"
     assert io.err.count("dess study: warning: cached point") == 5 and "Traceback" not in io.err
     assert "a JSON list, not an object" in io.err and "not JSON (UnicodeDecodeError)" in io.err
     assert (out / "study.csv").read_text() == csv
