@@ -339,11 +339,29 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 if progress.done:
                     continue
                 if not progress.started:
+                    failed = _plant_failed(plant)        # agents leave when the plant's token goes
+                    if failed is not None:
+                        return failed
                     return (f"agent {i} {c.cause()} before the run started",
                             2 if c.rc == 2 else 1)
                 progress.note(f"agent {i} (pid {c.pid}) {c.cause()} at step "
                               f"{progress.k + 1}; the plant applies the failsafe")
         time.sleep(0.02)
+
+
+PLANT_EXIT_GRACE_S = 5.0     # an agent that left first: how long the plant may take to exit after it
+
+
+def _plant_failed(plant: Child) -> tuple[str, int] | None:
+    """The plant's own error, if it exits non-zero within PLANT_EXIT_GRACE_S: an agent that exits
+    before the run started ("plant gone") usually follows a plant that stopped (e.g. "not present
+    after 30 s: agent 3"), and the plant's line is the cause."""
+    t_end = time.monotonic() + PLANT_EXIT_GRACE_S
+    while plant.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.02)
+    if plant.poll() in (None, 0):
+        return None
+    return f"plant {plant.cause()}", 2 if plant.rc == 2 else 1
 
 
 def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
