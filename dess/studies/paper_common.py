@@ -68,10 +68,14 @@ def params_for(base: Scenario, ctrl: str) -> dict:
 
 
 def fig5_sweeps(base: Scenario, runs, clear_times, out, quiet: bool) -> dict:
-    """Fig. 5: a clearing-time sweep per (name, controller, changes) of ``runs`` and the figure
+    """Fig. 5: a clearing-time sweep per (name, controller, changes) of ``runs``, plus the scenario's own
+    controller (named ``spec(params) [hash12]``) when it is none of theirs, and the figure
     (``out``/fig5.png); the sweeps by name."""
     from dess.studies.experiments import clearing_sweep, stderr_progress
     from dess.studies.plots import fig5
+    from agents.plugins import label
+    if all(ctrl != base.controller for _, ctrl, _ in runs):     # the featured plug-in gets its line too
+        runs = [*runs, (label(base), base.controller, {})]
     sweeps = {}
     for name, ctrl, changes in runs:
         sc = base.replace(controller=ctrl, params=params_for(base, ctrl), **changes)

@@ -45,7 +45,9 @@ def model_text(sc) -> str:
 
 
 def control_text(sc) -> str:
-    name = CTRL_NAMES.get(sc.controller, sc.controller)
+    from agents.plugins import label
+    tag = label(sc)               # a plug-in or --param: spec(params) [hash12] (docs/controllers.md)
+    name = CTRL_NAMES.get(sc.controller, sc.controller) if tag == sc.controller else tag
     if sc.controller in ("none", "pss"):
         return name
     s = f"{name}, storage at the {'terminal bus' if sc.storage_model == 'terminal' else 'swing equation'}"
