@@ -6,6 +6,7 @@ on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` a
 """
 from __future__ import annotations
 
+import re
 import sys
 
 from dess.config.errors import UsageError
@@ -13,9 +14,7 @@ from dess.config.numbers import positive_float, whole
 
 # ---------------------------------------------------------------------------- option groups
 def _add_scenario(p):
-    p.add_argument("scenario_file", nargs="?", metavar="SCENARIO",
-                   help="scenario TOML (or the scenario.json a run wrote); default the paper's")
-    from dess.config.scenario import add_scenario_arguments
+    from dess.config.scenario import add_scenario_arguments      # SCENARIO or --scenario FILE
     add_scenario_arguments(p)
 
 
@@ -173,7 +172,6 @@ def _agent_handler(args) -> int:
     from agents.agent import AgentOptions, main, parse_agent_id
     from dess.runtime.process import RuntimeFailure
     from agents.agent import agent_graph
-    i = parse_agent_id(args.id)
     sc = scenario_from_cli(args)
     from dess.config.scenario import PARAMS
     explicit = tuple(n for n, p in PARAMS.items()
@@ -184,6 +182,10 @@ def _agent_handler(args) -> int:
                         explicit=explicit,
                         scenario_file=args.scenario_file or getattr(args, "scenario", None))
     g = agent_graph(sc, opts)
+    text = str(args.id).strip()
+    if not re.fullmatch(r"-?[0-9]+", text):   # not a number: "agents are 1..10", not the wire's bound
+        parse_agent_id(text, g.n)
+    i = int(text)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     from dess.runtime.realtime import set_priority

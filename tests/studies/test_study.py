@@ -1,6 +1,7 @@
 """dess study and dess screen: rows, files, resuming, bad input, and the same rows on a Dask
 cluster (a scheduler and two workers started here on loopback) as in local processes."""
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -43,17 +44,40 @@ def test_study_rows_files_and_resume(tmp_path, capsys):
     for name in ("study.csv", "study.json", "study.md", "study.png"):
         assert (out / name).stat().st_size > 0
     assert json.loads((out / "study.json").read_text())["rows"] == json.loads(json.dumps(rows))
-    assert (out / "study.csv").read_text().splitlines()[0].startswith("controller,anti_windup,cct_s")
+    csv = (out / "study.csv").read_text()
+    assert csv.splitlines()[0] == "controller,anti_windup,cct_s,runs,status,scenario_hash"
     assert len(list((out / "points").glob("*.json"))) == 4
-    # in process: the same rows; all cached, nothing computed
+    # in process: the same rows; all cached, nothing computed; the CSV byte for byte (columns included)
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == rows and "(0 computed, 4 cached)" in io.err
+    assert (out / "study.csv").read_text() == csv
     # one point lost: only that one is computed again, to the same result
     next((out / "points").glob("*.json")).unlink()
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     io = capsys.readouterr()
     assert json.loads(io.out)["rows"] == rows and "(1 computed, 3 cached)" in io.err
+    assert (out / "study.csv").read_text() == csv
+
+
+def test_corrupted_cache_points_are_computed_again_with_a_warning(tmp_path, capsys):
+    """A cached point that is not UTF-8 JSON, or JSON but not an object, is said and recomputed."""
+    f, out = _study(tmp_path, '[base]\ntf_s = 2.0\n[axes]\ncontroller = ["none", "pfl", "local", "coop"]\nanti_windup = ["none", "clamp"]\n'
+                              '[compute]\nwhat = ["eig"]\n'), tmp_path / "o"
+    assert main(["study", str(f), "--out", str(out), "--json"]) == 0
+    rows = _rows(capsys)
+    csv = (out / "study.csv").read_text()
+    files = sorted((out / "points").glob("*.json"))
+    for p, bad in zip(files, (b"\xff\xfe", b"[]", b"null", b'"x"', b'{"cct_s": ')):
+        p.write_bytes(bad)
+    assert main(["study", str(f), "--out", str(out), "--json"]) == 0
+    io = capsys.readouterr()
+    assert json.loads(io.out)["rows"] == rows and "(5 computed, 3 cached)" in io.err
+    assert re.search(r"cached\) in \d+\.\d s on this process\n", io.err)        # not "on in process"
+    assert io.err.count("dess study: warning: cached point") == 5 and "Traceback" not in io.err
+    assert "a JSON list, not an object" in io.err and "not JSON (UnicodeDecodeError)" in io.err
+    assert (out / "study.csv").read_text() == csv
+    assert all(isinstance(json.loads(p.read_text()), dict) for p in files)
 
 
 def test_study_simulate_and_eig(tmp_path, capsys):
@@ -194,6 +218,19 @@ def test_dask_rows_identical_to_local(tmp_path, capsys, dask_cluster):
     from dess.studies.executors import DaskCluster
     with pytest.raises(UsageError, match="2 of 2 Dask workers run other dess code"):
         DaskCluster(addr).check_code(os.getpid)
+
+
+def test_plugin_missing_on_a_dask_worker_names_the_worker(tmp_path, capsys, monkeypatch, dask_cluster):
+    """The plug-in imports here (examples/controllers on this process's path) but not on the workers."""
+    from pathlib import Path
+    addr, _ = dask_cluster
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples" / "controllers"))
+    f = _study(tmp_path, '[base]\ntf_s = 2.0\ncontroller = "mylaws:PConsensus"\n[axes]\nclear_s = [0.05, 0.1]\n'
+                         '[compute]\nwhat = ["simulate"]\n')
+    assert main(["study", str(f), "--out", str(tmp_path / "d"), "--scheduler", addr]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("dess: error: on Dask worker tcp://127.0.0.1:") and "no module named 'mylaws'" in err
+    assert "plug-ins must be importable on every worker" in err
 
 
 def test_scheduler_without_workers(tmp_path, capsys, dess_env):
