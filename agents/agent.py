@@ -133,6 +133,7 @@ class Agent:
         self.last_k = -1
         self.plant_seen = False
         self.plant_gone = False
+        self.gone_why = "plant gone"        # the exit reason once it is (see _gone_why)
         self.rejections = intake.Rejections()
         self.n_steps, self.Ts_s = sc.n_steps, sc.Ts_s
         self._ahead = (-2, 0)            # (step, run length) of own meas rejected as ahead
@@ -215,9 +216,25 @@ class Agent:
                 self.plant_seen, self.plant_gone = True, False
             elif self.plant_seen:
                 self.plant_gone = True
+                self.gone_why = self._gone_why()
             return
         if typ == _CTL:
             self._on_links(smp)
+
+    def _gone_why(self) -> str:
+        """The exit reason when the plant's token goes: the plant itself, or the link to the
+        hub (this session has no router or peer left: the host is cut off or the hub
+        stopped; in ``dess run`` the plant is the hub, so both read as no hub)."""
+        try:
+            info = self.session.info
+            linked = list(info.routers_zid()) or list(info.peers_zid())
+        except Exception:                                   # noqa: BLE001 - closing
+            return "plant gone"
+        if linked:
+            return "plant gone (its token withdrawn; the hub still reachable)"
+        hub = self.opts.transport.hub or "the hub"
+        return (f"no hub reachable: lost the link to {hub} (this host cut off, or the hub - "
+                f"the plant, in dess run - stopped)")
 
     def _on_links(self, smp):
         from dess.runtime.links_config import changes_from_wire
@@ -381,7 +398,7 @@ class Agent:
             if self.stop:
                 return "signal"
             if self.plant_gone:
-                return "plant gone"
+                return self.gone_why
             now = time.monotonic()
             if not self.plant_seen and now - t_start > self.wait_plant_s:
                 raise RuntimeFailure(f"agent {self.i}: no plant for run {self.run} after "

@@ -10,7 +10,9 @@ configuration (``--connect``, that identity's fresh user/password) for ``--acces
 the process commands - and ``hub.json5`` (``dess router --access``: ``--listen``, the user
 dictionary ``users.txt``, the access control rules of ``dess.runtime.access``). ``--hub-dir``
 is the folder as the hub sees it (in a container: where it is mounted), for the dictionary's
-path. The same files ``dess run`` writes into ``logs/<run>/access/`` for each run. The agents
+path. The paths inside the files are relative to ``--out`` (without ``--hub-dir``): copy
+the folder to any place on any host; dess resolves them against each file's folder. The
+same files ``dess run`` writes into ``logs/<run>/access/`` for each run. The agents
 are 1..N, N the case's generators (``--case``, default ieee39: 10) or ``--agents N``, any N;
 each may read the measurements of its neighbours in ``--topology`` for them (ring, complete,
 none and files for any N; paper / paper-connected: the case's).
@@ -54,6 +56,12 @@ def _handler(args) -> int:
     listen = _endpoints(args.listen or [default], "listen")
     if args.tls_host and not args.tls:
         raise UsageError("--tls-host needs --tls")
+    if not args.tls and any(e.startswith("tls/") for e in connect + listen):
+        raise UsageError("tls/ endpoints need --tls (the certificates they use): give --tls, "
+                         "or tcp/ endpoints")
+    if args.tls_host:
+        from dess.runtime.certs import check_host
+        args.tls_host = [check_host(h) for h in args.tls_host]
     if args.tls and not all(e.startswith("tls/") for e in connect + listen):
         raise UsageError("with --tls every --connect / --listen endpoint must be tls/HOST:PORT")
     out = Path(args.out)
@@ -66,7 +74,8 @@ def _handler(args) -> int:
     try:
         paths = access.write_access_dir(out, run, ids, neighbours, connect, listen,
                                         hub_dir=args.hub_dir, tls=args.tls,
-                                        tls_hosts=args.tls_host)
+                                        tls_hosts=args.tls_host,
+                                        relative=args.hub_dir is None)
     except OSError as e:
         raise UsageError(f"cannot write {out}: {e.strerror or e}") from None
     sys.stdout.write(f"access files for run {run} in {out}/: hub.json5 (dess router --access), "

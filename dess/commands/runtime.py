@@ -192,6 +192,9 @@ def _router_handler(args) -> int:
     t0 = time.monotonic()
     stop = StopFlag()
     denials = None
+    if t.access:                               # one line per refused client, who and why
+        from dess.runtime.hub_log import Refusals
+        Refusals().start(init_log=not args.count_acl_drops)
     if args.count_acl_drops and t.access:
         from dess.runtime.acl_log import AclDenials
         denials = AclDenials().start()         # before the session opens

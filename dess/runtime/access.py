@@ -30,6 +30,13 @@ Files (:func:`write_access_dir`, mode 0600): ``<role>.json5`` a complete Zenoh c
 configuration per identity (the hub's connect endpoints + that identity's user/password; opens
 with ``zenoh.Config.from_file``), ``hub.json5`` the hub's configuration (listen endpoints, the
 dictionary, the ACL), ``users.txt`` the dictionary (``user:password`` a line).
+
+Paths inside the files (the dictionary, the certificates) are written relative to the file's
+own folder (``relative=True``, as ``dess access init`` does: copy the folder anywhere, on any
+host) or absolute (``dess run``'s ``logs/<run>/access/``, read in place); :func:`load_access`
+resolves relative ones against the file's folder. Zenoh itself resolves them against the
+working directory: a program opening a file with ``zenoh.Config.from_file`` runs from that
+folder or resolves them the same way (:data:`PATH_KEYS`).
 """
 from __future__ import annotations
 
@@ -42,6 +49,11 @@ from dess.config.errors import UsageError
 from dess.config.files import atomic_write_bytes
 
 HUB_USER = "hub"
+# the configuration keys that hold a file path (resolved against the access file's folder)
+PATH_KEYS = ("transport/auth/usrpwd/dictionary_file",
+             "transport/link/tls/root_ca_certificate",
+             "transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key",
+             "transport/link/tls/connect_certificate", "transport/link/tls/connect_private_key")
 FIXED_ROLES = ("plant", "recorder", "links", "launcher")
 
 
@@ -173,20 +185,20 @@ def _write_private(path: Path, text: str) -> None:
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
                      creds: dict | None = None, hub_dir=None, tls: bool = False,
-                     tls_hosts=None) -> dict[str, Path]:
+                     tls_hosts=None, relative: bool = False) -> dict[str, Path]:
     """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
     and "users" for the hub's configuration and its dictionary (``hub_dir``: ``out`` as
     the hub sees it, e.g. inside a container; default ``out`` itself). ``tls``: also the
     run's certificates in ``out/tls/`` (for ``tls_hosts``: the names / addresses the clients
     reach the hub at, besides those of the ``connect`` endpoints, 127.0.0.1 and localhost),
     named in every file; with ``hub_dir`` the folder must be mounted there in every
-    container."""
+    container. ``relative``: the paths inside the files relative to ``out`` (no ``hub_dir``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     creds = creds or new_credentials(ids)
     _write_private(out / "users.txt", "".join(f"{r}:{creds[r]}\n" for r in roles(ids)))
-    base = Path(hub_dir) if hub_dir else out.resolve()
+    base = Path(hub_dir) if hub_dir else Path(".") if relative else out.resolve()
     dictionary = base / "users.txt"
     paths = {"users": out / "users.txt"}
     tls_dir = None
@@ -207,16 +219,32 @@ def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen
 
 
 def load_access(path) -> "object":
-    """``zenoh.Config.from_file(path)``; UsageError (one line) if unreadable or malformed."""
+    """``zenoh.Config.from_file(path)`` with the relative paths inside resolved against the
+    file's folder; UsageError (one line) if unreadable, malformed, or a file it names is
+    missing (which file, and where it was looked for)."""
     import zenoh
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"cannot read access file {p}: no such file")
     try:
-        return zenoh.Config.from_file(str(p))
+        conf = zenoh.Config.from_file(str(p))
     except zenoh.ZError as e:
         msg = " ".join(str(e).split(" at /")[0].split())
         raise UsageError(f"bad access file {p}: {msg[:200]}") from None
+    for key in PATH_KEYS:
+        try:
+            v = json.loads(conf.get_json(key))
+        except Exception:
+            continue
+        if not isinstance(v, str) or not v:
+            continue
+        f = Path(v) if Path(v).is_absolute() else p.resolve().parent / v
+        if not f.is_file():
+            where = "" if Path(v).is_absolute() else f" (relative to the file's folder)"
+            raise UsageError(f"access file {p}: {key.rsplit('/', 1)[1]} {v}{where}: no such "
+                             f"file {f}")
+        conf.insert_json5(key, json.dumps(str(f)))
+    return conf
 
 
 def access_summary(conf) -> dict:

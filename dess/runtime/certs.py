@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -33,6 +34,22 @@ def _is_ip(h: str) -> bool:
         return True
     except ValueError:
         return False
+
+
+# a DNS name (RFC 1123 labels) - what a certificate's subject alternative name can hold
+_DNS_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+
+
+def check_host(h: str) -> str:
+    """``h`` if it is an IP address or a DNS name (no port, no spaces), else UsageError."""
+    name = str(h).strip()
+    if _is_ip(name.strip("[]")):
+        return name.strip("[]")
+    if len(name) <= 253 and all(_DNS_LABEL.match(x) for x in name.rstrip(".").split(".")):
+        return name
+    hint = " (without the port)" if ":" in name and not _is_ip(name.strip("[]")) else ""
+    raise UsageError(f"--tls-host {h!r} is not a host name or an IP address{hint}: "
+                     f"e.g. hub.example.org or 10.77.0.1")
 
 
 def write_tls(out, roles, hosts=DEFAULT_HOSTS, days: int = DEFAULT_DAYS) -> dict[str, Path]:

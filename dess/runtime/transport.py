@@ -220,9 +220,9 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
     except zenoh.ZError as e:
         msg = str(e).split(" at /")[0].strip()
         if connect and ("connect" in msg.lower() or "timeout" in msg.lower()):
+            from dess.runtime.diagnose import why_unreachable
             raise UsageError(f"cannot reach Zenoh endpoint {', '.join(connect)} within "
-                             f"{timeout_s:g} s (is the router running? does it refuse "
-                             f"these credentials?)") from None
+                             f"{timeout_s:g} s: {why_unreachable(connect, conf)}") from None
         if listen:
             if "in use" in msg.lower():        # taken between the check and the bind
                 msg = f"port {PORT_IN_USE}"

@@ -30,11 +30,15 @@ def _init(d, ep, *extra):
     return r
 
 
-def _open(conf: dict):
-    """A session from a client configuration (dict); None if the hub refuses it."""
+def _open(conf: dict, base=None):
+    """A session from a client configuration (dict; its relative paths against ``base``, as
+    :func:`access.load_access` does); None if the hub refuses it."""
     import zenoh
     c = copy.deepcopy(conf)
     c["connect"].update({"timeout_ms": 800, "exit_on_failure": True})
+    for k, v in c["transport"].get("link", {}).get("tls", {}).items():
+        if base is not None and isinstance(v, str) and v.startswith("tls/"):
+            c["transport"]["link"]["tls"][k] = str(base / v)
     try:
         return zenoh.open(zenoh.Config.from_json5(json.dumps(c)))
     except zenoh.ZError:
@@ -80,7 +84,7 @@ def test_files(run_dirs):
     c = json.loads((a / "agent-1.json5").read_text())
     assert c["connect"]["endpoints"] == [ep]
     t = c["transport"]["link"]["tls"]
-    assert t["root_ca_certificate"] == str((tls / "ca.pem").resolve()) and t["enable_mtls"]
+    assert t["root_ca_certificate"] == "tls/ca.pem" and t["enable_mtls"]   # the file's folder
     h = json.loads((a / "hub.json5").read_text())
     assert h["transport"]["link"]["tls"]["listen_certificate"].endswith("hub.pem")
     subj = {s["id"]: s for s in h["access_control"]["subjects"]}
@@ -100,7 +104,7 @@ def test_right_ca_connects_others_refused(run_dirs):
     h, sub, got = _hub(a)
     try:
         good = json.loads((a / "agent-1.json5").read_text())
-        s = _open(good)
+        s = _open(good, a)
         assert s is not None and _delivered(s, wire.setpoint_key(RUN, 1), got)
         close_session(s)
         bad = {}
@@ -120,14 +124,14 @@ def test_right_ca_connects_others_refused(run_dirs):
         c["connect"]["endpoints"] = [ep.replace("tls/", "tcp/")]
         bad["plain tcp"] = c
         for what, conf in bad.items():
-            assert _open(conf) is None, what
+            assert _open(conf, a) is None, what
         # agent 1's user/password with agent 2's (valid) certificate: the session opens,
         # the ACL matches neither identity (username and certificate name must agree)
         c = copy.deepcopy(good)
         c["transport"]["link"]["tls"].update(
             connect_certificate=str(a / "tls" / "agent-2.pem"),
             connect_private_key=str(a / "tls" / "agent-2.key"))
-        s = _open(c)
+        s = _open(c, a)
         assert s is not None
         assert not _delivered(s, wire.setpoint_key(RUN, 1), got, timeout=0.5)
         assert not _delivered(s, wire.setpoint_key(RUN, 2), got, timeout=0.5)

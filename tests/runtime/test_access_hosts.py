@@ -1,0 +1,166 @@
+"""Several machines, on loopback with real sessions: the access files of ``dess access init``
+work from another folder (their paths are relative to the file); a client that cannot reach
+its hub says why (nothing listening, the hub's certificate lacks the name connected to, another
+run's CA, its own certificate refused, a missing certificate file, refused credentials); the
+options that made a broken folder are refused (one line, exit 2); the router logs each refused
+client; an agent whose hub link is gone says so, not "plant gone"."""
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+import subprocess
+import sys
+import time
+import types
+
+import pytest
+
+from dess.cli import main
+from dess.config.errors import UsageError
+from dess.runtime import access
+from dess.runtime.transport import TransportOptions, close_session, free_port, open_session
+from helpers import DessProcess
+
+RUN = "hosts1"
+
+
+def _init(d, *args) -> int:
+    return main(["access", "init", "--run", RUN, "--agents", "2", "--out", str(d), *args])
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    """A TLS access folder copied to another path (as onto another host), its hub listening on
+    0.0.0.0 (so 127.0.0.2 reaches it under a name its certificate lacks), and another run's."""
+    d = tmp_path_factory.mktemp("hosts")
+    port = free_port()
+    ep = f"tls/127.0.0.1:{port}"
+    assert _init(d / "made", "--tls", "--connect", ep, "--listen", f"tls/0.0.0.0:{port}") == 0
+    assert _init(d / "other", "--tls", "--connect", ep, "--listen", ep) == 0
+    shutil.copytree(d / "made", d / "moved")
+    shutil.rmtree(d / "made")                    # nothing may point back at the first place
+    hub = TransportOptions(access=str(d / "moved" / "hub.json5")).open()
+    yield d / "moved", d / "other", port
+    close_session(hub)
+
+
+def _client(d, name, change=None, timeout_s=1.0):
+    """Open agent-1's session from a copy of its file in ``d``, changed by ``change(conf)``."""
+    c = json.loads((d / "agent-1.json5").read_text())
+    if change:
+        change(c)
+    p = d / f"{name}.json5"
+    p.write_text(json.dumps(c))
+    return TransportOptions(access=str(p), timeout_s=timeout_s).open()
+
+
+def test_paths_relative_to_the_file(folders):
+    d, _o, _p = folders
+    c = json.loads((d / "agent-1.json5").read_text())
+    assert c["transport"]["link"]["tls"]["root_ca_certificate"] == "tls/ca.pem"
+    h = json.loads((d / "hub.json5").read_text())
+    assert h["transport"]["auth"]["usrpwd"]["dictionary_file"] == "users.txt"
+    s = _client(d, "good")                       # the moved folder: hub and client work
+    close_session(s)
+    # dess run's own folder (read in place) keeps absolute paths
+    paths = access.write_access_dir(d.parent / "inplace", RUN, [1], {1: []},
+                                    ["tcp/127.0.0.1:1"], ["tcp/127.0.0.1:1"])
+    dic = json.loads(paths["hub"].read_text())["transport"]["auth"]["usrpwd"]["dictionary_file"]
+    assert dic == str((d.parent / "inplace" / "users.txt").resolve())
+
+
+def _tls(**kw):
+    return lambda c: c["transport"]["link"]["tls"].update(**kw)
+
+
+def test_each_failure_says_which(folders):
+    d, other, port = folders
+    cases = {
+        "password": (lambda c: c["transport"]["auth"]["usrpwd"].update(password="nope"),
+                     "refuses these credentials (user 'agent-1'"),
+        "name": (lambda c: c["connect"].update(endpoints=[f"tls/127.0.0.2:{port}"]),
+                 "certificate does not name 127.0.0.2"),
+        "hub CA": (_tls(root_ca_certificate=str(other / "tls" / "ca.pem")),
+                   "not signed by this run's CA"),
+        "client cert": (_tls(connect_certificate=str(other / "tls" / "agent-1.pem"),
+                             connect_private_key=str(other / "tls" / "agent-1.key")),
+                        "refuses this identity's certificate"),
+        "nothing": (lambda c: c["connect"].update(endpoints=[f"tls/127.0.0.1:{free_port()}"]),
+                    "nothing listens at 127.0.0.1:"),
+    }
+    for name, (change, said) in cases.items():
+        with pytest.raises(UsageError, match="cannot reach") as e:
+            _client(d, name, change)
+        assert said in str(e.value), (name, str(e.value))
+    with pytest.raises(UsageError) as e:          # before any connection is tried
+        _client(d, "missing", _tls(connect_certificate="tls/agent-9.pem"))
+    assert "connect_certificate tls/agent-9.pem (relative to the file's folder): no such file" \
+        in str(e.value) and str(d / "tls" / "agent-9.pem") in str(e.value)
+
+
+@pytest.mark.parametrize("args, said", [
+    (["--tls", "--tls-host", "10.77.0.1:7447"], "not a host name or an IP address (without the port)"),
+    (["--tls", "--tls-host", "bad host!"], "'bad host!' is not a host name or an IP address"),
+    (["--connect", "tls/127.0.0.1:7447"], "tls/ endpoints need --tls"),
+    (["--listen", "tls/0.0.0.0:7447"], "tls/ endpoints need --tls"),
+])
+def test_init_refuses_a_broken_folder(tmp_path, capsys, args, said):
+    assert _init(tmp_path / "x", *args) == 2
+    err = capsys.readouterr().err
+    assert said in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_init_takes_host_names_and_addresses(tmp_path):
+    assert _init(tmp_path / "x", "--tls", "--tls-host", "hub-1.lan", "--tls-host", "[::1]") == 0
+    x509 = pytest.importorskip("cryptography.x509")
+    hub = x509.load_pem_x509_certificate((tmp_path / "x" / "tls" / "hub.pem").read_bytes())
+    san = hub.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "hub-1.lan" in san.get_values_for_type(x509.DNSName)
+    assert "::1" in [str(i) for i in san.get_values_for_type(x509.IPAddress)]
+
+
+def test_router_logs_refused_clients(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    assert _init(tmp_path / "a", "--connect", ep, "--listen", ep) == 0
+    r = DessProcess(tmp_path, "router", "--access", tmp_path / "a" / "hub.json5",
+                    "--duration", "20")
+    try:
+        r.wait_for("dess router: listening on")
+        for user, pw in (("agent-1", "nope"), ("nobody", "x")):
+            c = json.loads((tmp_path / "a" / "agent-1.json5").read_text())
+            c["transport"]["auth"]["usrpwd"].update(user=user, password=pw)
+            (tmp_path / f"{user}.json5").write_text(json.dumps(c))
+            with pytest.raises(UsageError, match="refuses these credentials"):
+                TransportOptions(access=str(tmp_path / f"{user}.json5"), timeout_s=0.5).open()
+        r.wait_for(r"refused a client from 127\.0\.0\.1:\d+: Invalid password", timeout=10)
+        r.wait_for(r"refused a client from 127\.0\.0\.1:\d+: Invalid user", timeout=10)
+    finally:
+        r.proc.terminate()
+        r.finish(timeout=30)
+
+
+def test_agent_says_the_hub_is_gone():
+    """The plant's token withdrawn because the link to the hub went (the hub's process killed,
+    as a cut host sees it) is not "plant gone"; a plant leaving a live hub is."""
+    from agents.agent import Agent
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hub = subprocess.Popen([sys.executable, "-m", "dess.cli", "router", "--insecure",
+                            "--listen", ep], stderr=subprocess.PIPE, text=True)
+    try:
+        hub.stderr.readline()                        # "listening on ..."
+        s = open_session("client", [ep], [], timeout_s=5.0, lease_ms=1000)
+        me = types.SimpleNamespace(session=s, opts=types.SimpleNamespace(
+            transport=TransportOptions(connect=(ep,))))
+        assert Agent._gone_why(me).startswith("plant gone")
+        hub.kill()
+        t_end = time.monotonic() + 5
+        while list(s.info.routers_zid()) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert Agent._gone_why(me) == (f"no hub reachable: lost the link to {ep} (this host cut "
+                                       f"off, or the hub - the plant, in dess run - stopped)")
+        close_session(s)
+    finally:
+        hub.kill()
+        hub.wait()
