@@ -45,7 +45,7 @@ def cmd_study(args):
     meta = {"study": study.name, "base": study.base.to_dict(), "axes": study.axes,
             "compute": study.compute.to_dict(), "code_version": code_version()}
     rows, wall = _run(pts, study.compute, out, args, f"study {study.name}", "study", meta)
-    fig_study(rows, study.axes, out / "study.png", title=f"study {study.name}")
+    fig_study(rows, study.axes, out / "study.png", title=f"study {study.name}", sc=study.base)
     cols = list(study.axes) + [c for c in ("cct_s", "status", "stable", "stabilization_time_s",
                                            "max_angle_spread_deg", "sampled_spectral_radius", "closed_max_real")
                                if any(c in r for r in rows)]
@@ -81,7 +81,7 @@ def cmd_screen(args):
     rows = ranked(rows)
     from dess.studies.study import write_outputs
     write_outputs(out, "screen", rows, meta)
-    fig_screen(rows, out / "screen.png", title=f"N-1 screen, {base.model} model, {base.tf_s:g}-s horizon")
+    fig_screen(rows, out / "screen.png", title="N-1 screen: CCT per contingency", sc=base)
     lines = table(rows, ["fault_bus", "trip", "controller", "cct_s", "status", "islands"])
     atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
     if args.json:

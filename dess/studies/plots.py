@@ -16,6 +16,37 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 CTRL_NAMES = {"none": "open loop", "local": "local PI", "pfl": "PFL", "coop": "cooperative (eq. 15)",
               "pss": "MB-PSS"}
+# one look per controller in every figure (colour, marker); a plug-in law gets a colour of its
+# own from _PLUGIN_COLOURS by its name, the same in every figure
+_CTRL_STYLE = {"none": ("0.45", "o"), "pss": ("tab:purple", "D"), "pfl": ("tab:blue", "s"),
+               "local": ("tab:orange", "^"), "coop": ("tab:red", "*")}
+_PLUGIN_COLOURS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:green", "0.15")
+_PLUGIN_MARKERS = ("v", "P", "X", "h")
+
+
+def ctrl_look(name) -> dict:
+    """``color`` and ``marker`` of controller ``name`` (a built-in, or a plug-in spec)."""
+    import zlib
+    base = str(name).split("(")[0].strip()
+    if base in _CTRL_STYLE:
+        c, m = _CTRL_STYLE[base]
+    else:
+        h = zlib.crc32(base.encode())
+        c, m = _PLUGIN_COLOURS[h % len(_PLUGIN_COLOURS)], _PLUGIN_MARKERS[h % len(_PLUGIN_MARKERS)]
+    return {"color": c, "marker": m}
+
+
+def ctrl_label(name) -> str:
+    return CTRL_NAMES.get(str(name), str(name))
+
+
+def scenario_text(sc, fault: bool = True, clear: bool = True) -> str:
+    """'ieee39: solid three-phase fault at bus 17 ...; classical model (D = 0), 10-s horizon'
+    (``fault=False``: without the fault, e.g. a screen's; ``clear=False``: without the clearing
+    time, e.g. a CCT's)."""
+    case = Path(str(sc.case)).name
+    f = f"{fault_text(sc, clear=clear)}; " if fault else ""
+    return f"{case}: {f}{model_text(sc)}, {sc.tf_s:g}-s horizon"
 
 
 def lines_text(trip) -> str:
@@ -158,24 +189,18 @@ def fig4(res, path, title=None):
         c = cols[i % 10]
         a1.plot(res.t, np.rad2deg(res.delta[:, i] - coi), lw=1, c=c, label=f"G{i + 1} (bus {b})")
         a2.plot(res.t, 60 + res.d_omega[:, i] / (2 * np.pi), lw=1, c=c)
-        if len(tk):
-            a3.step(np.r_[tk, tk[-1] + sc.Ts_s], 100 * np.r_[frac[:, i], frac[-1, i]], where="post", lw=0.9, c=c)
     a1.set_ylabel("δ − δ_COI (deg)")
     a2.axhline(60 + sc.freq_band_hz, ls="--", c="k", lw=0.8)
     a2.axhline(60 - sc.freq_band_hz, ls="--", c="k", lw=0.8, label=f"60 ± {sc.freq_band_hz:g} Hz")
     a2.set_ylabel("speed (Hz)")
-    for y in (100, -100):
-        a3.axhline(y, ls="--", c="k", lw=0.8)
-    a3.set_ylim(-115, 115)
+    _storage_map(a3, tk, frac, sc)
     lo, hi = (lim.min(), lim.max()) if len(lim) else (0.0, 0.0)
-    a3.set_ylabel("P_s,i / limit_i (%)")
     sat = res.summary()["saturated_time_s"]
-    a3.text(0.99, 0.03, f"limit ±{sc.limit_frac * 100:g} % of P_m,i: {lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW; "
-            f"at the limit {sat:.1f} agent-s",
-            transform=a3.transAxes, ha="right", va="bottom", fontsize=7,
-            bbox=dict(fc="white", ec="none", alpha=0.8))
-    if sc.controller in ("none", "pss"):
-        a3.text(0.5, 0.5, "no storage control (P_s = 0)", transform=a3.transAxes, ha="center", fontsize=8)
+    none = sc.controller in ("none", "pss")
+    a3.set_title("no storage control (P_s = 0)" if none else
+                 f"storage P_s,i / limit_i; limit ±{sc.limit_frac * 100:g} % of P_m,i: "
+                 f"{lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW; at the limit {sat:.1f} agent-s",
+                 fontsize=7, loc="left")
     a3.set_xlabel("t (s)")
     if sc.fault_bus is not None:
         for a in (a1, a2, a3):
@@ -186,8 +211,9 @@ def fig4(res, path, title=None):
     elif sc.trip:
         for a in (a1, a2, a3):
             a.axvline(sc.t_fault_s, c="tab:red", lw=0.7, ls=":")
-    for a in (a1, a2, a3):
+    for a in (a1, a2):
         a.grid(alpha=0.25)
+    a3.grid(alpha=0.25, axis="x")
     s = res.summary()
     st = s["stabilization_time_s"]
     verdict = ("stable" if s["stable"] else "LOST SYNCHRONISM") + \
@@ -200,24 +226,45 @@ def fig4(res, path, title=None):
     return save(fig, path)
 
 
+def _storage_map(ax, tk, frac, sc):
+    """Every agent's storage power as a fraction of its own limit, a row per agent over time
+    (dark red / dark blue: at the +/- limit, white: 0), a colour bar beside it."""
+    n = frac.shape[1] if frac.ndim == 2 else 0
+    t1 = (tk[-1] + sc.Ts_s) if len(tk) else sc.tf_s
+    t0 = tk[0] if len(tk) else 0.0
+    data = 100 * frac.T if len(tk) else np.zeros((max(n, 1), 1))
+    im = ax.imshow(data, aspect="auto", cmap="RdBu_r", vmin=-100, vmax=100, interpolation="nearest",
+                   extent=(t0, t1, max(n, 1) + 0.5, 0.5))
+    ax.set_yticks(range(1, n + 1), [f"G{i}" for i in range(1, n + 1)] if n <= 20 else
+                  [f"G{i}" if i % max(1, n // 10) == 0 else "" for i in range(1, n + 1)], fontsize=7)
+    ax.set_ylabel("agent")
+    cax = ax.inset_axes([1.01, 0.0, 0.018, 1.0])
+    cb = ax.figure.colorbar(im, cax=cax, ticks=[-100, -50, 0, 50, 100])
+    cb.set_label("P_s,i / limit_i (%)", fontsize=7)
+    cb.ax.tick_params(labelsize=7)
+
+
 def fig5(sweeps: dict, path, sc=None, note=""):
     """Stabilisation time vs clearing time per controller; runs that stay in synchronism but never
     settle, and runs that lose synchronism, are shown as separate marker rows above."""
     names = list(sweeps)
     fig, (top, ax) = plt.subplots(2, 1, figsize=(7, 5.6), sharex=True,
                                   gridspec_kw={"height_ratios": [0.22 * max(len(names), 1) + 0.3, 3]})
-    cols = matplotlib.colormaps["tab10"].colors
     for k, name in enumerate(names):
         rows = sweeps[name]
-        c = cols[k % 10]
+        look = ctrl_look(name)
+        c = look["color"]
         ok = [r for r in rows if r["stabilization_time_s"] is not None]
-        ax.plot([r["clear_s"] * 1e3 for r in ok], [r["stabilization_time_s"] for r in ok], "o-", ms=3, c=c,
-                label=CTRL_NAMES.get(name, name))
+        if ok:                             # a legend entry only for a line that is drawn
+            ax.plot([r["clear_s"] * 1e3 for r in ok], [r["stabilization_time_s"] for r in ok], "-", ms=4,
+                    marker=look["marker"], c=c, label=ctrl_label(name))
         never = [r["clear_s"] * 1e3 for r in rows if r["stable"] and r["stabilization_time_s"] is None]
         lost = [r["clear_s"] * 1e3 for r in rows if not r["stable"]]
         top.plot(never, [k] * len(never), "o", mfc="none", ms=4, c=c, ls="none")
         top.plot(lost, [k] * len(lost), "x", ms=4, c=c, ls="none")
-    top.set_yticks(range(len(names)), [CTRL_NAMES.get(n, n) for n in names], fontsize=7)
+    top.set_yticks(range(len(names)), [ctrl_label(n) for n in names], fontsize=7)
+    for lab, n in zip(top.get_yticklabels(), names):
+        lab.set_color(ctrl_look(n)["color"])
     top.set_ylim(len(names) - 0.5, -0.5)
     top.grid(alpha=0.3, axis="x")
     band = sc.freq_band_hz if sc is not None else 0.05
@@ -226,7 +273,9 @@ def fig5(sweeps: dict, path, sc=None, note=""):
                         matplotlib.lines.Line2D([], [], marker="x", c="0.3", ls="none", label="lost synchronism")],
                fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
     ax.set_xlabel("clearing time (ms)"); ax.set_ylabel("stabilisation time (s)")
-    ax.legend(fontsize=8); ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
     if not any(r["stabilization_time_s"] is not None for rows in sweeps.values() for r in rows):
         ax.text(0.5, 0.5, f"no run settled within ±{band:g} Hz (see the rows above)", transform=ax.transAxes,
                 ha="center", va="center", fontsize=9, color="0.3")
@@ -247,13 +296,15 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
     electromechanical modes (0.1-3 Hz); and the sampled-data loop's eigenvalues in the z-plane
     with the unit circle (its spectral radius is what decides growth as implemented)."""
     o = np.asarray(ev_open, dtype=float).reshape(-1, 2); c = np.asarray(ev_closed, dtype=float).reshape(-1, 2)
-    n = 1 + bool(detailed) + (sampled is not None)
-    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.6))
-    axes = np.atleast_1d(axes)
+    n = 1 + bool(detailed) + 2 * (sampled is not None)      # the z-plane and its zoom side by side
+    rows = 2 if n == 4 else 1                                 # four panels: two by two
+    fig, axes = plt.subplots(rows, n // rows, figsize=(5.2 * n / rows, 4.6 * rows))
+    axes = np.atleast_1d(axes).ravel()
     views = [("all", axes[0])] + ([("em", axes[1])] if detailed else [])
+    c_open, c_closed = ctrl_look("none")["color"], ctrl_look(str(label).split(",")[0])["color"]
     for kind, ax in views:
-        ax.plot(o[:, 0], o[:, 1], "s", mfc="none", ms=5, c="tab:blue", label="open loop")
-        ax.plot(c[:, 0], c[:, 1], "x", ms=5, c="tab:red", label=f"closed loop ({label})")
+        ax.plot(o[:, 0], o[:, 1], "s", mfc="none", ms=5, c=c_open, label="open loop")
+        ax.plot(c[:, 0], c[:, 1], "x", ms=5, c=c_closed, label=f"closed loop ({label})")
         ax.axvline(0, c="k", lw=0.6)
         ax.set_xlabel("Re (1/s)"); ax.set_ylabel("Im (rad/s)"); ax.grid(alpha=0.3)
         if kind == "all":
@@ -274,7 +325,7 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
             sec = ax.secondary_yaxis("right", functions=(lambda w: w / (2 * np.pi), lambda f: f * 2 * np.pi))
             sec.set_ylabel("f (Hz)")
     if sampled is not None:
-        ax = axes[-1]
+        ax, zoom = axes[-2], axes[-1]
         z = np.asarray(sampled, dtype=float).reshape(-1, 2)
         th = np.linspace(0, 2 * np.pi, 400)
         ax.plot(np.cos(th), np.sin(th), c="k", lw=0.8, label="unit circle")
@@ -287,17 +338,26 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
             ax.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]), xytext=(-60, 18), textcoords="offset points",
                         fontsize=8, arrowprops=dict(arrowstyle="->", lw=0.7))
         if len(mod):        # zoom on the eigenvalues, which crowd near z = 1 for a short sample period
-            ins = ax.inset_axes([0.06, 0.34, 0.44, 0.44])
-            ins.plot(np.cos(th), np.sin(th), c="k", lw=0.8)
-            ins.plot(z[~out, 0], z[~out, 1], "o", mfc="none", ms=3, c="tab:green")
-            ins.plot(z[out, 0], z[out, 1], "o", ms=3.5, c="tab:red")
+            zoom.plot(np.cos(th), np.sin(th), c="k", lw=0.8)
+            zoom.plot(z[~out, 0], z[~out, 1], "o", mfc="none", ms=4, c="tab:green")
+            zoom.plot(z[out, 0], z[out, 1], "o", ms=5, c="tab:red")
             near = z[mod > 0.8] if np.any(mod > 0.8) else z      # the modes that decide growth
             x0, x1, y0, y1 = near[:, 0].min(), near[:, 0].max(), near[:, 1].min(), near[:, 1].max()
             h = 0.55 * max(x1 - x0, y1 - y0, 0.05) * 1.1
             cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-            ins.set_xlim(cx - h, cx + h); ins.set_ylim(cy - h, cy + h); ins.set_aspect("equal")
-            ins.tick_params(labelsize=6); ins.grid(alpha=0.3); ins.set_title("zoom", fontsize=7, pad=2)
-            ax.add_patch(matplotlib.patches.Rectangle((cx - h, cy - h), 2 * h, 2 * h, fill=False, ec="0.5", lw=0.7))
+            zoom.set_xlim(cx - h, cx + h); zoom.set_ylim(cy - h, cy + h); zoom.set_aspect("equal")
+            zoom.grid(alpha=0.3)
+            zoom.set_xlabel("Re z"); zoom.set_ylabel("Im z")
+            n_near = int(np.sum(mod > 0.8))
+            zoom.set_title("zoom on the grey square: " + (f"the {n_near} eigenvalues with |z| > 0.8"
+                                                          if n_near else "every eigenvalue"), fontsize=9)
+            ax.add_patch(matplotlib.patches.Rectangle((cx - h, cy - h), 2 * h, 2 * h, fill=False, ec="0.5", lw=0.9))
+            if k is not None:
+                zoom.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]), xytext=(-60, 18),
+                              textcoords="offset points", fontsize=8,
+                              arrowprops=dict(arrowstyle="->", lw=0.7))
+        else:
+            zoom.axis("off")
         r = max(1.15, float(mod.max()) * 1.08 if len(mod) else 1.15)
         ax.set_xlim(-r, r); ax.set_ylim(-r, r); ax.set_aspect("equal")
         ax.axhline(0, c="0.6", lw=0.5); ax.axvline(0, c="0.6", lw=0.5)
@@ -319,7 +379,7 @@ def fig_sweep(report: dict, by_ctrl: dict, path, sc):
     x = vals if what == "delay" else [v * 100 for v in vals]
     for c, rs in by_ctrl.items():
         y = [np.nan if v is None else v for v in report["cct_s"][c]]
-        line, = ax.plot(x, y, "o-", ms=3, label=c)
+        line, = ax.plot(x, y, "-", ms=4, label=ctrl_label(c), **ctrl_look(c))
         up = [(xv, r.t_max_s) for xv, r in zip(x, rs) if r.status == "stable_to_limit"]
         if up:
             ax.plot(*zip(*up), "^", mfc="none", c=line.get_color(), ms=5)
@@ -327,5 +387,5 @@ def fig_sweep(report: dict, by_ctrl: dict, path, sc):
         ax.axvline(report["linear_delay_margin_ms"], ls="--", c="k", lw=0.8, label="linear delay margin (coop)")
     ax.set_xlabel("constant delay on neighbour links (ms)" if what == "delay" else "drop probability on neighbour links (%)")
     ax.set_ylabel("CCT (s)"); ax.grid(alpha=0.3); ax.legend(fontsize=8)
-    ax.set_title(f"CCT, fault bus {sc.fault_bus}, {report['criterion']}", fontsize=9)
+    ax.set_title(f"CCT, {report['criterion']}\n{scenario_text(sc, clear=False)}", fontsize=9)
     return save(fig, path)

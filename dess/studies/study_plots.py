@@ -5,7 +5,7 @@ import itertools
 
 import numpy as np
 
-from dess.studies.plots import matplotlib, plt, save
+from dess.studies.plots import ctrl_label, ctrl_look, matplotlib, plt, save, scenario_text
 
 # the result a study's figure shows, in this order of preference
 _METRICS = (("cct_s", "CCT (s)"), ("stabilization_time_s", "stabilisation time (s)"),
@@ -37,9 +37,10 @@ def line_style(n: int) -> dict:
             "linestyle": _DASHES[k % len(_DASHES)], "markersize": 4}
 
 
-def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
+def fig_study(rows: list[dict], axes: dict, path, title: str = "", sc=None):
     """Two axes: a heatmap; one axis or more than two: a line over the first axis, one line per
-    combination of the others. None when there is nothing to plot."""
+    combination of the others. None when there is nothing to plot. ``sc``: the study's base
+    scenario, named in the title."""
     key, label = _metric(rows)
     names = list(axes)
     if key is None or not names:
@@ -65,10 +66,18 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         fig.colorbar(im, ax=ax, label=label)
     else:
         x, rest = names[0], names[1:]
+        by_ctrl = "controller" in rest          # then a controller's colour, the rest by marker and dash
+        others = [n for n in rest if n != "controller"]
+        seen: dict = {}
         for n_line, combo in enumerate(itertools.product(*(levels[n] for n in rest))):
             sel = [r for r in rows if all(str(r[n]) == c for n, c in zip(rest, combo))]
             ys = [next((_val(r, key) for r in sel if str(r[x]) == lv), np.nan) for lv in levels[x]]
-            ax.plot(range(len(levels[x])), ys, **line_style(n_line), label=" / ".join(combo) or None)
+            look = line_style(n_line)
+            if by_ctrl:
+                v = dict(zip(rest, combo))
+                k = seen.setdefault(tuple(v[n] for n in others), len(seen))
+                look = {**line_style(10 * k), "color": ctrl_look(v["controller"])["color"]}
+            ax.plot(range(len(levels[x])), ys, **look, label=" / ".join(combo) or None)
         ax.set_xticks(range(len(levels[x])), levels[x])
         ax.set_xlabel(x)
         ax.set_ylabel(label)
@@ -76,31 +85,44 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = ""):
         if rest:                          # outside the axes, values only; the names as its title
             ax.legend(fontsize=6, title=" / ".join(rest), title_fontsize=6, loc="upper left",
                       bbox_to_anchor=(1.01, 1.0), ncol=legend_cols)
-    ax.set_title(title or f"{label} over {', '.join(names)}", fontsize=9)
+    head = f"{title}: " if title else ""
+    ax.set_title(f"{head}{label} over {', '.join(names)}"
+                 + (f"\nbase: {scenario_text(sc, clear=key != 'cct_s')}" if sc is not None else ""),
+                 fontsize=9)
     fig.tight_layout()
     return save(fig, path)
 
 
-def fig_screen(rows: list[dict], path, title: str = ""):
-    """CCT per contingency (x, in ranked order of the first controller) per controller."""
+_SCREEN_LABELS = 120          # at most this many contingency names on the x axis (7 pt)
+
+
+def fig_screen(rows: list[dict], path, title: str = "", sc=None):
+    """CCT per contingency (x, in ranked order of the first controller) per controller;
+    ``sc``: the screen's base scenario (case, model, horizon in the title)."""
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     conts = list(dict.fromkeys(f"{r['fault_bus']}/{r['trip']}" for r in rows))
-    fig, ax = plt.subplots(figsize=(max(7, 0.12 * len(conts) + 2), 4.5))
+    every = -(-len(conts) // _SCREEN_LABELS)
+    shown = (len(conts) + every - 1) // every
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.14 * shown + 2), 5.0))
     for c in ctrls:
         by = {f"{r['fault_bus']}/{r['trip']}": _val(r, "cct_s") for r in rows if r["controller"] == c}
-        ax.plot(range(len(conts)), [by.get(k, np.nan) for k in conts], "o", ms=3, label=c)
-    ax.set_xticks(range(len(conts)), conts, rotation=90, fontsize=5)
+        ax.plot(range(len(conts)), [by.get(k, np.nan) for k in conts], ls="none", ms=4,
+                label=ctrl_label(c), **ctrl_look(c))
+    ticks = list(range(0, len(conts), every))
+    ax.set_xticks(ticks, [conts[i] for i in ticks], rotation=90, fontsize=7)
+    ax.tick_params(axis="y", labelsize=8)
     ax.set_xlabel("contingency (fault bus / line opened), weakest first")
     ax.set_ylabel("CCT (s)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(title or "N-1 screen: CCT per contingency", fontsize=9)
+    head = title or "N-1 screen: CCT per contingency"
+    if every > 1:
+        head += f" (every {every}th contingency named)"
+    ax.set_title(head + (f"\n{scenario_text(sc, fault=False)}" if sc is not None else ""), fontsize=9)
     fig.tight_layout()
     return save(fig, path)
 
 
-_CTRL_LOOK = {"none": ("open loop", "0.45", "o"), "pss": ("MB-PSS", "tab:purple", "D"), "pfl": ("PFL", "tab:blue", "s"),
-              "local": ("local PI", "tab:orange", "^"), "coop": ("coop", "tab:red", "*")}
 
 
 def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", paper_ms: dict | None = None):
@@ -131,7 +153,8 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
             r = c["by"].get(x)
             if r is None:
                 continue
-            name, col, mk = _CTRL_LOOK.get(x, (x, "k", "o"))
+            look = ctrl_look(x)
+            col, mk = look["color"], look["marker"]
             if r.get("status") == "found":
                 ax.plot(r["cct_s"] * 1e3, y, mk, color=col, ms=7 if mk == "*" else 5, zorder=3)
             elif r.get("status") == "stable_to_limit":
@@ -141,13 +164,14 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
         ok = c["holds"]
         ax.annotate("yes" if ok else "no", (1.01, y), xycoords=("axes fraction", "data"), va="center",
                     fontsize=7, color="tab:green" if ok else "tab:red", fontweight="bold")
+    paper = []                                # the paper's CCTs: dotted lines, named in the legend
     if paper_ms:
         for x, v in paper_ms.items():
-            name, col, _ = _CTRL_LOOK.get(x, (x, "k", "o"))
             if x in ctrls:
-                ax.axvline(v, color=col, ls=":", lw=1)
-                ax.annotate(f"paper {name}", (v, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top",
-                            ha="right", fontsize=6, color=col)
+                col = ctrl_look(x)["color"]
+                ax.axvline(v, color=col, ls=":", lw=1.2)
+                paper.append(matplotlib.lines.Line2D([], [], color=col, ls=":", lw=1.2,
+                                                     label=f"paper {ctrl_label(x)}: {v:.0f} ms"))
                 right = max(right, v + 0.03 * span)
     ax.set_xlim(left, right)
     ax.set_ylim(-0.5, n - 0.5)
@@ -157,15 +181,15 @@ def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", 
     ax.grid(alpha=0.3, axis="x")
     order = "coop > PFL > MB-PSS" if "pss" in ctrls else "coop > PFL"
     ax.annotate("holds?", (1.01, 1.0), xycoords="axes fraction", va="bottom", fontsize=7)
-    handles = [matplotlib.lines.Line2D([], [], marker=_CTRL_LOOK.get(x, (x, "k", "o"))[2], ls="none",
-                                       color=_CTRL_LOOK.get(x, (x, "k", "o"))[1], label=_CTRL_LOOK.get(x, (x,))[0])
-               for x in ctrls]
+    handles = [matplotlib.lines.Line2D([], [], ls="none", label=ctrl_label(x), **ctrl_look(x)) for x in ctrls]
     if near:
         handles.append(matplotlib.patches.Patch(color="gold", alpha=0.4, label="closest to the paper's setting"))
-    ax.legend(handles=handles, fontsize=7, ncol=len(handles), loc="lower center", bbox_to_anchor=(0.5, 1.0),
-              frameon=False)
+    handles += paper
+    ax.legend(handles=handles, fontsize=7, ncol=min(len(handles), 4), loc="lower center",
+              bbox_to_anchor=(0.5, 1.0), frameon=False)
     ax.set_title(f"{title}\nat the right: does the paper's ordering {order} hold?" if title else
-                 f"does the paper's ordering {order} hold?", fontsize=9, pad=18)
+                 f"does the paper's ordering {order} hold?", fontsize=9,
+                 pad=6 + 12 * -(-len(handles) // 4))          # above the legend's rows
     fig.tight_layout()
     return save(fig, path)
 
