@@ -40,15 +40,42 @@ class AgentCore:
         self.u_last = 0.0               # the last valid command: held when the law fails
         self.faults = 0                 # steps whose law raised or returned no finite number
         self.first_fault: str | None = None
+        self.out = False                # its generator is out of service (a gen_trip event)
+
+    def apply_set(self, values: dict) -> None:
+        """Parameters a `set` event changed (meas ``set``): limit_frac here; any other name is
+        the controller's: its ``set_parameter(name, value)`` if it has one, else the attribute
+        of that name (on the law object of a built-in)."""
+        for name, value in values.items():
+            if name == "limit_frac":
+                self._limit_frac = float(value)
+                continue
+            ctrl = self.ctrl
+            setter = getattr(ctrl, "set_parameter", None)
+            if setter is not None:
+                setter(name, value)
+            elif hasattr(getattr(ctrl, "law", None), name):
+                setattr(ctrl.law, name, value)
+            else:
+                setattr(ctrl, name, value)
 
     def step(self, own: dict, neigh: dict, k: int):
         """own: this generator's meas(k); neigh: {j: meas dict or None} delivered by step k.
-        Returns (P_s, saturated, used) with used = {j: step of the value used, or None}."""
+        Returns (P_s, saturated, used) with used = {j: step of the value used, or None}.
+        A meas with ``out`` (the generator tripped): the agent outputs 0 from then on; a
+        neighbour's ``out`` meas is no value (the neighbour goes stale, then absent)."""
+        if "set" in own:
+            self.apply_set(own["set"])
+        if self.out or "out" in own:
+            self.out = True
+            return 0.0, False, {j: None for j in self.neighbours}
         last, lim = self.last, self.stale_steps + 1e-9
         used, vals = {}, {}
         for j in self.neighbours:
             m = neigh.get(j)
             h = last.get(j)
+            if m is not None and "out" in m:
+                m = None
             if m is not None and (h is None or m["k"] >= h[0]):   # stale/out-of-order by step number
                 h = last[j] = (int(m["k"]), m)
             if h is not None and k - h[0] <= lim:

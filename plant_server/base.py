@@ -5,7 +5,8 @@ A plant is the grid integrated one control period at a time with the storage set
 (``dess.studies.simulate``) and the plant process (``plant_server.server``) alike:
 ``measure()`` at t_k, ``advance(P_s)`` over [t_k, t_k + Ts), ``done``, ``result()``.
 
-Events (fault inception, clearing with line trips) are collected up front and every network
+Events (the scenario's timeline, dess.config.events: faults, clearings, branches opened and
+closed, generator trips, load steps, parameter changes) are collected up front and every network
 state is factorised once; each period is split at the event times inside it so the integrator
 lands exactly on every event and every sample instant. An event at time t takes effect at t,
 before the sample taken at t. The classical (``plant_server.classical``) and the detailed
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dess.config.scenario import Scenario
-from plant_server.case import Case, case_for, check_event, load_case
+from plant_server.case import Case, case_for, check_event, event_states, load_case
 from plant_server.model import clip_setpoints, spread
 from plant_server.network import Network, Topology
 from plant_server.powerflow import solve_power_flow
@@ -41,6 +42,7 @@ class SimResult:
     gen_buses: np.ndarray
     clipped: int
     unstable_time_s: float | None
+    gen_out_s: np.ndarray | None = None    # (n_gen,) time each machine left service (inf: never)
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -77,7 +79,12 @@ class PlantBase:
         self.sc = sc
         self.case, self.pf, self.net = _shared_network(case if case is not None else case_for(sc))
         check_event(self.case, sc)
+        self._event_states = event_states(self.case, sc)
         self.n_gen = self.case.n_gen
+        self._frac = sc.limit_frac       # the storage limit fraction in force (a `set` changes it)
+        self._out: set = set()           # machines out of service (0-based)
+        self._gen_out_s = np.full(self.case.n_gen, np.inf)
+        self._notes: dict = {}           # parameter values set since the last sample (to the agents)
         self.stop_when_unstable = stop_when_unstable
         self.max_spread = math.radians(sc.max_angle_deg)
         self.P_s = np.zeros(self.n_gen)          # currently applied, storage pu
@@ -91,7 +98,14 @@ class PlantBase:
         sc = self.sc
         self.scale = sc.base_mva / self.case.base_mva          # storage pu -> system pu
         self.P_m_store = P_m_sys / self.scale                   # P_m in storage pu
-        self.limit = sc.limit_frac * np.abs(self.P_m_store)
+        self.limit = self._limit_now()
+
+    def _limit_now(self) -> np.ndarray:
+        """|P_s,i| <= limit_frac |P_m,i| with the limit_frac in force; 0 for a machine out."""
+        lim = self._frac * np.abs(self.P_m_store)
+        for k in self._out:
+            lim[k] = 0.0
+        return lim
 
     def _history_rows(self, h_max: float) -> int:
         """Rows of the trajectory buffers: every RK4 step plus the landings on events."""
@@ -103,15 +117,10 @@ class PlantBase:
 
     # ------------------------------------------------------------------ events
     def _event_topologies(self):
-        """[(t_start, Topology)] in time order; every network state factorised up front."""
-        sc = self.sc
-        trips = tuple(tuple(l) for l in sc.trip)
-        out = [(0.0, Topology())]
-        if sc.fault_bus is not None:
-            out.append((sc.t_fault_s, Topology(fault_bus=sc.fault_bus, fault_z=complex(sc.fault_r_pu, sc.fault_x_pu))))
-            out.append((sc.t_clear_s, Topology(open_lines=trips)))
-        elif trips:
-            out.append((sc.t_fault_s, Topology(open_lines=trips)))
+        """[(t_start, Topology)] in time order, one per event instant (the timeline's states,
+        checked against the case); every network state factorised up front."""
+        self._states = self._event_states
+        out = [(t, Topology.of(st)) for t, st in self._states]
         self._zr = []
         for _, topo in out:
             Z = self.net.zr(topo, self._machine_reactance())
@@ -123,12 +132,48 @@ class PlantBase:
         self.topos = self._event_topologies()
         self._event_times = [te for te, _ in self.topos[1:]]
         self._topo_i = 0
+        self._params_now: dict = {}
+        self._enter(self._states[0][1], 0.0)
         self._apply_events_at(0.0)
 
     def _apply_events_at(self, t):
         while self._topo_i + 1 < len(self.topos) and self.topos[self._topo_i + 1][0] <= t + _EPS_T:
             self._topo_i += 1
+            self._enter(self._states[self._topo_i][1], self.topos[self._topo_i][0])
         self.Zr, self.Zre, self.Zim = self._zr[self._topo_i]
+
+    def _enter(self, st, t: float) -> None:
+        """What an event instant changes besides the network: machines leaving service (the
+        plant's ``_trip``), parameters set (the plant's limit; the agents at the next sample)."""
+        for k in sorted(st.gens_out - self._out):
+            self._out.add(k)
+            self._gen_out_s[k] = t
+            self._trip(k)
+        changed = {n: v for n, v in st.params.items() if self._params_now.get(n, None) != v}
+        if changed:
+            self._params_now.update(changed)
+            self._notes.update(changed)
+            if "limit_frac" in changed:
+                self._frac = float(changed["limit_frac"])
+        if hasattr(self, "P_m_store") and (changed or st.gens_out):
+            self.limit = self._limit_now()
+
+    def _trip(self, k: int) -> None:
+        """Machine k leaves service (its EMF and dynamics); the network already lost its x'_d."""
+        raise NotImplementedError
+
+    def _annotate(self, meas: list[dict]) -> list[dict]:
+        """meas(k) with what the agents must be told: ``out`` for a machine out of service,
+        ``set`` ({name: value}) on every generator's at the first sample after a `set`."""
+        for k in self._out:
+            m = meas[k]
+            m["d_omega"] = m["P_e"] = m["P_m"] = 0.0
+            m["out"] = True
+        if self._notes:
+            for m in meas:
+                m["set"] = dict(self._notes)
+            self._notes = {}
+        return meas
 
     def _period_cuts(self) -> tuple[list[float], bool]:
         """[t_k, event times inside the period..., t_{k+1}] and whether an event falls inside."""
@@ -158,6 +203,10 @@ class PlantBase:
         """Start of ``advance``: clip, count, hold and record the setpoints of step k."""
         if self.done:
             raise RuntimeError("plant already at the end of the horizon")
+        if self._out:                      # a machine out of service has no storage
+            P_s = np.array(P_s, float)
+            for k in self._out:
+                P_s[k] = 0.0
         P, n_clip = self.clip(P_s)
         self.clipped += n_clip
         self.P_s = P
@@ -168,6 +217,8 @@ class PlantBase:
         """End of ``advance``: step k done, the events at t_{k+1} applied, instability noted."""
         self.k += 1
         self._apply_events_at(self.t)
+        if self._out:                      # the criterion over the machines in service
+            delta = np.delete(delta, sorted(self._out))
         if self.unstable_time is None and spread(delta) > self.max_spread:   # inf if not finite
             self.unstable_time = self.t
 

@@ -43,17 +43,40 @@ def line_text(item) -> str:
     return f"{int(item[0])}-{int(item[1])}" + (f":{item[2]}" if len(item) > 2 else "")
 
 
+# the [event] shorthand's defaults: the paper's disturbance on IEEE 39, no other case's
+IEEE39_DISTURBANCE = (17, [[16, 17]])
+
+
 def check_event(case: Case, sc) -> None:
-    """UsageError unless the scenario's fault bus and tripped lines exist in ``case`` (the one
-    check of a scenario against case data; ``sc`` needs ``fault_bus`` and ``trip``)."""
-    if sc.fault_bus is not None:
-        case.bus_index(sc.fault_bus)
-    for item in sc.trip:
-        case.line_index(item)
+    """UsageError unless the scenario's timeline fits ``case``: every bus, branch and generator
+    it names exists and every event is possible in the state before it (the one check of a
+    scenario against case data; dess.config.events owns the kinds)."""
+    if (not getattr(sc, "events", None) and case.name != "ieee39"
+            and (sc.fault_bus, [list(l) for l in sc.trip]) == IEEE39_DISTURBANCE):
+        raise UsageError(f"case {case.name} has no default disturbance (fault at bus 17, trip 16-17 are the IEEE "
+                         f"39 defaults): give --fault-bus N and --trip A-B (or --fault-bus none --trip none), or "
+                         f"--event / [[events]]")
+    event_states(case, sc)
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
         raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): give them in PSS/E dynamic data, "
                          f"--dyr FILE (a .raw or MATPOWER .m case gives the network and power flow only)")
     _announce(case)
+
+
+def event_states(case: Case, sc) -> list:
+    """[(t, dess.config.events.GridState)] of the scenario's timeline on ``case`` (checked)."""
+    from dess.config.events import states
+    return states(sc, case, controller_params=_controller_params(sc))
+
+
+def _controller_params(sc) -> tuple:
+    """The names of the scenario's controller's parameters (what a `set` may change besides
+    limit_frac); none when the controller cannot be resolved here (its own check says why)."""
+    try:
+        from agents.plugins import resolve
+        return tuple(p.name for p in resolve(sc.controller).parameters)
+    except UsageError:
+        return ()
 
 
 _SAID: set = set()

@@ -33,10 +33,10 @@ class Plant(PlantBase):
         self.init_mismatch_pu = float(np.max(np.abs(Pe0 - self.params.Pm)))
         self.params.Pm = Pe0
         self._storage_base(self.params.Pm)
-        self._start_events()
         # state
         self.delta = self.params.delta0.copy()
         self.d_omega = np.zeros(ng)
+        self._start_events()
         self.Vre = np.ascontiguousarray(self.pf.V[gi].real)
         self.Vim = np.ascontiguousarray(self.pf.V[gi].imag)
         self._ws = np.empty((5, ng))
@@ -52,6 +52,17 @@ class Plant(PlantBase):
     def _machine_reactance(self) -> np.ndarray:
         return self.params.xdp
 
+    def _trip(self, k: int) -> None:
+        """Machine k out (ANDES's Toggle of a GENCLS): no EMF (no current into the network, whose
+        x'_d it already left), no power, its rotor frozen (d_omega 0: delta stays)."""
+        p = self.params
+        p.Emag[k] = 0.0
+        p.Pm[k] = 0.0
+        p.D[k] = 0.0
+        self.d_omega[k] = 0.0
+        self.P_m_store[k] = 0.0
+        self._P_m_list = self.P_m_store.tolist()
+
     def _pe_now(self):
         p, w = self.params, self._ws
         _solve(self.delta, self.P_s * self.scale, p.Emag, p.xdp, self.Zre, self.Zim, p.inject,
@@ -66,8 +77,9 @@ class Plant(PlantBase):
         pe = (pe / self.scale).tolist()
         w = self.d_omega.tolist()
         pm = self._P_m_list
-        return [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i]}
+        meas = [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i]}
                 for i in range(self.n_gen)]
+        return self._annotate(meas) if self._out or self._notes else meas
 
     def advance(self, P_s) -> dict:
         """Apply P_s (storage pu) over [t_k, t_k + Ts) and integrate to t_{k+1}."""
@@ -96,4 +108,4 @@ class Plant(PlantBase):
                          t_k=np.arange(self.k) * self.sc.Ts_s, P_s=self._Ps_hist[: self.k].copy(),
                          limit_pu=self.limit.copy(), inertia_s=self.case.mach["H_s"].copy(),
                          gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
-                         unstable_time_s=self.unstable_time)
+                         unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy())

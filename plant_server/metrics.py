@@ -2,7 +2,7 @@
 
 Stability criterion (settable in the scenario): the run is stable when the largest rotor-angle
 difference between any two machines stays below ``max_angle_deg`` over the whole horizon.
-Stabilisation time: from fault inception until every machine's speed is within
+Stabilisation time: from the first event of the timeline (fault inception) until every machine's speed is within
 60 +/- ``freq_band_hz`` Hz and stays there until the horizon; None if that never happens
 (or the run is unstable). With classical machines and no governors the post-fault frequency of
 the whole system can drift (loads are constant admittances, nothing restores P_m = P_load), so a
@@ -34,19 +34,34 @@ def stabilization_time(t: np.ndarray, d_omega: np.ndarray, t_fault: float, band_
     return float(t[r] + frac * (t[r + 1] - t[r]) - t_fault)
 
 
+def in_service(res) -> np.ndarray | None:
+    """(n_rows, n_gen) bool: the machine is in service at that row; None when all are always."""
+    out = getattr(res, "gen_out_s", None)
+    if out is None or not np.isfinite(out).any():
+        return None
+    return res.t[:, None] < out[None, :] - 1e-12
+
+
 def summarize(res) -> dict:
+    from dess.config.events import first_event_time
     sc = res.scenario
-    spread = np.max(res.delta, axis=1) - np.min(res.delta, axis=1)
+    on = in_service(res)                        # a tripped machine leaves the metrics with the grid
+    delta = res.delta if on is None else np.where(on, res.delta, np.nan)
+    spread = np.nanmax(delta, axis=1) - np.nanmin(delta, axis=1)
     max_spread_deg = float(np.rad2deg(np.max(spread)))
     stable = bool(res.unstable_time_s is None and max_spread_deg < sc.max_angle_deg)
-    t_ref = sc.t_fault_s if sc.fault_bus is not None or sc.trip else 0.0
+    t_first = first_event_time(sc)
+    t_ref = t_first if t_first is not None else 0.0
     st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz) if stable else None
     Ps = res.P_s                                # (n_steps, n_gen) storage pu, as applied
     lim = res.limit_pu[None, :]
     sat = np.abs(Ps) >= lim * (1 - 1e-9)
+    if on is not None:                          # no storage at a machine out of service
+        sat &= res.t_k[:, None] < res.gen_out_s[None, :] - 1e-12
     Ts = sc.Ts_s
     H = res.inertia_s
-    coi = (res.d_omega[-1] @ H) / H.sum()
+    Hon = H if on is None else H * on[-1]                # the centre of inertia of the machines in service
+    coi = (res.d_omega[-1] @ Hon) / Hon.sum()
     return {
         "stable": stable,
         "stabilization_time_s": st,

@@ -23,14 +23,32 @@ from plant_server.powerflow import PowerFlowResult, build_ybus
 
 @dataclass(frozen=True)
 class Topology:
-    """A network state: which lines are open and which bus is faulted (with what impedance)."""
+    """A network state: which lines are open, which buses are faulted (with what impedance),
+    which machines are out of service (their EMF and x'_d leave; the bus stays, passive) and the
+    loads switched in (constant admittance, S at 1.0 pu)."""
     open_lines: tuple[tuple, ...] = ()       # trip items (A, B) or (A, B, CKT)
     fault_bus: int | None = None
     fault_z: complex = 0j          # pu; 0 = solid (bolted) fault
+    faults: tuple = ()             # further faults: ((bus, z), ...)
+    gens_out: tuple = ()           # 0-based generator indices out of service
+    loads: tuple = ()              # ((bus, S pu system base), ...)
+
+    @classmethod
+    def of(cls, st) -> "Topology":
+        """The topology of a dess.config.events.GridState (one fault as fault_bus, as before)."""
+        faults = sorted(st.faults.items())
+        first = faults[0] if faults else (None, 0j)
+        return cls(open_lines=tuple(st.open[i] for i in sorted(st.open)), fault_bus=first[0], fault_z=first[1],
+                   faults=tuple(faults[1:]), gens_out=tuple(sorted(st.gens_out)),
+                   loads=tuple(sorted(st.loads.items())))
+
+    def all_faults(self):
+        return (((self.fault_bus, self.fault_z),) if self.fault_bus is not None else ()) + tuple(self.faults)
 
     def key(self):
         lines = (tuple(sorted(map(int, l[:2]))) + tuple(str(c) for c in l[2:]) for l in self.open_lines)
-        return (tuple(sorted(lines)), self.fault_bus, complex(self.fault_z))
+        return (tuple(sorted(lines)), self.fault_bus, complex(self.fault_z), self.faults, self.gens_out,
+                self.loads)
 
 
 @dataclass
@@ -54,7 +72,12 @@ class Network:
         for item in topo.open_lines:
             on = on.copy()
             on[c.line_index(item)] = False
-        return (build_ybus(c, on) + sp.diags(self.y_load)).tocsc()
+        y = self.y_load
+        if topo.loads:                   # switched loads: y = conj(S) / |1.0|^2
+            y = y.copy()
+            for bus, S in topo.loads:
+                y[c.bus_index(bus)] += np.conj(S)
+        return (build_ybus(c, on) + sp.diags(y)).tocsc()
 
     def zr(self, topo: Topology, xdp: np.ndarray) -> np.ndarray:
         """Zr for ``topo`` with machines behind ``xdp`` (cached per topology)."""
@@ -65,14 +88,15 @@ class Network:
         nb = self.case.n_bus
         Y = self.y_network(topo).tolil()
         for k, bi in enumerate(self.gen_idx):
-            Y[bi, bi] += 1.0 / (1j * xdp[k])
+            if k not in topo.gens_out:         # a tripped machine: no EMF, no x'_d
+                Y[bi, bi] += 1.0 / (1j * xdp[k])
         keep = np.ones(nb, bool)
-        if topo.fault_bus is not None:
-            fb = self.case.bus_index(topo.fault_bus)
-            if topo.fault_z == 0:
+        for bus, z in topo.all_faults():
+            fb = self.case.bus_index(bus)
+            if z == 0:
                 keep[fb] = False               # bolted fault: V = 0 at the faulted bus
             else:
-                Y[fb, fb] += 1.0 / topo.fault_z
+                Y[fb, fb] += 1.0 / z
         Y = Y.tocsc()
         idx = np.nonzero(keep)[0]
         pos = -np.ones(nb, int)

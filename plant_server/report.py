@@ -48,7 +48,11 @@ class PlantCounters:
 
 
 def scenario_events(sc) -> list[tuple[float, str]]:
-    """(time, description) of the scenario's events, as ``Plant`` applies them."""
+    """(time, description) of the scenario's events, as ``Plant`` applies them (the shorthand:
+    the clearing and the lines opened with it in one line, as before)."""
+    from dess.config.events import describe
+    if getattr(sc, "events", None):
+        return describe(sc)
     from plant_server.case import line_text
     trips = ", ".join(line_text(l) for l in sc.trip)
     out = []

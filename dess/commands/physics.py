@@ -115,7 +115,8 @@ def cmd_cct(args):
         prog.close()
     from plant_server.metrics import controller_fields
     d = {**r.to_dict(), "controller": sc.controller, **controller_fields(sc), "topology": sc.topology, "fault_bus": sc.fault_bus,
-         "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss}
+         "trip": sc.trip, "storage_model": sc.storage_model, "model": sc.model, "pss": sc.pss,
+         **({"events": sc.events} if sc.events else {})}
     if r.status == "islanded":
         # not bad input (exit 0): the answer is that this trip has no CCT; say why on stderr
         from plant_server.case import case_for, island_generators

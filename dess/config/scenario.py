@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.events import entries as event_entries, parse_flag, timeline
 from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, integer, number
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # built-ins; pss: MB-PSS, no storage (detailed model)
@@ -92,6 +93,12 @@ class Scenario:
     fault_r_pu: float = param(0.0, "event", "fault resistance (0: solid)", unit="pu", flag="--fault-r", metavar="PU",
                               range=NONNEG, label="fault resistance")
     fault_x_pu: float = param(0.0, "event", "fault reactance (0: solid)", unit="pu", flag="--fault-x", metavar="PU")
+    # the timeline ([[events]], --event): when given, the scenario's events are exactly these and the
+    # shorthand above adds none (dess.config.events owns the kinds)
+    events: list = param([], "events", 'a timeline event "KIND key=value ..." (kinds: fault, clear, open, close, '
+                         'gen_trip, load, set; repeatable; replaces the --fault-bus/--trip shorthand; '
+                         'docs/scenarios.md)', flag="--event", kind="events", metavar='"KIND k=v ..."',
+                         default_text="none")
     tf_s: float = param(10.0, "event", "horizon", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
@@ -189,6 +196,11 @@ class Scenario:
         d["trip"] = [[int(l[0]), int(l[1]), *map(str, l[2:])] for l in self.trip]   # [a, b] as before
         if not d["params"]:
             del d["params"]          # a built-in with its scenario fields: as before
+        if not d["events"]:
+            del d["events"]          # the shorthand: as before
+        else:                        # a timeline: the shorthand's fields mean nothing
+            for k in SHORTHAND:
+                d.pop(k, None)
         return d
 
     @classmethod
@@ -208,6 +220,8 @@ class Scenario:
         unknown = sorted(set(flat) - set(PARAMS))
         if unknown:
             raise UsageError(f"unknown scenario key(s): {', '.join(unknown)}")
+        if flat.get("events"):
+            _no_shorthand(flat, "[[events]]")
         return cls(**flat).validate()
 
     def replace(self, **changes) -> "Scenario":
@@ -222,6 +236,8 @@ class Scenario:
             raise UsageError("controller 'pss' acts through the excitation system: it needs --model detailed")
         if self.pss != "none" and self.model != "detailed":
             raise UsageError("a PSS acts through the excitation system: it needs --model detailed")
+        if self.events and (self.fault_bus is not None or self.trip):
+            raise UsageError("give either the [event] shorthand (fault_bus, trip, ...) or [[events]], not both")
         if self.fault_bus is not None:
             if self.clear_s <= 0:
                 raise UsageError(f"clearing must come after the fault (clear = {self.clear_s} s)")
@@ -237,11 +253,22 @@ class Scenario:
             raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {steps:,} integrator steps "
                              f"is over the limit of {MAX_INTEGRATOR_STEPS:,} (248 B each in memory): shorten "
                              f"--tf or raise dt_max_s")
+        timeline(self)               # times resolved and inside the horizon (the case: plant_server.case)
         return self
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Scenario)}
 PARAMS: dict[str, Param] = {name: f.metadata["param"] for name, f in _FIELDS.items()}
+# the [event] shorthand: one fault, its clearing and the lines opened with it
+SHORTHAND = ("fault_bus", "t_fault_s", "clear_s", "trip", "fault_r_pu", "fault_x_pu")
+
+
+def _no_shorthand(flat: dict, what: str) -> None:
+    """With a timeline the shorthand adds nothing: its fields absent (or none), else one line."""
+    given = [k for k in SHORTHAND if k in flat and flat[k] not in (None, [])]
+    if given:
+        raise UsageError(f"give either the [event] shorthand ({', '.join(given)}) or {what}, not both")
+    flat["fault_bus"], flat["trip"] = None, []
 
 
 def _alternatives(names) -> str:
@@ -271,6 +298,10 @@ def _checked(name: str, p: Param, v):
                              f"registered name)")
     elif p.kind == "params":
         v = _params(v)
+    elif p.kind == "events":
+        if not isinstance(v, list):
+            raise UsageError(f"events must be a list of tables ([[events]]), got {v!r}")
+        v = event_entries(v)
     elif p.choices:
         if v not in p.choices:
             raise UsageError(f"unknown {label} {v!r} ({_alternatives(p.choices)})")
@@ -383,7 +414,7 @@ def add_scenario_arguments(p, scenario_option: bool = True):
         kw = {"dest": name, "help": _help(name, prm)}
         if prm.kind == "bool":
             kw.update(action="store_const", const=True, default=None)
-        elif prm.kind in ("lines", "params"):
+        elif prm.kind in ("lines", "params", "events"):
             kw.update(action="append", metavar=prm.metavar)
         elif prm.metavar:
             kw["metavar"] = prm.metavar
@@ -416,6 +447,8 @@ def _from_text(p: Param, s):
         return None if str(s).lower() == "none" else number(p.flag, s, cast=int, kind="a bus number")
     if p.kind == "lines":
         return [l for l in (_line(x) for x in s) if l is not None]
+    if p.kind == "events":
+        return [parse_flag(x) for x in s]
     if p.kind == "params":
         out = {}
         for x in s:
@@ -453,4 +486,9 @@ def scenario_from_args(args, path: str | None = None) -> Scenario:
             ch[name] = _from_text(p, v)
     if "params" in ch:                   # --param on top of the file's [control.params]
         ch["params"] = {**sc.params, **ch["params"]}
+    if ch.get("events"):                 # --event: the timeline (replaces the file's)
+        _no_shorthand({k: ch[k] for k in SHORTHAND if k in ch}, "--event")
+        if not sc.events and any(getattr(sc, k) != getattr(Scenario(), k) for k in ("fault_bus", "trip")):
+            raise UsageError("give either the [event] shorthand of the scenario file or --event, not both")
+        ch["fault_bus"], ch["trip"] = None, []
     return sc.replace(**ch) if ch else sc

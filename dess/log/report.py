@@ -243,8 +243,10 @@ def fig4_title(log: LogData, res: LogResult, summary: dict, notes: dict) -> str:
     st = summary["stabilization_time_s"]
     cp = recorded_controller(log)
     ctrl = sc.controller if cp is None else f"{cp.get('spec')} [{(cp.get('source_sha256') or '')[:12]}]"
-    return (f"from log {Path(log.path).name} (run {notes['run']}): {ctrl}, fault bus "
-            f"{sc.fault_bus}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
+    from dess.config.events import timeline_text
+    what = timeline_text(sc) if sc.events else f"fault bus {sc.fault_bus}"
+    return (f"from log {Path(log.path).name} (run {notes['run']}): {ctrl}, "
+            f"{what}: {'stable' if summary['stable'] else 'UNSTABLE'}, stabilisation "
             f"{'never' if st is None else f'{st:.2f} s'}"
             + ("; angles approximated" if notes["angles_approximated"] else "")
             + ("" if log.complete else "; log truncated"))

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dess.config.errors import UsageError
+from dess.config.events import first_fault, timeline, with_first_fault_duration
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from plant_server.metrics import controller_fields
@@ -64,7 +65,15 @@ def post_fault_islands(sc: Scenario, case=None) -> list[list[int]] | None:
     """The bus sets of the network after sc's trip when it splits the generators into more than
     one island (sorted lists of sorted buses, all islands), else None. An island of loads only
     (no generator) does not count: the machines stay in one synchronous system."""
-    from plant_server.case import case_for, island_generators, islands
+    from plant_server.case import case_for, event_states, island_generators, islands
+    if sc.events:                 # a timeline: the network after any of its events
+        c = case if case is not None else case_for(sc)
+        for _t, st in event_states(c, sc):
+            parts = islands(c, list(st.open.values()))
+            alive = [[g for g in gs if g - 1 not in st.gens_out] for gs in island_generators(c, parts)]
+            if sum(1 for g in alive if g) > 1:
+                return parts
+        return None
     if not sc.trip:
         return None
     c = case if case is not None else case_for(sc)
@@ -82,7 +91,8 @@ def islanding_message(sc: Scenario, parts, case=None) -> str:
     cut = [f"buses {' '.join(map(str, b))} (" + (f"generator{'s' if len(g) > 1 else ''} "
            f"{', '.join(map(str, g))}" if g else "no generator") + ")"
            for i, (b, g) in enumerate(zip(parts, gens)) if i != main]
-    trip = ", ".join(line_text(l) for l in sc.trip)
+    trip = ", ".join(line_text(l) for l in sc.trip) if not sc.events else \
+        ", ".join(line_text(e.branch) for e in timeline(sc) if e.kind == "open")
     return (f"the trip of {trip} islands the network: {'; '.join(cut)} cut off from the rest "
             f"(generators {', '.join(map(str, gens[main]))})")
 
@@ -120,9 +130,13 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     """Critical clearing time of sc's fault (sc.clear_s is only the starting guess)."""
     if not (tol > 0 and math.isfinite(tol)):
         raise UsageError(f"--tol must be a positive number, got {tol}")
-    if sc.fault_bus is None:
-        raise UsageError("a CCT needs a fault (--fault-bus)")
-    t_max = min(t_max, sc.tf_s - sc.t_fault_s)
+    fault, duration = first_fault(sc)       # the shorthand's or the timeline's first fault
+    if fault is None:
+        raise UsageError("a CCT needs a fault (--fault-bus, or a fault event)")
+    if duration is None:
+        raise UsageError("a CCT moves the clearing of the first fault: give it a clear event at an absolute time t_s")
+    later = max([float(d["after_clear_s"]) for d in sc.events if "after_clear_s" in d] + [0.0])
+    t_max = min(t_max, sc.tf_s - fault.values["t_s"] - later - (1e-6 if later else 0.0))   # all inside tf
     parts = post_fault_islands(sc, case)
     if parts is not None:
         # generators in different islands have no common frequency: the angle-spread criterion
@@ -134,13 +148,13 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     def stable(c):
         nonlocal runs
         runs += 1
-        ok = is_stable(sc.replace(clear_s=c), case=case)
+        ok = is_stable(with_first_fault_duration(sc, c), case=case)
         if progress:
             progress(runs, c, ok, lo, hi)
         return ok
 
     lo, hi = None, None
-    c = min(max(sc.clear_s, tol), t_max)
+    c = min(max(duration, tol), t_max)
     step = 0.05
     if stable(c):
         lo = c

@@ -24,7 +24,11 @@ def lines_text(trip) -> str:
 
 
 def fault_text(sc, clear: bool = True) -> str:
-    """'three-phase fault at bus 17 at 0.5 s, cleared after 100 ms by opening line 16-17'."""
+    """'three-phase fault at bus 17 at 0.5 s, cleared after 100 ms by opening line 16-17'; a
+    timeline ([[events]]): its events in order."""
+    if getattr(sc, "events", None):
+        from dess.config.events import timeline_text
+        return timeline_text(sc)
     if sc.fault_bus is None:
         return f"no fault{', line(s) ' + lines_text(sc.trip) + ' opened' if sc.trip else ''}"
     solid = sc.fault_r_pu == 0 and sc.fault_x_pu == 0
@@ -35,6 +39,16 @@ def fault_text(sc, clear: bool = True) -> str:
     else:
         s += " (no line opened)"
     return s
+
+
+def _event_marks(sc, axes) -> None:
+    """A timeline on a figure: every fault shaded until its clearing, every event a dotted line."""
+    from dess.config.events import describe, fault_spans
+    for a in axes:
+        for t0, t1 in fault_spans(sc):
+            a.axvspan(t0, sc.tf_s if t1 is None else t1, color="tab:red", alpha=0.15, lw=0)
+        for t, _txt in describe(sc):
+            a.axvline(t, c="tab:red", lw=0.7, ls=":")
 
 
 def model_text(sc) -> str:
@@ -177,7 +191,9 @@ def fig4(res, path, title=None):
     if sc.controller in ("none", "pss"):
         a3.text(0.5, 0.5, "no storage control (P_s = 0)", transform=a3.transAxes, ha="center", fontsize=8)
     a3.set_xlabel("t (s)")
-    if sc.fault_bus is not None:
+    if getattr(sc, "events", None):
+        _event_marks(sc, (a1, a2, a3))
+    elif sc.fault_bus is not None:
         for a in (a1, a2, a3):
             a.axvspan(sc.t_fault_s, sc.t_clear_s, color="tab:red", alpha=0.15, lw=0)
             a.axvline(sc.t_clear_s, c="tab:red", lw=0.7, ls=":")
