@@ -355,10 +355,11 @@ class Agent:
             else:
                 own_k = own_in["k"]
                 P_s, saturated, used = self.core.step(own_in, neigh, k)
-        self.pub_sp.put(wire.encode("setpoint", {"run": run, "k": k, "t": t, "i": self.i,
-                                                 "P_s": P_s, "saturated": saturated,
-                                                 "rejected": self.rejected, "faults": self.core.faults,
-                                                 "used": {**used, self.i: own_k}}))
+        if not self.core.out:               # a generator out of service: its agent stops publishing
+            self.pub_sp.put(wire.encode("setpoint", {"run": run, "k": k, "t": t, "i": self.i,
+                                                     "P_s": P_s, "saturated": saturated,
+                                                     "rejected": self.rejected, "faults": self.core.faults,
+                                                     "used": {**used, self.i: own_k}}))
         self.response.append(time.perf_counter() - t_arr)
         self.last_k = k
         self.steps += 1

@@ -91,7 +91,10 @@ class AgentCore:
         ({j: meas}, in neighbour-id order). ``dess replay --verify`` calls this on recorded inputs.
 
         A law that raises or returns anything but a finite number: the fault is counted and the
-        last valid command is held (saturated to this period's limit)."""
+        last valid command is held (saturated to this period's limit). A ``set`` in ``own`` (a
+        set event) is applied first, as :meth:`step` does."""
+        if "set" in own:
+            self.apply_set(own["set"])
         return self._compute(own, {j: neigh[j] for j in sorted(neigh)})
 
     def _compute(self, own: dict, neigh: dict):

@@ -12,6 +12,8 @@ step and the wall time of every call).
   impaired setpoint links (``rx``, a :class:`dess.runtime.links.Receiver`) the value that
   has *arrived* through the link is the one held.
 * :meth:`presence`: an agent's liveliness token appeared or went away.
+* :meth:`retire`: agent i's generator is out of service (a gen_trip event): it is no longer
+  waited for, its setpoint is 0 and nothing it does is a miss.
 """
 from __future__ import annotations
 
@@ -43,6 +45,7 @@ class SetpointGate:
         self.duplicates = 0
         self.used = 0
         self.events: list[dict] = []         # presence / failsafe events
+        self.out: set[int] = set()           # agents whose generator is out of service
 
     def knows(self, i) -> bool:
         return i in self.streak
@@ -52,11 +55,18 @@ class SetpointGate:
         self.got = {}
 
     def complete(self) -> bool:
-        return len(self.got) == len(self.ids)
+        return len(self.got) == len(self.ids) - len(self.out)
 
     def pending(self) -> list[int]:
-        got, fs, alive = self.got, self.failsafe_set, self.alive
-        return [i for i in self.ids if i in alive and i not in fs and i not in got]
+        got, fs, alive, out = self.got, self.failsafe_set, self.alive, self.out
+        return [i for i in self.ids if i in alive and i not in fs and i not in got and i not in out]
+
+    def retire(self, i: int, wall_s: float) -> None:
+        """Agent i's generator is out of service from the current step on."""
+        if i not in self.out:
+            self.out.add(i)
+            self.P_last[i - 1] = 0.0
+            self._event("out", i, wall_s)
 
     def offer(self, i: int, msg: dict, wall_s: float) -> str:
         """A decoded setpoint of agent i: ``"ok"``, ``"duplicate"``, ``"late"`` or
@@ -100,6 +110,9 @@ class SetpointGate:
                 self.P_last[i - 1] = m["P_s"]
         P = self.P_last.copy()
         for i in self.ids:
+            if i in self.out:
+                P[i - 1] = 0.0
+                continue
             m = got.get(i)
             if m is not None:
                 if self.rx is None:

@@ -124,6 +124,8 @@ class PlantServer:
         self.wall_s = self.cpu_s = 0.0
         self._t_start = time.monotonic()
         self._events = scenario_events(sc)
+        from dess.config.events import records
+        self._event_records = records(sc)       # published one by one as they happen
         self._rows_d, self._rows_w = _trace_rows(self.plant)
         self.config = {"run": self.run, "k": 0, "t": 0.0, "scenario": sc.to_dict(),
                        "options": run_record(opts, opts.transport.hub, self.ids),
@@ -152,6 +154,7 @@ class PlantServer:
         qos = stream_qos()                 # a flood on the hub never drops these
         self.pub_meas = {i: s.declare_publisher(wire.meas_key(run, i), **qos) for i in self.ids}
         self.pub_status = s.declare_publisher(wire.status_key(run), **qos)
+        self.pub_event = s.declare_publisher(wire.event_key(run), **qos)
         self.sub_links = s.declare_subscriber(
             wire.links_key(run),
             z.handlers.Callback(lambda smp: q.put((_CTL, smp)), indirect=False))
@@ -318,7 +321,9 @@ class PlantServer:
             r1 = self.plant._row
             d = self._rows_d[row0:r1]
             w = self._rows_w[row0:r1]
-            spread = float((d.max(axis=1) - d.min(axis=1)).max())
+            # the spread over the machines in service (a tripped one's frozen rotor is not the grid's)
+            dn = np.delete(d, sorted(self.plant._out), axis=1) if self.plant._out else d
+            spread = float((dn.max(axis=1) - dn.min(axis=1)).max())
             w_max = float(np.abs(w).max())
             if math.isfinite(spread) and math.isfinite(w_max):   # a diverged run: left out
                 msg["delta"] = d[-1].tolist()
@@ -327,6 +332,13 @@ class PlantServer:
                 msg["d_omega_max"] = w_max
         self.pub_status.put(wire.encode("status", msg))
         self.counters.status_sent += 1
+
+    def _publish_events(self, k: int) -> None:
+        """The timeline's events of step k, each a message of its own (plant/event)."""
+        Ts = self.sc.Ts_s
+        for r in self._event_records:
+            if k * Ts - 1e-9 <= r["at_s"] < (k + 1) * Ts - 1e-9:
+                self.pub_event.put(wire.encode("event", {"run": self.run, "k": k, "t": k * Ts, **r}))
 
     def _events_in(self, k: int) -> list[str]:
         Ts = self.sc.Ts_s
@@ -358,6 +370,9 @@ class PlantServer:
                     self.pub_links_to[i].put(wire.encode("links", part))
                 self.pub_links.put(wire.encode("links", msg))
         gate.begin(k)
+        if len(plant._out) != len(gate.out):       # a generator tripped: its agent is not waited for
+            for g in sorted(plant._out):
+                gate.retire(g + 1, self._wall())
         pc = time.perf_counter
         t_pub = pc()
         self._publish_meas(plant.measure())
@@ -370,6 +385,8 @@ class PlantServer:
         row0 = plant._row - 1
         plant.advance(P)
         t_adv = pc()
+        if self._event_records:
+            self._publish_events(k)
         self._status(k, plant.clipped, plant.done, self._events_in(k), row0)
         t_done = pc()
         ph = c.phases

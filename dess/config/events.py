@@ -511,3 +511,8 @@ def timeline_text(sc) -> str:
     """The timeline in one line: 'fault at bus 16 at 0.5 s; ... at 0.6 s'."""
     evs = describe(sc)
     return "; ".join(f"{txt} at {t:g} s" for t, txt in evs) if evs else "no event"
+
+
+def records(sc) -> list[dict]:
+    """Each event as the plant publishes it (wire kind ``event``): kind, at_s, text, entry."""
+    return [{"kind": e.kind, "at_s": float(e.t), "text": e.text(), "entry": e.as_dict()} for e in timeline(sc)]

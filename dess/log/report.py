@@ -66,6 +66,7 @@ class LogResult:
     unstable_time_s: float | None
     spread_max_rad: float | None = None       # over every integration step (plant status)
     d_omega_max: float | None = None
+    gen_out_s: object = None                  # time each machine left service (gen_trip events)
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -182,22 +183,28 @@ def reconstruct(log: LogData, run: str | None = None):
     P = np.zeros((n_sp, n_gen))
     held = np.zeros(n_gen)
     sp_missing = 0
+    from dess.config.events import gen_out_times
+    out_s = np.array(gen_out_times(sc, n_gen))  # a tripped machine: no storage, no setpoint, not in the spread
     for k in range(n_sp):
         for i in range(1, n_gen + 1):
             sps = rm.setpoints.get((i, k))
             if sps:
                 held[i - 1] = sps[0]["P_s"]
+            elif t[k] >= out_s[i - 1] - 1e-9:
+                held[i - 1] = 0.0
             else:
                 sp_missing += 1
         P[k] = np.clip(held, -limit, limit)
     last_status = rm.status[-1][0] if rm.status else None
-    spread = np.max(delta, axis=1) - np.min(delta, axis=1)
+    on = t[:, None] < out_s[None, :] - 1e-12
+    spread = np.nanmax(np.where(on, delta, np.nan), axis=1) - np.nanmin(np.where(on, delta, np.nan), axis=1)
     over = np.nonzero(spread > math.radians(sc.max_angle_deg))[0]
     res = LogResult(scenario=sc, t=t, delta=delta, d_omega=w, P_e=pe * (sc.base_mva / case.base_mva),
                     t_k=t[:n_sp].copy(), P_s=P, limit_pu=limit, inertia_s=np.array(case.mach["H_s"], float),
                     gen_buses=np.array(case.gen_buses), clipped=int(last_status["clips"]) if last_status else 0,
                     unstable_time_s=float(t[over[0]]) if len(over) else None,
                     spread_max_rad=spread_max if not notes["angles_approximated"] else None,
+                    gen_out_s=out_s,
                     d_omega_max=w_max)
     # ---- neighbour-value ages (what the links delivered)
     ages: Counter = Counter()
@@ -211,6 +218,8 @@ def reconstruct(log: LogData, run: str | None = None):
             else:
                 ages[k - s] += 1
     events = [{"k": m["k"], "t": m["t"], "events": m["events"]} for m, _r in rm.status if m["events"]]
+    from dess.config.events import describe
+    notes["timeline"] = [{"t_s": te, "event": txt} for te, txt in describe(sc)]   # the scenario's, in order
     notes.update({
         "run": run, "steps_recorded": n_sp, "n_steps": sc.n_steps, "generators": ids,
         "meas_missing": missing_meas, "setpoints_missing": sp_missing,

@@ -84,7 +84,7 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     d = f"dess/{run}"
     if role == "plant":
         return {"pub": [f"{d}/gen/*/meas", f"{d}/plant/status", f"{d}/plant/config",
-                        f"{d}/ctl/links/*"],
+                        f"{d}/plant/event", f"{d}/ctl/links/*"],
                 "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links"],
                 "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
                 "serve": [f"{d}/plant/config"]}

@@ -11,6 +11,7 @@ short run id, ``<i>`` a generator / agent id 1..N, the case's generators in its 
                                     older logs; decoded so that replay can still read them
                                     (agents send it inside the setpoint)
     dess/<run>/plant/status         plant: step, misses, clips, events, done, rotor angles
+    dess/<run>/plant/event          plant: one event of the scenario's timeline as it happens
     dess/<run>/plant/config         plant: the run's resolved scenario, runtime options and
                                     versions; put once before step 0 and answered as a
                                     queryable for the whole run (a late recorder asks for it)
@@ -52,7 +53,7 @@ from dess.runtime.wire_schema import json_schema
 VERSION = 1
 MAX_AGENTS = 10000              # sanity bound on agent ids when a receiver does not give n
 
-KINDS = ("meas", "setpoint", "used", "status", "links", "config")
+KINDS = ("meas", "setpoint", "used", "status", "links", "config", "event")
 
 # generous physical bounds: anything outside is a corrupted or hostile message
 MAX_STEP = 2**31 - 1
@@ -129,6 +130,10 @@ def config_key(run: str) -> str:
     return f"dess/{run}/plant/config"
 
 
+def event_key(run: str) -> str:
+    return f"dess/{run}/plant/event"
+
+
 def links_key(run: str, to: int | str | None = None) -> str:
     """Requests (``to`` None); the plant's confirmations: ``to="confirmed"`` (every change)
     or ``to=i`` (the changes of agent i's links)."""
@@ -166,6 +171,8 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
         return run, "status", None
     if len(rest) == 2 and rest == ["plant", "config"]:
         return run, "config", None
+    if len(rest) == 2 and rest == ["plant", "event"]:
+        return run, "event", None
     if len(rest) == 2 and rest == ["ctl", "links"]:
         return run, "links", None
     if len(rest) == 3 and rest[:2] == ["ctl", "links"] and (
@@ -205,6 +212,12 @@ FIELDS: dict[str, list[tuple]] = {
          "rotor electrical speed deviation, rad/s"),
         ("P_e", "float", True, -MAX_P, MAX_P, "electrical power, pu on the storage base"),
         ("P_m", "float", True, -MAX_P, MAX_P, "mechanical power, pu on the storage base"),
+        ("out", "bool", False, None, None,
+         "the generator is out of service (a gen_trip event): d_omega, P_e, P_m are 0 and mean nothing; "
+         "its agent sends no more setpoints, its neighbours take no value from it"),
+        ("set", "map", False, None, None,
+         "parameters a `set` event changed since the previous sample, name -> value (limit_frac or a "
+         "controller parameter); on every generator's meas of the first sample at or after the event"),
     ],
     "setpoint": _COMMON + [
         _ID,
@@ -241,6 +254,13 @@ FIELDS: dict[str, list[tuple]] = {
          "[t_k, t_(k+1)], rad"),
         ("d_omega_max", "float", False, 0.0, MAX_D_OMEGA,
          "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
+    ],
+    "event": _COMMON + [             # k, t: the step during which the event takes effect
+        ("kind", "str", True, None, None, "the event's kind: fault, clear, open, close, gen_trip, load, set"),
+        ("at_s", "float", True, 0.0, MAX_T_S, "the event's time (s); the plant lands exactly on it"),
+        ("text", "str", True, None, None, "the event in words, as the status events"),
+        ("entry", "map", False, None, None,
+         "the event as the scenario writes it ([[events]]: kind, t_s or after_clear_s, its keys)"),
     ],
     "links": _COMMON + [
         ("changes", "maplist", False, None, None,

@@ -25,7 +25,8 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
     the generated function is given (default ``max_agents``)."""
     plain = ({typ: t.__name__ for typ, t in plain_types.items() if typ != "str"}
              | {"used": "dict", "floatlist": "list"})
-    if any(typ not in plain for _n, typ, *_r in spec):
+    # an optional map (meas.set) is rare: present, it goes to the full check
+    if any(typ not in plain and not (typ == "map" and not req) for _n, typ, req, *_r in spec):
         return None
     lines = [f"def fast(obj, run, n={max_agents}):",
              "    if type(obj) is not dict:",
@@ -34,6 +35,9 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
     required, optional = [], []
     for n, (name, typ, req, lo, hi, _desc) in enumerate(spec):
         x = f"x{n}"
+        if typ == "map":                                            # optional (above)
+            lines += [f"    if get({name!r}) is not None:", "        return None"]
+            continue
         test = f"type({x}) is not {plain[typ]}"
         if typ == "floatlist":
             test += f" or not floats_ok({x}, {lo!r}, {hi!r})"

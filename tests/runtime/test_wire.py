@@ -22,6 +22,8 @@ GOOD = {
                             "Ts_s": 2 / 60},
                "options": {"mode": "lockstep", "agents": list(range(1, 11))},
                "versions": {"dess": "0.1"}},
+    "event": {"run": RUN, "k": 30, "t": 1.0, "kind": "gen_trip", "at_s": 1.0, "text": "generator 4 tripped",
+              "entry": {"kind": "gen_trip", "t_s": 1.0, "gen": 4}},
 }
 GOOD_STATUS_ANGLES = {**GOOD["status"], "delta": [0.1 * j for j in range(10)],
                       "d_omega": [-0.01] * 10, "spread_max": 0.95, "d_omega_max": 0.02}
@@ -286,3 +288,16 @@ def test_fast_checks_agree_with_the_full_check(monkeypatch):
             full = None
         if n in fast_results:
             assert full == fast_results[n], (kind, obj)
+
+
+def test_meas_tells_an_agent_its_generator_is_out_and_the_parameters_set():
+    """Issue 22: meas.out (a gen_trip) and meas.set (a set event) cross the wire; a meas with
+    neither still takes the fast path (the hot path of every agent)."""
+    m = {**GOOD["meas"], "out": True, "set": {"limit_frac": 0.05, "k_cp": 0}}
+    assert wire.decode("meas", wire.encode("meas", m), run=RUN) == {"v": 1, **m}
+    with pytest.raises(wire.WireError):
+        wire.decode("meas", wire.encode("meas", {**GOOD["meas"], "set": {"x": float("nan")}}))
+    fast = wire._FAST["meas"]
+    assert fast({**GOOD["meas"], "v": 1}, RUN, 10) is not None
+    assert fast({**GOOD["meas"], "v": 1, "set": {"a": 1}}, RUN, 10) is None      # to the full check
+    assert wire.parse_key("dess/r1/plant/event") == ("r1", "event", None)
