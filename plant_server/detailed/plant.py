@@ -29,7 +29,8 @@ from plant_server.base import PlantBase, SimResult
 from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
-from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
+from plant_server.detailed.layout import (A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D,
+                                          P_KAPPA, P_M, P_XDI, P_XN, P_XQI)
 from plant_server.detailed.dyr import fill_from_dyr
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
 from plant_server.detailed.pss import fill_pss_params
@@ -172,6 +173,19 @@ class DetailedPlant(PlantBase):
     def _machine_reactance(self) -> np.ndarray:
         return self.P[P_XN]
 
+    def _trip(self, k: int) -> None:
+        """Machine k out (its Norton source left the network matrix): no current into the network
+        (x_N -> inf, no saliency term), an open stator (x''_d, x''_q of the interface -> inf: I_d = I_q
+        = 0, P_e = 0) and its rotor frozen (d_omega 0, M -> inf); its controls act on nothing."""
+        P = self.P
+        P[P_XN, k] = np.inf
+        P[P_KAPPA, k] = 0.0
+        P[P_XDI, k] = np.inf
+        P[P_XQI, k] = np.inf
+        P[P_M, k] = np.inf
+        self.X[DW, k] = 0.0
+        self.P_m_store[k] = 0.0
+
     def _aux_now(self):
         _, aux, _ = evaluate(self.X, self.P, self.Zr, self.P_s * self.scale, self.inject, self.v_floor,
                              self.Vre + 1j * self.Vim)
@@ -183,8 +197,9 @@ class DetailedPlant(PlantBase):
         pe = aux[A_PE] / self.scale
         pm = aux[A_PM] / self.scale
         k, t = self.k, self.t
-        return [{"i": i + 1, "k": k, "t": t, "d_omega": float(self.X[DW, i]),
+        meas = [{"i": i + 1, "k": k, "t": t, "d_omega": float(self.X[DW, i]),
                  "P_e": float(pe[i]), "P_m": float(pm[i])} for i in range(self.n_gen)]
+        return self._annotate(meas) if self._out or self._notes else meas
 
     def advance(self, P_s) -> dict:
         """Apply P_s (storage pu) over [t_k, t_k + Ts) and integrate to t_{k+1}."""
@@ -208,7 +223,7 @@ class DetailedPlant(PlantBase):
                         t_k=np.arange(self.k) * self.sc.Ts_s, P_s=self._Ps_hist[: self.k].copy(),
                         limit_pu=self.limit.copy(), inertia_s=self.mdata["H_s"].copy(),
                         gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
-                        unstable_time_s=self.unstable_time)
+                        unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy())
         # extra traces of the detailed model (not part of SimResult's fields; absent on classical results)
         res.detail = {"E_fd": self._aux[:r, A_EFD].copy(), "V_t": self._aux[:r, A_VT].copy(),
                       "V_s": self._aux[:r, A_VS].copy(), "P_m": self._aux[:r, A_PM].copy(),

@@ -108,3 +108,30 @@ def test_timeline_replay_verify_and_report(run):
     assert rep["saturated_time_s_per_agent"][3] <= 1.0 + 1e-9   # no storage at a machine out of service
     e = dess("export", log, "--out", cwd / "exp", cwd=cwd)
     assert e.returncode == 0, e.stderr
+
+
+def test_timeline_detailed_model_lockstep_equals_in_process(tmp_path):
+    """The detailed plant (GENROU, exciters) applies every kind too: fault with reclosing, a
+    generator trip (no current, P_e 0, rotor frozen), a load step, a set; lockstep = simulate."""
+    r = dess("run", "--model", "detailed", "--tf", "1.2", "--run", "tld", "--json", "--no-fig", "--quiet",
+             "--event", "fault t_s=0.2 bus=16", "--event", "clear t_s=0.3 bus=16",
+             "--event", "open t_s=0.3 branch=16-17", "--event", "close after_clear_s=0.2 branch=16-17",
+             "--event", "gen_trip t_s=0.6 gen=4", "--event", "load t_s=0.7 bus=16 p_mw=100",
+             "--event", "set t_s=0.9 field=limit_frac value=0.05", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["complete"] and s["deadline_misses"] == 0
+    out = tmp_path / "logs" / "tld"
+    sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
+    assert sc.model == "detailed" and len(sc.events) == 7
+    ref = simulate(sc)
+    tr = np.load(out / "trajectory.npz")
+    assert np.array_equal(tr["delta"], ref.delta) and np.array_equal(tr["P_s"], ref.P_s)
+    after = ref.t > 0.6
+    assert np.all(ref.P_e[after, 3] == 0.0) and np.ptp(ref.delta[after, 3]) == 0.0
+    assert np.all(ref.P_s[ref.t_k >= 0.6, 3] == 0.0)
+    from plant_server.plant import make_plant
+    lim = 0.05 * np.abs(make_plant(sc).P_m_store)      # after the set the agents hold the new limit themselves
+    late = ref.t_k >= 0.9 - 1e-9
+    assert np.all(np.abs(ref.P_s[late]) <= lim * (1 + 1e-12)) and np.any(np.abs(ref.P_s[~late]) > lim * 1.2)
+    assert ref.clipped == 0 and s["clipped"] == 0
