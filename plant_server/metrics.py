@@ -3,7 +3,8 @@
 Stability criterion (settable in the scenario): the run is stable when the largest rotor-angle
 difference between any two machines stays below ``max_angle_deg`` over the whole horizon tf.
 
-Stabilisation time. The paper (Sec. IV): "the time between fault inception and the time when
+Stabilisation time, measured from the first event of the timeline (fault inception). The paper
+(Sec. IV): "the time between fault inception and the time when
 the speed of all generators is returned to the synchronous frequency of 60 Hz within a tolerance
 of 0.05 Hz". Read on a finite record, "returned" needs a rule for the end of the data; ours: the
 instant T after which every machine's speed stays within 60 +/- ``freq_band_hz`` Hz up to tf,
@@ -64,19 +65,34 @@ def stabilisation_definition(sc) -> str:
             f"held for at least {sc.settle_dwell_s:g} s before tf = {sc.tf_s:g} s")
 
 
+def in_service(res) -> np.ndarray | None:
+    """(n_rows, n_gen) bool: the machine is in service at that row; None when all are always."""
+    out = getattr(res, "gen_out_s", None)
+    if out is None or not np.isfinite(out).any():
+        return None
+    return res.t[:, None] < out[None, :] - 1e-12
+
+
 def summarize(res) -> dict:
+    from dess.config.events import first_event_time
     sc = res.scenario
-    spread = np.max(res.delta, axis=1) - np.min(res.delta, axis=1)
+    on = in_service(res)                        # a tripped machine leaves the metrics with the grid
+    delta = res.delta if on is None else np.where(on, res.delta, np.nan)
+    spread = np.nanmax(delta, axis=1) - np.nanmin(delta, axis=1)
     max_spread_deg = float(np.rad2deg(np.max(spread)))
     stable = bool(res.unstable_time_s is None and max_spread_deg < sc.max_angle_deg)
-    t_ref = sc.t_fault_s if sc.fault_bus is not None or sc.trip else 0.0
+    t_first = first_event_time(sc)
+    t_ref = t_first if t_first is not None else 0.0
     st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz, sc.settle_dwell_s) if stable else None
     Ps = res.P_s                                # (n_steps, n_gen) storage pu, as applied
     lim = res.limit_pu[None, :]
     sat = np.abs(Ps) >= lim * (1 - 1e-9)
+    if on is not None:                          # no storage at a machine out of service
+        sat &= res.t_k[:, None] < res.gen_out_s[None, :] - 1e-12
     Ts = sc.Ts_s
     H = res.inertia_s
-    coi = (res.d_omega[-1] @ H) / H.sum()
+    Hon = H if on is None else H * on[-1]                # the centre of inertia of the machines in service
+    coi = (res.d_omega[-1] @ Hon) / Hon.sum()
     return {
         "stable": stable,
         "stabilization_time_s": st,
