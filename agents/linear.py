@@ -128,7 +128,10 @@ def step_markov(fresh, y0: list[float], n_neighbours: int, dt: float, N: int, li
                        "limit": max(limit_frac * abs(y[2]), 1.0)}
                 nb = {j: {"i": j, "k": k, "t": k * dt, "d_omega": y[3 * (n + 1)], "P_e": y[3 * (n + 1) + 1],
                           "P_m": y[3 * (n + 1) + 2]} for n, j in enumerate(ids)}
-                out.append(float(law.step(own, nb)))
+                u = law.step(own, nb)
+                if isinstance(u, bool) or not isinstance(u, (int, float)):
+                    raise TypeError(f"step returned {type(u).__name__} {u!r}, not a number")
+                out.append(float(u))
             runs.append(out)
         H[:, c] = (np.array(runs[0]) - np.array(runs[1])) / (2 * h)
     return H

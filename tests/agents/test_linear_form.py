@@ -76,6 +76,9 @@ def test_a_law_without_a_form_gets_it_derived_from_step():
     assert np.allclose(a.markov(10), b.markov(10), atol=1e-10)
     z = plugins.linear_law(Scenario(controller="badlaws:NoLinear"), 1)
     assert z.n_states == 0 and not z.D.any()
+    for bad, why in (("ReturnsText", "TypeError: step returned str '0.1', not a number"), ("Raises", "boom")):
+        with pytest.raises(UsageError, match=f"step\\(\\) failed while it was linearised: .*{why}"):
+            plugins.linear_law(Scenario(controller=f"badlaws:{bad}"), 1)
     # the realisation of a two-state law (coop's forms, which are declared) from its Markov parameters
     sc = Scenario(controller="pfl", params={"beta": 0.5})
     law = plugins.linear_law(sc, 1)
@@ -164,8 +167,9 @@ def test_a_gain_the_law_does_not_take_is_refused_flag_or_param(argv, capsys):
     assert main(["eig"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "takes no parameter" in err
-    assert main(["simulate"] + argv) == 2
-    assert capsys.readouterr().err == err
+    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"]):
+        assert main(cmd + argv) == 2
+        assert capsys.readouterr().err == err, cmd
 
 
 def test_a_plugin_gets_its_gain_as_param_not_as_the_builtin_flag(capsys):
