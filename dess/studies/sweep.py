@@ -82,6 +82,13 @@ def _linear_plant(base):
     return plant_form(linearize(plant)), plant.case
 
 
+def _plant_key(sc):
+    if sc.model != "detailed":
+        return "classical"
+    from plant_server.detailed.plant import effective_pss
+    return effective_pss(sc)
+
+
 def linear_delay_margins(base, ctrls, vals) -> dict:
     """Per controller: its sampled loop's linear delay margin (d periods on every neighbour link,
     d = 0 .. the largest delay tried; plant_server.loop.delay_margin), each law in the linear form of
@@ -90,12 +97,16 @@ def linear_delay_margins(base, ctrls, vals) -> dict:
     from agents.plugins import effective_params
     from plant_server import loop
     from topology.for_case import graph_for
-    pl, case = _linear_plant(base)
-    L = graph_for(base, case).laplacian()
     d_max = int(np.ceil(max(vals) / (base.Ts_s * 1e3) - 1e-9)) if vals else 0
+    plants = {}                 # the detailed plant depends on the law: "pss" switches the MB-PSS on
     out = {}
     for c in ctrls:
         sc = base.replace(controller=c, params=_params(base, c))
+        key = _plant_key(sc)
+        if key not in plants:
+            pl, case = _linear_plant(sc)
+            plants[key] = pl, graph_for(sc, case).laplacian()
+        pl, L = plants[key]
         r = loop.delay_margin(pl, loop.laws_for(sc, L, pl.P_m0), d_max)
         m = r["periods"]
         info = {"periods": m, "ms": None if m is None else m * base.Ts_s * 1e3,

@@ -198,3 +198,14 @@ def test_Ts_as_a_fraction_everywhere(tmp_path, capsys):
         assert err.count("\n") == 1 and "fraction" in err
     f.write_text('Ts_s = "1/0"\n')
     assert main(["eig", "--scenario", str(f)]) == 2
+
+
+def test_detailed_delay_margin_is_the_detailed_loop_of_each_law():
+    """--model detailed: the margin is the detailed model's (it was the classical one's), with the
+    plant of each law ("pss" switches the MB-PSS on): at d = 0 it is eig's sampled loop."""
+    from dess.studies.experiments import eig
+    from dess.studies.sweep import linear_delay_margins
+    base = Scenario(model="detailed")
+    m = linear_delay_margins(base, ["pss"], [0.0])["pss"]
+    assert m["spectral_radius_by_delay_periods"][0] == pytest.approx(
+        eig(base.replace(controller="pss"))["sampled_spectral_radius"], abs=1e-12)
