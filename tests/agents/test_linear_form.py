@@ -209,3 +209,13 @@ def test_detailed_delay_margin_is_the_detailed_loop_of_each_law():
     m = linear_delay_margins(base, ["pss"], [0.0])["pss"]
     assert m["spectral_radius_by_delay_periods"][0] == pytest.approx(
         eig(base.replace(controller="pss"))["sampled_spectral_radius"], abs=1e-12)
+
+
+def test_derived_and_declared_forms_give_the_same_loops():
+    """eig of a law whose form is derived from step() equals eig of the same law declared."""
+    a = _eig("--controller", "mylaws:FilteredDroop")
+    b = _eig("--controller", "mylaws:FilteredDroopDeclared")
+    ea = np.sort_complex(np.array([complex(*e) for e in a["closed"]]))
+    eb = np.sort_complex(np.array([complex(*e) for e in b["closed"]]))
+    assert len(ea) == len(eb) == 30 and np.abs(ea - eb).max() < 1e-8          # 20 plant + 10 filter states
+    assert a["sampled_spectral_radius"] == pytest.approx(b["sampled_spectral_radius"], abs=1e-12)
