@@ -219,3 +219,14 @@ def test_derived_and_declared_forms_give_the_same_loops():
     eb = np.sort_complex(np.array([complex(*e) for e in b["closed"]]))
     assert len(ea) == len(eb) == 30 and np.abs(ea - eb).max() < 1e-8          # 20 plant + 10 filter states
     assert a["sampled_spectral_radius"] == pytest.approx(b["sampled_spectral_radius"], abs=1e-12)
+
+
+def test_the_form_is_python_controls_ss():
+    control = pytest.importorskip("control")
+    law = plugins.linear_law(Scenario(controller="coop", params={"integrator": "backward"}), 1, (2, 3))
+    s = law.ss()
+    assert isinstance(s, control.StateSpace) and s.dt == Scenario().Ts_s and (s.ninputs, s.noutputs) == (9, 1)
+    u = np.zeros((9, 6))
+    u[3, 0] = 1.0                                        # a unit pulse on neighbour 1's speed
+    y = control.forced_response(s, T=np.arange(6) * s.dt, U=u).outputs
+    assert np.allclose(y, law.markov(5)[:, 3], atol=1e-15)
