@@ -10,6 +10,8 @@ Two forms are offered:
   gradients of eqs. (2)-(3).
 
 State x = [Δδ (rad), Δω (rad/s)], input u = ΔP_s in pu on the scenario's storage base.
+The closed loops compose this plant with each agent's law in the linear form of its own code
+(plant_server.loop; agents.linear): nothing here knows which law runs.
 Note on eq. (20): the paper prints ``k_pi L``; from eq. (17) it is k_cp L.
 """
 from __future__ import annotations
