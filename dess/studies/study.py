@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.numbers import fraction
 from dess.config.files import atomic_write_json, atomic_write_text, to_json
 from dess.config.scenario import PARAMS, Scenario
 
@@ -68,6 +69,11 @@ def _typed(name: str, v, where: str):
     if p.optional and v is None:
         return v
     if p.kind in ("float",):
+        if p.fraction and isinstance(v, str):          # "2/60", as --Ts takes it
+            try:
+                v = fraction(v)
+            except ValueError:
+                raise UsageError(f"{where}: {name} must be a number or a fraction P/Q, got {v!r}") from None
         bad = isinstance(v, bool) or not isinstance(v, (int, float))
     elif p.kind in ("int", "bus"):
         bad = isinstance(v, bool) or not isinstance(v, int)

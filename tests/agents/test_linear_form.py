@@ -198,6 +198,11 @@ def test_Ts_as_a_fraction_everywhere(tmp_path, capsys):
         assert err.count("\n") == 1 and "fraction" in err
     f.write_text('Ts_s = "1/0"\n')
     assert main(["eig", "--scenario", str(f)]) == 2
+    from dess.studies.study import parse_study              # a study's axis (the paper-choices' Ts axis)
+    st = parse_study({"base": {"Ts_s": "1/60"}, "axes": {"Ts_s": ["2/60", "1/120", 0.05]}, "compute": {"what": ["eig"]}})
+    assert st.axes["Ts_s"] == [2 / 60, 1 / 120, 0.05]
+    with pytest.raises(UsageError, match="Ts_s must be a number or a fraction P/Q, got '2/0'"):
+        parse_study({"axes": {"Ts_s": ["2/0"]}, "compute": {"what": ["eig"]}})
 
 
 def test_detailed_delay_margin_is_the_detailed_loop_of_each_law():
