@@ -104,9 +104,9 @@ class Scenario:
                          flag="--param", kind="params", metavar="NAME=VALUE", default_text="none")
     topology: str = param("paper", "control", "graph name (paper, paper-connected, ring, complete, none) or .toml path",
                           flag="--topology", kind="str")
-    Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold)", unit="s", flag="--Ts", metavar="S",
-                        range=POSITIVE, label="sample period Ts", default_text="2/60",
-                        fraction=True)
+    Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold; a number or a fraction P/Q)",
+                        unit="s", flag="--Ts", metavar="S", range=POSITIVE, label="sample period Ts",
+                        default_text="2/60", fraction=True)
     limit_frac: float = param(0.10, "control", "storage limit |P_s,i| <= limit_frac * P_m,i", flag="--limit-frac",
                               range=NONNEG)
     k_p: float = param(100.0 / (2 * math.pi * 60), "control", "gain k_p, eq. (15)", unit="pu/(rad/s)", flag="--k-p",
