@@ -76,6 +76,9 @@ def test_a_law_without_a_form_gets_it_derived_from_step():
     assert np.allclose(a.markov(10), b.markov(10), atol=1e-10)
     z = plugins.linear_law(Scenario(controller="badlaws:NoLinear"), 1)
     assert z.n_states == 0 and not z.D.any()
+    for bad, why in (("ReturnsText", "TypeError: step returned str '0.1', not a number"), ("Raises", "boom")):
+        with pytest.raises(UsageError, match=f"step\\(\\) failed while it was linearised: .*{why}"):
+            plugins.linear_law(Scenario(controller=f"badlaws:{bad}"), 1)
     # the realisation of a two-state law (coop's forms, which are declared) from its Markov parameters
     sc = Scenario(controller="pfl", params={"beta": 0.5})
     law = plugins.linear_law(sc, 1)
@@ -164,8 +167,9 @@ def test_a_gain_the_law_does_not_take_is_refused_flag_or_param(argv, capsys):
     assert main(["eig"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "takes no parameter" in err
-    assert main(["simulate"] + argv) == 2
-    assert capsys.readouterr().err == err
+    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"]):
+        assert main(cmd + argv) == 2
+        assert capsys.readouterr().err == err, cmd
 
 
 def test_a_plugin_gets_its_gain_as_param_not_as_the_builtin_flag(capsys):
@@ -194,3 +198,40 @@ def test_Ts_as_a_fraction_everywhere(tmp_path, capsys):
         assert err.count("\n") == 1 and "fraction" in err
     f.write_text('Ts_s = "1/0"\n')
     assert main(["eig", "--scenario", str(f)]) == 2
+    from dess.studies.study import parse_study              # a study's axis (the paper-choices' Ts axis)
+    st = parse_study({"base": {"Ts_s": "1/60"}, "axes": {"Ts_s": ["2/60", "1/120", 0.05]}, "compute": {"what": ["eig"]}})
+    assert st.axes["Ts_s"] == [2 / 60, 1 / 120, 0.05]
+    with pytest.raises(UsageError, match="Ts_s must be a number or a fraction P/Q, got '2/0'"):
+        parse_study({"axes": {"Ts_s": ["2/0"]}, "compute": {"what": ["eig"]}})
+
+
+def test_detailed_delay_margin_is_the_detailed_loop_of_each_law():
+    """--model detailed: the margin is the detailed model's (it was the classical one's), with the
+    plant of each law ("pss" switches the MB-PSS on): at d = 0 it is eig's sampled loop."""
+    from dess.studies.experiments import eig
+    from dess.studies.sweep import linear_delay_margins
+    base = Scenario(model="detailed")
+    m = linear_delay_margins(base, ["pss"], [0.0])["pss"]
+    assert m["spectral_radius_by_delay_periods"][0] == pytest.approx(
+        eig(base.replace(controller="pss"))["sampled_spectral_radius"], abs=1e-12)
+
+
+def test_derived_and_declared_forms_give_the_same_loops():
+    """eig of a law whose form is derived from step() equals eig of the same law declared."""
+    a = _eig("--controller", "mylaws:FilteredDroop")
+    b = _eig("--controller", "mylaws:FilteredDroopDeclared")
+    ea = np.sort_complex(np.array([complex(*e) for e in a["closed"]]))
+    eb = np.sort_complex(np.array([complex(*e) for e in b["closed"]]))
+    assert len(ea) == len(eb) == 30 and np.abs(ea - eb).max() < 1e-8          # 20 plant + 10 filter states
+    assert a["sampled_spectral_radius"] == pytest.approx(b["sampled_spectral_radius"], abs=1e-12)
+
+
+def test_the_form_is_python_controls_ss():
+    control = pytest.importorskip("control")
+    law = plugins.linear_law(Scenario(controller="coop", params={"integrator": "backward"}), 1, (2, 3))
+    s = law.ss()
+    assert isinstance(s, control.StateSpace) and s.dt == Scenario().Ts_s and (s.ninputs, s.noutputs) == (9, 1)
+    u = np.zeros((9, 6))
+    u[3, 0] = 1.0                                        # a unit pulse on neighbour 1's speed
+    y = control.forced_response(s, T=np.arange(6) * s.dt, U=u).outputs
+    assert np.allclose(y, law.markov(5)[:, 3], atol=1e-15)
