@@ -92,7 +92,8 @@ class Scenario:
     fault_r_pu: float = param(0.0, "event", "fault resistance (0: solid)", unit="pu", flag="--fault-r", metavar="PU",
                               range=NONNEG, label="fault resistance")
     fault_x_pu: float = param(0.0, "event", "fault reactance (0: solid)", unit="pu", flag="--fault-x", metavar="PU")
-    tf_s: float = param(10.0, "event", "horizon", unit="s", flag="--tf", metavar="S", range=POSITIVE,
+    tf_s: float = param(10.0, "event", "horizon (the stability criterion and the stabilisation time are judged "
+                        "over it)", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
     controller: str = param("coop", "control", "none | local | coop | pfl | pss (MB-PSS, no storage, --model "
