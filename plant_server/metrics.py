@@ -54,8 +54,12 @@ def stabilisation_text(st, of) -> str:
     tf". ``of``: the run's scenario, or its summary (:func:`summarize`)."""
     if st is not None:
         return f"{st:.2f} s"
-    tf, band, dwell = ((of["horizon_s"], of["stabilisation_band_hz"], of["stabilisation_dwell_s"])
-                       if isinstance(of, dict) else (of.tf_s, of.freq_band_hz, of.settle_dwell_s))
+    if isinstance(of, dict):                                 # a summary (an older one may lack these)
+        tf, band, dwell = of.get("horizon_s"), of.get("stabilisation_band_hz"), of.get("stabilisation_dwell_s")
+        if None in (tf, band, dwell):
+            return "not settled by tf"
+    else:
+        tf, band, dwell = of.tf_s, of.freq_band_hz, of.settle_dwell_s
     return f"not settled by tf = {tf:g} s (±{band:g} Hz, {dwell:g}-s dwell)"
 
 

@@ -163,9 +163,10 @@ def write_outputs(out_dir, res, summary: dict, figure=None, warn=None) -> dict:
 
 
 def one_line(summary: dict) -> str:
+    from plant_server.metrics import stabilisation_text
     st = summary.get("stabilization_time_s")
     return (f"run {summary['run']}: {'stable' if summary.get('stable') else 'UNSTABLE'}"
-            f", stabilisation {'never within the band' if st is None else f'{st:.2f} s'}, "
+            f", stabilisation {stabilisation_text(st, summary)}, "
             f"{summary['steps']}/{summary['n_steps']} steps in {summary['wall_s']:.2f} s "
             f"({summary['steps_per_s']} steps/s), misses {summary['deadline_misses']}, "
             f"clipped {summary.get('clipped')}, rejected {summary['rejected_messages']}"

@@ -77,3 +77,12 @@ def test_wording_from_a_summary_or_a_scenario():
     assert stabilisation_text(None, sc) == "not settled by tf = 12 s (±0.05 Hz, 1.5-s dwell)"
     assert stabilisation_text(4.2551, sc) == "4.26 s"
     assert "held for at least 1.5 s before tf = 1 s" in s["stabilisation"]
+
+
+def test_the_run_summary_line_has_the_same_wording():
+    """dess run's one-line summary said "never within the band": the same words as every command now."""
+    from plant_server.report import one_line
+    s = {**simulate(Scenario(tf_s=3.0)).summary(), "run": "r", "steps": 90, "n_steps": 90, "wall_s": 1.0,
+         "steps_per_s": 90, "deadline_misses": 0, "rejected_messages": 0}
+    assert ", stabilisation not settled by tf = 3 s (±0.05 Hz, 2-s dwell), " in one_line(s)
+    assert stabilisation_text(None, {"stabilization_time_s": None}) == "not settled by tf"
