@@ -199,9 +199,11 @@ def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
         sweeps.append({"values": c["values"], "free": free, "figure": name, "at_clear": at, "rows": srows})
     from dess.studies.paper_common import PAPER_CCT_S, paper_scenario_differences
     paper_ms = None if paper_scenario_differences(base) else {k: v * 1e3 for k, v in PAPER_CCT_S.items()}
-    fig_choices(combos, study.axes, out / "choices.png", near=[c["values"] for c in near], paper_ms=paper_ms,
+    shown, axes_shown, at = figure_slice(combos, study.axes, base)
+    fig_choices(shown, axes_shown, out / "choices.png", near=[c["values"] for c in near], paper_ms=paper_ms,
                 title=f"The paper's unstated choices: CCT per controller ({base.model} model, "
-                      f"{study.name}, {len(rows)} points)")
+                      f"{study.name}, {len(rows)} points)" + (f"\nshown: {at} (the paper's; every value in "
+                                                              "report.md)" if at else ""))
     n_study, n_fig5 = computed.get("study", [0, 0]), computed.get("fig5", [0, 0])
     return {"study": _shown(path), "name": study.name, "axes": study.axes, "compute": study.compute.to_dict(),
             "points": len(rows), "computed": n_study[1], "fig5_runs": n_fig5[0], "fig5_computed": n_fig5[1],
@@ -210,6 +212,18 @@ def run_choices(base: Scenario, out: Path, executor, study, quiet: bool = False,
             "combinations": [{k: v for k, v in c.items() if k != "by"} for c in combos],
             "closest": [{k: v for k, v in s.items() if k != "rows"} for s in sweeps],
             "fig5": {s["figure"]: s["rows"] for s in sweeps}, "base": base}
+
+
+def figure_slice(combos: list[dict], axes: dict, base: Scenario):
+    """The combinations choices.png shows, its axes, and what it fixes: on the axes whose value
+    the paper states (its sampling period and storage limit) only the paper's value, so the
+    figure keeps one readable row per combination of the choices it leaves open."""
+    stated = {"Ts_s": base.Ts_s, "limit_frac": base.limit_frac}
+    fix = {k: v for k, v in stated.items() if k in axes and len(axes[k]) > 1 and any(str(x) == str(v) for x in axes[k])}
+    shown = [{**c, "values": {k: v for k, v in c["values"].items() if k not in fix}} for c in combos
+             if all(str(c["values"][k]) == str(v) for k, v in fix.items())]
+    keep = {k: vals for k, vals in axes.items() if k not in fix}
+    return shown, keep, ", ".join(f"{k} {_unit(k, v)}" for k, v in fix.items())
 
 
 def _shown(path) -> str:

@@ -82,6 +82,11 @@ def test_settles_faster_and_spectral_radius_from_the_rows():
     assert by[1 / 120]["settle_s"] == {"pss": None, "pfl": None, "coop": 4.1}
     t = {(x["axis"], x["value"]): x for x in tallies(list(by.values()), axes)}
     assert (t[("Ts_s", 1 / 120)]["settles_faster"], t[("Ts_s", 2 / 60)]["coop_settles"]) == (1, 0)
+    # choices.png shows the paper's stated sampling period only, one row per other combination
+    from dess.studies.paper_choices import figure_slice
+    shown, shown_axes, at = figure_slice(list(by.values()), axes, Scenario())
+    assert [c["values"] for c in shown] == [{}] and shown_axes == {"controller": axes["controller"]}
+    assert at == "Ts_s 1/30 s" and shown[0]["by"]["coop"]["stabilization_time_s"] is None
     # a study without simulate: no such entries
     assert "settles_faster" not in combinations([{k: v for k, v in r.items() if k != "stabilization_time_s"}
                                                  for r in rows], axes)[0]
