@@ -100,7 +100,8 @@ class Scenario:
                          'gen_trip, load, set; repeatable; replaces the --fault-bus/--trip shorthand; '
                          'docs/scenarios.md)', flag="--event", kind="events", metavar='"KIND k=v ..."',
                          default_text="none")
-    tf_s: float = param(10.0, "event", "horizon", unit="s", flag="--tf", metavar="S", range=POSITIVE,
+    tf_s: float = param(10.0, "event", "horizon (the stability criterion and the stabilisation time are judged "
+                        "over it)", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
     controller: str = param("coop", "control", "none | local | coop | pfl | pss (MB-PSS, no storage, --model "
