@@ -45,9 +45,10 @@ reproduce; they never make verify fail (a late or repeated setpoint from an auth
 identity - an attacker's or a slow agent's - did not change the run). The used map, the
 ``rejected`` counter and the restart test are taken from the used setpoint. The order is the
 recorder's receive order, the plant's but for two messages arriving at the same instant from two
-sessions. Limitation: a step is replayed if any setpoint of it was recorded, so an injected
-setpoint for a step the agent itself skipped (real time) steps the replayed controller once too
-often.
+sessions. A step with only ignored setpoints is replayed on a copy of the controller: if one
+of them is the law's output it was the agent's own late answer and the copy is kept; if none is,
+none was the agent's (another session's setpoint for a step the agent skipped in real time) and
+the controller is not stepped (``not_stepped`` per agent).
 
 An agent whose setpoints carry no ``used`` map while other agents' do is not a dess agent (an
 *external* agent: every dess agent sends one): its inputs cannot be known, so it is named in
@@ -244,7 +245,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         prev_k = None
         prev_rej = None
         n_restart = 0
-        a_checked = a_mis = a_unchecked = a_ignored = 0
+        a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = 0
         dsteps = dead.get(i, [])
         for k in steps:
             all_sps = rm.setpoints.get((i, k), [])
@@ -327,6 +328,16 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 else:
                     core, P_s, sat = fresh, P_f, sat_f
                     n_restart += 1
+            elif off and not sps:
+                # only ignored setpoints of this step: the agent's own (late) answer if one of
+                # them is the law's output, then its controller stepped; else none is its own
+                # (another session's, on a step the agent skipped) and it did not step
+                trial = copy.deepcopy(core)
+                P_s, sat = trial.compute(own, vals)
+                if any(same(m, P_s, sat) for m, _c in off):
+                    core = trial
+                else:
+                    a_not_stepped += 1
             else:
                 P_s, sat = core.compute(own, vals)
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
@@ -348,7 +359,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         restarts[i] = n_restart
         per_agent[str(i)] = {"steps": len(steps), "checked": a_checked, "mismatches": a_mis,
                              "unchecked": a_unchecked, "ignored": a_ignored,
-                             "restarts": n_restart}
+                             "not_stepped": a_not_stepped, "restarts": n_restart}
     n_sp = sum(len(v) for v in rm.setpoints.values())
     n_ext = sum(len(v) for (i, _k), v in rm.setpoints.items() if i in external)
     for i in external:

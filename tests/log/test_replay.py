@@ -48,7 +48,7 @@ def runtime_log(tmp_path_factory):
 
 def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
               drop_used=False, legacy_used=False, no_scenario=False, restart=None,
-              restart_dead=True, chunk_size=4096, inject=None, external=()):
+              restart_dead=True, chunk_size=4096, inject=None, external=(), skip=None):
     """Lockstep run in process, published as the runtime publishes it, recorded with
     McapRecorder. ``restart={i: k}``: agent i restarts (fresh AgentCore) at step k, listed dead
     in the status of step k-1 if ``restart_dead``. ``used`` rides in the setpoint, or with
@@ -57,7 +57,9 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
     (``where="before"``) and after the plant's status of step k (``"after"``) with the setpoint
     maps sent so far (``sent[(i, k)]``) and ``put(key, payload)``: an authorised identity's
     extra messages. Agents in ``external`` send no used map and a P_s of their own law (an
-    external agent: here the dess law plus 1e-9). Returns the plant's SimResult."""
+    external agent: here the dess law plus 1e-9). ``skip={i: steps}``: agent i does not step
+    at those steps (a real-time agent that skipped to a newer measurement; its last value is
+    held). Returns the plant's SimResult."""
     from agents.core import AgentCore
     from dess.config.scenario import Scenario
     from plant_server.plant import Plant
@@ -71,7 +73,9 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
     rec = McapRecorder(path, meta, chunk_size=chunk_size)
     log_ns = 1_800_000_000_000_000_000
     restart = restart or {}
+    skip = skip or {}
     sent = {}
+    held = {}
 
     def put(key, payload):
         nonlocal log_ns
@@ -90,7 +94,11 @@ def synth_log(path, *, tf_s=1.0, controller="coop", run="syn", with_delta=False,
         for i in sorted(agents):
             if restart.get(i) == k:
                 agents[i] = AgentCore(i, sc, g.neighbours(i))
+            if k in skip.get(i, ()):
+                P.append(held.get(i, 0.0))
+                continue
             P_s, sat, used = agents[i].step(by_id[i], {j: by_id[j] for j in g.neighbours(i)}, k)
+            held[i] = P_s
             if i in external:
                 P_s = P_s + 1e-9
             P.append(P_s)
@@ -714,3 +722,18 @@ def test_report_file_is_named_after_the_run_not_its_segment(tmp_path, capsys):
         rc, out, err = _cli(capsys, "report", arg, "--no-fig")
         assert rc == 0 and out.endswith(f"wrote {d / 'run.report.json'}\n"), out + err
     assert sorted(x.name for x in d.iterdir()) == ["run-000.mcap", "run.report.json"]
+
+
+def test_verify_a_forged_setpoint_on_a_step_the_agent_skipped(tmp_path, capsys):
+    """Agent 4 skipped step 25 (real time: it went on to a newer measurement); another session
+    with its identity sent a late setpoint of step 25. Its controller did not step there, and the
+    replay does not either: no false mismatch on the steps after."""
+    def late(k, where, sent, put):
+        if k == 30 and where == "after":
+            put(wire.setpoint_key("syn", 4), _forged(sent[(4, 24)], k=25, P_s=0.0321))
+    p = tmp_path / "skip.mcap"
+    synth_log(p, tf_s=2.0, skip={4: {25}}, inject=late)
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["checked"] == 599, err
+    assert r["per_agent"]["4"]["not_stepped"] == 1 and r["ignored"]["late"]["setpoints"] == 1
