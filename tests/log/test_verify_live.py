@@ -86,3 +86,34 @@ def test_verify_a_real_run_with_late_setpoints_from_an_authorised_identity(tmp_p
     assert v["ok"] and v["mismatches"] == 0 and v["checked"] == 900
     assert v["ignored"]["late"]["setpoints"] == n and v["ignored"]["late"]["not_reproduced"] == n
     assert f"ignored by the plant: {n} late setpoints" in r.stderr
+
+
+def test_report_of_a_real_run_says_the_death_failsafe_and_misses_of_its_summary(tmp_path):
+    """Agent 3 SIGKILLed mid-run (lockstep): the plant's summary has its death, its failsafe and
+    the misses; the report of the log says the same, at the same steps."""
+    import os
+    import signal
+    L = DessProcess(tmp_path, "run", "--tf", "3", "--run", "kill1", "--json", "--no-fig")
+    m = L.wait_for(r"hub (\S+); plant pid (\d+), recorder pid (\d+), agents (.*)$")
+    agents = {int(a): int(b) for a, b in (x.split(":") for x in m[4].split())}
+    L.wait_for(r"step (2\d|[3-9]\d)/", timeout=60)
+    os.kill(agents[3], signal.SIGKILL)
+    assert L.finish(timeout=120) == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
+    out = tmp_path / "logs" / "kill1"
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(out), "--json",
+                        "--no-fig"], env=subprocess_env(), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    ev = json.loads(r.stdout)["source"]["runtime_events"]
+    died = [e["k"] for e in ev if e["event"] == "died" and e["agents"] == [3]]
+    fs = [e["k"] for e in ev if e["event"] == "failsafe" and e["agents"] == [3]]
+    pres = {e["event"]: e["k"] for e in s["presence_events"] if e["i"] == 3}
+    assert died == [pres["died"]] and fs == [pres["failsafe-hold"]], (ev, s["presence_events"])
+    assert sum(e["count"] for e in ev if e["event"] == "misses") == s["deadline_misses"] > 0
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(out), "--no-fig"],
+                       env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    first_miss = min(e["k"] for e in ev if e["event"] == "misses")
+    assert abs(first_miss - pres["died"]) <= 1
+    assert f"{s['deadline_misses']} deadline misses in steps {first_miss}-89" in r.stdout
+    assert "agent 3 died at t=" in r.stdout and "agent 3 in failsafe at t=" in r.stdout
