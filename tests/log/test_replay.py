@@ -538,13 +538,16 @@ def test_verify_one_late_setpoint_is_ignored_not_failed(tmp_path, capsys):
 
 def test_verify_flood_gives_no_false_mismatch(tmp_path, capsys):
     """After every step, agent 4's identity repeats 20 forged setpoints of that step (the plant
-    keeps the first: duplicates) and 20 of five steps before (late)."""
+    keeps the first: duplicates), 20 of five steps before (late) and 20 of five steps ahead
+    (future: the plant refuses them)."""
     def flood(k, where, sent, put):
         if where == "after":
             for n in range(20):
                 put(wire.setpoint_key("syn", 4), _forged(sent[(4, k)], P_s=0.001 * n))
                 if k >= 5:
                     put(wire.setpoint_key("syn", 4), _forged(sent[(4, k - 5)], P_s=-0.001 * n))
+                if k + 5 < 60:
+                    put(wire.setpoint_key("syn", 4), _forged(sent[(4, k)], k=k + 5, P_s=0.002))
     p = tmp_path / "flood.mcap"
     synth_log(p, tf_s=2.0, inject=flood)
     rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
@@ -552,6 +555,7 @@ def test_verify_flood_gives_no_false_mismatch(tmp_path, capsys):
     assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 600, err
     ig = r["ignored"]
     assert ig["duplicate"]["setpoints"] == 60 * 20 and ig["late"]["setpoints"] == 55 * 20
+    assert ig["future"]["setpoints"] == 55 * 20 == ig["future"]["not_reproduced"]
     assert ig["duplicate"]["not_reproduced"] == 60 * 20      # none is the law's value
     assert ig["late"]["not_reproduced"] >= 55 * 19
 
