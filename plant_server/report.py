@@ -104,7 +104,8 @@ def summary(srv) -> dict:
         # what the hub's ACL dropped, per identity (None: not counted, see acl_log)
         "acl_drops": srv.acl_denials.summary() if srv.acl_denials is not None else None,
         # lockstep: the steps that waited for a new recorder (k, t, wall_s, resumed)
-        "recorder_pauses": srv.recorder_pauses,
+        "recorder_pauses": srv.recorder.pauses,
+        "recorder_ack_waits": srv.recorder.ack_waits,
     })
     if o.realtime:
         s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),

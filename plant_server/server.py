@@ -70,9 +70,8 @@ from plant_server.options import PlantOptions, run_record
 from plant_server.report import PlantCounters, scenario_events
 from plant_server.sequencer import LinkSequencer
 
-_ALIVE, _WAKE, _CTL = 1, 2, 3
+_ALIVE, _WAKE, _CTL, _ACK = 1, 2, 3, 4
 LINGER_S = 5.0                   # the hub waits at most this long for the recorder to leave
-RECORDER_WAIT_S = 30.0           # lockstep: how long a step waits for a recorder to come back
 
 
 class PlantServer:
@@ -117,8 +116,8 @@ class PlantServer:
         self.deadline_s = opts.deadline_s(self.period_s)
         self.q: queue.SimpleQueue = queue.SimpleQueue()    # setpoint samples; (kind, x)
         self.stop = stop
-        self.recorder_alive = False
-        self.recorder_pauses = []          # lockstep: where the run waited for a new recorder
+        from plant_server.recorder_wait import RecorderWait
+        self.recorder = RecorderWait(sc.Ts_s, self.warn, self._get, self._handle, stop)
         self.aborted = None
         self.acl_denials = None            # an AclDenials (main, --count-acl-drops)
         self.wall_s = self.cpu_s = 0.0
@@ -159,6 +158,9 @@ class PlantServer:
         self.pub_links = s.declare_publisher(wire.links_key(run, "confirmed"), **qos)
         self.pub_links_to = {i: s.declare_publisher(wire.links_key(run, i), **qos)
                              for i in self.ids}
+        self.sub_ack = s.declare_subscriber(
+            wire.ack_key(run),
+            z.handlers.Callback(lambda smp: q.put((_ACK, smp)), indirect=False))
         self.pub_config = s.declare_publisher(wire.config_key(run))
         self.qbl_config = s.declare_queryable(wire.config_key(run), self._on_config_query)
 
@@ -174,7 +176,7 @@ class PlantServer:
         self.q.put((_WAKE, None))
 
     def close(self):
-        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.sub_links,
+        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.sub_links, self.sub_ack,
                     self.pub_links, self.pub_config, self.qbl_config, *self.pub_meas.values(),
                     *self.pub_links_to.values()):
             try:
@@ -196,6 +198,8 @@ class PlantServer:
                 self._on_alive(smp)
             elif typ == _CTL:
                 self._on_links(smp)
+            elif typ == _ACK:
+                self._on_ack(smp)
         except Exception as e:     # noqa: BLE001 - the last line: a sample never stops the plant
             self._reject("internal", "", f"{type(e).__name__} handling a sample: {e}")
 
@@ -217,6 +221,19 @@ class PlantServer:
             why = f"{type(e).__name__} in the request"
         if why is not None:
             self._reject("links", key, why)
+
+    def _on_ack(self, smp):
+        """The recorder's acknowledgement: every step up to k is written to its log."""
+        key = wire.ack_key(self.run)
+        try:
+            msg = wire.decode("ack", smp.payload, run=self.run)
+        except wire.WireError as e:
+            self._reject(e.reason, key, str(e))
+            return
+        if msg["k"] > max(self.gate.k, 0):
+            self._reject("ahead", key, f"recorder ack for step {msg['k']} at step {self.gate.k}")
+            return
+        self.recorder.ack(msg["k"])
 
     def _on_setpoint(self, smp):
         key = str(smp.key_expr)
@@ -240,7 +257,7 @@ class PlantServer:
         who = key[len(self._alive_prefix):] if key.startswith(self._alive_prefix) else ""
         put = smp.kind == self._zenoh.SampleKind.PUT
         if who == "recorder":
-            self.recorder_alive = put
+            self.recorder.presence(put, self.gate.k)
             return
         if not who.startswith("agent/"):
             return
@@ -272,14 +289,14 @@ class PlantServer:
         t_end = time.monotonic() + o.wait_agents_s
         while True:
             missing = [i for i in self.ids if i not in self.gate.alive]
-            if not missing and (self.recorder_alive or not o.wait_recorder):
+            if not missing and (self.recorder.alive or not o.wait_recorder):
                 return
             if self.stop:
                 raise RuntimeFailure("interrupted while waiting for agents")
             rem = t_end - time.monotonic()
             if rem <= 0:
                 who = [f"agent {i}" for i in missing]
-                if o.wait_recorder and not self.recorder_alive:
+                if o.wait_recorder and not self.recorder.alive:
                     who.append("the recorder")
                 raise RuntimeFailure(
                     f"not present after {o.wait_agents_s:g} s: {', '.join(who)} "
@@ -351,7 +368,8 @@ class PlantServer:
         plant, c, gate = self.plant, self.counters, self.gate
         self._drain()                              # presence changes before the step
         if tick is None and self.opts.wait_recorder:
-            self._wait_for_recorder(k)             # lockstep: a step waits for a restarted recorder
+            self.recorder.before_step(k)           # lockstep: a step waits for a restarted
+                                                   # or a stalled recorder
         if self.sequencer.pending:                 # link changes: before meas(k)
             for msg in self.sequencer.confirm(k):
                 for i, part in self.sequencer.addressed(msg).items():
@@ -417,23 +435,6 @@ class PlantServer:
         self.cpu_s = time.process_time() - cpu0
         self._drain()
 
-    def _wait_for_recorder(self, k: int) -> None:
-        """Lockstep with a recorder: a step waits while no recorder is there (one died and the launcher
-        starts another), so the log loses only what was in flight when it died; after RECORDER_WAIT_S the run
-        goes on without one (and does not wait again). Real time cannot wait: there the gap stays."""
-        if self.recorder_alive or (self.recorder_pauses and not self.recorder_pauses[-1]["resumed"]):
-            return
-        t0 = time.monotonic()
-        while not self.recorder_alive and not self.stop and time.monotonic() - t0 < RECORDER_WAIT_S:
-            item = self._get(0.05)
-            if item is not None:
-                self._handle(item)
-        pause = {"k": k, "t": round(k * self.sc.Ts_s, 6), "wall_s": round(time.monotonic() - t0, 3),
-                 "resumed": self.recorder_alive}
-        self.recorder_pauses.append(pause)
-        if not self.recorder_alive and not self.stop:
-            self.warn("no-recorder", f"no recorder for {RECORDER_WAIT_S:g} s at step {k}: going on without one")
-
     def serve(self) -> dict:
         """The whole run: wait for the agents, step to the end; the summary."""
         self.wait_for_agents()
@@ -447,7 +448,7 @@ class PlantServer:
         flood's backlog ahead of the last steps) reaches it instead of going down with the
         hub. The recorder leaves on its own once it has the final status."""
         t_end = time.monotonic() + timeout_s
-        while self.recorder_alive and not self.stop and time.monotonic() < t_end:
+        while self.recorder.alive and not self.stop and time.monotonic() < t_end:
             item = self._get(0.05)
             if item is not None:
                 self._handle(item)

@@ -154,7 +154,13 @@ class _Recorder:
         self.shed = 0
         self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
-            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False))
+            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False),
+            allowed_origin=zenoh.Locality.REMOTE)       # not its own acks
+        # after each flush: the newest plant step on disk (a lockstep plant with
+        # --wait-recorder runs at most RECORDER_WINDOW steps ahead of it)
+        self.pub_ack = session.declare_publisher(wire.ack_key(run))
+        self.k_written, self.t_written = -1, 0.0   # the newest plant status step written
+        self.k_acked = -1
 
     def wake(self) -> None:
         pass                            # the loop polls the stop flag
@@ -227,17 +233,35 @@ class _Recorder:
         if (kind == "meas" or kind == "status") \
                 and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])
+        if kind == "status" and key == self.status_key \
+                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
+            if m["k"] > self.k_written:
+                self.k_written, self.t_written = m["k"], m["t"]
         if kind == "status" and key == self.status_key and self.opts.flush_every_steps:
             self.steps_unflushed += 1
             if self.steps_unflushed >= self.opts.flush_every_steps:
                 self.rec.flush()                # the step's meas, setpoints and status: on disk
                 self.steps_unflushed = 0
+                self._ack()
         if kind == "config" and self.want_config:
             self._take_config(payload, "message")
         elif kind == "status" and self.status.offer(payload) is not None \
                 and self.status.done and self.done_seen_at is None:
             self.done_seen_at = time.monotonic()
             self.why = self.why or self.stop.name or "done"
+
+    def _ack(self) -> None:
+        """Tell the plant every step up to the newest status written is on disk."""
+        k = self.k_written
+        if k <= self.k_acked:
+            return
+        self.k_acked = k
+        try:
+            self.pub_ack.put(self.wire.encode("ack", {"run": self.opts.run, "k": k,
+                                                      "t": self.t_written,
+                                                      "messages": self.rec.n_messages}))
+        except Exception:               # noqa: BLE001 - a closing session: nothing to tell
+            pass
 
     def lost(self) -> dict:
         """Steps of the plant's streams (status, each generator's meas) missing in the log
@@ -258,7 +282,8 @@ class _Recorder:
         t_start = time.monotonic()
         while not stop:
             got = self._drain()
-            self.rec.maybe_flush()
+            if self.rec.maybe_flush():
+                self._ack()
             now = time.monotonic()
             if self.want_config:
                 self._ask_config(now)
@@ -279,10 +304,11 @@ class _Recorder:
     def close(self) -> None:
         """Undeclare, then finish the file with the counts (``dess.recording.end``)."""
         wire = self.wire
-        try:
-            self.sub.undeclare()
-        except Exception:
-            pass
+        for obj in (self.sub, self.pub_ack):
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
         why = self.why or self.stop.name or "error"
         counts = {"messages": self.rec.n_messages, "keys": len(self.rec.counts),
                   "no_sim_time": self.n_bad_t, "stopped": why}
@@ -322,8 +348,12 @@ class _Recorder:
             sys.stderr.write(f"dess record: warning: no configuration from the plant of "
                              f"run {self.opts.run}: {self.out} holds no scenario (give it with "
                              f"--metadata-json)\n")
-        self.rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
-                                     for k, v in counts.items()})
+        from dess.log.segments import join_segments
+        end = {k: v if isinstance(v, str) else json.dumps(v) for k, v in counts.items()}
+        if isinstance(self.rec, SegmentedRecorder):     # one file after a clean close
+            self.rec.close(end_metadata=end, join=join_segments)
+        else:
+            self.rec.close(end_metadata=end)
         counts["files"] = [str(f) for f in getattr(self.rec, "files", [self.out])]
         if getattr(self.rec, "join_error", ""):      # the segments stay: dess recover joins them
             counts["join_error"] = self.rec.join_error

@@ -26,8 +26,8 @@ any MCAP reader (``mcap.reader.make_reader``), and only the open one is truncate
 holds all metadata records known when it opens, plus ``dess.segment`` (its index); a restarted
 recorder continues after the highest index on disk. :func:`segment_files` lists a run's files.
 At a clean close the segments (every recorder's, after a restart) are joined into the one
-standard MCAP file ``run.mcap`` (:func:`join_segments`: written atomically, then the segments
-are removed), so after a clean run the log is that one file, which the mcap CLI and Foxglove
+standard MCAP file ``run.mcap`` (:func:`dess.log.segments.join_segments`: written atomically,
+then the segments are removed), so after a clean run the log is that one file, which the mcap CLI and Foxglove
 open; segments stay only after a crash (``dess recover`` joins them).
 """
 from __future__ import annotations
@@ -384,11 +384,11 @@ class SegmentedRecorder:
             return True
         return self._seg.maybe_flush(now)
 
-    def close(self, end_metadata: Mapping[str, Any] | None = None, join: bool = True) -> None:
+    def close(self, end_metadata: Mapping[str, Any] | None = None, join=None) -> None:
         """Close the open segment with ``dess.recording.end`` (a last segment is opened for
-        it if none is open), then (``join``) join every segment on disk into the base file
-        (:func:`join_segments`; ``joined`` is its path, None if the join failed: the segments
-        stay, ``join_error`` says why)."""
+        it if none is open), then join every segment on disk into the base file with
+        ``join(base)`` (:func:`dess.log.segments.join_segments`; ``joined`` is its path, None
+        if the join failed: the segments stay, ``join_error`` says why)."""
         if self.closed:
             return
         if self._seg is None and end_metadata is not None:
@@ -397,9 +397,9 @@ class SegmentedRecorder:
         if self._seg is not None:
             self._seg.close(end_metadata=end_metadata)
             self._seg = None
-        if join:
+        if join is not None:
             try:
-                self.joined = join_segments(self.path)
+                self.joined = join(self.path)
                 self.files = [self.joined]
             except (OSError, UsageError) as e:
                 self.join_error = getattr(e, "strerror", None) or str(e)
@@ -410,27 +410,3 @@ class SegmentedRecorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-JOINED_RECORD = "dess.joined"
-
-
-def join_segments(base: str | os.PathLike) -> Path:
-    """Join the segments ``<stem>-NNN.mcap`` of ``base`` (in order; a truncated one up to its
-    last complete chunk) into ``base``, one complete indexed MCAP file (metadata first,
-    ``dess.segment`` left out, ``dess.joined`` naming the segments and what a damaged one lost),
-    written atomically; then remove the segments. A ``base`` that already exists is joined in
-    first. OSError / UsageError if the file cannot be written: then nothing is removed."""
-    from dess.log.reader import read_log
-    from dess.log.recover import rebuild
-    from dess.config.files import atomic_write_bytes
-    b = Path(base)
-    segs = [f for f in segment_files(b) if f != b]
-    if not segs:
-        return b
-    log = read_log(([b] if b.is_file() else []) + segs)
-    log.metadata[JOINED_RECORD] = {"segments": json.dumps([f.name for f in segs]),
-                                   "lost": log.lost}
-    atomic_write_bytes(b, rebuild(log))
-    for f in segs:
-        f.unlink(missing_ok=True)
-    return b

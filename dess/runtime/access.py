@@ -5,8 +5,9 @@ Every process of a run has an identity (a Zenoh username):
     plant       the grid: publishes gen/*/meas, plant/status, plant/config, ctl/links/*
                 (the confirmed changes: ctl/links/confirmed, and ctl/links/<i> those of
                 agent i's links); reads agent/*/setpoint|used and ctl/links (requests);
-                serves plant/config; its token alive/plant; watches alive/**
-    recorder    reads dess/<run>/**; asks plant/config; its token alive/recorder
+                serves plant/config; reads recorder/ack; its token alive/plant; watches alive/**
+    recorder    reads dess/<run>/**; asks plant/config; publishes recorder/ack (the steps it
+                has written); its token alive/recorder
     agent-<i>   publishes only dess/<run>/agent/<i>/... and its token alive/agent/<i>; reads
                 gen/<j>/meas of itself and the neighbours it receives from, ctl/links/<i>;
                 watches alive/plant; asks plant/config (its run's scenario)
@@ -85,11 +86,12 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     if role == "plant":
         return {"pub": [f"{d}/gen/*/meas", f"{d}/plant/status", f"{d}/plant/config",
                         f"{d}/ctl/links/*"],
-                "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links"],
+                "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links",
+                        f"{d}/recorder/ack"],
                 "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
                 "serve": [f"{d}/plant/config"]}
     if role == "recorder":
-        return {"sub": [f"{d}/**"], "token": [f"{d}/alive/recorder"],
+        return {"sub": [f"{d}/**"], "pub": [f"{d}/recorder/ack"], "token": [f"{d}/alive/recorder"],
                 "watch": [f"{d}/alive/**"], "ask": [f"{d}/plant/config"]}
     if role == "links":
         return {"pub": [f"{d}/ctl/links"],

@@ -19,6 +19,10 @@ short run id, ``<i>`` a generator / agent id 1..N, the case's generators in its 
     dess/<run>/ctl/links/<i>        the plant's confirmations for agent i: the changes of
                                     its links only (the one key agent i reads; only the
                                     plant may put on ctl/links/*)
+    dess/<run>/recorder/ack         recorder -> plant: the newest plant step whose messages are
+                                    written and flushed to the log (a lockstep plant with
+                                    --wait-recorder does not run more than RECORDER_WINDOW
+                                    steps ahead of it)
     dess/<run>/alive/<who>          liveliness tokens (who: plant, agent/<i>, recorder)
 
 Payloads are msgpack maps. Every map carries ``v`` (wire version), ``run``, ``k`` (control
@@ -52,7 +56,7 @@ from dess.runtime.wire_schema import json_schema
 VERSION = 1
 MAX_AGENTS = 10000              # sanity bound on agent ids when a receiver does not give n
 
-KINDS = ("meas", "setpoint", "used", "status", "links", "config")
+KINDS = ("meas", "setpoint", "used", "status", "links", "config", "ack")
 
 # generous physical bounds: anything outside is a corrupted or hostile message
 MAX_STEP = 2**31 - 1
@@ -129,6 +133,10 @@ def config_key(run: str) -> str:
     return f"dess/{run}/plant/config"
 
 
+def ack_key(run: str) -> str:
+    return f"dess/{run}/recorder/ack"
+
+
 def links_key(run: str, to: int | str | None = None) -> str:
     """Requests (``to`` None); the plant's confirmations: ``to="confirmed"`` (every change)
     or ``to=i`` (the changes of agent i's links)."""
@@ -168,6 +176,8 @@ def _parse_key(key: str) -> tuple[str, str, int | None]:
         return run, "config", None
     if len(rest) == 2 and rest == ["ctl", "links"]:
         return run, "links", None
+    if len(rest) == 2 and rest == ["recorder", "ack"]:
+        return run, "ack", None
     if len(rest) == 3 and rest[:2] == ["ctl", "links"] and (
             rest[2] == "confirmed" or rest[2] in _id_strs(MAX_AGENTS)):   # the plant's confirmations
         return run, "links", None            # (the messages carry no id: none to match)
@@ -266,6 +276,11 @@ FIELDS: dict[str, list[tuple]] = {
          "its neighbours from here"),
         ("versions", "map", False, None, None,
          "versions of the plant's software (dess, zenoh, python, git revision)"),
+    ],
+    # k: the newest plant step whose status (and the step's messages before it) the recorder
+    # has written and flushed to its file; t: that step's simulated time
+    "ack": _COMMON + [
+        ("messages", "int", False, 0, 2**63 - 1, "messages written to the log so far"),
     ],
 }
 

@@ -35,8 +35,9 @@ from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
 from dess.runtime.process import StopFlag
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
-from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_S, RecorderWatch,
-                                     failure_summary, log_part, recorder_args, stopped_for)
+from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
+                                     RECORDER_STOPPED_S, RecorderWatch, failure_summary,
+                                     log_coverage, log_part, recorder_args, stopped_for)
 
 
 @dataclass
@@ -293,9 +294,11 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
 
 
 def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
-               stop, run: str, out: Path) -> tuple[str | None, int]:
+               stop, run: str, out: Path, realtime: bool = False) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code).
-    A recorder that dies (or stays stopped) before the run's end is restarted."""
+    A recorder that dies (or stays stopped) before the run's end is restarted; in lockstep a
+    stopped one is waited for longer (the plant waits for its acks: nothing is lost)."""
+    rec_limit = RECORDER_STOPPED_S if realtime else RECORDER_STOPPED_LOCKSTEP_S
     stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
     since: dict = {}
     rec_stopped = False
@@ -318,13 +321,16 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
         rec = recw.child
-        if not progress.done and stopped_for(rec, since, RECORDER_STOPPED_S):
+        if not progress.done and rec.poll() == 0 and _saw_done(rec):
+            progress.done = True        # the recorder saw the plant's last status: the end
+            # (the launcher can miss it: paused past its session's lease, its queue full)
+        if not progress.done and stopped_for(rec, since, rec_limit):
             rec_stopped = True
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
                 recw.repair()
                 return f"recorder {rec.cause()}", 2 if rec.rc == 2 else 1
-            why = (f"stopped (SIGSTOP) for more than {RECORDER_STOPPED_S:g} s, then killed"
+            why = (f"stopped (SIGSTOP) for more than {rec_limit:g} s, then killed"
                    if rec_stopped else rec.cause())
             rec_stopped = False
             if rec.rc == 2 and not progress.started:
@@ -336,14 +342,28 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
         for i, c in zip(ids, sup.agents()):
             if c.poll() is not None and not c.reported:
                 c.reported = True
-                if progress.done:
-                    continue
+                if progress.done or (c.rc == 0 and _agent_why(out, i) in ("done", "plant gone")):
+                    continue            # it left at the run's end: not a death
                 if not progress.started:
                     return (f"agent {i} {c.cause()} before the run started",
                             2 if c.rc == 2 else 1)
                 progress.note(f"agent {i} (pid {c.pid}) {c.cause()} at step "
                               f"{progress.k + 1}; the plant applies the failsafe")
         time.sleep(0.02)
+
+
+def _saw_done(rec: Child) -> bool:
+    """The recorder's counts line says it stopped at the plant's final status."""
+    from dess.studies.run_faults import _recorder_counts
+    return (_recorder_counts(rec) or {}).get("stopped") == "done"
+
+
+def _agent_why(out: Path, i: int) -> str:
+    """Why agent i's process ended, from its statistics file ("" if it wrote none)."""
+    try:
+        return str(json.loads((out / f"agent{i}.links.json").read_text()).get("why", ""))
+    except (OSError, ValueError, AttributeError):
+        return ""
 
 
 def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
@@ -378,6 +398,13 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
         summary["external_agents"] = sorted(external)
     summary.update(_merge_link_stats(out, ids, summary.get("setpoint_links")))
     summary.setdefault("files", {})["mcap"] = summary["mcap"]
+    # the log holds the whole run, or the run says it does not: the plant's steps it lacks
+    cov = log_coverage(out, summary["run"], int(summary.get("steps") or 0),
+                       range(1, int((summary.get("graph") or {}).get("agents") or len(ids)) + 1))
+    summary["log_steps"] = cov
+    summary["log_complete"] = cov["missing"] == 0 and "error" not in cov
+    if not summary["log_complete"]:
+        summary["complete"] = False
     error = None
     if rec_stuck:
         error = f"recorder did not finish after the run's end ({rec_stuck}): stopped"
@@ -438,7 +465,8 @@ def launch(o: LaunchOptions) -> int:
                    else f"open its session with {out / 'access' / f'agent-{i}.json5'}")
             progress.note(f"agent {i} is external: the plant waits {o.wait_agents_s:g} s for "
                           f"its token {wire.alive_key(run, f'agent/{i}')} ({how})")
-        error, rc = _supervise(sup, plant, recw, ids, status_sub, progress, stop, run, out)
+        error, rc = _supervise(sup, plant, recw, ids, status_sub, progress, stop, run, out,
+                               o.realtime)
         if error is None:
             summary, error, rc = _finish(sup, plant, recw, ids, ep, out, t_start, o.external,
                                           o.insecure)
@@ -473,7 +501,11 @@ def launch(o: LaunchOptions) -> int:
         g = summary.get("graph") or {}
         derived = (f"graph {g['name']} {g['origin']}; "
                    if str(g.get("origin", "")).startswith("derived") else "")
-        sys.stdout.write(one_line(summary) + f"; messages {summary['messages']}; " + derived
+        cov = summary.get("log_steps") or {}
+        lacks = ("" if summary.get("log_complete", True) else
+                 f"LOG INCOMPLETE: it lacks {cov.get('missing')} of {cov.get('steps')} steps "
+                 f"{cov.get('missing_ranges')}; ")
+        sys.stdout.write(one_line(summary) + f"; messages {summary['messages']}; " + lacks + derived
                          + ("INSECURE (no authentication, no access control); "
                             if o.insecure else "") +
                          f"logs {out}/ ({summary['wall_total_s']:.1f} s)\n")

@@ -131,7 +131,10 @@ def _decoded(log, run):
     return decoded(log, run=run)
 
 
-RECORDER_STOPPED_S = 2.0      # a recorder stopped (SIGSTOP) this long is replaced
+RECORDER_STOPPED_S = 2.0      # real time: a recorder stopped (SIGSTOP) this long is replaced
+# lockstep: the plant waits for a stalled recorder (its acks), so nothing is lost while it is
+# stopped; it is replaced (losing what it had not flushed) only after this long
+RECORDER_STOPPED_LOCKSTEP_S = 20.0
 PLANT_STOPPED_S = 5.0         # a plant stopped this long ends the run (the hub is frozen)
 
 
@@ -163,6 +166,40 @@ def _log_counts(out: Path) -> dict:
         except wire.WireError:
             by_kind["unknown"] += 1
     return {"messages": log.count(), "by_kind": dict(sorted(by_kind.items()))}
+
+
+def _ranges(ks) -> list[list[int]]:
+    """Sorted ints as [first, last] runs: [1, 2, 3, 7] -> [[1, 3], [7, 7]]."""
+    out: list[list[int]] = []
+    for k in sorted(ks):
+        if out and k == out[-1][1] + 1:
+            out[-1][1] = k
+        else:
+            out.append([k, k])
+    return out
+
+
+def log_coverage(out: Path, run: str, n_steps: int, ids) -> dict:
+    """Which of the plant's steps 0..n_steps-1 the log lacks: a step is in the log when its
+    status and every generator's measurement are there (the setpoints of a step can be
+    missing for other reasons: a dead agent). {"steps", "missing", "missing_ranges"}; with
+    ``error`` if the log cannot be read (then every step counts as missing)."""
+    from dess.log.reader import read_log
+    want = {wire.status_key(run), *(wire.meas_key(run, i) for i in ids)}
+    seen: dict[str, set] = {k: set() for k in want}
+    res: dict = {"steps": n_steps}
+    try:
+        log = read_log(out / "run.mcap")
+        for topic, kind, m in _decoded(log, run):
+            if topic in seen and kind in ("status", "meas") and 0 <= m["k"] < n_steps:
+                seen[topic].add(m["k"])
+    except UsageError as e:
+        res["error"] = str(e)
+    full = set.intersection(*seen.values()) if seen else set()
+    missing = [k for k in range(n_steps) if k not in full]
+    res["missing"] = len(missing)
+    res["missing_ranges"] = _ranges(missing)[:50]
+    return res
 
 
 def log_part(out: Path, recw: RecorderWatch | None) -> dict:

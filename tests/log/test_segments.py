@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 from dess.config.errors import UsageError
 from dess.log.reader import read_log
 from dess.log.recover import recover
+from dess.log.segments import join_segments
 from dess.log.writer import McapRecorder, SegmentedRecorder, segment_files
 from helpers import sigkill_after, subprocess_env
 
@@ -54,7 +55,7 @@ def test_segments_are_one_log_and_one_file_after_a_clean_close(tmp_path):
     log = read_log(tmp_path / "run.mcap")                         # the segments as one log
     assert log.count() == n and len(log.files) == len(files)
     rec.add_metadata("late", {"a": 1})
-    rec.close(end_metadata={"messages": str(n)})
+    rec.close(end_metadata={"messages": str(n)}, join=join_segments)
     # a clean close: ONE standard MCAP file, run.mcap, and no segment left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
     assert rec.joined == tmp_path / "run.mcap" and rec.files == [rec.joined]
@@ -76,7 +77,7 @@ def test_join_keeps_the_segments_when_it_cannot_write(tmp_path):
     segments stay, the error is said."""
     rec = _seq_log(tmp_path / "run.mcap", 10, seg=0.05)
     (tmp_path / "run.mcap").mkdir()
-    rec.close(end_metadata={})
+    rec.close(end_metadata={}, join=join_segments)
     assert rec.joined is None and rec.join_error
     assert [f.name for f in segment_files(tmp_path / "run.mcap")] == ["run-000.mcap"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temporary file

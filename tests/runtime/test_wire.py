@@ -22,6 +22,7 @@ GOOD = {
                             "Ts_s": 2 / 60},
                "options": {"mode": "lockstep", "agents": list(range(1, 11))},
                "versions": {"dess": "0.1"}},
+    "ack": {"run": RUN, "k": 29, "t": 29 / 30, "messages": 612},
 }
 GOOD_STATUS_ANGLES = {**GOOD["status"], "delta": [0.1 * j for j in range(10)],
                       "d_omega": [-0.01] * 10, "spread_max": 0.95, "d_omega_max": 0.02}

@@ -102,16 +102,20 @@ def test_recorder_sigkill_is_restarted_and_the_gap_recorded(tmp_path):
     os.kill(pid["recorder"], signal.SIGKILL)
     L.wait_for(r"recorder killed by SIGKILL .*restarted \(pid \d+\)")
     rc = L.finish()
-    assert rc == 0, "\n".join(L.lines)
     s = json.loads(L.stdout)
-    assert s["complete"] and s["steps"] == 90
     (gap,) = s["recorder_restarts"]
     assert gap["cause"].startswith("killed by SIGKILL")
     assert gap["last_step"] is not None and gap["first_step_after"] > gap["last_step"]
     assert gap["missing_steps"] == gap["first_step_after"] - gap["last_step"] - 1 >= 0
     assert gap["gap_s"] == pytest.approx((gap["missing_steps"] + 1) / 30, abs=1e-6)
+    # the log lacks steps: the run is not complete and exits 1 (issue 20), naming them
+    assert s["steps"] == 90 and not s["log_complete"] and not s["complete"]
+    assert rc == (1 if s["log_steps"]["missing"] else 0), "\n".join(L.lines)
+    assert s["log_steps"]["missing"] >= gap["missing_steps"]
+    if gap["missing_steps"]:
+        assert [gap["last_step"] + 1, gap["first_step_after"] - 1] in s["log_steps"]["missing_ranges"]
     files = [tmp_path / f for f in s["mcap"]]
-    assert files == sorted(files) and len(files) >= 3
+    assert files == [L.out / "run.mcap"]                # every recorder's segments, joined
     assert _default_reader_counts(files) == s["messages"] == read_log(files).count()
     log = read_log(L.out / "run.mcap")
     assert log.complete
@@ -132,9 +136,10 @@ def test_lockstep_waits_for_the_restarted_recorder(tmp_path):
     os.kill(pid["recorder"], signal.SIGKILL)
     L.wait_for(r"recorder killed by SIGKILL .*restarted \(pid \d+\)")
     rc = L.finish()
-    assert rc == 0, "\n".join(L.lines)
     s = json.loads(L.stdout)
-    assert s["complete"] and s["steps"] == 900 and s["mode"] == "lockstep"
+    assert s["steps"] == 900 and s["mode"] == "lockstep"
+    missing = s["log_steps"]["missing"]            # what was in flight: said, exit 1
+    assert rc == (1 if missing else 0) and s["complete"] == (missing == 0), "\n".join(L.lines)
     (pause,) = s["recorder_pauses"]
     assert pause["resumed"] and 0 < pause["k"] < 900 and pause["wall_s"] > 0
     (gap,) = s["recorder_restarts"]
@@ -162,9 +167,9 @@ def test_stopped_recorder_and_agents(tmp_path):
     os.kill(pid["agent5"], signal.SIGCONT)
     L.wait_for(r"recorder stopped \(SIGSTOP\) for more than 2 s, then killed .*restarted")
     rc = L.finish()
-    assert rc == 0, "\n".join(L.lines)
     s = json.loads(L.stdout)
-    assert s["complete"] and s["steps"] == 180
+    assert s["steps"] == 180                     # real time cannot wait: the lost steps counted
+    assert rc == 1 and not s["complete"] and s["log_steps"]["missing"] > 0, "\n".join(L.lines)
     (gap,) = s["recorder_restarts"]
     assert gap["cause"].startswith("stopped (SIGSTOP)") and gap["first_step_after"] > 0
     assert s["misses_by_agent"]["3"] >= 2
