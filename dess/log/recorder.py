@@ -7,7 +7,8 @@ the ``plant/config`` message, heard or asked for) and writes the same ``dess.sce
 adds ``dess.recording.end`` (message counts, stop reason, rejected messages per reason and
 sender, and what it could not keep: ``lost``, steps of the plant's streams that never arrived,
 ``not_written``, rejected messages left out during a flood, and ``unread``, messages still
-queued when it had to stop).
+queued when it had to stop). A payload larger than any receiver accepts (``wire.MAX_PAYLOAD``)
+is written as a stub saying what was dropped (:func:`oversized_stub`; ``oversized`` counts).
 
 Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
 still written as received unless a flood is being shed). The run ends for the recorder at a
@@ -75,6 +76,20 @@ def _n_agents(recs: dict) -> int | None:
         return max(int(a) for a in agents) if agents else None
     except Exception:                   # noqa: BLE001 - no record, or not of this shape
         return None
+
+
+STUB_FIELD = "dess_dropped"        # the one key of an oversized payload's stub
+
+
+def oversized_stub(payload: bytes) -> bytes:
+    """What the log keeps of a payload larger than any receiver accepts (wire.MAX_PAYLOAD):
+    a msgpack map saying what was dropped - its size, the limit and its SHA-256 - in its
+    place on the same channel (a 10-MB flood no longer fills the log)."""
+    import hashlib
+    import msgpack
+    return msgpack.packb({STUB_FIELD: {"reason": "size", "bytes": len(payload),
+                                       "limit": _wire().MAX_PAYLOAD,
+                                       "sha256": hashlib.sha256(payload).hexdigest()}})
 
 
 def default_out_path(run_id: str) -> Path:
@@ -152,6 +167,7 @@ class _Recorder:
         # (counted), and nothing real is dropped without being counted
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.shed = 0
+        self.oversized = self.oversized_bytes = 0   # payloads over MAX_PAYLOAD: stubs written
         self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
             wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False),
@@ -223,6 +239,10 @@ class _Recorder:
                 self.shed_by[_kind(wire, key)] += 1
                 return
             self.n_bad_t += 1
+            if len(payload) > wire.MAX_PAYLOAD:     # what no receiver accepts: a stub says it
+                self.oversized += 1
+                self.oversized_bytes += len(payload)
+                payload = oversized_stub(payload)
             self.rec.write(key, payload, log_ns, log_ns)
             return
         self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
@@ -324,6 +344,7 @@ class _Recorder:
         lost = self.lost()
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
+        counts["oversized"] = {"messages": self.oversized, "bytes": self.oversized_bytes}
         unread_by: Counter[str] = Counter()          # still queued at the stop: not recorded
         while True:
             try:

@@ -220,6 +220,7 @@ def log_part(out: Path, recw: RecorderWatch | None) -> dict:
         "recorder_lost": counts.get("lost"),
         "recorder_not_written": counts.get("not_written"),
         "recorder_unread": counts.get("unread"),
+        "recorder_oversized": counts.get("oversized"),   # payloads logged as a stub
         "recorder_not_written_by_kind": counts.get("not_written_by_kind"),
         "recorder_unread_by_kind": counts.get("unread_by_kind"),
     }

@@ -300,6 +300,41 @@ def test_record_main_over_zenoh_stops_after_done(tmp_path):
     assert log.channels[wire.status_key(RUN)].schema_name == "dess.status"
 
 
+def test_oversized_payload_is_recorded_as_a_stub(tmp_path):
+    """A 10-MB payload (what the plant rejects: over wire.MAX_PAYLOAD) is not written: a stub
+    on its channel says what was dropped (size, limit, SHA-256); the log stays small."""
+    import hashlib
+    from dess.log.recorder import STUB_FIELD
+    big = b"\x00" * 10_000_000
+    proc, port, out = _start_recorder(tmp_path)
+    try:
+        s = _client(port)
+        try:
+            import zenoh
+            block = {"congestion_control": zenoh.CongestionControl.BLOCK}   # none dropped here
+            for k in range(5):
+                s.put(wire.meas_key(RUN, 1), _meas(k, 1), **block)
+                if k == 2:
+                    s.put(wire.setpoint_key(RUN, 3), big, **block)
+                s.put(wire.status_key(RUN), _status(k, done=k == 4), **block)
+            stdout, stderr = proc.communicate(timeout=20)
+        finally:
+            s.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    counts = json.loads(stdout.strip().splitlines()[-1])
+    assert counts["oversized"] == {"messages": 1, "bytes": len(big)}
+    assert out.stat().st_size < 100_000
+    log = read_log(out)
+    (sp,) = [m[3] for m in log.messages if m[0] == wire.setpoint_key(RUN, 3)]
+    stub = msgpack.unpackb(sp)[STUB_FIELD]
+    assert stub == {"reason": "size", "bytes": len(big), "limit": wire.MAX_PAYLOAD,
+                    "sha256": hashlib.sha256(big).hexdigest()}
+    assert json.loads(log.metadata["dess.recording.end"]["oversized"])["messages"] == 1
+
+
 def test_record_main_sigterm_finishes_file(tmp_path):
     proc, port, out = _start_recorder(tmp_path)
     try:
