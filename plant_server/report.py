@@ -100,7 +100,7 @@ def summary(srv) -> dict:
         "link_changes": srv.sequencer.confirmed,
         "step_ms": stats_ms(c.step_wall),
         "scenario": srv.sc.to_dict(),
-        "security": o.transport.security,
+        "security": srv.security,       # what was enforced (a client plant: the hub's answer)
         # what the hub's ACL dropped, per identity (None: not counted, see acl_log)
         "acl_drops": srv.acl_denials.summary() if srv.acl_denials is not None else None,
         # lockstep: the steps that waited for a new recorder (k, t, wall_s, resumed)

@@ -134,6 +134,7 @@ class PlantServer:
             self.warn("config", f"the graph's {len(self.graph.links)} links do not fit the config "
                                 f"message ({wire.MAX_PAYLOAD} bytes): left out")
         self._declare()
+        self.security = _security(opts.transport, session, self.run)
 
     # ------------------------------------------------------------------ zenoh plumbing
     def _declare(self):
@@ -501,6 +502,21 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
 
 
 __all__ = ["PlantServer", "PlantOptions", "main"]
+
+
+def _security(transport, session, run: str) -> dict:
+    """What the summary says was enforced: the plant's own configuration when it is the hub;
+    as a client, what the hub answers (``dess router``), else that it is not known here."""
+    sec = transport.security
+    if transport.listen or sec.get("insecure"):
+        return sec
+    from dess.runtime.access import ask_hub_security
+    hub = ask_hub_security(session, run)
+    if hub is None:
+        return {**sec, "acl": None, "enforced_by": "the hub (it does not say what)"}
+    return {**sec, "acl": hub.get("acl"), "hub_auth": hub.get("auth"),
+            "tls": sec.get("tls") or bool(hub.get("tls")), "enforced_by": "the hub",
+            "hub_security": hub}
 
 
 def graph_message(g) -> dict:

@@ -201,8 +201,12 @@ def _router_handler(args) -> int:
         from dess.runtime.acl_log import AclDenials
         denials = AclDenials().start()         # before the session opens
     session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
+    qbl = None
     try:
         sec = t.security
+        from dess.runtime.access import hub_security_key, hub_security_reply
+        qbl = session.declare_queryable(hub_security_key("*"),    # what it enforces, any run
+                                        lambda q: hub_security_reply(q, sec))
         how = ("WITHOUT authentication (--insecure)" if sec["insecure"] else
                f"authentication {'on' if sec['dictionary'] else 'OFF'}, access control "
                f"{'on' if sec['acl'] else 'OFF'}")

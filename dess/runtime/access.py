@@ -79,6 +79,35 @@ _FLOWS = {
 }
 
 
+def hub_security_key(run: str) -> str:
+    """Where ``dess router`` answers what it enforces (JSON: auth, acl, tls, mtls, ...), so a
+    plant that is its client says in its summary what the hub enforced, not what its own
+    client file holds."""
+    return f"dess/{run}/hub/security"
+
+
+def hub_security_reply(query, security: dict) -> None:
+    """A router's queryable callback: reply with its ``security`` as JSON."""
+    try:
+        query.reply(str(query.key_expr), json.dumps({**security, "hub": "dess router"}))
+    except Exception:                  # noqa: BLE001 - a query whose session went away
+        pass
+
+
+def ask_hub_security(session, run: str, timeout_s: float = 2.0) -> dict | None:
+    """The hub's answer on :func:`hub_security_key` (None: it does not say)."""
+    try:
+        for r in session.get(hub_security_key(run), timeout=timeout_s):
+            if r.ok is not None:
+                d = json.loads(r.ok.payload.to_bytes())
+                if isinstance(d, dict):
+                    return {k: d[k] for k in ("auth", "acl", "tls", "mtls", "insecure",
+                                              "dictionary", "hub") if k in d}
+    except Exception:                  # noqa: BLE001 - no answer is an answer
+        pass
+    return None
+
+
 def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
     """What ``role`` may do in run ``run`` (``neighbours``: agent id -> the ids whose
     measurements it receives): action -> key expressions."""
@@ -89,7 +118,8 @@ def permissions(run: str, role: str, neighbours: dict) -> dict[str, list[str]]:
                 "sub": [f"{d}/agent/*/setpoint", f"{d}/agent/*/used", f"{d}/ctl/links",
                         f"{d}/recorder/ack"],
                 "token": [f"{d}/alive/plant"], "watch": [f"{d}/alive/**"],
-                "serve": [f"{d}/plant/config"]}
+                "serve": [f"{d}/plant/config"],
+                "ask": [hub_security_key(run)]}     # what the hub enforces (a router hub)
     if role == "recorder":
         return {"sub": [f"{d}/**"], "pub": [f"{d}/recorder/ack"], "token": [f"{d}/alive/recorder"],
                 "watch": [f"{d}/alive/**"], "ask": [f"{d}/plant/config"]}
