@@ -7,7 +7,8 @@ the ``plant/config`` message, heard or asked for) and writes the same ``dess.sce
 adds ``dess.recording.end`` (message counts, stop reason, rejected messages per reason and
 sender, and what it could not keep: ``lost``, steps of the plant's streams that never arrived,
 ``not_written``, rejected messages left out during a flood, and ``unread``, messages still
-queued when it had to stop).
+queued when it had to stop). A payload larger than any receiver accepts (``wire.MAX_PAYLOAD``)
+is written as a stub saying what was dropped (:func:`oversized_stub`; ``oversized`` counts).
 
 Every sample is decoded with :func:`dess.runtime.wire.decode_key` (counted when rejected, and
 still written as received unless a flood is being shed). The run ends for the recorder at a
@@ -75,6 +76,20 @@ def _n_agents(recs: dict) -> int | None:
         return max(int(a) for a in agents) if agents else None
     except Exception:                   # noqa: BLE001 - no record, or not of this shape
         return None
+
+
+STUB_FIELD = "dess_dropped"        # the one key of an oversized payload's stub
+
+
+def oversized_stub(payload: bytes) -> bytes:
+    """What the log keeps of a payload larger than any receiver accepts (wire.MAX_PAYLOAD):
+    a msgpack map saying what was dropped - its size, the limit and its SHA-256 - in its
+    place on the same channel (a 10-MB flood no longer fills the log)."""
+    import hashlib
+    import msgpack
+    return msgpack.packb({STUB_FIELD: {"reason": "size", "bytes": len(payload),
+                                       "limit": _wire().MAX_PAYLOAD,
+                                       "sha256": hashlib.sha256(payload).hexdigest()}})
 
 
 def default_out_path(run_id: str) -> Path:
@@ -152,9 +167,16 @@ class _Recorder:
         # (counted), and nothing real is dropped without being counted
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.shed = 0
+        self.oversized = self.oversized_bytes = 0   # payloads over MAX_PAYLOAD: stubs written
         self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
-            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False))
+            wire.all_keys(run), zenoh.handlers.Callback(self.q.put, indirect=False),
+            allowed_origin=zenoh.Locality.REMOTE)       # not its own acks
+        # after each flush: the newest plant step on disk (a lockstep plant with
+        # --wait-recorder runs at most RECORDER_WINDOW steps ahead of it)
+        self.pub_ack = session.declare_publisher(wire.ack_key(run))
+        self.k_written, self.t_written = -1, 0.0   # the newest plant status step written
+        self.k_acked = -1
 
     def wake(self) -> None:
         pass                            # the loop polls the stop flag
@@ -217,6 +239,10 @@ class _Recorder:
                 self.shed_by[_kind(wire, key)] += 1
                 return
             self.n_bad_t += 1
+            if len(payload) > wire.MAX_PAYLOAD:     # what no receiver accepts: a stub says it
+                self.oversized += 1
+                self.oversized_bytes += len(payload)
+                payload = oversized_stub(payload)
             self.rec.write(key, payload, log_ns, log_ns)
             return
         self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
@@ -227,17 +253,35 @@ class _Recorder:
         if (kind == "meas" or kind == "status") \
                 and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])
+        if kind == "status" and key == self.status_key \
+                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
+            if m["k"] > self.k_written:
+                self.k_written, self.t_written = m["k"], m["t"]
         if kind == "status" and key == self.status_key and self.opts.flush_every_steps:
             self.steps_unflushed += 1
             if self.steps_unflushed >= self.opts.flush_every_steps:
                 self.rec.flush()                # the step's meas, setpoints and status: on disk
                 self.steps_unflushed = 0
+                self._ack()
         if kind == "config" and self.want_config:
             self._take_config(payload, "message")
         elif kind == "status" and self.status.offer(payload) is not None \
                 and self.status.done and self.done_seen_at is None:
             self.done_seen_at = time.monotonic()
             self.why = self.why or self.stop.name or "done"
+
+    def _ack(self) -> None:
+        """Tell the plant every step up to the newest status written is on disk."""
+        k = self.k_written
+        if k <= self.k_acked:
+            return
+        self.k_acked = k
+        try:
+            self.pub_ack.put(self.wire.encode("ack", {"run": self.opts.run, "k": k,
+                                                      "t": self.t_written,
+                                                      "messages": self.rec.n_messages}))
+        except Exception:               # noqa: BLE001 - a closing session: nothing to tell
+            pass
 
     def lost(self) -> dict:
         """Steps of the plant's streams (status, each generator's meas) missing in the log
@@ -258,7 +302,8 @@ class _Recorder:
         t_start = time.monotonic()
         while not stop:
             got = self._drain()
-            self.rec.maybe_flush()
+            if self.rec.maybe_flush():
+                self._ack()
             now = time.monotonic()
             if self.want_config:
                 self._ask_config(now)
@@ -279,10 +324,11 @@ class _Recorder:
     def close(self) -> None:
         """Undeclare, then finish the file with the counts (``dess.recording.end``)."""
         wire = self.wire
-        try:
-            self.sub.undeclare()
-        except Exception:
-            pass
+        for obj in (self.sub, self.pub_ack):
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
         why = self.why or self.stop.name or "error"
         counts = {"messages": self.rec.n_messages, "keys": len(self.rec.counts),
                   "no_sim_time": self.n_bad_t, "stopped": why}
@@ -298,6 +344,7 @@ class _Recorder:
         lost = self.lost()
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
+        counts["oversized"] = {"messages": self.oversized, "bytes": self.oversized_bytes}
         unread_by: Counter[str] = Counter()          # still queued at the stop: not recorded
         while True:
             try:
@@ -322,8 +369,12 @@ class _Recorder:
             sys.stderr.write(f"dess record: warning: no configuration from the plant of "
                              f"run {self.opts.run}: {self.out} holds no scenario (give it with "
                              f"--metadata-json)\n")
-        self.rec.close(end_metadata={k: v if isinstance(v, str) else json.dumps(v)
-                                     for k, v in counts.items()})
+        from dess.log.segments import join_segments
+        end = {k: v if isinstance(v, str) else json.dumps(v) for k, v in counts.items()}
+        if isinstance(self.rec, SegmentedRecorder):     # one file after a clean close
+            self.rec.close(end_metadata=end, join=join_segments)
+        else:
+            self.rec.close(end_metadata=end)
         counts["files"] = [str(f) for f in getattr(self.rec, "files", [self.out])]
         if getattr(self.rec, "join_error", ""):      # the segments stay: dess recover joins them
             counts["join_error"] = self.rec.join_error

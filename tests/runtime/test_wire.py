@@ -24,6 +24,7 @@ GOOD = {
                "versions": {"dess": "0.1"}},
     "event": {"run": RUN, "k": 30, "t": 1.0, "kind": "gen_trip", "at_s": 1.0, "text": "generator 4 tripped",
               "entry": {"kind": "gen_trip", "t_s": 1.0, "gen": 4}},
+    "ack": {"run": RUN, "k": 29, "t": 29 / 30, "messages": 612},
 }
 GOOD_STATUS_ANGLES = {**GOOD["status"], "delta": [0.1 * j for j in range(10)],
                       "d_omega": [-0.01] * 10, "spread_max": 0.95, "d_omega_max": 0.02}
