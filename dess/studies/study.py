@@ -184,7 +184,8 @@ def code_version() -> str:
         h = hashlib.sha256()
         for d in _SOURCES:
             for f in sorted((root / d).rglob("*")):
-                if f.suffix in (".py", ".csv", ".toml") and "__pycache__" not in f.parts:
+                # not dess/studies/shipped (the study files: a link in a checkout, a copy in a wheel)
+                if f.suffix in (".py", ".csv", ".toml") and "__pycache__" not in f.parts and "shipped" not in f.parts:
                     h.update(str(f.relative_to(root)).encode())
                     h.update(f.read_bytes())
         _CODE_VERSION = h.hexdigest()[:16]
