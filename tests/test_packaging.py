@@ -26,6 +26,8 @@ for name in sys.argv[3:]:
     files[name] = importlib.import_module(name).__file__
 from dess.studies.paper_choices import default_study
 files["studies"] = {m: str(default_study(m)) for m in ("classical", "detailed")}
+from dess.studies.study import code_version
+files["code_version"] = code_version()
 print(json.dumps(files))
 """
 
@@ -60,6 +62,9 @@ def test_wheel_installs_every_module_and_data(tmp_path):
     # the study files dess paper runs for its unstated-choices section (package data: a link in the checkout)
     assert files.pop("studies") == {m: str(target / "dess" / "studies" / "shipped" / f) for m, f in
                                     (("classical", "paper_choices.toml"), ("detailed", "paper_choices_detailed.toml"))}
+    # the install's code version is the checkout's (a study's cache keys and the Dask workers' check)
+    from dess.studies.study import code_version
+    assert files.pop("code_version") == code_version()
     outside = {n: f for n, f in files.items() if not f.startswith(str(target))}
     assert not outside, f"imported from outside the install: {outside}"
     # package data the model and the graphs read at run time
