@@ -9,11 +9,11 @@ from dess.config.numbers import positive_float, whole
 
 
 def _check_handler(args) -> int:
-    from agents.agent import parse_agent_id
+    from dess.commands.runtime import agent_id_text
     from dess.config.files import to_json
     from dess.config.scenario import scenario_from_args
     from dess.studies.agent_check import CheckOptions, check_agent, format_report
-    i = parse_agent_id(args.id)
+    i = agent_id_text(args.id)                # checked against the case's agents by check_agent
     sc = scenario_from_args(args)
 
     def say(line):

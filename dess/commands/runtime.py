@@ -108,9 +108,17 @@ def _run_handler(args) -> int:
         rt_priority=args.rt_priority))
 
 
+def agent_id_text(value) -> int:
+    """An agent id as given (--id, --external-agent): a whole number; the caller checks it against
+    the case's agents and names them (not the wire's sanity bound of 1..10000)."""
+    text = str(value).strip()
+    if not re.fullmatch(r"-?[0-9]+", text):
+        raise UsageError(f"unknown agent id {text!r}: agent ids are whole numbers, 1..N of the case")
+    return int(text)
+
+
 def _agent_ids(values) -> list[int]:
-    from agents.agent import parse_agent_id
-    return [parse_agent_id(x) for v in values or () for x in str(v).split(",")]
+    return [agent_id_text(x) for v in values or () for x in str(v).split(",")]
 
 
 def _figure(fig: bool):
@@ -155,15 +163,12 @@ def _plant_handler(args) -> int:
 
 
 def _agent_handler(args) -> int:
-    from agents.agent import AgentOptions, main, parse_agent_id
+    from agents.agent import AgentOptions, main
     from dess.runtime.process import RuntimeFailure
     from agents.agent import agent_graph
     sc = scenario_from_cli(args)
     g = agent_graph(sc, AgentOptions(run=args.run, graph=args.graph))
-    text = str(args.id).strip()
-    if not re.fullmatch(r"-?[0-9]+", text):   # not a number: "agents are 1..10", not the wire's bound
-        parse_agent_id(text, g.n)
-    i = int(text)
+    i = agent_id_text(args.id)
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
