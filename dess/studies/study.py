@@ -2,7 +2,7 @@
 the points, and what to compute at each point (CCT, the simulation's summary metrics, the
 eigenvalues), on any executor (dess.studies.executors).
 
-The study file (TOML)::
+The study file (TOML; the format, outputs and resuming for users: docs/studies.md)::
 
     [base]            # any scenario field, by its name in dess.config.scenario.Scenario
     model = "classical"
@@ -17,7 +17,7 @@ The study file (TOML)::
 Resumable: each finished point is written at once (atomically) to ``OUT/points/<key>.json``,
 where the key hashes the point's whole scenario, the compute options and the code version (a
 hash of the model, controller and study sources). A point whose file exists is not computed
-again; Ctrl-C loses nothing finished.
+again; Ctrl-C loses nothing finished; an unreadable point file is said and computed again.
 """
 from __future__ import annotations
 
