@@ -62,8 +62,8 @@ def test_study_rows_files_and_resume(tmp_path, capsys):
 
 def test_corrupted_cache_points_are_computed_again_with_a_warning(tmp_path, capsys):
     """A cached point that is not UTF-8 JSON, or JSON but not an object, is said and recomputed."""
-    f, out = _study(tmp_path, '[base]\ntf_s = 2.0\n[axes]\ncontroller = ["none", "pfl", "local", "coop"]\nanti_windup = ["none", "clamp"]\n'
-                              '[compute]\nwhat = ["eig"]\n'), tmp_path / "o"
+    f, out = _study(tmp_path, '[base]\ntf_s = 2.0\n[axes]\ncontroller = ["none", "pfl", "local", "coop"]\n'
+                              'anti_windup = ["none", "clamp"]\n[compute]\nwhat = ["eig"]\n'), tmp_path / "o"
     assert main(["study", str(f), "--out", str(out), "--json"]) == 0
     rows = _rows(capsys)
     csv = (out / "study.csv").read_text()
