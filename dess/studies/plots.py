@@ -255,8 +255,10 @@ def fig5(sweeps: dict, path, sc=None, note=""):
         look = ctrl_look(name)
         c = look["color"]
         ok = [r for r in rows if r["stabilization_time_s"] is not None]
-        if ok:                             # a legend entry only for a line that is drawn
-            ax.plot([r["clear_s"] * 1e3 for r in ok], [r["stabilization_time_s"] for r in ok], "-", ms=4,
+        if ok:                             # a legend entry only for a line that is drawn; broken
+            ys = [np.nan if r["stabilization_time_s"] is None else r["stabilization_time_s"] for r in rows]
+            ax.plot([r["clear_s"] * 1e3 for r in rows], ys, "-",                 # where it did not settle
+                    ms=6 if look["marker"] == "*" else 4,
                     marker=look["marker"], c=c, label=ctrl_label(name))
         never = [r["clear_s"] * 1e3 for r in rows if r["stable"] and r["stabilization_time_s"] is None]
         lost = [r["clear_s"] * 1e3 for r in rows if not r["stable"]]
