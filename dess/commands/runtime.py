@@ -141,6 +141,9 @@ def _plant_handler(args) -> int:
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
                         out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
                         count_acl_drops=args.count_acl_drops)
+    if opts.transport.access and opts.transport.listen:     # the hub: a line per refused client
+        from dess.runtime.hub_log import Refusals
+        Refusals("dess plant").start(init_log=not args.count_acl_drops)
     from dess.runtime.realtime import set_priority
     set_priority(args.rt_priority)            # before the session: Zenoh's threads inherit it
     try:

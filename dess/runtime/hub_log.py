@@ -101,6 +101,8 @@ class Refusals:
             return
         why = msg.replace("UsrPwd extension - Recv OpenSyn. ", "")
         why = why.split(" Hint:")[0].rstrip(".")       # Zenoh's hint is about file limits
+        if "early eof" in why or "close_notify" in why:
+            why = "closed the connection before the handshake (a port probe?)"
         who = self._who.pop(th, None) if not tls else None
         if tls and "received fatal alert" in why:      # the client refused the hub
             text = (f"{self.prefix}: a client refused the hub's certificate ({why[:120]}): "

@@ -164,3 +164,32 @@ def test_agent_says_the_hub_is_gone():
     finally:
         hub.kill()
         hub.wait()
+
+
+def test_hub_log_lines(capsys):
+    """Zenoh 1.10.2's own lines (as measured at a hub) become one line per refused client."""
+    from dess.runtime.hub_log import Refusals
+    r = Refusals("dess plant")
+    t = "2026-12-21T12:31:18.07Z DEBUG acc-0 ThreadId(05) "
+    for line in (
+            t + "zenoh_link_tls::unicast: Accepted TLS connection on 127.0.0.1:17472: 127.0.0.1:39782. "
+                "Common Name: agent-1.",
+            t + "zenoh_transport::unicast::establishment::accept: UsrPwd extension - Recv OpenSyn. "
+                "Invalid password. at /root/.cargo/git/x/usrpwd.rs:424.",
+            t + "zenoh_link_tcp::unicast: Accepted TCP connection on 127.0.0.1:17471: 127.0.0.1:59322",
+            t + "zenoh_transport::unicast::establishment::accept: New transport link accepted from a to b",
+            t.replace("DEBUG", " WARN") + "zenoh_link_tls::unicast: invalid peer certificate: BadSignature. "
+                                          "Hint: increase the system open file limit.",
+            t.replace("DEBUG", " WARN") + "zenoh_link_tls::unicast: received fatal alert: BadCertificate",
+            t + "zenoh_link_tcp::unicast: Accepted TCP connection on 127.0.0.1:17491: 127.0.0.1:34904",
+            t + "zenoh_transport::unicast::establishment::accept: Read error on TCP link 127.0.0.1:17491 "
+                "=> 127.0.0.1:34904: early eof"):
+        r.feed(line.encode())
+    assert r.lines == [
+        "dess plant: refused a client from 127.0.0.1:39782 (certificate agent-1): Invalid password",
+        "dess plant: refused a client (TLS handshake): invalid peer certificate: BadSignature",
+        "dess plant: a client refused the hub's certificate (received fatal alert: BadCertificate): it "
+        "trusts another CA, or connected to a name the certificate lacks",
+        "dess plant: refused a client from 127.0.0.1:34904: closed the connection before the handshake "
+        "(a port probe?)"]
+    assert capsys.readouterr().err.splitlines() == r.lines
