@@ -225,11 +225,18 @@ class Agent:
         """The exit reason when the plant's token goes: the plant itself, or the link to the
         hub (this session has no router or peer left: the host is cut off or the hub
         stopped; in ``dess run`` the plant is the hub, so both read as no hub)."""
-        try:
-            info = self.session.info
-            linked = list(info.routers_zid()) or list(info.peers_zid())
-        except Exception:                                   # noqa: BLE001 - closing
-            return "plant gone"
+        # measured across network namespaces (zenoh 1.10.2): at a cut, the token's DELETE
+        # comes while the expired link is still listed; it is gone a moment later
+        t_end = time.monotonic() + 1.0
+        while True:
+            try:
+                info = self.session.info
+                linked = list(info.routers_zid()) or list(info.peers_zid())
+            except Exception:                               # noqa: BLE001 - closing
+                return "plant gone"
+            if not linked or time.monotonic() > t_end:
+                break
+            time.sleep(0.05)
         if linked:
             return "plant gone (its token withdrawn; the hub still reachable)"
         hub = self.opts.transport.hub or "the hub"

@@ -202,8 +202,10 @@ def test_cut_link_mid_run(lab, tmp_path):
     lab.restore(7)
     t_restore = time.monotonic() - t_start
     s, log = r.finish(timeout=40.0, agents=[i for i in IDS if i != 3])
-    # agent 3 lost its own session at lease expiry and exited by itself (plant gone), rc 0
+    # agent 3 lost its own session at lease expiry and exited by itself, rc 0, saying so (not
+    # "plant gone": the plant is alive, its link to the hub is not)
     assert r.agents[3].wait(5.0) == 0, lab.tails()
+    assert "exit (no hub reachable: lost the link to tcp/" in r.agents[3].text(), lab.tails()
     _report("cut", s, r, f"(cut at {t_cut:.2f} s, 7 restored at {t_restore:.2f} s)")
 
     n = 90
