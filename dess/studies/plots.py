@@ -355,7 +355,8 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
                                                           if n_near else "every eigenvalue"), fontsize=9)
             ax.add_patch(matplotlib.patches.Rectangle((cx - h, cy - h), 2 * h, 2 * h, fill=False, ec="0.5", lw=0.9))
             if k is not None:
-                zoom.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]), xytext=(-60, 18),
+                zoom.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]),        # towards the centre
+                              xytext=(-70, -18 if z[k, 1] > cy else 18),
                               textcoords="offset points", fontsize=8,
                               arrowprops=dict(arrowstyle="->", lw=0.7))
         else:
