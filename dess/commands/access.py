@@ -112,6 +112,6 @@ def register(subparsers) -> None:
     s.add_argument("--tls", action="store_true",
                    help="TLS with a per-run CA and certificates (multi-host; mutual TLS)")
     s.add_argument("--tls-host", action="append", default=None, metavar="NAME",
-                   help="a name or address the clients reach the hub at (repeatable; "
-                        "besides the --connect hosts, 127.0.0.1 and localhost)")
+                   help="a host name or IP address (no port) the clients reach the hub at "
+                        "(repeatable; besides the --connect hosts, 127.0.0.1 and localhost)")
     s.set_defaults(func=_handler)
