@@ -25,7 +25,8 @@ _PLUGIN_MARKERS = ("v", "P", "X", "h")
 
 
 def ctrl_look(name) -> dict:
-    """``color`` and ``marker`` of controller ``name`` (a built-in, or a plug-in spec)."""
+    """``color``, ``marker`` and marker size ``ms`` of controller ``name`` (a built-in, or a
+    plug-in spec): matplotlib keyword arguments."""
     import zlib
     base = str(name).split("(")[0].strip()
     if base in _CTRL_STYLE:
@@ -33,7 +34,7 @@ def ctrl_look(name) -> dict:
     else:
         h = zlib.crc32(base.encode())
         c, m = _PLUGIN_COLOURS[h % len(_PLUGIN_COLOURS)], _PLUGIN_MARKERS[h % len(_PLUGIN_MARKERS)]
-    return {"color": c, "marker": m}
+    return {"color": c, "marker": m, "ms": 6.5 if m == "*" else 4.5}      # a star looks smaller
 
 
 def ctrl_label(name) -> str:
@@ -257,9 +258,8 @@ def fig5(sweeps: dict, path, sc=None, note=""):
         ok = [r for r in rows if r["stabilization_time_s"] is not None]
         if ok:                             # a legend entry only for a line that is drawn; broken
             ys = [np.nan if r["stabilization_time_s"] is None else r["stabilization_time_s"] for r in rows]
-            ax.plot([r["clear_s"] * 1e3 for r in rows], ys, "-",                 # where it did not settle
-                    ms=6 if look["marker"] == "*" else 4,
-                    marker=look["marker"], c=c, label=ctrl_label(name))
+            ax.plot([r["clear_s"] * 1e3 for r in rows], ys, "-", label=ctrl_label(name),   # where it did
+                    **look)                                                                # not settle
         never = [r["clear_s"] * 1e3 for r in rows if r["stable"] and r["stabilization_time_s"] is None]
         lost = [r["clear_s"] * 1e3 for r in rows if not r["stable"]]
         top.plot(never, [k] * len(never), "o", mfc="none", ms=4, c=c, ls="none")
@@ -382,7 +382,7 @@ def fig_sweep(report: dict, by_ctrl: dict, path, sc):
     x = vals if what == "delay" else [v * 100 for v in vals]
     for c, rs in by_ctrl.items():
         y = [np.nan if v is None else v for v in report["cct_s"][c]]
-        line, = ax.plot(x, y, "-", ms=4, label=ctrl_label(c), **ctrl_look(c))
+        line, = ax.plot(x, y, "-", label=ctrl_label(c), **ctrl_look(c))
         up = [(xv, r.t_max_s) for xv, r in zip(x, rs) if r.status == "stable_to_limit"]
         if up:
             ax.plot(*zip(*up), "^", mfc="none", c=line.get_color(), ms=5)

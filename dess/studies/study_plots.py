@@ -106,7 +106,7 @@ def fig_screen(rows: list[dict], path, title: str = "", sc=None):
     fig, ax = plt.subplots(figsize=(max(7.0, 0.14 * shown + 2), 5.0))
     for c in ctrls:
         by = {f"{r['fault_bus']}/{r['trip']}": _val(r, "cct_s") for r in rows if r["controller"] == c}
-        ax.plot(range(len(conts)), [by.get(k, np.nan) for k in conts], ls="none", ms=4,
+        ax.plot(range(len(conts)), [by.get(k, np.nan) for k in conts], ls="none",
                 label=ctrl_label(c), **ctrl_look(c))
     ticks = list(range(0, len(conts), every))
     ax.set_xticks(ticks, [conts[i] for i in ticks], rotation=90, fontsize=7)
