@@ -21,7 +21,9 @@ def _add_scenario(p):
 def _add_timing(p, plant: bool = True):
     g = p.add_argument_group("time and failure")
     g.add_argument("--realtime", action="store_true",
-                   help="pace the plant to the wall clock; agents act asynchronously")
+                   help="pace the plant to the wall clock; agents act asynchronously"
+                        + ("" if plant else " (give it exactly when the plant has it: an agent "
+                                            "does not learn the mode from the plant)"))
     g.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="real-time scheduling (SCHED_FIFO, priority 1..99) for the plant and "
                         "the agents: their wake-ups no longer wait behind other processes on "
@@ -162,6 +164,9 @@ def _plant_handler(args) -> int:
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
                         out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
                         count_acl_drops=args.count_acl_drops)
+    if opts.transport.access and opts.transport.listen:     # the hub: a line per refused client
+        from dess.runtime.hub_log import Refusals
+        Refusals("dess plant").start(init_log=not args.count_acl_drops)
     from dess.runtime.realtime import set_priority
     set_priority(args.rt_priority)            # before the session: Zenoh's threads inherit it
     try:

@@ -25,7 +25,8 @@ _PLUGIN_MARKERS = ("v", "P", "X", "h")
 
 
 def ctrl_look(name) -> dict:
-    """``color`` and ``marker`` of controller ``name`` (a built-in, or a plug-in spec)."""
+    """``color``, ``marker`` and marker size ``ms`` of controller ``name`` (a built-in, or a
+    plug-in spec): matplotlib keyword arguments."""
     import zlib
     base = str(name).split("(")[0].strip()
     if base in _CTRL_STYLE:
@@ -33,7 +34,7 @@ def ctrl_look(name) -> dict:
     else:
         h = zlib.crc32(base.encode())
         c, m = _PLUGIN_COLOURS[h % len(_PLUGIN_COLOURS)], _PLUGIN_MARKERS[h % len(_PLUGIN_MARKERS)]
-    return {"color": c, "marker": m}
+    return {"color": c, "marker": m, "ms": 6.5 if m == "*" else 4.5}      # a star looks smaller
 
 
 def ctrl_label(name) -> str:
@@ -274,9 +275,10 @@ def fig5(sweeps: dict, path, sc=None, note=""):
         look = ctrl_look(name)
         c = look["color"]
         ok = [r for r in rows if r["stabilization_time_s"] is not None]
-        if ok:                             # a legend entry only for a line that is drawn
-            ax.plot([r["clear_s"] * 1e3 for r in ok], [r["stabilization_time_s"] for r in ok], "-", ms=4,
-                    marker=look["marker"], c=c, label=ctrl_label(name))
+        if ok:                             # a legend entry only for a line that is drawn; broken
+            ys = [np.nan if r["stabilization_time_s"] is None else r["stabilization_time_s"] for r in rows]
+            ax.plot([r["clear_s"] * 1e3 for r in rows], ys, "-", label=ctrl_label(name),   # where it did
+                    **look)                                                                # not settle
         never = [r["clear_s"] * 1e3 for r in rows if r["stable"] and r["stabilization_time_s"] is None]
         lost = [r["clear_s"] * 1e3 for r in rows if not r["stable"]]
         top.plot(never, [k] * len(never), "o", mfc="none", ms=4, c=c, ls="none")
@@ -372,7 +374,8 @@ def fig6(ev_open, ev_closed, path, label="coop", sampled=None, Ts_s=None, detail
                                                           if n_near else "every eigenvalue"), fontsize=9)
             ax.add_patch(matplotlib.patches.Rectangle((cx - h, cy - h), 2 * h, 2 * h, fill=False, ec="0.5", lw=0.9))
             if k is not None:
-                zoom.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]), xytext=(-60, 18),
+                zoom.annotate(f"ρ = {mod[k]:.4f}", (z[k, 0], z[k, 1]),        # towards the centre
+                              xytext=(-70, -18 if z[k, 1] > cy else 18),
                               textcoords="offset points", fontsize=8,
                               arrowprops=dict(arrowstyle="->", lw=0.7))
         else:
@@ -398,7 +401,7 @@ def fig_sweep(report: dict, by_ctrl: dict, path, sc):
     x = vals if what == "delay" else [v * 100 for v in vals]
     for c, rs in by_ctrl.items():
         y = [np.nan if v is None else v for v in report["cct_s"][c]]
-        line, = ax.plot(x, y, "-", ms=4, label=ctrl_label(c), **ctrl_look(c))
+        line, = ax.plot(x, y, "-", label=ctrl_label(c), **ctrl_look(c))
         up = [(xv, r.t_max_s) for xv, r in zip(x, rs) if r.status == "stable_to_limit"]
         if up:
             ax.plot(*zip(*up), "^", mfc="none", c=line.get_color(), ms=5)
