@@ -408,6 +408,8 @@ def first_fault(sc):
     n = _first_fault(evs)
     if n is None:
         return None, None
+    if not sc.events:                 # the shorthand's own duration (not t_clear - t_fault: rounding)
+        return evs[n], sc.clear_s
     tc = _first_clear(evs)
     return evs[n], (None if tc is None else tc - evs[n].values["t_s"])
 
