@@ -29,7 +29,11 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
 * IEEEST -> PSS 2 (pss.py, PSS1A form), speed input (MODE 1; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
-* TGOV1 -> GOV 1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
+* TGOV1 -> GOV_TGOV1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
+* IEEEG1 -> GOV_IEEEG1 (governor.py): K, PMAX, PMIN, UO, UC x M_B/S_b; K1..K8 normalised to sum 1 (as ANDES; a
+  note when they do not). Not modelled (a warning): a second machine (JBUS != 0) and the low-pressure outputs
+  K2, K4, K6, K8 (dropped, as ANDES does without a second machine). Refused with the record's line: T3 <= 0, a
+  negative time constant, UO < UC, PMAX < PMIN, K1..K8 summing to 0.
 
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
@@ -65,9 +69,14 @@ class _Notes:
     def __init__(self, dyr_name: str, strict: bool):
         self.dyr, self.strict = dyr_name, strict
         self.kinds: dict[str, list] = {}
+        self.infos: dict[str, list] = {}
 
     def add(self, what: str, key) -> None:
         self.kinds.setdefault(what, []).append(key)
+
+    def info(self, what: str, key) -> None:
+        """A data correction worth saying but not refused under --strict."""
+        self.infos.setdefault(what, []).append(key)
 
     def lines(self) -> list[str]:
         out = []
@@ -76,6 +85,8 @@ class _Notes:
             out.append(f"{self.dyr}: {what}, not modelled by the detailed plant (ignored): {who}")
         if self.strict and out:
             raise UsageError(out[0].replace("(ignored)", "(--strict)"))
+        for what, keys in self.infos.items():
+            out.append(f"{self.dyr}: {what}: " + ", ".join(f"{b}:{m}" for b, m in keys))
         return out
 
 
@@ -143,8 +154,8 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         gov = rec.get("governor")
         P[L.P_GOV, k] = L.GOV_NONE
         if gov is not None and sc.governor:
-            _tgov1(P, k, key, gov, mb[k] / sb)
-            used["governor"]["TGOV1"] += 1
+            GOVERNORS[gov["model"]](P, k, key, gov, mb[k] / sb, notes)
+            used["governor"][gov["model"]] += 1
             runs[k].append(gov["model"])
         elif gov is not None:
             dropped[k].append(f"{gov['model']} (--governor off)")
@@ -333,10 +344,43 @@ def _ieeest(P, k, key, s, notes) -> None:
     P[L.P_VSMAX, k], P[L.P_VSMIN, k] = s["LSMAX"], s["LSMIN"]
 
 
-def _tgov1(P, k, key, g, zi) -> None:
+def _tgov1(P, k, key, g, zi, notes) -> None:
     _positive(key, "TGOV1", g, "R", "T1", "T3")
     P[L.P_GOV, k] = L.GOV_TGOV1
     P[L.P_KGOV, k] = zi / g["R"]
     P[L.P_GT1, k], P[L.P_GT2, k], P[L.P_GT3, k] = g["T1"], g["T2"], g["T3"]
     P[L.P_GVMAX, k], P[L.P_GVMIN, k] = g["VMAX"] * zi, g["VMIN"] * zi
     P[L.P_GDT, k] = g["DT"] * zi
+
+
+def _ieeeg1(P, k, key, g, zi, notes) -> None:
+    where = _where(key, g, notes.dyr)
+    if not g["T3"] > 0:
+        raise UsageError(f"{where}: T3 = {g['T3']:g}: must be positive (the valve servo divides by it)")
+    for nm in ("T1", "T2", "T4", "T5", "T6", "T7"):
+        if g[nm] < 0:
+            raise UsageError(f"{where}: {nm} = {g[nm]:g}: must not be negative")
+    if g["UO"] < g["UC"] or g["PMAX"] < g["PMIN"]:
+        raise UsageError(f"{where}: inverted limits (UO {g['UO']:g}, UC {g['UC']:g}, PMAX {g['PMAX']:g}, "
+                         f"PMIN {g['PMIN']:g})")
+    ks = [g[f"K{j}"] for j in range(1, 9)]
+    total = sum(ks)
+    if not total > 0:
+        raise UsageError(f"{where}: K1..K8 sum to {total:g}: no turbine output")
+    if g["JBUS"] != 0:
+        notes.add("IEEEG1 second machine (JBUS, M)", key)
+    if any(ks[1::2]):
+        notes.add("IEEEG1 low-pressure outputs K2, K4, K6, K8 without a second machine (dropped, as ANDES)", key)
+    if abs(total - 1.0) > 1e-9:
+        notes.info(f"IEEEG1 K1..K8 sum to {total:g}: normalised to 1 (as ANDES)", key)
+    P[L.P_GOV, k] = L.GOV_IEEEG1
+    P[L.P_KGOV, k] = g["K"] * zi
+    P[L.P_GT1, k], P[L.P_GT2, k], P[L.P_GT3, k] = g["T1"], g["T2"], g["T3"]
+    P[L.P_GUO, k], P[L.P_GUC, k] = g["UO"] * zi, g["UC"] * zi
+    P[L.P_GVMAX, k], P[L.P_GVMIN, k] = g["PMAX"] * zi, g["PMIN"] * zi
+    P[L.P_GT4, k], P[L.P_GT5, k], P[L.P_GT6, k], P[L.P_GT7, k] = g["T4"], g["T5"], g["T6"], g["T7"]
+    P[L.P_GK1, k], P[L.P_GK3, k], P[L.P_GK5, k], P[L.P_GK7, k] = (ks[0] / total, ks[2] / total, ks[4] / total,
+                                                                  ks[6] / total)
+
+
+GOVERNORS = {"TGOV1": _tgov1, "IEEEG1": _ieeeg1}     # dyr model -> its mapping (registry by name)

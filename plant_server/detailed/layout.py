@@ -33,8 +33,9 @@ STATES = {
     # PSS4B (L1, L2, I1, I2, H1, H2); PSS1A (washout, lead-lag 1, lead-lag 2): addressed as PSS0 + r
     "pss": tuple(f"PSS{r}" for r in range(6)),
     "governor": (
-        "GOV1",        # TGOV1 valve position
-        "GOV2",        # TGOV1 lead-lag state
+        "GOV1",        # TGOV1 valve position;   IEEEG1 speed lead-lag state
+        "GOV2",        # TGOV1 lead-lag state;   IEEEG1 valve position (integrator)
+        "GOV3", "GOV4", "GOV5", "GOV6",         # IEEEG1 turbine stages (lags T4, T5, T6, T7)
     ),
 }
 
@@ -47,7 +48,7 @@ KINDS = {
             "static",       # SimPowerSystems / SEXS / EXST1 / ESST1A
             "dc1a"),        # DC1A / IEEEX1 / IEEET1
     "PSS": ("none", "pss4b", "pss1a"),      # the order of dess.config.scenario.PSS_TYPES
-    "GOV": ("none", "tgov1"),
+    "GOV": ("none", "tgov1", "ieeeg1"),
 }
 
 # ---------------------------------------------------------------- parameter rows, by family
@@ -80,7 +81,10 @@ PARAMS = {
     ),
     "governor": (
         "GOV",                               # selector (KINDS["GOV"])
-        "KGOV", "GT1", "GT2", "GT3", "GVMAX", "GVMIN", "GDT",
+        "KGOV", "GT1", "GT2", "GT3", "GVMAX", "GVMIN", "GDT",     # TGOV1: 1/R, T1..T3, V_MAX, V_MIN, D_t
+        # IEEEG1: KGOV = K, GT1 = T1 (lag), GT2 = T2 (lead), GT3 = T3, GVMAX/GVMIN = PMAX/PMIN, and
+        "GUO", "GUC", "GT4", "GT5", "GT6", "GT7", "GK1", "GK3", "GK5", "GK7",
+        "GREF",                              # IEEEG1 valve reference (the initial valve position)
     ),
 }
 

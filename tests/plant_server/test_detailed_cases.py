@@ -235,10 +235,15 @@ def test_layout_is_derived_from_the_names():
 
 # Single models against ANDES on Kundur (validation/andes_models.py: the four GENROU of kundur_full.dyr, no exciter,
 # no governor, plus the variant's model on every machine; fault at bus 7 at 0.5 s, cleared with 7-8:1 opened).
-def _models_run(variant, tmp_path, **kw):
+def _andes_models():
     import sys
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
-    import andes_models as AM
+    import andes_models
+    return andes_models
+
+
+def _models_run(variant, tmp_path, **kw):
+    AM = _andes_models()
     sc = Scenario(case=str(AM.RAW), dyr=str(AM.variant_dyr(variant, tmp_path)), model="detailed", controller="none",
                   governor=True, fault_bus=AM.FAULT_BUS, trip=[list(AM.TRIP)], t_fault_s=AM.T_FAULT,
                   clear_s=AM.CLEAR.get(variant, 0.1), fault_x_pu=AC_FAULT_XF, tf_s=AM.TF, **kw)
@@ -272,8 +277,7 @@ def test_genrou_saturation_matches_andes_on_kundur(tmp_path):
 
 
 def _plain_dyr(tmp_path):
-    import andes_models as AM
-    return AM.variant_dyr("plain", tmp_path)
+    return _andes_models().variant_dyr("plain", tmp_path)
 
 
 @pytest.mark.parametrize("s10,s12,msg", [(0.09, 0.0, "no quadratic"), (0.2, 0.1, "no quadratic"),
@@ -325,3 +329,25 @@ def test_mapping_notes_are_warnings_and_refused_under_strict(tmp_path, capsys):
             "the detailed plant (ignored): 2:1\n") in capsys.readouterr().err
     with pytest.raises(UsageError, match=r"saturation \(S10, S12\) under --machine twoaxis.*\(--strict\): 2:1"):
         DetailedPlant(sc.replace(strict=True))
+
+
+def test_ieeeg1_matches_andes_on_kundur(tmp_path):
+    """IEEEG1 (ieee14.dyr's data, rate limits out of reach) on Kundur's four GENROU: 0.05 deg over 5 s (measured
+    0.008; without the governors the machines separate)."""
+    p, r = _models_run("ieeeg1", tmp_path)
+    assert p.models["governor"] == {"IEEEG1": 4} and p.init_residual < 1e-9
+    assert np.all(p.P[L.P_GK7] == 1.0) and p.P[L.P_KGOV, 0] == pytest.approx(20 * 9.0)     # K7 0.3 normalised; K x 900/100
+    assert any("K1..K8 sum to 0.3: normalised to 1" in n for n in p.notes)
+    assert _models_difference_deg("ieeeg1", r).max() < 0.05
+
+
+@pytest.mark.parametrize("edit,msg", [(("0.2 10 -10", "0 10 -10"), "T3 = 0: must be positive"),
+                                      (("0.2 10 -10", "0.2 -10 10"), "inverted limits"),
+                                      (("0 0.3 0 /", "0 0 0 /"), "K1..K8 sum to 0")])
+def test_bad_ieeeg1_record_is_one_line_naming_it(tmp_path, edit, msg):
+    text = _andes_models().variant_text("ieeeg1").replace(*edit)
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(text)
+    with pytest.raises(UsageError, match=rf"^bad.dyr:2: IEEEG1 of machine '1' at bus 1: {msg}"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", governor=True, fault_bus=None,
+                               trip=[]))
