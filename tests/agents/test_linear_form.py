@@ -33,7 +33,8 @@ def parse(*argv):
 
 LAWS = [("coop", {}), ("coop", {"integrator": "backward"}), ("coop", {"anti_windup": "none"}),
         ("coop", {"k_cp": 0.0}), ("coop", {"k_ci": 0.3, "k_i": 0.0}), ("local", {}),
-        ("local", {"integrator": "backward"}), ("pfl", {}), ("pfl", {"beta": 0.5, "alpha": 2.0}),
+        ("local", {"integrator": "backward"}), ("local", {"anti_windup": "none"}), ("pfl", {}),
+        ("pfl", {"beta": 0.5, "alpha": 2.0}), ("pss", {}),
         ("none", {}), ("mylaws:PConsensus", {"k_cp": 0.2}), ("mylaws:PowerSharing", {"k_e": 0.5}),
         ("mylaws:FilteredDroopDeclared", {"T_f": 0.2})]
 
@@ -51,7 +52,7 @@ def test_declared_form_is_the_finite_difference_linearisation_of_step(ctrl, para
     y0 = [0.0, 5.0, 5.0] + [v for j in nb[:n] for v in (0.0, pm[j], pm[j])]
     H = step_markov(lambda: plugins.build(sc, 1), y0, n, sc.Ts_s, 12, sc.limit_frac, 1, nb[:n])
     assert np.abs(law.markov(12) - H).max() < 1e-8 * (1 + np.abs(H).max())
-    if ctrl != "none":
+    if ctrl not in ("none", "pss"):
         assert np.abs(H).max() > 1e-3                                  # the check has something to check
 
 
