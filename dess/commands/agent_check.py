@@ -11,10 +11,12 @@ from dess.config.numbers import positive_float, whole
 def _check_handler(args) -> int:
     from agents.agent import parse_agent_id
     from dess.config.files import to_json
-    from dess.config.scenario import scenario_from_args
+    from agents.plugins import check_gain_flags
+    from dess.config.scenario import flags_given, scenario_from_args
     from dess.studies.agent_check import CheckOptions, check_agent, format_report
     i = parse_agent_id(args.id)
     sc = scenario_from_args(args)
+    check_gain_flags(sc, flags_given(args))     # --k-cp for a law without k_cp: as --param k_cp is
 
     def say(line):
         if not args.quiet:

@@ -168,9 +168,14 @@ def test_a_gain_the_law_does_not_take_is_refused_flag_or_param(argv, capsys):
     assert main(["eig"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "takes no parameter" in err
-    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"]):
+    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"], ["plant", "--run", "x"], ["agent", "--id", "1", "--run", "x"]):
         assert main(cmd + argv) == 2
         assert capsys.readouterr().err == err, cmd
+
+
+def test_agent_check_refuses_a_gain_flag_the_law_does_not_take(capsys):
+    assert main(["agent-check", "--id", "1", "--controller", "local", "--k-cp", "5"]) == 2
+    assert "takes no parameter 'k_cp' (given as --k-cp" in capsys.readouterr().err
 
 
 def test_a_plugin_gets_its_gain_as_param_not_as_the_builtin_flag(capsys):
