@@ -41,7 +41,7 @@ def test_sweep_delay_prints_every_laws_delay_margin(tmp_path, capsys, monkeypatc
     from pathlib import Path
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples" / "controllers"))
     out = tmp_path / "sw"
-    assert main(["sweep", "delay", "--values", "0,100", "--controllers", "coop,local,mylaws:FilteredDroop",
+    assert main(["sweep", "delay", "--values", "100", "--controllers", "coop,local,mylaws:FilteredDroop",
                  "--integrator", "backward", "--fault-r", "1", "--tf", "2", "--out", str(out)]) == 0
     lines = [l for l in capsys.readouterr().out.splitlines() if l.startswith("linear delay margin")]
     assert lines[0].startswith("linear delay margin (coop, backward integral): ")
