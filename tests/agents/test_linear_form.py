@@ -33,7 +33,8 @@ def parse(*argv):
 
 LAWS = [("coop", {}), ("coop", {"integrator": "backward"}), ("coop", {"anti_windup": "none"}),
         ("coop", {"k_cp": 0.0}), ("coop", {"k_ci": 0.3, "k_i": 0.0}), ("local", {}),
-        ("local", {"integrator": "backward"}), ("pfl", {}), ("pfl", {"beta": 0.5, "alpha": 2.0}),
+        ("local", {"integrator": "backward"}), ("local", {"anti_windup": "none"}), ("pfl", {}),
+        ("pfl", {"beta": 0.5, "alpha": 2.0}), ("pss", {}),
         ("none", {}), ("mylaws:PConsensus", {"k_cp": 0.2}), ("mylaws:PowerSharing", {"k_e": 0.5}),
         ("mylaws:FilteredDroopDeclared", {"T_f": 0.2})]
 
@@ -51,7 +52,7 @@ def test_declared_form_is_the_finite_difference_linearisation_of_step(ctrl, para
     y0 = [0.0, 5.0, 5.0] + [v for j in nb[:n] for v in (0.0, pm[j], pm[j])]
     H = step_markov(lambda: plugins.build(sc, 1), y0, n, sc.Ts_s, 12, sc.limit_frac, 1, nb[:n])
     assert np.abs(law.markov(12) - H).max() < 1e-8 * (1 + np.abs(H).max())
-    if ctrl != "none":
+    if ctrl not in ("none", "pss"):
         assert np.abs(H).max() > 1e-3                                  # the check has something to check
 
 
@@ -167,9 +168,14 @@ def test_a_gain_the_law_does_not_take_is_refused_flag_or_param(argv, capsys):
     assert main(["eig"] + argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "takes no parameter" in err
-    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"]):
+    for cmd in (["simulate"], ["cct"], ["run", "--tf", "1"], ["plant", "--run", "x"], ["agent", "--id", "1", "--run", "x"]):
         assert main(cmd + argv) == 2
         assert capsys.readouterr().err == err, cmd
+
+
+def test_agent_check_refuses_a_gain_flag_the_law_does_not_take(capsys):
+    assert main(["agent-check", "--id", "1", "--controller", "local", "--k-cp", "5"]) == 2
+    assert "takes no parameter 'k_cp' (given as --k-cp" in capsys.readouterr().err
 
 
 def test_a_plugin_gets_its_gain_as_param_not_as_the_builtin_flag(capsys):
