@@ -36,19 +36,22 @@ the sequence of calls the agent made:
   reproduces the recorded setpoint of that step is kept (without a setpoint: the fresh one).
 
 What is checked is what the plant used: of the setpoints recorded for agent i at step k, the
-first one inside the plant's window of step k (after the plant's first ``meas`` of step k, before
-its ``status`` of step k, widened by two steps for the recorder's reordering: :func:`classify`), as :class:`plant_server.gate.SetpointGate` keeps
-the first setpoint of the open step. The others were ignored by the plant and are reported
-apart, by reason (``late``: recorded after the plant had moved on; ``duplicate``: a second one in the
+first one inside the plant's window of step k (after the plant's first ``meas`` of step k,
+before its ``status`` of step k, widened by two steps because the recorder's receive order lags
+the plant's: :func:`classify`), as :class:`plant_server.gate.SetpointGate` keeps the first
+setpoint of the open step. The others were ignored by the plant and are reported apart, by
+reason (``late``: recorded after the plant had moved on; ``duplicate``: a second one in the
 window; ``future``: before the plant opened the step), with how many of them the law does not
 reproduce; they never make verify fail (a late or repeated setpoint from an authorised
 identity - an attacker's or a slow agent's - did not change the run). The used map, the
-``rejected`` counter and the restart test are taken from the used setpoint. The order is the
-recorder's receive order, the plant's but for two messages arriving at the same instant from two
-sessions. A step with only ignored setpoints is replayed on a copy of the controller: if one
-of them is the law's output it was the agent's own late answer and the copy is kept; if none is,
-none was the agent's (another session's setpoint for a step the agent skipped in real time) and
-the controller is not stepped (``not_stepped`` per agent).
+``rejected`` counter and the restart test are taken from the used setpoint. Limits: the first
+setpoint *recorded* in the window is taken as the one the plant got first, so a forged setpoint
+of the open step racing the agent's own (from another session, within the same instant) may be
+judged in the wrong order; a setpoint late by less than the slack is checked as used (it is the
+agent's own, so it matches). A step with only ignored setpoints is replayed on a copy of the
+controller: if one of them is the law's output it was the agent's own late answer and the copy
+is kept; if none is, none was the agent's (another session's setpoint for a step the agent
+skipped in real time) and the controller is not stepped (``not_stepped`` per agent).
 
 An agent whose setpoints carry no ``used`` map while other agents' do is not a dess agent (an
 *external* agent: every dess agent sends one): its inputs cannot be known, so it is named in
