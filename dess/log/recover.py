@@ -61,6 +61,8 @@ def recover(src, out=None, *, in_place: bool = False, require_messages: bool = F
     ``dess recover`` asks; a recorder's own repair rebuilds a segment that holds only its
     metadata) or ``out`` cannot be written; nothing is written then."""
     src = Path(src)
+    if src.is_dir():
+        raise UsageError(f"{src} is a directory: give one file of it (a segment run-NNN.mcap)")
     if not src.is_file():
         raise UsageError(f"{src}: no such file")
     log = read_file(src)

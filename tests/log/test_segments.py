@@ -142,7 +142,8 @@ def test_cli_recover_one_line(tmp_path):
     assert json.loads(read_log(out).metadata["dess.recovered"]["messages"]) == n
     junk = tmp_path / "junk.mcap"
     junk.write_text("not mcap\n")
-    for argv in ([str(junk)], [str(tmp_path / "missing.mcap")], [str(src), "--out", str(src)]):
+    for argv in ([str(junk)], [str(tmp_path / "missing.mcap")], [str(src), "--out", str(src)],
+                 [str(tmp_path)], [str(src), "--out", "/proc/x/a.mcap"]):
         r = subprocess.run([sys.executable, "-m", "dess.cli", "recover", *argv], cwd=tmp_path,
                            env=subprocess_env(), capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
