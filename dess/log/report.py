@@ -103,16 +103,31 @@ def runtime_events(rm, Ts: float) -> list[dict]:
     ``{"k", "t", "event", "agents"}`` with event ``misses`` (deadline misses in that step),
     ``died`` / ``rejoined`` (an agent's liveliness token went / came back), ``failsafe`` /
     ``responding`` (an agent entered / left the failsafe), ``links`` (a link change applied,
-    with ``changes``). In step order."""
+    with ``changes``). In step order. The counters are cumulative: what happened in steps the
+    log lacks is counted at the first step after them (``after_gap``), and a log that lacks its
+    start takes its first status as the baseline (``before_log``: the misses, dead and
+    failsafe agents it already reports)."""
     out: list[dict] = []
     prev_m, prev_dead, prev_fs = 0, set(), set()
-    for msg, _raw in sorted(rm.status, key=lambda x: x[0]["k"]):
+    statuses = sorted(rm.status, key=lambda x: x[0]["k"])
+    if statuses and statuses[0][0]["k"] > 0:          # the log lacks the run's start
+        m0 = statuses[0][0]
+        prev_m = m0["misses"]
+        prev_dead, prev_fs = set(m0.get("dead") or []), set(m0.get("failsafe") or [])
+        out.append({"k": m0["k"], "t": m0["k"] * Ts, "event": "before_log", "misses": prev_m,
+                    "dead": sorted(prev_dead), "failsafe": sorted(prev_fs)})
+    prev_k = statuses[0][0]["k"] - 1 if statuses else -1
+    for msg, _raw in statuses:
         k = msg["k"]
         t = k * Ts
         m = msg["misses"]
         if m > prev_m:
-            out.append({"k": k, "t": t, "event": "misses", "count": m - prev_m})
+            e = {"k": k, "t": t, "event": "misses", "count": m - prev_m}
+            if k > prev_k + 1:
+                e["after_gap"] = True
+            out.append(e)
         prev_m = max(prev_m, m)
+        prev_k = k
         for name, cur, prev, up, down in (
                 ("dead", set(msg.get("dead") or []), prev_dead, "died", "rejoined"),
                 ("failsafe", set(msg.get("failsafe") or []), prev_fs, "failsafe", "responding")):
@@ -146,7 +161,12 @@ def events_text(events: list[dict]) -> str:
     words = {"died": "died", "rejoined": "rejoined", "failsafe": "in failsafe",
              "responding": "out of failsafe"}
     for e in events:
-        if e["event"] in words:
+        if e["event"] == "before_log" and (e["misses"] or e["dead"] or e["failsafe"]):
+            parts.append(f"before step {e['k']} (the log's first status): {e['misses']} deadline misses"
+                         + (f", agents {', '.join(map(str, e['dead']))} dead" if e["dead"] else "")
+                         + (f", agents {', '.join(map(str, e['failsafe']))} in failsafe"
+                            if e["failsafe"] else ""))
+        elif e["event"] in words:
             who = ", ".join(map(str, e["agents"]))
             parts.append(f"agent{'s' if len(e['agents']) > 1 else ''} {who} {words[e['event']]} "
                          f"at t={e['t']:.2f} s")

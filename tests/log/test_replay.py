@@ -662,13 +662,21 @@ def test_report_of_a_log_missing_its_start_is_not_complete(tmp_path, capsys):
     p = tmp_path / "late.mcap"
     rec = McapRecorder(p, log.metadata, add_versions=False)
     for topic, l, pub, payload in log.messages:
-        if msgpack.unpackb(payload)["k"] >= 20:
+        m = msgpack.unpackb(payload)
+        if topic == wire.status_key("syn") and m["k"] >= 10:     # 2 misses at step 10
+            m["misses"] = 2
+            payload = msgpack.packb(m, use_bin_type=True)
+        if m["k"] >= 20:
             rec.write(topic, payload, l, pub)
     rec.close()
     assert read_log(p).complete                          # the file itself is whole
     rc, out, err = _cli(capsys, "report", p, "--no-fig")
     assert rc == 0, err
     assert "40/60 steps; INCOMPLETE: the log lacks steps 0-19" in out and "60/60" not in out
+    # the misses it never saw are not put at its first step (its first status: 22, as the
+    # stream resynchronises after three consecutive statuses, dess.runtime.intake)
+    assert "; before step 22 (the log's first status): 2 deadline misses; wrote" in out
+    assert "deadline misses in steps" not in out
     assert f"dess report: warning: {p} lacks steps 0-19 of run syn (20 of 60)" in err
     rc, out, err = _cli(capsys, "report", p, "--no-fig", "--json")
     r = json.loads(out)
