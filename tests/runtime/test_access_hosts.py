@@ -132,8 +132,9 @@ def test_router_logs_refused_clients(tmp_path):
             c = json.loads((tmp_path / "a" / "agent-1.json5").read_text())
             c["transport"]["auth"]["usrpwd"].update(user=user, password=pw)
             (tmp_path / f"{user}.json5").write_text(json.dumps(c))
-            with pytest.raises(UsageError, match="refuses these credentials"):
-                TransportOptions(access=str(tmp_path / f"{user}.json5"), timeout_s=0.5).open()
+            with pytest.raises(UsageError, match="refuses these credentials"):   # 2 s: room for
+                # the handshake on a loaded host (the hub logs only a refused OpenSyn)
+                TransportOptions(access=str(tmp_path / f"{user}.json5"), timeout_s=2.0).open()
         r.wait_for(r"refused a client from 127\.0\.0\.1:\d+: Invalid password", timeout=10)
         r.wait_for(r"refused a client from 127\.0\.0\.1:\d+: Invalid user", timeout=10)
     finally:
