@@ -224,7 +224,10 @@ class Agent:
     def _gone_why(self) -> str:
         """The exit reason when the plant's token goes: the plant itself, or the link to the
         hub (this session has no router or peer left: the host is cut off or the hub
-        stopped; in ``dess run`` the plant is the hub, so both read as no hub)."""
+        stopped; in ``dess run`` the plant is the hub, so both read as no hub). After the
+        last step the plant leaving is the normal end: "plant gone"."""
+        if self.last_k >= self.n_steps - 1:
+            return "plant gone"
         # measured across network namespaces (zenoh 1.10.2): at a cut, the token's DELETE
         # comes while the expired link is still listed; it is gone a moment later
         t_end = time.monotonic() + 1.0

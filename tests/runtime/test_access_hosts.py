@@ -144,7 +144,8 @@ def test_router_logs_refused_clients(tmp_path):
 
 def test_agent_says_the_hub_is_gone():
     """The plant's token withdrawn because the link to the hub went (the hub's process killed,
-    as a cut host sees it) is not "plant gone"; a plant leaving a live hub is."""
+    as a cut host sees it) is not "plant gone"; a plant leaving a live hub is, and so is the
+    end of a complete run (in dess run the plant is the hub)."""
     from agents.agent import Agent
     ep = f"tcp/127.0.0.1:{free_port()}"
     hub = subprocess.Popen([sys.executable, "-m", "dess.cli", "router", "--insecure",
@@ -152,15 +153,18 @@ def test_agent_says_the_hub_is_gone():
     try:
         hub.stderr.readline()                        # "listening on ..."
         s = open_session("client", [ep], [], timeout_s=5.0, lease_ms=1000)
-        me = types.SimpleNamespace(session=s, opts=types.SimpleNamespace(
+        me = types.SimpleNamespace(session=s, last_k=3, n_steps=300, opts=types.SimpleNamespace(
             transport=TransportOptions(connect=(ep,))))
-        assert Agent._gone_why(me).startswith("plant gone")
+        assert Agent._gone_why(me).startswith("plant gone (its token withdrawn; the hub still")
+        assert Agent._gone_why(types.SimpleNamespace(**{**vars(me), "last_k": 299})) == "plant gone"
         hub.kill()
         t_end = time.monotonic() + 5
         while list(s.info.routers_zid()) and time.monotonic() < t_end:
             time.sleep(0.05)
         assert Agent._gone_why(me) == (f"no hub reachable: lost the link to {ep} (this host cut "
                                        f"off, or the hub - the plant, in dess run - stopped)")
+        me.last_k = 299                              # after the last step: the normal end
+        assert Agent._gone_why(me) == "plant gone"
         close_session(s)
     finally:
         hub.kill()
