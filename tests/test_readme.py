@@ -28,6 +28,9 @@ NOT_RUN = {
     "dess replay logs/R/run.mcap --rate": "re-publishes for the run's own duration",
     "dess run --external-agent": "waits for an agent you start; tests/studies/test_external_agent.py",
     "dess agent-check": "needs your agent; tests/studies/test_external_agent.py runs it on examples/agents",
+    "dess run --live": "serves until the run ends, for a viewer; tests/log/test_live.py runs it with viewers",
+    "dess view --run R": "joins a run you start by hand; tests/log/test_live.py",
+    "dess view logs/R/run.mcap": "serves until Ctrl-C; tests/log/test_live.py serves a log to a viewer",
 }
 
 

@@ -405,7 +405,10 @@ def test_export_out_dir_like_every_other_command(synth, tmp_path, capsys):
     assert copy.metadata["dess.scenario"] == orig.metadata["dess.scenario"]
     assert len(list((tmp_path / "exp" / f"{stem}-csv").iterdir())) == len(orig.channels)
     assert sorted(p.name for p in (tmp_path / "exp").iterdir()) == [f"{stem}-csv",
+                                                                    f"{stem}.foxglove.mcap",
                                                                     f"{stem}.json.mcap"]
+    rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "f", "--foxglove")
+    assert rc == 0 and [p.name for p in (tmp_path / "f").iterdir()] == [f"{stem}.foxglove.mcap"]
     rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "j", "--format", "json")
     assert rc == 0 and [p.name for p in (tmp_path / "j").iterdir()] == [f"{stem}.json.mcap"]
     rc, o, err = _cli(capsys, "export", src, "--out", tmp_path / "c", "--format", "csv")
