@@ -189,15 +189,15 @@ def _agent_handler(args) -> int:
     from dess.config.scenario import PARAMS
     explicit = tuple(n for n, p in PARAMS.items()
                      if p.flag and getattr(args, n, None) not in (None, []))
+    i = agent_id_text(args.id)              # the id against the case first (no session needed)
+    g = agent_graph(sc, AgentOptions(run=args.run, graph=args.graph))
+    if i not in g.ids:
+        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
                         quiet=args.quiet, stats_out=args.stats_out, graph=args.graph,
                         explicit=explicit,
                         scenario_file=args.scenario_file or getattr(args, "scenario", None))
-    g = agent_graph(sc, opts)
-    i = agent_id_text(args.id)
-    if i not in g.ids:
-        raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
     from dess.runtime.realtime import set_priority
     set_priority(args.rt_priority)
     try:

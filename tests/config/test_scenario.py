@@ -67,7 +67,7 @@ def test_json_file_and_positional_scenario_file(tmp_path):
     """What ``dess plant`` / ``dess agent`` read: the JSON ``dess run`` writes, options on top."""
     f = tmp_path / "scenario.json"
     f.write_text(json.dumps(Scenario().replace(controller="local", tf_s=3.0).to_dict()))
-    ns = argparse.Namespace(scenario_file=str(f), **vars(parse("--clear", "0.05")))
+    ns = argparse.Namespace(**{**vars(parse("--clear", "0.05")), "scenario_file": str(f)})
     sc = scenario_from_args(ns)
     assert (sc.controller, sc.tf_s, sc.clear_s) == ("local", 3.0, 0.05)
     assert load_scenario(f) == Scenario().replace(controller="local", tf_s=3.0)
