@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from dess.commands.physics import _check_out, _prepare, scheduler_timeout_arg
+from dess.config.errors import UsageError
 from dess.config.numbers import whole
 
 
@@ -73,7 +74,11 @@ def cmd_screen(args):
     ctrls = ctrls or [base.controller]
     for c in ctrls:
         check(base.replace(controller=c, params=base.params if c == base.controller else {}))
-    pts = screen_points(base, ctrls, parse_branches(args.branches))
+    if args.generators:
+        return _screen_generators(args, base, ctrls, out)
+    if args.with_fault:
+        raise UsageError("--with-fault goes with --generators")
+    pts = screen_points(base, ctrls, parse_branches(args.branches), args.reclose)
     compute = Compute(("cct",), args.tol, args.t_max)
     meta = {"screen": "N-1", "base": base.to_dict(), "controllers": ctrls, "compute": compute.to_dict(),
             "code_version": code_version()}
@@ -89,6 +94,33 @@ def cmd_screen(args):
     else:
         print("\n".join(lines))
         print(f"wrote {out}/screen.{{csv,json,md,png}} ({wall:.1f} s)")
+    return 0
+
+
+def _screen_generators(args, base, ctrls, out):
+    """``dess screen --generators``: every generator tripped, ranked by the largest angle spread
+    (or frequency deviation), with the CCT where the base's fault is part of it (--with-fault)."""
+    from dess.config.files import atomic_write_text
+    from dess.studies.screen import generator_points, ranked_generators
+    from dess.studies.study import Compute, code_version, table, write_outputs
+    if args.branches or args.reclose is not None:
+        raise UsageError("--generators screens the generators: --branches and --reclose are for branches")
+    pts = generator_points(base, ctrls, args.with_fault)
+    compute = Compute(("cct", "simulate") if args.with_fault else ("simulate",), args.tol, args.t_max)
+    meta = {"screen": "N-1 generators", "base": base.to_dict(), "controllers": ctrls, "compute": compute.to_dict(),
+            "rank": args.rank, "code_version": code_version()}
+    rows, wall = _run(pts, compute, out, args, "screen", "screen", meta)
+    rows = ranked_generators(rows, args.rank)
+    write_outputs(out, "screen", rows, meta)
+    cols = ["gen", "controller", "stable", "max_angle_spread_deg", "max_freq_dev_hz", "final_freq_dev_hz"] + (
+        ["cct_s", "status"] if args.with_fault else [])
+    lines = table(rows, cols)
+    atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
+    if args.json:
+        print(json.dumps({"rows": rows}))
+    else:
+        print("\n".join(lines))
+        print(f"wrote {out}/screen.{{csv,json,md}} ({wall:.1f} s)")
     return 0
 
 
@@ -113,6 +145,14 @@ def register(sub):
         if a.dest == "controller":
             a.nargs, a.help = "+", "controllers to screen (default: coop)"
     s.add_argument("--branches", metavar="A-B,...", help="only these branches (default: all in service)")
+    s.add_argument("--reclose", type=positive_float("reclose"), metavar="S",
+                   help="each contingency's branch recloses S s after the clearing (the CCT moves it with the clearing)")
+    s.add_argument("--generators", action="store_true",
+                   help="N-1 of generators instead: each tripped at --t-fault, ranked by --rank")
+    s.add_argument("--with-fault", dest="with_fault", action="store_true",
+                   help="--generators: with the scenario's fault, the generator tripped at its clearing; CCT too")
+    s.add_argument("--rank", choices=("spread", "freq"), default="spread",
+                   help="--generators: rank by the largest angle spread or frequency deviation (default spread)")
     s.add_argument("--tol", type=positive_float("tol"), default=1e-3, help="CCT resolution, s (default 0.001)")
     s.add_argument("--t-max", dest="t_max", type=positive_float("t-max"), default=1.0,
                    help="top of the CCT search, s (default 1.0)")

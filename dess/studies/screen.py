@@ -30,15 +30,58 @@ def contingencies(branches: list[tuple[int, int]] | None = None, case=None) -> l
     return [(bus, item) for item in items for bus in item[:2]]
 
 
-def screen_points(base: Scenario, ctrls: list[str], branches=None) -> list[tuple[dict, Scenario]]:
+def screen_points(base: Scenario, ctrls: list[str], branches=None,
+                  reclose_s: float | None = None) -> list[tuple[dict, Scenario]]:
+    """One point per contingency and controller; ``reclose_s``: the opened branch recloses that
+    long after the clearing (a timeline: fault, clear, open, close after_clear_s; the CCT moves
+    the reclosing with the clearing)."""
     from plant_server.case import case_for, line_text
     pts = []
     for bus, item in contingencies(branches, case_for(base)):
         for ctl in ctrls:
-            sc = base.replace(fault_bus=bus, trip=[item], controller=ctl,
-                              params=base.params if ctl == base.controller else {})
+            params = base.params if ctl == base.controller else {}
+            if reclose_s is None:
+                sc = base.replace(fault_bus=bus, trip=[item], controller=ctl, params=params)
+            else:
+                sc = base.replace(fault_bus=None, trip=[], controller=ctl, params=params,
+                                  events=_reclosing(base, bus, item, reclose_s))
             pts.append(({"fault_bus": bus, "trip": line_text(item), "controller": ctl}, sc))
     return pts
+
+
+def _reclosing(base: Scenario, bus: int, item, after_s: float) -> list[dict]:
+    t0, t1 = base.t_fault_s, base.t_clear_s
+    return [{"kind": "fault", "t_s": t0, "bus": bus, "r_pu": base.fault_r_pu, "x_pu": base.fault_x_pu},
+            {"kind": "clear", "t_s": t1, "bus": bus}, {"kind": "open", "t_s": t1, "branch": list(item)},
+            {"kind": "close", "after_clear_s": after_s, "branch": list(item)}]
+
+
+def generator_points(base: Scenario, ctrls: list[str], with_fault: bool = False) -> list[tuple[dict, Scenario]]:
+    """N-1 of generators: every generator tripped at the base's t_fault_s (``with_fault``: with the
+    base's fault, cleared as the shorthand says with its lines opened, the generator tripped at
+    the clearing: the CCT is then computed too)."""
+    from dess.config.events import shorthand
+    from plant_server.case import case_for
+    n = case_for(base).n_gen
+    if with_fault and base.fault_bus is None:
+        raise UsageError("--with-fault needs the base scenario's fault (--fault-bus)")
+    pts = []
+    for g in range(1, n + 1):
+        for ctl in ctrls:
+            if with_fault:
+                evs = [e.as_dict() for e in shorthand(base)] + [{"kind": "gen_trip", "t_s": base.t_clear_s, "gen": g}]
+            else:
+                evs = [{"kind": "gen_trip", "t_s": base.t_fault_s, "gen": g}]
+            sc = base.replace(fault_bus=None, trip=[], controller=ctl, events=evs,
+                              params=base.params if ctl == base.controller else {})
+            pts.append(({"gen": g, "controller": ctl}, sc))
+    return pts
+
+
+def ranked_generators(rows: list[dict], by: str = "spread") -> list[dict]:
+    """Worst first: lost synchronism, then the largest angle spread (or frequency deviation)."""
+    key = "max_angle_spread_deg" if by == "spread" else "max_freq_dev_hz"
+    return sorted(rows, key=lambda r: (bool(r.get("stable")), -(r.get(key) or 0.0), r["gen"], r["controller"]))
 
 
 _ORDER = {"unstable_everywhere": 0, "found": 1, "stable_to_limit": 2, "islanded": 3}

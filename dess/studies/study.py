@@ -9,6 +9,8 @@ The study file (TOML)::
     [axes]            # cartesian product of the listed values (first axis varies slowest)
     controller = ["pfl", "coop"]
     anti_windup = ["none", "clamp"]
+    # "events.N.KEY" or "events.NAME.KEY": a field of the base's N-th [[base.events]] (from 1), or
+    # of the one with name = NAME (e.g. "events.reclose.after_clear_s" = [0.3, 0.5])
     [compute]
     what = ["cct"]    # cct | simulate | eig (or a list of them)
     tol = 1e-3        # CCT resolution, s
@@ -31,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.events import field_path, with_event_field
 from dess.config.files import atomic_write_json, atomic_write_text, to_json
 from dess.config.scenario import PARAMS, Scenario
 
@@ -77,6 +80,8 @@ def _typed(name: str, v, where: str):
         bad = not isinstance(v, list)
     elif p.kind == "params":
         bad = not isinstance(v, dict)
+    elif p.kind == "events":
+        bad = not isinstance(v, list)
     else:
         bad = not isinstance(v, str)
     if bad:
@@ -104,6 +109,13 @@ def parse_study(d: dict, name: str = "study") -> Study:
         raise UsageError(f"study {name}: [axes] must be a table of field = [values]")
     axes = {}
     for k, vals in axes_d.items():
+        if k.startswith("events."):          # an event's field: events.N.KEY or events.NAME.KEY
+            field_path(base, k)
+            if not isinstance(vals, list) or not vals or any(
+                    isinstance(v, bool) or not isinstance(v, (int, float, str)) for v in vals):
+                raise UsageError(f"study {name}: axis {k} must be a non-empty list of numbers or text")
+            axes[k] = list(vals)
+            continue
         if k not in PARAMS:
             raise UsageError(f"study {name}: unknown scenario field {k!r} in [axes]")
         if not isinstance(vals, list):
@@ -151,10 +163,13 @@ def points(study: Study) -> list[tuple[dict, Scenario]]:
     out = []
     for combo in itertools.product(*(study.axes[n] for n in names)):
         ch = dict(zip(names, combo))
+        ev = {k: ch.pop(k) for k in list(ch) if k.startswith("events.")}
         if "controller" in ch and "params" not in ch and ch["controller"] != study.base.controller:
             ch["params"] = {}
         try:
             sc = study.base.replace(**ch)
+            for path, v in ev.items():
+                sc = with_event_field(sc, path, v)
         except UsageError as e:
             raise UsageError(f"study {study.name}, point {_label(dict(zip(names, combo)))}: {e}") from None
         check_event(case_for(sc), sc)
