@@ -373,7 +373,7 @@ def timeline(sc) -> list[Event]:
             e.t = t_clear + e.values["after_clear_s"]
         else:
             e.t = e.values["t_s"]
-        if e.t < 0 or e.t >= sc.tf_s:
+        if sc.events and (e.t < 0 or e.t >= sc.tf_s):       # (the shorthand's checks are its own, as before)
             raise UsageError(f"event {n + 1} ({e.kind}) at {e.t:g} s is not inside the run [0, {sc.tf_s:g}) s")
     return sorted(evs, key=lambda e: e.t)         # stable: ties keep their written order
 
