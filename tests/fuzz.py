@@ -24,6 +24,8 @@ GOOD = {
               "changes": [{"link": "5->4", "drop": 0.5}]},
     "config": {"k": 0, "t": 0.0, "scenario": {"controller": "coop", "Ts_s": 1 / 30},
                "options": {"mode": "lockstep"}, "versions": {"dess": "0"}},
+    "event": {"k": 30, "t": 1.0, "kind": "gen_trip", "at_s": 1.0, "text": "generator 4 tripped",
+              "entry": {"kind": "gen_trip", "t_s": 1.0, "gen": 4}},
 }
 
 _NEST = [1]
@@ -144,7 +146,7 @@ def hostile_burst(run: str, rng: random.Random, n: int):
             "setpoint": [wire.setpoint_key(run, 3), wire.setpoint_key(run, 5)],
             "used": [wire.used_key(run, 3)], "status": [wire.status_key(run)],
             "links": [wire.links_key(run), wire.links_key(run, 3)],    # request; to agent 3
-            "config": [wire.config_key(run)]}
+            "config": [wire.config_key(run)], "event": [wire.event_key(run)]}
     out = [
         (wire.setpoint_key(run, 3), _pack({"v": 1, "run": run, "k": 5, "t": 5 / 30, "i": 3,
                                            "P_s": 0.0, "saturated": False, "used": {"²": 1}})),

@@ -106,13 +106,14 @@ def test_mcap_channels_counts_and_values(lockstep_run):
     assert log.complete, log.lost
     expected = ({wire.meas_key(run, i) for i in range(1, 11)}
                 | {wire.setpoint_key(run, i) for i in range(1, 11)} | {wire.status_key(run)})
-    assert set(log.topics()) == expected | {wire.config_key(run)}   # one channel per key
+    assert set(log.topics()) == expected | {wire.config_key(run), wire.event_key(run)}   # one channel per key
     assert log.count(wire.config_key(run)) == 1                # the plant's config, once
+    assert log.count(wire.event_key(run)) == 3                 # fault, clear, open: each as it happens
     for topic in expected:
         ch = log.channels[topic]
         assert ch.message_encoding == "msgpack" and ch.schema_encoding == "jsonschema"
         assert log.count(topic) == (n if topic != wire.status_key(run) else n), topic
-    assert s["messages"] == len(log.messages) == 21 * n + 1   # 10 meas, 10 setpoint, status
+    assert s["messages"] == len(log.messages) == 21 * n + 1 + 3   # 10 meas, 10 setpoint, status; config, events
     # decode back to the published values
     tr = np.load(cwd / "logs" / run / "trajectory.npz")
     rows = _rows_at_samples(tr["t"], tr["t_k"])
