@@ -74,9 +74,8 @@ class AgentCore:
         for j in self.neighbours:
             m = neigh.get(j)
             h = last.get(j)
-            if m is not None and "out" in m:
-                m = None
-            if m is not None and (h is None or m["k"] >= h[0]):   # stale/out-of-order by step number
+            # stale/out-of-order by step number; an ``out`` measurement is no value
+            if m is not None and (h is None or m["k"] >= h[0]) and "out" not in m:
                 h = last[j] = (int(m["k"]), m)
             if h is not None and k - h[0] <= lim:
                 used[j] = h[0]

@@ -26,6 +26,7 @@ from dess.config.scenario import Scenario, check_detailed_options
 from plant_server.case import DATA_DIR, Case, read_table
 from plant_server.model import OMEGA_S
 from plant_server.base import PlantBase, SimResult
+from plant_server.network import Topology
 from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
@@ -106,15 +107,15 @@ class DetailedPlant(PlantBase):
         self.P = P
         self.inject = sc.storage_model == "terminal"
         self.v_floor = float(sc.v_floor_pu)
-        # ---- network states, factorised once (cached per topology by the shared Network)
-        self._start_events()
-        # ---- equilibrium
+        # ---- equilibrium (on the network before any event)
         self.X = np.zeros((NV, n))
         self.warnings: list[str] = []
         self._initialise(self.pf.V[gi].astype(complex), self.pf.S_gen.astype(complex))
-        # ---- storage base and the trajectory buffers
+        # ---- storage base; the network states, factorised once (cached per topology by the shared
+        # Network), with the events at t = 0 applied; the trajectory buffers
         self.P_m0 = self.aux0[A_PM].copy()
         self._storage_base(self.P_m0)
+        self._start_events()
         self.h_max = min(sc.dt_max_s, DT_MAX)
         rows = self._history_rows(self.h_max)
         self._t = np.zeros(rows)
@@ -141,7 +142,7 @@ class DetailedPlant(PlantBase):
     def _initialise(self, V, S):
         P, X = self.P, self.X
         n = self.n_gen
-        Z0 = self._zr[0][0]
+        Z0 = self.net.zr(Topology(), self._machine_reactance())
         I = np.conj(S / V)
         zero = np.zeros(n)
         for it in range(50):

@@ -103,3 +103,19 @@ def test_set_reaches_the_agents_at_its_time():
     a = make_agents(timeline("set t_s=1.0 field=k_cp value=0.0", tf_s=2.0), n_gen=10)[1]
     a.apply_set({"k_cp": 0.0})
     assert a.ctrl.law.k_cp == 0.0
+
+
+@pytest.mark.parametrize("model", ["classical", "detailed"])
+def test_gen_trip_at_t0_starts_from_the_equilibrium_before_it(model):
+    """An event at t = 0 changes the initial network, not the equilibrium the plant starts from."""
+    r = simulate(timeline("gen_trip t_s=0 gen=4", tf_s=0.2, model=model))
+    ref = make_plant(Scenario(tf_s=0.2, model=model, fault_bus=None, trip=[]))
+    assert np.array_equal(r.delta[0], ref.delta)          # the same initial state
+    assert np.all(r.P_e[1:, 3] == 0.0) and r.gen_out_s[3] == 0.0
+
+
+def test_islanding_by_an_event_is_reported_as_for_the_shorthand():
+    from dess.studies.experiments import cct
+    short = cct(Scenario(fault_bus=16, trip=[[16, 19]], tf_s=3.0))
+    tl = cct(timeline("fault t_s=0.5 bus=16", "clear t_s=0.6 bus=16", "open t_s=0.6 branch=16-19", tf_s=3.0))
+    assert short.status == tl.status == "islanded" and short.islands == tl.islands
