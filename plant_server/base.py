@@ -43,6 +43,8 @@ class SimResult:
     clipped: int
     unstable_time_s: float | None
     gen_out_s: np.ndarray | None = None    # (n_gen,) time each machine left service (inf: never)
+    limit_k: np.ndarray | None = None      # (n_steps, n_gen) the limit in force at each step, when a
+                                           # timeline changed it (a set of limit_frac, a generator trip)
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -99,6 +101,8 @@ class PlantBase:
         self.scale = sc.base_mva / self.case.base_mva          # storage pu -> system pu
         self.P_m_store = P_m_sys / self.scale                   # P_m in storage pu
         self.limit = self._limit_now()
+        self._limit_before = self.limit.copy()   # the limit of the steps before any change
+        self._limit_changed = False
 
     def _limit_now(self) -> np.ndarray:
         """|P_s,i| <= limit_frac |P_m,i| with the limit_frac in force; 0 for a machine out."""
@@ -157,6 +161,10 @@ class PlantBase:
                 self._frac = float(changed["limit_frac"])
         if hasattr(self, "P_m_store") and (changed or st.gens_out):
             self.limit = self._limit_now()
+            if not self._limit_changed:          # from here on each step's limit is kept
+                self._limit_changed = True
+                self._lim_hist = np.tile(self.limit, (self.n_steps, 1))
+                self._lim_hist[: self.k] = self._limit_before
 
     def _trip(self, k: int) -> None:
         """Machine k leaves service (its EMF and dynamics); the network already lost its x'_d."""
@@ -211,7 +219,13 @@ class PlantBase:
         self.clipped += n_clip
         self.P_s = P
         self._Ps_hist[self.k] = P
+        if self._limit_changed:
+            self._lim_hist[self.k] = self.limit
         return P, n_clip
+
+    def _limits(self):
+        """SimResult.limit_k: the limit of each step taken, when the timeline changed it."""
+        return self._lim_hist[: self.k].copy() if self._limit_changed else None
 
     def _finish_period(self, delta: np.ndarray) -> None:
         """End of ``advance``: step k done, the events at t_{k+1} applied, instability noted."""

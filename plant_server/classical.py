@@ -108,4 +108,5 @@ class Plant(PlantBase):
                          t_k=np.arange(self.k) * self.sc.Ts_s, P_s=self._Ps_hist[: self.k].copy(),
                          limit_pu=self.limit.copy(), inertia_s=self.case.mach["H_s"].copy(),
                          gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
-                         unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy())
+                         unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy(),
+                         limit_k=self._limits())

@@ -54,7 +54,8 @@ def summarize(res) -> dict:
     t_ref = t_first if t_first is not None else 0.0
     st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz) if stable else None
     Ps = res.P_s                                # (n_steps, n_gen) storage pu, as applied
-    lim = res.limit_pu[None, :]
+    lim_k = getattr(res, "limit_k", None)         # a timeline that changed the limit: each step's
+    lim = res.limit_pu[None, :] if lim_k is None else lim_k
     sat = np.abs(Ps) >= lim * (1 - 1e-9)
     if on is not None:                          # no storage at a machine out of service
         sat &= res.t_k[:, None] < res.gen_out_s[None, :] - 1e-12

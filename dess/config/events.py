@@ -498,6 +498,19 @@ def with_event_field(sc, path: str, value):
     return sc.replace(events=evs)
 
 
+def param_at(sc, name: str, default, times) -> list:
+    """The value of ``name`` in force at each of ``times`` (a `set` at t acts from t on)."""
+    sets = [(e.t, e.value) for e in timeline(sc) if e.kind == "set" and e.field == name]
+    out = []
+    for t in times:
+        v = default
+        for ts, val in sets:
+            if ts <= t + _T_EPS:
+                v = val
+        out.append(v)
+    return out
+
+
 def fault_spans(sc) -> list[tuple[float, float | None]]:
     """(inception, clearing or None: to the end) of every fault: the figures' shading."""
     out, on = [], {}

@@ -67,6 +67,7 @@ class LogResult:
     spread_max_rad: float | None = None       # over every integration step (plant status)
     d_omega_max: float | None = None
     gen_out_s: object = None                  # time each machine left service (gen_trip events)
+    limit_k: object = None                    # each step's limit, when the timeline changed it
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -183,8 +184,12 @@ def reconstruct(log: LogData, run: str | None = None):
     P = np.zeros((n_sp, n_gen))
     held = np.zeros(n_gen)
     sp_missing = 0
-    from dess.config.events import gen_out_times
+    from dess.config.events import gen_out_times, param_at
     out_s = np.array(gen_out_times(sc, n_gen))  # a tripped machine: no storage, no setpoint, not in the spread
+    fracs = param_at(sc, "limit_frac", sc.limit_frac, t[:n_sp])     # a set of limit_frac: from its time on
+    lim_k = np.array([float(f) * np.abs(pm) for f in fracs]).reshape(n_sp, n_gen)
+    lim_k[t[:n_sp, None] >= out_s[None, :] - 1e-9] = 0.0
+    changed = bool(np.any(lim_k != limit[None, :]))
     for k in range(n_sp):
         for i in range(1, n_gen + 1):
             sps = rm.setpoints.get((i, k))
@@ -194,7 +199,7 @@ def reconstruct(log: LogData, run: str | None = None):
                 held[i - 1] = 0.0
             else:
                 sp_missing += 1
-        P[k] = np.clip(held, -limit, limit)
+        P[k] = np.clip(held, -lim_k[k], lim_k[k])
     last_status = rm.status[-1][0] if rm.status else None
     on = t[:, None] < out_s[None, :] - 1e-12
     spread = np.nanmax(np.where(on, delta, np.nan), axis=1) - np.nanmin(np.where(on, delta, np.nan), axis=1)
@@ -204,7 +209,7 @@ def reconstruct(log: LogData, run: str | None = None):
                     gen_buses=np.array(case.gen_buses), clipped=int(last_status["clips"]) if last_status else 0,
                     unstable_time_s=float(t[over[0]]) if len(over) else None,
                     spread_max_rad=spread_max if not notes["angles_approximated"] else None,
-                    gen_out_s=out_s,
+                    gen_out_s=out_s, limit_k=lim_k if changed else None,
                     d_omega_max=w_max)
     # ---- neighbour-value ages (what the links delivered)
     ages: Counter = Counter()

@@ -27,8 +27,9 @@ def fault_text(sc, clear: bool = True) -> str:
     """'three-phase fault at bus 17 at 0.5 s, cleared after 100 ms by opening line 16-17'; a
     timeline ([[events]]): its events in order."""
     if getattr(sc, "events", None):
+        import textwrap
         from dess.config.events import timeline_text
-        return timeline_text(sc)
+        return textwrap.fill(timeline_text(sc), 130)
     if sc.fault_bus is None:
         return f"no fault{', line(s) ' + lines_text(sc.trip) + ' opened' if sc.trip else ''}"
     solid = sc.fault_r_pu == 0 and sc.fault_x_pu == 0
@@ -165,8 +166,10 @@ def fig4(res, path, title=None):
                                      gridspec_kw={"height_ratios": [1.1, 1, 0.9]})
     cols = matplotlib.colormaps["tab10"].colors
     lim = np.asarray(res.limit_pu, dtype=float)
+    lim_k = getattr(res, "limit_k", None)         # a timeline changed the limit: each step's
     Ps = np.asarray(res.P_s, dtype=float)
-    frac = np.divide(Ps, lim[None, :], out=np.zeros_like(Ps), where=lim[None, :] > 0)
+    L = lim[None, :] if lim_k is None else np.asarray(lim_k, dtype=float)
+    frac = np.divide(Ps, L, out=np.zeros_like(Ps), where=L > 0)
     tk = np.asarray(res.t_k, dtype=float)
     for i, b in enumerate(res.gen_buses):
         c = cols[i % 10]
@@ -181,7 +184,8 @@ def fig4(res, path, title=None):
     for y in (100, -100):
         a3.axhline(y, ls="--", c="k", lw=0.8)
     a3.set_ylim(-115, 115)
-    lo, hi = (lim.min(), lim.max()) if len(lim) else (0.0, 0.0)
+    lim0 = L[0] if len(L) else lim                 # the limit at the start (a timeline may change it)
+    lo, hi = (lim0.min(), lim0.max()) if len(lim0) else (0.0, 0.0)
     a3.set_ylabel("P_s,i / limit_i (%)")
     sat = res.summary()["saturated_time_s"]
     a3.text(0.99, 0.03, f"limit ±{sc.limit_frac * 100:g} % of P_m,i: {lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW; "

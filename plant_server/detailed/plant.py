@@ -224,7 +224,8 @@ class DetailedPlant(PlantBase):
                         t_k=np.arange(self.k) * self.sc.Ts_s, P_s=self._Ps_hist[: self.k].copy(),
                         limit_pu=self.limit.copy(), inertia_s=self.mdata["H_s"].copy(),
                         gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
-                        unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy())
+                        unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy(),
+                        limit_k=self._limits())
         # extra traces of the detailed model (not part of SimResult's fields; absent on classical results)
         res.detail = {"E_fd": self._aux[:r, A_EFD].copy(), "V_t": self._aux[:r, A_VT].copy(),
                       "V_s": self._aux[:r, A_VS].copy(), "P_m": self._aux[:r, A_PM].copy(),

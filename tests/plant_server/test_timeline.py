@@ -98,6 +98,9 @@ def test_set_reaches_the_agents_at_its_time():
     assert np.all(np.abs(r.P_s[late]) <= lim * (1 + 1e-12))
     assert np.any(np.abs(r.P_s[~late]) > lim * 1.5)
     assert r.clipped == 0
+    assert np.array_equal(r.limit_k[late], np.tile(lim, (int(late.sum()), 1)))     # each step's limit kept
+    assert np.array_equal(r.limit_k[~late][0], 0.1 * np.abs(p.P_m_store))
+    assert simulate(Scenario(tf_s=1.0)).limit_k is None                          # no change: as before
     # a controller parameter: k_cp = 0 from 1 s (coop's law object gets the value)
     from dess.studies.simulate import make_agents
     a = make_agents(timeline("set t_s=1.0 field=k_cp value=0.0", tf_s=2.0), n_gen=10)[1]
