@@ -122,3 +122,20 @@ def test_islanding_by_an_event_is_reported_as_for_the_shorthand():
     short = cct(Scenario(fault_bus=16, trip=[[16, 19]], tf_s=3.0))
     tl = cct(timeline("fault t_s=0.5 bus=16", "clear t_s=0.6 bus=16", "open t_s=0.6 branch=16-19", tf_s=3.0))
     assert short.status == tl.status == "islanded" and short.islands == tl.islands
+
+
+def test_set_reaches_a_plugin_law_at_its_time(monkeypatch):
+    """A plug-in (examples/controllers/mylaws.py:PConsensus) gets the new k_cp at 1 s: from then
+    on its command is -k_p d_omega_i alone (saturated), before it is not."""
+    from helpers import REPO
+    monkeypatch.syspath_prepend(str(REPO / "examples" / "controllers"))
+    sc = timeline("fault t_s=0.5 bus=17", "clear t_s=0.6 bus=17", "open t_s=0.6 branch=16-17",
+                  "set t_s=1.0 field=k_cp value=0.0", tf_s=2.0, controller="mylaws:PConsensus")
+    r = simulate(sc)
+    rows = np.searchsorted(r.t, r.t_k - 1e-12)
+    w = r.d_omega[rows]
+    lim = r.limit_pu[None, :]
+    local = np.clip(-0.2653 * w, -lim, lim)
+    late = r.t_k >= 1.0 - 1e-9
+    assert np.allclose(r.P_s[late], local[late], rtol=0, atol=1e-12)
+    assert not np.allclose(r.P_s[~late & (r.t_k > 0.6)], local[~late & (r.t_k > 0.6)], rtol=0, atol=1e-6)
