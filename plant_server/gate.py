@@ -69,9 +69,11 @@ class SetpointGate:
             self._event("out", i, wall_s)
 
     def offer(self, i: int, msg: dict, wall_s: float) -> str:
-        """A decoded setpoint of agent i: ``"ok"``, ``"duplicate"``, ``"late"`` or
-        ``"future"`` (refused: the caller rejects it)."""
+        """A decoded setpoint of agent i: ``"ok"``, ``"duplicate"``, ``"late"``, ``"out"`` (its
+        generator is out of service: ignored) or ``"future"`` (refused: the caller rejects it)."""
         k = msg["k"]
+        if i in self.out:                    # its generator is out: whatever it sends is not used
+            return "out"
         if k == self.k:
             if i in self.got:
                 self.duplicates += 1

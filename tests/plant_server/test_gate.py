@@ -92,3 +92,22 @@ def test_presence_died_and_rejoined():
     assert g.dead() == [] and g.pending() == [1, 2, 3]
     assert [(e["event"], e["i"], e["k"], e["wall_s"]) for e in g.events] == [
         ("died", 2, 4, 1.5), ("rejoined", 2, 4, 2.5)]
+
+
+def test_a_retired_agent_is_not_waited_for_and_what_it_sends_is_not_used():
+    """A generator out of service (gen_trip): its agent is not pending, a setpoint it still sends
+    (an external agent that ignores meas.out) neither completes the step nor is applied."""
+    from plant_server.gate import SetpointGate
+    g = SetpointGate([1, 2, 3], 0.1)
+    for i in (1, 2, 3):
+        g.presence(i, True, 0.0)
+    g.begin(0)
+    g.retire(2, 0.0)
+    assert g.pending() == [1, 3]
+    assert g.offer(2, {"k": 0, "P_s": 0.5}, 0.0) == "out"
+    g.offer(1, {"k": 0, "P_s": 0.1}, 0.0)
+    assert not g.complete()
+    g.offer(3, {"k": 0, "P_s": 0.3}, 0.0)
+    assert g.complete()
+    P = g.apply(0.0)
+    assert list(P) == [0.1, 0.0, 0.3] and g.misses == 0
