@@ -185,9 +185,17 @@ def main(argv=None) -> int:
             if time.monotonic() - waiting_since < NEIGHBOUR_WAIT_S:
                 continue                        # wait a little for the neighbours' meas(k)
         waiting_since = None
+        for name, value in own.get("set", {}).items():     # a set event (docs/protocol.md, meas.set)
+            if name == "limit_frac":
+                sc["limit_frac"] = value
+            elif hasattr(law, name):
+                setattr(law, name, value)
+        if own.get("out"):                      # our generator is out of service: send nothing more
+            next_k = k + 1
+            continue
         used, vals = {}, []
-        for j in neighbours:                    # newest value from a step <= k
-            ks = [kk for (jj, kk) in meas if jj == j and kk <= k]
+        for j in neighbours:                    # newest value from a step <= k (an `out` one is no value)
+            ks = [kk for (jj, kk) in meas if jj == j and kk <= k and not meas[(jj, kk)].get("out")]
             if ks and (j not in last or max(ks) >= last[j][0]):
                 last[j] = (max(ks), float(meas[(j, max(ks))]["d_omega"]))
             h = last.get(j)

@@ -96,7 +96,7 @@ def test_external_agent_in_a_real_run_equals_in_process(tmp_path):
         kind = wire.kind_of(topic)
         validators[kind].validate(msgpack.unpackb(payload, raw=False))
         by_kind[kind] = by_kind.get(kind, 0) + 1
-    assert by_kind == {"meas": 900, "setpoint": 900, "status": 90, "config": 1}
+    assert by_kind == {"meas": 900, "setpoint": 900, "status": 90, "config": 1, "event": 3}   # fault, clear, open
     sp3 = [msgpack.unpackb(p) for t, _a, _b, p in log.messages if t == wire.setpoint_key("ext1", 3)]
     assert [m["k"] for m in sp3] == list(range(90))
     assert all(m["used"] == {"2": m["k"], "10": m["k"], "3": m["k"]} for m in sp3)
