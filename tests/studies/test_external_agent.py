@@ -102,6 +102,37 @@ def test_external_agent_in_a_real_run_equals_in_process(tmp_path):
     assert all(m["used"] == {"2": m["k"], "10": m["k"], "3": m["k"]} for m in sp3)
 
 
+def test_external_agent_follows_a_timeline(tmp_path):
+    """Issue 22 on the wire alone: the example agent (docs/protocol.md only) hears its generator
+    trip (meas.out: it stops sending) and a set of limit_frac (meas.set); the run still equals
+    simulate bit for bit."""
+    port = free_port()
+    run = _dess(tmp_path, "run", "--tf", "2", "--run", "ext2", "--port", port, "--external-agent", "3",
+                "--json", "--no-fig", "--quiet", "--event", "fault t_s=0.5 bus=17", "--event", "clear t_s=0.6 bus=17",
+                "--event", "open t_s=0.6 branch=16-17", "--event", "set t_s=0.8 field=limit_frac value=0.05",
+                "--event", "gen_trip t_s=1.2 gen=3")
+    access = tmp_path / "logs" / "ext2" / "access" / "agent-3.json5"
+    t_end = time.monotonic() + 60
+    while not access.exists() and run.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.05)
+    agent = _agent(MINIMAL, tmp_path, "--id", 3, "--neighbours", "2,10", "--run", "ext2",
+                   "--zenoh-config", access, "--wait", 60)
+    out, err = run.communicate(timeout=120)
+    _a_out, a_err = agent.communicate(timeout=30)
+    assert run.returncode == 0, err
+    assert agent.returncode == 0, a_err
+    s = json.loads(out)
+    assert s["complete"] and s["deadline_misses"] == 0 and s["rejected_messages"] == 0
+    assert s["clipped"] == 0          # the agent saturated at the new limit itself (meas.set)
+    logs = tmp_path / "logs" / "ext2"
+    ref = simulate(Scenario.from_dict(json.loads((logs / "scenario.json").read_text())))
+    tr = np.load(logs / "trajectory.npz")
+    assert np.array_equal(tr["P_s"], ref.P_s) and np.array_equal(tr["delta"], ref.delta)
+    log = read_log(logs / "run.mcap")
+    sp3 = [msgpack.unpackb(p)["k"] for t, _a, _b, p in log.messages if t == wire.setpoint_key("ext2", 3)]
+    assert max(sp3) == 35                                   # tripped at 1.2 s = step 36: silent from there
+
+
 def _check(tmp_path, script, *agent_args, steps=6, deadline_ms=200):
     port = free_port()
     chk = _dess(tmp_path, "agent-check", "--id", 3, "--listen", f"tcp/127.0.0.1:{port}",
