@@ -129,9 +129,9 @@ class NsRun:
 
 
 def _by_kind(log, run):
-    out = {"meas": {}, "setpoint": {}, "used": {}, "status": [], "config": []}
+    out = {"meas": {}, "setpoint": {}, "used": {}, "status": [], "config": [], "event": []}
     for _topic, kind, m in decoded(log, run=run, on_error="raise"):
-        if kind in ("status", "config"):
+        if kind in ("status", "config", "event"):
             out[kind].append(m)
         else:
             out[kind][(m["i"], m["k"])] = m

@@ -63,8 +63,8 @@ def test_log_of_four_agents_and_the_graph_in_the_config(kundur_run):
     log = read_log([cwd / f for f in s["mcap"]])       # the run's segment files
     expected = ({wire.meas_key(run, i) for i in range(1, 5)}
                 | {wire.setpoint_key(run, i) for i in range(1, 5)} | {wire.status_key(run)})
-    assert set(log.topics()) == expected | {wire.config_key(run)}
-    assert s["messages"] == 9 * n + 1
+    assert set(log.topics()) == expected | {wire.config_key(run), wire.event_key(run)}
+    assert s["messages"] == 9 * n + 1 + 2          # the config; the fault and its clearing as they happen
     config = [m for _t, kind, m in decoded(log, run=run, on_error="raise") if kind == "config"]
     assert len(config) == 1
     from topology.for_case import graph_for
@@ -87,7 +87,7 @@ def test_replay_report_export_read_the_log(kundur_run, tmp_path):
     assert rep["stable"] == s["stable"]
     r = dess("export", mcap, "--out", tmp_path / "exp", cwd=cwd)
     assert r.returncode == 0, r.stderr
-    assert len(list((tmp_path / "exp").rglob("*.csv"))) == 9 + 1     # a CSV per topic
+    assert len(list((tmp_path / "exp").rglob("*.csv"))) == 9 + 1 + 1     # a CSV per topic (the plant/event one too)
 
 
 def _one_line(r, contains):
