@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import shlex
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from dess.config.errors import UsageError
 from dess.config.numbers import integer, number
@@ -70,16 +70,26 @@ def branch_text(item) -> str:
     return f"{int(item[0])}-{int(item[1])}" + (f":{item[2]}" if len(item) > 2 else "")
 
 
+def _text(k, v):
+    if not isinstance(v, str) or not v:
+        raise UsageError(f"{k} must be text, got {v!r}")
+    return v
+
+
+def _value(k, v):
+    """A `set` value: a finite number or text (checked against the field by ``settable``)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)) or (isinstance(v, float) and not math.isfinite(v)):
+        raise UsageError(f"{k} must be a finite number or text, got {v!r}")
+    return v
+
+
 _VALUE = {
     "float": lambda k, v: number(k, v),
     "bus": lambda k, v: number(k, v, cast=integer, kind="a bus number"),
     "gen": lambda k, v: number(k, v, cast=integer, kind="a generator number (1..N)"),
     "branch": lambda k, v: _branch(v),
-    "text": lambda k, v: v if isinstance(v, str) and v else (_ for _ in ()).throw(
-        UsageError(f"{k} must be text, got {v!r}")),
-    "value": lambda k, v: v if isinstance(v, (int, float, str)) and not isinstance(v, bool) and (
-        not isinstance(v, float) or math.isfinite(v)) else (_ for _ in ()).throw(
-        UsageError(f"{k} must be a finite number or text, got {v!r}")),
+    "text": _text,
+    "value": _value,
 }
 
 
@@ -278,7 +288,7 @@ def settable(name: str, value, controller_params=()) -> None:
     """UsageError unless ``name`` may change during a run: limit_frac (a number >= 0) or a
     parameter of the scenario's controller (``controller_params``: its names, given by the
     caller that knows the controller, plant_server.case)."""
-    if name == "limit_frac":
+    if name in SETTABLE:                                    # limit_frac
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise UsageError(f"set limit_frac must be a number >= 0, got {value!r}")
         return
