@@ -98,8 +98,44 @@ def test_set_reaches_the_agents_at_its_time():
     assert np.all(np.abs(r.P_s[late]) <= lim * (1 + 1e-12))
     assert np.any(np.abs(r.P_s[~late]) > lim * 1.5)
     assert r.clipped == 0
+    assert np.array_equal(r.limit_k[late], np.tile(lim, (int(late.sum()), 1)))     # each step's limit kept
+    assert np.array_equal(r.limit_k[~late][0], 0.1 * np.abs(p.P_m_store))
+    assert simulate(Scenario(tf_s=1.0)).limit_k is None                          # no change: as before
     # a controller parameter: k_cp = 0 from 1 s (coop's law object gets the value)
     from dess.studies.simulate import make_agents
     a = make_agents(timeline("set t_s=1.0 field=k_cp value=0.0", tf_s=2.0), n_gen=10)[1]
     a.apply_set({"k_cp": 0.0})
     assert a.ctrl.law.k_cp == 0.0
+
+
+@pytest.mark.parametrize("model", ["classical", "detailed"])
+def test_gen_trip_at_t0_starts_from_the_equilibrium_before_it(model):
+    """An event at t = 0 changes the initial network, not the equilibrium the plant starts from."""
+    r = simulate(timeline("gen_trip t_s=0 gen=4", tf_s=0.2, model=model))
+    ref = make_plant(Scenario(tf_s=0.2, model=model, fault_bus=None, trip=[]))
+    assert np.array_equal(r.delta[0], ref.delta)          # the same initial state
+    assert np.all(r.P_e[1:, 3] == 0.0) and r.gen_out_s[3] == 0.0
+
+
+def test_islanding_by_an_event_is_reported_as_for_the_shorthand():
+    from dess.studies.experiments import cct
+    short = cct(Scenario(fault_bus=16, trip=[[16, 19]], tf_s=3.0))
+    tl = cct(timeline("fault t_s=0.5 bus=16", "clear t_s=0.6 bus=16", "open t_s=0.6 branch=16-19", tf_s=3.0))
+    assert short.status == tl.status == "islanded" and short.islands == tl.islands
+
+
+def test_set_reaches_a_plugin_law_at_its_time(monkeypatch):
+    """A plug-in (examples/controllers/mylaws.py:PConsensus) gets the new k_cp at 1 s: from then
+    on its command is -k_p d_omega_i alone (saturated), before it is not."""
+    from helpers import REPO
+    monkeypatch.syspath_prepend(str(REPO / "examples" / "controllers"))
+    sc = timeline("fault t_s=0.5 bus=17", "clear t_s=0.6 bus=17", "open t_s=0.6 branch=16-17",
+                  "set t_s=1.0 field=k_cp value=0.0", tf_s=2.0, controller="mylaws:PConsensus")
+    r = simulate(sc)
+    rows = np.searchsorted(r.t, r.t_k - 1e-12)
+    w = r.d_omega[rows]
+    lim = r.limit_pu[None, :]
+    local = np.clip(-0.2653 * w, -lim, lim)
+    late = r.t_k >= 1.0 - 1e-9
+    assert np.allclose(r.P_s[late], local[late], rtol=0, atol=1e-12)
+    assert not np.allclose(r.P_s[~late & (r.t_k > 0.6)], local[~late & (r.t_k > 0.6)], rtol=0, atol=1e-6)
