@@ -144,22 +144,38 @@ def write_outputs(out_dir, res, summary: dict, figure=None, warn=None) -> dict:
     buf = io.BytesIO()
     np.savez(buf, t=res.t, delta=res.delta, d_omega=res.d_omega, P_e=res.P_e, t_k=res.t_k,
              P_s=res.P_s, limit_pu=res.limit_pu)
-    tmp = out / f".trajectory.npz.tmp{os.getpid()}"
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, out / "trajectory.npz")
+    from dess.config.files import atomic_write_bytes
+    from dess.runtime.process import DiskFull, is_disk_full
     files = {"summary": str(out / "summary.json"), "trajectory": str(out / "trajectory.npz")}
-    if figure is not None:
+    full = None
+    try:                            # atomic: no temporary file left if it fails
+        atomic_write_bytes(out / "trajectory.npz", buf.getvalue())
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        full = DiskFull("trajectory.npz not written", e)
+        files["trajectory"] = None
+        summary.update(complete=False, error=str(full))
+    if figure is not None and full is None:
         figpath = out / "fig4.png"
+        tmpfig = out / f".fig4.tmp{os.getpid()}.png"
         try:
-            tmpfig = out / f".fig4.tmp{os.getpid()}.png"
             figure(res, tmpfig)
             os.replace(tmpfig, figpath)
             files["fig4"] = str(figpath)
         except Exception as e:      # a plot must never lose the run
+            tmpfig.unlink(missing_ok=True)
             if warn is not None:
                 warn("fig4", f"fig4.png not written: {type(e).__name__}: {e}")
     summary["files"] = files
-    atomic_write_json(out / "summary.json", summary)
+    try:
+        atomic_write_json(out / "summary.json", summary)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        raise DiskFull("summary.json not written", e) from None
+    if full is not None:            # the summary says it; the process ends with one line
+        raise full
     return summary
 
 

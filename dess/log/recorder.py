@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 from dess.config.errors import UsageError
 from dess.runtime import intake
+from dess.runtime.process import DISK_FULL, DiskFull, is_disk_full
 from dess.log.writer import (SEGMENT_S, McapRecorder, SCENARIO_RECORD, SegmentedRecorder,
                              config_metadata, normalize_metadata)
 
@@ -167,6 +168,7 @@ class _Recorder:
         # (counted), and nothing real is dropped without being counted
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.shed = 0
+        self.disk_full = ""                    # set when a write found no space: it stops
         self.oversized = self.oversized_bytes = 0   # payloads over MAX_PAYLOAD: stubs written
         self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
@@ -222,6 +224,10 @@ class _Recorder:
             n += 1
             try:
                 self._one(sample, wire, q.qsize() > SHED_BACKLOG)
+            except OSError as e:
+                if is_disk_full(e):          # the one thing that stops it: nowhere to write
+                    raise DiskFull(f"cannot write {self.out.parent}", e) from None
+                self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
             except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
                 self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
         return n
@@ -298,6 +304,18 @@ class _Recorder:
         return out
 
     def serve(self) -> None:
+        try:
+            self._serve()
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            self.disk_full = str(DiskFull(f"cannot write {self.out.parent}", e))
+        except DiskFull as e:
+            self.disk_full = str(e)
+        if self.disk_full:
+            self.why = DISK_FULL
+
+    def _serve(self) -> None:
         o, stop = self.opts, self.stop
         t_start = time.monotonic()
         while not stop:
@@ -342,6 +360,8 @@ class _Recorder:
         counts["config"] = ("given" if SCENARIO_RECORD in self.meta
                             else self.config_from or "not received")
         lost = self.lost()
+        if self.disk_full:
+            counts["disk_full"] = self.disk_full
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
         counts["oversized"] = {"messages": self.oversized, "bytes": self.oversized_bytes}
@@ -371,10 +391,19 @@ class _Recorder:
                              f"--metadata-json)\n")
         from dess.log.segments import join_segments
         end = {k: v if isinstance(v, str) else json.dumps(v) for k, v in counts.items()}
-        if isinstance(self.rec, SegmentedRecorder):     # one file after a clean close
-            self.rec.close(end_metadata=end, join=join_segments)
-        else:
-            self.rec.close(end_metadata=end)
+        try:
+            if self.disk_full:                  # no space to finish a file: the closed
+                self.rec.abandon()              # segments stay (dess recover joins them)
+            elif isinstance(self.rec, SegmentedRecorder):     # one file after a clean close
+                self.rec.close(end_metadata=end, join=join_segments)
+            else:
+                self.rec.close(end_metadata=end)
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            self.disk_full = self.disk_full or str(DiskFull(f"cannot finish {self.out}", e))
+            counts["disk_full"] = self.disk_full
+            self.rec.abandon()
         counts["files"] = [str(f) for f in getattr(self.rec, "files", [self.out])]
         if getattr(self.rec, "join_error", ""):      # the segments stay: dess recover joins them
             counts["join_error"] = self.rec.join_error
@@ -420,4 +449,7 @@ def record_main(opts: RecorderOptions, stop_event: threading.Event | None = None
         sys.stdout.write(json.dumps({"out": str(opts.out_path), **role.counts},
                                     sort_keys=True) + "\n")
         sys.stdout.flush()
+    if role.disk_full:                  # stopped, cleanly: one line, exit 1, never a restart
+        sys.stderr.write(f"dess: error: {role.disk_full}\n")
+        return 1
     return 0

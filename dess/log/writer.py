@@ -143,6 +143,9 @@ class McapRecorder:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
         except OSError as e:
+            from dess.runtime.process import is_disk_full
+            if is_disk_full(e):
+                raise                   # the recorder stops on it (dess.log.recorder)
             raise UsageError(f"cannot write {self.path}: {e.strerror or e}") from None
         self._writer = Writer(self._file, chunk_size=int(chunk_size),
                               compression=CompressionType.ZSTD)
@@ -250,6 +253,15 @@ class McapRecorder:
                 pass
         finally:
             self._file.close()
+
+    def abandon(self) -> None:
+        """Close the file without finishing it (no space left to write its summary): what was
+        flushed stays readable by dess's reader and ``dess recover``."""
+        self.closed = True
+        try:
+            self._file.close()
+        except OSError:
+            pass
 
     def __enter__(self) -> "McapRecorder":
         return self
@@ -403,6 +415,13 @@ class SegmentedRecorder:
                 self.files = [self.joined]
             except (OSError, UsageError) as e:
                 self.join_error = getattr(e, "strerror", None) or str(e)
+
+    def abandon(self) -> None:
+        """Close the open segment without finishing it (:meth:`McapRecorder.abandon`)."""
+        self.closed = True
+        if self._seg is not None:
+            self._seg.abandon()
+            self._seg = None
 
     def __enter__(self) -> "SegmentedRecorder":
         return self

@@ -20,6 +20,24 @@ class RuntimeFailure(Exception):
     """The run could not go on (agents missing, plant gone...). One line; exit code 1."""
 
 
+DISK_FULL = "disk full"          # the words a process's one-line error starts with
+
+
+def is_disk_full(e: BaseException) -> bool:
+    """An OSError of a full disk or of a file-size limit (``ulimit -f``: Python ignores
+    SIGXFSZ, so the write fails with EFBIG) or a quota."""
+    import errno
+    return isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+
+
+class DiskFull(RuntimeFailure):
+    """Writing the run's files failed for lack of space: ``disk full: <what>``."""
+
+    def __init__(self, what: str, e: OSError | None = None):
+        why = f" ({e.strerror or e})" if e is not None else ""
+        super().__init__(f"{DISK_FULL}: {what}{why}")
+
+
 class Warner:
     """Rate-limited one-line warnings on stderr: the first ``first`` of each kind, then
     every ``every``-th."""

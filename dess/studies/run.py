@@ -33,7 +33,7 @@ from pathlib import Path
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
-from dess.runtime.process import StopFlag
+from dess.runtime.process import DISK_FULL, StopFlag, is_disk_full
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
 from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
                                      RECORDER_STOPPED_S, RecorderWatch, failure_summary,
@@ -326,6 +326,9 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
             # (the launcher can miss it: paused past its session's lease, its queue full)
         if not progress.done and stopped_for(rec, since, rec_limit):
             rec_stopped = True
+        if rec.poll() is not None and rec.last_line().startswith(DISK_FULL):
+            recw.repair()                # no space: stop the run cleanly, never a restart loop
+            return f"recorder: {rec.last_line()}", 1
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
                 recw.repair()
@@ -412,14 +415,37 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
         error = f"recorder {rec.cause()}"
     if error:
         summary["error"] = error
-    atomic_write_json(out / "summary.json", summary)
+    elif str(summary.get("error", "")).startswith(DISK_FULL):     # the plant's outputs
+        error = f"plant: {summary['error']}"
+    if summary.get("recorder_join_error"):
+        summary["complete"] = False
+        error = error or f"the log's segments could not be joined into run.mcap: " \
+                         f"{summary['recorder_join_error']} (they stay: dess recover)"
+    try:
+        atomic_write_json(out / "summary.json", summary)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        error = error or f"{DISK_FULL}: summary.json not written ({e.strerror})"
     if error:
         return summary, error, 1
     return summary, None, 0 if summary.get("complete") else 1
 
 
 def launch(o: LaunchOptions) -> int:
-    """``dess run``: the whole distributed run (see the module docstring); the exit code."""
+    """``dess run``: the whole distributed run (see the module docstring); the exit code. No
+    space for the run's own files (its folder, access files): one line, exit 1."""
+    try:
+        return _launch(o)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        where = e.filename or f"the run's files under {o.logs}/"
+        sys.stderr.write(f"dess: error: {DISK_FULL}: cannot write {where} ({e.strerror})\n")
+        return 1
+
+
+def _launch(o: LaunchOptions) -> int:
     from plant_server.options import run_record
     from plant_server.report import one_line
     t_start = time.monotonic()

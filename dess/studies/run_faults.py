@@ -221,6 +221,8 @@ def log_part(out: Path, recw: RecorderWatch | None) -> dict:
         "recorder_not_written": counts.get("not_written"),
         "recorder_unread": counts.get("unread"),
         "recorder_oversized": counts.get("oversized"),   # payloads logged as a stub
+        "recorder_join_error": counts.get("join_error"),
+        "recorder_disk_full": counts.get("disk_full"),
         "recorder_not_written_by_kind": counts.get("not_written_by_kind"),
         "recorder_unread_by_kind": counts.get("unread_by_kind"),
     }

@@ -464,8 +464,11 @@ def test_hand_started_log_holds_the_scenario(hand_run):
     assert run["run"] == "hand1" and run["mode"] == "lockstep"
     assert run["agents"] == list(range(1, 11)) and run["hub"].startswith("tcp/127.0.0.1:")
     assert log.metadata["dess.plant.versions"]["dess"]
-    assert log.metadata["dess.recording.end"]["config"] == "message"
-    assert counts["config"] == "message" and counts["by_kind"]["config"] == 1
+    # heard on the subscription or asked for (the plant's queryable is up long before its put,
+    # which waits for the ten agents): either way the plant's own configuration
+    assert log.metadata["dess.recording.end"]["config"] in ("message", "query")
+    assert counts["config"] == log.metadata["dess.recording.end"]["config"]
+    assert counts["by_kind"]["config"] == 1
     assert "warning" not in r_err
     # the config message itself is in the log, on its own channel, and decodes
     cfg = [m for t, _k, m in decoded(log) if t == wire.config_key("hand1")]
