@@ -181,10 +181,34 @@ def client_config(role: str, password: str, connect, tls_dir: Path | None = None
             "transport": tr}
 
 
+# per-identity limits at the hub (each key below is put by one identity only, by the ACL, and
+# Zenoh's interceptors act per incoming key): what one authorised client can make the hub pass on
+RATE_HZ = 1000.0                 # puts/s on each of its keys (lockstep: above any step rate here)
+LINKS_RATE_HZ = 50.0             # link-change requests/s (dess links set)
+SIZE_LIMIT = 64 * 1024 + 4096    # bytes: wire.MAX_PAYLOAD and room for the message's framing
+
+
+def limits(run: str, ids, rate_hz: float = RATE_HZ) -> dict:
+    """The hub's ``downsampling`` (a rate limit per key of each client: a flood from one
+    authorised agent reaches nobody faster than ``rate_hz``) and ``low_pass_filter`` (no put
+    over SIZE_LIMIT passes the hub: a 10-MB payload reaches neither the plant nor the log)."""
+    d = f"dess/{run}"
+    rules = [{"key_expr": f"{d}/agent/{i}/{what}", "freq": float(rate_hz)}
+             for i in ids for what in ("setpoint", "used")]
+    rules += [{"key_expr": f"{d}/recorder/ack", "freq": float(rate_hz)},
+              {"key_expr": f"{d}/ctl/links", "freq": LINKS_RATE_HZ}]
+    return {"downsampling": [{"id": "dess-rate", "flows": ["ingress"], "messages": ["put"],
+                              "rules": rules}],
+            "low_pass_filter": [{"id": "dess-size", "flows": ["ingress"],
+                                 "messages": ["put", "reply"], "key_exprs": [f"{d}/**"],
+                                 "size_limit": SIZE_LIMIT}]}
+
+
 def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path,
-               tls_dir: Path | None = None) -> dict:
-    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL;
-    ``tls_dir``: its certificate, and every client must show one of the run's CA (mTLS)."""
+               tls_dir: Path | None = None, rate_hz: float = RATE_HZ) -> dict:
+    """The hub's configuration: router mode, ``listen``, the user dictionary, the ACL, the
+    per-identity rate and size limits (:func:`limits`); ``tls_dir``: its certificate, and
+    every client must show one of the run's CA (mTLS)."""
     tr = {"auth": {"usrpwd": {"user": HUB_USER, "password": creds[HUB_USER],
                               "dictionary_file": str(dictionary)}}}
     if tls_dir is not None:
@@ -195,7 +219,8 @@ def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary:
     return {"mode": "router", "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
             "transport": tr,
-            "access_control": acl(run, ids, neighbours, tls=tls_dir is not None)}
+            "access_control": acl(run, ids, neighbours, tls=tls_dir is not None),
+            **limits(run, ids, rate_hz)}
 
 
 def _write_private(path: Path, text: str) -> None:
@@ -205,7 +230,7 @@ def _write_private(path: Path, text: str) -> None:
 
 def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen,
                      creds: dict | None = None, hub_dir=None, tls: bool = False,
-                     tls_hosts=None) -> dict[str, Path]:
+                     tls_hosts=None, rate_hz: float = RATE_HZ) -> dict[str, Path]:
     """Write the run's access files into ``out`` (created 0700): role -> path, with "hub"
     and "users" for the hub's configuration and its dictionary (``hub_dir``: ``out`` as
     the hub sees it, e.g. inside a container; default ``out`` itself). ``tls``: also the
@@ -234,7 +259,8 @@ def write_access_dir(out: Path, run: str, ids, neighbours: dict, connect, listen
                                             indent=2) + "\n")
     paths["hub"] = out / "hub.json5"
     _write_private(paths["hub"], json.dumps(
-        hub_config(run, ids, neighbours, creds, listen, dictionary, tls_dir), indent=2) + "\n")
+        hub_config(run, ids, neighbours, creds, listen, dictionary, tls_dir, rate_hz),
+        indent=2) + "\n")
     return paths
 
 

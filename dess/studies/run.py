@@ -285,10 +285,12 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     from dess.runtime import access
     neighbours = {i: g.neighbours(i) for i in g.ids}
     creds = access.new_credentials(g.ids)
+    # a key's rate limit at the hub: real time, 4 x its step rate; lockstep, RATE_HZ
+    rate = (4.0 * o.speed / o.scenario.Ts_s) if o.realtime else access.RATE_HZ
 
     def write(ep: str) -> list[str]:
         paths = access.write_access_dir(out / "access", run, g.ids, neighbours, [ep], [ep],
-                                        creds=creds, tls=o.tls)
+                                        creds=creds, tls=o.tls, rate_hz=rate)
         return ["--access", str(paths["hub"])]
     return write
 
