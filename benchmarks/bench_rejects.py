@@ -2,6 +2,11 @@
 at dess.runtime.wire.decode; prints rejects/s per kind and for the issue's messages.
 
     PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py
+    PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py --acl [PAIRS]
+
+``--acl``: the cost of counting the hub's ACL drops and refused sessions (on by default,
+dess.runtime.acl_log): lockstep ``dess run`` steps/s with and without ``--no-acl-count``,
+alternated PAIRS times (default 3), medians.
 """
 from __future__ import annotations
 
@@ -56,5 +61,28 @@ def main(n: int = 100_000) -> None:
           f"decodes/s")
 
 
+def acl_cost(pairs: int = 3, tf: str = "20") -> None:
+    import json
+    import statistics
+    import subprocess
+    import tempfile
+    rates: dict[str, list[float]] = {"counted": [], "not counted": []}
+    with tempfile.TemporaryDirectory() as d:
+        for n in range(pairs):
+            for what, extra in (("counted", []), ("not counted", ["--no-acl-count"])):
+                r = subprocess.run([sys.executable, "-m", "dess.cli", "run", "--tf", tf, "--run",
+                                    f"b{n}{len(extra)}", "--logs", d, "--no-fig", "--quiet",
+                                    "--json", *extra], capture_output=True, text=True)
+                s = json.loads(r.stdout)
+                rates[what].append(s["steps_per_s"])
+                print(f"{what:12s} {s['steps_per_s']:7.1f} steps/s", flush=True)
+    a, b = (statistics.median(rates[k]) for k in ("counted", "not counted"))
+    print(f"median: counted {a:.1f}, not counted {b:.1f} steps/s: cost {100 * (1 - a / b):+.1f} %")
+
+
 if __name__ == "__main__":
-    main()
+    if "--acl" in sys.argv:
+        rest = [x for x in sys.argv[1:] if x != "--acl"]
+        acl_cost(int(rest[0]) if rest else 3)
+    else:
+        main()

@@ -44,7 +44,7 @@ class PlantOptions:
     out_dir: str | None = None          # default logs/<run>
     progress: bool = False
     ready_file: str | None = None
-    count_acl_drops: bool = False       # the hub's ACL drops from Zenoh's log (acl_log)
+    count_acl_drops: bool = True        # the hub's ACL drops and refused sessions (acl_log)
 
     def check(self) -> "PlantOptions":
         run_id_arg(self.run)

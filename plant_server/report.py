@@ -102,7 +102,7 @@ def summary(srv) -> dict:
         "scenario": srv.sc.to_dict(),
         "security": srv.security,       # what was enforced (a client plant: the hub's answer)
         # what the hub's ACL dropped, per identity (None: not counted, see acl_log)
-        "acl_drops": srv.acl_denials.summary() if srv.acl_denials is not None else None,
+        "acl_drops": srv.access_counts(),   # also refused sessions; a client plant: the hub's
         # lockstep: the steps that waited for a new recorder (k, t, wall_s, resumed)
         "recorder_pauses": srv.recorder.pauses,
         "recorder_ack_waits": srv.recorder.ack_waits,

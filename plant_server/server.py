@@ -173,6 +173,16 @@ class PlantServer:
         except Exception:                # a query whose session went away
             pass
 
+    def access_counts(self) -> dict | None:
+        """What the hub refused so far (ACL drops, refused sessions): counted here when this
+        plant is the hub, else the hub's answer (``dess router``); None if not counted."""
+        if self.acl_denials is not None:
+            return self.acl_denials.summary()
+        if self.security.get("enforced_by") == "the hub":
+            from dess.runtime.access import ask_hub_security
+            return (ask_hub_security(self.session, self.run, 1.0) or {}).get("denials")
+        return None
+
     def wake(self):
         self.q.put((_WAKE, None))
 
@@ -331,6 +341,10 @@ class PlantServer:
         msg = {"run": self.run, "k": k, "t": k * self.sc.Ts_s, "misses": gate.misses,
                "clips": clips_total, "done": done, "events": events, "dead": gate.dead(),
                "failsafe": sorted(gate.failsafe_set), "mode": self.opts.mode}
+        if done:                                   # the log's record of what was refused
+            acc = self.access_counts()
+            if acc is not None:
+                msg["access"] = acc
         if row0 is not None:
             # the integration rows of this step, from its start (the previous step's end)
             r1 = self.plant._row

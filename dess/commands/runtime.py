@@ -92,8 +92,10 @@ def _check_topology(sc):
     return graph_for(sc)
 
 
-ACL_DROPS_HELP = ("count what the hub's access control drops, per identity, from Zenoh's "
-                  "trace log (acl_drops in the summary; costs one log line per routed message)")
+ACL_DROPS_HELP = ("count what the hub's access control drops, per identity, and the sessions "
+                  "it refuses, from Zenoh's log (acl_drops in the summary and the log): the "
+                  "default; kept for older scripts")
+NO_ACL_COUNT_HELP = "do not count the hub's ACL drops and refused sessions"
 
 
 # ---------------------------------------------------------------------------- handlers
@@ -105,7 +107,7 @@ def _run_handler(args) -> int:
         failsafe=args.failsafe, failsafe_after=args.failsafe_after,
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
-        insecure=args.insecure, tls=args.tls, count_acl_drops=args.count_acl_drops,
+        insecure=args.insecure, tls=args.tls, count_acl_drops=not args.no_acl_count,
         rt_priority=args.rt_priority))
 
 
@@ -140,7 +142,7 @@ def _plant_handler(args) -> int:
                         realtime=args.realtime, speed=args.speed,
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
                         out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
-                        count_acl_drops=args.count_acl_drops)
+                        count_acl_drops=not args.no_acl_count)
     from dess.runtime.realtime import set_priority
     set_priority(args.rt_priority)            # before the session: Zenoh's threads inherit it
     try:
@@ -197,7 +199,7 @@ def _router_handler(args) -> int:
     t0 = time.monotonic()
     stop = StopFlag()
     denials = None
-    if args.count_acl_drops and t.access:
+    if not args.no_acl_count and t.access:
         from dess.runtime.acl_log import AclDenials
         denials = AclDenials().start()         # before the session opens
     session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
@@ -205,8 +207,9 @@ def _router_handler(args) -> int:
     try:
         sec = t.security
         from dess.runtime.access import hub_security_key, hub_security_reply
-        qbl = session.declare_queryable(hub_security_key("*"),    # what it enforces, any run
-                                        lambda q: hub_security_reply(q, sec))
+        qbl = session.declare_queryable(     # what it enforces and has refused, any run
+            hub_security_key("*"), lambda q: hub_security_reply(
+                q, {**sec, **({"denials": denials.summary()} if denials is not None else {})}))
         how = ("WITHOUT authentication (--insecure)" if sec["insecure"] else
                f"authentication {'on' if sec['dictionary'] else 'OFF'}, access control "
                f"{'on' if sec['acl'] else 'OFF'}")
@@ -260,6 +263,7 @@ def register(subparsers) -> None:
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "
                         "them, each to its own keys); the summary says so")
     p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
+    p.add_argument("--no-acl-count", action="store_true", help=NO_ACL_COUNT_HELP)
     p.add_argument("--tls", action="store_true",
                    help="the hub on tls/127.0.0.1:PORT with per-run certificates (a CA, the "
                         "hub's, one per identity: mutual TLS) in logs/<run>/access/tls/")
@@ -275,6 +279,7 @@ def register(subparsers) -> None:
     _add_zenoh(p)
     _add_timing(p)
     p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP)
+    p.add_argument("--no-acl-count", action="store_true", help=NO_ACL_COUNT_HELP)
     p.add_argument("--wait-recorder", action="store_true",
                    help="also wait for the recorder's liveliness token before starting; in lockstep "
                         "also before a step while it is gone (a restarted recorder; at most 30 s)")
@@ -326,6 +331,7 @@ def register(subparsers) -> None:
                    help="write this file once listening")
     p.add_argument("--count-acl-drops", action="store_true", help=ACL_DROPS_HELP + "; printed "
                    "on stderr at exit")
+    p.add_argument("--no-acl-count", action="store_true", help=NO_ACL_COUNT_HELP)
     p.add_argument("--duration", type=positive_float("duration"), default=None, metavar="S",
                    help="exit after S seconds (default: run until SIGINT/SIGTERM)")
     p.set_defaults(func=_router_handler)

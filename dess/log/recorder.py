@@ -169,6 +169,7 @@ class _Recorder:
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.shed = 0
         self.disk_full = ""                    # set when a write found no space: it stops
+        self.access = None                     # the plant's final status: what was refused
         self.oversized = self.oversized_bytes = 0   # payloads over MAX_PAYLOAD: stubs written
         self.shed_by: Counter[str] = Counter()     # kind of key -> rejected messages shed
         self.sub = session.declare_subscriber(
@@ -259,6 +260,8 @@ class _Recorder:
         if (kind == "meas" or kind == "status") \
                 and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])
+        if kind == "status" and key == self.status_key and m["done"] and "access" in m:
+            self.access = m["access"]           # what the hub refused: into the log's end
         if kind == "status" and key == self.status_key \
                 and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
             if m["k"] > self.k_written:
@@ -362,6 +365,7 @@ class _Recorder:
         lost = self.lost()
         if self.disk_full:
             counts["disk_full"] = self.disk_full
+        counts["access"] = self.access          # the hub's ACL drops, refused sessions
         counts["rejected"] = self.rejections.as_dict()
         counts["not_written"] = self.shed          # rejected during a flood: counted only
         counts["oversized"] = {"messages": self.oversized, "bytes": self.oversized_bytes}

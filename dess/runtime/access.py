@@ -102,7 +102,7 @@ def ask_hub_security(session, run: str, timeout_s: float = 2.0) -> dict | None:
                 d = json.loads(r.ok.payload.to_bytes())
                 if isinstance(d, dict):
                     return {k: d[k] for k in ("auth", "acl", "tls", "mtls", "insecure",
-                                              "dictionary", "hub") if k in d}
+                                              "dictionary", "hub", "denials") if k in d}
     except Exception:                  # noqa: BLE001 - no answer is an answer
         pass
     return None

@@ -18,8 +18,16 @@ attributed to the last decision line of the same Zenoh thread (identity from
 ``Username(...)``, or from its zid seen on an earlier line) and its action and flow. Lines of
 other targets (a user's own ``RUST_LOG``) are passed on to the real stdout.
 
-The cost: one formatted log line per message the hub routes (allowed ones too), so it is on
-only where asked for (``--count-acl-drops``); ``benchmarks/bench_runtime.py`` measures it.
+Refused sessions (a wrong password, an unknown user, no credentials) are logged at DEBUG by
+``zenoh_transport::unicast::establishment::accept`` (``UsrPwd extension - Recv OpenSyn.
+Invalid password.``, ``... Invalid user.``, ``Recv InitSyn. Expected extension.``): once per
+attempt, so that target is on too and each such line counts one refused session, by reason.
+
+The cost: Zenoh formats one trace line per message the hub routes (allowed ones too, in its
+own threads); the allowed decisions - nearly every line - are thrown away by a ``grep -v``
+child process between the pipe and Python, so Python's reader (and the GIL the plant's loop
+needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
+in every hub with access control (``benchmarks/bench_rejects.py --acl`` measures it).
 """
 from __future__ import annotations
 
@@ -30,6 +38,9 @@ import sys
 import threading
 
 TARGET = "zenoh::net::routing::interceptor"
+SESSIONS = "zenoh_transport::unicast::establishment::accept"
+ALLOWED = " is authorized to "            # an allowed decision: the bulk, filtered out in C
+_REFUSED = re.compile(rb"UsrPwd extension - (.*?)(?: at /|$)")
 _ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 _THREAD = re.compile(rb"ThreadId\((\d+)\)")
 _DECISION = re.compile(rb"(?:Using cached result: )?([0-9a-f]+)(?: on (\S+))? is unauthorized "
@@ -45,6 +56,9 @@ class AclDenials:
         self.by_identity: collections.Counter = collections.Counter()
         self.by_action: collections.Counter = collections.Counter()
         self.lines = 0
+        self.refused = 0                              # sessions the hub refused
+        self.refused_by: collections.Counter = collections.Counter()
+        self._filter = None
         self._user_of: dict[bytes, str] = {}
         self._last: dict[bytes, tuple] = {}          # Zenoh thread -> its last denial
         self._thread = None
@@ -52,16 +66,27 @@ class AclDenials:
 
     def start(self) -> "AclDenials":
         """Before the hub's session opens (Zenoh's log is set up once per process)."""
+        import shutil
+        import subprocess
         import zenoh
         r, w = os.pipe()
         real = os.dup(1)
         sys.stdout.flush()
+        grep = shutil.which("grep")
+        if grep:                        # the allowed decisions never reach Python
+            self._filter = subprocess.Popen(
+                [grep, "--line-buffered", "-avF", ALLOWED], stdin=subprocess.PIPE, stdout=w,
+                stderr=subprocess.DEVNULL, close_fds=True, start_new_session=True)
+            os.close(w)
+            w = os.dup(self._filter.stdin.fileno())
+            self._filter.stdin.close()
         os.dup2(w, 1)
         os.close(w)
         self._out = real
         sys.stdout = os.fdopen(os.dup(real), "w", buffering=1)   # print() as before
         user = os.environ.get("RUST_LOG")
-        os.environ["RUST_LOG"] = f"{user},{TARGET}=trace" if user else f"{TARGET}=trace"
+        mine = f"{TARGET}=trace,{SESSIONS}=debug"
+        os.environ["RUST_LOG"] = f"{user},{mine}" if user else mine
         zenoh.init_log_from_env_or("error")
         self._thread = threading.Thread(target=self._read, args=(r,), name="acl-log",
                                         daemon=True)
@@ -85,6 +110,12 @@ class AclDenials:
     def feed(self, line: bytes) -> None:
         """One line of Zenoh's log."""
         self.lines += 1
+        if SESSIONS.encode() in line:
+            m = _REFUSED.search(_ANSI.sub(b"", line))
+            if m:                                       # a session the hub refused
+                self.refused += 1
+                self.refused_by[m.group(1).decode(errors="replace").strip()] += 1
+            return
         if TARGET.encode() not in line:
             if self._out is not None:                  # someone else's log: pass it on
                 os.write(self._out, line + b"\n")
@@ -114,4 +145,6 @@ class AclDenials:
 
     def summary(self) -> dict:
         return {"total": self.total, "by_identity": dict(sorted(self.by_identity.items())),
-                "by_action": dict(sorted(self.by_action.items()))}
+                "by_action": dict(sorted(self.by_action.items())),
+                "refused_sessions": self.refused,
+                "refused_by_reason": dict(sorted(self.refused_by.items()))}

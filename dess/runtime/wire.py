@@ -251,6 +251,10 @@ FIELDS: dict[str, list[tuple]] = {
          "[t_k, t_(k+1)], rad"),
         ("d_omega_max", "float", False, 0.0, MAX_D_OMEGA,
          "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
+        ("access", "map", False, None, None,
+         "on the final status: what the hub's access control refused during the run - total "
+         "ACL drops, by_identity, by_action, refused_sessions, refused_by_reason (absent: not "
+         "counted)"),
     ],
     "links": _COMMON + [
         ("changes", "maplist", False, None, None,

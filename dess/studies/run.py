@@ -59,7 +59,7 @@ class LaunchOptions:
     external: tuple = ()                # agent ids left to processes started by the user
     insecure: bool = False              # no authentication / access control (explicit)
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
-    count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
+    count_acl_drops: bool = True        # the plant (hub) counts ACL drops, refused sessions
     rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
 
 
@@ -246,8 +246,8 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args += ["--deadline-ms", repr(o.deadline_ms)]
     if not o.fig:
         args.append("--no-fig")
-    if o.count_acl_drops:
-        args.append("--count-acl-drops")
+    if not o.count_acl_drops:
+        args.append("--no-acl-count")
     if o.rt_priority is not None:
         args += ["--rt-priority", str(o.rt_priority)]
     return args

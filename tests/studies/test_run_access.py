@@ -3,7 +3,8 @@ with a wrong password (refused), and with another agent's credentials (agent 4's
 setpoints for agent 3, forged ``done`` statuses, forged link changes and a forged liveliness
 token for agent 3 are dropped by the hub's access control; it cannot read what agent 4 may not
 read). The run finishes, its trajectory equals ``dess simulate``, ``replay --verify`` passes,
-nothing forged is in the log, and the hub counted what its ACL dropped, per identity."""
+nothing forged is in the log, and the hub counted (by default) what its ACL dropped, per
+identity, and the sessions it refused - in the summary and in the log's end record."""
 from __future__ import annotations
 
 import json
@@ -47,8 +48,7 @@ def test_attacks_on_a_real_run(tmp_path):
     run = "atk1"
     # agent 10 is started by this test (with its own access file) once the attacker is in:
     # the plant waits for it, so the attacks cannot miss the run however fast lockstep goes
-    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10",
-               "--count-acl-drops")
+    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10")
     hub, _plant, _rec, _agents = L.pids()
     acc = tmp_path / "logs" / run / "access"
     roles = {"plant", "recorder", "links", *(f"agent-{i}" for i in range(1, 11))}
@@ -124,6 +124,10 @@ def test_attacks_on_a_real_run(tmp_path):
     assert drops["by_action"]["liveliness_token ingress"] == 2
     assert drops["by_action"]["declare_subscriber ingress"] == 3
     assert sent // 4 <= drops["by_action"]["put ingress"] <= sent
+    # counted by default (issue 20): the two sessions the hub refused, by reason
+    assert drops["refused_sessions"] == 2, drops
+    assert set(drops["refused_by_reason"]) == {"Recv InitSyn. Expected extension.",
+                                               "Recv OpenSyn. Invalid password."}
     assert seen["own"] > 0                   # the session worked: its own measurements came
     assert seen["status"] == seen["meas3"] == 0      # nothing it may not read ...
     assert seen["keys"] <= may_read, seen["keys"] - may_read
@@ -137,6 +141,10 @@ def test_attacks_on_a_real_run(tmp_path):
 
     log = read_log(out / "run.mcap")
     assert log.complete and len(log.messages) == summary["messages"]
+    # the log says it was attacked: what the hub had refused by the plant's final status
+    acc = json.loads(log.metadata["dess.recording.end"]["access"])
+    assert acc["refused_sessions"] == 2 and 0 < acc["total"] <= drops["total"]
+    assert set(acc["by_identity"]) == {"agent-4"}
     msgs = list(decoded(log, run=run, on_error="none"))
     assert all(m is not None for _t, _k, m in msgs)         # nothing but well-formed messages
     kinds = [k for _t, k, _m in msgs]
