@@ -208,8 +208,9 @@ def test_router_counts_acl_drops(tmp_path):
     try:
         assert _wait(ready.is_file, timeout=20)
         a4 = TransportOptions(access=str(tmp_path / "a" / "agent-4.json5")).open()
-        for _ in range(5):
+        for _ in range(5):      # spaced: the hub passes at most RATE_HZ puts/s on a key
             a4.put(wire.setpoint_key(RUN, 3), b"forged")        # denied: 5 drops
+            time.sleep(3 / access.RATE_HZ)
         a4.put(wire.setpoint_key(RUN, 4), b"own")               # allowed
         t = a4.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))   # denied
         time.sleep(0.5)
