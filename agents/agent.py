@@ -514,6 +514,20 @@ def reconcile(own, opts: AgentOptions, config: dict):
     return plant
 
 
+def _config_graph(config: dict):
+    """The run's graph as the plant's config message carries it (its links: no topology file
+    needed on this host), None if it left them out (a very large graph)."""
+    g = config.get("graph")
+    if not isinstance(g, dict) or not isinstance(g.get("links"), list):
+        return None
+    from topology.graph import graph_from_dict
+    try:
+        return graph_from_dict({"name": g.get("name", "config"), "agents": g.get("agents"),
+                                "links": g["links"], "two_way": False}, "the plant's graph")
+    except UsageError:
+        return None
+
+
 def agent_graph(sc, opts: AgentOptions):
     """The run's graph: ``opts.graph`` (a file: no numpy), else the scenario's for its case."""
     if opts.graph:
@@ -534,8 +548,10 @@ def main(i, sc, opts: AgentOptions) -> int:
 
     def build(session, stop):
         # one run, one scenario: the plant's; what was given here must agree with it
-        run_sc = reconcile(sc, opts, plant_config(session, opts.run, opts.wait_plant_s, stop))
-        graph = g if opts.graph or run_sc == sc else agent_graph(run_sc, opts)
+        config = plant_config(session, opts.run, opts.wait_plant_s, stop)
+        run_sc = reconcile(sc, opts, config)
+        graph = g if opts.graph or run_sc == sc else _config_graph(config) or \
+            agent_graph(run_sc, opts)
         if i not in graph.ids:
             raise UsageError(f"agent {i} is not in the plant's case: graph {graph.name!r} "
                              f"has agents 1..{graph.n}")
