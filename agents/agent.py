@@ -38,9 +38,9 @@ is over. Callbacks only queue samples; one loop does the work:
   sender does can crash the agent.
 
 One run, one scenario: before anything else the agent asks the plant for ``plant/config``
-(:func:`plant_config`) and runs the plant's scenario; a field given to the agent explicitly (a
-flag, or a scenario file: all of them) that differs is refused with one line, exit 2
-(:func:`reconcile`), so an agent left at its defaults can never run another law than the
+(:func:`agents.run_config.plant_config`) and runs the plant's scenario; a field given to the
+agent explicitly (a flag, or a scenario file: all of them) that differs is refused with one
+line, exit 2 (:func:`agents.run_config.reconcile`), so an agent left at its defaults can never run another law than the
 plant's summary names.
 
 Liveliness token ``alive/agent/<i>`` tells the plant the agent is there; it disappears when
@@ -437,97 +437,6 @@ class Agent:
                    f"output held)" if self.core.faults else ""))
 
 
-CONFIG_ASK_EVERY_S = 0.25        # ask the plant for its configuration until it answers
-
-
-def plant_config(session, run: str, wait_s: float, stop=None) -> dict:
-    """The plant's ``plant/config`` of run ``run`` (asked for as a Zenoh query, again every
-    0.25 s, until ``wait_s``): the decoded message. RuntimeFailure if no plant answers."""
-    t_end = time.monotonic() + wait_s
-    key = wire.config_key(run)
-    bad = ""
-    while not stop:
-        try:
-            for r in session.get(key, timeout=CONFIG_ASK_EVERY_S * 4):
-                if r.ok is None:
-                    continue
-                try:
-                    return wire.decode("config", r.ok.payload.to_bytes(), run=run)
-                except wire.WireError as e:
-                    bad = f" (a reply was rejected: {e})"
-        except Exception:              # noqa: BLE001 - a session still connecting: ask again
-            pass
-        if time.monotonic() >= t_end:
-            break
-        time.sleep(CONFIG_ASK_EVERY_S)
-    if stop:
-        raise RuntimeFailure("interrupted while asking the plant for its configuration")
-    raise RuntimeFailure(f"no plant configuration for run {run} after {wait_s:g} s{bad}")
-
-
-def _same(a, b) -> bool:
-    if a == b:
-        return True
-    if isinstance(a, str) and isinstance(b, str) and a and b:     # a path given relative
-        from pathlib import Path
-        try:
-            return Path(a).resolve() == Path(b).resolve()
-        except (OSError, ValueError):
-            return False
-    return False
-
-
-def _shown(v) -> str:
-    text = repr(v)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def reconcile(own, opts: AgentOptions, config: dict):
-    """The scenario agent processes run: the plant's (``config["scenario"]``). What the user
-    gave the agent explicitly (``opts.explicit`` flags, or a scenario file: every field) must
-    be the same there: UsageError (one line) naming the first field that differs."""
-    from dess.config.scenario import PARAMS, Scenario
-    try:
-        plant = Scenario.from_dict(config["scenario"])
-    except (UsageError, TypeError, ValueError, KeyError) as e:
-        raise UsageError(f"the plant's configuration of run {opts.run} holds no valid "
-                         f"scenario: {e}") from None
-    names = list(PARAMS) if opts.scenario_file else list(opts.explicit)
-    for name in names:
-        a, b = getattr(own, name), getattr(plant, name)
-        if name == "params":            # --param k=v: those keys only
-            keys = sorted(a) if not opts.scenario_file else sorted(set(a) | set(b))
-            diff = [k for k in keys if not _same(a.get(k), b.get(k))]
-            if not diff:
-                continue
-            a, b, name = a.get(diff[0]), b.get(diff[0]), f"param {diff[0]}"
-        elif _same(a, b):
-            continue
-        flag = PARAMS[name].flag if name in PARAMS else None
-        given = (f"scenario file {opts.scenario_file} has {name} = {_shown(a)}"
-                 if opts.scenario_file else f"{flag or name} {_shown(a)} given")
-        raise UsageError(f"{given}, but the plant of run {opts.run} runs {name} = {_shown(b)}: "
-                         f"leave it out (an agent takes the plant's scenario) or start the "
-                         f"plant with it")
-    from agents.plugins import check
-    check(plant)                         # the plant's law loads here too (one line if not)
-    return plant
-
-
-def _config_graph(config: dict):
-    """The run's graph as the plant's config message carries it (its links: no topology file
-    needed on this host), None if it left them out (a very large graph)."""
-    g = config.get("graph")
-    if not isinstance(g, dict) or not isinstance(g.get("links"), list):
-        return None
-    from topology.graph import graph_from_dict
-    try:
-        return graph_from_dict({"name": g.get("name", "config"), "agents": g.get("agents"),
-                                "links": g["links"], "two_way": False}, "the plant's graph")
-    except UsageError:
-        return None
-
-
 def agent_graph(sc, opts: AgentOptions):
     """The run's graph: ``opts.graph`` (a file: no numpy), else the scenario's for its case."""
     if opts.graph:
@@ -546,11 +455,13 @@ def main(i, sc, opts: AgentOptions) -> int:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents "
                          f"1..{g.n}")
 
+    from agents.run_config import config_graph, plant_config, reconcile
+
     def build(session, stop):
         # one run, one scenario: the plant's; what was given here must agree with it
         config = plant_config(session, opts.run, opts.wait_plant_s, stop)
         run_sc = reconcile(sc, opts, config)
-        graph = g if opts.graph or run_sc == sc else _config_graph(config) or \
+        graph = g if opts.graph or run_sc == sc else config_graph(config) or \
             agent_graph(run_sc, opts)
         if i not in graph.ids:
             raise UsageError(f"agent {i} is not in the plant's case: graph {graph.name!r} "

@@ -357,6 +357,9 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
         time.sleep(0.02)
 
 
+JOIN_S_PER_STEP = 0.004         # the launcher's wait for the recorder's join, per plant step
+
+
 def _saw_done(rec: Child) -> bool:
     """The recorder's counts line says it stopped at the plant's final status."""
     from dess.studies.run_faults import _recorder_counts
@@ -372,10 +375,13 @@ def _agent_why(out: Path, i: int) -> str:
 
 
 def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
-            t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
+            t_start: float, external=(), insecure: bool = False,
+            n_steps: int = 0) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
     (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
-    sup.wait_exit([recw.child], 10.0)   # stops by itself after the final status
+    # it stops by itself after the final status, once it has joined its segments into one
+    # file (measured: about 4 s for 3000 steps on a loaded host): time for that
+    sup.wait_exit([recw.child], 10.0 + JOIN_S_PER_STEP * n_steps)
     sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
     rec_stuck = recw.child.poll() is None and recw.child.cause()
     sup.teardown(plant_grace=1.0, agent_grace=5.0, recorder_grace=5.0)   # time to clean up
@@ -497,7 +503,7 @@ def _launch(o: LaunchOptions) -> int:
                                o.realtime)
         if error is None:
             summary, error, rc = _finish(sup, plant, recw, ids, ep, out, t_start, o.external,
-                                          o.insecure)
+                                          o.insecure, sc.n_steps)
             finished = True
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
