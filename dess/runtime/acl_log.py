@@ -56,6 +56,7 @@ class AclDenials:
         self.by_identity: collections.Counter = collections.Counter()
         self.by_action: collections.Counter = collections.Counter()
         self.lines = 0
+        self.withheld: collections.Counter = collections.Counter()   # egress, by action
         self.refused = 0                              # sessions the hub refused
         self.refused_by: collections.Counter = collections.Counter()
         self._filter = None
@@ -127,6 +128,9 @@ class AclDenials:
         th = th.group(1) if th else b""
         if b"Msg intercepted" in line:
             who, action = self._last.get(th, ("unknown", "unknown"))
+            if action.endswith(" egress"):      # the hub withholding (e.g. another's
+                self.withheld[action] += 1      # declaration): not an attempt of the client
+                return
             self.total += 1
             self.by_identity[who] += 1
             self.by_action[action] += 1
@@ -146,5 +150,6 @@ class AclDenials:
     def summary(self) -> dict:
         return {"total": self.total, "by_identity": dict(sorted(self.by_identity.items())),
                 "by_action": dict(sorted(self.by_action.items())),
+                "withheld_egress": dict(sorted(self.withheld.items())),
                 "refused_sessions": self.refused,
                 "refused_by_reason": dict(sorted(self.refused_by.items()))}

@@ -57,3 +57,38 @@ def test_lockstep_waits_for_a_stopped_recorder(tmp_path):
         n[t] = n.get(t, 0) + 1
     assert all(n[wire.meas_key(run, i)] == 600 for i in range(1, 11))
     assert all(n[wire.setpoint_key(run, i)] == 600 for i in range(1, 11))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_launcher_sigstop_adds_no_false_entries(tmp_path):
+    """The launcher SIGSTOPped past its session's lease (it misses the plant's final status)
+    and continued after the recorder's normal exit, while the plant still draws fig4.png:
+    no recorder "restart" and no agent "failsafe" notes for agents that left at the end
+    (before: a restart and ten such notes, the new recorder failing on the gone hub)."""
+    L = Launch(tmp_path, "ls1", "--tf", "10")          # with fig4 (the plant exits last)
+    pid = L.pids()
+    L.wait_for(r"step \d+/300", 60)
+    os.kill(L.proc.pid, signal.SIGSTOP)
+    t0 = time.monotonic()
+    try:
+        while _alive(pid["recorder"]) and time.monotonic() - t0 < 120:
+            time.sleep(0.002)
+        os.kill(pid["plant"], signal.SIGSTOP)      # hold the plant in its outputs (fig4)
+        while time.monotonic() - t0 < 11.0:            # past the 10-s lease of its session
+            time.sleep(0.01)
+    finally:
+        os.kill(L.proc.pid, signal.SIGCONT)
+        time.sleep(1.0)                                # the launcher sees the plant alive
+        os.kill(pid["plant"], signal.SIGCONT)
+    rc = L.finish(120)
+    s = json.loads(L.stdout)
+    assert rc == 0, "\n".join(L.lines)
+    assert not [l for l in L.lines if "restarted" in l or "failsafe" in l], L.lines
+    assert s["complete"] and s["recorder_restarts"] == [] and not s.get("process_failures")
