@@ -33,7 +33,7 @@ from pathlib import Path
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
-from dess.runtime.process import StopFlag
+from dess.runtime.process import DISK_FULL, StopFlag, is_disk_full
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
 from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
                                      RECORDER_STOPPED_S, RecorderWatch, failure_summary,
@@ -59,7 +59,7 @@ class LaunchOptions:
     external: tuple = ()                # agent ids left to processes started by the user
     insecure: bool = False              # no authentication / access control (explicit)
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
-    count_acl_drops: bool = False       # the plant (hub) counts its ACL drops
+    count_acl_drops: bool = True        # the plant (hub) counts ACL drops, refused sessions
     rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
     live_port: int | None = None        # --live: a Foxglove view of the run (dess view) on this port
     live_host: str = "127.0.0.1"
@@ -249,8 +249,8 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args += ["--deadline-ms", repr(o.deadline_ms)]
     if not o.fig:
         args.append("--no-fig")
-    if o.count_acl_drops:
-        args.append("--count-acl-drops")
+    if not o.count_acl_drops:
+        args.append("--no-acl-count")
     if o.rt_priority is not None:
         args += ["--rt-priority", str(o.rt_priority)]
     return args
@@ -309,10 +309,12 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
     from dess.runtime import access
     neighbours = {i: g.neighbours(i) for i in g.ids}
     creds = access.new_credentials(g.ids)
+    # a key's rate limit at the hub: real time, 4 x its step rate; lockstep, RATE_HZ
+    rate = (4.0 * o.speed / o.scenario.Ts_s) if o.realtime else access.RATE_HZ
 
     def write(ep: str) -> list[str]:
         paths = access.write_access_dir(out / "access", run, g.ids, neighbours, [ep], [ep],
-                                        creds=creds, tls=o.tls)
+                                        creds=creds, tls=o.tls, rate_hz=rate)
         return ["--access", str(paths["hub"])]
     return write
 
@@ -350,6 +352,9 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
             # (the launcher can miss it: paused past its session's lease, its queue full)
         if not progress.done and stopped_for(rec, since, rec_limit):
             rec_stopped = True
+        if rec.poll() is not None and rec.last_line().startswith(DISK_FULL):
+            recw.repair()                # no space: stop the run cleanly, never a restart loop
+            return f"recorder: {rec.last_line()}", 1
         if rec.poll() is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
                 recw.repair()
@@ -394,6 +399,9 @@ def _plant_failed(plant: Child) -> tuple[str, int] | None:
     return f"plant {plant.cause()}", 2 if plant.rc == 2 else 1
 
 
+JOIN_S_PER_STEP = 0.004         # the launcher's wait for the recorder's join, per plant step
+
+
 def _saw_done(rec: Child) -> bool:
     """The recorder's counts line says it stopped at the plant's final status."""
     from dess.studies.run_faults import _recorder_counts
@@ -409,10 +417,13 @@ def _agent_why(out: Path, i: int) -> str:
 
 
 def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, out: Path,
-            t_start: float, external=(), insecure: bool = False) -> tuple[dict, str | None, int]:
+            t_start: float, external=(), insecure: bool = False,
+            n_steps: int = 0) -> tuple[dict, str | None, int]:
     """The children's exit, then the plant's summary completed with the launcher's part
     (processes, MCAP, message counts, link statistics): (summary, error, exit code)."""
-    sup.wait_exit([recw.child], 10.0)   # stops by itself after the final status
+    # it stops by itself after the final status, once it has joined its segments into one
+    # file (measured: about 4 s for 3000 steps on a loaded host): time for that
+    sup.wait_exit([recw.child], 10.0 + JOIN_S_PER_STEP * n_steps)
     sup.wait_exit(sup.agents(), 3.0)    # exit when the plant's token goes
     rec_stuck = recw.child.poll() is None and recw.child.cause()
     sup.teardown(plant_grace=1.0, agent_grace=5.0, recorder_grace=5.0)   # time to clean up
@@ -454,14 +465,37 @@ def _finish(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, ep: str, ou
         error = f"recorder {rec.cause()}"
     if error:
         summary["error"] = error
-    atomic_write_json(out / "summary.json", summary)
+    elif str(summary.get("error", "")).startswith(DISK_FULL):     # the plant's outputs
+        error = f"plant: {summary['error']}"
+    if summary.get("recorder_join_error"):
+        summary["complete"] = False
+        error = error or f"the log's segments could not be joined into run.mcap: " \
+                         f"{summary['recorder_join_error']} (they stay: dess recover)"
+    try:
+        atomic_write_json(out / "summary.json", summary)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        error = error or f"{DISK_FULL}: summary.json not written ({e.strerror})"
     if error:
         return summary, error, 1
     return summary, None, 0 if summary.get("complete") else 1
 
 
 def launch(o: LaunchOptions) -> int:
-    """``dess run``: the whole distributed run (see the module docstring); the exit code."""
+    """``dess run``: the whole distributed run (see the module docstring); the exit code. No
+    space for the run's own files (its folder, access files): one line, exit 1."""
+    try:
+        return _launch(o)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        where = e.filename or f"the run's files under {o.logs}/"
+        sys.stderr.write(f"dess: error: {DISK_FULL}: cannot write {where} ({e.strerror})\n")
+        return 1
+
+
+def _launch(o: LaunchOptions) -> int:
     from plant_server.options import run_record
     from plant_server.report import one_line
     t_start = time.monotonic()
@@ -516,7 +550,7 @@ def launch(o: LaunchOptions) -> int:
                                o.realtime)
         if error is None:
             summary, error, rc = _finish(sup, plant, recw, ids, ep, out, t_start, o.external,
-                                          o.insecure)
+                                          o.insecure, sc.n_steps)
             finished = True
     except KeyboardInterrupt:
         error, rc = "interrupted", 130
