@@ -11,6 +11,8 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     PMAX 0.95, PMIN 0, T4 0.1, K7 0.3: normalised to 1 by both) except the valve rate limits UO/UC at +-10 pu/s
     instead of +-1: ANDES applies them unscaled to its system-base valve, PSS/E (and dess) on the machine base
     (MBASE 900 here), so only limits out of reach compare the same model.
+  * ``esst3a``: an ESST3A on every machine with the data of ieee14.dyr's ESST3A records (TA = 0, KM 8, TM 0.4,
+    KP 3.67 at 3.33 deg, KI 0.435, KC 0.01, XL 0.0098, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99).
 
 Both sides: power flow NR tol 1e-10, no Q limits; loads constant impedance in the TDS; a three-phase fault (rf = 0,
 xf = 1e-8 pu) at bus 7 at t = 0.5 s, cleared after CLEAR s with line 7-8 circuit 1 opened; ANDES implicit
@@ -51,10 +53,12 @@ BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
 FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
-CLEAR = {"sat": 0.1, "ieeeg1": 0.1}
+CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
+# ESST3A of ieee14.dyr (TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL VGMAX THETAP TM VMMAX VMMIN)
+ESST3A = "0.02 0.2 -0.2 8.0 1.0 5.0 20.0 0.0 99.0 -99.0 1.0 3.67 0.0 5.48 0.01 0.0 3.86 3.33 0.4 99.0 0.0"
 
 
 def _genrou_records() -> list[list[str]]:
@@ -71,6 +75,8 @@ def variant_text(variant: str) -> str:
         if variant == "sat":
             tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
         out.append(" ".join(tok) + " /")
+        if variant == "esst3a":
+            out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
         if variant == "ieeeg1":
             out.append(f"{tok[0]} 'IEEEG1' {tok[2]} {IEEEG1} /")
     return "\n".join(out) + "\n"
@@ -119,7 +125,8 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         f"# ANDES {andes.__version__} reference, one model alone (validation/andes_models.py, variant {variant}): "
         "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
-        + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "") + "; "
+        + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
+        + (f", ESST3A on every machine ({ESST3A})" if variant == "esst3a" else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
         f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "

@@ -43,6 +43,8 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     # PSS/E order (ICONs UEL, VOS first); ANDES 2.0's psse-dyr.yaml lists TB before TC, TB1 before TC1
     "ESST1A": ("exciter", ("UEL", "VOS", "TR", "VIMAX", "VIMIN", "TC", "TB", "TC1", "TB1", "KA", "TA", "VAMAX",
                            "VAMIN", "VRMAX", "VRMIN", "KC", "KF", "TF", "KLR", "ILR")),
+    "ESST3A": ("exciter", ("TR", "VIMAX", "VIMIN", "KM", "TC", "TB", "KA", "TA", "VRMAX", "VRMIN", "KG", "KP", "KI",
+                           "VBMAX", "KC", "XL", "VGMAX", "THETAP", "TM", "VMMAX", "VMMIN")),
     "IEEEX1": ("exciter", ("TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF1", "SWITCH",
                            "E1", "SE1", "E2", "SE2")),
     "IEEET1": ("exciter", ("TR", "KA", "TA", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF", "SWITCH",

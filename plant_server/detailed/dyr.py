@@ -29,6 +29,11 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
 * IEEEST -> PSS 2 (pss.py, PSS1A form), speed input (MODE 1; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
+* ESST3A -> EXC_ESST3A (exciters.py, as PSS/E and ANDES; THETAP in degrees; K_I, X_L on the machine-base current,
+  as PSS/E: x z on the system base. ANDES's initialisation fails on Kundur (MBASE 900) with ieee14's K_I = 0.435,
+  and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
+  MBASE = S_b, as on ieee14). Refused with the record's line: KA, KM,
+  TM not positive, a negative time constant, inverted VI/VR/VM limits.
 * TGOV1 -> GOV_TGOV1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
 * IEEEG1 -> GOV_IEEEG1 (governor.py): K, PMAX, PMIN, UO, UC x M_B/S_b; K1..K8 normalised to sum 1 (as ANDES; a
   note when they do not). Not modelled (a warning): a second machine (JBUS != 0) and the low-pressure outputs
@@ -129,7 +134,7 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         exc = rec.get("exciter")
         P[L.P_EXC, k] = L.EXC_NONE
         if exc is not None and not classical and sc.exciter != "none":
-            _exciter(P, k, key, exc, notes)
+            _exciter(P, k, key, exc, notes, z)
             used["exciter"][exc["model"]] += 1
             runs[k].append(exc["model"])
         elif exc is not None and not classical:
@@ -275,25 +280,36 @@ def _positive(key, model, e, *names):
             raise UsageError(f"dyr: {model} of {_name(key)} has {nm} = {e[nm]:g}: dess needs it positive")
 
 
-def _exciter(P, k, key, e, notes) -> None:
+def _exciter(P, k, key, e, notes, z) -> None:
     model = e["model"]
     for r in (L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR):
         P[r, k] = 0.0
     P[L.P_TF, k] = 1.0
     P[L.P_VIMAX, k], P[L.P_VIMIN, k] = BIG, -BIG
+    if model not in EXCITERS:
+        raise UsageError(f"dyr: exciter {model} of {_name(key)} is not mapped to the detailed model")
+    EXCITERS[model](P, k, key, e, notes, z)
+
+
+def _dc1a(P, k, key, e, notes, z) -> None:
+    """IEEEX1, IEEET1 -> EXC_DC1A."""
+    model = e["model"]
     if model == "IEEET1":                       # IEEEX1 without its lead-lag
         e = {**e, "TB": 0.0, "TC": 0.0, "TF1": e["TF"], "VRMAX": e["VRMAX"] or 999.0}
-    if model in ("IEEEX1", "IEEET1"):
-        _positive(key, model, e, "KA", "TA", "TE", "TF1")
-        P[L.P_EXC, k] = L.EXC_DC1A
-        P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
-        P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VRMAX"], e["VRMIN"]
-        P[L.P_KE, k], P[L.P_TE, k], P[L.P_KF, k], P[L.P_TF, k] = e["KE"], e["TE"], e["KF"], e["TF1"]
-        if e["SE1"] > 0 and e["SE2"] > 0 and e["E1"] > 0 and e["E2"] > 0 and e["E1"] != e["E2"]:
-            P[L.P_SATA, k], P[L.P_SATB, k] = quad_saturation(e["E1"], e["SE1"], e["E2"], e["SE2"])
-        elif e["SE1"] or e["SE2"]:
-            notes.add(f"{model} saturation with one point at zero", key)
-        return
+    _positive(key, model, e, "KA", "TA", "TE", "TF1")
+    P[L.P_EXC, k] = L.EXC_DC1A
+    P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
+    P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VRMAX"], e["VRMIN"]
+    P[L.P_KE, k], P[L.P_TE, k], P[L.P_KF, k], P[L.P_TF, k] = e["KE"], e["TE"], e["KF"], e["TF1"]
+    if e["SE1"] > 0 and e["SE2"] > 0 and e["E1"] > 0 and e["E2"] > 0 and e["E1"] != e["E2"]:
+        P[L.P_SATA, k], P[L.P_SATB, k] = quad_saturation(e["E1"], e["SE1"], e["E2"], e["SE2"])
+    elif e["SE1"] or e["SE2"]:
+        notes.add(f"{model} saturation with one point at zero", key)
+
+
+def _static(P, k, key, e, notes, z) -> None:
+    """SEXS, EXST1, ESST1A -> EXC_STATIC."""
+    model = e["model"]
     P[L.P_EXC, k] = L.EXC_STATIC
     if model == "SEXS":
         _positive(key, model, e, "K", "TE")
@@ -302,8 +318,6 @@ def _exciter(P, k, key, e, notes) -> None:
         P[L.P_VRMIN, k] = P[L.P_EMIN, k] = e["EMIN"]
         P[L.P_VRMAX, k] = P[L.P_EMAX, k] = e["EMAX"]
         return
-    if model not in ("EXST1", "ESST1A"):
-        raise UsageError(f"dyr: exciter {model} of {_name(key)} is not mapped to the detailed model")
     _positive(key, model, e, "KA", "TA")
     P[L.P_TR, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["TB"], e["TC"]
     P[L.P_KA, k], P[L.P_TA, k] = e["KA"], e["TA"]
@@ -326,6 +340,34 @@ def _exciter(P, k, key, e, notes) -> None:
         notes.add("ESST1A under-excitation limiter input (UEL)", key)
     if e["VOS"] == 2:
         notes.add("ESST1A stabiliser at the output (VOS = 2)", key)
+
+
+def _esst3a(P, k, key, e, notes, z) -> None:
+    """ESST3A -> EXC_ESST3A (exciters.py). K_I and X_L act on the machine-base current I_sys z (z = S_b/M_B)."""
+    where = _where(key, e, notes.dyr)
+    for nm in ("KA", "KM", "TM"):
+        if not e[nm] > 0:
+            raise UsageError(f"{where}: {nm} = {e[nm]:g}: must be positive")
+    for nm in ("TR", "TA", "TB", "TC"):
+        if e[nm] < 0:
+            raise UsageError(f"{where}: {nm} = {e[nm]:g}: must not be negative")
+    for hi, lo in (("VIMAX", "VIMIN"), ("VRMAX", "VRMIN"), ("VMMAX", "VMMIN")):
+        if e[hi] < e[lo]:
+            raise UsageError(f"{where}: inverted limits {hi} {e[hi]:g} < {lo} {e[lo]:g}")
+    P[L.P_EXC, k] = L.EXC_ESST3A
+    P[L.P_TR, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["TB"], e["TC"]
+    P[L.P_KA, k], P[L.P_TA, k] = e["KA"], e["TA"]
+    P[L.P_VRMAX, k], P[L.P_VRMIN, k] = e["VRMAX"], e["VRMIN"]
+    P[L.P_VILIM, k], P[L.P_VIMAX, k], P[L.P_VIMIN, k] = 1.0, e["VIMAX"], e["VIMIN"]
+    P[L.P_KM, k], P[L.P_TM, k], P[L.P_VMMAX, k], P[L.P_VMMIN, k] = e["KM"], e["TM"], e["VMMAX"], e["VMMIN"]
+    P[L.P_KG, k], P[L.P_VGMAX, k] = e["KG"], e["VGMAX"]
+    th = np.radians(e["THETAP"])
+    P[L.P_KP3R, k], P[L.P_KP3I, k] = e["KP"] * np.cos(th), e["KP"] * np.sin(th)
+    P[L.P_KI3, k], P[L.P_XL3, k], P[L.P_KC3, k], P[L.P_VBMAX, k] = e["KI"] * z, e["XL"] * z, e["KC"], e["VBMAX"]
+
+
+EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "SEXS": _static, "EXST1": _static, "ESST1A": _static,
+            "ESST3A": _esst3a}                  # dyr model -> its mapping (registry by name)
 
 
 def _ieeest(P, k, key, s, notes) -> None:

@@ -13,6 +13,13 @@ IEEE DC1A (``dc1a``; IEEE Std 421.5 type DC1A, Athay data in plant_server/data/e
     u = V_ref - V_m - V_F + V_s, lead-lag as above (bypassed when T_B = 0)
     T_A dV_R/dt = K_A y - V_R,  V_R in [V_RMIN, V_RMAX] (non-windup)
     T_E dE_fd/dt = V_R - (K_E + S_E(E_fd)) E_fd,  S_E = B (E_fd - A)^2 / E_fd for E_fd > A (else 0)
+ESST3A (``esst3a``; PSS/E / IEEE Std 421.5 ST3A, a dyr record only; as ANDES 2.0 andes/models/exciter/esst3a.py):
+    T_r dV_m/dt = V_t - V_m,   u = clip(V_ref - V_m + V_s, V_IMIN, V_IMAX),  lead-lag T_C/T_B as above
+    T_A dV_R/dt = K_A y - V_R, V_R in [V_RMIN, V_RMAX] (non-windup; T_A = 0: V_R = clip(K_A y))
+    V_E = |K_P e^{j theta_P} V_t + j (K_I + K_P e^{j theta_P} X_L) I_t|,  I_N = K_C X_ad I_fd / V_E
+    F_EX = 1 (I_N <= 0), 1 - 0.577 I_N (<= 0.433), sqrt(0.75 - I_N^2) (<= 0.75), 1.732 (1 - I_N) (<= 1), 0
+    V_B = min(V_E F_EX, V_BMAX),  V_G = min(K_G E_fd, V_GMAX)
+    T_M dV_M/dt = K_M (V_R - V_G) - V_M, V_M in [V_MMIN, V_MMAX] (non-windup),   E_fd = V_B V_M
 ``none``: E_fd constant at its initial value.
 Options of both types for the PSS/E dyr models (plant_server/detailed/dyr.py maps the records; all off for ieee39):
     static type: E_fd = clip(V_R, s E_MIN, s E_MAX), s = V_t if ESCALE = 1 else 1 (ieee39 / SEXS: E = V_R limits);
@@ -23,20 +30,63 @@ output is clipped so that a Runge-Kutta stage never applies a value beyond the l
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from plant_server.case import DATA_DIR, read_table
 from dess.config.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
-from plant_server.detailed.layout import (EFD, EXC_DC1A, EXC_NONE, EXC_STATIC, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
+from plant_server.detailed.machines import field_current
+from plant_server.detailed.layout import (A_ID, A_IQ, A_VD, A_VQ, A_VT, EXC_ESST3A, P_KC3, P_KG, P_KI3, P_KM, P_KP3I,
+                                         P_KP3R, P_TM, P_VBMAX, P_VGMAX, P_VMMAX, P_VMMIN, P_XL3, XVM,
+                                         EFD, EXC_DC1A, EXC_NONE, EXC_STATIC, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
                                          P_TB, P_TC, P_TE, P_TF, P_TR, P_VILIM, P_VIMAX, P_VIMIN, P_VREF, P_VRMAX,
                                          P_VRMIN, VM, VR, XLL, XVF)
 
 
 @njit()
-def exciter_output(X, P, i, vt):
-    """E_fd applied to machine i (vt: its terminal voltage, for limits that move with it)."""
+def _fex(i_n):
+    """Rectifier regulation F_EX(I_N) (IEEE 421.5 / ANDES)."""
+    if i_n <= 0.0:
+        return 1.0
+    if i_n <= 0.433:
+        return 1.0 - 0.577 * i_n
+    if i_n <= 0.75:
+        return math.sqrt(0.75 - i_n * i_n)
+    if i_n <= 1.0:
+        return 1.732 * (1.0 - i_n)
+    return 0.0
+
+
+@njit()
+def esst3a_vb(X, P, i, aux):
+    """V_B of an ESST3A: the compound source V_E (terminal voltage and current) with its rectifier regulation."""
+    vd = aux[A_VD, i]
+    vq = aux[A_VQ, i]
+    Id = aux[A_ID, i]
+    Iq = aux[A_IQ, i]
+    kr = P[P_KP3R, i]
+    ki = P[P_KP3I, i]
+    # K_P V + j (K_I + K_P X_L) I, K_P complex, V = vd + j vq, I = Id + j Iq (the rotor frame; |.| is frame-free)
+    br = -ki * P[P_XL3, i]
+    bi = P[P_KI3, i] + kr * P[P_XL3, i]
+    re = kr * vd - ki * vq + br * Id - bi * Iq
+    im = kr * vq + ki * vd + br * Iq + bi * Id
+    ve = math.sqrt(re * re + im * im)
+    i_n = P[P_KC3, i] * field_current(X, P, i, Id) / ve if ve > 0.0 else 1.0
+    vb = ve * _fex(i_n)
+    hi = P[P_VBMAX, i]
+    return hi if vb > hi else vb
+
+
+@njit()
+def exciter_output(X, P, i, aux):
+    """E_fd applied to machine i (aux: its network quantities, for limits and sources that move with them)."""
     typ = P[P_EXC, i]
+    vt = aux[A_VT, i]
+    if typ == EXC_ESST3A:
+        return esst3a_vb(X, P, i, aux) * X[XVM, i]
     if typ == EXC_STATIC:
         v = X[VR, i]
         s = vt if P[P_ESCALE, i] != 0.0 else 1.0
@@ -56,14 +106,16 @@ def _nonwindup(x, f, lo, hi):
 
 
 @njit()
-def exciter_derivs(X, P, i, Vt, Vs, DX):
+def exciter_derivs(X, P, i, aux, Vs, DX):
     """Exciter rows of DX."""
     typ = P[P_EXC, i]
+    Vt = aux[A_VT, i]
     DX[VM, i] = 0.0
     DX[XLL, i] = 0.0
     DX[VR, i] = 0.0
     DX[EFD, i] = 0.0
     DX[XVF, i] = 0.0
+    DX[XVM, i] = 0.0
     if typ == EXC_NONE:
         return
     tr = P[P_TR, i]
@@ -81,7 +133,7 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
         u -= P[P_KF, i] / tf * (efd - X[XVF, i])
         DX[XVF, i] = (efd - X[XVF, i]) / tf
     elif P[P_KF, i] != 0.0:                      # static exciter with rate feedback on E_fd (EXST1)
-        efd = exciter_output(X, P, i, Vt)
+        efd = exciter_output(X, P, i, aux)
         tf = P[P_TF, i]
         u -= P[P_KF, i] / tf * (efd - X[XVF, i])
         DX[XVF, i] = (efd - X[XVF, i]) / tf
@@ -95,6 +147,20 @@ def exciter_derivs(X, P, i, Vt, Vs, DX):
     else:
         y = u
     vr = X[VR, i]
+    if typ == EXC_ESST3A:
+        ta = P[P_TA, i]
+        if ta > 0.0:
+            DX[VR, i] = _nonwindup(vr, (P[P_KA, i] * y - vr) / ta, lo, hi)
+        else:
+            vr = P[P_KA, i] * y
+        vr = lo if vr < lo else (hi if vr > hi else vr)
+        efd = exciter_output(X, P, i, aux)
+        vg = P[P_KG, i] * efd
+        if vg > P[P_VGMAX, i]:
+            vg = P[P_VGMAX, i]
+        vm_ = X[XVM, i]
+        DX[XVM, i] = _nonwindup(vm_, (P[P_KM, i] * (vr - vg) - vm_) / P[P_TM, i], P[P_VMMIN, i], P[P_VMMAX, i])
+        return
     DX[VR, i] = _nonwindup(vr, (P[P_KA, i] * y - vr) / P[P_TA, i], lo, hi)
     if typ == EXC_DC1A:
         efd = X[EFD, i]
@@ -113,6 +179,11 @@ def project_exciter(X, P, i):
         hi = P[P_VRMAX, i]
         v = X[VR, i]
         X[VR, i] = lo if v < lo else (hi if v > hi else v)
+        if P[P_EXC, i] == EXC_ESST3A:
+            lo = P[P_VMMIN, i]
+            hi = P[P_VMMAX, i]
+            v = X[XVM, i]
+            X[XVM, i] = lo if v < lo else (hi if v > hi else v)
 
 
 def quad_saturation(E1, SE1, E2, SE2):
@@ -164,9 +235,9 @@ def fill_exciter_params(P: np.ndarray, exciter: str, buses, data_dir=DATA_DIR):
             P[P_SATA, i], P[P_SATB, i] = quad_saturation(t["E1_pu"][k], t["SE1"][k], t["E2_pu"][k], t["SE2"][k])
 
 
-def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarray) -> list[str]:
-    """Exciter states and V_ref at equilibrium with E_fd = efd0, V_t = Vt0, V_s = 0. Returns warnings
-    (a required E_fd or V_R outside its limits)."""
+def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarray, aux=None) -> list[str]:
+    """Exciter states and V_ref at equilibrium with E_fd = efd0, V_t = Vt0, V_s = 0 (aux: the network quantities
+    at the equilibrium, for ESST3A's source). Returns warnings (a required E_fd or V_R outside its limits)."""
     warn = []
     P[P_EFD0] = efd0
     for i in range(X.shape[1]):
@@ -182,6 +253,14 @@ def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarra
                 warn.append(f"machine {i + 1}: initial E_fd {vr:.3f} pu outside its output limits "
                             f"[{s * P[P_EMIN, i]:g}, {s * P[P_EMAX, i]:g}]")
             X[XVF, i] = efd0[i]
+        elif typ == EXC_ESST3A:
+            vb = esst3a_vb(X, P, i, aux)
+            vm = efd0[i] / vb
+            if not (P[P_VMMIN, i] <= vm <= P[P_VMMAX, i]):
+                warn.append(f"machine {i + 1}: initial ESST3A V_M {vm:.3f} pu outside "
+                            f"[{P[P_VMMIN, i]:g}, {P[P_VMMAX, i]:g}]")
+            X[XVM, i] = vm
+            vr = vm / P[P_KM, i] + min(P[P_KG, i] * efd0[i], P[P_VGMAX, i])
         else:
             a, b = P[P_SATA, i], P[P_SATB, i]
             se = b * (efd0[i] - a) ** 2 / efd0[i] if (efd0[i] > a and efd0[i] > 0) else 0.0

@@ -26,8 +26,8 @@ def rhs(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, DX, aux, ws):
     for i in range(n):
         dw_pu = X[DW, i] / OMEGA_S
         vs = pss_output_and_derivs(X, P, i, dw_pu, DX)
-        efd = exciter_output(X, P, i, aux[A_VT, i])
-        exciter_derivs(X, P, i, aux[A_VT, i], vs, DX)
+        efd = exciter_output(X, P, i, aux)
+        exciter_derivs(X, P, i, aux, vs, DX)
         pm = governor_pm(X, P, i, dw_pu, DX)
         ps_swing = 0.0 if inject else Ps[i]
         machine_derivs(X, P, i, aux[A_ID, i], aux[A_IQ, i], efd, pm, aux[A_PE, i], ps_swing, DX)

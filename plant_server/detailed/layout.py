@@ -29,6 +29,7 @@ STATES = {
         "VR",          # regulator output (static exciter: E_fd itself)
         "EFD",         # DC1A output E_fd (DC machine state)
         "XVF",         # DC1A rate-feedback state
+        "XVM",         # ESST3A inner-loop regulator output V_M
     ),
     # PSS4B (L1, L2, I1, I2, H1, H2); PSS1A (washout, lead-lag 1, lead-lag 2): addressed as PSS0 + r
     "pss": tuple(f"PSS{r}" for r in range(6)),
@@ -46,7 +47,8 @@ KINDS = {
               "gencls"),    # classical (GENCLS of a dyr case)
     "EXC": ("none",         # constant E_fd
             "static",       # SimPowerSystems / SEXS / EXST1 / ESST1A
-            "dc1a"),        # DC1A / IEEEX1 / IEEET1
+            "dc1a",         # DC1A / IEEEX1 / IEEET1
+            "esst3a"),      # ESST3A (compound source, inner field-voltage loop)
     "PSS": ("none", "pss4b", "pss1a"),      # the order of dess.config.scenario.PSS_TYPES
     "GOV": ("none", "tgov1", "ieeeg1"),
 }
@@ -70,7 +72,11 @@ PARAMS = {
         # options for the PSS/E dyr models (exciters.py); zero = the behaviour of the rows above
         "ESCALE",           # static exciter: 1 = output clip [EMIN, EMAX] multiplied by V_t (EXST1, ESST1A)
         "EMAX", "EMIN",     # static exciter: output clip of E_fd (SEXS / ieee39: = VRMAX, VRMIN)
-        "VILIM", "VIMAX", "VIMIN",   # 1: input limiter on the error signal (EXST1, ESST1A)
+        "VILIM", "VIMAX", "VIMIN",   # 1: input limiter on the error signal (EXST1, ESST1A, ESST3A)
+        # ESST3A (exciters.py): inner loop K_M/(1 + s T_M) in [V_MMIN, V_MMAX], feedback K_G E_fd <= V_GMAX,
+        # source V_E = |K_P e^{j theta_P} V + j (K_I + K_P e^{j theta_P} X_L) I| (KP3R + j KP3I = K_P e^{j theta_P}),
+        # rectifier loading K_C, V_B <= V_BMAX
+        "KM", "TM", "VMMAX", "VMMIN", "KG", "VGMAX", "KP3R", "KP3I", "KI3", "XL3", "KC3", "VBMAX",
     ),
     "pss": (
         "PSS",                               # selector (KINDS["PSS"])
@@ -97,6 +103,8 @@ AUX = (
     "A_PM",        # mechanical power (pu)
     "A_ID",
     "A_IQ",
+    "A_VD",        # terminal voltage in the rotor frame (pu)
+    "A_VQ",
 )
 
 

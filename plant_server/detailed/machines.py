@@ -48,7 +48,7 @@ import math
 import numpy as np
 
 from plant_server.model import njit, zr_apply
-from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D,
+from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VD, A_VQ, A_VT, DELTA, ED1, EQ1, P_D,
                      P_GD1, P_GD2, P_GQ1, P_GQ2, P_GQD, P_KAPPA, P_XD2, P_XQ2, P_M, P_MSA, P_MSB, P_SATD,
                      P_MODEL, P_TD10, P_TD20, P_TQ10, P_TQ20, P_XD, P_XD1, P_XDI, P_XL, P_XN, P_XQ, P_XQ1, P_XQI,
                      PSIKD, PSIKQ)
@@ -128,9 +128,47 @@ def network_solve(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, Ere, Eim, Ire, 
         Iq = (vd - Ed) / P[P_XQI, i]
         aux[A_ID, i] = Id
         aux[A_IQ, i] = Iq
+        aux[A_VD, i] = vd
+        aux[A_VQ, i] = vq
         aux[A_PE, i] = vd * Id + vq * Iq
         aux[A_VT, i] = math.sqrt(Vre[i] * Vre[i] + Vim[i] * Vim[i])
     return it
+
+
+@njit()
+def field_current(X, P, i, Id):
+    """X_ad I_fd of machine i (the d-axis field current on the reciprocal base, as PSS/E and ANDES; E_fd in steady
+    state): GENROU with its saturation, two-axis e'_q + (x_d - x'_d) I_d; 0 for a classical machine."""
+    xd = P[P_XD, i]
+    xd1 = P[P_XD1, i]
+    eq1 = X[EQ1, i]
+    if P[P_MODEL, i] == MODEL_GENROU:
+        gd1 = P[P_GD1, i]
+        gd2 = P[P_GD2, i]
+        pkd = X[PSIKD, i]
+        x = eq1 + (xd - xd1) * (gd1 * Id - gd2 * pkd + gd2 * eq1)
+        se = saturation(X, P, i)
+        if se != 0.0:
+            x += se * (gd1 * eq1 + (1.0 - gd1) * pkd)
+        return x
+    if P[P_MODEL, i] == MODEL_TWOAXIS:
+        return eq1 + (xd - xd1) * Id
+    return 0.0
+
+
+@njit()
+def saturation(X, P, i):
+    """S_e of a GENROU/GENSAL machine (module docstring); 0 without saturation."""
+    b = P[P_MSB, i]
+    if b == 0.0:
+        return 0.0
+    gd1 = P[P_GD1, i]
+    gq1 = P[P_GQ1, i]
+    psd = gd1 * X[EQ1, i] + (1.0 - gd1) * X[PSIKD, i]
+    psq = gq1 * X[ED1, i] + (1.0 - gq1) * X[PSIKQ, i]
+    psi = abs(psd) if P[P_SATD, i] != 0.0 else math.sqrt(psd * psd + psq * psq)
+    a = P[P_MSA, i]
+    return b * (psi - a) ** 2 / psi if psi > a else 0.0
 
 
 @njit()
@@ -147,23 +185,15 @@ def machine_derivs(X, P, i, Id, Iq, Efd, Pm, Pe, Ps_swing, DX):
     ed1 = X[ED1, i]
     if P[P_MODEL, i] == MODEL_GENROU:
         xl = P[P_XL, i]
-        gd1 = P[P_GD1, i]
         gq1 = P[P_GQ1, i]
-        gd2 = P[P_GD2, i]
         gq2 = P[P_GQ2, i]
         pkd = X[PSIKD, i]
         pkq = X[PSIKQ, i]
-        xadifd = eq1 + (xd - xd1) * (gd1 * Id - gd2 * pkd + gd2 * eq1)
+        xadifd = field_current(X, P, i, Id)
         xaqi1q = ed1 + (xq - xq1) * (gq2 * ed1 - gq2 * pkq - gq1 * Iq)
-        b = P[P_MSB, i]
-        if b != 0.0:                             # saturation (module docstring)
-            psd = gd1 * eq1 + (1.0 - gd1) * pkd
-            psq = gq1 * ed1 + (1.0 - gq1) * pkq
-            psi = abs(psd) if P[P_SATD, i] != 0.0 else math.sqrt(psd * psd + psq * psq)
-            a = P[P_MSA, i]
-            se = b * (psi - a) ** 2 / psi if psi > a else 0.0
-            xadifd += se * psd
-            xaqi1q += se * P[P_GQD, i] * psq
+        se = saturation(X, P, i)
+        if se != 0.0:                            # q-axis share of the saturation (module docstring)
+            xaqi1q += se * P[P_GQD, i] * (gq1 * ed1 + (1.0 - gq1) * pkq)
         DX[EQ1, i] = (Efd - xadifd) / P[P_TD10, i]
         DX[ED1, i] = -xaqi1q / P[P_TQ10, i]
         DX[PSIKD, i] = (-pkd + eq1 - (xd1 - xl) * Id) / P[P_TD20, i]

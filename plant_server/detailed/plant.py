@@ -177,7 +177,8 @@ class DetailedPlant(PlantBase):
             X[r] = v
         self.init_iterations = it + 1
         self.init_mismatch_pu = float(np.max(np.abs(pe - self.pf.S_gen.real)))   # vs the power flow's P_g
-        self.warnings += init_exciters(X, P, efd, np.abs(V))
+        _, aux_eq, _ = evaluate(X, P, Z0, zero, True, self.v_floor, V)     # the network at the equilibrium
+        self.warnings += init_exciters(X, P, efd, np.abs(V), aux_eq)
         self.warnings += init_governor(X, P, pe)
         DX, aux, Vn = evaluate(X, P, Z0, zero, True, self.v_floor, V)
         self.init_residual = float(np.max(np.abs(DX)))

@@ -306,10 +306,11 @@ def test_startup_lines_name_each_machines_models_and_dropped_records(tmp_path, c
     DetailedPlant(sc)
     err = capsys.readouterr().err
     assert "--model classical takes" not in err
-    assert "dess:   GENROU saturated: 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   GENROU saturated + ESST3A: 1:1, 3:1, 6:1, 8:1\n" in err
     assert "dess:   GENROU saturated + EXST1: 2:1\n" in err
-    assert "dess:   record not run, ESST3A (not modelled): 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, ST2CUT (not modelled): 1:1, 2:1\n" in err
     assert "dess:   record not run, TGOV1 (--governor off): 1:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, IEEEG1 (--governor off): 2:1, 3:1\n" in err
     DetailedPlant(sc)                             # once per process
     assert "GENROU saturated" not in capsys.readouterr().err
     (tmp_path / "classical").mkdir()
@@ -351,3 +352,28 @@ def test_bad_ieeeg1_record_is_one_line_naming_it(tmp_path, edit, msg):
     with pytest.raises(UsageError, match=rf"^bad.dyr:2: IEEEG1 of machine '1' at bus 1: {msg}"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", governor=True, fault_bus=None,
                                trip=[]))
+
+
+def test_esst3a_matches_andes_on_kundur(tmp_path):
+    """ESST3A (ieee14.dyr's data with K_I = X_L = 0, see validation/andes_models.py) on Kundur's four GENROU:
+    0.05 deg over 5 s (measured 0.012; without the exciters the machines separate)."""
+    p, r = _models_run("esst3a", tmp_path)
+    assert p.models["exciter"] == {"ESST3A": 4} and p.init_residual < 1e-9 and not p.warnings
+    assert np.all(p.P[L.P_EXC] == L.EXC_ESST3A)
+    assert _models_difference_deg("esst3a", r).max() < 0.05
+
+
+def test_esst3a_source_current_terms_on_the_machine_base(tmp_path):
+    dyr = tmp_path / "k.dyr"
+    dyr.write_text(_andes_models().variant_text("esst3a").replace("3.67 0.0 5.48 0.01 0.0", "3.67 0.435 5.48 0.01 0.0098"))
+    p = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+    assert p.P[L.P_KI3, 0] == pytest.approx(0.435 / 9) and p.P[L.P_XL3, 0] == pytest.approx(0.0098 / 9)
+    assert p.P[L.P_KP3I, 0] == pytest.approx(3.67 * np.sin(np.radians(3.33)))
+    assert p.init_residual < 1e-9
+
+
+def test_bad_esst3a_record_is_one_line_naming_it(tmp_path):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(_andes_models().variant_text("esst3a").replace("0.02 0.2 -0.2 8.0", "0.02 -0.2 0.2 8.0"))
+    with pytest.raises(UsageError, match=r"^bad.dyr:2: ESST3A of machine '1' at bus 1: inverted limits VIMAX -0.2 < VIMIN 0.2"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
