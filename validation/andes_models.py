@@ -12,7 +12,11 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     instead of +-1: ANDES applies them unscaled to its system-base valve, PSS/E (and dess) on the machine base
     (MBASE 900 here), so only limits out of reach compare the same model.
   * ``esst3a``: an ESST3A on every machine with the data of ieee14.dyr's ESST3A records (TA = 0, KM 8, TM 0.4,
-    KP 3.67 at 3.33 deg, KI 0.435, KC 0.01, XL 0.0098, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99).
+    KP 3.67 at 3.33 deg, KC 0.01, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99), except KI = XL = 0: with ieee14's
+    KI 0.435, XL 0.0098 ANDES's initialisation fails here (MBASE 900; consistent with ANDES feeding them the
+    system-base current where PSS/E, and dess, use the machine base).
+  * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
+    input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
 
 Both sides: power flow NR tol 1e-10, no Q limits; loads constant impedance in the TDS; a three-phase fault (rf = 0,
 xf = 1e-8 pu) at bus 7 at t = 0.5 s, cleared after CLEAR s with line 7-8 circuit 1 opened; ANDES implicit
@@ -53,10 +57,12 @@ BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
 FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
-CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1}
+CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
+# ST2CUT of ieee14.dyr bus 2 (MODE BUSR MODE2 BUSR2 K1 K2 T1 .. T10 LSMAX LSMIN VCU VCL)
+ST2CUT = "1 0 0 0 10.0 0.0 0.0 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"
 # ESST3A of ieee14.dyr (TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL VGMAX THETAP TM VMMAX VMMIN)
 ESST3A = "0.02 0.2 -0.2 8.0 1.0 5.0 20.0 0.0 99.0 -99.0 1.0 3.67 0.0 5.48 0.01 0.0 3.86 3.33 0.4 99.0 0.0"
 
@@ -75,8 +81,10 @@ def variant_text(variant: str) -> str:
         if variant == "sat":
             tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
         out.append(" ".join(tok) + " /")
-        if variant == "esst3a":
+        if variant in ("esst3a", "st2cut"):
             out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
+        if variant == "st2cut":
+            out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT} /")
         if variant == "ieeeg1":
             out.append(f"{tok[0]} 'IEEEG1' {tok[2]} {IEEEG1} /")
     return "\n".join(out) + "\n"
@@ -126,7 +134,8 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
         + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
-        + (f", ESST3A on every machine ({ESST3A})" if variant == "esst3a" else "") + "; "
+        + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut") else "")
+        + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
         f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "

@@ -51,6 +51,8 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
                            "E1", "SE1", "E2", "SE2")),
     "IEEEST": ("pss", ("MODE", "BUSR", "A1", "A2", "A3", "A4", "A5", "A6", "T1", "T2", "T3", "T4", "T5", "T6",
                        "KS", "LSMAX", "LSMIN", "VCU", "VCL")),
+    "ST2CUT": ("pss", ("MODE", "BUSR", "MODE2", "BUSR2", "K1", "K2", "T1", "T2", "T3", "T4", "T5", "T6", "T7", "T8",
+                       "T9", "T10", "LSMAX", "LSMIN", "VCU", "VCL")),
     "TGOV1": ("governor", ("R", "T1", "VMAX", "VMIN", "T2", "T3", "DT")),
     "IEEEG1": ("governor", ("JBUS", "M", "K", "T1", "T2", "T3", "UO", "UC", "PMAX", "PMIN", "T4", "K1", "K2", "T5",
                             "K3", "K4", "T6", "K5", "K6", "T7", "K7", "K8")),

@@ -26,7 +26,8 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
 * ESST1A -> EXC 1: as EXST1 with the regulator held in [VAMIN, VAMAX] (non-windup) and E_fd clipped to
   [V_t VRMIN, V_t VRMAX]; PSS at the summing point (VOS = 1). Not modelled (warning): a second lead-lag with
   TC1 != TB1, K_C, the field-current limiter (K_LR), a UEL, VOS = 2.
-* IEEEST -> PSS 2 (pss.py, PSS1A form), speed input (MODE 1; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
+* IEEEST -> PSS_PSS1A (pss.py, PSS1A form), speed input (MODE 1) or electrical power on MBASE (MODE 3, P_e S_b/M_B,
+  as ANDES's te/SnSb; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
 * ESST3A -> EXC_ESST3A (exciters.py, as PSS/E and ANDES; THETAP in degrees; K_I, X_L on the machine-base current,
@@ -34,6 +35,9 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
   MBASE = S_b, as on ieee14). Refused with the record's line: KA, KM,
   TM not positive, a negative time constant, inverted VI/VR/VM limits.
+* ST2CUT -> PSS_ST2CUT (pss.py, as PSS/E and ANDES), speed input (MODE 1, MODE2 0; other modes refused), with
+  --pss pss1a (the file's stabilisers). Not modelled (a warning): the output cut-off VCU/VCL, T3 = 0. Refused with
+  the record's line: T4 <= 0, a negative time constant, LSMAX < LSMIN.
 * TGOV1 -> GOV_TGOV1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
 * IEEEG1 -> GOV_IEEEG1 (governor.py): K, PMAX, PMIN, UO, UC x M_B/S_b; K1..K8 normalised to sum 1 (as ANDES; a
   note when they do not). Not modelled (a warning): a second machine (JBUS != 0) and the low-pressure outputs
@@ -143,9 +147,9 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         if pss_type == "pss1a":
             P[L.P_PSS, k] = L.PSS_NONE
             if pss is not None and not classical and P[L.P_EXC, k] != L.EXC_NONE:
-                _ieeest(P, k, key, pss, notes)
-                used["pss"]["IEEEST"] += 1
-                runs[k].append("IEEEST")
+                STABILISERS[pss["model"]](P, k, key, pss, notes, z)
+                used["pss"][pss["model"]] += 1
+                runs[k].append(pss["model"])
             elif pss is not None and not classical:
                 dropped[k].append(f"{pss['model']} (no exciter)")
         elif pss_type == "pss4b":
@@ -165,9 +169,10 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         elif gov is not None:
             dropped[k].append(f"{gov['model']} (--governor off)")
     out = notes.lines()
-    n_ieeest = sum(1 for r in dyn.values() if r.get("pss", {}).get("model") == "IEEEST")
-    if n_ieeest and pss_type != "pss1a":
-        out.append(f"{dyr_name}: {n_ieeest} IEEEST records not used (--pss {pss_type}; --pss pss1a uses them)")
+    n_pss = sum(1 for r in dyn.values() if "pss" in r)
+    if n_pss and pss_type != "pss1a":
+        out.append(f"{dyr_name}: {n_pss} stabiliser records (IEEEST, ST2CUT) not used (--pss {pss_type}; "
+                   f"--pss pss1a uses them)")
     n_gov = sum(1 for r in dyn.values() if "governor" in r)
     if n_gov and not sc.governor:
         out.append(f"{dyr_name}: {n_gov} governor records not used (--governor uses them)")
@@ -370,10 +375,12 @@ EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "SEXS": _static, "EXST1": _static,
             "ESST3A": _esst3a}                  # dyr model -> its mapping (registry by name)
 
 
-def _ieeest(P, k, key, s, notes) -> None:
-    if int(s["MODE"]) != 1:
+def _ieeest(P, k, key, s, notes, z) -> None:
+    if int(s["MODE"]) not in (1, 3):
         raise UsageError(f"dyr: IEEEST of {_name(key)} has MODE {int(s['MODE'])}: dess feeds a stabiliser the "
-                         f"machine's speed deviation only (MODE 1)")
+                         f"machine's speed deviation (MODE 1) or electrical power (MODE 3) only")
+    P[L.P_PSSIN, k] = 0.0 if int(s["MODE"]) == 1 else 1.0
+    P[L.P_PSSZ, k] = z
     if any(s[a] != 0 for a in ("A1", "A2", "A3", "A4", "A5", "A6")):
         notes.add("IEEEST filter A1..A6", key)
     if s["VCU"] != 0 or s["VCL"] != 0:
@@ -384,6 +391,32 @@ def _ieeest(P, k, key, s, notes) -> None:
     P[L.P_TW, k] = s["T6"]
     P[L.P_T1, k], P[L.P_T2, k], P[L.P_T3, k], P[L.P_T4, k] = s["T1"], s["T2"], s["T3"], s["T4"]
     P[L.P_VSMAX, k], P[L.P_VSMIN, k] = s["LSMAX"], s["LSMIN"]
+
+
+def _st2cut(P, k, key, s, notes, z) -> None:
+    where = _where(key, s, notes.dyr)
+    if int(s["MODE"]) != 1 or int(s["MODE2"]) != 0:
+        raise UsageError(f"{where}: MODE {int(s['MODE'])}, MODE2 {int(s['MODE2'])}: dess feeds a stabiliser the "
+                         f"machine's speed deviation only (MODE 1, MODE2 0)")
+    if not s["T4"] > 0:
+        raise UsageError(f"{where}: T4 = {s['T4']:g}: must be positive (the washout divides by it)")
+    for nm in ("T1", "T3", "T5", "T6", "T7", "T8", "T9", "T10"):
+        if s[nm] < 0:
+            raise UsageError(f"{where}: {nm} = {s[nm]:g}: must not be negative")
+    if s["LSMAX"] < s["LSMIN"]:
+        raise UsageError(f"{where}: inverted limits LSMAX {s['LSMAX']:g} < LSMIN {s['LSMIN']:g}")
+    if s["T3"] == 0:
+        notes.add("ST2CUT with T3 = 0 (ANDES turns the washout into a lag)", key)
+    if s["VCU"] != 0 or s["VCL"] != 0:
+        notes.add("ST2CUT output cut-off VCU/VCL", key)
+    P[L.P_PSS, k] = L.PSS_ST2CUT
+    P[L.P_SK1, k], P[L.P_STL1, k], P[L.P_ST3, k], P[L.P_ST4, k] = s["K1"], s["T1"], s["T3"], s["T4"]
+    P[L.P_ST5, k], P[L.P_ST6, k], P[L.P_ST7, k], P[L.P_ST8, k] = s["T5"], s["T6"], s["T7"], s["T8"]
+    P[L.P_ST9, k], P[L.P_ST10, k] = s["T9"], s["T10"]
+    P[L.P_VSMAX, k], P[L.P_VSMIN, k] = s["LSMAX"], s["LSMIN"]
+
+
+STABILISERS = {"IEEEST": _ieeest, "ST2CUT": _st2cut}   # dyr model -> its mapping (registry by name)
 
 
 def _tgov1(P, k, key, g, zi, notes) -> None:

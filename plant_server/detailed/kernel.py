@@ -13,7 +13,7 @@ import numpy as np
 from plant_server.model import OMEGA_S, njit
 from plant_server.detailed.exciters import exciter_derivs, exciter_output, project_exciter
 from plant_server.detailed.governor import governor_pm, project_governor
-from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DW, NA
+from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, DW, NA, P_PSSIN, P_PSSZ
 from plant_server.detailed.machines import machine_derivs, network_solve
 from plant_server.detailed.pss import pss_output_and_derivs
 
@@ -25,7 +25,8 @@ def rhs(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, DX, aux, ws):
     network_solve(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, ws[0], ws[1], ws[2], ws[3], aux)
     for i in range(n):
         dw_pu = X[DW, i] / OMEGA_S
-        vs = pss_output_and_derivs(X, P, i, dw_pu, DX)
+        u_pss = dw_pu if P[P_PSSIN, i] == 0.0 else aux[A_PE, i] * P[P_PSSZ, i]
+        vs = pss_output_and_derivs(X, P, i, u_pss, DX)
         efd = exciter_output(X, P, i, aux)
         exciter_derivs(X, P, i, aux, vs, DX)
         pm = governor_pm(X, P, i, dw_pu, DX)

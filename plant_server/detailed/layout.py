@@ -31,7 +31,8 @@ STATES = {
         "XVF",         # DC1A rate-feedback state
         "XVM",         # ESST3A inner-loop regulator output V_M
     ),
-    # PSS4B (L1, L2, I1, I2, H1, H2); PSS1A (washout, lead-lag 1, lead-lag 2): addressed as PSS0 + r
+    # PSS4B (L1, L2, I1, I2, H1, H2); PSS1A (washout, lead-lag 1, lead-lag 2); ST2CUT (input lag, -, washout,
+    # lead-lags 1..3): addressed as PSS0 + r
     "pss": tuple(f"PSS{r}" for r in range(6)),
     "governor": (
         "GOV1",        # TGOV1 valve position;   IEEEG1 speed lead-lag state
@@ -49,7 +50,8 @@ KINDS = {
             "static",       # SimPowerSystems / SEXS / EXST1 / ESST1A
             "dc1a",         # DC1A / IEEEX1 / IEEET1
             "esst3a"),      # ESST3A (compound source, inner field-voltage loop)
-    "PSS": ("none", "pss4b", "pss1a"),      # the order of dess.config.scenario.PSS_TYPES
+    "PSS": ("none", "pss4b", "pss1a",       # the order of dess.config.scenario.PSS_TYPES
+            "st2cut"),                      # a dyr's ST2CUT record (speed input)
     "GOV": ("none", "tgov1", "ieeeg1"),
 }
 
@@ -80,10 +82,14 @@ PARAMS = {
     ),
     "pss": (
         "PSS",                               # selector (KINDS["PSS"])
+        "PSSIN",                             # input: 0 = speed deviation (pu), 1 = P_e on the machine base (IEEEST MODE 3)
+        "PSSZ",                              # S_b / M_B (the machine-base conversion of PSSIN = 1)
         "KL", "KI", "KH", "AL", "BL", "AI", "BI", "AH", "BH",
         "VLMAX", "VBIMAX", "VHMAX",          # PSS4B band limits (VBIMAX: "VIMAX" is the exciter's input limit)
         "VSMAX", "VSMIN",                    # output limits (PSS1A / IEEEST: VSMIN = -VSMAX unless the dyr says)
         "KS", "TW", "T1", "T2", "T3", "T4",
+        # ST2CUT: input gain K1 and lag T1, washout T3 s/(1 + s T4), lead-lags T5/T6, T7/T8, T9/T10
+        "SK1", "STL1", "ST3", "ST4", "ST5", "ST6", "ST7", "ST8", "ST9", "ST10",
     ),
     "governor": (
         "GOV",                               # selector (KINDS["GOV"])

@@ -34,7 +34,7 @@ from plant_server.detailed.kernel import evaluate, integrate_segment
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D, P_M, P_XN
 from plant_server.detailed.dyr import fill_from_dyr, summary_lines
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
-from plant_server.detailed.pss import fill_pss_params
+from plant_server.detailed.pss import fill_pss_params, init_pss
 
 # Largest RK4 step of the detailed model (s). Measured on the paper's fault, PSS off, 5 s, against h = 1/7680 s:
 # 1/120 s -> 0.26 deg, 1/240 -> 0.095, 1/480 -> 0.006, 1/960 -> 0.003 deg (the exciter limits make the error
@@ -180,6 +180,7 @@ class DetailedPlant(PlantBase):
         _, aux_eq, _ = evaluate(X, P, Z0, zero, True, self.v_floor, V)     # the network at the equilibrium
         self.warnings += init_exciters(X, P, efd, np.abs(V), aux_eq)
         self.warnings += init_governor(X, P, pe)
+        init_pss(X, P, pe)
         DX, aux, Vn = evaluate(X, P, Z0, zero, True, self.v_floor, V)
         self.init_residual = float(np.max(np.abs(DX)))
         self.V = Vn

@@ -19,7 +19,12 @@ The two speed transducers of the full PSS4B are ideal here (the speed deviation 
 PSS1A (``pss1a``, IEEE Std 421.5 single-input PSS, speed input):
     V_s = K_s * s T_w/(1 + s T_w) * (1 + s T_1)/(1 + s T_2) * (1 + s T_3)/(1 + s T_4),  |V_s| <= 0.1 pu
 (lower limit P_VSMIN = -0.1 here; a dyr's IEEEST sets its own, plant_server/detailed/dyr.py)
-with the settings of Kundur, "Power System Stability and Control" (1994), Example 12.4 (thyristor exciter with
+ST2CUT (``st2cut``, PSS/E ST2CUT, a dyr record only, speed input MODE 1, the second input off; as ANDES 2.0
+andes/models/pss/st2cut.py):
+    V_s = clip( (1 + s T_5)/(1 + s T_6) (1 + s T_7)/(1 + s T_8) (1 + s T_9)/(1 + s T_10) s T_3/(1 + s T_4)
+                K_1/(1 + s T_1) u,  L_SMIN, L_SMAX)        (a lag or lead-lag with T = 0 passes its input)
+
+PSS1A with the settings of Kundur, "Power System Stability and Control" (1994), Example 12.4 (thyristor exciter with
 K_A = 200, like ours): K_s = 20, T_w = 1.4 s, T_1 = 0.154 s, T_2 = 0.033 s, one lead-lag (T_3 = T_4 = 0). Not tuned
 for this system; a conventional-PSS reference point only.
 """
@@ -27,8 +32,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from plant_server.model import njit
-from plant_server.detailed.layout import (PSS_PSS1A, PSS_PSS4B, code, P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
+from plant_server.detailed.layout import (PSS_PSS1A, PSS_PSS4B, PSS_ST2CUT, P_SK1, P_ST3, P_ST4, P_ST5, P_ST6, P_ST7,
+                                         P_ST8, P_ST9, P_ST10, P_STL1, P_PSSIN, P_PSSZ, code, P_AH, P_AI, P_AL, P_BH, P_BI, P_BL, P_KH, P_KI, P_KL, P_KS, P_PSS, P_T1, P_T2, P_T3, P_T4,
                      P_TW, P_VBIMAX, P_VHMAX, P_VLMAX, P_VSMAX, P_VSMIN, PSS0)
 
 PSS4B_R = 1.2
@@ -55,6 +63,13 @@ def fill_pss_params(P, pss: str, settings4b: dict | None = None, settings1a: dic
     P[P_KS], P[P_TW], P[P_T1], P[P_T2], P[P_T3], P[P_T4] = c["KS"], c["TW"], c["T1"], c["T2"], c["T3"], c["T4"]
     P[P_VSMAX] = s["VSMAX"] if pss == "pss4b" else c["VSMAX"]
     P[P_VSMIN] = -P[P_VSMAX]
+
+
+def init_pss(X, P, pe):
+    """Stabiliser states at the equilibrium: zero for a speed input; for an electrical-power input (PSSIN = 1) the
+    washout (PSS1A) holds the initial input, so that V_s = 0."""
+    on = (P[P_PSSIN] != 0.0) & (P[P_PSS] == PSS_PSS1A)
+    X[PSS0] = np.where(on, pe * P[P_PSSZ], X[PSS0])
 
 
 @njit()
@@ -100,6 +115,24 @@ def pss_output_and_derivs(X, P, i, u, DX):
         DX[PSS0, i] = (u - xw) / tw
         y, DX[PSS0 + 1, i] = _leadlag(X[PSS0 + 1, i], y, P[P_T1, i], P[P_T2, i])
         y, DX[PSS0 + 2, i] = _leadlag(X[PSS0 + 2, i], y, P[P_T3, i], P[P_T4, i])
+        lo = P[P_VSMIN, i]
+        hi = P[P_VSMAX, i]
+        return lo if y < lo else (hi if y > hi else y)
+    if typ == PSS_ST2CUT:
+        k1 = P[P_SK1, i]
+        t1 = P[P_STL1, i]
+        if t1 > 0.0:
+            y = X[PSS0, i]
+            DX[PSS0, i] = (k1 * u - y) / t1
+        else:
+            y = k1 * u
+        xw = X[PSS0 + 2, i]
+        t4 = P[P_ST4, i]
+        DX[PSS0 + 2, i] = (y - xw) / t4
+        y = P[P_ST3, i] / t4 * (y - xw)
+        y, DX[PSS0 + 3, i] = _leadlag(X[PSS0 + 3, i], y, P[P_ST5, i], P[P_ST6, i])
+        y, DX[PSS0 + 4, i] = _leadlag(X[PSS0 + 4, i], y, P[P_ST7, i], P[P_ST8, i])
+        y, DX[PSS0 + 5, i] = _leadlag(X[PSS0 + 5, i], y, P[P_ST9, i], P[P_ST10, i])
         lo = P[P_VSMIN, i]
         hi = P[P_VSMAX, i]
         return lo if y < lo else (hi if y > hi else y)

@@ -308,7 +308,7 @@ def test_startup_lines_name_each_machines_models_and_dropped_records(tmp_path, c
     assert "--model classical takes" not in err
     assert "dess:   GENROU saturated + ESST3A: 1:1, 3:1, 6:1, 8:1\n" in err
     assert "dess:   GENROU saturated + EXST1: 2:1\n" in err
-    assert "dess:   record not run, ST2CUT (not modelled): 1:1, 2:1\n" in err
+    assert "dess:   record not run, ST2CUT (--pss none): 1:1, 2:1\n" in err
     assert "dess:   record not run, TGOV1 (--governor off): 1:1, 6:1, 8:1\n" in err
     assert "dess:   record not run, IEEEG1 (--governor off): 2:1, 3:1\n" in err
     DetailedPlant(sc)                             # once per process
@@ -377,3 +377,23 @@ def test_bad_esst3a_record_is_one_line_naming_it(tmp_path):
     dyr.write_text(_andes_models().variant_text("esst3a").replace("0.02 0.2 -0.2 8.0", "0.02 -0.2 0.2 8.0"))
     with pytest.raises(UsageError, match=r"^bad.dyr:2: ESST3A of machine '1' at bus 1: inverted limits VIMAX -0.2 < VIMIN 0.2"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+
+
+def test_st2cut_matches_andes_on_kundur(tmp_path):
+    """ST2CUT (ieee14.dyr's bus-2 data, speed input) with the ESST3A above on Kundur's four GENROU, --pss pss1a (the
+    file's stabilisers): 0.05 deg over 5 s (measured 0.011; without it the ESST3A case is 345 deg away)."""
+    p, r = _models_run("st2cut", tmp_path, pss="pss1a")
+    assert p.models["pss"] == {"ST2CUT": 4} and p.init_residual < 1e-9
+    assert np.all(p.P[L.P_PSS] == L.PSS_ST2CUT)
+    assert _models_difference_deg("st2cut", r).max() < 0.05
+
+
+@pytest.mark.parametrize("edit,msg", [(("1 0 0 0 10.0", "2 0 0 0 10.0"), "MODE 2, MODE2 0: dess feeds"),
+                                      (("3.0 3.0 0.15", "3.0 0.0 0.15"), "T4 = 0: must be positive"),
+                                      (("0.05 -0.05 0.0 0.0", "-0.05 0.05 0.0 0.0"), "inverted limits")])
+def test_bad_st2cut_record_is_one_line_naming_it(tmp_path, edit, msg):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(_andes_models().variant_text("st2cut").replace(*edit))
+    with pytest.raises(UsageError, match=rf"^bad.dyr:3: ST2CUT of machine '1' at bus 1: {msg}"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", pss="pss1a", fault_bus=None,
+                               trip=[]))
