@@ -46,9 +46,9 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
 
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
-tables are never used); ``pss`` none (default) = the file's IEEEST records unused, pss1a = the file's IEEEST
-records (IEEEST is PSS1A), pss4b = dess's MB-PSS settings on every machine with an exciter; ``governor`` off
-(default) = no governor, on = the file's TGOV1 records (machines without one keep P_m constant); ``D`` unused
+tables are never used); ``pss`` none (default) = the file's stabiliser records unused, pss1a = the file's
+IEEEST and ST2CUT records (IEEEST is PSS1A), pss4b = dess's MB-PSS settings on every machine with an exciter; ``governor`` off
+(default) = no governor, on = the file's TGOV1 and IEEEG1 records (machines without one keep P_m constant); ``D`` unused
 (the file's D).
 """
 from __future__ import annotations
