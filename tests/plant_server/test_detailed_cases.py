@@ -397,3 +397,30 @@ def test_bad_st2cut_record_is_one_line_naming_it(tmp_path, edit, msg):
     with pytest.raises(UsageError, match=rf"^bad.dyr:3: ST2CUT of machine '1' at bus 1: {msg}"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", pss="pss1a", fault_bus=None,
                                trip=[]))
+
+
+# IEEE 14 with every record of ieee14.dyr against ANDES (validation/andes_ieee14.py): fault at bus 4 at 0.5 s,
+# cleared after 0.1 s with 4-5:1 opened.
+def _ieee14_full(tmp_path, **kw):
+    """The reference's scenario: its copy of ieee14.raw (switched shunts as fixed shunts, see the script)."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
+    import andes_ieee14 as AI
+    base = dict(case=str(AI.raw_copy(tmp_path)), dyr=str(AI.DYR), model="detailed", controller="none", pss="pss1a", governor=True,
+                strict=True, fault_bus=AI.FAULT_BUS, trip=[list(AI.TRIP)], t_fault_s=AI.T_FAULT, clear_s=AI.CLEAR,
+                fault_x_pu=AC_FAULT_XF, tf_s=AI.TF)
+    return Scenario(**{**base, **kw})
+
+
+def test_ieee14_every_record_rotor_angles_match_andes_over_5_s(tmp_path):
+    """5 GENROU with saturation, 4 ESST3A, 1 EXST1, 2 ST2CUT, 1 IEEEST (power input), 3 TGOV1, 2 IEEEG1, every
+    record under --strict: within 0.05 deg of ANDES over 5 s (measured: 4e-6 deg at t = 0, 0.008 deg at most).
+    No CCT check: ANDES's Newton fails at the clearing instant for clearings near dess's CCT (0.5250-0.5251 s:
+    ANDES stops at 1.025 s and 1.026 s for 0.525 and 0.526 s), so it decides no bracket there."""
+    import pandas as pd
+    p, r = run(_ieee14_full(tmp_path))
+    assert p.models == {"machine": {"GENROU": 5}, "exciter": {"ESST3A": 4, "EXST1": 1},
+                        "pss": {"ST2CUT": 2, "IEEEST": 1}, "governor": {"TGOV1": 3, "IEEEG1": 2}}
+    assert p.init_residual < 1e-9
+    ref = pd.read_csv(DATA / "andes_ieee14_full.csv", comment="#")
+    assert _max_angle_difference_deg(ref, r, p.case.gen_ids) < 0.05
