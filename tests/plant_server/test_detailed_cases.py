@@ -227,7 +227,7 @@ def test_layout_is_derived_from_the_names():
     from dess.config.scenario import PSS_TYPES
     assert [getattr(L, "P_" + n) for n in L.PARAM_NAMES] == list(range(L.NP))
     assert [getattr(L, n) for n in L.STATE_NAMES] == list(range(L.NV))
-    assert L.KINDS["PSS"] == PSS_TYPES
+    assert L.KINDS["PSS"][:len(PSS_TYPES)] == PSS_TYPES          # the scenario's choices first, then dyr-only kinds
     assert (L.code("EXC", "dc1a"), L.EXC_DC1A, L.kind("MODEL", L.MODEL_GENCLS)) == (2.0, 2.0, "gencls")
     with pytest.raises(ValueError, match="unknown EXC kind 'x' \\(none, static, dc1a"):
         L.code("EXC", "x")
