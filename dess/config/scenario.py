@@ -157,7 +157,7 @@ class Scenario:
                          "its own exciters unless none",
                          flag="--exciter", kind="str", choices=EXCITERS)
     pss: str = param("none", "model", "detailed model: none | pss4b (MB-PSS) | pss1a; combines with any controller; "
-                     "a --dyr case: pss1a = its IEEEST records, none drops them",
+                     "a --dyr case: pss1a = its stabiliser records (IEEEST, ST2CUT), none drops them",
                      flag="--pss", kind="str", choices=PSS_TYPES)
     # off by default: the SimPowerSystems 39-bus data script the paper's model is (machines_detailed.csv,
     # exciters_sexs.csv) has machines, exciters and MB-PSS but no turbine-governor data
