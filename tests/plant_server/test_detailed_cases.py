@@ -227,7 +227,7 @@ def test_layout_is_derived_from_the_names():
     from dess.config.scenario import PSS_TYPES
     assert [getattr(L, "P_" + n) for n in L.PARAM_NAMES] == list(range(L.NP))
     assert [getattr(L, n) for n in L.STATE_NAMES] == list(range(L.NV))
-    assert L.KINDS["PSS"] == PSS_TYPES
+    assert L.KINDS["PSS"][:len(PSS_TYPES)] == PSS_TYPES          # the scenario's choices first, then dyr-only kinds
     assert (L.code("EXC", "dc1a"), L.EXC_DC1A, L.kind("MODEL", L.MODEL_GENCLS)) == (2.0, 2.0, "gencls")
     with pytest.raises(ValueError, match="unknown EXC kind 'x' \\(none, static, dc1a"):
         L.code("EXC", "x")
@@ -306,10 +306,11 @@ def test_startup_lines_name_each_machines_models_and_dropped_records(tmp_path, c
     DetailedPlant(sc)
     err = capsys.readouterr().err
     assert "--model classical takes" not in err
-    assert "dess:   GENROU saturated: 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   GENROU saturated + ESST3A: 1:1, 3:1, 6:1, 8:1\n" in err
     assert "dess:   GENROU saturated + EXST1: 2:1\n" in err
-    assert "dess:   record not run, ESST3A (not modelled): 1:1, 3:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, ST2CUT (--pss none): 1:1, 2:1\n" in err
     assert "dess:   record not run, TGOV1 (--governor off): 1:1, 6:1, 8:1\n" in err
+    assert "dess:   record not run, IEEEG1 (--governor off): 2:1, 3:1\n" in err
     DetailedPlant(sc)                             # once per process
     assert "GENROU saturated" not in capsys.readouterr().err
     (tmp_path / "classical").mkdir()
@@ -351,3 +352,75 @@ def test_bad_ieeeg1_record_is_one_line_naming_it(tmp_path, edit, msg):
     with pytest.raises(UsageError, match=rf"^bad.dyr:2: IEEEG1 of machine '1' at bus 1: {msg}"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", governor=True, fault_bus=None,
                                trip=[]))
+
+
+def test_esst3a_matches_andes_on_kundur(tmp_path):
+    """ESST3A (ieee14.dyr's data with K_I = X_L = 0, see validation/andes_models.py) on Kundur's four GENROU:
+    0.05 deg over 5 s (measured 0.012; without the exciters the machines separate)."""
+    p, r = _models_run("esst3a", tmp_path)
+    assert p.models["exciter"] == {"ESST3A": 4} and p.init_residual < 1e-9 and not p.warnings
+    assert np.all(p.P[L.P_EXC] == L.EXC_ESST3A)
+    assert _models_difference_deg("esst3a", r).max() < 0.05
+
+
+def test_esst3a_source_current_terms_on_the_machine_base(tmp_path):
+    dyr = tmp_path / "k.dyr"
+    dyr.write_text(_andes_models().variant_text("esst3a").replace("3.67 0.0 5.48 0.01 0.0", "3.67 0.435 5.48 0.01 0.0098"))
+    p = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+    assert p.P[L.P_KI3, 0] == pytest.approx(0.435 / 9) and p.P[L.P_XL3, 0] == pytest.approx(0.0098 / 9)
+    assert p.P[L.P_KP3I, 0] == pytest.approx(3.67 * np.sin(np.radians(3.33)))
+    assert p.init_residual < 1e-9
+
+
+def test_bad_esst3a_record_is_one_line_naming_it(tmp_path):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(_andes_models().variant_text("esst3a").replace("0.02 0.2 -0.2 8.0", "0.02 -0.2 0.2 8.0"))
+    with pytest.raises(UsageError, match=r"^bad.dyr:2: ESST3A of machine '1' at bus 1: inverted limits VIMAX -0.2 < VIMIN 0.2"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+
+
+def test_st2cut_matches_andes_on_kundur(tmp_path):
+    """ST2CUT (ieee14.dyr's bus-2 data, speed input) with the ESST3A above on Kundur's four GENROU, --pss pss1a (the
+    file's stabilisers): 0.05 deg over 5 s (measured 0.011; without it the ESST3A case is 345 deg away)."""
+    p, r = _models_run("st2cut", tmp_path, pss="pss1a")
+    assert p.models["pss"] == {"ST2CUT": 4} and p.init_residual < 1e-9
+    assert np.all(p.P[L.P_PSS] == L.PSS_ST2CUT)
+    assert _models_difference_deg("st2cut", r).max() < 0.05
+
+
+@pytest.mark.parametrize("edit,msg", [(("1 0 0 0 10.0", "2 0 0 0 10.0"), "MODE 2, MODE2 0: dess feeds"),
+                                      (("3.0 3.0 0.15", "3.0 0.0 0.15"), "T4 = 0: must be positive"),
+                                      (("0.05 -0.05 0.0 0.0", "-0.05 0.05 0.0 0.0"), "inverted limits")])
+def test_bad_st2cut_record_is_one_line_naming_it(tmp_path, edit, msg):
+    dyr = tmp_path / "bad.dyr"
+    dyr.write_text(_andes_models().variant_text("st2cut").replace(*edit))
+    with pytest.raises(UsageError, match=rf"^bad.dyr:3: ST2CUT of machine '1' at bus 1: {msg}"):
+        DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", pss="pss1a", fault_bus=None,
+                               trip=[]))
+
+
+# IEEE 14 with every record of ieee14.dyr against ANDES (validation/andes_ieee14.py): fault at bus 4 at 0.5 s,
+# cleared after 0.1 s with 4-5:1 opened.
+def _ieee14_full(tmp_path, **kw):
+    """The reference's scenario: its copy of ieee14.raw (switched shunts as fixed shunts, see the script)."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
+    import andes_ieee14 as AI
+    base = dict(case=str(AI.raw_copy(tmp_path)), dyr=str(AI.DYR), model="detailed", controller="none", pss="pss1a", governor=True,
+                strict=True, fault_bus=AI.FAULT_BUS, trip=[list(AI.TRIP)], t_fault_s=AI.T_FAULT, clear_s=AI.CLEAR,
+                fault_x_pu=AC_FAULT_XF, tf_s=AI.TF)
+    return Scenario(**{**base, **kw})
+
+
+def test_ieee14_every_record_rotor_angles_match_andes_over_5_s(tmp_path):
+    """5 GENROU with saturation, 4 ESST3A, 1 EXST1, 2 ST2CUT, 1 IEEEST (power input), 3 TGOV1, 2 IEEEG1, every
+    record under --strict: within 0.05 deg of ANDES over 5 s (measured: 4e-6 deg at t = 0, 0.008 deg at most).
+    No CCT check: ANDES's Newton fails at the clearing instant for clearings near dess's CCT (0.5250-0.5251 s:
+    ANDES stops at 1.025 s and 1.026 s for 0.525 and 0.526 s), so it decides no bracket there."""
+    import pandas as pd
+    p, r = run(_ieee14_full(tmp_path))
+    assert p.models == {"machine": {"GENROU": 5}, "exciter": {"ESST3A": 4, "EXST1": 1},
+                        "pss": {"ST2CUT": 2, "IEEEST": 1}, "governor": {"TGOV1": 3, "IEEEG1": 2}}
+    assert p.init_residual < 1e-9
+    ref = pd.read_csv(DATA / "andes_ieee14_full.csv", comment="#")
+    assert _max_angle_difference_deg(ref, r, p.case.gen_ids) < 0.05
