@@ -240,8 +240,11 @@ def _markdown(rows, report, base: Scenario, configs=CONFIGS, choices=None) -> st
                  f"{'are' if len(base.trip) > 1 else 'is'} opened the post-fault equilibrium needs different angle "
                  "differences, so the storage must keep injecting a steady power to hold them. "
                  if base.trip else "") +
-              "This, and the drift, is why coop rarely settles inside the horizon here "
-              "(`dess simulate --tf 30 --integrator backward --out DIR`, setpoints.csv, shows the steady storage power).",
+              "This keeps the storage working long after the swings (`dess simulate --tf 30 --integrator backward "
+              "--out DIR`, setpoints.csv, shows the steady storage power); that coop does not settle by tf with the "
+              "default forward-Euler integral at 2/60 s is the sampled loop's (spectral radius above 1, below): "
+              "with the backward-Euler integral or a shorter sampling period it settles (the section on the "
+              "unstated choices has every combination).",
               "- **Loads and network** are MATPOWER case39 with loads as constant admittances at their power-flow "
               "voltage; the Simulink model's load and network representation may differ.",
               "", f"Produced by `dess paper` in {report['wall_time_s']:.1f} s. Figures: fig2.png (Kron |B| and the "

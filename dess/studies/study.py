@@ -10,7 +10,9 @@ The study file (TOML)::
     controller = ["pfl", "coop"]
     anti_windup = ["none", "clamp"]
     [compute]
-    what = ["cct"]    # cct | simulate | eig (or a list of them)
+    what = ["cct"]    # cct | simulate | eig (or a list of them): the CCT search; the run at the
+                      # point's clearing time (its summary: stable, stabilization_time_s, ...);
+                      # the linearisation (sampled_spectral_radius, closed_max_real, ...)
     tol = 1e-3        # CCT resolution, s
     t_max = 1.0       # top of the CCT search, s
 
