@@ -28,6 +28,7 @@ NAMES = {"none": "open loop", "pss": "MB-PSS", "pfl": "PFL", "local": "local PI"
 # model is, lists machines, exciters and MB-PSS but no turbine-governor data), its sampling
 # period (2/60 s) and storage limit (10 % of P_m), both the scenario's. Anti-windup and the
 # stability criterion are not stated: the closest combinations are all of them.
+STATED = ("Ts_s", "limit_frac")      # the axes whose value the paper states (the scenario's)
 CLEAR_STEP_S = 0.01                  # the Fig. 5 sweeps of this section (the report's own: 5 ms)
 
 
@@ -38,7 +39,7 @@ def default_study(model: str) -> Path | None:
 
 def paper_setting(base: Scenario) -> dict:
     return {"tf_s": base.tf_s, "storage_model": "terminal", "integrator": "forward", "governor": False,
-            "Ts_s": base.Ts_s, "limit_frac": base.limit_frac}
+            **{k: getattr(base, k) for k in STATED}}
 
 
 def _key(r: dict, names) -> tuple:
@@ -218,7 +219,7 @@ def figure_slice(combos: list[dict], axes: dict, base: Scenario):
     """The combinations choices.png shows, its axes, and what it fixes: on the axes whose value
     the paper states (its sampling period and storage limit) only the paper's value, so the
     figure keeps one readable row per combination of the choices it leaves open."""
-    stated = {"Ts_s": base.Ts_s, "limit_frac": base.limit_frac}
+    stated = {k: getattr(base, k) for k in STATED}
     fix = {k: v for k, v in stated.items() if k in axes and len(axes[k]) > 1 and any(str(x) == str(v) for x in axes[k])}
     shown = [{**c, "values": {k: v for k, v in c["values"].items() if k not in fix}} for c in combos
              if all(str(c["values"][k]) == str(v) for k, v in fix.items())]
