@@ -12,7 +12,9 @@ The study file (TOML; the format, outputs and resuming for users: docs/studies.m
     # "events.N.KEY" or "events.NAME.KEY": a field of the base's N-th [[base.events]] (from 1), or
     # of the one with name = NAME (e.g. "events.reclose.after_clear_s" = [0.3, 0.5])
     [compute]
-    what = ["cct"]    # cct | simulate | eig (or a list of them)
+    what = ["cct"]    # cct | simulate | eig (or a list of them): the CCT search; the run at the
+                      # point's clearing time (its summary: stable, stabilization_time_s, ...);
+                      # the linearisation (sampled_spectral_radius, closed_max_real, ...)
     tol = 1e-3        # CCT resolution, s
     t_max = 1.0       # top of the CCT search, s
 
