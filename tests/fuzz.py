@@ -26,6 +26,7 @@ GOOD = {
                "options": {"mode": "lockstep"}, "versions": {"dess": "0"}},
     "event": {"k": 30, "t": 1.0, "kind": "gen_trip", "at_s": 1.0, "text": "generator 4 tripped",
               "entry": {"kind": "gen_trip", "t_s": 1.0, "gen": 4}},
+    "ack": {"k": 29, "t": 29 / 30, "messages": 612},
 }
 
 _NEST = [1]
@@ -146,7 +147,8 @@ def hostile_burst(run: str, rng: random.Random, n: int):
             "setpoint": [wire.setpoint_key(run, 3), wire.setpoint_key(run, 5)],
             "used": [wire.used_key(run, 3)], "status": [wire.status_key(run)],
             "links": [wire.links_key(run), wire.links_key(run, 3)],    # request; to agent 3
-            "config": [wire.config_key(run)], "event": [wire.event_key(run)]}
+            "config": [wire.config_key(run)], "event": [wire.event_key(run)],
+            "ack": [wire.ack_key(run)]}
     out = [
         (wire.setpoint_key(run, 3), _pack({"v": 1, "run": run, "k": 5, "t": 5 / 30, "i": 3,
                                            "P_s": 0.0, "saturated": False, "used": {"²": 1}})),
