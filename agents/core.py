@@ -41,6 +41,12 @@ class AgentCore:
         self.faults = 0                 # steps whose law raised or returned no finite number
         self.first_fault: str | None = None
         self.out = False                # its generator is out of service (a gen_trip event)
+        # a compromised agent (agent_attack events): its setpoint replaced inside the windows
+        self.attacks = []
+        if getattr(sc, "events", None):
+            from dess.runtime.attacks import from_scenario, of_agent
+            self.attacks = of_agent(from_scenario(sc), self.i)
+        self._Ts = sc.Ts_s
 
     def apply_set(self, values: dict) -> None:
         """Parameters a `set` event changed (meas ``set``): limit_frac here; any other name is
@@ -84,18 +90,28 @@ class AgentCore:
             else:
                 used[j] = None
         P_s, sat = self._compute(own, vals)          # vals is in neighbour-id order already
+        if self.attacks:
+            P_s, sat = self._attacked(P_s, sat, own, k)
         return P_s, sat, used
 
-    def compute(self, own: dict, neigh: dict):
+    def _attacked(self, P_s, sat, own, k):
+        from dess.runtime.attacks import setpoint
+        return setpoint(self.attacks, P_s, sat, self._limit_frac * abs(own["P_m"]), k * self._Ts)
+
+    def compute(self, own: dict, neigh: dict, k: int | None = None):
         """The control law on exactly these inputs: own meas and the neighbour measurements used
         ({j: meas}, in neighbour-id order). ``dess replay --verify`` calls this on recorded inputs.
 
         A law that raises or returns anything but a finite number: the fault is counted and the
         last valid command is held (saturated to this period's limit). A ``set`` in ``own`` (a
-        set event) is applied first, as :meth:`step` does."""
+        set event) is applied first, as :meth:`step` does. With ``k`` (the agent's step) an
+        agent_attack active then replaces the output, as in :meth:`step`."""
         if "set" in own:
             self.apply_set(own["set"])
-        return self._compute(own, {j: neigh[j] for j in sorted(neigh)})
+        P_s, sat = self._compute(own, {j: neigh[j] for j in sorted(neigh)})
+        if self.attacks and k is not None:
+            P_s, sat = self._attacked(P_s, sat, own, k)
+        return P_s, sat
 
     def _compute(self, own: dict, neigh: dict):
         P_m = own["P_m"]

@@ -9,6 +9,9 @@ the state, e.g. opening an open branch, is a UsageError) and its text (``text``)
 the status lines, the figures, the metrics and the reports read the resolved list
 (:func:`timeline`); nothing re-derives it. A new kind is one class added to ``KINDS``.
 
+Attacks on the control's communication (``link_attack``, ``sensor_attack``, ``agent_attack``:
+:mod:`dess.config.attack_events`) are kinds of the same timeline that leave the grid state alone.
+
 Times: ``t_s`` (absolute) or ``after_clear_s`` (relative to the clearing of the first fault, so it
 moves with it in a CCT search, :func:`with_first_fault_duration`).
 
@@ -22,7 +25,9 @@ import math
 import shlex
 from dataclasses import dataclass, field, replace
 
+from dess.config.attack_events import AgentAttack, LinkAttack, SensorAttack, attack_link  # noqa: F401
 from dess.config.errors import UsageError
+from dess.config.event_base import Event
 from dess.config.numbers import integer, number
 
 _T_EPS = 1e-9            # events closer than this are at one instant (the plants' _EPS_T)
@@ -77,50 +82,11 @@ _VALUE = {
     "branch": lambda k, v: _branch(v),
     "text": lambda k, v: v if isinstance(v, str) and v else (_ for _ in ()).throw(
         UsageError(f"{k} must be text, got {v!r}")),
+    "int": lambda k, v: number(k, v, cast=integer, kind="an integer"),
     "value": lambda k, v: v if isinstance(v, (int, float, str)) and not isinstance(v, bool) and (
         not isinstance(v, float) or math.isfinite(v)) else (_ for _ in ()).throw(
         UsageError(f"{k} must be a finite number or text, got {v!r}")),
 }
-
-
-class Event:
-    """One entry of the timeline. ``KEYS``: this kind's own keys; every kind also takes ``t_s``
-    or ``after_clear_s`` and an optional ``name`` (for study axes)."""
-    kind = ""
-    KEYS: dict = {}
-
-    def __init__(self, **values):
-        self.values = values                  # checked, as written (t_s / after_clear_s / name too)
-        self.t = values.get("t_s")            # resolved by timeline()
-
-    def __getattr__(self, key):
-        try:
-            return self.__dict__["values"][key]
-        except KeyError:
-            raise AttributeError(key) from None
-
-    def __eq__(self, other):
-        return type(self) is type(other) and self.values == other.values and self.t == other.t
-
-    def __repr__(self):
-        return f"{type(self).__name__}(t={self.t}, {self.values})"
-
-    def as_dict(self) -> dict:
-        return {"kind": self.kind, **self.values}
-
-    def check(self, case, sc, ctx: dict) -> None:
-        """UsageError unless the elements this event names exist in ``case`` (``ctx``: what the
-        caller knows besides, e.g. ``controller_params``)."""
-
-    def apply(self, state: GridState, case) -> None:
-        raise NotImplementedError
-
-    def text(self) -> str:
-        raise NotImplementedError
-
-    # the element this event acts on (two events of one element at one instant contradict)
-    def element(self):
-        return None
 
 
 class Fault(Event):
@@ -270,7 +236,8 @@ class Set(Event):
             f"{self.field} = {self.value}"
 
 
-KINDS: dict[str, type[Event]] = {c.kind: c for c in (Fault, Clear, Open, Close, GenTrip, Load, Set)}
+KINDS: dict[str, type[Event]] = {c.kind: c for c in (Fault, Clear, Open, Close, GenTrip, Load, Set,
+                                                     LinkAttack, SensorAttack, AgentAttack)}
 _TIME_KEYS = ("t_s", "after_clear_s")
 
 
@@ -439,6 +406,7 @@ def states(sc, case, **ctx) -> list[tuple[float, GridState]]:
     evs = timeline(sc)
     for e in evs:
         e.check(case, sc, ctx)
+    evs = [e for e in evs if e.grid]           # attacks leave the grid as it is
     out = [(0.0, GridState())]
     i = 0
     while i < len(evs):
@@ -507,6 +475,11 @@ def fault_spans(sc) -> list[tuple[float, float | None]]:
         elif e.kind == "clear" and e.bus in on:
             out.append((on.pop(e.bus), e.t))
     return sorted(out + [(t, None) for t in on.values()])
+
+
+def attack_spans(sc) -> list[tuple[float, float, str]]:
+    """(start, end, text) of every attack window: the figures' shading, the reports."""
+    return [(*e.window(), e.text()) for e in timeline(sc) if not e.grid]
 
 
 def timeline_text(sc) -> str:

@@ -154,6 +154,8 @@ class LinksConfig:
     default: LinkSpec = field(default_factory=LinkSpec)
     overrides: dict = field(default_factory=dict)      # (j, i) -> LinkSpec ; i = 0: plant
     changes: list = field(default_factory=list)        # [LinkChange] scheduled ([[change]])
+    attacks: list = field(default_factory=list)        # [dess.runtime.attacks.Attack] on links
+    Ts: float = 0.0                                    # s: the control period (freeze, replay)
 
     def spec(self, j: int, i: int) -> LinkSpec:
         if (j, i) in self.overrides:
@@ -163,12 +165,13 @@ class LinksConfig:
     @property
     def impaired(self) -> bool:
         return (self.default.impaired or any(s.impaired for s in self.overrides.values())
-                or bool(self.changes))
+                or bool(self.changes) or bool(self.attacks))
 
     def touches(self, receiver: int, senders) -> bool:
         """Does any link into ``receiver`` need a Receiver (impaired or changed later)?"""
         return (any(self.spec(j, receiver).impaired for j in senders)
-                or any(c.targets(j, receiver) for c in self.changes for j in senders))
+                or any(c.targets(j, receiver) for c in self.changes for j in senders)
+                or any(a.targets(j, receiver) for a in self.attacks for j in senders))
 
 
 class Receiver:
@@ -185,6 +188,12 @@ class Receiver:
         self._sched: list[tuple[float, int, LinkChange]] = []     # (at_s, seq, change)
         self._nsched = 0
         self.applied: list[dict] = []                              # changes in effect, in order
+        # attacks on these links (dess.runtime.attacks): applied to a message as it is offered,
+        # before the link's own draws; the senders' raw values kept for freeze / replay
+        self.attacks = {j: [a for a in cfg.attacks if a.targets(j, receiver)] for j in senders}
+        self.attacks = {j: a for j, a in self.attacks.items() if a}
+        self.past: dict[int, dict[int, float]] = {j: {} for j in self.attacks}
+        self.Ts = cfg.Ts
         for c in cfg.changes:
             self.schedule(c)
 
@@ -217,14 +226,22 @@ class Receiver:
         if self._sched and self._sched[0][0] <= t_send + _T_EPS:
             self.advance(t_send)
         link = self.links[j]
+        extra = 0.0
+        if j in self.attacks:
+            from dess.runtime.attacks import tampered
+            past = self.past[j]
+            past[int(msg["k"])] = msg["d_omega"]
+            msg, extra = tampered(self.attacks[j], j, self.receiver, msg, past.get, self.Ts)
         if not link.spec.impaired:
             link.stats.sent += 1                     # counted, no random draws
-            self.pending.append((t_send, self._seq, j, msg))
-        else:
-            ta = link.transmit(t_send)
-            if ta is None:
+            if msg is None:                          # jammed
                 return
-            self.pending.append((ta, self._seq, j, msg))
+            self.pending.append((t_send + extra, self._seq, j, msg))
+        else:
+            ta = link.transmit(t_send)               # its draws whatever the attack did
+            if ta is None or msg is None:
+                return
+            self.pending.append((ta + extra, self._seq, j, msg))
         self._seq += 1
 
     def release(self, t_now: float) -> dict:

@@ -254,4 +254,9 @@ def links_for_scenario(sc, graph) -> LinksConfig:
                          for k, v in cfg.overrides.items()}
     if sc.seed is not None:
         cfg.seed = int(sc.seed)
+    from dess.runtime.attacks import check_graph, from_scenario, on_links
+    attacks = from_scenario(sc) if sc.events else []
+    if graph is not None:
+        check_graph(attacks, graph)
+    cfg.attacks, cfg.Ts = on_links(attacks), sc.Ts_s
     return cfg
