@@ -95,6 +95,9 @@ def cmd_simulate(args):
                          f"its last output); first, agent {first[0]} {first[1]['first']}\n")
     if parts is not None:
         s["islands"] = parts
+    from dess.studies.attacks import attack_metrics, attack_text, has_attacks
+    if has_attacks(sc):             # against the same run without the attacks
+        s["attack"] = attack_metrics(sc, s)
     if out is not None:
         write_trajectories(res, out)
         atomic_write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
@@ -108,6 +111,8 @@ def cmd_simulate(args):
               f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
               f"final COI Δf {s['final_freq_dev_hz']:+.3f} Hz; storage saturated {s['saturated_time_s']:.2f} agent-s")
+        if "attack" in s:
+            print(attack_text(s["attack"]))
     return 0
 
 

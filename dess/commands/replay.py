@@ -276,6 +276,7 @@ def _report(args) -> int:
                f"metrics cover the recorded steps only)" if src["steps_missing"] else "")
             + (f"; {ev}" if (ev := events_text(src["runtime_events"])) else "")
             + _links_text(src["link_impairments"]) + _values_text(src["neighbour_values"])
+            + "".join(f"; attack {a['from_s']:g}-{a['until_s']:g} s: {a['attack']}" for a in src.get("attacks", ()))
             + "; wrote " + ", ".join(r["files"].values()))
     sys.stdout.write(line + "\n")
     return 0

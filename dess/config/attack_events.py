@@ -14,8 +14,9 @@ _T_EPS = 1e-9            # as dess.config.events
 
 LINK_MODES = ("bias", "scale", "ramp", "noise", "freeze", "replay", "delay", "jam")
 AGENT_MODES = ("constant", "max", "min", "negate", "scale")
+ATTACK_KINDS = ("link_attack", "sensor_attack", "agent_attack")
 _UNITS = {"bias": "rad/s", "ramp": "rad/s per s", "noise": "rad/s (sigma)", "delay": "s",
-          "replay": "s (window)", "scale": "x", "constant": "pu"}
+          "replay": "s (window)", "constant": "pu"}
 
 
 def attack_link(text) -> tuple:
@@ -59,6 +60,8 @@ class _Attack(Event):
     def _how(self) -> str:
         if self.mode in ("freeze", "jam", "max", "min", "negate"):
             return self.mode
+        if self.mode == "scale":
+            return f"scaled by {self.value:g}"
         return f"{self.mode} {self.value:g} {_UNITS.get(self.mode, '')}".rstrip()
 
     def window(self) -> tuple[float, float]:

@@ -339,6 +339,8 @@ def reconstruct(log: LogData, run: str | None = None):
     missing = step_ranges(set(range(horizon)) - present)
     from dess.config.events import describe
     notes["timeline"] = [{"t_s": te, "event": txt} for te, txt in describe(sc)]   # the scenario's, in order
+    from dess.config.events import attack_spans
+    notes["attacks"] = [{"from_s": a, "until_s": b, "attack": txt} for a, b, txt in attack_spans(sc)]
     notes.update({
         "run": run, "steps_recorded": len(present & set(range(sc.n_steps))),
         "steps_missing": missing, "n_steps": sc.n_steps, "generators": ids,

@@ -12,7 +12,10 @@ the log's metadata (record ``dess.scenario``, written by ``dess run``) and its c
 * neighbour inputs: for each neighbour j in the agent's ``used`` record of step k, in
   neighbour-id order, generator j's whole ``meas`` (d_omega, P_e, P_m, t, k) at the step given
   there (``nil`` = not used: left out, exactly as ``AgentCore.step`` leaves it out). The links
-  delay and drop messages but never change them, so the recorded meas is what the agent got.
+  delay and drop messages but never change them, so the recorded meas is what the agent got -
+  unless the scenario attacks them (link_attack, sensor_attack): then the attack's function of
+  the recorded meas (:func:`dess.runtime.attacks.tampered`, the code the agent's receiver ran)
+  is what the agent got; an agent_attack is applied to the law's output at step k, as the agent did.
 
 The controller is the log's (a plug-in ``module:Class`` is imported again, with the scenario's
 parameters); the hash of its source file in the log (``dess.controller``) is compared with the
@@ -220,6 +223,17 @@ def verify(log: LogData, run: str | None = None) -> dict:
     if nb and not rm.used:
         raise UsageError(f"{log.path}: no used records for run {run} (controller "
                          f"{sc.controller!r} needs them to know which neighbour values went in)")
+    from dess.runtime.attacks import from_scenario, on_links
+    link_att = on_links(from_scenario(sc)) if sc.events else []
+
+    def heard(j, m):
+        """What agent i was given of generator j's recorded meas m (link / sensor attacks)."""
+        if not link_att:
+            return m
+        from dess.runtime.attacks import tampered
+        past = lambda s: (rm.meas.get((j, s)) or {}).get("d_omega")   # noqa: E731
+        return tampered(link_att, j, i, m, past, sc.Ts_s)[0] or m
+
     dead = _dead_steps(rm)
     logged = {msg["k"] for msg, _raw in rm.status}   # steps the recording holds (gaps:
     #                                                     a recorder restarted mid-run)
@@ -293,6 +307,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
             if u is not None and str(i) in u["used"]:
                 own_k = u["used"][str(i)]
             own = rm.meas.get((i, own_k))
+            if own is not None:
+                own = heard(i, own)
             why = None
             vals: dict[int, dict] = {}
             if own is None:
@@ -309,7 +325,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                         if m is None:
                             why = f"meas of neighbour {j} at step {s} is not in the log"
                             break
-                        vals[j] = m          # the whole measurement, as the agent had it
+                        vals[j] = heard(j, m)    # the whole measurement, as the agent had it
             if why is not None:
                 lost_at = k
                 reasons[i] = f"agent {i} from step {k}: {why}"
@@ -321,8 +337,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 # setpoint to tell, the restart signal is believed
                 fresh = AgentCore(i, sc, [])
                 cont = copy.deepcopy(core)
-                P_f, sat_f = fresh.compute(own, vals)
-                P_c, sat_c = cont.compute(own, vals)
+                P_f, sat_f = fresh.compute(own, vals, k)
+                P_c, sat_c = cont.compute(own, vals, k)
                 if ref is not None and same(ref, P_c, sat_c):
                     core, P_s, sat = cont, P_c, sat_c
                 else:
@@ -333,13 +349,13 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 # them is the law's output, then its controller stepped; else none is its own
                 # (another session's, on a step the agent skipped) and it did not step
                 trial = copy.deepcopy(core)
-                P_s, sat = trial.compute(own, vals)
+                P_s, sat = trial.compute(own, vals, k)
                 if any(same(m, P_s, sat) for m, _c in off):
                     core = trial
                 else:
                     a_not_stepped += 1
             else:
-                P_s, sat = core.compute(own, vals)
+                P_s, sat = core.compute(own, vals, k)
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
                 ignored_off[c] += not same(m, P_s, sat)
             for m in sps:

@@ -74,11 +74,14 @@ def fault_text(sc, clear: bool = True) -> str:
 
 
 def _event_marks(sc, axes) -> None:
-    """A timeline on a figure: every fault shaded until its clearing, every event a dotted line."""
-    from dess.config.events import describe, fault_spans
+    """A timeline on a figure: every fault shaded until its clearing (red), every attack window
+    (orange, hatched), every event a dotted line."""
+    from dess.config.events import attack_spans, describe, fault_spans
     for a in axes:
         for t0, t1 in fault_spans(sc):
             a.axvspan(t0, sc.tf_s if t1 is None else t1, color="tab:red", alpha=0.15, lw=0)
+        for t0, t1, _txt in attack_spans(sc):
+            a.axvspan(t0, min(t1, sc.tf_s), color="tab:orange", alpha=0.12, lw=0, hatch="//")
         for t, _txt in describe(sc):
             a.axvline(t, c="tab:red", lw=0.7, ls=":")
 
