@@ -83,11 +83,14 @@ def _typed(name: str, v, where: str):
         bad = not isinstance(v, list)
     elif p.kind == "params":
         bad = not isinstance(v, dict)
+    elif p.kind == "events":                # a timeline: checked by Scenario.from_dict
+        bad = not (isinstance(v, list) and all(isinstance(e, dict) for e in v))
     else:
         bad = not isinstance(v, str)
     if bad:
         want = {"float": "a number", "int": "an integer", "bus": "a bus number", "bool": "true or false",
-                "lines": "a list of [A, B] pairs", "params": "a table"}.get(p.kind, "text")
+                "lines": "a list of [A, B] pairs", "params": "a table",
+                "events": "a list of event tables"}.get(p.kind, "text")
         raise UsageError(f"{where}: {name} must be {want}, got {v!r}")
     return v
 
@@ -110,6 +113,9 @@ def parse_study(d: dict, name: str = "study") -> Study:
         raise UsageError(f"study {name}: [axes] must be a table of field = [values]")
     axes = {}
     for k, vals in axes_d.items():
+        if k.startswith("events.") and isinstance(vals, list) and vals:
+            axes[k] = [_event_axis_value(k, v, f"study {name} axis {k}") for v in vals]
+            continue
         if k not in PARAMS:
             raise UsageError(f"study {name}: unknown scenario field {k!r} in [axes]")
         if not isinstance(vals, list):
@@ -136,6 +142,32 @@ def parse_study(d: dict, name: str = "study") -> Study:
     return Study(name, base, axes, Compute(tuple(dict.fromkeys(what)), **opts), dict(base_d))
 
 
+def _event_axis_value(axis: str, v, where: str):
+    """An event axis's value: ``events.NAME`` takes whole event tables (each with its own
+    ``name``: the point's label), ``events.NAME.KEY`` a number or text for that key."""
+    whole = axis.count(".") == 1
+    if whole and not (isinstance(v, dict) and isinstance(v.get("name"), str) and v["name"]):
+        raise UsageError(f"{where}: each value is an event table with a name (its label), got {v!r}")
+    if not whole and (isinstance(v, (bool, dict, list)) or not isinstance(v, (int, float, str))):
+        raise UsageError(f"{where}: each value is a number or text, got {v!r}")
+    return v
+
+
+def _with_event_axis(sc, axis: str, v):
+    """``sc`` with its event named in ``axis`` replaced (``events.NAME``) or one key of it set
+    (``events.NAME.KEY``: dess.config.events.with_event_field)."""
+    from dess.config.events import with_event_field
+    if axis.count(".") != 1:
+        return with_event_field(sc, axis, v)
+    ref = axis.split(".", 1)[1]
+    n = next((n for n, d in enumerate(sc.events) if d.get("name") == ref), None)
+    if n is None:
+        raise UsageError(f"axis {axis}: the base has no event named {ref!r} (give it name = \"{ref}\")")
+    evs = [dict(d) for d in sc.events]
+    evs[n] = dict(v)
+    return sc.replace(events=evs)
+
+
 def load_study(path) -> Study:
     p = Path(path)
     try:
@@ -157,14 +189,22 @@ def points(study: Study) -> list[tuple[dict, Scenario]]:
     out = []
     for combo in itertools.product(*(study.axes[n] for n in names)):
         ch = dict(zip(names, combo))
+        ev = {k: ch.pop(k) for k in list(ch) if k.startswith("events.")}
         if "controller" in ch and "params" not in ch and ch["controller"] != study.base.controller:
             ch["params"] = {}
+        labels = {k: (v["name"] if isinstance(v, dict) else v) for k, v in zip(names, combo)}
         try:
             sc = study.base.replace(**ch)
+            for k, v in ev.items():
+                sc = _with_event_axis(sc, k, v)
         except UsageError as e:
-            raise UsageError(f"study {study.name}, point {_label(dict(zip(names, combo)))}: {e}") from None
+            raise UsageError(f"study {study.name}, point {_label(labels)}: {e}") from None
         check_event(case_for(sc), sc)
-        out.append((dict(zip(names, combo)), sc))
+        if ev:                          # an attack's link is checked against the graph
+            from dess.runtime.links_config import links_for_scenario
+            from topology.for_case import graph_for
+            links_for_scenario(sc, graph_for(sc))
+        out.append((labels, sc))
     return out
 
 

@@ -57,7 +57,9 @@ def fig_study(rows: list[dict], axes: dict, path, title: str = "", sc=None):
             grid[levels[a].index(str(r[a])), levels[b].index(str(r[b]))] = _val(r, key)
         im = ax.imshow(grid, aspect="auto", cmap="viridis")
         ax.set_yticks(range(len(levels[a])), levels[a])
-        ax.set_xticks(range(len(levels[b])), levels[b])
+        long = max(map(len, levels[b])) > 6           # names (an event axis): slanted, readable
+        ax.set_xticks(range(len(levels[b])), levels[b], rotation=35 if long else 0, ha="right" if long else "center",
+                      fontsize=7 if long else None)
         ax.set_ylabel(a)
         ax.set_xlabel(b)
         for (i, j), v in np.ndenumerate(grid):
