@@ -136,10 +136,16 @@ def cmd_cct(args):
         d["island_generators"] = island_generators(case_for(sc), r.islands)
         sys.stderr.write(f"dess cct: {islanding_message(sc, r.islands)}; no CCT (no common frequency "
                          "between islands)\n")
+    from dess.studies.attacks import has_attacks, without_attacks
+    ref = None
+    if has_attacks(sc):                 # the CCT under the attack against the same search without it
+        ref = cct(without_attacks(sc), tol=args.tol, t_max=args.t_max)
+        d["cct_without_attacks_s"] = ref.cct_s
     if args.json:
         _json_out(d)
     else:
-        print(f"CCT {_label(sc)}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
+        print(f"CCT {_label(sc)}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]"
+              + (f"; without the attacks: {ref.describe()}" if ref is not None else ""))
     return 0
 
 

@@ -153,3 +153,26 @@ def test_a_bad_attack_in_a_child_process_exits_2(tmp_path):
 def test_a_bad_attack_is_a_usage_error_in_process():
     with pytest.raises(UsageError, match="unknown mode"):
         simulate(sc_with({"kind": "sensor_attack", "t_s": 0.5, "until_s": 1.0, "agent": 2, "mode": "max"}))
+
+
+def test_simulate_and_cct_give_the_attack_cost(tmp_path, monkeypatch, capsys):
+    """The attacked run against the same run without it: agent 4 held at its limit from the fault
+    on costs stability margin (CCT 184 ms against 216 ms at tf 3 s, tol 5 ms, measured)."""
+    import json
+    from dess.cli import main
+    monkeypatch.chdir(tmp_path)
+    ev = ["--event", "fault t_s=0.5 bus=17", "--event", "clear t_s=0.6 bus=17", "--event", "open t_s=0.6 branch=16-17",
+          "--event", "agent_attack t_s=0.5 until_s=3 agent=4 mode=max"]
+    assert main(["simulate", "--tf", "3", *ev, "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    a = s["attack"]
+    ref = simulate(Scenario.from_dict({"tf_s": 3.0, "events": [
+        {"kind": "fault", "t_s": 0.5, "bus": 17}, {"kind": "clear", "t_s": 0.6, "bus": 17},
+        {"kind": "open", "t_s": 0.6, "branch": "16-17"}]})).summary()
+    assert a["max_angle_spread_deg_without"] == ref["max_angle_spread_deg"]
+    assert a["storage_energy_cost_MJ"] == pytest.approx(s["storage_energy_MJ"] - ref["storage_energy_MJ"])
+    assert a["max_angle_spread_deg"] == s["max_angle_spread_deg"] > ref["max_angle_spread_deg"]
+    assert a["attacks"] == [{"from_s": 0.5, "until_s": 3.0, "attack": "agent 4 compromised (setpoint max) until 3 s"}]
+    assert main(["cct", "--tf", "3", "--tol", "0.005", "--quiet", *ev, "--json"]) == 0
+    c = json.loads(capsys.readouterr().out)
+    assert c["cct_s"] == pytest.approx(0.184, abs=0.006) and c["cct_without_attacks_s"] == pytest.approx(0.216, abs=0.006)
