@@ -97,7 +97,7 @@ class Scenario:
     # the timeline ([[events]], --event): when given, the scenario's events are exactly these and the
     # shorthand above adds none (dess.config.events owns the kinds)
     events: list = param([], "events", 'a timeline event "KIND key=value ..." (kinds: fault, clear, open, close, '
-                         'gen_trip, load, set; repeatable; replaces the --fault-bus/--trip shorthand; '
+                         'gen_trip, load, set, link_attack, sensor_attack, agent_attack; repeatable; replaces the --fault-bus/--trip shorthand; '
                          'docs/scenarios.md)', flag="--event", kind="events", metavar='"KIND k=v ..."',
                          default_text="none")
     tf_s: float = param(10.0, "event", "horizon (the stability criterion and the stabilisation time are judged "

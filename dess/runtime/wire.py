@@ -266,7 +266,7 @@ FIELDS: dict[str, list[tuple]] = {
          "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
     ],
     "event": _COMMON + [             # k, t: the step during which the event takes effect
-        ("kind", "str", True, None, None, "the event's kind: fault, clear, open, close, gen_trip, load, set"),
+        ("kind", "str", True, None, None, "the event's kind: fault, clear, open, close, gen_trip, load, set, link_attack, sensor_attack, agent_attack"),
         ("at_s", "float", True, 0.0, MAX_T_S, "the event's time (s); the plant lands exactly on it"),
         ("text", "str", True, None, None, "the event in words, as the status events"),
         ("entry", "map", False, None, None,
