@@ -176,3 +176,21 @@ def test_simulate_and_cct_give_the_attack_cost(tmp_path, monkeypatch, capsys):
     assert main(["cct", "--tf", "3", "--tol", "0.005", "--quiet", *ev, "--json"]) == 0
     c = json.loads(capsys.readouterr().out)
     assert c["cct_s"] == pytest.approx(0.184, abs=0.006) and c["cct_without_attacks_s"] == pytest.approx(0.216, abs=0.006)
+
+
+def test_figures_shade_each_attack_window():
+    """Fig. 4 of an attacked run: the fault shaded red, each attack window orange, hatched."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+    from dess.studies.plots import _event_marks
+    sc = sc_with({"kind": "link_attack", "t_s": 0.5, "until_s": 1.0, "link": "5-4", "mode": "jam"},
+                 {"kind": "agent_attack", "t_s": 0.7, "until_s": 2.5, "agent": 3, "mode": "max"})
+    fig, ax = plt.subplots()
+    _event_marks(sc, [ax])
+    spans = [(p.get_x(), p.get_x() + p.get_width(), p.get_facecolor()[:3], p.get_hatch()) for p in ax.patches]
+    plt.close(fig)
+    orange = to_rgba("tab:orange")[:3]
+    assert [(a, b) for a, b, c, h in spans if c == pytest.approx(orange) and h == "//"] == [(0.5, 1.0), (0.7, 1.5)]
+    assert [(a, b) for a, b, c, _h in spans if c == pytest.approx(to_rgba("tab:red")[:3])] == [(0.2, 0.3)]
