@@ -1,5 +1,5 @@
-"""Attack events in a lockstep distributed run (issue 25): every link mode, sensor and agent
-attacks at once; equal to ``simulate`` bit for bit, each attack window marked by the plant's
+"""Attack events in a lockstep distributed run (issue 25): every link mode, every sensor mode and
+every agent mode at once; equal to ``simulate`` bit for bit, each attack window marked by the plant's
 event message in the log, ``replay --verify`` passes on the attacked log, the report lists
 the windows."""
 from __future__ import annotations
@@ -35,7 +35,13 @@ ATTACKS = [
     _ev("sensor_attack", 0.4, 1.0, agent=10, mode="bias", value=0.03),
     _ev("sensor_attack", 0.5, 1.0, agent=7, mode="delay", value=0.1),
     _ev("sensor_attack", 0.5, 1.0, agent=5, mode="noise", value=0.01, seed=1),
+    _ev("sensor_attack", 0.5, 1.0, agent=8, mode="freeze"),
+    _ev("sensor_attack", 0.5, 1.0, agent=9, mode="replay", value=0.2),
+    _ev("sensor_attack", 0.5, 1.0, agent=3, mode="jam"),
+    _ev("sensor_attack", 0.5, 1.0, agent=4, mode="ramp", value=0.1),
+    _ev("sensor_attack", 0.5, 1.0, agent=2, mode="scale", value=0.5),
     _ev("agent_attack", 0.6, 1.1, agent=6, mode="max"),
+    _ev("agent_attack", 0.6, 1.1, agent=7, mode="min"),
     _ev("agent_attack", 0.6, 1.1, agent=2, mode="negate"),
     _ev("agent_attack", 0.6, 1.1, agent=9, mode="constant", value=0.1),
     _ev("agent_attack", 0.6, 1.1, agent=1, mode="scale", value=2.0),
@@ -105,5 +111,5 @@ def test_verify_and_report_on_the_attacked_log(run):
     r = dess("report", mcap, "--no-fig", "--json", cwd=cwd)
     rep = json.loads(r.stdout)
     att = rep["source"]["attacks"]
-    assert len(att) == len(ATTACKS) and att[-4] == {
+    assert len(att) == len(ATTACKS) and att[-5] == {
         "from_s": 0.6, "until_s": 1.1, "attack": "agent 6 compromised (setpoint max) until 1.1 s"}
