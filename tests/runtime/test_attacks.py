@@ -194,3 +194,20 @@ def test_figures_shade_each_attack_window():
     orange = to_rgba("tab:orange")[:3]
     assert [(a, b) for a, b, c, h in spans if c == pytest.approx(orange) and h == "//"] == [(0.5, 1.0), (0.7, 1.5)]
     assert [(a, b) for a, b, c, _h in spans if c == pytest.approx(to_rgba("tab:red")[:3])] == [(0.2, 0.3)]
+
+
+def test_link_patterns_resolve_on_the_graph():
+    """"J-I", "*-I" (every link into I), "J-*" (every link out of J) name links of the graph."""
+    from dess.runtime.attacks import check_graph
+    from topology.for_case import graph_for
+    g = graph_for(Scenario())
+    mk = lambda link: from_scenario(sc_with({"kind": "link_attack", "t_s": 0.5, "until_s": 1.0,   # noqa: E731
+                                             "link": link, "mode": "jam"}))
+    hits = lambda a: sorted((j, i) for i in g.ids for j in g.neighbours(i) if a.targets(j, i))   # noqa: E731
+    assert hits(mk("6-4")[0]) == [(6, 4)]
+    assert hits(mk("*-4")[0]) == [(5, 4), (6, 4), (7, 4)]
+    assert hits(mk("4-*")[0]) == [(4, 5), (4, 6), (4, 7)]
+    with pytest.raises(UsageError, match="written J-I"):
+        mk("4-4")
+    with pytest.raises(UsageError, match="not in the graph"):
+        check_graph(mk("2-4"), g)
