@@ -53,9 +53,10 @@ class Attack:
         return self.t0 - _T_EPS <= t < self.t1 - _T_EPS
 
     def targets(self, j: int, i: int) -> bool:
+        """Does it act on link j -> i? (Never on a setpoint link, i = 0: links.PLANT.)"""
         if self.kind == "sensor_attack":
             return j == i == self.dst
-        return j != i and (self.src is None or self.src == j) and (self.dst is None or self.dst == i)
+        return j != i and i != 0 and (self.src is None or self.src == j) and (self.dst is None or self.dst == i)
 
 
 def from_scenario(sc) -> list[Attack]:

@@ -207,6 +207,9 @@ def test_link_patterns_resolve_on_the_graph():
     assert hits(mk("6-4")[0]) == [(6, 4)]
     assert hits(mk("*-4")[0]) == [(5, 4), (6, 4), (7, 4)]
     assert hits(mk("4-*")[0]) == [(4, 5), (4, 6), (4, 7)]
+    assert not mk("4-*")[0].targets(4, 0)              # never the setpoint link 4 -> plant
+    r = simulate(sc_with({"kind": "link_attack", "t_s": 0.5, "until_s": 1.0, "link": "4-*", "mode": "bias", "value": 1.0}))
+    assert not np.array_equal(r.P_s[:, 4], simulate(sc_with()).P_s[:, 4])     # agent 5 hears the lie
     with pytest.raises(UsageError, match="written J-I"):
         mk("4-4")
     with pytest.raises(UsageError, match="not in the graph"):
