@@ -95,6 +95,9 @@ def cmd_simulate(args):
                          f"its last output); first, agent {first[0]} {first[1]['first']}\n")
     if parts is not None:
         s["islands"] = parts
+    from dess.studies.attacks import attack_metrics, attack_text, has_attacks
+    if has_attacks(sc):             # against the same run without the attacks
+        s["attack"] = attack_metrics(sc, s)
     if out is not None:
         write_trajectories(res, out)
         atomic_write_json(out / "summary.json", {**s, "scenario": sc.to_dict()})
@@ -108,6 +111,8 @@ def cmd_simulate(args):
               f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
               f"final COI Δf {s['final_freq_dev_hz']:+.3f} Hz; storage saturated {s['saturated_time_s']:.2f} agent-s")
+        if "attack" in s:
+            print(attack_text(s["attack"]))
     return 0
 
 
@@ -131,10 +136,16 @@ def cmd_cct(args):
         d["island_generators"] = island_generators(case_for(sc), r.islands)
         sys.stderr.write(f"dess cct: {islanding_message(sc, r.islands)}; no CCT (no common frequency "
                          "between islands)\n")
+    from dess.studies.attacks import has_attacks, without_attacks
+    ref = None
+    if has_attacks(sc):                 # the CCT under the attack against the same search without it
+        ref = cct(without_attacks(sc), tol=args.tol, t_max=args.t_max)
+        d["cct_without_attacks_s"] = ref.cct_s
     if args.json:
         _json_out(d)
     else:
-        print(f"CCT {_label(sc)}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]")
+        print(f"CCT {_label(sc)}: {r.describe()}  [{r.criterion}; tol {r.tol_s * 1e3:g} ms; {r.runs} runs]"
+              + (f"; without the attacks: {ref.describe()}" if ref is not None else ""))
     return 0
 
 
