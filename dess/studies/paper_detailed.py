@@ -101,7 +101,7 @@ def run_paper_detailed(base, out: Path, tol: float = 1e-3, quiet: bool = False, 
          sampled=e["sampled_eigs"], Ts_s=base.Ts_s, detailed=True,
          title=f"Eigenvalues of the linearised IEEE 39-bus system: {model_text(base)}; {control_text(base)}")
     from plant_server.detailed.plant import DetailedPlant
-    p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], tf_s=base.Ts_s))
+    p0 = DetailedPlant(base.replace(fault_bus=None, trip=[], events=[], tf_s=base.Ts_s))
     from dess.studies.paper_choices import section
     ch = section(base, out, choices, quiet)
     report = {"model": "detailed", "cct": rows, "mbpss_sensitivity": sens,

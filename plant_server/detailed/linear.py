@@ -147,7 +147,7 @@ def eig_detailed(sc) -> dict:
     from plant_server.metrics import controller_fields
     from plant_server.detailed import DetailedPlant
     from topology.for_case import graph_for
-    plant = DetailedPlant(sc.replace(fault_bus=None, trip=[], tf_s=sc.Ts_s))
+    plant = DetailedPlant(sc.replace(fault_bus=None, trip=[], events=[], tf_s=sc.Ts_s))
     lm = linearize(plant)
     L = graph_for(sc, plant.case).laplacian()
 

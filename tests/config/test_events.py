@@ -128,3 +128,11 @@ def test_a_case_file_has_no_default_disturbance(tmp_path, capsys):
     assert main(["simulate", "--case", str(REPO / "tests" / "data" / "kundur"), "--tf", "1"]) == 2
     err = capsys.readouterr().err
     assert "has no default disturbance" in err and "--fault-bus N" in err and "[[events]]" in err
+
+
+def test_eig_of_a_timeline_scenario_linearises_before_its_events(capsys):
+    """dess eig (both models) linearises at the pre-event equilibrium: a timeline's events later
+    than its one-step plant are no bad input there."""
+    for model in ("classical", "detailed"):
+        assert main(["eig", "--model", model, "--json", "--event", "gen_trip t_s=1 gen=4"]) == 0, model
+    capsys.readouterr()
