@@ -24,6 +24,7 @@ from plant_server.case import Case, case_for, check_event, event_states, load_ca
 from plant_server.model import clip_setpoints, spread
 from plant_server.network import Network, Topology
 from plant_server.powerflow import solve_power_flow
+from plant_server.storage import Storage
 
 _EPS_T = 1e-9
 
@@ -43,6 +44,10 @@ class SimResult:
     clipped: int
     unstable_time_s: float | None
     gen_out_s: np.ndarray | None = None    # (n_gen,) time each machine left service (inf: never)
+    # a storage device with states (plant_server.storage; None for the paper's ideal device):
+    P_out: np.ndarray | None = None        # (n_rows, n_gen) delivered storage power, pu on scenario base
+    soc: np.ndarray | None = None          # (n_rows, n_gen) state of charge (nan: unlimited energy)
+    energy_used_mwh: np.ndarray | None = None   # (n_gen,) E(0) - E(end), MWh
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -94,18 +99,71 @@ class PlantBase:
         self.unstable_time = None
 
     def _storage_base(self, P_m_sys: np.ndarray) -> None:
-        """Storage power base and limit from the machines' P_m (pu system base)."""
+        """Storage power base, the devices (plant_server.storage) and their limits from the
+        machines' P_m (pu system base)."""
         sc = self.sc
         self.scale = sc.base_mva / self.case.base_mva          # storage pu -> system pu
         self.P_m_store = P_m_sys / self.scale                   # P_m in storage pu
-        self.limit = self._limit_now()
-
-    def _limit_now(self) -> np.ndarray:
-        """|P_s,i| <= limit_frac |P_m,i| with the limit_frac in force; 0 for a machine out."""
-        lim = self._frac * np.abs(self.P_m_store)
+        self.storage = Storage(sc, self.case.gen_buses, self.P_m_store)
+        self.stateful = not self.storage.ideal                  # the ideal device: no states, no cost
         for k in self._out:
-            lim[k] = 0.0
-        return lim
+            self.storage.trip(k)
+        self._limits_changed()
+
+    def _limits_changed(self) -> None:
+        """The rating in force (a `set` of limit_frac, a trip) and the present limits (low, high)
+        every measurement carries."""
+        self.storage.set_rating(self._frac)
+        self.limit = self.storage.rating
+        self._lims_now()
+
+    def _lims_now(self) -> None:
+        lo, hi = self.storage.limits()
+        self.lim_lo, self.lim_hi = lo, hi
+        self._lo_list, self._hi_list = lo.tolist(), hi.tolist()
+
+    def _storage_rows(self, rows: int) -> None:
+        """Trajectory buffers of a device with states: delivered power and state of charge."""
+        if self.stateful:
+            self._Pout = np.zeros((rows, self.n_gen))
+            self._soc = np.zeros((rows, self.n_gen))
+            self._soc[0] = self.storage.soc()
+
+    def _storage_step(self, P: np.ndarray, h: float) -> np.ndarray:
+        """The devices over one integrator step of h with setpoints P: their mean delivered
+        power (storage pu), to be held by the grid over the step."""
+        return self.storage.step(P, h)
+
+    def _storage_record(self, row: int, P_out: np.ndarray) -> None:
+        self._Pout[row] = P_out
+        self._soc[row] = self.storage.soc()
+
+    def _storage_result(self, res: SimResult) -> SimResult:
+        if self.stateful:
+            r = self._row
+            res.P_out = self._Pout[:r].copy()
+            res.soc = self._soc[:r].copy()
+            res.energy_used_mwh = self.storage.energy_used_mwh()
+        return res
+
+    def _with_storage(self, meas: list[dict]) -> list[dict]:
+        """Every measurement carries its unit's present limits (P_lo, P_hi); a device with states
+        also its delivered power (P_s) and state of charge (soc; absent for unlimited energy)."""
+        lo, hi = self._lo_list, self._hi_list
+        if not self.stateful:
+            for i, m in enumerate(meas):
+                m["P_lo"] = lo[i]
+                m["P_hi"] = hi[i]
+            return meas
+        P = self.storage.delivering().tolist()
+        soc = self.storage.soc().tolist()
+        for i, m in enumerate(meas):
+            m["P_lo"] = lo[i]
+            m["P_hi"] = hi[i]
+            m["P_s"] = P[i]
+            if soc[i] == soc[i]:               # not nan
+                m["soc"] = soc[i]
+        return meas
 
     def _history_rows(self, h_max: float) -> int:
         """Rows of the trajectory buffers: every RK4 step plus the landings on events."""
@@ -149,14 +207,16 @@ class PlantBase:
             self._out.add(k)
             self._gen_out_s[k] = t
             self._trip(k)
+            if hasattr(self, "storage"):
+                self.storage.trip(k)
         changed = {n: v for n, v in st.params.items() if self._params_now.get(n, None) != v}
         if changed:
             self._params_now.update(changed)
             self._notes.update(changed)
             if "limit_frac" in changed:
                 self._frac = float(changed["limit_frac"])
-        if hasattr(self, "P_m_store") and (changed or st.gens_out):
-            self.limit = self._limit_now()
+        if hasattr(self, "storage") and (changed or st.gens_out):
+            self._limits_changed()
 
     def _trip(self, k: int) -> None:
         """Machine k leaves service (its EMF and dynamics); the network already lost its x'_d."""
@@ -193,11 +253,20 @@ class PlantBase:
         return self.k >= self.n_steps or (self.stop_when_unstable and self.unstable_time is not None)
 
     def clip(self, P_s) -> tuple[np.ndarray, int]:
-        """Defence in depth: non-finite setpoints become 0, the rest is clipped to the limit."""
+        """Defence in depth: non-finite setpoints become 0, the rest is clipped to the limits
+        (the rating; a device with states: the present [low, high])."""
         P = np.array(P_s, float)
         if P.shape != (self.n_gen,):
             raise ValueError(f"P_s must have {self.n_gen} entries")
-        return P, clip_setpoints(P, self.limit)
+        if not self.stateful:
+            return P, clip_setpoints(P, self.limit)
+        P[~np.isfinite(P)] = 0.0
+        lo, hi = self.lim_lo, self.lim_hi
+        tol = 1e-12 * self.limit
+        n = int(np.sum((P > hi + tol) | (P < lo - tol)))
+        if n:
+            np.clip(P, lo, hi, out=P)
+        return P, n
 
     def _accept(self, P_s) -> tuple[np.ndarray, int]:
         """Start of ``advance``: clip, count, hold and record the setpoints of step k."""
@@ -217,6 +286,8 @@ class PlantBase:
         """End of ``advance``: step k done, the events at t_{k+1} applied, instability noted."""
         self.k += 1
         self._apply_events_at(self.t)
+        if self.stateful:
+            self._lims_now()                   # a state-of-charge bound reached closes a side
         if self._out:                      # the criterion over the machines in service
             delta = np.delete(delta, sorted(self._out))
         if self.unstable_time is None and spread(delta) > self.max_spread:   # inf if not finite

@@ -46,6 +46,7 @@ class Plant(PlantBase):
         self._t[0] = 0.0; self._d[0] = self.delta; self._pe[0] = self._pe_now()
         self._row = 1
         self._Ps_hist = np.zeros((self.n_steps, ng))
+        self._storage_rows(rows)
         self._pe_fresh = True                     # _pe[_row - 1] is P_e at the current state
         self._P_m_list = self.P_m_store.tolist()
 
@@ -77,8 +78,13 @@ class Plant(PlantBase):
         pe = (pe / self.scale).tolist()
         w = self.d_omega.tolist()
         pm = self._P_m_list
-        meas = [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i]}
-                for i in range(self.n_gen)]
+        if self.stateful:
+            meas = self._with_storage([{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i]}
+                                       for i in range(self.n_gen)])
+        else:                               # the ideal device: its limits only (inline: the hot path)
+            lo, hi = self._lo_list, self._hi_list
+            meas = [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i], "P_lo": lo[i],
+                     "P_hi": hi[i]} for i in range(self.n_gen)]
         return self._annotate(meas) if self._out or self._notes else meas
 
     def advance(self, P_s) -> dict:
@@ -92,9 +98,18 @@ class Plant(PlantBase):
                 self._apply_events_at(a)
             n = max(1, math.ceil((b - a) / sc.dt_max_s - 1e-9))
             h = (b - a) / n
-            self._row = integrate_segment(self.delta, self.d_omega, Ps_sys, p.Emag, p.xdp, self.Zre, self.Zim,
-                                          p.M, p.D, p.Pm, p.inject, p.v_floor_pu, self.Vre, self.Vim, a, h, n,
-                                          self._t, self._d, self._w, self._pe, self._row)
+            if self.stateful:                   # the device's mean power held over each step
+                for s in range(n):
+                    P_out = self._storage_step(P, h)
+                    self._row = integrate_segment(self.delta, self.d_omega, P_out * self.scale, p.Emag, p.xdp,
+                                                  self.Zre, self.Zim, p.M, p.D, p.Pm, p.inject, p.v_floor_pu,
+                                                  self.Vre, self.Vim, a + s * h, h, 1, self._t, self._d, self._w,
+                                                  self._pe, self._row)
+                    self._storage_record(self._row - 1, P_out)
+            else:
+                self._row = integrate_segment(self.delta, self.d_omega, Ps_sys, p.Emag, p.xdp, self.Zre, self.Zim,
+                                              p.M, p.D, p.Pm, p.inject, p.v_floor_pu, self.Vre, self.Vim, a, h, n,
+                                              self._t, self._d, self._w, self._pe, self._row)
             self._t[self._row - 1] = b          # exact landing (no accumulated rounding)
         before = self._topo_i
         self._finish_period(self.delta)
@@ -103,9 +118,9 @@ class Plant(PlantBase):
 
     def result(self) -> SimResult:
         r = self._row
-        return SimResult(scenario=self.sc, t=self._t[:r].copy(), delta=self._d[:r].copy(),
+        return self._storage_result(SimResult(scenario=self.sc, t=self._t[:r].copy(), delta=self._d[:r].copy(),
                          d_omega=self._w[:r].copy(), P_e=self._pe[:r].copy(),
                          t_k=np.arange(self.k) * self.sc.Ts_s, P_s=self._Ps_hist[: self.k].copy(),
                          limit_pu=self.limit.copy(), inertia_s=self.case.mach["H_s"].copy(),
                          gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
-                         unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy())
+                         unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy()))

@@ -22,6 +22,7 @@ from pathlib import Path
 from dess.config.errors import UsageError
 from dess.config.events import entries as event_entries, parse_flag, timeline
 from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, fraction, integer, number
+from dess.config.storage import checked as storage_checked
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # built-ins; pss: MB-PSS, no storage (detailed model)
 # a plug-in: module:Class (module importable from PYTHONPATH) or a name registered under the
@@ -115,8 +116,12 @@ class Scenario:
     Ts_s: float = param(2.0 / 60.0, "control", "sample period (zero-order hold; a number or a fraction P/Q)",
                         unit="s", flag="--Ts", metavar="S", range=POSITIVE, label="sample period Ts",
                         default_text="2/60", fraction=True)
-    limit_frac: float = param(0.10, "control", "storage limit |P_s,i| <= limit_frac * P_m,i", flag="--limit-frac",
-                              range=NONNEG)
+    limit_frac: float = param(0.10, "control", "storage limit |P_s,i| <= limit_frac * P_m,i (= [storage] "
+                              "p_max_frac)", flag="--limit-frac", range=NONNEG)
+    # the storage device ([storage], dess.config.storage; plant_server.storage): {} is the paper's ideal device
+    storage: dict = param({}, "storage", "the storage device: energy_mwh, soc0, soc_min, soc_max, efficiency, "
+                          "t_conv_s, ramp_mw_per_s, p_max_mw, [storage.units] (docs/scenarios.md)", kind="storage",
+                          default_text="ideal")
     k_p: float = param(100.0 / (2 * math.pi * 60), "control", "gain k_p, eq. (15)", unit="pu/(rad/s)", flag="--k-p",
                        range=NONNEG)
     k_i: float = param(3.0, "control", "gain k_i", unit="pu/rad", flag="--k-i", range=NONNEG)
@@ -212,6 +217,8 @@ class Scenario:
             del d["params"]          # a built-in with its scenario fields: as before
         if not d["events"]:
             del d["events"]          # the shorthand: as before
+        if not d["storage"]:
+            del d["storage"]         # the ideal device: as before
         else:                        # a timeline: the shorthand's fields mean nothing
             for k in SHORTHAND:
                 d.pop(k, None)
@@ -222,13 +229,24 @@ class Scenario:
         """From a flat dict (``to_dict``, JSON) or a TOML document whose sections are flattened."""
         flat = {}
         for k, v in d.items():
-            if k == "params" or (k == "control" and isinstance(v, dict) and "params" in v):
+            if k == "storage" and isinstance(v, dict):     # [storage]: p_max_frac is limit_frac
+                v = dict(v)
+                if "p_max_frac" in v:
+                    _frac_alias(flat, v.pop("p_max_frac"))
+                flat["storage"] = v
+            elif k == "p_max_frac":
+                _frac_alias(flat, v)
+            elif k == "params" or (k == "control" and isinstance(v, dict) and "params" in v):
                 if k == "control":
                     flat.update({kk: vv for kk, vv in v.items() if kk != "params"})
                     v = v["params"]
                 flat["params"] = v
             elif isinstance(v, dict):          # TOML sections [event], [control], ... are flattened
+                if "limit_frac" in v:
+                    _frac_alias(flat, v["limit_frac"])
                 flat.update(v)
+            elif k == "limit_frac":
+                _frac_alias(flat, v)
             else:
                 flat[k] = v
         unknown = sorted(set(flat) - set(PARAMS))
@@ -267,6 +285,7 @@ class Scenario:
             raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {steps:,} integrator steps "
                              f"is over the limit of {MAX_INTEGRATOR_STEPS:,} (248 B each in memory): shorten "
                              f"--tf or raise dt_max_s")
+        self.storage = storage_checked(self.storage, self.limit_frac, self.dt_max_s)
         timeline(self)               # times resolved and inside the horizon (the case: plant_server.case)
         return self
 
@@ -283,6 +302,13 @@ def _no_shorthand(flat: dict, what: str) -> None:
     if given:
         raise UsageError(f"give either the [event] shorthand ({', '.join(given)}) or {what}, not both")
     flat["fault_bus"], flat["trip"] = None, []
+
+
+def _frac_alias(flat: dict, v) -> None:
+    """p_max_frac ([storage]) is limit_frac: both given with different values is one line."""
+    if "limit_frac" in flat and flat["limit_frac"] != v:
+        raise UsageError("give either limit_frac or p_max_frac (the same rating), not both")
+    flat["limit_frac"] = v
 
 
 def _alternatives(names) -> str:
@@ -315,6 +341,9 @@ def _checked(name: str, p: Param, v):
                              f"registered name)")
     elif p.kind == "params":
         v = _params(v)
+    elif p.kind == "storage":
+        if not isinstance(v, dict):
+            raise UsageError(f"[storage] must be a table of name = value, got {v!r}")
     elif p.kind == "events":
         if not isinstance(v, list):
             raise UsageError(f"events must be a list of tables ([[events]]), got {v!r}")

@@ -142,6 +142,7 @@ class DetailedPlant(PlantBase):
         self._aux[0] = self._aux_now()
         self._row = 1
         self._Ps_hist = np.zeros((self.n_steps, n))
+        self._storage_rows(rows)
         # the few MachineParams fields other code reads from a plant (e.g. dess.log.report: params.delta0)
         self.params = SimpleNamespace(delta0=self.X[DELTA].copy(), Pm=self.P_m0.copy(), M=self.P[P_M].copy(),
                                       D=self.P[P_D].copy(), storage=sc.storage_model, inject=self.inject,
@@ -217,6 +218,7 @@ class DetailedPlant(PlantBase):
         k, t = self.k, self.t
         meas = [{"i": i + 1, "k": k, "t": t, "d_omega": float(self.X[DW, i]),
                  "P_e": float(pe[i]), "P_m": float(pm[i])} for i in range(self.n_gen)]
+        self._with_storage(meas)
         return self._annotate(meas) if self._out or self._notes else meas
 
     def advance(self, P_s) -> dict:
@@ -228,8 +230,17 @@ class DetailedPlant(PlantBase):
             self._apply_events_at(a)
             m = max(1, math.ceil((b - a) / self.h_max - 1e-9))
             h = (b - a) / m
-            self._row = integrate_segment(self.X, self.P, self.Zre, self.Zim, Ps_sys, self.inject, self.v_floor,
-                                          self.Vre, self.Vim, a, h, m, self._t, self._x, self._aux, self._row)
+            if self.stateful:                   # the device's mean power held over each step
+                for s in range(m):
+                    P_out = self._storage_step(P, h)
+                    self._row = integrate_segment(self.X, self.P, self.Zre, self.Zim,
+                                                  np.ascontiguousarray(P_out * self.scale), self.inject,
+                                                  self.v_floor, self.Vre, self.Vim, a + s * h, h, 1, self._t,
+                                                  self._x, self._aux, self._row)
+                    self._storage_record(self._row - 1, P_out)
+            else:
+                self._row = integrate_segment(self.X, self.P, self.Zre, self.Zim, Ps_sys, self.inject, self.v_floor,
+                                              self.Vre, self.Vim, a, h, m, self._t, self._x, self._aux, self._row)
             self._t[self._row - 1] = b
         self._finish_period(self.X[DELTA])
         return {"clipped": n_clip}
@@ -249,4 +260,4 @@ class DetailedPlant(PlantBase):
                       "governor": bool(self.sc.governor)}
         if self.models is not None:          # a dyr case: the models in use, by role
             res.detail["dyr_models"] = self.models
-        return res
+        return self._storage_result(res)
