@@ -98,6 +98,7 @@ def summarize(res) -> dict:
     Hon = H if on is None else H * on[-1]                # the centre of inertia of the machines in service
     coi = (res.d_omega[-1] @ Hon) / Hon.sum()
     return {
+        **storage_fields(res),
         "stable": stable,
         "stabilization_time_s": st,
         "max_angle_spread_deg": max_spread_deg,
@@ -122,6 +123,18 @@ def summarize(res) -> dict:
         "model": sc.model,
         "case": case_name(getattr(sc, "case", "ieee39")),
     }
+
+
+def storage_fields(res) -> dict:
+    """A storage device with states (plant_server.storage): per unit, the energy it gave
+    (E(0) - E(end), MWh; negative: it charged) and its lowest state of charge; null for a unit
+    with unlimited energy. Nothing for the paper's ideal device (its summary as before)."""
+    if getattr(res, "soc", None) is None:
+        return {}
+    used = [None if not np.isfinite(x) else float(x) for x in res.energy_used_mwh]
+    soc = res.soc
+    low = [None if not np.isfinite(soc[:, i]).any() else float(np.nanmin(soc[:, i])) for i in range(soc.shape[1])]
+    return {"storage_energy_used_MWh_per_unit": used, "storage_soc_min_per_unit": low}
 
 
 def controller_fields(sc) -> dict:

@@ -215,10 +215,10 @@ class Scenario:
         d["trip"] = [[int(l[0]), int(l[1]), *map(str, l[2:])] for l in self.trip]   # [a, b] as before
         if not d["params"]:
             del d["params"]          # a built-in with its scenario fields: as before
-        if not d["events"]:
-            del d["events"]          # the shorthand: as before
         if not d["storage"]:
             del d["storage"]         # the ideal device: as before
+        if not d["events"]:
+            del d["events"]          # the shorthand: as before
         else:                        # a timeline: the shorthand's fields mean nothing
             for k in SHORTHAND:
                 d.pop(k, None)

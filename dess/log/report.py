@@ -67,6 +67,9 @@ class LogResult:
     spread_max_rad: float | None = None       # over every integration step (plant status)
     d_omega_max: float | None = None
     gen_out_s: object = None                  # time each machine left service (gen_trip events)
+    P_out: object = None                      # a storage device with states: delivered power (meas P_s)
+    soc: object = None                        # ... and state of charge (meas soc; nan: unlimited)
+    energy_used_mwh: object = None            # ... E(0) - E(last sample), MWh
 
     def summary(self) -> dict:
         from plant_server.metrics import summarize
@@ -218,7 +221,16 @@ def reconstruct(log: LogData, run: str | None = None):
     w = np.full((n, n_gen), np.nan)
     pe = np.full((n, n_gen), np.nan)
     pm = np.full(n_gen, np.nan)
+    lo = np.full((n, n_gen), np.nan)           # the plant's present limits (meas P_lo, P_hi)
+    hi = np.full((n, n_gen), np.nan)
+    P_out = np.full((n, n_gen), np.nan)        # a device with states: meas P_s, soc
+    soc = np.full((n, n_gen), np.nan)
     for (i, k), m in rm.meas.items():
+        if "P_hi" in m:
+            lo[k, i - 1], hi[k, i - 1] = m["P_lo"], m["P_hi"]
+        if "P_s" in m:
+            P_out[k, i - 1] = m["P_s"]
+            soc[k, i - 1] = m.get("soc", np.nan)
         w[k, i - 1] = m["d_omega"]
         pe[k, i - 1] = m["P_e"]
         t[k] = m["t"]
@@ -231,7 +243,13 @@ def reconstruct(log: LogData, run: str | None = None):
             if bad.any():
                 arr[r, bad] = arr[r - 1, bad] if r > 0 else 0.0
     pm = np.where(np.isfinite(pm), pm, 0.0)
-    limit = sc.limit_frac * np.abs(pm)
+    limit = sc.limit_frac * np.abs(pm)        # an older log (no P_lo/P_hi): the limit it ran with
+    have_lims = np.isfinite(hi)
+    lo = np.where(have_lims, lo, -limit)
+    hi = np.where(have_lims, hi, limit)
+    if have_lims.any():                       # the rating the plant reported first
+        limit = np.array([hi[have_lims[:, g], g][0] if have_lims[:, g].any() else limit[g]
+                          for g in range(n_gen)])
     notes: dict = {}
     # ---- rotor angles
     deltas = {}
@@ -307,7 +325,7 @@ def reconstruct(log: LogData, run: str | None = None):
                 held[i - 1] = 0.0
             else:
                 sp_missing += 1
-        P[k] = np.clip(held, -limit, limit)
+        P[k] = np.clip(held, lo[k], hi[k])
     last_status = rm.status[-1][0] if rm.status else None
     on = t[:, None] < out_s[None, :] - 1e-12
     spread = np.nanmax(np.where(on, delta, np.nan), axis=1) - np.nanmin(np.where(on, delta, np.nan), axis=1)
@@ -319,6 +337,12 @@ def reconstruct(log: LogData, run: str | None = None):
                     spread_max_rad=spread_max if not notes["angles_approximated"] else None,
                     gen_out_s=out_s,
                     d_omega_max=w_max)
+    if np.isfinite(P_out).any():              # a storage device with states
+        from dess.config.storage import merged
+        cap = np.array([merged(sc.storage, int(b), sc.limit_frac)["energy_mwh"] for b in case.gen_buses])
+        res.P_out, res.soc = P_out, soc
+        with np.errstate(invalid="ignore"):
+            res.energy_used_mwh = np.where(np.isfinite(cap), cap * (soc[0] - soc[-1]), np.nan)
     # ---- neighbour-value ages (what the links delivered)
     ages: Counter = Counter()
     n_none = 0

@@ -23,8 +23,8 @@ fault                   what it means
 ``missing-used``        a setpoint without the ``used`` map
 ``bad-used``            ``used`` lacks the agent's own id or a neighbour, names an id that is
                         not a neighbour, or a step after k
-``not-saturated``       ``|P_s|`` above the storage limit ``limit_frac |P_m|`` (the plant
-                        clips it)
+``not-saturated``       ``P_s`` outside the storage's present limits ``[P_lo, P_hi]`` that
+                        the measurement carried (the plant clips it)
 ``missing``             no setpoint(k) by the deadline (the plant holds the last value)
 ``late``                setpoint(k) arrived after step k's deadline
 ======================  ==================================================================
@@ -112,6 +112,7 @@ class _Checker:
         self.k = -1
         self.t_k = 0.0
         self.limit = 0.0
+        self.limit_lo = 0.0
         self.got = None                      # the agent's setpoint of the current step
         self.present = False
         self.finished = False                # the plant's token has gone
@@ -211,9 +212,10 @@ class _Checker:
         if abs(msg["t"] - self.t_k) > 1e-9:
             self.f.add("wrong-t", k, f"t = {msg['t']!r}, meas({k}) had t = {self.t_k!r}")
         self._check_used(msg, k)
-        if abs(msg["P_s"]) > self.limit * (1 + 1e-12):
-            self.f.add("not-saturated", k, f"|P_s| = {abs(msg['P_s']):.6g} over the limit "
-                                           f"{self.limit:.6g} pu (limit_frac |P_m|)")
+        tol = 1e-12 * max(self.limit, -self.limit_lo)
+        if not self.limit_lo - tol <= msg["P_s"] <= self.limit + tol:
+            self.f.add("not-saturated", k, f"P_s = {msg['P_s']:.6g} outside the plant's limits "
+                                           f"[{self.limit_lo:.6g}, {self.limit:.6g}] pu (meas P_lo, P_hi)")
         self.rejected = msg.get("rejected", self.rejected)
         self.got = msg
         self.response.append(time.perf_counter() - self.t_pub)
@@ -260,7 +262,9 @@ class _Checker:
             meas = plant.measure()
             by = {m["i"]: m for m in meas}
             own = by[i]
-            self.t_k, self.limit = own["t"], self.sc.limit_frac * abs(own["P_m"])
+            # the plant's present limits (meas P_lo, P_hi); an older plant: limit_frac |P_m|
+            lim = own.get("P_hi", self.sc.limit_frac * abs(own["P_m"]))
+            self.t_k, self.limit, self.limit_lo = own["t"], lim, own.get("P_lo", -lim)
             self.got = None
             self.t_pub = time.perf_counter()
             for m in meas:

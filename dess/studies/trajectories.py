@@ -1,5 +1,6 @@
 """The CSV files of one simulated run (``dess simulate --out``): trajectories at every
-integration step, the storage setpoints per control step, and the detailed model's field,
+integration step (with a storage device that has states: its delivered power ``P_s_<bus>_pu``,
+the mean over the step ending at the row, and state of charge ``soc_<bus>``, empty when unlimited), the storage setpoints per control step, and the detailed model's field,
 terminal voltage and mechanical power when it ran."""
 from __future__ import annotations
 
@@ -38,7 +39,11 @@ def write_trajectories(res, out: Path) -> None:
     assert res.delta.shape[1] == len(buses)
     header = ["t_s"] + [f"delta_{b}_rad" for b in buses] + [f"d_omega_{b}_rad_s" for b in buses] + \
              [f"P_e_{b}_pu" for b in buses]
-    write_csv(out / "trajectories.csv", header, [res.t[:, None], res.delta, res.d_omega, res.P_e])
+    cols = [res.t[:, None], res.delta, res.d_omega, res.P_e]
+    if getattr(res, "P_out", None) is not None:      # a storage device with states (plant_server.storage)
+        header += [f"P_s_{b}_pu" for b in buses] + [f"soc_{b}" for b in buses]
+        cols += [res.P_out, res.soc]
+    write_csv(out / "trajectories.csv", header, cols)
     write_csv(out / "setpoints.csv", ["k", "t_s"] + [f"P_s_{b}_pu" for b in buses],
               np.hstack([np.arange(len(res.t_k))[:, None], res.t_k[:, None], res.P_s]).tolist())
     det = getattr(res, "detail", None)

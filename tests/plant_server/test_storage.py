@@ -1,0 +1,151 @@
+"""The storage device (plant_server.storage, issue 23): the converter lag's step response, the
+ramp, the rating, a discharge that reaches soc_min, the energy balance over a run, the limits on
+every measurement, and the bad input of the [storage] section (one line, exit 2, nothing written)."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dess.config.scenario import Scenario
+from dess.studies.simulate import simulate
+from helpers import subprocess_env
+from plant_server.plant import make_plant
+from plant_server.storage import response
+
+QUIET = dict(fault_bus=None, trip=[], tf_s=0.5)          # no event: the grid stays near its equilibrium
+H = 1.0 / 120.0                                           # the default integrator step (4 per sample)
+
+
+def drive(sc, P_of_k):
+    """Run the plant alone with setpoints P_of_k(k, plant) (no agents); returns (plant, result)."""
+    plant = make_plant(sc)
+    while not plant.done:
+        plant.advance(P_of_k(plant.k, plant))
+    return plant, plant.result()
+
+
+def test_lag_step_response_is_the_first_order_solution():
+    T, u = 0.05, 0.04
+    for t in (0.01, 0.05, 0.2):
+        x, I = response(0.0, u, T, math.inf, t)
+        assert x == pytest.approx(u * (1 - math.exp(-t / T)), rel=1e-14)
+        assert I == pytest.approx(u * (t - T * (1 - math.exp(-t / T))), rel=1e-13)
+    # through the plant: every integrator step's mean delivered power is the exact lag integral
+    sc = Scenario(**QUIET, storage={"t_conv_s": T})
+    plant, res = drive(sc, lambda k, p: np.full(p.n_gen, u))
+    t = res.t
+    exact = u * (t - T * (1 - np.exp(-t / T)))            # integral of the lag output from 0
+    mean = np.diff(exact) / np.diff(t)
+    assert np.allclose(res.P_out[1:, 0], mean, rtol=0, atol=1e-15)
+    assert res.P_out[-1, 0] == pytest.approx(u, rel=1e-4)  # settled after 10 T
+    assert res.P_s[0, 0] == u and plant.clipped == 0
+
+
+def test_ramp_limits_the_rate():
+    r_mw = 20.0                                           # 0.2 pu/s on 100 MVA
+    x, I = response(0.0, 0.05, 0.0, r_mw / 100, 0.1)
+    assert x == pytest.approx(0.02) and I == pytest.approx(0.5 * 0.2 * 0.01)
+    x, I = response(0.0, 0.05, 0.0, r_mw / 100, 0.5)       # reaches u at 0.25 s, then holds it
+    assert x == 0.05 and I == pytest.approx(0.5 * 0.05 * 0.25 + 0.05 * 0.25)
+    # with a lag: linear while |u - x| > r T, then the exponential
+    x, _ = response(0.0, 0.05, 0.05, 0.2, 0.3)
+    t1 = (0.05 - 0.2 * 0.05) / 0.2
+    assert x == pytest.approx(0.05 - 0.2 * 0.05 * math.exp(-(0.3 - t1) / 0.05), rel=1e-12)
+    sc = Scenario(**QUIET, storage={"ramp_mw_per_s": r_mw})
+    _p, res = drive(sc, lambda k, p: np.full(p.n_gen, 0.05))
+    slope = np.diff(res.P_out[1:12, 0]) / H                # mean powers of consecutive steps
+    assert np.allclose(slope, 0.2, rtol=1e-9)
+
+
+def test_rating_in_mw_clips_the_setpoint_and_is_the_measured_limit():
+    sc = Scenario(**QUIET, storage={"p_max_mw": 50.0, "t_conv_s": 0.05,
+                                    "units": {"39": {"p_max_mw": 80.0}}})
+    plant = make_plant(sc)
+    m = plant.measure()
+    assert [x["P_hi"] for x in m] == [0.5] * 9 + [0.8] and [x["P_lo"] for x in m] == [-0.5] * 9 + [-0.8]
+    plant.advance(np.full(plant.n_gen, 2.0))
+    assert plant.clipped == 10 and plant.result().P_s[0].tolist() == [0.5] * 9 + [0.8]
+
+
+def test_the_ideal_device_measures_todays_limit_and_has_no_states():
+    plant = make_plant(Scenario())
+    m = plant.measure()
+    assert [x["P_hi"] for x in m] == [0.1 * abs(x["P_m"]) for x in m]
+    assert [x["P_lo"] for x in m] == [-0.1 * abs(x["P_m"]) for x in m]
+    assert not any("P_s" in x or "soc" in x for x in m) and not plant.stateful
+
+
+def test_a_discharge_reaching_soc_min_stops_delivering():
+    # 1 MWh from 0.5 to soc_min 0.1: 0.4 MWh = 1440 MJ; at 0.5 pu (50 MW) empty after 28.8 s
+    sc = Scenario(fault_bus=None, trip=[], tf_s=40.0, storage={"energy_mwh": 1.0, "p_max_mw": 50.0})
+    seen = []
+
+    def P(k, p):
+        seen.append(p.measure()[0])
+        return np.full(p.n_gen, 0.5)
+    plant, res = drive(sc, P)
+    soc = res.soc[:, 0]
+    assert soc.min() == pytest.approx(0.1, abs=1e-15) and soc[-1] == pytest.approx(0.1, abs=1e-15)
+    empty = np.argmax(soc <= 0.1 + 1e-15)
+    assert res.t[empty] == pytest.approx(28.8, abs=H)
+    assert np.all(res.P_out[empty + 1:, 0] == 0.0) and np.all(res.P_out[1:empty, 0] == 0.5)
+    after = [m for m in seen if m["t"] > 28.9]
+    assert all(m["P_hi"] == 0.0 and m["P_lo"] == -0.5 and m["P_s"] == 0.0 for m in after)
+    assert plant.clipped > 0                                # the plant refused the discharge
+    assert res.energy_used_mwh[0] == pytest.approx(0.4, rel=1e-12)
+
+
+@pytest.mark.parametrize("model", ["classical", "detailed"])
+def test_energy_balance_over_a_run(model):
+    """The integral of the delivered power equals the change of stored energy with the efficiency."""
+    tf = 10.0 if model == "classical" else 1.5
+    sc = Scenario(model=model, tf_s=tf, storage={"energy_mwh": 0.2, "efficiency": 0.9, "t_conv_s": 0.05,
+                                                  "ramp_mw_per_s": 200.0})
+    res = simulate(sc)
+    dt = np.diff(res.t)[:, None]
+    P = res.P_out[1:] * sc.base_mva                         # MW over each step
+    dE = np.where(P > 0, P / 0.9, P * 0.9) * dt / 3600      # MWh drawn from the store
+    used = res.energy_used_mwh
+    assert np.all(np.abs(dE.sum(axis=0) - used) <= 1e-6 * np.abs(used)), (dE.sum(axis=0), used)
+    assert np.all(np.abs(used) > 1e-5)                      # the storage did work
+    s = res.summary()
+    assert s["storage_energy_used_MWh_per_unit"] == pytest.approx(list(used), rel=1e-12)
+    assert s["storage_soc_min_per_unit"] == pytest.approx(list(np.min(res.soc, axis=0)))
+
+
+def test_trajectories_csv_has_delivered_power_and_soc(tmp_path):
+    from dess.studies.trajectories import write_trajectories
+    res = simulate(Scenario(tf_s=1.0, storage={"energy_mwh": 5.0}))
+    write_trajectories(res, tmp_path)
+    head = (tmp_path / "trajectories.csv").read_text().splitlines()[0].split(",")
+    assert head[-20:] == [f"P_s_{b}_pu" for b in range(30, 40)] + [f"soc_{b}" for b in range(30, 40)]
+    res0 = simulate(Scenario(tf_s=1.0))
+    write_trajectories(res0, tmp_path / "ideal")
+    assert "soc_30" not in (tmp_path / "ideal" / "trajectories.csv").read_text().splitlines()[0]
+
+
+BAD = [
+    ("[storage]\np_max_mw = -5\n", "p_max_mw must not be negative"),
+    ("[storage]\nenergy_mwh = nan\n", "energy_mwh must be positive"),
+    ("[storage]\nsoc_min = 1.2\n", "soc_min must be a fraction in [0, 1]"),
+    ("[storage]\nsoc_min = 0.8\nsoc_max = 0.3\nsoc0 = 0.5\n", "soc_min 0.8 is above soc_max 0.3"),
+    ("[storage]\nsoc0 = 0.05\n", "soc0 0.05 is outside [soc_min, soc_max]"),
+    ('[storage.units]\n"12" = { energy_mwh = 20 }\n', "names bus(es) 12 with no generator"),
+    ("[storage]\nt_conv_s = 0.001\n", "shorter than the integration step"),
+    ("[storage]\np_max_frac = 0.2\n[control]\nlimit_frac = 0.1\n", "not both"),
+]
+
+
+@pytest.mark.parametrize("text,words", BAD)
+def test_bad_storage_input_is_one_line_exit_2_nothing_written(tmp_path, text, words):
+    (tmp_path / "s.toml").write_text(text)
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "simulate", "s.toml", "--tf", "1", "--out", "o"],
+                       cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
