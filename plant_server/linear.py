@@ -38,6 +38,7 @@ class LinearModel:
     form: str
     dPe_dPs: np.ndarray    # ∂P_e/∂P_s (system pu): -K_Ps with storage at the bus, 0 in the swing model
     P_m0: np.ndarray       # mechanical power at the operating point, storage pu (the laws' operating point)
+    t_conv: np.ndarray | None = None   # storage converter lag per unit, s (plant_server.storage; 0: instant)
 
 
 def _exact_gradients(p: MachineParams, Zr: np.ndarray, V: np.ndarray):
@@ -103,17 +104,18 @@ def linearize(plant: Plant, form: str = "exact") -> LinearModel:
     B_o = np.vstack([np.zeros((n, n)), Minv @ K_Ps * plant.scale])
     dPe_dPs = -K_Ps if p.inject else np.zeros((n, n))
     return LinearModel(A_o, B_o, K_dd, K_Ps, p.M.copy(), p.D.copy(), plant.scale, form, dPe_dPs,
-                       p.Pm / plant.scale)
+                       p.Pm / plant.scale, plant.storage.T.copy())
 
 
 def plant_form(lm: LinearModel) -> PlantLinear:
     """The plant as plant_server.loop composes it: measured d_omega, P_e (storage pu: K_dd Δδ/s +
-    ∂P_e/∂P_s ΔP_s) and P_m (constant in the classical model); Δδ the angle states."""
+    ∂P_e/∂P_s ΔP_s) and P_m (constant in the classical model); Δδ the angle states; through the
+    storage converters' lags when t_conv_s > 0 (loop.with_converter)."""
     n = len(lm.M)
     I, Z = np.eye(n), np.zeros((n, n))
     Cm = np.vstack([np.hstack([Z, I]), np.hstack([lm.K_dd / lm.scale, Z]), np.zeros((n, 2 * n))])
     Dm = np.vstack([Z, lm.dPe_dPs, Z])
-    return PlantLinear(lm.A_o, lm.B_o, Cm, Dm, np.hstack([I, Z]), lm.P_m0)
+    return loop.with_converter(PlantLinear(lm.A_o, lm.B_o, Cm, Dm, np.hstack([I, Z]), lm.P_m0), lm.t_conv)
 
 
 def closed_loop(lm: LinearModel, sc, L: np.ndarray) -> np.ndarray:

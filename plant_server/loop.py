@@ -46,6 +46,34 @@ class PlantLinear:
         return self.B.shape[1]
 
 
+def with_converter(pl: PlantLinear, T) -> PlantLinear:
+    """The plant seen through the storage converters (plant_server.storage): a first-order lag per
+    unit with T_i > 0 from setpoint u_i to delivered power p_i, dp_i/dt = (u_i - p_i)/T_i, one state
+    each (the ramp limit and the state-of-charge bounds are not linear: not here). The grid's input
+    and the measurement's direct term then act on p; units with T_i = 0 keep u_i directly. T None or
+    all 0: ``pl`` itself (the paper's instant storage)."""
+    if T is None:
+        return pl
+    T = np.asarray(T, float)
+    lag = np.nonzero(T > 0)[0]
+    if not len(lag):
+        return pl
+    n, nx, q = pl.n, pl.A.shape[0], len(lag)
+    inst = np.setdiff1d(np.arange(n), lag)
+    A = np.zeros((nx + q, nx + q))
+    A[:nx, :nx] = pl.A
+    A[:nx, nx:] = pl.B[:, lag]
+    A[nx:, nx:] = np.diag(-1.0 / T[lag])
+    B = np.zeros((nx + q, n))
+    B[:nx, inst] = pl.B[:, inst]
+    B[nx + np.arange(q), lag] = 1.0 / T[lag]
+    Cm = np.hstack([pl.Cm, pl.Dm[:, lag]])
+    Dm = pl.Dm.copy()
+    Dm[:, lag] = 0.0
+    Cd = np.hstack([pl.Cd, np.zeros((n, q))])
+    return PlantLinear(A, B, Cm, Dm, Cd, pl.P_m0)
+
+
 @dataclass
 class Laws:
     """The agents' laws stacked: xi+ = A xi + B y, u = C xi + D y with y = Sown m_k + Snb m_{k-d}."""

@@ -35,6 +35,7 @@ class DetailedLinearModel:
     C_pm: np.ndarray = None  # P_m, system pu
     D_pm: np.ndarray = None  # dP_m/dP_s, system pu per system pu
     P_m0: np.ndarray = None  # P_m at the equilibrium, storage pu (the laws' operating point)
+    t_conv: np.ndarray = None  # storage converter lag per unit, s (plant_server.storage; 0: instant)
 
 
 def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
@@ -83,14 +84,14 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         elif r == DELTA:
             Cd[i, c] = 1.0
     return DetailedLinearModel(A, B, Cw, Cd, Jpe[:n, keep], Dpe[:n], states, p.scale, Jpe[n:, keep], Dpe[n:],
-                               p.P_m0 / p.scale)
+                               p.P_m0 / p.scale, p.storage.T.copy())
 
 
 def plant_form(lm: DetailedLinearModel) -> PlantLinear:
     """The plant as plant_server.loop composes it (measured d_omega, P_e and P_m in storage pu)."""
     Cm = np.vstack([lm.C_w, lm.C_pe / lm.scale, lm.C_pm / lm.scale])
     Dm = np.vstack([np.zeros_like(lm.D_pe), lm.D_pe, lm.D_pm])
-    return PlantLinear(lm.A, lm.B, Cm, Dm, lm.C_d, lm.P_m0)
+    return loop.with_converter(PlantLinear(lm.A, lm.B, Cm, Dm, lm.C_d, lm.P_m0), lm.t_conv)
 
 
 def closed_loop(lm: DetailedLinearModel, sc, L: np.ndarray) -> np.ndarray:

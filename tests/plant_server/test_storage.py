@@ -149,3 +149,22 @@ def test_bad_storage_input_is_one_line_exit_2_nothing_written(tmp_path, text, wo
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_linear_analysis_includes_the_converter_lag():
+    from dess.studies.experiments import eig
+    from plant_server.loop import PlantLinear, with_converter
+    # one machine-like state dx/dt = -a x + b p, p the lagged setpoint, u = -k x:
+    # the characteristic polynomial (s + a)(T s + 1) + k b
+    a, b, k, T = 2.0, 3.0, 5.0, 0.1
+    pl = with_converter(PlantLinear(np.array([[-a]]), np.array([[b]]), np.array([[1.0], [0], [0]]),
+                                    np.zeros((3, 1)), np.array([[1.0]]), np.zeros(1)), [T])
+    Acl = pl.A - pl.B @ np.array([[k, 0.0]])
+    assert np.allclose(np.sort(np.linalg.eigvals(Acl)), np.sort(np.roots([T, 1 + a * T, a + k * b])))
+    assert with_converter(pl, [0.0]) is pl
+    # IEEE 39: one state per unit; a lag of 1 ms changes the loop by little, 0.1 s by much (local
+    # control: linearly unstable at 0.1 s, measured closed-loop max real part +0.05 1/s)
+    r0, r1, r2 = (eig(Scenario(controller="local", storage={"t_conv_s": T} if T else {})) for T in (0, 1e-3, 0.1))
+    assert len(r1["closed"]) == len(r0["closed"]) + 10 and len(r1["sampled_eigs"]) == len(r0["sampled_eigs"]) + 10
+    assert abs(r1["closed_max_real"] - r0["closed_max_real"]) < 0.01
+    assert r0["closed_max_real"] < -0.1 and r2["closed_max_real"] > 0
