@@ -191,12 +191,21 @@ def fig2(abs_B: np.ndarray, buses, path, graph=None):
 
 def fig4(res, path, title=None):
     """Rotor angles (relative to the centre of inertia), speeds with the ±band, and every agent's
-    storage power as a fraction of its own limit; the fault is shaded."""
+    storage power as a fraction of its own limit; the fault is shaded. A storage device with finite
+    energy (plant_server.storage) adds a fourth panel: every unit's state of charge."""
     sc = res.scenario
     H = res.inertia_s
     coi = (res.delta @ H) / H.sum()
-    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 8.2), sharex=True,
-                                     gridspec_kw={"height_ratios": [1.1, 1, 0.9]})
+    soc = getattr(res, "soc", None)
+    soc = soc if soc is not None and np.isfinite(soc).any() else None
+    if soc is None:
+        fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 8.2), sharex=True,
+                                         gridspec_kw={"height_ratios": [1.1, 1, 0.9]})
+        panels = (a1, a2, a3)
+    else:
+        fig, (a1, a2, a3, a4) = plt.subplots(4, 1, figsize=(7.5, 10.2), sharex=True,
+                                             gridspec_kw={"height_ratios": [1.1, 1, 0.9, 0.8]})
+        panels = (a1, a2, a3, a4)
     cols = matplotlib.colormaps["tab10"].colors
     lim = np.asarray(res.limit_pu, dtype=float)
     Ps = np.asarray(res.P_s, dtype=float)
@@ -218,17 +227,29 @@ def fig4(res, path, title=None):
                  f"storage P_s,i / limit_i; limit ±{sc.limit_frac * 100:g} % of P_m,i: "
                  f"{lo * sc.base_mva:.0f}-{hi * sc.base_mva:.0f} MW; at the limit {sat:.1f} agent-s",
                  fontsize=7, loc="left")
-    a3.set_xlabel("t (s)")
+    if soc is not None:                   # state of charge per unit, the bounds dashed
+        t_soc = res.t if len(soc) == len(res.t) else np.asarray(res.t_k, dtype=float)[:len(soc)]
+        for i in range(soc.shape[1]):
+            a4.plot(t_soc, 100 * soc[:, i], lw=1, c=cols[i % 10])
+        from dess.config.storage import merged
+        bounds = {(p["soc_min"], p["soc_max"]) for p in (merged(sc.storage, int(b), sc.limit_frac)
+                                                         for b in res.gen_buses) if np.isfinite(p["energy_mwh"])}
+        for lo_s, hi_s in bounds:
+            for v in (lo_s, hi_s):
+                a4.axhline(100 * v, ls="--", c="k", lw=0.8)
+        a4.set_ylabel("state of charge (%)")
+        a4.grid(alpha=0.25)
+    panels[-1].set_xlabel("t (s)")
     if getattr(sc, "events", None):
-        _event_marks(sc, (a1, a2, a3))
+        _event_marks(sc, panels)
     elif sc.fault_bus is not None:
-        for a in (a1, a2, a3):
+        for a in panels:
             a.axvspan(sc.t_fault_s, sc.t_clear_s, color="tab:red", alpha=0.15, lw=0)
             a.axvline(sc.t_clear_s, c="tab:red", lw=0.7, ls=":")
         a1.text(sc.t_clear_s, 1.0, f" fault {sc.t_fault_s:g} s → cleared {sc.t_clear_s:g} s",
                 transform=a1.get_xaxis_transform(), fontsize=7, color="tab:red", va="top")
     elif sc.trip:
-        for a in (a1, a2, a3):
+        for a in panels:
             a.axvline(sc.t_fault_s, c="tab:red", lw=0.7, ls=":")
     for a in (a1, a2):
         a.grid(alpha=0.25)
@@ -240,9 +261,9 @@ def fig4(res, path, title=None):
               f", stabilisation {stabilisation_text(st, sc)}"
     a1.set_title(title or f"{model_text(sc)}; {control_text(sc)}\n{fault_text(sc)}: {verdict}", fontsize=9)
     h, lab = a1.get_legend_handles_labels()
-    a3.legend(h, lab, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
+    panels[-1].legend(h, lab, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.3), frameon=False)
     a2.legend(fontsize=6, loc="lower right")
-    fig.align_ylabels((a1, a2, a3))
+    fig.align_ylabels(panels)
     return save(fig, path)
 
 

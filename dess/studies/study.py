@@ -62,8 +62,22 @@ class Study:
 
 
 # ------------------------------------------------------------------------------ the file
+STORAGE_AXIS = "storage."       # an axis over one key of the [storage] table: storage.energy_mwh, ...
+
+
+def _storage_key(name: str) -> str | None:
+    """The [storage] key of an axis named storage.KEY (dess.config.storage), else None."""
+    from dess.config.storage import SECTION_KEYS
+    key = name[len(STORAGE_AXIS):] if name.startswith(STORAGE_AXIS) else None
+    return key if key in SECTION_KEYS and key != "units" else None
+
+
 def _typed(name: str, v, where: str):
     """``v`` of the kind field ``name`` declares (TOML types; no text for a number), else one line."""
+    if _storage_key(name):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise UsageError(f"{where}: {name} must be a number, got {v!r}")
+        return float(v)
     p = PARAMS[name]
     bad = None
     if p.optional and v is None:
@@ -81,7 +95,7 @@ def _typed(name: str, v, where: str):
         bad = not isinstance(v, bool)
     elif p.kind == "lines":
         bad = not isinstance(v, list)
-    elif p.kind == "params":
+    elif p.kind in ("params", "storage"):
         bad = not isinstance(v, dict)
     else:
         bad = not isinstance(v, str)
@@ -110,8 +124,9 @@ def parse_study(d: dict, name: str = "study") -> Study:
         raise UsageError(f"study {name}: [axes] must be a table of field = [values]")
     axes = {}
     for k, vals in axes_d.items():
-        if k not in PARAMS:
-            raise UsageError(f"study {name}: unknown scenario field {k!r} in [axes]")
+        if k not in PARAMS and not _storage_key(k):
+            raise UsageError(f"study {name}: unknown scenario field {k!r} in [axes] (a [storage] key: "
+                             f"storage.KEY)")
         if not isinstance(vals, list):
             raise UsageError(f"study {name}: axis {k} must be a list of values, got {vals!r}")
         if not vals:
@@ -159,6 +174,9 @@ def points(study: Study) -> list[tuple[dict, Scenario]]:
         ch = dict(zip(names, combo))
         if "controller" in ch and "params" not in ch and ch["controller"] != study.base.controller:
             ch["params"] = {}
+        dev = {_storage_key(n): ch.pop(n) for n in list(ch) if _storage_key(n)}
+        if dev:
+            ch["storage"] = {**study.base.storage, **dev}
         try:
             sc = study.base.replace(**ch)
         except UsageError as e:

@@ -168,3 +168,28 @@ def test_linear_analysis_includes_the_converter_lag():
     assert len(r1["closed"]) == len(r0["closed"]) + 10 and len(r1["sampled_eigs"]) == len(r0["sampled_eigs"]) + 10
     assert abs(r1["closed_max_real"] - r0["closed_max_real"]) < 0.01
     assert r0["closed_max_real"] < -0.1 and r2["closed_max_real"] > 0
+
+
+def test_fig4_has_a_state_of_charge_panel_when_the_energy_is_finite(tmp_path):
+    from PIL import Image
+    from dess.studies.plots import fig4
+    sizes = []
+    for st in ({}, {"t_conv_s": 0.05}, {"energy_mwh": 0.1}):
+        fig4(simulate(Scenario(tf_s=1.0, storage=st)), tmp_path / "f.png")
+        sizes.append(Image.open(tmp_path / "f.png").size[1])
+    assert sizes[0] == sizes[1] < sizes[2]                  # a lag alone: no energy, no panel
+
+
+def test_a_study_axis_over_a_storage_key():
+    from dess.config.errors import UsageError
+    from dess.studies.study import load_study, parse_study, points
+    st = load_study("studies/storage_sizing.toml")
+    pts = points(st)
+    assert len(pts) == 4 * 5 * 3
+    vals, sc = pts[1 * 15 + 2 * 3 + 0]                       # energy 1.0 MWh, lag 0.05 s, PFL
+    assert vals == {"storage.energy_mwh": 1.0, "storage.t_conv_s": 0.05, "controller": "pfl"}
+    assert sc.storage == {"energy_mwh": 1.0, "t_conv_s": 0.05} and sc.controller == "pfl"
+    with pytest.raises(UsageError, match="storage.KEY"):
+        parse_study({"axes": {"storage.energy": [1.0]}})
+    with pytest.raises(UsageError, match="t_conv_s 0.001 s is shorter"):
+        points(parse_study({"axes": {"storage.t_conv_s": [0.001]}}))
