@@ -196,11 +196,14 @@ def main(argv=None) -> int:
                 vals.append(h[1])
             else:
                 used[str(j)] = None
-        limit = sc["limit_frac"] * abs(own["P_m"])
+        # the plant's present storage limits (meas P_lo, P_hi); an older plant: +-limit_frac |P_m|
+        hi = own.get("P_hi", sc["limit_frac"] * abs(own["P_m"]))
+        lo = own.get("P_lo", -hi)
+        limit = hi if hi >= -lo else -lo
         u = law.step(own["d_omega"], vals, own["P_e"], own["P_m"], limit)
         if not math.isfinite(u):
             u = 0.0
-        P_s = limit if u > limit else (-limit if u < -limit else u)
+        P_s = hi if u > hi else (lo if u < lo else u)
         used[str(i)] = k
         pub.put(msgpack.packb({"v": VERSION, "run": run, "k": k, "t": own["t"], "i": i,
                                "P_s": float(P_s), "saturated": P_s != u,
