@@ -86,3 +86,5 @@ def test_finite_storage_replay_verify_report_export(run):
                                                                      abs=1e-3)
     e = dess("export", log, "--out", cwd / "exp", cwd=cwd)
     assert e.returncode == 0, e.stderr
+    head = (cwd / "exp" / "run-csv" / "gen_2_meas.csv").read_text().splitlines()[0].split(",")
+    assert head[-4:] == ["P_lo", "P_hi", "P_s", "soc"]
