@@ -6,7 +6,7 @@ Missing neighbour data: the last value is held; once it is older than the scenar
 fresh value arrives; a neighbour never heard from contributes nothing. The controller is a
 plug-in (agents.plugins): it is given its own measurement and the fresh neighbours'
 measurements as dicts (``controller_input``) and returns the unsaturated command; the agent
-saturates it to the present limits the plant sends with the measurement, [P_lo, P_hi] (the plant
+saturates it to the present limits the plant sends with the measurement, [P_low, P_high] (the plant
 owns them: rating, state of charge; a plant that sends none: +-limit_frac * |P_m|).
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import math
 from agents.plugins import build, resolve
 
 # the fields of a measurement a controller is given (the wire's meas without v and run)
-FIELDS = ("i", "k", "t", "d_omega", "P_e", "P_m", "P_lo", "P_hi", "P_s", "soc")
+FIELDS = ("i", "k", "t", "d_omega", "P_e", "P_m", "P_low", "P_high", "P_s", "soc")
 
 
 def controller_input(m: dict) -> dict:
@@ -100,11 +100,11 @@ class AgentCore:
 
     def limits(self, own: dict) -> tuple[float, float]:
         """(low, high) of the setpoint: the plant's present limits, else +-limit_frac |P_m|."""
-        hi = own.get("P_hi")
+        hi = own.get("P_high")
         if hi is None:
             limit = self._limit_frac * abs(own["P_m"])
             return -limit, limit
-        return own["P_lo"], hi
+        return own["P_low"], hi
 
     def _compute(self, own: dict, neigh: dict):
         P_m = own["P_m"]
@@ -113,11 +113,11 @@ class AgentCore:
         if self._copy_inputs:
             o = controller_input(own)
             o["limit"] = limit
-            o.setdefault("P_lo", lo)
-            o.setdefault("P_hi", hi)
+            o.setdefault("P_low", lo)
+            o.setdefault("P_high", hi)
             nb = {j: controller_input(m) for j, m in neigh.items()}
         else:
-            o = {"d_omega": own["d_omega"], "P_e": own["P_e"], "P_m": P_m, "limit": limit, "P_lo": lo, "P_hi": hi}
+            o = {"d_omega": own["d_omega"], "P_e": own["P_e"], "P_m": P_m, "limit": limit, "P_low": lo, "P_high": hi}
             nb = neigh
         try:
             u = self._ctrl_step(o, nb)

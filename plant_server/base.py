@@ -147,19 +147,19 @@ class PlantBase:
         return res
 
     def _with_storage(self, meas: list[dict]) -> list[dict]:
-        """Every measurement carries its unit's present limits (P_lo, P_hi); a device with states
+        """Every measurement carries its unit's present limits (P_low, P_high); a device with states
         also its delivered power (P_s) and state of charge (soc; absent for unlimited energy)."""
         lo, hi = self._lo_list, self._hi_list
         if not self.stateful:
             for i, m in enumerate(meas):
-                m["P_lo"] = lo[i]
-                m["P_hi"] = hi[i]
+                m["P_low"] = lo[i]
+                m["P_high"] = hi[i]
             return meas
         P = self.storage.delivering().tolist()
         soc = self.storage.soc().tolist()
         for i, m in enumerate(meas):
-            m["P_lo"] = lo[i]
-            m["P_hi"] = hi[i]
+            m["P_low"] = lo[i]
+            m["P_high"] = hi[i]
             m["P_s"] = P[i]
             if soc[i] == soc[i]:               # not nan
                 m["soc"] = soc[i]

@@ -83,8 +83,8 @@ class Plant(PlantBase):
                                        for i in range(self.n_gen)])
         else:                               # the ideal device: its limits only (inline: the hot path)
             lo, hi = self._lo_list, self._hi_list
-            meas = [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i], "P_lo": lo[i],
-                     "P_hi": hi[i]} for i in range(self.n_gen)]
+            meas = [{"i": i + 1, "k": k, "t": t, "d_omega": w[i], "P_e": pe[i], "P_m": pm[i], "P_low": lo[i],
+                     "P_high": hi[i]} for i in range(self.n_gen)]
         return self._annotate(meas) if self._out or self._notes else meas
 
     def advance(self, P_s) -> dict:

@@ -221,13 +221,13 @@ def reconstruct(log: LogData, run: str | None = None):
     w = np.full((n, n_gen), np.nan)
     pe = np.full((n, n_gen), np.nan)
     pm = np.full(n_gen, np.nan)
-    lo = np.full((n, n_gen), np.nan)           # the plant's present limits (meas P_lo, P_hi)
+    lo = np.full((n, n_gen), np.nan)           # the plant's present limits (meas P_low, P_high)
     hi = np.full((n, n_gen), np.nan)
     P_out = np.full((n, n_gen), np.nan)        # a device with states: meas P_s, soc
     soc = np.full((n, n_gen), np.nan)
     for (i, k), m in rm.meas.items():
-        if "P_hi" in m:
-            lo[k, i - 1], hi[k, i - 1] = m["P_lo"], m["P_hi"]
+        if "P_high" in m:
+            lo[k, i - 1], hi[k, i - 1] = m["P_low"], m["P_high"]
         if "P_s" in m:
             P_out[k, i - 1] = m["P_s"]
             soc[k, i - 1] = m.get("soc", np.nan)
@@ -243,7 +243,7 @@ def reconstruct(log: LogData, run: str | None = None):
             if bad.any():
                 arr[r, bad] = arr[r - 1, bad] if r > 0 else 0.0
     pm = np.where(np.isfinite(pm), pm, 0.0)
-    limit = sc.limit_frac * np.abs(pm)        # an older log (no P_lo/P_hi): the limit it ran with
+    limit = sc.limit_frac * np.abs(pm)        # an older log (no P_low/P_high): the limit it ran with
     have_lims = np.isfinite(hi)
     lo = np.where(have_lims, lo, -limit)
     hi = np.where(have_lims, hi, limit)

@@ -222,10 +222,10 @@ FIELDS: dict[str, list[tuple]] = {
          "rotor electrical speed deviation, rad/s"),
         ("P_e", "float", True, -MAX_P, MAX_P, "electrical power, pu on the storage base"),
         ("P_m", "float", True, -MAX_P, MAX_P, "mechanical power, pu on the storage base"),
-        ("P_lo", "float", False, -MAX_P, MAX_P,
+        ("P_low", "float", False, -MAX_P, MAX_P,
          "the storage's present lower power limit, pu on the storage base (-rating; 0 at soc_max): the plant "
-         "accepts setpoints in [P_lo, P_hi] (absent from an older plant: -limit_frac |P_m|)"),
-        ("P_hi", "float", False, -MAX_P, MAX_P,
+         "accepts setpoints in [P_low, P_high] (absent from an older plant: -limit_frac |P_m|)"),
+        ("P_high", "float", False, -MAX_P, MAX_P,
          "the storage's present upper power limit, pu on the storage base (the rating; 0 at soc_min)"),
         ("P_s", "float", False, -MAX_P, MAX_P,
          "the power the storage delivers at t_k, pu on the storage base (a device with states only: a "

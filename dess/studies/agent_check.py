@@ -23,7 +23,7 @@ fault                   what it means
 ``missing-used``        a setpoint without the ``used`` map
 ``bad-used``            ``used`` lacks the agent's own id or a neighbour, names an id that is
                         not a neighbour, or a step after k
-``not-saturated``       ``P_s`` outside the storage's present limits ``[P_lo, P_hi]`` that
+``not-saturated``       ``P_s`` outside the storage's present limits ``[P_low, P_high]`` that
                         the measurement carried (the plant clips it)
 ``missing``             no setpoint(k) by the deadline (the plant holds the last value)
 ``late``                setpoint(k) arrived after step k's deadline
@@ -215,7 +215,7 @@ class _Checker:
         tol = 1e-12 * max(self.limit, -self.limit_lo)
         if not self.limit_lo - tol <= msg["P_s"] <= self.limit + tol:
             self.f.add("not-saturated", k, f"P_s = {msg['P_s']:.6g} outside the plant's limits "
-                                           f"[{self.limit_lo:.6g}, {self.limit:.6g}] pu (meas P_lo, P_hi)")
+                                           f"[{self.limit_lo:.6g}, {self.limit:.6g}] pu (meas P_low, P_high)")
         self.rejected = msg.get("rejected", self.rejected)
         self.got = msg
         self.response.append(time.perf_counter() - self.t_pub)
@@ -262,9 +262,9 @@ class _Checker:
             meas = plant.measure()
             by = {m["i"]: m for m in meas}
             own = by[i]
-            # the plant's present limits (meas P_lo, P_hi); an older plant: limit_frac |P_m|
-            lim = own.get("P_hi", self.sc.limit_frac * abs(own["P_m"]))
-            self.t_k, self.limit, self.limit_lo = own["t"], lim, own.get("P_lo", -lim)
+            # the plant's present limits (meas P_low, P_high); an older plant: limit_frac |P_m|
+            lim = own.get("P_high", self.sc.limit_frac * abs(own["P_m"]))
+            self.t_k, self.limit, self.limit_lo = own["t"], lim, own.get("P_low", -lim)
             self.got = None
             self.t_pub = time.perf_counter()
             for m in meas:

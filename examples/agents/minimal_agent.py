@@ -196,9 +196,9 @@ def main(argv=None) -> int:
                 vals.append(h[1])
             else:
                 used[str(j)] = None
-        # the plant's present storage limits (meas P_lo, P_hi); an older plant: +-limit_frac |P_m|
-        hi = own.get("P_hi", sc["limit_frac"] * abs(own["P_m"]))
-        lo = own.get("P_lo", -hi)
+        # the plant's present storage limits (meas P_low, P_high); an older plant: +-limit_frac |P_m|
+        hi = own.get("P_high", sc["limit_frac"] * abs(own["P_m"]))
+        lo = own.get("P_low", -hi)
         limit = hi if hi >= -lo else -lo
         u = law.step(own["d_omega"], vals, own["P_e"], own["P_m"], limit)
         if not math.isfinite(u):

@@ -66,7 +66,7 @@ def test_rating_in_mw_clips_the_setpoint_and_is_the_measured_limit():
                                     "units": {"39": {"p_max_mw": 80.0}}})
     plant = make_plant(sc)
     m = plant.measure()
-    assert [x["P_hi"] for x in m] == [0.5] * 9 + [0.8] and [x["P_lo"] for x in m] == [-0.5] * 9 + [-0.8]
+    assert [x["P_high"] for x in m] == [0.5] * 9 + [0.8] and [x["P_low"] for x in m] == [-0.5] * 9 + [-0.8]
     plant.advance(np.full(plant.n_gen, 2.0))
     assert plant.clipped == 10 and plant.result().P_s[0].tolist() == [0.5] * 9 + [0.8]
 
@@ -74,8 +74,8 @@ def test_rating_in_mw_clips_the_setpoint_and_is_the_measured_limit():
 def test_the_ideal_device_measures_todays_limit_and_has_no_states():
     plant = make_plant(Scenario())
     m = plant.measure()
-    assert [x["P_hi"] for x in m] == [0.1 * abs(x["P_m"]) for x in m]
-    assert [x["P_lo"] for x in m] == [-0.1 * abs(x["P_m"]) for x in m]
+    assert [x["P_high"] for x in m] == [0.1 * abs(x["P_m"]) for x in m]
+    assert [x["P_low"] for x in m] == [-0.1 * abs(x["P_m"]) for x in m]
     assert not any("P_s" in x or "soc" in x for x in m) and not plant.stateful
 
 
@@ -94,7 +94,7 @@ def test_a_discharge_reaching_soc_min_stops_delivering():
     assert res.t[empty] == pytest.approx(28.8, abs=H)
     assert np.all(res.P_out[empty + 1:, 0] == 0.0) and np.all(res.P_out[1:empty, 0] == 0.5)
     after = [m for m in seen if m["t"] > 28.9]
-    assert all(m["P_hi"] == 0.0 and m["P_lo"] == -0.5 and m["P_s"] == 0.0 for m in after)
+    assert all(m["P_high"] == 0.0 and m["P_low"] == -0.5 and m["P_s"] == 0.0 for m in after)
     assert plant.clipped > 0                                # the plant refused the discharge
     assert res.energy_used_mwh[0] == pytest.approx(0.4, rel=1e-12)
 

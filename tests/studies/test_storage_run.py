@@ -62,13 +62,13 @@ def test_measurements_carry_the_plants_limits_and_the_agents_obey(run):
     msgs = list(decoded(read_log(cwd / "logs" / "st1" / "run.mcap")))
     meas = {(m["i"], m["k"]): m for _t, kind, m in msgs if kind == "meas"}
     sp = {(m["i"], m["k"]): m for _t, kind, m in msgs if kind == "setpoint"}
-    assert all({"P_lo", "P_hi", "P_s", "soc"} <= set(m) for m in meas.values())
-    assert meas[(10, 0)]["P_hi"] == 0.6 and meas[(10, 0)]["soc"] == 0.2
-    empty = [k for (i, k), m in meas.items() if i == 2 and m["P_hi"] == 0.0]
+    assert all({"P_low", "P_high", "P_s", "soc"} <= set(m) for m in meas.values())
+    assert meas[(10, 0)]["P_high"] == 0.6 and meas[(10, 0)]["soc"] == 0.2
+    empty = [k for (i, k), m in meas.items() if i == 2 and m["P_high"] == 0.0]
     assert empty                                            # unit 2 at soc_min: no more discharge
     for k in empty:
-        assert sp[(2, k)]["P_s"] <= 0.0 and meas[(2, k)]["P_lo"] < 0
-    assert all(meas[key]["P_lo"] <= p["P_s"] <= meas[key]["P_hi"] for key, p in sp.items())
+        assert sp[(2, k)]["P_s"] <= 0.0 and meas[(2, k)]["P_low"] < 0
+    assert all(meas[key]["P_low"] <= p["P_s"] <= meas[key]["P_high"] for key, p in sp.items())
 
 
 def test_finite_storage_replay_verify_report_export(run):
@@ -87,4 +87,4 @@ def test_finite_storage_replay_verify_report_export(run):
     e = dess("export", log, "--out", cwd / "exp", cwd=cwd)
     assert e.returncode == 0, e.stderr
     head = (cwd / "exp" / "run-csv" / "gen_2_meas.csv").read_text().splitlines()[0].split(",")
-    assert head[-4:] == ["P_lo", "P_hi", "P_s", "soc"]
+    assert head[-4:] == ["P_low", "P_high", "P_s", "soc"]
