@@ -227,28 +227,26 @@ class Scenario:
     @classmethod
     def from_dict(cls, d: dict) -> "Scenario":
         """From a flat dict (``to_dict``, JSON) or a TOML document whose sections are flattened."""
-        flat = {}
+        flat, alias = {}, {}
         for k, v in d.items():
-            if k == "storage" and isinstance(v, dict):     # [storage]: p_max_frac is limit_frac
-                v = dict(v)
-                if "p_max_frac" in v:
-                    _frac_alias(flat, v.pop("p_max_frac"))
-                flat["storage"] = v
+            if k == "storage" and isinstance(v, dict):     # [storage]: its p_max_frac is limit_frac
+                flat["storage"] = {kk: vv for kk, vv in v.items() if kk != "p_max_frac"}
+                alias.update({kk: vv for kk, vv in v.items() if kk == "p_max_frac"})
             elif k == "p_max_frac":
-                _frac_alias(flat, v)
+                alias[k] = v
             elif k == "params" or (k == "control" and isinstance(v, dict) and "params" in v):
                 if k == "control":
                     flat.update({kk: vv for kk, vv in v.items() if kk != "params"})
                     v = v["params"]
                 flat["params"] = v
             elif isinstance(v, dict):          # TOML sections [event], [control], ... are flattened
-                if "limit_frac" in v:
-                    _frac_alias(flat, v["limit_frac"])
                 flat.update(v)
-            elif k == "limit_frac":
-                _frac_alias(flat, v)
             else:
                 flat[k] = v
+        if alias:
+            if flat.setdefault("limit_frac", alias["p_max_frac"]) != alias["p_max_frac"]:
+                raise UsageError("give either limit_frac or p_max_frac (the same rating), not both")
+            flat["limit_frac"] = alias["p_max_frac"]
         unknown = sorted(set(flat) - set(PARAMS))
         if unknown:
             raise UsageError(f"unknown scenario key(s): {', '.join(unknown)}")
@@ -302,13 +300,6 @@ def _no_shorthand(flat: dict, what: str) -> None:
     if given:
         raise UsageError(f"give either the [event] shorthand ({', '.join(given)}) or {what}, not both")
     flat["fault_bus"], flat["trip"] = None, []
-
-
-def _frac_alias(flat: dict, v) -> None:
-    """p_max_frac ([storage]) is limit_frac: both given with different values is one line."""
-    if "limit_frac" in flat and flat["limit_frac"] != v:
-        raise UsageError("give either limit_frac or p_max_frac (the same rating), not both")
-    flat["limit_frac"] = v
 
 
 def _alternatives(names) -> str:

@@ -222,15 +222,10 @@ FIELDS: dict[str, list[tuple]] = {
          "rotor electrical speed deviation, rad/s"),
         ("P_e", "float", True, -MAX_P, MAX_P, "electrical power, pu on the storage base"),
         ("P_m", "float", True, -MAX_P, MAX_P, "mechanical power, pu on the storage base"),
-        ("P_low", "float", False, -MAX_P, MAX_P,
-         "the storage's present lower power limit, pu on the storage base (-rating; 0 at soc_max): the plant "
-         "accepts setpoints in [P_low, P_high] (absent from an older plant: -limit_frac |P_m|)"),
-        ("P_high", "float", False, -MAX_P, MAX_P,
-         "the storage's present upper power limit, pu on the storage base (the rating; 0 at soc_min)"),
-        ("P_s", "float", False, -MAX_P, MAX_P,
-         "the power the storage delivers at t_k, pu on the storage base (a device with states only: a "
-         "converter lag, a ramp limit or finite energy)"),
-        ("soc", "float", False, 0.0, 1.0, "the storage's state of charge at t_k (finite energy only)"),
+        ("P_low", "float", False, -MAX_P, MAX_P, "storage's present lower limit, pu (-rating; 0 at soc_max)"),
+        ("P_high", "float", False, -MAX_P, MAX_P, "storage's present upper limit, pu (rating; 0 at soc_min)"),
+        ("P_s", "float", False, -MAX_P, MAX_P, "storage power delivered at t_k, pu (a device with states)"),
+        ("soc", "float", False, 0.0, 1.0, "storage state of charge at t_k (finite energy)"),
         ("out", "bool", False, None, None,
          "the generator is out of service (a gen_trip event): d_omega, P_e, P_m are 0 and mean nothing; "
          "its agent sends no more setpoints, its neighbours take no value from it"),

@@ -28,7 +28,7 @@ def test_every_field_is_declared_with_a_known_kind_and_section():
     for name, p in PARAMS.items():
         assert p.kind in ("float", "int", "str", "bool", "bus", "lines", "controller", "params", "storage",
                           "events"), name
-        assert p.section in ("event", "events", "control", "links", "model", "criterion"), name
+        assert p.section in ("event", "events", "control", "links", "model", "criterion", "storage"), name
         assert p.help, name
 
 
