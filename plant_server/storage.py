@@ -132,6 +132,9 @@ class Storage:
         out = self.delivered
         to_mwh = self.base_mva * MWH_PER_PU_S
         for i in range(self.n):
+            if self.out[i]:                      # its machine left service (mid-period too): no storage
+                out[i] = 0.0
+                continue
             x1, I = response(self.x[i], u[i], self.T[i], self.r[i], h)
             self.x[i] = x1
             if self.finite[i] and I != 0.0:

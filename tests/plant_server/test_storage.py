@@ -193,3 +193,37 @@ def test_a_study_axis_over_a_storage_key():
         parse_study({"axes": {"storage.energy": [1.0]}})
     with pytest.raises(UsageError, match="t_conv_s 0.001 s is shorter"):
         points(parse_study({"axes": {"storage.t_conv_s": [0.001]}}))
+
+
+def test_device_on_a_timeline_trip_and_set_land_on_their_instants():
+    from dess.config.events import entries
+    ev = entries([{"kind": "fault", "t_s": 0.5, "bus": 16}, {"kind": "clear", "t_s": 0.6, "bus": 16},
+                  {"kind": "open", "t_s": 0.6, "branch": [16, 17]}, {"kind": "gen_trip", "t_s": 1.01, "gen": 4},
+                  {"kind": "set", "t_s": 1.51, "field": "limit_frac", "value": 0.05}])
+    sc = Scenario(fault_bus=None, trip=[], events=ev, tf_s=2.0,
+                  storage={"energy_mwh": 0.2, "t_conv_s": 0.05, "efficiency": 0.9})
+    plant = make_plant(sc)
+    from dess.studies.simulate import make_agents
+    agents = make_agents(sc, n_gen=plant.n_gen)
+    seen = {}
+    while not plant.done:
+        meas = plant.measure()
+        seen[plant.k] = meas
+        by = {m["i"]: m for m in meas}
+        plant.advance([agents[i].step(by[i], {j: by[j] for j in agents[i].neighbours}, plant.k)[0]
+                       for i in sorted(agents)])
+    res = plant.result()
+    assert np.any(np.isclose(res.t, 1.01, atol=1e-12)) and np.any(np.isclose(res.t, 1.51, atol=1e-12))
+    after_trip = res.t > 1.01 + 1e-9
+    assert np.all(res.P_out[after_trip, 3] == 0.0) and np.any(res.P_out[~after_trip, 3] != 0.0)
+    k = 46                                                   # first sample after 1.51 s
+    assert seen[k][3]["P_high"] == 0.0 and seen[k][3]["out"]             # no storage at a tripped machine
+    on = [m for m in seen[k] if m["i"] != 4]
+    new = [m["P_high"] == 0.05 * abs(m["P_m"]) for m in on]
+    assert sum(new) >= 5 and all(n or m["P_high"] == 0.0 for n, m in zip(new, on))   # 0: a unit at soc_min
+    assert all(m["P_high"] == 0.1 * abs(m["P_m"]) for m in seen[45] if m["i"] != 4)
+    dt = np.diff(res.t)[:, None]
+    P = res.P_out[1:] * sc.base_mva
+    dE = (np.where(P > 0, P / 0.9, P * 0.9) * dt / 3600).sum(axis=0)
+    used = res.energy_used_mwh
+    assert np.all(np.abs(dE - used) <= 1e-6 * np.abs(used) + 1e-15)
