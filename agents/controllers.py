@@ -33,7 +33,12 @@ class ConsensusPI:
     integrator: str = "forward"   # "forward" | "backward" (see module docstring)
     z: float = 0.0                # integral state (pu)
 
-    def step(self, d_omega: float, neigh: list[float], P_e: float, P_m: float, limit: float) -> float:
+    def step(self, d_omega: float, neigh: list[float], P_e: float, P_m: float, limit: float,
+             low: float | None = None, high: float | None = None) -> float:
+        """``low``, ``high``: the plant's present limits (meas P_low, P_high; default -+limit), the
+        ones the clamp holds the integral against (a unit at soc_min has high = 0)."""
+        lo = -limit if low is None else low
+        hi = limit if high is None else high
         e_l = d_omega                                   # eq. (14)
         e_d = len(neigh) * d_omega - sum(neigh)         # eq. (14), neighbours heard from
         dz = self.Ts * (self.k_i * e_l + self.k_ci * e_d)
@@ -42,7 +47,7 @@ class ConsensusPI:
             u = -(pd + self.z + dz)                     # eq. (15), integral up to and with t_k
         else:
             u = -(pd + self.z)                          # eq. (15), integral of the held error
-        if self.anti_windup == "clamp" and ((u >= limit and dz < 0) or (u <= -limit and dz > 0)):
+        if self.anti_windup == "clamp" and ((u >= hi and dz < 0) or (u <= lo and dz > 0)):
             if self.integrator == "backward":
                 u += dz                                 # do not integrate further into the limit
             dz = 0.0                                    # u = -(...+z): a negative dz pushes u up
@@ -102,7 +107,7 @@ class Coop:
 
     def step(self, own, neighbours):
         return self.law.step(own["d_omega"], [float(m["d_omega"]) for m in neighbours.values()],
-                             own["P_e"], own["P_m"], own["limit"])
+                             own["P_e"], own["P_m"], own["limit"], own.get("P_low"), own.get("P_high"))
 
     def linear_form(self, n_neighbours):
         """(A, B, C, D) of eq. (14)-(15) as step() computes it, state z, inputs (agents.linear)

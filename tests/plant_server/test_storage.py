@@ -227,3 +227,13 @@ def test_device_on_a_timeline_trip_and_set_land_on_their_instants():
     dE = (np.where(P > 0, P / 0.9, P * 0.9) * dt / 3600).sum(axis=0)
     used = res.energy_used_mwh
     assert np.all(np.abs(dE - used) <= 1e-6 * np.abs(used) + 1e-15)
+
+
+def test_the_clamp_holds_the_integral_against_the_present_limit():
+    from agents.controllers import ConsensusPI
+    # d_omega < 0 asks for discharge (u > 0) and dz < 0 drives u further up; a unit at soc_min
+    # (high = 0) is then saturated outward: its integral holds, where the rating alone (0.5) would not
+    a, b = (ConsensusPI(0.1, 3.0, 0.0, 0.0, 1 / 30, "clamp") for _ in range(2))
+    a.step(-0.5, [], 0.0, 0.0, 0.5, -0.5, 0.0)
+    b.step(-0.5, [], 0.0, 0.0, 0.5)
+    assert a.z == 0.0 and b.z == pytest.approx(-0.05)
