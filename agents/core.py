@@ -108,7 +108,11 @@ class AgentCore:
 
     def _compute(self, own: dict, neigh: dict):
         P_m = own["P_m"]
-        lo, hi = self.limits(own)
+        hi = own.get("P_high")                   # the plant's present limits (inline: the hot path)
+        if hi is None:
+            lo, hi = self.limits(own)
+        else:
+            lo = own["P_low"]
         limit = hi if hi >= -lo else -lo         # the rating (a law's symmetric bound)
         if self._copy_inputs:
             o = controller_input(own)
