@@ -59,6 +59,8 @@ def value(where: str, name: str, v) -> float | None:
     label = f"{where}{name}"
     if v is None and key.default is None:
         return None
+    if v is None and key.inf_ok:          # JSON (scenario.json) writes inf as null
+        return math.inf
     if isinstance(v, bool) or not isinstance(v, (int, float, str)):
         raise UsageError(f"{label} must be a number, got {v!r}")
     try:

@@ -237,3 +237,11 @@ def test_the_clamp_holds_the_integral_against_the_present_limit():
     a.step(-0.5, [], 0.0, 0.0, 0.5, -0.5, 0.0)
     b.step(-0.5, [], 0.0, 0.0, 0.5)
     assert a.z == 0.0 and b.z == pytest.approx(-0.05)
+
+
+def test_an_unlimited_key_reads_back_from_the_json_a_run_writes():
+    import json
+    from dess.config.files import to_json
+    sc = Scenario(storage={"energy_mwh": 1.0, "units": {"39": {"energy_mwh": math.inf}}, "t_conv_s": 0.05})
+    back = Scenario.from_dict(json.loads(to_json(sc.to_dict())))      # inf is written as null
+    assert back == sc and back.storage["units"]["39"]["energy_mwh"] == math.inf
