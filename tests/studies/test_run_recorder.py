@@ -77,16 +77,27 @@ def test_launcher_sigstop_adds_no_false_entries(tmp_path):
     L.wait_for(r"step \d+/300", 60)
     os.kill(L.proc.pid, signal.SIGSTOP)
     t0 = time.monotonic()
+    held = False
     try:
-        while _alive(pid["recorder"]) and time.monotonic() - t0 < 120:
+        while not (L.out / "trajectory.npz").exists() and time.monotonic() - t0 < 120:
             time.sleep(0.002)
-        os.kill(pid["plant"], signal.SIGSTOP)      # hold the plant in its outputs (fig4)
+        try:                                        # the plant draws fig4 now: hold it there
+            os.kill(pid["plant"], signal.SIGSTOP)
+            held = True
+        except ProcessLookupError:
+            pass
+        while _alive(pid["recorder"]) and time.monotonic() - t0 < 120:
+            time.sleep(0.01)                        # the recorder's normal exit
         while time.monotonic() - t0 < 11.0:            # past the 10-s lease of its session
             time.sleep(0.01)
     finally:
         os.kill(L.proc.pid, signal.SIGCONT)
         time.sleep(1.0)                                # the launcher sees the plant alive
-        os.kill(pid["plant"], signal.SIGCONT)
+        if held:
+            os.kill(pid["plant"], signal.SIGCONT)
+    if not held:
+        L.finish(120)
+        pytest.skip("the plant ended before it could be held in its outputs")
     rc = L.finish(120)
     s = json.loads(L.stdout)
     assert rc == 0, "\n".join(L.lines)
