@@ -15,6 +15,11 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     KP 3.67 at 3.33 deg, KC 0.01, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99), except KI = XL = 0: with ieee14's
     KI 0.435, XL 0.0098 ANDES's initialisation fails here (MBASE 900; consistent with ANDES feeding them the
     system-base current where PSS/E, and dess, use the machine base).
+  * ``esdc2a``: an ESDC2A on every machine with the data of kundur_full.dyr's EXDC2 records (the same parameter
+    list; KA 20, TA 0.02, VR 5.2/-4.16 times V_t, KE 1, TE 0.83, KF 0.0754, TF1 1.246), saturation off (E1 SE1 E2
+    SE2 = 0: ANDES's ExcQuadSat then has B = 0). NOT a passing check (2026-12-21): ANDES 2.0's ESDC2A sums the bus
+    voltage, not its T_R transducer's output (it ignores TR), 22.9 deg from dess over 5 s; with TR = 0 on dess's
+    side 0.56 deg, mostly common-mode (frequency) drift. Not stored, not tested; dess refuses ESDC2A with --strict.
   * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
     input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
 
@@ -57,10 +62,12 @@ BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
 FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
-CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1}
+CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
+# ESDC2A with kundur_full.dyr's EXDC2 data (TR KA TA TB TC VRMAX VRMIN KE TE KF TF1 SWITCH E1 SE1 E2 SE2)
+ESDC2A = "0.02 20.0 0.02 1.0 1.0 5.2 -4.16 1.0 0.83 0.0754 1.246 0 0 0 0 0"
 # ST2CUT of ieee14.dyr bus 2 (MODE BUSR MODE2 BUSR2 K1 K2 T1 .. T10 LSMAX LSMIN VCU VCL)
 ST2CUT = "1 0 0 0 10.0 0.0 0.0 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"
 # ESST3A of ieee14.dyr (TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL VGMAX THETAP TM VMMAX VMMIN)
@@ -83,6 +90,8 @@ def variant_text(variant: str) -> str:
         out.append(" ".join(tok) + " /")
         if variant in ("esst3a", "st2cut"):
             out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
+        if variant == "esdc2a":
+            out.append(f"{tok[0]} 'ESDC2A' {tok[2]} {ESDC2A} /")
         if variant == "st2cut":
             out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT} /")
         if variant == "ieeeg1":
@@ -135,7 +144,8 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
         + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
         + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut") else "")
-        + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "") + "; "
+        + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "")
+        + (f", ESDC2A on every machine ({ESDC2A})" if variant == "esdc2a" else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
         f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "

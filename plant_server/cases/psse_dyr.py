@@ -47,6 +47,8 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
                            "VBMAX", "KC", "XL", "VGMAX", "THETAP", "TM", "VMMAX", "VMMIN")),
     "IEEEX1": ("exciter", ("TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF1", "SWITCH",
                            "E1", "SE1", "E2", "SE2")),
+    "ESDC2A": ("exciter", ("TR", "KA", "TA", "TB", "TC", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF1", "SWITCH",
+                           "E1", "SE1", "E2", "SE2")),
     "IEEET1": ("exciter", ("TR", "KA", "TA", "VRMAX", "VRMIN", "KE", "TE", "KF", "TF", "SWITCH",
                            "E1", "SE1", "E2", "SE2")),
     "IEEEST": ("pss", ("MODE", "BUSR", "A1", "A2", "A3", "A4", "A5", "A6", "T1", "T2", "T3", "T4", "T5", "T6",

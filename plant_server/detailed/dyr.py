@@ -30,6 +30,11 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   as ANDES's te/SnSb; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
+* ESDC2A -> EXC_DC1A as IEEEX1, regulator limits V_t VRMIN, V_t VRMAX (VRMAX = 0: none, as ANDES). Refused with the
+  record's line: KA, TA, TE, TF1 not positive, TR/TB/TC negative, VRMAX < VRMIN. NOT checked: a warning, refused
+  with --strict (ANDES 2.0's ESDC2A feeds its summing point the bus voltage, not the T_R transducer's output, so it
+  ignores TR: 22.9 deg apart over 5 s on Kundur with TR = 0.02; with TR = 0 on dess's side still 0.56 deg, mostly a
+  common-mode drift, not understood yet).
 * ESST3A -> EXC_ESST3A (exciters.py, as PSS/E and ANDES; THETAP in degrees; K_I, X_L on the machine-base current,
   as PSS/E: x z on the system base. ANDES's initialisation fails on Kundur (MBASE 900) with ieee14's K_I = 0.435,
   and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
@@ -287,7 +292,7 @@ def _positive(key, model, e, *names):
 
 def _exciter(P, k, key, e, notes, z) -> None:
     model = e["model"]
-    for r in (L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR):
+    for r in (L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR, L.P_VRSCALE):
         P[r, k] = 0.0
     P[L.P_TF, k] = 1.0
     P[L.P_VIMAX, k], P[L.P_VIMIN, k] = BIG, -BIG
@@ -297,10 +302,20 @@ def _exciter(P, k, key, e, notes, z) -> None:
 
 
 def _dc1a(P, k, key, e, notes, z) -> None:
-    """IEEEX1, IEEET1 -> EXC_DC1A."""
+    """IEEEX1, IEEET1, ESDC2A -> EXC_DC1A."""
     model = e["model"]
     if model == "IEEET1":                       # IEEEX1 without its lead-lag
         e = {**e, "TB": 0.0, "TC": 0.0, "TF1": e["TF"], "VRMAX": e["VRMAX"] or 999.0}
+    if model == "ESDC2A":                       # IEEEX1 with V_t-scaled regulator limits; VRMAX = 0: none (ANDES)
+        where = _where(key, e, notes.dyr)
+        for nm in ("TR", "TB", "TC"):
+            if e[nm] < 0:
+                raise UsageError(f"{where}: {nm} = {e[nm]:g}: must not be negative")
+        e = {**e, "VRMAX": e["VRMAX"] or 999.0}
+        if e["VRMAX"] < e["VRMIN"]:
+            raise UsageError(f"{where}: inverted limits VRMAX {e['VRMAX']:g} < VRMIN {e['VRMIN']:g}")
+        P[L.P_VRSCALE, k] = 1.0
+        notes.add("ESDC2A: not checked against ANDES (validation/andes_models.py esdc2a)", key)
     _positive(key, model, e, "KA", "TA", "TE", "TF1")
     P[L.P_EXC, k] = L.EXC_DC1A
     P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
@@ -371,7 +386,7 @@ def _esst3a(P, k, key, e, notes, z) -> None:
     P[L.P_KI3, k], P[L.P_XL3, k], P[L.P_KC3, k], P[L.P_VBMAX, k] = e["KI"] * z, e["XL"] * z, e["KC"], e["VBMAX"]
 
 
-EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "SEXS": _static, "EXST1": _static, "ESST1A": _static,
+EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "ESDC2A": _dc1a, "SEXS": _static, "EXST1": _static, "ESST1A": _static,
             "ESST3A": _esst3a}                  # dyr model -> its mapping (registry by name)
 
 

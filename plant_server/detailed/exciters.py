@@ -20,6 +20,8 @@ ESST3A (``esst3a``; PSS/E / IEEE Std 421.5 ST3A, a dyr record only; as ANDES 2.0
     F_EX = 1 (I_N <= 0), 1 - 0.577 I_N (<= 0.433), sqrt(0.75 - I_N^2) (<= 0.75), 1.732 (1 - I_N) (<= 1), 0
     V_B = min(V_E F_EX, V_BMAX),  V_G = min(K_G E_fd, V_GMAX)
     T_M dV_M/dt = K_M (V_R - V_G) - V_M, V_M in [V_MMIN, V_MMAX] (non-windup),   E_fd = V_B V_M
+ESDC2A (``dc1a`` with VRSCALE = 1; PSS/E ESDC2A, as ANDES 2.0 andes/models/exciter/esdc2a.py): DC1A with the
+    regulator limits V_t V_RMIN, V_t V_RMAX (V_t the terminal voltage, not the transducer's output).
 ``none``: E_fd constant at its initial value.
 Options of both types for the PSS/E dyr models (plant_server/detailed/dyr.py maps the records; all off for ieee39):
     static type: E_fd = clip(V_R, s E_MIN, s E_MAX), s = V_t if ESCALE = 1 else 1 (ieee39 / SEXS: E = V_R limits);
@@ -38,7 +40,7 @@ from plant_server.case import DATA_DIR, read_table
 from dess.config.scenario import EXCITERS  # the names (dess.scenario owns them)
 from plant_server.model import njit
 from plant_server.detailed.machines import field_current
-from plant_server.detailed.layout import (A_ID, A_IQ, A_VD, A_VQ, A_VT, EXC_ESST3A, P_KC3, P_KG, P_KI3, P_KM, P_KP3I,
+from plant_server.detailed.layout import (P_VRSCALE, A_ID, A_IQ, A_VD, A_VQ, A_VT, EXC_ESST3A, P_KC3, P_KG, P_KI3, P_KM, P_KP3I,
                                          P_KP3R, P_TM, P_VBMAX, P_VGMAX, P_VMMAX, P_VMMIN, P_XL3, XVM,
                                          EFD, EXC_DC1A, EXC_NONE, EXC_STATIC, P_EFD0, P_EMAX, P_EMIN, P_ESCALE, P_EXC, P_KA, P_KE, P_KF, P_SATA, P_SATB, P_TA,
                                          P_TB, P_TC, P_TE, P_TF, P_TR, P_VILIM, P_VIMAX, P_VIMIN, P_VREF, P_VRMAX,
@@ -127,6 +129,9 @@ def exciter_derivs(X, P, i, aux, Vs, DX):
     u = P[P_VREF, i] - vm + Vs
     lo = P[P_VRMIN, i]
     hi = P[P_VRMAX, i]
+    if P[P_VRSCALE, i] != 0.0:
+        lo *= Vt
+        hi *= Vt
     if typ == EXC_DC1A:
         efd = X[EFD, i]
         tf = P[P_TF, i]
@@ -174,7 +179,7 @@ def exciter_derivs(X, P, i, aux, Vs, DX):
 def project_exciter(X, P, i):
     """Clamp the non-windup regulator state into its limits after an integration step (a Runge-Kutta step can
     end slightly beyond a limit; without this the state would sit outside and delay the output's return)."""
-    if P[P_EXC, i] != EXC_NONE:
+    if P[P_EXC, i] != EXC_NONE and P[P_VRSCALE, i] == 0.0:    # V_t-scaled limits: the derivative holds them
         lo = P[P_VRMIN, i]
         hi = P[P_VRMAX, i]
         v = X[VR, i]
@@ -267,9 +272,10 @@ def init_exciters(X: np.ndarray, P: np.ndarray, efd0: np.ndarray, Vt0: np.ndarra
             vr = (P[P_KE, i] + se) * efd0[i]
             X[EFD, i] = efd0[i]
             X[XVF, i] = efd0[i]
-        if not (P[P_VRMIN, i] <= vr <= P[P_VRMAX, i]):
+        sv = Vt0[i] if P[P_VRSCALE, i] else 1.0
+        if not (sv * P[P_VRMIN, i] <= vr <= sv * P[P_VRMAX, i]):
             warn.append(f"machine {i + 1}: initial regulator output {vr:.3f} pu outside "
-                        f"[{P[P_VRMIN, i]:g}, {P[P_VRMAX, i]:g}]")
+                        f"[{sv * P[P_VRMIN, i]:g}, {sv * P[P_VRMAX, i]:g}]")
         if P[P_VILIM, i] and not (P[P_VIMIN, i] <= vr / ka <= P[P_VIMAX, i]):
             warn.append(f"machine {i + 1}: initial regulator input {vr / ka:.4f} pu outside "
                         f"[{P[P_VIMIN, i]:g}, {P[P_VIMAX, i]:g}]")

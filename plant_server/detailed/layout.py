@@ -75,6 +75,7 @@ PARAMS = {
         "ESCALE",           # static exciter: 1 = output clip [EMIN, EMAX] multiplied by V_t (EXST1, ESST1A)
         "EMAX", "EMIN",     # static exciter: output clip of E_fd (SEXS / ieee39: = VRMAX, VRMIN)
         "VILIM", "VIMAX", "VIMIN",   # 1: input limiter on the error signal (EXST1, ESST1A, ESST3A)
+        "VRSCALE",          # DC1A type: 1 = regulator limits [VRMIN, VRMAX] multiplied by V_t (ESDC2A)
         # ESST3A (exciters.py): inner loop K_M/(1 + s T_M) in [V_MMIN, V_MMAX], feedback K_G E_fd <= V_GMAX,
         # source V_E = |K_P e^{j theta_P} V + j (K_I + K_P e^{j theta_P} X_L) I| (KP3R + j KP3I = K_P e^{j theta_P}),
         # rectifier loading K_C, V_B <= V_BMAX
