@@ -15,6 +15,7 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     KP 3.67 at 3.33 deg, KC 0.01, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99), except KI = XL = 0: with ieee14's
     KI 0.435, XL 0.0098 ANDES's initialisation fails here (MBASE 900; consistent with ANDES feeding them the
     system-base current where PSS/E, and dess, use the machine base).
+  * ``st2cut3``: as ``st2cut`` with the electrical-power input (MODE 3, P_e on MBASE), K1 = -1, T1 = 0.02 s.
   * ``esdc2a``: an ESDC2A on every machine with the data of kundur_full.dyr's EXDC2 records (the same parameter
     list; KA 20, TA 0.02, VR 5.2/-4.16 times V_t, KE 1, TE 0.83, KF 0.0754, TF1 1.246), saturation off (E1 SE1 E2
     SE2 = 0: ANDES's ExcQuadSat then has B = 0). NOT a passing check (2026-12-21): ANDES 2.0's ESDC2A sums the bus
@@ -62,7 +63,7 @@ BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
 FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
-CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1}
+CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1, "st2cut3": 0.1}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
@@ -70,6 +71,7 @@ IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
 ESDC2A = "0.02 20.0 0.02 1.0 1.0 5.2 -4.16 1.0 0.83 0.0754 1.246 0 0 0 0 0"
 # ST2CUT of ieee14.dyr bus 2 (MODE BUSR MODE2 BUSR2 K1 K2 T1 .. T10 LSMAX LSMIN VCU VCL)
 ST2CUT = "1 0 0 0 10.0 0.0 0.0 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"
+ST2CUT3 = "3 0 0 0 -1.0 0.0 0.02 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"   # MODE 3, K1 -1, T1 0.02
 # ESST3A of ieee14.dyr (TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL VGMAX THETAP TM VMMAX VMMIN)
 ESST3A = "0.02 0.2 -0.2 8.0 1.0 5.0 20.0 0.0 99.0 -99.0 1.0 3.67 0.0 5.48 0.01 0.0 3.86 3.33 0.4 99.0 0.0"
 
@@ -88,12 +90,14 @@ def variant_text(variant: str) -> str:
         if variant == "sat":
             tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
         out.append(" ".join(tok) + " /")
-        if variant in ("esst3a", "st2cut"):
+        if variant in ("esst3a", "st2cut", "st2cut3"):
             out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
         if variant == "esdc2a":
             out.append(f"{tok[0]} 'ESDC2A' {tok[2]} {ESDC2A} /")
         if variant == "st2cut":
             out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT} /")
+        if variant == "st2cut3":
+            out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT3} /")
         if variant == "ieeeg1":
             out.append(f"{tok[0]} 'IEEEG1' {tok[2]} {IEEEG1} /")
     return "\n".join(out) + "\n"
@@ -143,7 +147,8 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
         + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
-        + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut") else "")
+        + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut", "st2cut3") else "")
+        + (f", ST2CUT on every machine ({ST2CUT3})" if variant == "st2cut3" else "")
         + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "")
         + (f", ESDC2A on every machine ({ESDC2A})" if variant == "esdc2a" else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",

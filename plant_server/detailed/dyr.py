@@ -40,7 +40,7 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
   MBASE = S_b, as on ieee14). Refused with the record's line: KA, KM,
   TM not positive, a negative time constant, inverted VI/VR/VM limits.
-* ST2CUT -> PSS_ST2CUT (pss.py, as PSS/E and ANDES), speed input (MODE 1, MODE2 0; other modes refused), with
+* ST2CUT -> PSS_ST2CUT (pss.py, as PSS/E and ANDES), speed (MODE 1) or electrical-power input (MODE 3, as IEEEST), MODE2 0 (other modes refused), with
   --pss pss1a (the file's stabilisers). Not modelled (a warning): the output cut-off VCU/VCL, T3 = 0. Refused with
   the record's line: T4 <= 0, a negative time constant, LSMAX < LSMIN.
 * TGOV1 -> GOV_TGOV1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
@@ -84,9 +84,14 @@ class _Notes:
         self.dyr, self.strict = dyr_name, strict
         self.kinds: dict[str, list] = {}
         self.infos: dict[str, list] = {}
+        self.unchk: dict[str, list] = {}
 
     def add(self, what: str, key) -> None:
         self.kinds.setdefault(what, []).append(key)
+
+    def unchecked(self, what: str, key) -> None:
+        """A model that runs but that nothing here has checked: a warning, refused under --strict."""
+        self.unchk.setdefault(what, []).append(key)
 
     def info(self, what: str, key) -> None:
         """A data correction worth saying but not refused under --strict."""
@@ -97,6 +102,9 @@ class _Notes:
         for what, keys in self.kinds.items():
             who = ", ".join(f"{b}:{m}" for b, m in keys[:6]) + (f" and {len(keys) - 6} more" if len(keys) > 6 else "")
             out.append(f"{self.dyr}: {what}, not modelled by the detailed plant (ignored): {who}")
+        for what, keys in self.unchk.items():
+            who = ", ".join(f"{b}:{m}" for b, m in keys[:6]) + (f" and {len(keys) - 6} more" if len(keys) > 6 else "")
+            out.append(f"{self.dyr}: {what}, run unchecked (ignored): {who}")
         if self.strict and out:
             raise UsageError(out[0].replace("(ignored)", "(--strict)"))
         for what, keys in self.infos.items():
@@ -315,7 +323,7 @@ def _dc1a(P, k, key, e, notes, z) -> None:
         if e["VRMAX"] < e["VRMIN"]:
             raise UsageError(f"{where}: inverted limits VRMAX {e['VRMAX']:g} < VRMIN {e['VRMIN']:g}")
         P[L.P_VRSCALE, k] = 1.0
-        notes.add("ESDC2A: not checked against ANDES (validation/andes_models.py esdc2a)", key)
+        notes.unchecked("ESDC2A, not checked against ANDES (validation/andes_models.py esdc2a)", key)
     _positive(key, model, e, "KA", "TA", "TE", "TF1")
     P[L.P_EXC, k] = L.EXC_DC1A
     P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
@@ -410,9 +418,13 @@ def _ieeest(P, k, key, s, notes, z) -> None:
 
 def _st2cut(P, k, key, s, notes, z) -> None:
     where = _where(key, s, notes.dyr)
-    if int(s["MODE"]) != 1 or int(s["MODE2"]) != 0:
+    if int(s["MODE"]) not in (1, 3) or int(s["MODE2"]) != 0:
         raise UsageError(f"{where}: MODE {int(s['MODE'])}, MODE2 {int(s['MODE2'])}: dess feeds a stabiliser the "
-                         f"machine's speed deviation only (MODE 1, MODE2 0)")
+                         f"machine's speed deviation (MODE 1) or electrical power (MODE 3) only, MODE2 0")
+    P[L.P_PSSIN, k] = 0.0 if int(s["MODE"]) == 1 else 1.0
+    P[L.P_PSSZ, k] = z
+    if int(s["MODE"]) == 3:
+        notes.unchecked("ST2CUT with electrical-power input (MODE 3), not checked against ANDES", key)
     if not s["T4"] > 0:
         raise UsageError(f"{where}: T4 = {s['T4']:g}: must be positive (the washout divides by it)")
     for nm in ("T1", "T3", "T5", "T6", "T7", "T8", "T9", "T10"):

@@ -19,7 +19,8 @@ The two speed transducers of the full PSS4B are ideal here (the speed deviation 
 PSS1A (``pss1a``, IEEE Std 421.5 single-input PSS, speed input):
     V_s = K_s * s T_w/(1 + s T_w) * (1 + s T_1)/(1 + s T_2) * (1 + s T_3)/(1 + s T_4),  |V_s| <= 0.1 pu
 (lower limit P_VSMIN = -0.1 here; a dyr's IEEEST sets its own, plant_server/detailed/dyr.py)
-ST2CUT (``st2cut``, PSS/E ST2CUT, a dyr record only, speed input MODE 1, the second input off; as ANDES 2.0
+ST2CUT (``st2cut``, PSS/E ST2CUT, a dyr record only, speed (MODE 1) or electrical-power input (MODE 3, P_e on
+MBASE), the second input off; as ANDES 2.0
 andes/models/pss/st2cut.py):
     V_s = clip( (1 + s T_5)/(1 + s T_6) (1 + s T_7)/(1 + s T_8) (1 + s T_9)/(1 + s T_10) s T_3/(1 + s T_4)
                 K_1/(1 + s T_1) u,  L_SMIN, L_SMAX)        (a lag or lead-lag with T = 0 passes its input)
@@ -67,9 +68,13 @@ def fill_pss_params(P, pss: str, settings4b: dict | None = None, settings1a: dic
 
 def init_pss(X, P, pe):
     """Stabiliser states at the equilibrium: zero for a speed input; for an electrical-power input (PSSIN = 1) the
-    washout (PSS1A) holds the initial input, so that V_s = 0."""
+    washout holds the initial input (PSS1A) or the input lag's output (ST2CUT), so that V_s = 0."""
+    u0 = pe * P[P_PSSZ]
     on = (P[P_PSSIN] != 0.0) & (P[P_PSS] == PSS_PSS1A)
-    X[PSS0] = np.where(on, pe * P[P_PSSZ], X[PSS0])
+    X[PSS0] = np.where(on, u0, X[PSS0])
+    st = (P[P_PSSIN] != 0.0) & (P[P_PSS] == PSS_ST2CUT)
+    X[PSS0] = np.where(st, P[P_SK1] * u0, X[PSS0])
+    X[PSS0 + 2] = np.where(st, P[P_SK1] * u0, X[PSS0 + 2])
 
 
 @njit()

@@ -435,8 +435,9 @@ def test_esdc2a_is_mapped_but_unchecked_so_strict_refuses_it(tmp_path):
     p, r = run(sc)
     assert p.models["exciter"] == {"ESDC2A": 4} and p.init_residual < 1e-9 and np.all(p.P[L.P_VRSCALE] == 1)
     assert np.max(np.abs(r.delta - r.delta[0])) < 1e-9
-    assert any("ESDC2A: not checked against ANDES" in n for n in p.notes)
-    with pytest.raises(UsageError, match=r"ESDC2A: not checked against ANDES.*\(--strict\)"):
+    assert any("ESDC2A, not checked against ANDES (validation/andes_models.py esdc2a), run unchecked" in n
+               for n in p.notes)
+    with pytest.raises(UsageError, match=r"ESDC2A, not checked against ANDES.*run unchecked \(--strict\)"):
         DetailedPlant(sc.replace(strict=True))
 
 
