@@ -15,7 +15,8 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     KP 3.67 at 3.33 deg, KC 0.01, VBMAX 5.48, VGMAX 3.86, VI +-0.2, VR +-99), except KI = XL = 0: with ieee14's
     KI 0.435, XL 0.0098 ANDES's initialisation fails here (MBASE 900; consistent with ANDES feeding them the
     system-base current where PSS/E, and dess, use the machine base).
-  * ``st2cut3``: as ``st2cut`` with the electrical-power input (MODE 3, P_e on MBASE), K1 = -1, T1 = 0.02 s.
+  * ``st2cut3``: as ``st2cut`` with the electrical-power input (MODE 3, P_e on MBASE), K1 = -1, T1 = 0.02 s
+    (measured 2026-12-21: 0.116 deg over 5 s, ten times the speed-input variant's 0.011; not explained yet).
   * ``esdc2a``: an ESDC2A on every machine with the data of kundur_full.dyr's EXDC2 records (the same parameter
     list; KA 20, TA 0.02, VR 5.2/-4.16 times V_t, KE 1, TE 0.83, KF 0.0754, TF1 1.246), saturation off (E1 SE1 E2
     SE2 = 0: ANDES's ExcQuadSat then has B = 0). NOT a passing check (2026-12-21): ANDES 2.0's ESDC2A sums the bus

@@ -423,8 +423,6 @@ def _st2cut(P, k, key, s, notes, z) -> None:
                          f"machine's speed deviation (MODE 1) or electrical power (MODE 3) only, MODE2 0")
     P[L.P_PSSIN, k] = 0.0 if int(s["MODE"]) == 1 else 1.0
     P[L.P_PSSZ, k] = z
-    if int(s["MODE"]) == 3:
-        notes.unchecked("ST2CUT with electrical-power input (MODE 3), not checked against ANDES", key)
     if not s["T4"] > 0:
         raise UsageError(f"{where}: T4 = {s['T4']:g}: must be positive (the washout divides by it)")
     for nm in ("T1", "T3", "T5", "T6", "T7", "T8", "T9", "T10"):

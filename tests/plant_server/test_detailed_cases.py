@@ -446,3 +446,11 @@ def test_bad_esdc2a_record_is_one_line_naming_it(tmp_path):
     dyr.write_text(_andes_models().variant_text("esdc2a").replace("5.2 -4.16", "-5.2 4.16"))
     with pytest.raises(UsageError, match=r"^bad.dyr:2: ESDC2A of machine '1' at bus 1: inverted limits VRMAX -5.2"):
         DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[]))
+
+
+def test_st2cut_power_input_matches_andes_on_kundur(tmp_path):
+    """ST2CUT with the electrical-power input (MODE 3, P_e on MBASE; validation/andes_models.py st2cut3): within
+    0.2 deg of ANDES over 5 s (measured 0.116; the stabiliser moves the swing by 95 deg)."""
+    p, r = _models_run("st2cut3", tmp_path, pss="pss1a")
+    assert p.models["pss"] == {"ST2CUT": 4} and np.all(p.P[L.P_PSSIN] == 1) and p.init_residual < 1e-9
+    assert _models_difference_deg("st2cut3", r).max() < 0.2
