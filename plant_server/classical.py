@@ -124,4 +124,4 @@ class Plant(PlantBase):
                          limit_pu=self.limit.copy(), inertia_s=self.case.mach["H_s"].copy(),
                          gen_buses=self.case.gen_buses.copy(), clipped=self.clipped,
                          unstable_time_s=self.unstable_time, gen_out_s=self._gen_out_s.copy(),
-                         limit_k=self._limits())
+                         limit_k=self._limits()))
