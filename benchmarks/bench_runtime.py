@@ -199,6 +199,10 @@ def main(argv=None):
     ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
                     help="also run the real-time part with --rt-priority N (SCHED_FIFO)")
     ap.add_argument("--only-realtime", action="store_true", help="run only the real-time part")
+    ap.add_argument("--only-lockstep", action="store_true",
+                    help="run only the bare loop, the lockstep run and the recorder figures")
+    ap.add_argument("--bare-steps", type=int, default=3000,
+                    help="steps of the bare Zenoh loop (default 3000)")
     a = ap.parse_args(argv)
     if a.only_security:
         with tempfile.TemporaryDirectory() as d:
@@ -218,7 +222,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as d:
         cwd = Path(d)
         # 0. the ceiling: the bare Zenoh loop, same processes and traffic, no work
-        bare = zenoh_loop.run(3000)
+        bare = zenoh_loop.run(a.bare_steps)
         print(f"bare Zenoh loop (plant hub + 10 agents + recorder, no work): "
               f"{bare['steps_per_s']:.0f} steps/s, round trip p50 {bare['rtt_p50_ms']:.2f} ms")
         bc = bare["cpu_ms_per_step"]
@@ -253,6 +257,9 @@ def main(argv=None):
             print(f"recorder: {s['messages']} messages, process CPU {rec_cpu / s['messages'] * 1e6:.1f} "
                   f"us/message (Zenoh receive + decode t + MCAP write; 10 ms CPU-tick resolution)")
         print(f"  MCAP writer alone: {mcap_writer_cost() * 1e6:.1f} us/message")
+        if a.only_lockstep:
+            print(f"load average {os.getloadavg()[0]:.1f}")
+            return
         # 2. the whole command, paper scenario, figure included
         s2, wall2, _ = dess_run(cwd, "--quiet")
         print(f"dess run (10-s paper scenario, start + run + teardown + fig4): {wall2:.2f} s "
