@@ -36,12 +36,14 @@ import json
 import math
 import os
 import re
+import struct
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any, Mapping
 
 import msgpack
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from dess.config.errors import UsageError
@@ -118,6 +120,63 @@ def publish_time_ns(payload: bytes, log_time_ns: int) -> tuple[int, Any, bool]:
 # --------------------------------------------------------------------------------------------
 # the file writer
 
+# An MCAP Message record (opcode 0x05): opcode, record length, channel_id (u16), sequence (u32),
+# log_time, publish_time (u64), then the data (MCAP spec, "Message"); little-endian, packed.
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED = 22                 # bytes of the record after opcode + length, before the data
+
+
+class _FastMessages:
+    """The mcap Writer's ``add_message`` for a chunked writer, the same bytes in one
+    ``struct.pack``: the library builds a Message object and packs its five fields one call
+    each (measured: 5.5-10 us a message in all, over half the recorder's main thread). It
+    keeps the writer's own state exactly as ``Writer.add_message`` does - file statistics,
+    the open chunk's time range, message index and size - so the chunks, indexes and summary
+    the library writes are those it would have written (tests/log/test_writer_fast.py
+    compares the files byte for byte). Uses the writer's private attributes: ``ok`` is False
+    on an mcap whose Writer does not have them, and then the library's method is used."""
+
+    def __init__(self, writer: Writer, chunk_size: int):
+        self.writer = writer
+        self.chunk_size = chunk_size
+        self.stats = getattr(writer, "_Writer__statistics", None)
+        self.chunk = getattr(writer, "_Writer__chunk_builder", None)
+        self.finalize = getattr(writer, "_Writer__finalize_chunk", None)
+        self.ok = (self.stats is not None and self.chunk is not None and self.finalize is not None
+                   and hasattr(self.chunk, "record_writer")
+                   and hasattr(self.chunk.record_writer, "_buffer")
+                   and hasattr(self.chunk, "message_indices"))
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+            sequence: int) -> None:
+        st, cb = self.stats, self.chunk
+        if st.message_count == 0:                         # Writer.add_message
+            st.message_start_time = log_time
+        elif log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0:                          # ChunkBuilder.add_message
+            cb.message_start_time = log_time
+        elif log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = cb.record_writer._buffer                    # replaced at each chunk's end
+        idx = cb.message_indices.get(channel_id)
+        if idx is None:
+            idx = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        idx.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id,
+                                     sequence, log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > self.chunk_size:                  # Writer.__maybe_finalize_chunk
+            self.finalize()
+
 
 class McapRecorder:
     """Writes dess messages to an MCAP file at ``path`` (parent directories are created).
@@ -148,6 +207,8 @@ class McapRecorder:
                               compression=CompressionType.ZSTD)
         from dess import __version__ as dess_version
         self._writer.start(profile="", library=f"dess {dess_version}")
+        fast = _FastMessages(self._writer, int(chunk_size))
+        self._add = fast.add if fast.ok else self._library_add
         for name, rec in meta.items():
             self._writer.add_metadata(name, rec)
         self.flush_interval_s = float(flush_interval_s)
@@ -199,10 +260,14 @@ class McapRecorder:
         if cid is None:
             cid = self._channel_id(key)
         seq = self._seq[cid] = (self._seq[cid] + 1) & 0xFFFFFFFF
-        self._writer.add_message(channel_id=cid, log_time=int(log_time_ns), data=bytes(payload),
-                                 publish_time=int(publish_time_ns), sequence=seq)
+        self._add(cid, int(log_time_ns), bytes(payload), int(publish_time_ns), seq)
         self.counts[key] += 1
         self.n_messages += 1
+
+    def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                     sequence: int) -> None:
+        self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                 publish_time=publish_time, sequence=sequence)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """One more metadata record (values that are not str are JSON-encoded)."""

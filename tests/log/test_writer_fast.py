@@ -1,0 +1,43 @@
+"""The MCAP writer's one-pack message path writes the files the mcap library writes."""
+from __future__ import annotations
+
+import random
+
+from mcap.reader import make_reader
+
+from dess.log import writer as w
+from dess.runtime import wire
+
+
+def _write(path, fast: bool, n: int = 3000):
+    rec = w.McapRecorder(path, {"dess.scenario": {"json": "{}"}}, chunk_size=4096,
+                         add_versions=False)
+    if not fast:
+        rec._add = rec._library_add
+    rng = random.Random(7)
+    keys = [wire.meas_key("r", i) for i in range(1, 4)] + [wire.status_key("r"), "other/key"]
+    for k in range(n):
+        key = keys[rng.randrange(len(keys))]
+        payload = wire.encode("meas", {"run": "r", "k": k, "t": k / 30, "i": 1,
+                                       "d_omega": rng.uniform(-1, 1), "P_e": 1.0, "P_m": 1.0})
+        payload += bytes(rng.randrange(40))              # sizes vary across chunk ends
+        log_ns = 1_700_000_000_000_000_000 + rng.randrange(-10**6, 10**9)   # out of order too
+        rec.write(key, payload, log_ns, k * 33_333_333)
+        if k % 700 == 0:
+            rec.flush()
+    rec.close()
+
+
+def test_fast_path_is_used_and_writes_the_library_s_bytes(tmp_path, monkeypatch):
+    a, b = tmp_path / "fast.mcap", tmp_path / "lib.mcap"
+    probe = w.McapRecorder(tmp_path / "p.mcap", {}, add_versions=False)
+    assert probe._add.__func__ is w._FastMessages.add      # this mcap has what it needs
+    probe.close()
+    _write(a, fast=True)
+    _write(b, fast=False)
+    assert a.read_bytes() == b.read_bytes()
+    with open(a, "rb") as f:
+        msgs = list(make_reader(f).iter_messages())
+    assert len(msgs) == 3000
+    seqs = sorted(m.sequence for _s, c, m in msgs if c.topic == "other/key")
+    assert seqs == list(range(1, len(seqs) + 1)) and len(seqs) > 100
