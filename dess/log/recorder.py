@@ -265,7 +265,7 @@ class _Recorder:
                 self._ack()
         if kind == "config" and self.want_config:
             self._take_config(payload, "message")
-        elif kind == "status" and self.status.offer(payload) is not None \
+        elif kind == "status" and self.status.offer(payload, msg=m) is not None \
                 and self.status.done and self.done_seen_at is None:
             self.done_seen_at = time.monotonic()
             self.why = self.why or self.stop.name or "done"

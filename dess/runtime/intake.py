@@ -84,10 +84,12 @@ class StatusStream:
         self.accepted = 0
         self._ahead = (-2, 0)
 
-    def offer(self, payload, sender: str = "plant") -> dict | None:
-        """The decoded status if it continues the stream, else None (counted)."""
+    def offer(self, payload, sender: str = "plant", msg: dict | None = None) -> dict | None:
+        """The decoded status if it continues the stream, else None (counted). ``msg``: the
+        payload already decoded (:func:`decode` with this run), not decoded again."""
         try:
-            msg = decode("status", payload, run=self.run)
+            if msg is None:
+                msg = decode("status", payload, run=self.run)
             k, n = msg["k"], self.n_steps
             if n is not None and k >= n:
                 raise WireError(f"status step {k} beyond the run's {n} steps", "ahead")

@@ -482,7 +482,7 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
     spec = FIELDS.get(kind)
     if spec is None:
         raise WireError(f"unknown message kind {kind!r}", "kind")
-    if not isinstance(payload, (bytes, bytearray, memoryview)):
+    if type(payload) is not bytes and not isinstance(payload, (bytes, bytearray, memoryview)):
         try:
             payload = payload.to_bytes()
         except AttributeError:
@@ -490,23 +490,44 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
     if len(payload) > MAX_PAYLOAD:
         raise WireError(f"{kind}: payload of {len(payload)} bytes is too large", "size")
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        obj = _unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
         raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
+    fast = _FAST.get(kind)               # the usual message: accepted here, not copied
+    if fast is not None:
+        out = fast(obj, run, MAX_AGENTS if n is None else n, True)
+        if out is not None:
+            return out
     return check(kind, obj, run=run, n=n)
+
+
+_unpackb = msgpack.unpackb
 
 
 def decode_key(key, payload, run: str | None = None,
                n: int | None = None) -> tuple[str, int | None, dict]:
     """``(kind, i, msg)`` of a sample on a data key: :func:`parse_key` + :func:`decode`, and
     the id in the message must be the key's. WireError (only) else."""
-    r, kind, i = parse_key(key, n)
-    if run is not None and r != run:
-        raise WireError(f"key {str(key)!r} of another run", "run")
+    key = str(key)
+    known = _KEYS.get((key, run, n))         # a key of this run already parsed (and accepted)
+    if known is None:
+        r, kind, i = parse_key(key, n)
+        if run is not None and r != run:
+            raise WireError(f"key {key!r} of another run", "run")
+        known = (kind, i)
+        if len(_KEYS) < _KEYS_MAX:
+            _KEYS[(key, run, n)] = known
+    kind, i = known
     msg = decode(kind, payload, run=run, n=n)
     if i is not None and msg["i"] != i:
         raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
     return kind, i, msg
+
+
+# (key, run, n) -> (kind, i) of the keys decode_key has accepted: a run has a few dozen, parsed
+# once; only accepted keys are kept (a flood of forged keys is parsed each time), at most:
+_KEYS: dict = {}
+_KEYS_MAX = 4096
 
 
 def check(kind: str, obj, run: str | None = None, n: int | None = None) -> dict:

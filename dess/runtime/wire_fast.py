@@ -14,21 +14,22 @@ def id_strs(n: int) -> frozenset:
 
 
 def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int, max_step: int,
-                 max_list: int):
-    """A quick accept-only check for the flat kinds (and ``used`` maps): every field present
-    with exactly its plain type and inside its range. Anything else goes to the full check
+                 max_list: int, max_str: int = 256):
+    """A quick accept-only check for the flat kinds (and ``used`` maps, lists of floats,
+    strings and ids, strings up to ``max_str`` characters): every field present with exactly
+    its plain type and inside its range. Anything else goes to the full check
     (which accepts an int for a float, or raises the precise WireError).
 
     Generated from the kind's rows of ``dess.runtime.wire.FIELDS`` (``spec``) as straight-line
     code, one test per field (the hot path of every process: the agents decode each
     measurement they hear, the plant each setpoint); agent ids are checked against the ``n``
     the generated function is given (default ``max_agents``)."""
-    plain = ({typ: t.__name__ for typ, t in plain_types.items() if typ != "str"}
-             | {"used": "dict", "floatlist": "list"})
+    plain = ({typ: t.__name__ for typ, t in plain_types.items()}
+             | {"used": "dict", "floatlist": "list", "strlist": "list", "intlist": "list"})
     # an optional map (meas.set) is rare: present, it goes to the full check
     if any(typ not in plain and not (typ == "map" and not req) for _n, typ, req, *_r in spec):
         return None
-    lines = [f"def fast(obj, run, n={max_agents}):",
+    lines = [f"def fast(obj, run, n={max_agents}, fresh=False):",
              "    if type(obj) is not dict:",
              "        return None",
              "    get = obj.get"]
@@ -41,6 +42,12 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
         test = f"type({x}) is not {plain[typ]}"
         if typ == "floatlist":
             test += f" or not floats_ok({x}, {lo!r}, {hi!r})"
+        elif typ == "strlist":
+            test += f" or not strs_ok({x})"
+        elif typ == "intlist":
+            test += f" or not ids_ok({x}, n)"
+        elif typ == "str":
+            test += f" or len({x}) > {max_str}"
         elif typ == "id":
             test += f" or not 1 <= {x} <= n"                         # the run's agents
         elif lo is not None:
@@ -56,6 +63,10 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
         else:
             lines += [f"    if {x} is not None and ({test}):", "        return None"]
             optional.append((name, x))
+    # a map just unpacked (``fresh``) that holds exactly the fields checked is the result as
+    # it is: no copy (one with unknown fields or nil optional ones gets the copy without them)
+    count = " + ".join([str(len(required))] + [f"({x} is not None)" for _n, x in optional])
+    lines += [f"    if fresh and len(obj) == {count}:", "        return obj"]
     lines.append("    out = {" + ", ".join(required) + "}")
     for name, x in optional:
         lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]
@@ -80,6 +91,25 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
                 return False
         return True
 
-    ns = {"match": run_match, "used_ok": used_ok, "floats_ok": floats_ok}
+    def strs_ok(x: list) -> bool:
+        """Accept-only check of a string list: at most max_list strings."""
+        if len(x) > max_list:
+            return False
+        for v in x:
+            if type(v) is not str:
+                return False
+        return True
+
+    def ids_ok(x: list, n: int) -> bool:
+        """Accept-only check of an id list: at most max_list ints, each in 1..n."""
+        if len(x) > max_list:
+            return False
+        for v in x:
+            if type(v) is not int or not 1 <= v <= n:
+                return False
+        return True
+
+    ns = {"match": run_match, "used_ok": used_ok, "floats_ok": floats_ok, "strs_ok": strs_ok,
+          "ids_ok": ids_ok}
     exec(compile("\n".join(lines), f"<dess.runtime.wire fast check: {kind}>", "exec"), ns)
     return ns["fast"]

@@ -246,7 +246,10 @@ def test_fast_path_agrees_with_full_check(kind):
     msg = {"v": 1, **GOOD[kind]}
     fast = wire._FAST.get(kind)
     out = wire.check(kind, msg, run=RUN)
-    if fast is not None:
+    if fast is not None and any(typ == "map" and not req and name in msg
+                                for name, typ, req, *_r in wire.FIELDS[kind]):
+        assert fast(msg, RUN) is None                   # an optional map: the full check's
+    elif fast is not None:
         assert fast(msg, RUN) == out
         assert fast({**msg, "k": True}, RUN) is None          # bool is not an int
         assert fast({**msg, "t": float("nan")}, RUN) is None
@@ -261,9 +264,10 @@ def test_fast_checks_agree_with_the_full_check(monkeypatch):
     import random
     rnd = random.Random(7)
     odd = [None, True, False, 0, 1, -1, 2**40, 1.5, float("nan"), float("inf"), -1e9, "x", "r1",
-           [], [1], {}, {"3": 1}, {"3": None, "12": 1}, {3: 1}, b"\x00"]
+           [], [1], {}, {"3": 1}, {"3": None, "12": 1}, {3: 1}, b"\x00", ["x", 1], [0.5],
+           [3, 11], [3, True], ["ok"], "x" * 257, "lockstep"]
     cases = []
-    for kind in ("meas", "setpoint", "used"):
+    for kind in ("meas", "setpoint", "used", "status"):
         base = wire.check(kind, msgpack.unpackb(_packed(kind)), run=RUN)
         names = [f[0] for f in wire.FIELDS[kind]]
         for _ in range(400):
@@ -302,3 +306,43 @@ def test_meas_tells_an_agent_its_generator_is_out_and_the_parameters_set():
     assert fast({**GOOD["meas"], "v": 1}, RUN, 10) is not None
     assert fast({**GOOD["meas"], "v": 1, "set": {"a": 1}}, RUN, 10) is None      # to the full check
     assert wire.parse_key("dess/r1/plant/event") == ("r1", "event", None)
+
+
+def test_decode_hands_back_the_unpacked_map_when_it_holds_exactly_the_fields():
+    """Issue 27: the usual message is accepted by the fast check and returned as unpacked
+    (no copy); one with an unknown or a nil optional field still loses it; a status (lists,
+    strings) takes the fast path too and agrees with the full check."""
+    import msgpack as mp
+    seen = []
+    real = wire._unpackb
+    wire._unpackb = lambda *a, **k: seen.append(real(*a, **k)) or seen[-1]
+    try:
+        m = wire.decode("meas", _packed("meas"), run=RUN)
+        assert m is seen[-1] and m == {"v": 1, **GOOD["meas"]}
+        extra = wire.decode("meas", mp.packb({"v": 1, **GOOD["meas"], "zz": 1, "out": None}),
+                            run=RUN)
+        assert extra is not seen[-1] and extra == {"v": 1, **GOOD["meas"]}
+        st = wire.decode("status", wire.encode("status", GOOD_STATUS_ANGLES), run=RUN)
+        assert st is seen[-1]
+    finally:
+        wire._unpackb = real
+    assert st == wire._check_full("status", {"v": 1, **GOOD_STATUS_ANGLES}, RUN, wire.MAX_AGENTS)
+    with pytest.raises(WireError):             # a 257-character mode: the full check's message
+        wire.decode("status", wire.encode("status", {**GOOD["status"], "mode": "x" * 257}))
+    with pytest.raises(WireError) as e:
+        wire.decode("status", wire.encode("status", {**GOOD["status"], "dead": [11]}), n=10)
+    assert e.value.reason == "id"
+
+
+def test_decode_key_caches_accepted_keys_only():
+    key = wire.meas_key(RUN, 3)
+    p = wire.encode("meas", {**GOOD["meas"], "i": 3})
+    assert wire.decode_key(key, p, run=RUN, n=10)[:2] == ("meas", 3)
+    assert wire._KEYS[(key, RUN, 10)] == ("meas", 3)
+    for bad in ("dess/other/gen/3/meas", wire.meas_key(RUN, 11)):
+        with pytest.raises(WireError):
+            wire.decode_key(bad, p, run=RUN, n=10)
+        assert not any(k[0] == bad for k in wire._KEYS)
+    with pytest.raises(WireError) as e:       # the id in the message must still be the key's
+        wire.decode_key(key, wire.encode("meas", {**GOOD["meas"], "i": 4}), run=RUN, n=10)
+    assert e.value.reason == "id"
