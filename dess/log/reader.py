@@ -142,8 +142,10 @@ def _read_indexed(p: Path, data: bytes) -> LogData | None:
         if summary is None or not summary.chunk_indexes:
             return None
         header = reader.get_header()
-        msgs = [(ch.topic, m.log_time, m.publish_time, m.data)
-                for _s, ch, m in reader.iter_messages(log_time_order=False)]
+        msgs = _chunk_messages(data, summary)
+        if msgs is None:                     # a chunk this parser does not take: the library's
+            msgs = [(ch.topic, m.log_time, m.publish_time, m.data)
+                    for _s, ch, m in reader.iter_messages(log_time_order=False)]
         if summary.statistics is not None and summary.statistics.message_count != len(msgs):
             return None
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -156,6 +158,56 @@ def _read_indexed(p: Path, data: bytes) -> LogData | None:
     except Exception:
         return None
     return LogData(str(p), msgs, meta, chans, True, "", header.library, [str(p)])
+
+
+_CHUNK_HEAD = struct.Struct("<QQQII")    # Chunk: start, end, uncompressed size and CRC, len(compression)
+_RECORD_HEAD = struct.Struct("<BQ")      # every record: opcode, length
+_MESSAGE_FIELDS = struct.Struct("<HIQQ")  # Message: channel_id, sequence, log_time, publish_time
+
+
+def _chunk_messages(data: bytes, summary) -> list[tuple[str, int, int, bytes]] | None:
+    """Every message of the chunks ``summary`` indexes, in file order (what the mcap reader's
+    ``iter_messages(log_time_order=False)`` yields), read with one ``struct`` unpack per
+    message (the library builds a record object and reads each field with a call of its
+    own: about half of the recorder's join of its segments at the close). The chunk's CRC is
+    checked as the library checks it; anything unexpected raises (the caller falls back to
+    the tolerant linear reader); None for a compression other than zstd or none."""
+    import zlib
+    topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+    out: list[tuple[str, int, int, bytes]] = []
+    unpack_rec, unpack_msg = _RECORD_HEAD.unpack_from, _MESSAGE_FIELDS.unpack_from
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        pos = ci.chunk_start_offset
+        opcode, _length = unpack_rec(data, pos)
+        if opcode != Opcode.CHUNK:
+            raise ValueError(f"no chunk at byte {pos}")
+        _t0, _t1, size, crc, n_comp = _CHUNK_HEAD.unpack_from(data, pos + 9)
+        pos += 9 + _CHUNK_HEAD.size
+        compression = data[pos:pos + n_comp].decode()
+        pos += n_comp
+        (n_rec,) = struct.unpack_from("<Q", data, pos)
+        raw = data[pos + 8:pos + 8 + n_rec]
+        if compression == "zstd":
+            import zstandard
+            buf = zstandard.decompress(raw, size)
+        elif compression == "":
+            buf = bytes(raw)
+        else:
+            return None
+        if len(buf) != size or (crc != 0 and zlib.crc32(buf) != crc):
+            raise ValueError(f"chunk at byte {ci.chunk_start_offset}: bad size or CRC")
+        at, end = 0, len(buf)
+        while at < end:
+            opcode, length = unpack_rec(buf, at)
+            if opcode == Opcode.MESSAGE:
+                if length < 22:
+                    raise ValueError(f"chunk at byte {ci.chunk_start_offset}: short message")
+                cid, _seq, log_ns, pub_ns = unpack_msg(buf, at + 9)
+                out.append((topics[cid], log_ns, pub_ns, buf[at + 31:at + 9 + length]))
+            at += 9 + length
+        if at != end:
+            raise ValueError(f"chunk at byte {ci.chunk_start_offset}: a record overruns it")
+    return out
 
 
 def _read_linear(p: Path, data: bytes) -> LogData:

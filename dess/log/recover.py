@@ -44,11 +44,14 @@ def rebuild(log: LogData, chunk_size: int = 64 * 1024) -> bytes:
                 sid = schemas[skey] = w.register_schema(ch.schema_name, ch.schema_encoding,
                                                         ch.schema_data)
         chans[topic] = w.register_channel(topic, ch.message_encoding, sid, dict(ch.metadata))
+    from dess.log.writer import _FastMessages
+    fast = _FastMessages(w, chunk_size)       # the library's bytes, one pack a message
+    add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
     seq: dict[int, int] = {}
     for topic, log_ns, pub_ns, payload in log.messages:
         cid = chans[topic]
         seq[cid] = (seq.get(cid, 0) + 1) & 0xFFFFFFFF
-        w.add_message(cid, log_ns, payload, pub_ns, seq[cid])
+        add(cid, log_ns, payload, pub_ns, seq[cid])
     w.finish()
     return buf.getvalue()
 

@@ -493,9 +493,9 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
         obj = _unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
         raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
-    fast = _FAST.get(kind)               # the usual message: accepted here, not copied
+    fast = _FAST.get(kind)               # the usual message: accepted here
     if fast is not None:
-        out = fast(obj, run, MAX_AGENTS if n is None else n, True)
+        out = fast(obj, run, MAX_AGENTS if n is None else n)
         if out is not None:
             return out
     return check(kind, obj, run=run, n=n)

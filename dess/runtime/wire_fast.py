@@ -29,7 +29,7 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
     # an optional map (meas.set) is rare: present, it goes to the full check
     if any(typ not in plain and not (typ == "map" and not req) for _n, typ, req, *_r in spec):
         return None
-    lines = [f"def fast(obj, run, n={max_agents}, fresh=False):",
+    lines = [f"def fast(obj, run, n={max_agents}):",
              "    if type(obj) is not dict:",
              "        return None",
              "    get = obj.get"]
@@ -63,10 +63,6 @@ def fast_checker(kind: str, spec, plain_types: dict, run_match, max_agents: int,
         else:
             lines += [f"    if {x} is not None and ({test}):", "        return None"]
             optional.append((name, x))
-    # a map just unpacked (``fresh``) that holds exactly the fields checked is the result as
-    # it is: no copy (one with unknown fields or nil optional ones gets the copy without them)
-    count = " + ".join([str(len(required))] + [f"({x} is not None)" for _n, x in optional])
-    lines += [f"    if fresh and len(obj) == {count}:", "        return obj"]
     lines.append("    out = {" + ", ".join(required) + "}")
     for name, x in optional:
         lines += [f"    if {x} is not None:", f"        out[{name!r}] = {x}"]

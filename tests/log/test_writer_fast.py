@@ -41,3 +41,29 @@ def test_fast_path_is_used_and_writes_the_library_s_bytes(tmp_path, monkeypatch)
     assert len(msgs) == 3000
     seqs = sorted(m.sequence for _s, c, m in msgs if c.topic == "other/key")
     assert seqs == list(range(1, len(seqs) + 1)) and len(seqs) > 100
+
+
+def test_reader_takes_the_messages_the_library_reads(tmp_path, monkeypatch):
+    """The reader's one-unpack chunk parser yields what mcap's iter_messages yields, in the same
+    order (several chunks, payload sizes across chunk ends, out-of-order log times); a chunk
+    with a bad CRC is not taken (the tolerant linear reader reads up to it)."""
+    import io
+
+    from mcap.reader import make_reader as mk
+
+    from dess.log import reader
+    path = tmp_path / "x.mcap"
+    _write(path, fast=True)
+    data = path.read_bytes()
+    lib = [(c.topic, m.log_time, m.publish_time, m.data)
+           for _s, c, m in mk(io.BytesIO(data)).iter_messages(log_time_order=False)]
+    summary = mk(io.BytesIO(data)).get_summary()
+    assert len(summary.chunk_indexes) > 5
+    ours = reader._chunk_messages(data, summary)
+    assert ours == lib and len(ours) == 3000
+    assert reader.read_file(path).messages == lib
+    ci = summary.chunk_indexes[2]                # flip a byte inside the third chunk's records
+    bad = bytearray(data)
+    bad[ci.chunk_start_offset + ci.chunk_length - 3] ^= 0xFF
+    monkeypatch.setattr(reader, "_read_linear", lambda p, d: "linear")
+    assert reader._read_indexed(path, bytes(bad)) is None

@@ -308,25 +308,18 @@ def test_meas_tells_an_agent_its_generator_is_out_and_the_parameters_set():
     assert wire.parse_key("dess/r1/plant/event") == ("r1", "event", None)
 
 
-def test_decode_hands_back_the_unpacked_map_when_it_holds_exactly_the_fields():
-    """Issue 27: the usual message is accepted by the fast check and returned as unpacked
-    (no copy); one with an unknown or a nil optional field still loses it; a status (lists,
-    strings) takes the fast path too and agrees with the full check."""
-    import msgpack as mp
-    seen = []
-    real = wire._unpackb
-    wire._unpackb = lambda *a, **k: seen.append(real(*a, **k)) or seen[-1]
-    try:
-        m = wire.decode("meas", _packed("meas"), run=RUN)
-        assert m is seen[-1] and m == {"v": 1, **GOOD["meas"]}
-        extra = wire.decode("meas", mp.packb({"v": 1, **GOOD["meas"], "zz": 1, "out": None}),
-                            run=RUN)
-        assert extra is not seen[-1] and extra == {"v": 1, **GOOD["meas"]}
-        st = wire.decode("status", wire.encode("status", GOOD_STATUS_ANGLES), run=RUN)
-        assert st is seen[-1]
-    finally:
-        wire._unpackb = real
-    assert st == wire._check_full("status", {"v": 1, **GOOD_STATUS_ANGLES}, RUN, wire.MAX_AGENTS)
+def test_status_takes_the_fast_check_and_agrees_with_the_full_one():
+    """Issue 27: a status (lists, strings) is accepted by the generated fast check, with the
+    full check's result (fields in the table's order); what it cannot accept goes to the full
+    check, which says why."""
+    fast = wire._FAST["status"]
+    msg = {"v": 1, **GOOD_STATUS_ANGLES}
+    out = fast(msg, RUN, 10)
+    assert out is not None
+    assert out == wire._check_full("status", msg, RUN, wire.MAX_AGENTS)
+    assert list(out) == [f[0] for f in wire.FIELDS["status"] if f[0] in out]
+    assert wire.decode("status", wire.encode("status", GOOD_STATUS_ANGLES), run=RUN) == out
+    assert fast({**msg, "mode": "x" * 257}, RUN, 10) is None
     with pytest.raises(WireError):             # a 257-character mode: the full check's message
         wire.decode("status", wire.encode("status", {**GOOD["status"], "mode": "x" * 257}))
     with pytest.raises(WireError) as e:
