@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import msgpack
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
@@ -127,6 +128,18 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED = 22                 # bytes of the record after opcode + length, before the data
 
 
+class _FastIndex(MessageIndex):
+    """A chunk's message index for one channel, written as one ``struct.pack`` (the library
+    writes each (log time, offset) entry with two calls: a tenth of the recorder's loop).
+    Same bytes: opcode, length, channel_id (u16), entries' byte length (u32), the entries."""
+
+    def write(self, stream) -> None:
+        recs = self.records
+        n = len(recs)
+        stream.write(struct.pack(f"<BQHI{2 * n}Q", Opcode.MESSAGE_INDEX, 6 + 16 * n,
+                                 self.channel_id, 16 * n, *[v for r in recs for v in r]))
+
+
 class _FastMessages:
     """The mcap Writer's ``add_message`` for a chunked writer, the same bytes in one
     ``struct.pack``: the library builds a Message object and packs its five fields one call
@@ -168,7 +181,7 @@ class _FastMessages:
         buf = cb.record_writer._buffer                    # replaced at each chunk's end
         idx = cb.message_indices.get(channel_id)
         if idx is None:
-            idx = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            idx = cb.message_indices[channel_id] = _FastIndex(channel_id=channel_id, records=[])
         idx.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id,
