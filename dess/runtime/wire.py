@@ -482,7 +482,7 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
     spec = FIELDS.get(kind)
     if spec is None:
         raise WireError(f"unknown message kind {kind!r}", "kind")
-    if type(payload) is not bytes and not isinstance(payload, (bytes, bytearray, memoryview)):
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
         try:
             payload = payload.to_bytes()
         except AttributeError:
@@ -490,7 +490,7 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
     if len(payload) > MAX_PAYLOAD:
         raise WireError(f"{kind}: payload of {len(payload)} bytes is too large", "size")
     try:
-        obj = _unpackb(payload, raw=False, strict_map_key=False)
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
         raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
     fast = _FAST.get(kind)               # the usual message: accepted here
@@ -499,9 +499,6 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
         if out is not None:
             return out
     return check(kind, obj, run=run, n=n)
-
-
-_unpackb = msgpack.unpackb
 
 
 def decode_key(key, payload, run: str | None = None,
