@@ -37,6 +37,8 @@ DONE_GRACE_S = 0.3
 SHED_BACKLOG = 20_000              # queued samples beyond which rejected ones are not written
 FINAL_DRAIN_S = 3.0                # at the stop: time to record what is still queued
 CONFIG_QUERY_EVERY_S = 0.5         # ask the plant for its config until it answers
+IDLE_WAIT_S = 0.02                 # nothing queued: the longest wait for a sample between the
+                                   # stop, flush and end-of-run checks
 
 
 def _wire():
@@ -297,6 +299,21 @@ class _Recorder:
                 out[key] = miss
         return out
 
+    def _wait(self, poll_s: float) -> None:
+        """Nothing queued: block until a sample arrives (at most IDLE_WAIT_S), record it, then
+        sleep ``poll_s`` so that the rest of its burst is drained at once - one wake-up per
+        burst instead of one every ``poll_s`` while the run is between messages (measured:
+        5-7 wake-ups per lockstep step on a loaded host, each on cold caches)."""
+        try:
+            sample = self.q.get(timeout=IDLE_WAIT_S)
+        except queue.Empty:
+            return
+        try:
+            self._one(sample, self.wire, False)
+        except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
+            self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
+        time.sleep(poll_s)
+
     def serve(self) -> None:
         o, stop = self.opts, self.stop
         t_start = time.monotonic()
@@ -314,7 +331,7 @@ class _Recorder:
                 self.why = self.why or self.stop.name or "max_duration"
                 break
             if not got:
-                time.sleep(o.poll_s)
+                self._wait(o.poll_s)
         t_end = time.monotonic() + FINAL_DRAIN_S  # whatever already arrived (bounded in time;
         while time.monotonic() < t_end and self._drain():     # what is left is counted)
             pass
