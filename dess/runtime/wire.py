@@ -493,11 +493,6 @@ def decode(kind: str, payload, run: str | None = None, n: int | None = None) -> 
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
         raise WireError(f"{kind}: not msgpack ({type(e).__name__})", "msgpack") from None
-    fast = _FAST.get(kind)               # the usual message: accepted here
-    if fast is not None:
-        out = fast(obj, run, MAX_AGENTS if n is None else n)
-        if out is not None:
-            return out
     return check(kind, obj, run=run, n=n)
 
 
@@ -506,25 +501,25 @@ def decode_key(key, payload, run: str | None = None,
     """``(kind, i, msg)`` of a sample on a data key: :func:`parse_key` + :func:`decode`, and
     the id in the message must be the key's. WireError (only) else."""
     key = str(key)
-    known = _KEYS.get((key, run, n))         # a key of this run already parsed (and accepted)
-    if known is None:
-        r, kind, i = parse_key(key, n)
-        if run is not None and r != run:
-            raise WireError(f"key {key!r} of another run", "run")
-        known = (kind, i)
-        if len(_KEYS) < _KEYS_MAX:
-            _KEYS[(key, run, n)] = known
-    kind, i = known
+    kind, i = _KEYS.get((key, run, n)) or _key_of(key, run, n)
     msg = decode(kind, payload, run=run, n=n)
     if i is not None and msg["i"] != i:
         raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
     return kind, i, msg
 
 
-# (key, run, n) -> (kind, i) of the keys decode_key has accepted: a run has a few dozen, parsed
-# once; only accepted keys are kept (a flood of forged keys is parsed each time), at most:
+def _key_of(key: str, run, n) -> tuple[str, int | None]:
+    """(kind, i) of a data key of ``run``, kept in _KEYS once accepted (a run has a few dozen
+    keys; a forged one is parsed each time it comes, never kept)."""
+    r, kind, i = parse_key(key, n)
+    if run is not None and r != run:
+        raise WireError(f"key {key!r} of another run", "run")
+    if len(_KEYS) < 4096:
+        _KEYS[(key, run, n)] = (kind, i)
+    return kind, i
+
+
 _KEYS: dict = {}
-_KEYS_MAX = 4096
 
 
 def check(kind: str, obj, run: str | None = None, n: int | None = None) -> dict:
