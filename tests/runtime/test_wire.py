@@ -246,7 +246,10 @@ def test_fast_path_agrees_with_full_check(kind):
     msg = {"v": 1, **GOOD[kind]}
     fast = wire._FAST.get(kind)
     out = wire.check(kind, msg, run=RUN)
-    if fast is not None:
+    if fast is not None and any(typ == "map" and not req and name in msg
+                                for name, typ, req, *_r in wire.FIELDS[kind]):
+        assert fast(msg, RUN) is None                   # an optional map: the full check's
+    elif fast is not None:
         assert fast(msg, RUN) == out
         assert fast({**msg, "k": True}, RUN) is None          # bool is not an int
         assert fast({**msg, "t": float("nan")}, RUN) is None
@@ -261,9 +264,10 @@ def test_fast_checks_agree_with_the_full_check(monkeypatch):
     import random
     rnd = random.Random(7)
     odd = [None, True, False, 0, 1, -1, 2**40, 1.5, float("nan"), float("inf"), -1e9, "x", "r1",
-           [], [1], {}, {"3": 1}, {"3": None, "12": 1}, {3: 1}, b"\x00"]
+           [], [1], {}, {"3": 1}, {"3": None, "12": 1}, {3: 1}, b"\x00", ["x", 1], [0.5],
+           [3, 11], [3, True], ["ok"], "x" * 257, "lockstep"]
     cases = []
-    for kind in ("meas", "setpoint", "used"):
+    for kind in ("meas", "setpoint", "used", "status"):
         base = wire.check(kind, msgpack.unpackb(_packed(kind)), run=RUN)
         names = [f[0] for f in wire.FIELDS[kind]]
         for _ in range(400):
@@ -302,3 +306,36 @@ def test_meas_tells_an_agent_its_generator_is_out_and_the_parameters_set():
     assert fast({**GOOD["meas"], "v": 1}, RUN, 10) is not None
     assert fast({**GOOD["meas"], "v": 1, "set": {"a": 1}}, RUN, 10) is None      # to the full check
     assert wire.parse_key("dess/r1/plant/event") == ("r1", "event", None)
+
+
+def test_status_takes_the_fast_check_and_agrees_with_the_full_one():
+    """Issue 27: a status (lists, strings) is accepted by the generated fast check, with the
+    full check's result (fields in the table's order); what it cannot accept goes to the full
+    check, which says why."""
+    fast = wire._FAST["status"]
+    msg = {"v": 1, **GOOD_STATUS_ANGLES}
+    out = fast(msg, RUN, 10)
+    assert out is not None
+    assert out == wire._check_full("status", msg, RUN, wire.MAX_AGENTS)
+    assert list(out) == [f[0] for f in wire.FIELDS["status"] if f[0] in out]
+    assert wire.decode("status", wire.encode("status", GOOD_STATUS_ANGLES), run=RUN) == out
+    assert fast({**msg, "mode": "x" * 257}, RUN, 10) is None
+    with pytest.raises(WireError):             # a 257-character mode: the full check's message
+        wire.decode("status", wire.encode("status", {**GOOD["status"], "mode": "x" * 257}))
+    with pytest.raises(WireError) as e:
+        wire.decode("status", wire.encode("status", {**GOOD["status"], "dead": [11]}), n=10)
+    assert e.value.reason == "id"
+
+
+def test_decode_key_caches_accepted_keys_only():
+    key = wire.meas_key(RUN, 3)
+    p = wire.encode("meas", {**GOOD["meas"], "i": 3})
+    assert wire.decode_key(key, p, run=RUN, n=10)[:2] == ("meas", 3)
+    assert wire._KEYS[(key, RUN, 10)] == ("meas", 3)
+    for bad in ("dess/other/gen/3/meas", wire.meas_key(RUN, 11)):
+        with pytest.raises(WireError):
+            wire.decode_key(bad, p, run=RUN, n=10)
+        assert not any(k[0] == bad for k in wire._KEYS)
+    with pytest.raises(WireError) as e:       # the id in the message must still be the key's
+        wire.decode_key(key, wire.encode("meas", {**GOOD["meas"], "i": 4}), run=RUN, n=10)
+    assert e.value.reason == "id"
