@@ -46,6 +46,7 @@ MAX_INTEGRATOR_STEPS = 4_000_000
 
 JITTER_DISTS = ("uniform", "normal", "exponential")
 ANGLE_RANGE = (lambda v: 0 < v <= 360, "be in (0, 360]")
+SHARE_RANGE = (lambda v: 0 <= v < 1, "be in [0, 1)")           # ibr_share
 _GROUPS = {"links": "communication links (default: ideal)"}    # argparse group of a section
 _SCENARIO_GROUP = "scenario (defaults: the paper's)"
 
@@ -174,6 +175,13 @@ class Scenario:
     governor: bool = param(False, "model", "detailed model: TGOV1 governors on all machines, with PSS/E example "
                            "settings (plant_server/detailed/governor.py; the paper's Simulink data have none); "
                            "a --dyr case: its TGOV1 records (off: none)", flag="--governor", kind="bool")
+    # the displacement transform (plant_server/detailed/displacement.py; ibr branch)
+    ibr_share: float = param(0.0, "model", "detailed model: this share of every machine's dispatch becomes an "
+                             "inverter-based unit (REGCA1 + REECA1) at its bus; rating, inertia and P_m of the "
+                             "machine scaled by 1 - share", flag="--ibr-share", metavar="S", range=SHARE_RANGE,
+                             label="ibr_share")
+    ibr_share_gen: dict = param({}, "model", "per-generator overrides of ibr_share: {bus = share} "
+                                "([model.ibr_share_gen])", kind="shares", label="ibr_share_gen")
     storage_model: str = param("terminal", "model", "terminal (paper, Kirchhoff at the bus) | swing (older)",
                                flag="--storage-model", kind="str", choices=STORAGE_MODELS, label="storage model")
     D_pu: float = param(0.0, "model", "machine damping, all machines", unit="pu/pu", flag="--D", range=NONNEG,
@@ -250,6 +258,8 @@ class Scenario:
             raise UsageError("controller 'pss' acts through the excitation system: it needs --model detailed")
         if self.pss != "none" and self.model != "detailed":
             raise UsageError("a PSS acts through the excitation system: it needs --model detailed")
+        if (self.ibr_share > 0 or any(v > 0 for v in self.ibr_share_gen.values())) and self.model != "detailed":
+            raise UsageError("ibr_share: the classical model has no inverter-based units: use --model detailed")
         if self.events and (self.fault_bus is not None or self.trip):
             raise UsageError("give either the [event] shorthand (fault_bus, trip, ...) or [[events]], not both")
         if self.fault_bus is not None:
@@ -315,6 +325,8 @@ def _checked(name: str, p: Param, v):
                              f"registered name)")
     elif p.kind == "params":
         v = _params(v)
+    elif p.kind == "shares":
+        v = _shares(label, v)
     elif p.kind == "events":
         if not isinstance(v, list):
             raise UsageError(f"events must be a list of tables ([[events]]), got {v!r}")
@@ -347,6 +359,18 @@ def _params(v) -> dict:
         if not isinstance(x, (bool, int, float, str)):
             raise UsageError(f"controller parameter {k} must be a number, true/false or text, got {x!r}")
         out[k] = x
+    return out
+
+
+def _shares(label: str, v) -> dict:
+    """{generator bus: share in [0, 1)} (TOML keys are text)."""
+    if not isinstance(v, dict):
+        raise UsageError(f"{label} must be a table {{bus = share}}, got {v!r}")
+    out = {}
+    for bus, share in v.items():
+        b = number(f"{label} bus", bus if not isinstance(bus, str) else bus.strip(), cast=integer,
+                   kind="a bus number")
+        out[b] = number(f"{label}[{b}]", share, ok=SHARE_RANGE[0], must=SHARE_RANGE[1])
     return out
 
 

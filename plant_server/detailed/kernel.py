@@ -15,6 +15,8 @@ from plant_server.detailed.exciters import exciter_derivs, exciter_output, proje
 from plant_server.detailed.governor import governor_pm, project_governor
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DW, NA
 from plant_server.detailed.machines import machine_derivs, network_solve
+from plant_server.detailed.renewables import ibr_derivs, ibr_out, project_ibr      # ibr branch
+from plant_server.detailed.layout import A_PI, A_QI, IBR_NONE, P_IBR               # ibr branch
 from plant_server.detailed.pss import pss_output_and_derivs
 
 
@@ -34,6 +36,15 @@ def rhs(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, DX, aux, ws):
         aux[A_VS, i] = vs
         aux[A_EFD, i] = efd
         aux[A_PM, i] = pm
+        ibr_derivs(X, P, i, aux[A_VT, i], DX)    # inverter-based unit at the bus (renewables.py)
+        if P[P_IBR, i] != IBR_NONE:
+            v = aux[A_VT, i]
+            ip, iq = ibr_out(X, P, i, v)
+            aux[A_PI, i] = ip * v
+            aux[A_QI, i] = iq * v
+        else:
+            aux[A_PI, i] = 0.0
+            aux[A_QI, i] = 0.0
 
 
 @njit()
@@ -69,6 +80,7 @@ def integrate_segment(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, t0, h, nste
         for i in range(n):
             project_exciter(X, P, i)
             project_governor(X, P, i)
+            project_ibr(X, P, i)
         if row < out_t.shape[0]:
             out_t[row] = t0 + (s + 1) * h
             out_x[row, 0] = X[0]

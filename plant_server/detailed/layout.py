@@ -37,6 +37,14 @@ STATES = {
         "GOV2",        # TGOV1 lead-lag state;   IEEEG1 valve position (integrator)
         "GOV3", "GOV4", "GOV5", "GOV6",         # IEEEG1 turbine stages (lags T4, T5, T6, T7)
     ),
+    # inverter-based unit at the column's bus (renewables.py; ibr branch)
+    "ibr": (
+        "IB_VF",       # REECA1 s0: voltage filter
+        "IB_IQF",      # REECA1 s4: Q/V filter (constant-Q mode)
+        "IB_IP",       # REGCA1 S0: active current
+        "IB_IQ",       # REGCA1 S1: reactive current
+        "IB_VL",       # REGCA1 S2: LVPL voltage filter
+    ),
 }
 
 # ---------------------------------------------------------------- model kinds: selector row -> kinds, in code order
@@ -49,6 +57,7 @@ KINDS = {
             "dc1a"),        # DC1A / IEEEX1 / IEEET1
     "PSS": ("none", "pss4b", "pss1a"),      # the order of dess.config.scenario.PSS_TYPES
     "GOV": ("none", "tgov1", "ieeeg1"),
+    "IBR": ("none", "regca1"),              # inverter-based unit (REGCA1 + REECA1) at the bus; ibr branch
 }
 
 # ---------------------------------------------------------------- parameter rows, by family
@@ -86,6 +95,15 @@ PARAMS = {
         "GUO", "GUC", "GT4", "GT5", "GT6", "GT7", "GK1", "GK3", "GK5", "GK7",
         "GREF",                              # IEEEG1 valve reference (the initial valve position)
     ),
+    # inverter-based unit (renewables.py; ibr branch): REGCA1 then REECA1 data on the system base
+    "ibr": (
+        "IBR",                               # selector (KINDS["IBR"])
+        "IB_P0", "IB_Q0", "IB_PORD", "IB_PMIN", "IB_PMAX",
+        "IB_TG", "IB_RRPWR", "IB_BRKPT", "IB_ZEROX", "IB_LVPLSW", "IB_KLVPL", "IB_VOLIM", "IB_LVPNT1", "IB_LVPNT0",
+        "IB_IOLIM", "IB_TFLTR", "IB_KHV", "IB_IQRMAX", "IB_IQRMIN",
+        "IB_VDIP", "IB_VUP", "IB_TRV", "IB_DBD1", "IB_DBD2", "IB_KQV", "IB_VREF0", "IB_TIQ", "IB_IMAX",
+        "IB_ZDL", "IB_VQ1", "IB_VQ2", "IB_VQ3", "IB_VQ4", "IB_IQ1", "IB_IQ2", "IB_IQ3", "IB_IQ4",
+    ),
 }
 
 # ---------------------------------------------------------------- auxiliary outputs of the right-hand side
@@ -97,6 +115,8 @@ AUX = (
     "A_PM",        # mechanical power (pu)
     "A_ID",
     "A_IQ",
+    "A_PI",        # active power of the column's inverter-based unit (pu; ibr branch)
+    "A_QI",        # its reactive power (pu)
 )
 
 

@@ -48,10 +48,11 @@ import math
 import numpy as np
 
 from plant_server.model import njit, zr_apply
+from plant_server.detailed.renewables import ibr_current
 from plant_server.detailed.layout import (MODEL_GENROU, MODEL_TWOAXIS, code, A_ID, A_IQ, A_PE, A_VT, DELTA, ED1, EQ1, P_D,
                      P_GD1, P_GD2, P_GQ1, P_GQ2, P_GQD, P_KAPPA, P_XD2, P_XQ2, P_M, P_MSA, P_MSB, P_SATD,
                      P_MODEL, P_TD10, P_TD20, P_TQ10, P_TQ20, P_XD, P_XD1, P_XDI, P_XL, P_XN, P_XQ, P_XQ1, P_XQI,
-                     PSIKD, PSIKQ)
+                     PSIKD, PSIKQ, IBR_NONE, P_IBR)
 
 FP_TOL = 1e-13        # fixed-point tolerance on the terminal voltages (pu)
 FP_MAXIT = 500
@@ -92,7 +93,11 @@ def network_solve(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, Ere, Eim, Ire, 
         for i in range(n):
             if Ps[i] != 0.0:
                 active = True
-    iterate = active or saliency
+    ibr = False                                     # inverter-based units: current sources at their bus (ibr)
+    for i in range(n):
+        if P[P_IBR, i] != IBR_NONE:
+            ibr = True
+    iterate = active or saliency or ibr
     vf2 = v_floor * v_floor
     it = 0
     for it in range(FP_MAXIT):
@@ -112,6 +117,10 @@ def network_solve(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, Ere, Eim, Ire, 
                     m2 = vf2
                 ir += Ps[i] * Vre[i] / m2                    # unity-power-factor storage current
                 ii += Ps[i] * Vim[i] / m2
+            if ibr and P[P_IBR, i] != IBR_NONE:
+                cr, ci = ibr_current(X, P, i, Vre[i], Vim[i])
+                ir += cr
+                ii += ci
             Ire[i] = ir
             Iim[i] = ii
         err = zr_apply(Zre, Zim, Ire, Iim, Vre, Vim)

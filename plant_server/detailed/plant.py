@@ -31,11 +31,13 @@ from plant_server.base import PlantBase, SimResult
 from plant_server.detailed.exciters import fill_exciter_params, init_exciters
 from plant_server.detailed.governor import fill_governor_params, init_governor
 from plant_server.detailed.kernel import evaluate, integrate_segment
-from plant_server.detailed.layout import (A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, A_VT, DELTA, DW, NA, NP, NV, P_D,
-                                          P_KAPPA, P_M, P_XDI, P_XN, P_XQI)
+from plant_server.detailed.layout import (A_EFD, A_ID, A_IQ, A_PE, A_PI, A_PM, A_QI, A_VS, A_VT, DELTA, DW, NA,
+                                          NP, NV, P_D, P_KAPPA, P_KGOV, P_M, P_XDI, P_XN, P_XQI)
 from plant_server.detailed.dyr import fill_from_dyr, summary_lines
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
+from plant_server.detailed.renewables import init_ibr
 from plant_server.detailed.pss import fill_pss_params
+from plant_server.detailed import displacement          # [model] ibr_share (ibr branch)
 
 # Largest RK4 step of the detailed model (s). Measured on the paper's fault, PSS off, 5 s, against h = 1/7680 s:
 # 1/120 s -> 0.26 deg, 1/240 -> 0.095, 1/480 -> 0.006, 1/960 -> 0.003 deg (the exciter limits make the error
@@ -98,9 +100,11 @@ class DetailedPlant(PlantBase):
         P = np.zeros((NP, n))
         self.notes: list[str] = []
         self.models = None
+        self.ibr_share = displacement.shares(sc, c)          # per generator, 0: no inverter-based unit
         if c.dyn and machine_data is None:
             # a PSS/E case: every machine's models and data from its dyr records (dyr.py), none from ieee39's tables
-            info, self.notes = fill_from_dyr(P, c, sc, self.pss_type, OMEGA_S, pss_settings)
+            info, self.notes = fill_from_dyr(P, displacement.scaled_case(c, self.ibr_share), sc, self.pss_type,
+                                             OMEGA_S, pss_settings)
             self.models = {r: dict(v) for r, v in info["models"].items()}
             self.summary = summary_lines(c.gen_ids, info["runs"], info["dropped"], Path(sc.dyr).name if sc.dyr else "dyr")
             _say_once((sc.case, sc.dyr, sc.machine, sc.exciter, self.pss_type, bool(sc.governor)),
@@ -110,17 +114,22 @@ class DetailedPlant(PlantBase):
             if machine_data is None and c.name != "ieee39":
                 raise UsageError(f"the detailed model needs each machine's dynamic data: case {c.name} has none "
                                  f"(a PSS/E .raw with --dyr FILE); the ieee39 tables are not used for other cases")
-            self.mdata = machine_data or load_machine_data(c)
+            self.mdata = displacement.scaled_machines(machine_data or load_machine_data(c), self.ibr_share)
             fill_machine_params(P, self.mdata, sc.machine, sc.D_pu, OMEGA_S)
+            P[P_D] *= 1.0 - self.ibr_share
             fill_exciter_params(P, sc.exciter, c.gen_buses)
             fill_pss_params(P, self.pss_type, settings4b=pss_settings)
-            fill_governor_params(P, bool(sc.governor), c.gen["Pmax_MW"] / c.base_mva, c.base_mva)
+            fill_governor_params(P, bool(sc.governor), c.gen["Pmax_MW"] / c.base_mva * (1.0 - self.ibr_share),
+                                 c.base_mva)
+            if sc.governor:
+                P[P_KGOV] *= 1.0 - self.ibr_share
         from plant_server.detailed import layout as _lay
         for name, v in (param_overrides or {}).items():
             row = getattr(_lay, "P_" + name, None)
             if row is None:
                 raise ValueError(f"unknown detailed-model parameter {name!r}")
             P[row] = v
+        self.S_ibr = displacement.add_units(P, c, self.pf.S_gen.astype(complex), self.ibr_share)
         self.P = P
         self.inject = sc.storage_model == "terminal"
         self.v_floor = float(sc.v_floor_pu)
@@ -129,7 +138,7 @@ class DetailedPlant(PlantBase):
         # ---- equilibrium
         self.X = np.zeros((NV, n))
         self.warnings: list[str] = []
-        self._initialise(self.pf.V[gi].astype(complex), self.pf.S_gen.astype(complex))
+        self._initialise(self.pf.V[gi].astype(complex), self.pf.S_gen.astype(complex) - self.S_ibr)
         # ---- storage base and the trajectory buffers
         self.P_m0 = self.aux0[A_PM].copy()
         self._storage_base(self.P_m0)
@@ -163,6 +172,7 @@ class DetailedPlant(PlantBase):
         I = np.conj(S / V)
         zero = np.zeros(n)
         for it in range(50):
+            init_ibr(X, P, self.S_ibr, np.abs(V))
             rows, efd, pe = equilibrium_states(P, V, I)
             for r, v in rows.items():
                 X[r] = v
@@ -177,7 +187,7 @@ class DetailedPlant(PlantBase):
         for r, v in rows.items():
             X[r] = v
         self.init_iterations = it + 1
-        self.init_mismatch_pu = float(np.max(np.abs(pe - self.pf.S_gen.real)))   # vs the power flow's P_g
+        self.init_mismatch_pu = float(np.max(np.abs(pe - S.real)))   # vs the power flow's P_g (machine's share)
         self.warnings += init_exciters(X, P, efd, np.abs(V))
         self.warnings += init_governor(X, P, pe)
         DX, aux, Vn = evaluate(X, P, Z0, zero, True, self.v_floor, V)
@@ -247,6 +257,9 @@ class DetailedPlant(PlantBase):
                       "V_s": self._aux[:r, A_VS].copy(), "P_m": self._aux[:r, A_PM].copy(),
                       "machine": self.sc.machine, "exciter": self.sc.exciter, "pss": self.pss_type,
                       "governor": bool(self.sc.governor)}
+        if np.any(self.ibr_share > 0):       # inverter-based units (ibr_share): their P and Q (pu, system base)
+            res.detail.update({"P_ibr": self._aux[:r, A_PI].copy(), "Q_ibr": self._aux[:r, A_QI].copy(),
+                               "ibr_share": self.ibr_share.copy()})
         if self.models is not None:          # a dyr case: the models in use, by role
             res.detail["dyr_models"] = self.models
         return res

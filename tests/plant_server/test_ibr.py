@@ -1,0 +1,75 @@
+"""Inverter-based units of the detailed model (REGCA1 + REECA1, plant_server/detailed/renewables.py) and the
+displacement transform ``[model] ibr_share`` (plant_server/detailed/displacement.py)."""
+import numpy as np
+import pytest
+
+from dess.config.errors import UsageError
+from dess.config.scenario import Scenario
+from plant_server.detailed.plant import DetailedPlant
+
+
+def _run(**kw):
+    sc = Scenario(model="detailed", controller="none", **kw).validate()
+    p = DetailedPlant(sc)
+    while not p.done:
+        p.measure()
+        p.advance(np.zeros(p.n_gen))
+    return p, p.result()
+
+
+def test_share_is_an_equilibrium_with_the_units_at_their_share():
+    p0, r0 = _run(fault_bus=None, trip=[], tf_s=1.0)
+    p, r = _run(fault_bus=None, trip=[], tf_s=1.0, ibr_share=0.3)
+    assert np.max(np.abs(r.delta[-1] - r.delta[0])) < 1e-10            # no drift: the initial state is exact
+    Pg = p.pf.S_gen.real
+    assert np.allclose(r.detail["P_ibr"][-1], 0.3 * Pg, atol=1e-9)      # each unit carries 30 % of the dispatch
+    assert np.allclose(r.detail["Q_ibr"][-1], 0.3 * p.pf.S_gen.imag, atol=1e-9)
+    assert np.allclose(r.P_e[-1], 0.7 * Pg, atol=1e-9)                  # the machine the rest
+    assert np.allclose(r.inertia_s, 0.7 * r0.inertia_s)                 # and 70 % of its inertia
+    assert np.allclose(p.P_m0, 0.7 * p0.P_m0, atol=1e-9)
+
+
+def test_per_generator_override_and_share_zero_is_the_plain_model():
+    _, r0 = _run(fault_bus=None, trip=[], tf_s=0.2)
+    _, r = _run(fault_bus=None, trip=[], tf_s=0.2, ibr_share_gen={"30": 0.5})
+    assert np.allclose(r.inertia_s[1:], r0.inertia_s[1:]) and np.isclose(r.inertia_s[0], 0.5 * r0.inertia_s[0])
+    assert np.all(r.detail["P_ibr"][-1][1:] == 0.0) and r.detail["P_ibr"][-1][0] > 1.2
+
+
+def test_fault_units_inject_reactive_current_in_the_dip_and_recover():
+    """Bus 17 fault (the paper's): the unit at bus 30's neighbourhood sees a dip below Vdip = 0.8 pu: REECA1's
+    I_qinj raises its reactive current Q/V (rate-limited by Iqrmax), REGCA1's LVG cuts its active current below
+    Lvpnt1 = 0.8 pu; 0.1 s after the clearing its P is back near the dispatch."""
+    p, r = _run(fault_bus=17, trip=[[16, 17]], tf_s=3.0, ibr_share=0.3)
+    vt, q = r.detail["V_t"], r.detail["Q_ibr"]
+    dip = (r.t > 0.52) & (r.t < 0.6)
+    k = int(np.argmin(vt[dip].min(axis=0)))              # the column with the deepest dip
+    assert vt[dip, k].min() < 0.8
+    iq = q[:, k] / vt[:, k]
+    assert iq[dip].max() > iq[0] + 0.05                   # extra reactive current during the dip
+    pi = r.detail["P_ibr"][:, k]
+    assert pi[dip].max() < 0.2 * pi[0]            # at v ~ 0.51 pu: LVG ~ 0.28 and P = I_p LVG v (I_p rises to P_0/v)
+    after = np.searchsorted(r.t, 0.7)
+    assert abs(pi[after] - pi[0]) < 0.05 * pi[0]
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"ibr_share": 1.0}, "ibr_share must be in [0, 1)"),
+    ({"ibr_share": -0.1}, "ibr_share must be in [0, 1)"),
+    ({"ibr_share_gen": {"30": 1.5}}, "ibr_share_gen[30] must be in [0, 1)"),
+    ({"ibr_share_gen": {"x": 0.2}}, "ibr_share_gen bus must be a bus number"),
+])
+def test_bad_shares_one_line(kw, msg):
+    with pytest.raises(UsageError, match=msg.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(").replace(")", r"\)")):
+        Scenario(model="detailed", **kw).validate()
+
+
+def test_classical_refuses_the_share():
+    with pytest.raises(UsageError, match="use --model detailed"):
+        Scenario(model="classical", ibr_share=0.2).validate()
+
+
+def test_share_at_a_bus_without_generator():
+    sc = Scenario(model="detailed", ibr_share_gen={"5": 0.2}).validate()
+    with pytest.raises(UsageError, match="no generator at bus 5"):
+        DetailedPlant(sc)
