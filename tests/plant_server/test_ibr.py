@@ -73,3 +73,26 @@ def test_share_at_a_bus_without_generator():
     sc = Scenario(model="detailed", ibr_share_gen={"5": 0.2}).validate()
     with pytest.raises(UsageError, match="no generator at bus 5"):
         DetailedPlant(sc)
+
+
+def test_against_andes_ieee39_share_0p3():
+    """tests/data/andes_ieee39_ibr.csv (validation/andes_ibr.py, ANDES 2.0: the same IEEE 39 GENROU + ESST1A with
+    ibr_share = 0.3 on every machine, REGCA1 + REECA1, bus-17 fault cleared at 50 ms with 16-17 opened).
+    Measured: the units' P within 0.0046 pu and Q within 0.030 pu (largest during the dip, at buses 33-36); the
+    machines' angles within 0.5 deg up to 2.6 s; over 5 s within 2.26 deg absolute (1.95 deg at 5 s), about 1 % of a common
+    drift of 166 deg (no governors: the mean angle ramps after the trip), and within 0.53 deg of each other
+    (relative to the mean angle)."""
+    import pandas as pd
+    from pathlib import Path
+    ref = pd.read_csv(Path(__file__).parents[1] / "data" / "andes_ieee39_ibr.csv", comment="#")
+    t = ref["t_s"].to_numpy()
+    buses = range(30, 40)
+    _, r = _run(tf_s=5.0, clear_s=0.05, ibr_share=0.3)
+    col = lambda a: np.column_stack([np.interp(t, r.t, a[:, i]) for i in range(10)])  # noqa: E731
+    dd = np.degrees(col(r.delta) - ref[[f"delta_{b}" for b in buses]].to_numpy())
+    dP = col(r.detail["P_ibr"]) - ref[[f"P_{b}" for b in buses]].to_numpy()
+    dQ = col(r.detail["Q_ibr"]) - ref[[f"Q_{b}" for b in buses]].to_numpy()
+    assert np.max(np.abs(dP)) < 0.006 and np.max(np.abs(dQ)) < 0.035
+    assert np.max(np.abs(dd[t <= 2.5])) < 0.5
+    assert np.max(np.abs(dd - dd.mean(axis=1, keepdims=True))) < 0.6
+    assert np.max(np.abs(dd)) < 2.5
