@@ -141,7 +141,8 @@ class DetailedPlant(PlantBase):
         self._initialise(self.pf.V[gi].astype(complex), self.pf.S_gen.astype(complex) - self.S_ibr)
         # ---- storage base and the trajectory buffers
         self.P_m0 = self.aux0[A_PM].copy()
-        self._storage_base(self.P_m0)
+        # storage sized on the bus's whole P_m (machine + its inverter-based unit, displacement.py)
+        self._storage_base(self.P_m0 / (1.0 - self.ibr_share))
         self.h_max = min(sc.dt_max_s, DT_MAX)
         rows = self._history_rows(self.h_max)
         self._t = np.zeros(rows)

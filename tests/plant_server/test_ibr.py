@@ -27,6 +27,7 @@ def test_share_is_an_equilibrium_with_the_units_at_their_share():
     assert np.allclose(r.P_e[-1], 0.7 * Pg, atol=1e-9)                  # the machine the rest
     assert np.allclose(r.inertia_s, 0.7 * r0.inertia_s)                 # and 70 % of its inertia
     assert np.allclose(p.P_m0, 0.7 * p0.P_m0, atol=1e-9)
+    assert np.allclose(r.limit_pu, r0.limit_pu)                         # the storage stays as big as it was
 
 
 def test_per_generator_override_and_share_zero_is_the_plain_model():
@@ -96,3 +97,14 @@ def test_against_andes_ieee39_share_0p3():
     assert np.max(np.abs(dd[t <= 2.5])) < 0.5
     assert np.max(np.abs(dd - dd.mean(axis=1, keepdims=True))) < 0.6
     assert np.max(np.abs(dd)) < 2.5
+
+
+def test_shipped_low_inertia_study_loads():
+    """studies/low_inertia.toml: 4 shares x 4 controllers, CCT only, every point a valid detailed scenario."""
+    from helpers import REPO
+    from dess.studies.study import load_study, points
+    study = load_study(REPO / "studies" / "low_inertia.toml")
+    pts = points(study)
+    assert len(pts) == 16 and study.compute.what == ("cct",)
+    assert sorted({sc.ibr_share for _, sc in pts}) == [0.0, 0.2, 0.4, 0.6]
+    assert all(sc.model == "detailed" and sc.tf_s == 5.0 for _, sc in pts)
