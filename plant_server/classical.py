@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from dess.config.errors import UsageError
 from dess.config.scenario import Scenario
 from plant_server.base import PlantBase, SimResult
 from plant_server.case import Case
@@ -16,6 +17,10 @@ from plant_server.network import Topology
 class Plant(PlantBase):
     def __init__(self, sc: Scenario, case: Case | None = None, stop_when_unstable: bool = False):
         self._setup(sc, case, stop_when_unstable)
+        if np.any(self.case.mach.get("ibr_only", False)):       # a dyr REGCA1 + REECA1 unit (ibr branch)
+            bus = int(self.case.gen_buses[int(np.argmax(self.case.mach["ibr_only"]))])
+            raise UsageError(f"REGCA1 at bus {bus}: the classical model has no inverter-based units: "
+                             f"use --model detailed")
         c = self.case
         ng = self.n_gen
         gi = self.net.gen_idx

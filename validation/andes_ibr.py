@@ -45,6 +45,8 @@ import andes_npcc as AN  # noqa: E402  (the post-fault Newton guess)
 
 from plant_server.detailed.renewables import REECA1, REGCA1  # noqa: E402
 
+AC_CASES = Path(andes.__file__).parent / "cases"
+
 OUT_CSV = REPO / "tests" / "data" / "andes_ieee39_ibr.csv"
 SHARE = 0.3
 CLEAR = 0.05
@@ -171,11 +173,105 @@ def write(res: dict, cmd: str, path: Path = OUT_CSV) -> None:
         pd.DataFrame(cols).to_csv(f, index=False, float_format="%.10g")
 
 
+# ------------------------------------------------------------------ ieee14: a dyr REGCA1 + REECA1 in place of a machine
+OUT14_CSV = REPO / "tests" / "data" / "andes_ieee14_ibr.csv"
+IBR14_BUS = 2                 # ieee14's bus-2 generator (40 MW) becomes a REGCA1 + REECA1 unit
+FAULT14, TRIP14, CLEAR14 = 4, (4, 5, "1"), 0.05
+
+
+def _dyr_num(v: float) -> str:
+    return repr(float(v))
+
+
+def ieee14_dyr(folder: Path) -> Path:
+    """ieee14.dyr's GENROU records (saturation included) for the machines at buses 1, 3, 6, 8 (their exciters,
+    governors and stabilisers left out: this compares the units, not those models) and, at bus 2, a REGCA1 and a
+    REECA1 with dess's default data in PSS/E order (plant_server/cases/psse_dyr.py)."""
+    import re
+    text = (AC_CASES / "ieee14" / "ieee14.dyr").read_text()
+    keep = [r.strip() for r in text.split("/") if re.match(r"\s*\d+\s+'GENROU'", r)
+            and int(r.split()[0]) != IBR14_BUS]
+    from plant_server.cases.psse_dyr import MODELS
+    gc = " ".join(_dyr_num(REGCA1[n]) for n in MODELS["REGCA1"][1])
+    ec = " ".join(_dyr_num(0 if n == "BUSR" else (REECA1["Vref1"] if n == "Vbias" else REECA1[n]))
+                  for n in MODELS["REECA1"][1])
+    keep += [f"{IBR14_BUS} 'REGCA1' 1 {gc}", f"{IBR14_BUS} 'REECA1' 1 {ec}"]
+    out = folder / "ieee14_ibr.dyr"
+    out.write_text(" /\n".join(keep) + " /\n")
+    return out
+
+
+def run14(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
+    import andes_cases as AC
+    AC._quiet_andes()
+    AN._restore_angles_too()
+    raw = AC_CASES / "ieee14" / "ieee14.raw"
+    ss = andes.load(str(raw), addfile=str(ieee14_dyr(folder)), setup=False, default_config=True, no_output=True,
+                    config_option=AC.andes_options(h))
+    tc = 0.5 + CLEAR14
+    ss.add("Fault", dict(idx="F1", bus=FAULT14, tf=0.5, tc=tc, xf=AC.FAULT_XF, rf=0.0))
+    from plant_server.cases.psse_raw import read_raw      # ANDES numbers a raw's lines in file order (andes_cases)
+    line = ss.Line.idx.v[read_raw(raw).branch_index(*TRIP14)]
+    ss.add("Toggle", dict(idx="T1", model="Line", dev=line, t=tc))
+    ss.setup()
+    ss.PFlow.run()
+    ss.TDS.config.tf = float(tf)
+    ss.TDS.run()
+    t_raw = np.asarray(ss.dae.ts.t, float)
+    if t_raw[-1] < tf - 1e-9:
+        raise RuntimeError(f"ANDES TDS stopped at t = {t_raw[-1]:.4f} s")
+    x, y = np.asarray(ss.dae.ts.x, float), np.asarray(ss.dae.ts.y, float)
+    vb = y[int(np.searchsorted(t_raw, tc + 0.01)), ss.Bus.v.a[list(ss.Bus.idx.v).index(FAULT14)]]
+    if not vb > 0.3:
+        raise RuntimeError(f"ANDES: bus {FAULT14} at {vb:.3f} pu 10 ms after the clearing: a false root")
+    buses = [int(ss.GENROU.bus.v[k]) for k in range(ss.GENROU.n)]
+    n = int(round(tf / A.GRID_DT))
+    t = np.round(np.arange(n + 1) * A.GRID_DT, 10)
+    return {"t": t, "buses": buses, "delta": A._to_grid(t_raw, x[:, ss.GENROU.delta.a], t),
+            "P": A._to_grid(t_raw, y[:, ss.REGCA1.Pe.a], t)[:, 0], "Q": A._to_grid(t_raw, y[:, ss.REGCA1.Qe.a], t)[:, 0],
+            "v_fault_bus_after_clear": float(vb)}
+
+
+def dess14(folder: Path, tf: float = TF):
+    from dess.config.scenario import Scenario
+    from plant_server.detailed.plant import DetailedPlant
+    sc = Scenario(model="detailed", controller="none", case=str(AC_CASES / "ieee14" / "ieee14.raw"),
+                  dyr=str(ieee14_dyr(folder)), fault_bus=FAULT14, trip=[list(TRIP14)], clear_s=CLEAR14,
+                  tf_s=tf).validate()
+    p = DetailedPlant(sc)
+    while not p.done:
+        p.advance(np.zeros(p.n_gen))
+    return p, p.result()
+
+
+def write14(res: dict, cmd: str) -> None:
+    cols = {"t_s": res["t"]}
+    for j, b in enumerate(res["buses"]):
+        cols[f"delta_{b}"] = res["delta"][:, j]
+    cols[f"P_{IBR14_BUS}"], cols[f"Q_{IBR14_BUS}"] = res["P"], res["Q"]
+    head = (f"# ANDES {andes.__version__} reference (validation/andes_ibr.py --case ieee14): ANDES's ieee14.raw, its "
+            f"GENROU records at buses 1, 3, 6, 8 and a REGCA1 + REECA1 (dess's defaults) for the bus-{IBR14_BUS} "
+            f"generator; fault bus {FAULT14} at 0.5 s cleared after {CLEAR14} s with {TRIP14[0]}-{TRIP14[1]} opened; "
+            f"trapezoid h = 1/1200 s; bus {FAULT14} at {res['v_fault_bus_after_clear']:.3f} pu 10 ms after the "
+            f"clearing. Made {_dt.date.today()} by: {cmd}\n")
+    with open(OUT14_CSV, "w") as f:
+        f.write(head)
+        pd.DataFrame(cols).to_csv(f, index=False, float_format="%.10g")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--h", type=float, default=A.H_STEP, help="ANDES step (s); the stored reference: 1/1200")
     ap.add_argument("--out", type=Path, default=OUT_CSV)
+    ap.add_argument("--case", choices=("ieee39", "ieee14"), default="ieee39")
     a = ap.parse_args(argv)
+    if a.case == "ieee14":
+        import tempfile
+        with tempfile.TemporaryDirectory() as tmp:
+            ref = run14(Path(tmp))
+            write14(ref, "python validation/andes_ibr.py --case ieee14")
+            print({"v": ref["v_fault_bus_after_clear"]})
+        return 0
     ref = run(h=a.h)
     print(f"ANDES TDS {ref['wall_time_s']:.1f} s")
     write(ref, "python validation/andes_ibr.py" + (f" --h {a.h!r} --out {a.out}" if a.out != OUT_CSV else ""),

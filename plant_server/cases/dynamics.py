@@ -19,9 +19,15 @@ def classical_table(case, dyn: dict, dyr_name: str) -> tuple[dict, list[str]]:
     """(mach columns in generator order, notes for the summary: text, or (model, text) for one model's runs)."""
     sb = case.base_mva
     mb = np.asarray(case.gen["mBase_MVA"], float)
-    xdp, H, D, models = [], [], [], Counter()
+    xdp, H, D, models, ibr = [], [], [], Counter(), []
     for k, key in enumerate(case.gen_ids):
         rec = dyn.get(key, {}).get("machine")
+        if rec is None and "converter" in dyn.get(key, {}):
+            ibr.append(k)                # a REGCA1 + REECA1 unit (detailed model only; plant_server/classical.py)
+            xdp.append(np.inf)
+            H.append(np.nan)
+            D.append(0.0)
+            continue
         if rec is None:
             raise UsageError(f"{dyr_name}: no machine record (GENCLS, GENROU, GENSAL) for machine "
                              f"{key[1]!r} at bus {key[0]}")
@@ -41,4 +47,4 @@ def classical_table(case, dyn: dict, dyr_name: str) -> tuple[dict, list[str]]:
              ("classical", f"--model classical takes x'd{' (GENCLS: the raw ZSORCE X)' if models['GENCLS'] else ''}, "
                            f"H and D from them")]       # (model, note): said only when that model runs
     return {"bus": case.gen["bus"].copy(), "xdp_pu": np.array(xdp), "H_s": np.array(H),
-            "D_pu": np.array(D)}, notes
+            "D_pu": np.array(D), "ibr_only": np.isin(np.arange(len(xdp)), ibr)}, notes

@@ -52,9 +52,17 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "TGOV1": ("governor", ("R", "T1", "VMAX", "VMIN", "T2", "T3", "DT")),
     "IEEEG1": ("governor", ("JBUS", "M", "K", "T1", "T2", "T3", "UO", "UC", "PMAX", "PMIN", "T4", "K1", "K2", "T5",
                             "K3", "K4", "T6", "K5", "K6", "T7", "K7", "K8")),
+    # WECC generic renewable models (plant_server/detailed/renewables.py; ibr branch), ANDES 2.0 psse-dyr.yaml order
+    "REGCA1": ("converter", ("Lvplsw", "Tg", "Rrpwr", "Brkpt", "Zerox", "Lvpl1", "Volim", "Lvpnt1", "Lvpnt0",
+                             "Iolim", "Tfltr", "Khv", "Iqrmax", "Iqrmin", "Accel")),
+    "REECA1": ("electrical", ("BUSR", "PFFLAG", "VFLAG", "QFLAG", "PFLAG", "PQFLAG", "Vdip", "Vup", "Trv", "dbd1",
+                              "dbd2", "Kqv", "Iqh1", "Iql1", "Vref0", "Iqfrz", "Thld", "Thld2", "Tp", "QMax", "QMin",
+                              "VMAX", "VMIN", "Kqp", "Kqi", "Kvp", "Kvi", "Vbias", "Tiq", "dPmax", "dPmin", "PMAX",
+                              "PMIN", "Imax", "Tpord", "Vq1", "Iq1", "Vq2", "Iq2", "Vq3", "Iq3", "Vq4", "Iq4",
+                              "Vp1", "Ip1", "Vp2", "Ip2", "Vp3", "Ip3", "Vp4", "Ip4")),
 }
 DISTURBANCES = ("TOGGLE", "FAULT")     # ANDES's event records in a dyr: ignored
-ROLES = ("machine", "exciter", "pss", "governor")
+ROLES = ("machine", "exciter", "pss", "governor", "converter", "electrical")
 
 _TOKEN = re.compile(r"'[^']*'|\"[^\"]*\"|[^\s,']+")
 

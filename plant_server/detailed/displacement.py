@@ -31,6 +31,9 @@ def shares(sc, case) -> np.ndarray:
         if int(bus) not in buses:
             raise UsageError(f"ibr_share_gen: no generator at bus {bus} in case {case.name}")
         s[[k for k, b in enumerate(buses) if b == int(bus)]] = float(v)
+    for k, key in enumerate(case.gen_ids if case.dyn else ()):
+        if "converter" in case.dyn.get(key, {}):
+            s[k] = 0.0                       # a dyr REGCA1 unit already: nothing to displace
     return s
 
 
@@ -54,13 +57,18 @@ def scaled_case(case, s: np.ndarray):
     return dataclasses.replace(case, gen=gen)
 
 
-def add_units(P: np.ndarray, case, S_gen: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Fill the IBR rows of every column with s > 0; returns each unit's injection s S_g (complex, system base)."""
+def add_units(P: np.ndarray, case, S_gen: np.ndarray, s: np.ndarray, alone=()) -> np.ndarray:
+    """Fill the IBR rows of every column with s > 0; returns each unit's injection s S_g (complex, system base).
+    ``alone``: columns that are a dyr REGCA1 + REECA1 unit already (their whole S_g; the share does not apply)."""
     sb = float(case.base_mva)
     if case.dyn:
         rating = np.asarray(case.gen["mBase_MVA"], float)
     else:
         rating = np.maximum(np.asarray(case.gen["Pmax_MW"], float), np.abs(S_gen) * sb)
+    s = np.array(s, float)
+    s[list(alone)] = 0.0
     for k in np.nonzero(s > 0)[0]:
         fill_ibr_params(P, k, REGCA1, REECA1, s[k] * rating[k] / sb)
-    return s * S_gen
+    out = s * S_gen
+    out[list(alone)] = S_gen[list(alone)]
+    return out

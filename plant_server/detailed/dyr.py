@@ -53,6 +53,7 @@ from dess.config.errors import UsageError
 from plant_server.detailed import layout as L
 from plant_server.detailed.exciters import quad_saturation
 from plant_server.detailed.pss import fill_pss_params
+from plant_server.detailed.renewables import fill_from_records
 
 BIG = 1e9        # "no limit"
 
@@ -110,10 +111,20 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
     else:
         fill_pss_params(P, "none")
+    ibr_only: list[int] = []
     for k, key in enumerate(case.gen_ids):
         rec = dyn.get(key, {})
         z = sb / mb[k]
         m = rec.get("machine")
+        if "converter" in rec:                   # a REGCA1 + REECA1 unit on this generator record (ibr branch)
+            if m is not None:
+                raise UsageError(f"{dyr_name}:{rec['converter']['line']}: REGCA1 on {_name(key)}, which has a "
+                                 f"{m['model']} record too: one generator record is one machine or one unit")
+            fill_from_records(P, k, {**rec, "_bus": key[0]}, mb[k] / sb, dyr_name)
+            ibr_only.append(k)
+            used["machine"]["REGCA1 + REECA1"] += 1
+            runs[k].append("REGCA1 + REECA1")
+            continue
         if m is None:
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
@@ -169,7 +180,7 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     if sc.exciter == "dc1a":
         out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
                    "(--exciter none removes them)")
-    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped}, out
+    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped, "ibr_only": ibr_only}, out
 
 
 def summary_lines(gen_ids, runs, dropped, dyr_name: str) -> list[str]:

@@ -110,6 +110,7 @@ class DetailedPlant(PlantBase):
             _say_once((sc.case, sc.dyr, sc.machine, sc.exciter, self.pss_type, bool(sc.governor)),
                       [f"warning: {n}" for n in self.notes] + self.summary)
             self.mdata = {"H_s": info["H_s"]}
+            self._ibr_only = info["ibr_only"]        # columns that are a dyr REGCA1 + REECA1 unit alone
         else:
             if machine_data is None and c.name != "ieee39":
                 raise UsageError(f"the detailed model needs each machine's dynamic data: case {c.name} has none "
@@ -129,7 +130,8 @@ class DetailedPlant(PlantBase):
             if row is None:
                 raise ValueError(f"unknown detailed-model parameter {name!r}")
             P[row] = v
-        self.S_ibr = displacement.add_units(P, c, self.pf.S_gen.astype(complex), self.ibr_share)
+        self.S_ibr = displacement.add_units(P, c, self.pf.S_gen.astype(complex), self.ibr_share,
+                                            getattr(self, "_ibr_only", []))
         self.P = P
         self.inject = sc.storage_model == "terminal"
         self.v_floor = float(sc.v_floor_pu)
@@ -258,7 +260,7 @@ class DetailedPlant(PlantBase):
                       "V_s": self._aux[:r, A_VS].copy(), "P_m": self._aux[:r, A_PM].copy(),
                       "machine": self.sc.machine, "exciter": self.sc.exciter, "pss": self.pss_type,
                       "governor": bool(self.sc.governor)}
-        if np.any(self.ibr_share > 0):       # inverter-based units (ibr_share): their P and Q (pu, system base)
+        if np.any(self.S_ibr != 0):          # inverter-based units: their P and Q (pu, system base)
             res.detail.update({"P_ibr": self._aux[:r, A_PI].copy(), "Q_ibr": self._aux[:r, A_QI].copy(),
                                "ibr_share": self.ibr_share.copy()})
         if self.models is not None:          # a dyr case: the models in use, by role

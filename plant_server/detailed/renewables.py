@@ -257,3 +257,28 @@ def project_ibr(X, P, i):
         lim = _lvpl(P, i, X[IB_VL, i])
         if X[IB_IP, i] > lim:
             X[IB_IP, i] = lim
+
+
+def fill_from_records(P: np.ndarray, k: int, rec: dict, sn_over_sb: float, where: str) -> None:
+    """Column k as an inverter-based unit alone (a dyr REGCA1 + REECA1 in place of a machine): the machine rows
+    open (no current into the network, rotor frozen: as a tripped machine) and the IBR rows from the records. Bad
+    values: UsageError naming the record and its line (``where``: the dyr file's name)."""
+    from dess.config.errors import UsageError
+    from plant_server.detailed import layout as L
+    gc, ec = rec["converter"], rec.get("electrical")
+    if ec is None:
+        raise UsageError(f"{where}:{gc['line']}: REGCA1 without a REECA1 record (dess runs the pair)")
+    # x_N = 1e12 pu, not inf: the network matrix takes 1/(j x_N) (1j * inf is nan in numpy); 1e-12 pu is nothing
+    for r, v in ((L.P_MODEL, L.MODEL_GENCLS), (L.P_XN, 1e12), (L.P_XDI, np.inf), (L.P_XQI, np.inf),
+                 (L.P_KAPPA, 0.0), (L.P_M, np.inf), (L.P_D, 0.0), (L.P_XD, 1.0), (L.P_XQ, 1.0), (L.P_XD1, 1.0),
+                 (L.P_XQ1, 1.0), (L.P_TD10, 1.0), (L.P_TQ10, 1.0), (L.P_EXC, L.EXC_NONE), (L.P_PSS, L.PSS_NONE),
+                 (L.P_GOV, L.GOV_NONE)):
+        P[r, k] = v
+    try:
+        check_data(gc, ec)
+    except IbrDataError as e:
+        rec_of = "REGCA1" if str(e).split(" ")[0] in REGCA1 else "REECA1"
+        line = gc["line"] if rec_of == "REGCA1" else ec["line"]
+        raise UsageError(f"{where}:{line}: {rec_of} record of the generator at bus {rec.get('_bus', '?')}: {e}") \
+            from None
+    fill_ibr_params(P, k, gc, ec, sn_over_sb)

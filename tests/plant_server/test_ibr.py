@@ -108,3 +108,73 @@ def test_shipped_low_inertia_study_loads():
     assert len(pts) == 16 and study.compute.what == ("cct",)
     assert sorted({sc.ibr_share for _, sc in pts}) == [0.0, 0.2, 0.4, 0.6]
     assert all(sc.model == "detailed" and sc.tf_s == 5.0 for _, sc in pts)
+
+
+def _ieee14_dyr(tmp_path, edit=None):
+    """ieee14 with the bus-2 generator a REGCA1 + REECA1 (validation/andes_ibr.py's dyr); ``edit(lines)``."""
+    import sys
+    from helpers import REPO
+    sys.path.insert(0, str(REPO / "validation"))
+    import andes_ibr
+    p = andes_ibr.ieee14_dyr(tmp_path)
+    if edit:
+        lines = p.read_text().splitlines()
+        edit(lines)
+        p.write_text("\n".join(lines) + "\n")
+    return andes_ibr.AC_CASES / "ieee14" / "ieee14.raw", p
+
+
+def _regca1_tg_zero(lines):
+    i = next(k for k, ln in enumerate(lines) if "'REGCA1'" in ln)
+    tok = lines[i].split()
+    tok[4] = "0.0"                                   # Tg (after BUS 'REGCA1' ID Lvplsw)
+    lines[i] = " ".join(tok)
+
+
+def _reeca1_pmax_below_pmin(lines):
+    from plant_server.cases.psse_dyr import MODELS
+    names = MODELS["REECA1"][1]
+    i = next(k for k, ln in enumerate(lines) if "'REECA1'" in ln)
+    tok = lines[i].split()
+    tok[3 + names.index("PMAX")] = "-1.0"
+    lines[i] = " ".join(tok)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_regca1_tg_zero, r"ieee14_ibr\.dyr:13: REGCA1 record of the generator at bus 2: Tg = 0: the model divides by it"),
+    (_reeca1_pmax_below_pmin, r"ieee14_ibr\.dyr:14: REECA1 record of the generator at bus 2: PMIN = 0 is not below "
+                              r"PMAX = -1 \(limits inverted\)"),
+])
+def test_bad_regca1_reeca1_record_one_line_exit_2(tmp_path, edit, message):
+    import os
+    import re
+    import subprocess
+    import sys
+    from helpers import REPO
+    raw, dyr = _ieee14_dyr(tmp_path, edit)
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "dess.cli", "simulate", "--case", str(raw), "--dyr", str(dyr),
+                        "--model", "detailed", "--controller", "none", "--topology", "none", "--fault-bus", "4",
+                        "--trip", "4-5:1", "--tf", "1", "--out", str(out)], capture_output=True, text=True,
+                       cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("dess: error: ")]
+    assert p.returncode == 2 and len(err) == 1 and "Traceback" not in p.stderr, p.stderr   # (the case's notes before)
+    assert re.search(message, err[0]), err[0]
+    assert not out.exists()
+
+
+def test_dyr_unit_alone_is_an_equilibrium_and_classical_refuses_it(tmp_path):
+    from plant_server.cases.registry import load_case_file
+    raw, dyr = _ieee14_dyr(tmp_path)
+    sc = Scenario(model="detailed", controller="none", case=str(raw), dyr=str(dyr), fault_bus=None, trip=[],
+                  tf_s=1.0).validate()
+    p = DetailedPlant(sc)
+    while not p.done:
+        p.advance(np.zeros(p.n_gen))
+    r = p.result()
+    assert p.init_residual < 1e-10 and np.max(np.abs(r.delta[-1] - r.delta[0])) < 1e-9
+    assert np.isclose(r.detail["P_ibr"][-1, 1], p.pf.S_gen.real[1]) and np.all(r.detail["P_ibr"][-1, [0, 2, 3, 4]] == 0)
+    assert r.P_e[-1, 1] == 0.0
+    from plant_server.classical import Plant
+    with pytest.raises(UsageError, match="REGCA1 at bus 2: the classical model has no inverter-based units"):
+        Plant(sc.replace(model="classical"), case=load_case_file(str(raw), str(dyr)))
