@@ -27,7 +27,7 @@ def test_defaults_are_the_papers_and_validate():
 def test_every_field_is_declared_with_a_known_kind_and_section():
     for name, p in PARAMS.items():
         assert p.kind in ("float", "int", "str", "bool", "bus", "lines", "controller", "params",
-                          "events"), name
+                          "events", "shares"), name
         assert p.section in ("event", "events", "control", "links", "model", "criterion"), name
         assert p.help, name
 
