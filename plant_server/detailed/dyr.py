@@ -35,6 +35,13 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   K2, K4, K6, K8 (dropped, as ANDES does without a second machine). Refused with the record's line: T3 <= 0, a
   negative time constant, UO < UC, PMAX < PMIN, K1..K8 summing to 0.
 
+* REGCA1 + REECA1 (ibr branch) on a generator record with no machine record -> that column an inverter-based unit
+  alone (renewables.py: currents and powers x M_B/S_b; the machine rows open: x_N = 1e12 pu, no current, rotor
+  frozen; no exciter, PSS or governor). Refused with the record's line: a zero or negative Tg, Tfltr, Trv, Tiq,
+  inverted limits (Zerox/Brkpt, Lvpnt0/Lvpnt1, PMIN/PMAX, dbd1/dbd2, Vdip/Vup, Iqrmin/Iqrmax), Imax <= 0, any
+  REECA1 flag not 0, a REGCA1 without REECA1, a REGCA1 beside a machine record. Checked against ANDES 2.0 on
+  ieee14 (validation/andes_ibr.py --case ieee14).
+
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
 tables are never used); ``pss`` none (default) = the file's IEEEST records unused, pss1a = the file's IEEEST
