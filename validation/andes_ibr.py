@@ -56,6 +56,15 @@ _REGCA1_KEYS = ("Tg", "Rrpwr", "Brkpt", "Zerox", "Lvplsw", "Lvpl1", "Volim", "Lv
 _REECA1_SKIP = ("Vbias",)
 
 
+def andes_rates(z: float) -> dict:
+    """REGCA1's rate limits as ANDES 2.0 must be given them to run PSS/E's (and dess's): ANDES's
+    LagAntiWindupRate compares the lag's equation T dy/dt = u - y, not dy/dt, with the limit (andes/core/
+    discrete.py RateLimiter.check_eq on u.e), so its limit is rate x T_g; and it takes Rrpwr on the system base
+    (Iqrmax/Iqrmin it converts from Sn itself: current=True)."""
+    tg = REGCA1["Tg"]
+    return {"Rrpwr": REGCA1["Rrpwr"] * z * tg, "Iqrmax": REGCA1["Iqrmax"] * tg, "Iqrmin": REGCA1["Iqrmin"] * tg}
+
+
 def ratings(case) -> dict[int, float]:
     """dess's unit rating rule for ieee39 (displacement.add_units): SHARE x max(P_max, |S_g|), from dess's power flow."""
     from dess.config.scenario import Scenario
@@ -98,7 +107,7 @@ def build(clear: float, h: float = A.H_STEP):
                               KC=0.0, UELc=1, VOSc=1))
         sn = rate[b]
         gc = {key: REGCA1[key] for key in _REGCA1_KEYS}
-        gc["Rrpwr"] = REGCA1["Rrpwr"] * sn / A.BASE_MVA
+        gc.update(andes_rates(sn / A.BASE_MVA))
         ss.add("REGCA1", dict(idx=f"RG_{b}", bus=b, gen=gidx, Sn=sn, gammap=SHARE, gammaq=SHARE, **gc))
         ec = {key: v for key, v in REECA1.items() if key not in _REECA1_SKIP}
         ss.add("REECA1", dict(idx=f"RE_{b}", reg=f"RG_{b}", **ec))
@@ -183,20 +192,22 @@ def _dyr_num(v: float) -> str:
     return repr(float(v))
 
 
-def ieee14_dyr(folder: Path) -> Path:
+def ieee14_dyr(folder: Path, for_andes: bool = False) -> Path:
     """ieee14.dyr's GENROU records (saturation included) for the machines at buses 1, 3, 6, 8 (their exciters,
     governors and stabilisers left out: this compares the units, not those models) and, at bus 2, a REGCA1 and a
-    REECA1 with dess's default data in PSS/E order (plant_server/cases/psse_dyr.py)."""
+    REECA1 with dess's default data in PSS/E order (plant_server/cases/psse_dyr.py); ``for_andes``: REGCA1's rate
+    limits as ANDES must be given them (andes_rates)."""
     import re
     text = (AC_CASES / "ieee14" / "ieee14.dyr").read_text()
     keep = [r.strip() for r in text.split("/") if re.match(r"\s*\d+\s+'GENROU'", r)
             and int(r.split()[0]) != IBR14_BUS]
     from plant_server.cases.psse_dyr import MODELS
-    gc = " ".join(_dyr_num(REGCA1[n]) for n in MODELS["REGCA1"][1])
+    g = {**REGCA1, **(andes_rates(1.0) if for_andes else {})}      # ieee14's bus-2 MBASE is 100 MVA: z = 1
+    gc = " ".join(_dyr_num(g[n]) for n in MODELS["REGCA1"][1])
     ec = " ".join(_dyr_num(0 if n == "BUSR" else (REECA1["Vref1"] if n == "Vbias" else REECA1[n]))
                   for n in MODELS["REECA1"][1])
     keep += [f"{IBR14_BUS} 'REGCA1' 1 {gc}", f"{IBR14_BUS} 'REECA1' 1 {ec}"]
-    out = folder / "ieee14_ibr.dyr"
+    out = folder / ("ieee14_ibr_andes.dyr" if for_andes else "ieee14_ibr.dyr")
     out.write_text(" /\n".join(keep) + " /\n")
     return out
 
@@ -206,7 +217,7 @@ def run14(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
     AC._quiet_andes()
     AN._restore_angles_too()
     raw = AC_CASES / "ieee14" / "ieee14.raw"
-    ss = andes.load(str(raw), addfile=str(ieee14_dyr(folder)), setup=False, default_config=True, no_output=True,
+    ss = andes.load(str(raw), addfile=str(ieee14_dyr(folder, for_andes=True)), setup=False, default_config=True, no_output=True,
                     config_option=AC.andes_options(h))
     tc = 0.5 + CLEAR14
     ss.add("Fault", dict(idx="F1", bus=FAULT14, tf=0.5, tc=tc, xf=AC.FAULT_XF, rf=0.0))
@@ -228,7 +239,8 @@ def run14(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
     n = int(round(tf / A.GRID_DT))
     t = np.round(np.arange(n + 1) * A.GRID_DT, 10)
     return {"t": t, "buses": buses, "delta": A._to_grid(t_raw, x[:, ss.GENROU.delta.a], t),
-            "P": A._to_grid(t_raw, y[:, ss.REGCA1.Pe.a], t)[:, 0], "Q": A._to_grid(t_raw, y[:, ss.REGCA1.Qe.a], t)[:, 0],
+            "P": A._to_grid(t_raw, y[:, ss.REGCA1.Pe.a], t)[:, 0] if ss.REGCA1.n else None,
+            "Q": A._to_grid(t_raw, y[:, ss.REGCA1.Qe.a], t)[:, 0] if ss.REGCA1.n else None,
             "v_fault_bus_after_clear": float(vb)}
 
 

@@ -178,3 +178,26 @@ def test_dyr_unit_alone_is_an_equilibrium_and_classical_refuses_it(tmp_path):
     from plant_server.classical import Plant
     with pytest.raises(UsageError, match="REGCA1 at bus 2: the classical model has no inverter-based units"):
         Plant(sc.replace(model="classical"), case=load_case_file(str(raw), str(dyr)))
+
+
+def test_against_andes_ieee14_dyr_unit(tmp_path):
+    """tests/data/andes_ieee14_ibr.csv (validation/andes_ibr.py --case ieee14, ANDES 2.0): ieee14.raw, GENROU
+    records (saturated) at buses 1, 3, 6, 8, the bus-2 generator a REGCA1 + REECA1 from the same dyr (ANDES given
+    the rate limits that make its REGCA1 PSS/E's: andes_rates); fault at bus 4, 4-5 opened after 50 ms. Measured:
+    the unit's Q within 2e-4 pu, P within 0.0062 pu (at the clearing instant); the machines' angles within 0.015 deg
+    of each other (relative to their mean) and within 1.2 deg absolute at 5 s: 0.2 % of a common drift of 557 deg
+    (no governors: every rotor accelerates after the trip). The same case without the unit (bus 2 a GENROU):
+    0.005 deg absolute."""
+    import pandas as pd
+    from pathlib import Path
+    raw, dyr = _ieee14_dyr(tmp_path)
+    ref = pd.read_csv(Path(__file__).parents[1] / "data" / "andes_ieee14_ibr.csv", comment="#")
+    t = ref["t_s"].to_numpy()
+    _, r = _run(case=str(raw), dyr=str(dyr), fault_bus=4, trip=[[4, 5, "1"]], clear_s=0.05, tf_s=5.0)
+    mach = [0, 2, 3, 4]                                  # buses 1, 3, 6, 8 (bus 2 is the unit)
+    ours = np.column_stack([np.interp(t, r.t, r.delta[:, k]) for k in mach])
+    dd = np.degrees(ours - ref[[f"delta_{b}" for b in (1, 3, 6, 8)]].to_numpy())
+    assert np.max(np.abs(dd - dd.mean(axis=1, keepdims=True))) < 0.05
+    assert np.max(np.abs(dd)) < 1.5
+    assert np.max(np.abs(np.interp(t, r.t, r.detail["Q_ibr"][:, 1]) - ref["Q_2"])) < 1e-3
+    assert np.max(np.abs(np.interp(t, r.t, r.detail["P_ibr"][:, 1]) - ref["P_2"])) < 0.01
