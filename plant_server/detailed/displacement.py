@@ -2,7 +2,8 @@
 
 A share s_i in [0, 1) of machine i's power-flow dispatch S_g,i (P and Q) becomes an inverter-based unit at the
 same bus (REGCA1 + REECA1 with the default data of renewables.REGCA1 / REECA1, rated s_i times the machine's
-rating; ANDES 2.0's defaults except Lvplsw = 0 and Imax = 1.1, renewables.py says why); the machine keeps (1 - s_i) S_g,i and its rating is scaled by (1 - s_i): inertia and damping
+rating; ANDES 2.0's defaults except Lvplsw = 0 and Imax = 1.1, renewables.py says why); the machine keeps
+(1 - s_i) S_g,i and its rating is scaled by (1 - s_i): inertia and damping
 (system base) times (1 - s_i), reactances (system base) divided by (1 - s_i), governor gain and valve limits times
 (1 - s_i). The network, the power flow, the machine's storage unit and its agent are unchanged (the storage
 limit stays limit_frac of the bus's whole P_m, machine and unit, as without the transform: only the inertia and

@@ -10,6 +10,8 @@ REGCA1 (converter, its current limits), states IB_IP (S0), IB_IQ (S1), IB_VL (S2
     T_g dI_p/dt = I_pcmd - I_p, rate <= Rrpwr, I_p <= LVPL(V_L) (anti-windup)          S0
     T_g dI_q/dt = I_qcmd - I_q, rate <= Iqrmax if Q_0 > 0, >= Iqrmin if Q_0 < 0         S1 (ANDES: K = -1 on
                                                                                         its -I_qcmd convention)
+    (rates on dI/dt in pu/s, as PSS/E; ANDES 2.0's LagAntiWindupRate limits T_g dI/dt instead, a limit T_g times
+    looser: validation/andes_ibr.py gives ANDES rate x T_g so both run the same model)
     T_fltr dV_L/dt = v - V_L                                                             S2
     LVPL(V_L) = 0 below Zerox, (V_L - Zerox) Lvpl1/(Brkpt - Zerox) up to Brkpt, unlimited above (Lvplsw = 1)
     LVG(v)    = 0 below Lvpnt0, (v - Lvpnt0)/(Lvpnt1 - Lvpnt0) up to Lvpnt1, 1 above
@@ -21,7 +23,8 @@ reference, Q priority; other flags are refused), states IB_VF (s0), IB_IQF (s4):
     T_iq dI_QF/dt = Q_0/v_p - I_QF  (0 during a dip),  v_p = max(v, 0.01)               s4
     I_qinj = Kqv db(V_ref0 - V_F) during a dip, else 0  (db: deadband [dbd1, dbd2]; Thld = 0; ANDES 2.0 applies
              no Iqh1/Iql1 limit to it, nor does this)
-    I_qmax = min(VDL1(V_F), Imax) (VDL1: the piecewise-linear Vq-Iq table),  I_pmax = sqrt(max(Imax^2 - I_qcmd^2, 0))
+    I_qmax = min(VDL1(V_F), Imax) (VDL1: the piecewise-linear Vq-Iq table),
+    I_pmax = sqrt(max(Imax^2 - I_qcmd^2, 0))
     I_qcmd = clip(I_QF + I_qinj, -I_qmax, I_qmax),   I_pcmd = clip(P_ord/v_p, 0, I_pmax)
     P_ord = clip(P_0, PMIN, PMAX): with a constant P reference (PFLAG = 0, no external setpoint) the filters pfilt
             and s5 start at P_0 and their input is P_0, so they never move; they are not integrated.

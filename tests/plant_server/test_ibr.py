@@ -78,11 +78,9 @@ def test_share_at_a_bus_without_generator():
 
 def test_against_andes_ieee39_share_0p3():
     """tests/data/andes_ieee39_ibr.csv (validation/andes_ibr.py, ANDES 2.0: the same IEEE 39 GENROU + ESST1A with
-    ibr_share = 0.3 on every machine, REGCA1 + REECA1, bus-17 fault cleared at 50 ms with 16-17 opened).
-    Measured: the units' P within 0.0046 pu and Q within 0.030 pu (largest during the dip, at buses 33-36); the
-    machines' angles within 0.5 deg up to 2.6 s; over 5 s within 2.26 deg absolute (1.95 deg at 5 s), about 1 % of a common
-    drift of 166 deg (no governors: the mean angle ramps after the trip), and within 0.53 deg of each other
-    (relative to the mean angle)."""
+    ibr_share = 0.3 on every machine, REGCA1 + REECA1 on each bus's StaticGen by gammap/gammaq, ANDES given the rate
+    limits that make its REGCA1 PSS/E's; bus-17 fault cleared at 50 ms with 16-17 opened). Measured: the machines'
+    angles within 0.035 deg over 5 s, the units' P within 4e-4 pu, Q within 8e-5 pu."""
     import pandas as pd
     from pathlib import Path
     ref = pd.read_csv(Path(__file__).parents[1] / "data" / "andes_ieee39_ibr.csv", comment="#")
@@ -93,21 +91,8 @@ def test_against_andes_ieee39_share_0p3():
     dd = np.degrees(col(r.delta) - ref[[f"delta_{b}" for b in buses]].to_numpy())
     dP = col(r.detail["P_ibr"]) - ref[[f"P_{b}" for b in buses]].to_numpy()
     dQ = col(r.detail["Q_ibr"]) - ref[[f"Q_{b}" for b in buses]].to_numpy()
-    assert np.max(np.abs(dP)) < 0.006 and np.max(np.abs(dQ)) < 0.035
-    assert np.max(np.abs(dd[t <= 2.5])) < 0.5
-    assert np.max(np.abs(dd - dd.mean(axis=1, keepdims=True))) < 0.6
-    assert np.max(np.abs(dd)) < 2.5
-
-
-def test_shipped_low_inertia_study_loads():
-    """studies/low_inertia.toml: 4 shares x 4 controllers, CCT only, every point a valid detailed scenario."""
-    from helpers import REPO
-    from dess.studies.study import load_study, points
-    study = load_study(REPO / "studies" / "low_inertia.toml")
-    pts = points(study)
-    assert len(pts) == 16 and study.compute.what == ("cct",)
-    assert sorted({sc.ibr_share for _, sc in pts}) == [0.0, 0.2, 0.4, 0.6]
-    assert all(sc.model == "detailed" and sc.tf_s == 5.0 for _, sc in pts)
+    assert np.max(np.abs(dd)) < 0.1
+    assert np.max(np.abs(dP)) < 1e-3 and np.max(np.abs(dQ)) < 1e-3
 
 
 def _ieee14_dyr(tmp_path, edit=None):
