@@ -37,7 +37,8 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
 
 * REGCA1 + REECA1 (ibr branch) on a generator record with no machine record -> that column an inverter-based unit
   alone (renewables.py: currents and powers x M_B/S_b; the machine rows open: x_N = 1e12 pu, no current, rotor
-  frozen; no exciter, PSS or governor). Refused with the record's line: a zero or negative Tg, Tfltr, Trv, Tiq,
+  frozen; no exciter, PSS or governor; the plant counts the column out of service from t = 0: no angle in the
+  criterion or metrics, no storage, its agent told "out"). Refused with the record's line: a zero or negative Tg, Tfltr, Trv, Tiq,
   inverted limits (Zerox/Brkpt, Lvpnt0/Lvpnt1, PMIN/PMAX, dbd1/dbd2, Vdip/Vup, Iqrmin/Iqrmax), Imax <= 0, any
   REECA1 flag not 0, a REGCA1 without REECA1, a REGCA1 beside a machine record. Checked against ANDES 2.0 on
   ieee14 (validation/andes_ibr.py --case ieee14).

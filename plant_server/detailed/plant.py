@@ -145,6 +145,10 @@ class DetailedPlant(PlantBase):
         self.P_m0 = self.aux0[A_PM].copy()
         # storage sized on the bus's whole P_m (machine + its inverter-based unit, displacement.py)
         self._storage_base(self.P_m0 / (1.0 - self.ibr_share))
+        for k in getattr(self, "_ibr_only", []):     # a dyr unit alone: no machine in service in that column
+            self._out.add(k)                          # (angle criterion, metrics, storage 0, agents told "out")
+            self._gen_out_s[k] = 0.0
+        self.limit = self._limit_now()
         self.h_max = min(sc.dt_max_s, DT_MAX)
         rows = self._history_rows(self.h_max)
         self._t = np.zeros(rows)

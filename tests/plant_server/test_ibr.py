@@ -160,6 +160,11 @@ def test_dyr_unit_alone_is_an_equilibrium_and_classical_refuses_it(tmp_path):
     assert p.init_residual < 1e-10 and np.max(np.abs(r.delta[-1] - r.delta[0])) < 1e-9
     assert np.isclose(r.detail["P_ibr"][-1, 1], p.pf.S_gen.real[1]) and np.all(r.detail["P_ibr"][-1, [0, 2, 3, 4]] == 0)
     assert r.P_e[-1, 1] == 0.0
+    # the unit's column has no machine: out of service from t = 0 for the angle criterion, metrics and storage
+    assert r.gen_out_s[1] == 0.0 and r.limit_pu[1] == 0.0 and np.all(r.limit_pu[[0, 2, 3, 4]] > 0)
+    _, rf = _run(case=str(raw), dyr=str(dyr), fault_bus=4, trip=[[4, 5, "1"]], clear_s=0.05, tf_s=2.0)
+    d = rf.delta[:, [0, 2, 3, 4]]
+    assert np.isclose(rf.summary()["max_angle_spread_deg"], np.degrees(np.max(d.max(1) - d.min(1))))
     from plant_server.classical import Plant
     with pytest.raises(UsageError, match="REGCA1 at bus 2: the classical model has no inverter-based units"):
         Plant(sc.replace(model="classical"), case=load_case_file(str(raw), str(dyr)))
