@@ -49,6 +49,14 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   K2, K4, K6, K8 (dropped, as ANDES does without a second machine). Refused with the record's line: T3 <= 0, a
   negative time constant, UO < UC, PMAX < PMIN, K1..K8 summing to 0.
 
+* REGCA1 + REECA1 (ibr branch) on a generator record with no machine record -> that column an inverter-based unit
+  alone (renewables.py: currents and powers x M_B/S_b; the machine rows open: x_N = 1e12 pu, no current, rotor
+  frozen; no exciter, PSS or governor; the plant counts the column out of service from t = 0: no angle in the
+  criterion or metrics, no storage, its agent told "out"). Refused with the record's line: a zero or negative Tg, Tfltr, Trv, Tiq,
+  inverted limits (Zerox/Brkpt, Lvpnt0/Lvpnt1, PMIN/PMAX, dbd1/dbd2, Vdip/Vup, Iqrmin/Iqrmax), Imax <= 0, any
+  REECA1 flag not 0, a REGCA1 without REECA1, a REGCA1 beside a machine record. Checked against ANDES 2.0 on
+  ieee14 (validation/andes_ibr.py --case ieee14).
+
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
 tables are never used); ``pss`` none (default) = the file's stabiliser records unused, pss1a = the file's
@@ -67,6 +75,7 @@ from dess.config.errors import UsageError
 from plant_server.detailed import layout as L
 from plant_server.detailed.exciters import quad_saturation
 from plant_server.detailed.pss import fill_pss_params
+from plant_server.detailed.renewables import fill_from_records
 
 BIG = 1e9        # "no limit"
 
@@ -132,10 +141,20 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
     else:
         fill_pss_params(P, "none")
+    ibr_only: list[int] = []
     for k, key in enumerate(case.gen_ids):
         rec = dyn.get(key, {})
         z = sb / mb[k]
         m = rec.get("machine")
+        if "converter" in rec:                   # a REGCA1 + REECA1 unit on this generator record (ibr branch)
+            if m is not None:
+                raise UsageError(f"{dyr_name}:{rec['converter']['line']}: REGCA1 on {_name(key)}, which has a "
+                                 f"{m['model']} record too: one generator record is one machine or one unit")
+            fill_from_records(P, k, {**rec, "_bus": key[0]}, mb[k] / sb, dyr_name)
+            ibr_only.append(k)
+            used["machine"]["REGCA1 + REECA1"] += 1
+            runs[k].append("REGCA1 + REECA1")
+            continue
         if m is None:
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
@@ -192,7 +211,7 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     if sc.exciter == "dc1a":
         out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
                    "(--exciter none removes them)")
-    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped}, out
+    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped, "ibr_only": ibr_only}, out
 
 
 def summary_lines(gen_ids, runs, dropped, dyr_name: str) -> list[str]:
