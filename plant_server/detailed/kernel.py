@@ -16,7 +16,7 @@ from plant_server.detailed.governor import governor_pm, project_governor
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, DW, NA, P_PSSIN, P_PSSZ
 from plant_server.detailed.machines import machine_derivs, network_solve
 from plant_server.detailed.renewables import ibr_derivs, ibr_out, project_ibr      # ibr branch
-from plant_server.detailed.layout import A_PI, A_QI, IBR_NONE, P_IBR               # ibr branch
+from plant_server.detailed.layout import A_PI, A_QI, A_VT, IBR_NONE, P_IBR         # ibr branch
 from plant_server.detailed.pss import pss_output_and_derivs
 
 
