@@ -199,7 +199,11 @@ def client_config(role: str, password: str, connect, tls_dir: Path | None = None
 
 # per-identity limits at the hub (each key below is put by one identity only, by the ACL, and
 # Zenoh's interceptors act per incoming key): what one authorised client can make the hub pass on
-RATE_HZ = 1000.0                 # puts/s on each of its keys (lockstep: above any step rate here)
+# puts/s on each of its keys in lockstep. Zenoh's downsampling drops a put that follows the last
+# one forwarded by less than 1/RATE_HZ, and two setpoints of one agent can be closer than the mean
+# step: at 1000 Hz a 4-agent Kundur lockstep run (619 steps/s) lost 5-11 setpoints, each a 1-s
+# deadline miss. 5000 Hz (0.2 ms) is below any step this machine's bare Zenoh loop reaches (0.75 ms).
+RATE_HZ = 5000.0
 LINKS_RATE_HZ = 50.0             # link-change requests/s (dess links set)
 SIZE_LIMIT = 64 * 1024 + 4096    # bytes: wire.MAX_PAYLOAD and room for the message's framing
 
