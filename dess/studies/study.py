@@ -133,6 +133,8 @@ def parse_study(d: dict, name: str = "study") -> Study:
     axes = {}
     for k, vals in axes_d.items():
         if k.startswith("events.") and isinstance(vals, list) and vals:
+            if k.count(".") == 2:
+                field_path(base, k)          # events.N.KEY / events.NAME.KEY: the base has that event
             axes[k] = [_event_axis_value(k, v, f"study {name} axis {k}") for v in vals]
             continue
         if k not in PARAMS and not _storage_key(k):
