@@ -16,6 +16,7 @@ LAYERS = [
     ("domain", ("plant_server", "agents", "topology")),
     ("log", ("dess.log",)),
     ("studies", ("dess.studies",)),
+    ("apps", ("dess.apps",)),                        # process applications: launcher, hubs, clients
     ("commands", ("dess.commands", "dess.cli")),
 ]
 RANK = {name: n for n, (name, _) in enumerate(LAYERS)}
@@ -117,6 +118,18 @@ def test_the_scan_sees_imports_inside_functions():
     # dess.cli imports its command modules lazily, inside functions, by name; the commands
     # import the studies inside their handlers
     assert any(d.startswith("dess.studies") for d in g["dess.commands.physics"])
+
+
+def test_process_applications_are_their_own_layer():
+    # the launcher, the conformance hub, the router and the links client are apps, not studies
+    # or commands; the commands that start them only call them
+    g = _graph()
+    assert layer_of("dess.apps.run") == "apps" and RANK["studies"] < RANK["apps"] < RANK["commands"]
+    assert {"dess.apps.run", "dess.apps.router"} <= g["dess.commands.runtime"]
+    assert "dess.apps.links" in g["dess.commands.links"]
+    assert "dess.apps.agent_check" in g["dess.commands.agent_check"]
+    assert not any(m.startswith("dess.studies.") and m.rpartition(".")[2] in
+                   ("run", "run_faults", "agent_check") for m in g)
 
 
 def test_no_module_over_about_500_lines():

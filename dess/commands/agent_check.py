@@ -1,5 +1,5 @@
 """For people writing agents in other languages: ``dess agent-check`` (a plant for one external
-agent, and a report of what it does wrong; :mod:`dess.studies.agent_check`) and ``dess schemas``
+agent, and a report of what it does wrong; :mod:`dess.apps.agent_check`) and ``dess schemas``
 (the wire's JSON Schema files; :mod:`dess.runtime.schemas`). The protocol: docs/protocol.md."""
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def _check_handler(args) -> int:
     from dess.config.files import to_json
     from agents.plugins import check_gain_flags
     from dess.config.scenario import flags_given, scenario_from_args
-    from dess.studies.agent_check import CheckOptions, check_agent, format_report
+    from dess.apps.agent_check import CheckOptions, check_agent, format_report
     i = agent_id_text(args.id)                # checked against the case's agents by check_agent
     sc = scenario_from_args(args)
     check_gain_flags(sc, flags_given(args))     # --k-cp for a law without k_cp: as --param k_cp is

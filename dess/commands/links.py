@@ -21,10 +21,8 @@ distribution, an unreachable endpoint): one line, exit 2.
 """
 from __future__ import annotations
 
-import collections
 import json
 import math
-import secrets
 import sys
 import time
 from pathlib import Path
@@ -83,36 +81,6 @@ def build_changes(args, graph) -> list:
     return [change_from_dict(d, graph, src="dess links set")]
 
 
-class _Inbox:
-    """Samples of one subscriber; the callback only queues (bounded: the oldest go first, so
-    a flood on one key never blocks the session)."""
-
-    def __init__(self, session, key):
-        import zenoh
-        self.q = collections.deque(maxlen=4096)
-        self.sub = session.declare_subscriber(
-            key, zenoh.handlers.Callback(self.q.append, indirect=False))
-
-    def try_recv(self):
-        try:
-            return self.q.popleft()
-        except IndexError:
-            return None
-
-
-def _recv(inbox, until: float, want):
-    """The first queued sample for which want(sample) is not None, waiting until ``until``."""
-    while time.monotonic() < until:
-        smp = inbox.try_recv()
-        if smp is None:
-            time.sleep(0.002)
-            continue
-        r = want(smp)
-        if r is not None:
-            return r
-    return None
-
-
 def cmd_links_set(args) -> int:
     from dess.runtime import wire
     from dess.config.files import to_json
@@ -139,60 +107,13 @@ def cmd_links_set(args) -> int:
     if not transport.connect:
         raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --access FILE "
                          "(the run's access/links.json5): the run's hub")
-    session = transport.open()
-    run = args.run
-    rid = secrets.token_hex(6)
+    from dess.apps.links import request
+    from dess.runtime.process import RuntimeFailure
     try:
-        sub_links = _Inbox(session, wire.links_key(run, "confirmed"))
-        sub_status = _Inbox(session, wire.status_key(run))
-        pub = session.declare_publisher(wire.links_key(run))
-        until = time.monotonic() + args.timeout
-        k, t = 0, 0.0
-        if args.at is None:
-            def status(smp):
-                try:
-                    return wire.decode("status", smp.payload.to_bytes(), run=run)
-                except wire.WireError:
-                    return None
-            st = _recv(sub_status, until, status)
-            if st is None:
-                return _fail(f"no status from the plant of run {run} within {args.timeout:g} s "
-                             f"(is it running, with this --run and --connect?)")
-            while (nxt := sub_status.try_recv()) is not None:      # the newest one
-                st = status(nxt) or st
-            if st["done"]:
-                return _fail(f"run {run} has finished (step {st['k']})")
-            k, t = st["k"], st["t"]
-            if st.get("mode", "lockstep") != "realtime":
-                from dess.config.scenario import Scenario
-                Ts = t / k if k > 0 else Scenario().Ts_s
-                from dataclasses import replace
-                changes = [replace(c, at_s=(k + 2) * Ts) for c in changes]
-        msg = {"run": run, "k": int(k), "t": float(t), "origin": "cli", "id": rid,
-               "changes": [c.to_dict() for c in changes]}
-        payload = wire.encode("links", msg)
-
-        def confirmation(smp):
-            try:
-                m = wire.decode("links", smp.payload.to_bytes(), run=run)
-            except wire.WireError:
-                return None
-            return m if m.get("origin") == "plant" and m.get("id") == rid else None
-        # sent again until the plant confirms (it takes a request id once): a request that
-        # goes out before the plant subscribed is not lost
-        conf = None
-        while conf is None and time.monotonic() < until:
-            if pub.matching_status.matching:
-                pub.put(payload)
-            conf = _recv(sub_links, min(until, time.monotonic() + RESEND_S), confirmation)
-        if conf is None:
-            return _fail(f"no plant of run {run} confirmed the change within {args.timeout:g} s "
-                         f"(run over, or not running?)")
-    finally:
-        try:
-            session.close()
-        except Exception:
-            pass
+        conf, changes = request(args.run, changes, transport, args.timeout, shift=args.at is None)
+    except RuntimeFailure as e:
+        return _fail(str(e))
+    run = args.run
     if args.json:
         sys.stdout.write(to_json(conf, indent=2, sort_keys=True) + "\n")
     else:
@@ -207,9 +128,6 @@ def cmd_links_set(args) -> int:
                                 if n < len(asked) and asked[n] is not None
                                 and c.get("at_s", 0.0) > asked[n] + 1e-9 else "") + "\n")
     return 0
-
-
-RESEND_S = 0.25
 
 
 def _fail(msg: str) -> int:

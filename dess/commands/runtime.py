@@ -102,7 +102,7 @@ NO_ACL_COUNT_HELP = "do not count the hub's ACL drops and refused sessions"
 
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
-    from dess.studies.run import LaunchOptions, launch
+    from dess.apps.run import LaunchOptions, launch
     return launch(LaunchOptions(
         scenario=scenario_from_cli(args), run=args.run, logs=args.logs, port=args.port,
         realtime=args.realtime, speed=args.speed, deadline_ms=args.deadline_ms,
@@ -210,58 +210,18 @@ def _agent_handler(args) -> int:
 
 
 def _router_handler(args) -> int:
-    import time
-    from dess.runtime.process import StopFlag, check_ready_file, write_ready_file
-    from dess.runtime.transport import DEFAULT_PORT, open_session
+    from dess.apps.router import serve
+    from dess.runtime.process import check_ready_file
+    from dess.runtime.transport import DEFAULT_PORT, TransportOptions
     check_ready_file(args.ready_file)
-    from dess.runtime.transport import TransportOptions
     t = _transport(args, need=False, what="dess router")
     if not t.listen:            # loopback only unless told otherwise
         t = TransportOptions(connect=t.connect, listen=[f"tcp/127.0.0.1:{DEFAULT_PORT}"],
                              mode=t.mode, timeout_s=t.timeout_s, access=t.access,
                              insecure=t.insecure)
     t.require_security("dess router")
-    connect, listen = list(t.connect), list(t.listen)
-    t0 = time.monotonic()
-    stop = StopFlag()
-    denials = None
-    if t.access:                               # one line per refused client, who and why
-        from dess.runtime.hub_log import Refusals
-        Refusals().start(init_log=args.no_acl_count)
-    if not args.no_acl_count and t.access:
-        from dess.runtime.acl_log import AclDenials
-        denials = AclDenials().start()         # before the session opens
-    session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
-    qbl = None
-    try:
-        sec = t.security
-        from dess.runtime.access import hub_security_key, hub_security_reply
-        qbl = session.declare_queryable(     # what it enforces and has refused, any run
-            hub_security_key("*"), lambda q: hub_security_reply(
-                q, {**sec, **({"denials": denials.summary()} if denials is not None else {})}))
-        how = ("WITHOUT authentication (--insecure)" if sec["insecure"] else
-               f"authentication {'on' if sec['dictionary'] else 'OFF'}, access control "
-               f"{'on' if sec['acl'] else 'OFF'}")
-        sys.stderr.write(f"dess router: listening on {', '.join(listen)}"
-                         + (f", connected to {', '.join(connect)}" if connect else "")
-                         + f"; {how}\n")
-        sys.stderr.flush()
-        if args.ready_file:
-            import os
-            write_ready_file(args.ready_file, {"pid": os.getpid(), "listen": listen,
-                                               "security": sec})
-        while not stop:
-            stop.event.wait(0.5)
-            if args.duration and time.monotonic() - t0 > args.duration:
-                break
-    finally:
-        stop.restore()
-        session.close()
-        if denials is not None:                 # what the ACL dropped, per identity
-            import json
-            time.sleep(0.2)                     # the reader thread's last lines
-            sys.stderr.write(f"dess router: ACL drops {json.dumps(denials.summary())}\n")
-    return 0
+    return serve(t, ready_file=args.ready_file, count_acl=not args.no_acl_count,
+                 duration_s=args.duration)
 
 
 def register(subparsers) -> None:

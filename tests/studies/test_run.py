@@ -366,7 +366,7 @@ def test_plant_hub_start_failures(tmp_path, monkeypatch):
     free-port pick and the plant's bind is retried on another port."""
     from dess.config.errors import UsageError
     from dess.runtime.supervisor import Supervisor
-    from dess.studies.run import PlantStartError, _start_plant_hub
+    from dess.apps.run import PlantStartError, _start_plant_hub
     sup = Supervisor(tmp_path)
     with pytest.raises(UsageError, match="cannot read scenario|No such file|not found"):
         _start_plant_hub(sup, ["plant", str(tmp_path / "missing.toml"), "--run", "h1"], None)

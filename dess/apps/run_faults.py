@@ -1,4 +1,4 @@
-"""The fault handling of ``dess run`` (:mod:`dess.studies.run`): the recorder restarted when
+"""The fault handling of ``dess run`` (:mod:`dess.apps.run`): the recorder restarted when
 it dies or stays stopped (:class:`RecorderWatch`: the segment it left open rebuilt, the gap
 recorded in the log and the summary), a plant or recorder frozen by SIGSTOP found and killed
 (:func:`stopped_for`), the summary's log part over every segment and every recorder

@@ -35,7 +35,7 @@ from dess.config.files import atomic_write_json, to_json
 from dess.runtime import intake, wire
 from dess.runtime.process import DISK_FULL, StopFlag, is_disk_full
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
-from dess.studies.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
+from dess.apps.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
                                      RECORDER_STOPPED_S, RecorderWatch, failure_summary,
                                      log_coverage, log_part, recorder_args, stopped_for)
 
@@ -404,7 +404,7 @@ JOIN_S_PER_STEP = 0.004         # the launcher's wait for the recorder's join, p
 
 def _saw_done(rec: Child) -> bool:
     """The recorder's counts line says it stopped at the plant's final status."""
-    from dess.studies.run_faults import _recorder_counts
+    from dess.apps.run_faults import _recorder_counts
     return (_recorder_counts(rec) or {}).get("stopped") == "done"
 
 
