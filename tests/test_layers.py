@@ -135,3 +135,16 @@ def test_process_applications_are_their_own_layer():
 def test_no_module_over_about_500_lines():
     big = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 550}
     assert not big, big
+
+
+def test_topology_takes_data_not_the_plants_private_names():
+    # topology.for_case derives its graphs from the Kron |B| it is given (or builds it with the
+    # network's public classes): no `from plant_server... import _name`
+    bad = []
+    for m, p in modules().items():
+        if not m.startswith("topology"):
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and not (node.module or "").startswith("topology"):
+                bad += [f"{m}: {node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+    assert not bad, bad

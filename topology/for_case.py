@@ -24,16 +24,17 @@ PUBLISHED_CASE = "ieee39"           # the case the files paper*.toml were derive
 
 def kron_abs_b(case):
     """|B| of the case's network Kron-reduced to its generator terminal buses (pre-fault, the
-    case's power flow), machine order."""
+    case's power flow), machine order: the data :func:`derived_graph` takes."""
     import numpy as np
-    from plant_server.plant import _shared_network
-    _case, _pf, net = _shared_network(case)
+    from plant_server.network import Network
+    from plant_server.powerflow import solve_power_flow
+    net = Network(case, solve_power_flow(case))
     return np.abs(net.kron_terminal().imag)
 
 
-def derived_graph(name: str, case, case_name: str = "") -> Graph:
-    """``paper`` / ``paper-connected`` derived from ``case``'s Kron reduction."""
-    B = kron_abs_b(case)
+def derived_graph(name: str, B, case_name: str = "") -> Graph:
+    """``paper`` / ``paper-connected`` derived from ``B``, the |B_ij| of a case's Kron-reduced
+    susceptance (:func:`kron_abs_b`)."""
     g = derive_strongest(B, k=2)
     what = f" for case {case_name}" if case_name else ""
     if name == "paper":
@@ -72,5 +73,5 @@ def graph_for(sc, case=None) -> Graph:
     n = case.n_gen
     topo = str(sc.topology)
     if topo in DERIVED and getattr(sc, "case", PUBLISHED_CASE) != PUBLISHED_CASE:
-        return derived_graph(topo, case, Path(str(sc.case)).name)
+        return derived_graph(topo, kron_abs_b(case), Path(str(sc.case)).name)
     return load_graph(topo, n)      # a file, a generated one, IEEE 39's published paper*.toml

@@ -30,7 +30,7 @@ def test_ieee39_paper_derived_equals_the_published_file():
     """The general derivation, run on IEEE 39, gives exactly topology/paper*.toml."""
     case = case_for(Scenario())
     for name in ("paper", "paper-connected"):
-        assert derived_graph(name, case).links == load_graph(name).links, name
+        assert derived_graph(name, kron_abs_b(case)).links == load_graph(name).links, name
         assert graph_for(Scenario(topology=name)).links == load_graph(name).links
 
 
