@@ -1,1 +1,3 @@
-"""Communication graphs between the ten agents, as data files, and graph utilities."""
+"""Communication graphs between a case's agents (one per generator): the published IEEE 39
+files, generated ones for any N, and those derived from a case's Kron reduction (``for_case``);
+graph utilities (``graph``)."""

@@ -1,7 +1,7 @@
 """Distributed runtime subcommands: ``run``, ``plant``, ``agent``, ``router``.
 
-``dess run`` is the one-command form (plant - also the run's Zenoh hub -, ten agents and the
-recorder as OS processes); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g.
+``dess run`` is the one-command form (plant - also the run's Zenoh hub -, one agent per
+generator and the recorder as OS processes; :mod:`dess.apps.run`); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g.
 on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` as the hub).
 """
 from __future__ import annotations

@@ -34,10 +34,7 @@ def versions_metadata() -> dict[str, str]:
         zenoh_version = version("eclipse-zenoh")
     except Exception:           # not installed (writing an MCAP file alone does not need it)
         zenoh_version = ""
-    try:
-        from mcap import __version__ as mcap_version  # type: ignore[attr-defined]
-    except Exception:
-        from mcap.writer import __version__ as mcap_version
+    from mcap import __version__ as mcap_version    # mcap >= 1.6 (pyproject) has it
     return {
         "dess": dess_version,
         "zenoh": zenoh_version,
