@@ -64,33 +64,6 @@ def _rerun(topic: str, payload: bytes, old: str, new: str) -> tuple[str, bytes]:
     return topic, payload
 
 
-class _Progress:
-    def __init__(self, n: int, enabled: bool, stream=None):
-        self.n, self.enabled = n, enabled
-        self.stream = stream or sys.stderr
-        self.tty = enabled and self.stream.isatty()
-        self.t_last = 0.0
-        self.last_frac = 0.0
-        self.last_done = -1
-
-    def update(self, done: int, sim_s: float, final: bool = False):
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        frac = done / max(1, self.n)
-        line = f"dess replay: {done}/{self.n} messages  t={sim_s:7.3f} s"
-        if self.tty:
-            if final or now - self.t_last > 0.1:
-                self.stream.write("\r\033[K" + line + ("\n" if final else ""))
-                self.stream.flush()
-                self.t_last = now
-        elif (final and self.last_done != done) or frac - self.last_frac >= 0.25:
-            self.stream.write(line + "\n")
-            self.stream.flush()
-            self.last_frac = frac
-            self.last_done = done
-
-
 def publish(log: LogData, session, *, rate: float = 1.0, as_fast: bool = False,
             clock: str = "log", topics=None, start_s=None, end_s=None, as_run: str | None = None,
             wait_subscribers_s: float = 0.0, stop=None, progress: bool = True) -> dict:
@@ -132,7 +105,8 @@ def publish(log: LogData, session, *, rate: float = 1.0, as_fast: bool = False,
             if not matched and progress:
                 sys.stderr.write(f"dess replay: warning: no subscriber after "
                                  f"{wait_subscribers_s:g} s; publishing anyway\n")
-        prog = _Progress(len(msgs), progress)
+        from dess.runtime.progress import Progress
+        prog = Progress("dess replay", total=len(msgs), enabled=progress)
         t_first = msgs[0][1] / 1e9 if clock == "log" else msgs[0][2]
         wall0 = time.monotonic()
         target = 0.0
@@ -158,8 +132,9 @@ def publish(log: LogData, session, *, rate: float = 1.0, as_fast: bool = False,
                 _t, payload = _rerun(topic, payload, old_run, as_run)
             pubs[topic].put(payload)
             n += 1
-            prog.update(n, sim_s)
-        prog.update(n, msgs[n - 1][2] if n else 0.0, final=True)
+            prog.update(n, f"messages  t={sim_s:7.3f} s")
+        prog.update(n, f"messages  t={msgs[n - 1][2] if n else 0.0:7.3f} s")
+        prog.close()
         wall = time.monotonic() - wall0
         time.sleep(0.05)             # let the last batches leave before the session closes
     finally:

@@ -468,6 +468,8 @@ def test_replay_publishes_on_zenoh(synth, capsys):
         rc, out, err = _cli(capsys, "replay", src, "--max", "--connect", ep)
         assert rc == 0, err
         assert f"published {orig.count()} of {orig.count()} messages on 21 topics" in out
+        # progress on the one dess.runtime.progress line: its last state, whole, at the end
+        assert err.splitlines()[-1].startswith(f"dess replay: {orig.count()}/{orig.count()}  messages")
         got = []
         t_end = time.monotonic() + 3.0
         while len(got) < orig.count() and time.monotonic() < t_end:
