@@ -90,3 +90,16 @@ def sigkill_after(script: str, arg, seconds: float) -> int:
         if proc.poll() is None:
             proc.kill()
     return kill_ns
+
+
+def cli(capsys, *argv) -> tuple[int, str, str]:
+    """``dess ARGV`` in this process (``dess.cli.main``): (exit code, stdout, stderr). About 12
+    times faster than a child interpreter, for usage errors and other quick commands."""
+    from dess.cli import main
+    capsys.readouterr()
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:                 # argparse's own errors (one line, exit 2)
+        rc = e.code
+    out, err = capsys.readouterr()
+    return rc, out, err

@@ -87,9 +87,8 @@ def cmd_links_set(args) -> int:
     from dess.runtime.transport import TransportOptions
 
     wire.run_id_arg(args.run)
-    for opt, v in (("timeout", args.timeout), ("connect-timeout", args.connect_timeout)):
-        if not (math.isfinite(v) and v > 0):
-            raise UsageError(f"--{opt} must be > 0 s, got {v!r}")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise UsageError(f"--timeout must be > 0 s, got {args.timeout!r}")
     graph = _graph(args)
     changes = build_changes(args, graph)
     access = args.access
@@ -102,7 +101,8 @@ def cmd_links_set(args) -> int:
             time.sleep(0.05)
         if mine.is_file():
             access = str(mine)
-    transport = TransportOptions(connect=args.connect or (), mode="client",
+    from dess.runtime.transport import endpoints_from_args
+    transport = TransportOptions(connect=endpoints_from_args(args)[0], mode="client",
                                  timeout_s=args.connect_timeout, access=access)
     if not transport.connect:
         raise UsageError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --access FILE "
@@ -164,12 +164,9 @@ def register(subparsers) -> None:
                    help="simulated time from which it applies (default: lockstep two steps "
                         "after the plant's current one; real time the next step)")
     s.add_argument("--run", required=True, metavar="RUN_ID", help="the run's id")
-    s.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="the run's Zenoh hub, e.g. tcp/127.0.0.1:7447")
-    s.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
-                   help="fail if the endpoint is unreachable after S s (default 3)")
-    from dess.runtime.transport import add_access_arguments
-    add_access_arguments(s)         # default: <logs>/<run>/access/links.json5 if it exists
+    from dess.runtime.transport import add_zenoh_arguments
+    # the run's hub; --access default: <logs>/<run>/access/links.json5 if it exists
+    add_zenoh_arguments(s, default_connect=None, listen=False)
     s.add_argument("--topology", default=None, metavar="NAME|FILE",
                    help="graph to check LINK against (default: the run's scenario.json under "
                         "--logs, else paper)")

@@ -208,8 +208,6 @@ def _replay(args) -> int:
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
         connect = []                    # listening only: no default --connect
-    if not args.connect_timeout > 0:
-        raise UsageError("--connect-timeout must be > 0")
     t = TransportOptions(connect=connect, listen=listen, timeout_s=args.connect_timeout,
                          mode=None if args.access else default_mode(connect, listen, "peer"),
                          access=args.access, insecure=args.insecure)

@@ -50,25 +50,18 @@ def _add_run_id(p, required=True):
 
 
 def _add_zenoh(p, default_listen=None):
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)"
-                        + (f"; default {default_listen}" if default_listen else ""))
-    p.add_argument("--mode", choices=("client", "peer", "router"), default=None,
-                   help="Zenoh session mode (default: client when only connecting, else "
-                        "router)")
-    p.add_argument("--connect-timeout", type=positive_float("connect-timeout"), default=3.0,
-                   metavar="S", help="fail if an endpoint is unreachable after S s (default 3)")
-    from dess.runtime.transport import add_access_arguments
-    add_access_arguments(p)
+    from dess.runtime.transport import add_zenoh_arguments
+    add_zenoh_arguments(p, default_connect=None, default_listen=default_listen, mode=True)
 
 
 def _transport(args, need=True, what="this process"):
     """The TransportOptions of ``--connect`` / ``--listen`` / ``--mode`` / ``--connect-timeout``
     / ``--access`` / ``--insecure``; a listening process without --access needs --insecure."""
-    from dess.runtime.transport import TransportOptions
-    t = TransportOptions(connect=args.connect or (), listen=args.listen or (),
+    from dess.runtime.transport import TransportOptions, endpoints_from_args
+    connect, listen = endpoints_from_args(args)
+    if not args.listen:
+        listen = []                     # dess router applies its loopback default itself
+    t = TransportOptions(connect=connect, listen=listen,
                          mode=args.mode, timeout_s=args.connect_timeout,
                          access=args.access, insecure=args.insecure)
     if need and not t.connect and not t.listen:

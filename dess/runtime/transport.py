@@ -231,15 +231,25 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
 
 
 def add_zenoh_arguments(parser, *, default_connect: str | None = DEFAULT_ENDPOINT,
-                        default_listen: str | None = None) -> None:
-    """``--connect`` / ``--listen`` (repeatable, comma-separated) and ``--connect-timeout``."""
+                        default_listen: str | None = None, listen: bool = True,
+                        mode: bool = False) -> None:
+    """The transport options of every process command, declared once: ``--connect`` (and
+    ``--listen`` unless ``listen`` is False; repeatable, comma-separated), ``--mode`` if
+    ``mode``, ``--connect-timeout`` (> 0 s) and ``--access`` / ``--insecure``."""
+    from dess.config.numbers import positive_float
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                         help="Zenoh endpoint to connect to, e.g. tcp/HOST:PORT "
                              f"(repeatable; default {default_connect or 'none'})")
-    parser.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
-                             f"(repeatable; default {default_listen or 'none'})")
-    parser.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
+    if listen:
+        parser.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                            help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
+                                 f"(repeatable; default {default_listen or 'none'})")
+    if mode:
+        parser.add_argument("--mode", choices=MODES, default=None,
+                            help="Zenoh session mode (default: client when only connecting, "
+                                 "else router)")
+    parser.add_argument("--connect-timeout", type=positive_float("connect-timeout"), default=3.0,
+                        metavar="S",
                         help="give up on an unreachable endpoint after S seconds (default 3)")
     add_access_arguments(parser)
     parser.set_defaults(_default_connect=default_connect, _default_listen=default_listen)
@@ -263,7 +273,8 @@ def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     connect = args.connect if args.connect is not None else (
         [args._default_connect] if getattr(args, "_default_connect", None)
         and not getattr(args, "access", None) else [])
-    listen = args.listen if args.listen is not None else (
+    listen = getattr(args, "listen", None)
+    listen = listen if listen is not None else (
         [args._default_listen] if getattr(args, "_default_listen", None) else [])
     return _endpoints(connect, "connect"), _endpoints(listen, "listen")
 
