@@ -12,7 +12,7 @@ yaml = pytest.importorskip("yaml")
 
 from dess.cli import build_parser
 
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO
 
 
 @pytest.fixture(scope="module")

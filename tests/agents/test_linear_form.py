@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ from dess.cli import main
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario, add_scenario_arguments, load_scenario, scenario_from_args
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 
 
 @pytest.fixture(autouse=True)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from agents.core import AgentCore
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario, add_scenario_arguments, load_scenario, scenario_from_args
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 EXAMPLES = REPO / "examples" / "controllers"
 DATA = REPO / "tests" / "data" / "plugins"
 

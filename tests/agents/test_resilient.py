@@ -3,7 +3,6 @@ should, its declared linear form is the finite-difference linearisation of its s
 rides out a lying neighbour that the cooperative law follows."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from agents.linear import step_markov
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 SPEC = "resilient:WMSRConsensus"
 
 

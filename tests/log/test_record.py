@@ -17,9 +17,8 @@ from dess.config.errors import UsageError
 from dess.log.reader import decoded, read_log
 from dess.log.writer import McapRecorder, publish_time_ns
 from dess.runtime.transport import free_port
-from helpers import sigkill_after, subprocess_env
+from helpers import REPO, sigkill_after, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 RUN = "rec1"
 
 

@@ -18,9 +18,7 @@ from dess.runtime import wire
 from dess.cli import main
 from dess.log.reader import read_log
 from dess.log.writer import McapRecorder, publish_time_ns
-from helpers import subprocess_env
-
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO, subprocess_env
 
 
 def _cli(capsys, *argv):

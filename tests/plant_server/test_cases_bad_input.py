@@ -8,7 +8,7 @@ import pytest
 
 import andes
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 KUNDUR = Path(andes.__file__).parent / "cases" / "kundur"
 
 

@@ -5,15 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import jsonschema
 import pytest
 
 from dess.runtime import schemas, wire
-from helpers import subprocess_env
+from helpers import REPO, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 SCHEMAS = REPO / "schemas"
 
 

@@ -3,7 +3,6 @@ event tables, labelled by their name; ``events.NAME.KEY``: one key), every point
 work starts, bad axes one line."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 
@@ -11,7 +10,7 @@ from agents import plugins
 from dess.config.errors import UsageError
 from dess.studies.study import load_study, parse_study, points
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 
 
 @pytest.fixture(autouse=True)

@@ -10,7 +10,6 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import jsonschema
 import msgpack
@@ -22,9 +21,8 @@ from dess.log.reader import read_log
 from dess.runtime import wire
 from dess.runtime.transport import free_port
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
+from helpers import REPO, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 MINIMAL = REPO / "examples" / "agents" / "minimal_agent.py"
 BROKEN = REPO / "tests" / "data" / "broken_agent.py"
 

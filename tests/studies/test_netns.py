@@ -31,9 +31,8 @@ from dess.studies.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns_util as nu  # noqa: E402
-from helpers import subprocess_env
+from helpers import REPO, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 HUB = f"tcp/{nu.HUB_IP}:7447"
 IDS = list(range(1, 11))
 pytestmark = pytest.mark.xdist_group("netns")     # one lab at a time, on one worker

@@ -9,16 +9,14 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dess.config.scenario import Scenario
 from dess.log.reader import read_log
-from helpers import subprocess_env
+from helpers import REPO, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 PLUGIN_PATH = os.pathsep.join([str(REPO / "examples" / "controllers"), str(REPO / "tests" / "data" / "plugins")])
 
 

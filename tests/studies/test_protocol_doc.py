@@ -8,11 +8,8 @@ import shutil
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-from helpers import subprocess_env
-
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO, subprocess_env
 
 
 def _doc_lines() -> tuple[str, str]:

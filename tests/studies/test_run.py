@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -21,9 +20,8 @@ from dess.log.reader import decoded, read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import DessProcess, subprocess_env
+from helpers import REPO, DessProcess, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
 
 

@@ -8,7 +8,6 @@ import json
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -19,9 +18,8 @@ from dess.log.reader import read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import subprocess_env
+from helpers import REPO, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 
 LINKS = """
 seed = {seed}
