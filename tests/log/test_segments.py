@@ -17,7 +17,7 @@ from dess.log.reader import read_log
 from dess.log.recover import recover
 from dess.log.segments import join_segments
 from dess.log.writer import McapRecorder, SegmentedRecorder, segment_files
-from helpers import sigkill_after, subprocess_env
+from helpers import cli, sigkill_after, subprocess_env
 
 
 def _default_read(path) -> list[int]:
@@ -145,7 +145,7 @@ def test_recover_any_truncation(tmp_path):
     assert len(set(counts)) > 15                                  # cuts in many chunks
 
 
-def test_cli_recover_one_line(tmp_path):
+def test_cli_recover_one_line(tmp_path, capsys, monkeypatch):
     src = tmp_path / "run-004.mcap"
     _seq_log(src, 2000).close()
     data = src.read_bytes()
@@ -162,17 +162,17 @@ def test_cli_recover_one_line(tmp_path):
     assert json.loads(read_log(out).metadata["dess.recovered"]["messages"]) == n
     junk = tmp_path / "junk.mcap"
     junk.write_text("not mcap\n")
+    monkeypatch.chdir(tmp_path)
     for argv in ([str(junk)], [str(tmp_path / "missing.mcap")], [str(src), "--out", str(src)],
                  [str(tmp_path)], [str(src), "--out", "/proc/x/a.mcap"]):
-        r = subprocess.run([sys.executable, "-m", "dess.cli", "recover", *argv], cwd=tmp_path,
-                           env=subprocess_env(), capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
-        assert r.stderr.startswith("dess: error:") and r.stdout == ""
+        rc, out, err = cli(capsys, "recover", *argv)          # in process: 12x faster
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert err.startswith("dess: error:") and out == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "run-004.mcap",
                                                           "run-004.recovered.mcap"]
 
 
-def test_recover_and_export_refuse_a_log_with_no_readable_message(tmp_path):
+def test_recover_and_export_refuse_a_log_with_no_readable_message(tmp_path, capsys, monkeypatch):
     """A segment cut right after its metadata (a recorder killed as it opened it), and a whole
     MCAP file without messages: ``dess recover`` and ``dess export`` say so in one line, exit 2
     and write nothing."""
@@ -186,15 +186,15 @@ def test_recover_and_export_refuse_a_log_with_no_readable_message(tmp_path):
     seg.write_bytes(seg_bytes)                 # header and metadata only, no footer
     assert read_log(seg).count() == 0 and not read_log(seg).complete
     assert read_log(whole).count() == 0 and read_log(whole).complete
+    monkeypatch.chdir(tmp_path)
     for f in (seg, whole):
         before = sorted(p.name for p in tmp_path.iterdir())
         for argv in (["recover", f], ["export", f, "--out", tmp_path / "ex"]):
-            r = subprocess.run([sys.executable, "-m", "dess.cli", *map(str, argv)], cwd=tmp_path,
-                               env=subprocess_env(), capture_output=True, text=True, timeout=60)
-            assert r.returncode == 2 and r.stdout == "", r.stdout + r.stderr
-            errs = [ln for ln in r.stderr.splitlines() if not ln.startswith("dess export: warning")]
+            rc, out, err = cli(capsys, *argv)
+            assert rc == 2 and out == "", out + err
+            errs = [ln for ln in err.splitlines() if not ln.startswith("dess export: warning")]
             assert errs == [f"dess: error: {f}: no readable message"
                             + (f" ({read_log(f).lost})" if f == seg else "")
                             + (": nothing to recover" if argv[0] == "recover" else
-                               ": nothing to export")], r.stderr
+                               ": nothing to export")], err
         assert sorted(p.name for p in tmp_path.iterdir()) == before

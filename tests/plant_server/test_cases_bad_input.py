@@ -1,14 +1,12 @@
 """Bad case input through the command line: one line on stderr, exit 2, nothing written."""
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 import andes
 
-from helpers import REPO
+from helpers import cli
+
 KUNDUR = Path(andes.__file__).parent / "cases" / "kundur"
 
 
@@ -61,20 +59,19 @@ CASES = {
 
 
 @pytest.mark.parametrize("what", list(CASES))
-def test_bad_case_input_is_one_line_exit_2_nothing_written(tmp_path, what):
+def test_bad_case_input_is_one_line_exit_2_nothing_written(tmp_path, what, capsys, monkeypatch):
     make, extra, message = CASES[what]
     raw, dyr = make(tmp_path)
     out = tmp_path / "out"
     args = ["--fault-bus", "7", "--trip", "7-8:1", *extra] if extra and extra[0] == "--trip" else \
         (extra + ["--trip", "7-8:1"] if extra else ["--fault-bus", "7", "--trip", "7-8:1"])
-    p = subprocess.run([sys.executable, "-m", "dess.cli", "simulate", "--case", str(raw), "--dyr", str(dyr),
-                        "--controller", "none", "--topology", "none", "--tf", "1", *args, "--out", str(out)],
-                       capture_output=True, text=True, cwd=tmp_path,
-                       env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
-    err = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert p.returncode == 2, p.stderr
-    assert len(err) == 1 and err[0].startswith("dess: error: "), p.stderr
+    monkeypatch.chdir(tmp_path)
+    rc, stdout, stderr = cli(capsys, "simulate", "--case", raw, "--dyr", dyr, "--controller", "none",
+                             "--topology", "none", "--tf", "1", *args, "--out", out)
+    err = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert rc == 2, stderr
+    assert len(err) == 1 and err[0].startswith("dess: error: "), stderr
     import re
     assert re.search(message, err[0]), err[0]
     assert not out.exists()
-    assert p.stdout == ""
+    assert stdout == ""
