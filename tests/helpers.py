@@ -103,3 +103,21 @@ def cli(capsys, *argv) -> tuple[int, str, str]:
         rc = e.code
     out, err = capsys.readouterr()
     return rc, out, err
+
+
+def run_dess(*args, cwd, timeout: float = 180):
+    """``python -m dess.cli ARGS`` as a child process in ``cwd``, to its end (the contract a
+    user sees, exit code and all): the CompletedProcess, stdout and stderr as text."""
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
+
+
+def popen_dess(*args, cwd, **kw):
+    """``python -m dess.cli ARGS`` started in the background in ``cwd`` (pipes, text)."""
+    import subprocess
+    import sys
+    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                            env=subprocess_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,21 +16,10 @@ import pytest
 
 from dess import cli
 from dess.runtime import wire
-from helpers import REPO, subprocess_env
+from helpers import REPO, popen_dess as _popen, run_dess as _dess
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from foxglove_client import FoxgloveClient  # noqa: E402
-
-
-def _dess(*args, cwd, timeout=180):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
-
-
-def _popen(*args, cwd):
-    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
 
 
 def _ready(path: Path, proc, timeout=120.0) -> dict:

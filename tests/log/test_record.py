@@ -17,7 +17,7 @@ from dess.config.errors import UsageError
 from dess.log.reader import decoded, read_log
 from dess.log.writer import McapRecorder, publish_time_ns
 from dess.runtime.transport import free_port
-from helpers import REPO, sigkill_after, subprocess_env
+from helpers import REPO, popen_dess as _dess, sigkill_after, subprocess_env
 
 RUN = "rec1"
 
@@ -368,12 +368,6 @@ def test_cli_record_rejects_bad_input(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------- started by hand
-
-def _dess(*args, cwd, **kw):
-    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, **kw)
-
 
 def _wait_file(path, proc, timeout=20.0):
     deadline = time.monotonic() + timeout

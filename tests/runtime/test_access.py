@@ -16,14 +16,9 @@ import pytest
 from dess.config.errors import UsageError
 from dess.runtime import access, wire
 from dess.runtime.transport import TransportOptions, close_session, free_port, open_session
-from helpers import subprocess_env
+from helpers import run_dess as dess, subprocess_env
 
 RUN = "acc1"
-
-
-def dess(*args, cwd, timeout=30):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

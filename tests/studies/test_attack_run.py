@@ -5,8 +5,6 @@ the windows."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,7 +13,7 @@ from dess.config.scenario import Scenario
 from dess.log.reader import decoded, read_log
 from dess.studies.attacks import without_attacks
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
+from helpers import run_dess as dess
 
 
 def _ev(kind, t, until, **kw):
@@ -60,11 +58,6 @@ kind = "open"
 t_s = 0.3
 branch = "16-17"
 """ + "\n".join(ATTACKS) + "\n"
-
-
-def dess(*args, cwd, timeout=120):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

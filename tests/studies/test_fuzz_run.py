@@ -20,14 +20,9 @@ from dess.config.scenario import Scenario
 from dess.runtime import wire
 from dess.runtime.transport import free_port, open_session
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
+from helpers import run_dess as _cli, subprocess_env
 
 BURST = 3000
-
-
-def _cli(*args, cwd, timeout=60):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 def _attack(tmp_path, run, attack, tf="6"):

@@ -20,14 +20,9 @@ from dess.log.reader import decoded, read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import REPO, DessProcess, subprocess_env
+from helpers import DessProcess, REPO, run_dess as dess, subprocess_env
 
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
-
-
-def dess(*args, cwd, timeout=60):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 class Launch(DessProcess):

@@ -9,13 +9,7 @@ import sys
 import time
 
 from dess.runtime.transport import free_port
-from helpers import subprocess_env
-
-
-def _dess(*args, cwd, **kw):
-    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=subprocess_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
+from helpers import popen_dess as _dess, subprocess_env
 
 
 def test_hand_launched_summary_says_the_hub_enforced_acl(tmp_path):

@@ -5,8 +5,6 @@ the summary, bad ``links`` messages counted, bad input of ``dess links set``."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 
 import msgpack
@@ -18,7 +16,7 @@ from dess.log.reader import read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import REPO, subprocess_env
+from helpers import REPO, popen_dess as _popen, run_dess as _dess
 
 
 LINKS = """
@@ -52,17 +50,6 @@ at_s = 1.6
 link = "all"
 reset = true
 """
-
-
-def _dess(*args, cwd, timeout=90):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
-
-
-def _popen(*args, cwd):
-    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
 
 
 def _payloads(mcap) -> dict:

@@ -15,15 +15,10 @@ from dess.config.scenario import Scenario
 from dess.log.reader import decoded, read_log
 from dess.runtime import wire
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
+from helpers import run_dess as dess, subprocess_env
 
 KUNDUR = str(Path(__file__).resolve().parents[1] / "data" / "kundur")
 ARGS = ["--case", KUNDUR, "--fault-bus", "8", "--trip", "none", "--tf", "2"]   # 60 steps
-
-
-def dess(*args, cwd, timeout=120):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

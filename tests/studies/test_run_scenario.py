@@ -5,20 +5,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 
 from dess.config.scenario import Scenario
 from dess.runtime.transport import free_port
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
-
-
-def _dess(*args, cwd):
-    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                            env=subprocess_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+from helpers import popen_dess as _dess
 
 
 def _finish(procs, timeout=120):

@@ -4,8 +4,6 @@ silent and not waited for, replay --verify and report on the log."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,7 +11,7 @@ import pytest
 from dess.config.scenario import Scenario
 from dess.log.reader import decoded, read_log
 from dess.studies.simulate import simulate
-from helpers import subprocess_env
+from helpers import run_dess as dess
 
 TIMELINE = """
 [event]
@@ -49,11 +47,6 @@ t_s = 1.5
 field = "limit_frac"
 value = 0.05
 """
-
-
-def dess(*args, cwd, timeout=90):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
