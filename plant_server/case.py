@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from dess.config.files import read_input_text
 from plant_server.cases.base import Case  # noqa: F401  (the case structure; re-exported here)
 
 DATA_DIR = Path(__file__).parent / "data"
@@ -22,10 +23,7 @@ DATA_DIR = Path(__file__).parent / "data"
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
     """Read a CSV whose lines starting with '#' are provenance comments; numeric columns."""
-    try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise UsageError(f"cannot read case table {path}: {e.strerror}") from None
+    text = read_input_text(path, "case table", errors="strict")
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     rows = list(csv.reader(io.StringIO("\n".join(lines))))
     if not rows:

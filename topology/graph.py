@@ -10,12 +10,12 @@ their N = 10 instances); which graph a scenario gets for its case: :mod:`topolog
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dess.config.errors import UsageError
+from dess.config.files import read_toml
 
 if TYPE_CHECKING:                 # numpy is imported where it is used: agents never need it
     import numpy as np
@@ -171,12 +171,7 @@ def load_graph(name_or_path: str, n: int | None = None) -> Graph:
         p = GRAPH_DIR / f"{name_or_path}.toml"
         if not p.exists():
             raise UsageError(f"unknown topology {name_or_path!r} (available: {', '.join(available())}, or a .toml path)")
-    try:
-        d = tomllib.loads(p.read_text())
-    except OSError as e:
-        raise UsageError(f"cannot read topology file {p}: {e.strerror or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"topology file {p} is not valid TOML: {e}") from None
+    d = read_toml(p, "topology file")
     return graph_from_dict(d, src=str(p.name), n=n)
 
 

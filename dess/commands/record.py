@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from dess.config.errors import UsageError
 
@@ -39,10 +38,8 @@ def register(subparsers) -> None:
 
 
 def load_metadata_json(path: str) -> dict:
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise UsageError(f"cannot read {path}: {e.strerror or e}") from None
+    from dess.config.files import read_input
+    raw = read_input(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:

@@ -1,5 +1,6 @@
-"""File helpers: JSON that never holds NaN or numpy types, and one atomic writer (a temporary
-file in the same folder, then a rename: a reader never sees half a file)."""
+"""File helpers: JSON that never holds NaN or numpy types, one atomic writer (a temporary
+file in the same folder, then a rename: a reader never sees half a file), and the one reader of
+an input file that fails as a usage error (one line, exit 2) naming the file and why."""
 from __future__ import annotations
 
 import json
@@ -70,3 +71,30 @@ def atomic_write_bytes(path, data: bytes, mode: int | None = None) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return p
+
+
+def read_input(path, what: str = "") -> bytes:
+    """The bytes of the input file ``path``, or a UsageError "cannot read [WHAT ]PATH: reason"
+    (``what``: e.g. "scenario file")."""
+    from dess.config.errors import UsageError
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise UsageError(f"cannot read {what + ' ' if what else ''}{path}: {e.strerror or e}") from None
+
+
+def read_input_text(path, what: str = "", errors: str = "replace") -> str:
+    """:func:`read_input` decoded as UTF-8 (``errors`` as for ``bytes.decode``)."""
+    return read_input(path, what).decode("utf-8", errors)
+
+
+def read_toml(path, what: str) -> dict:
+    """The TOML file ``path`` as a dict, or a UsageError: cannot read it, or "WHAT PATH is not
+    valid TOML: why" (not UTF-8 included)."""
+    import tomllib
+    from dess.config.errors import UsageError
+    raw = read_input(path, what)
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise UsageError(f"{what} {path} is not valid TOML: {e}") from None

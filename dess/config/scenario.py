@@ -376,10 +376,8 @@ def check_detailed_options(sc) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """A scenario file: TOML (sections optional), or the JSON that ``dess run`` writes (.json)."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise UsageError(f"cannot read scenario file {p}: {e.strerror or e}") from None
+    from dess.config.files import read_input
+    raw = read_input(p, "scenario file")
     if p.suffix == ".json":
         try:
             d = json.loads(raw.decode("utf-8"))

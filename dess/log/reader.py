@@ -29,6 +29,7 @@ from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
 from dess.config.errors import UsageError
+from dess.config.files import read_input
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 
@@ -121,10 +122,7 @@ def read_log(path) -> LogData:
 def read_file(path: str | Path) -> LogData:
     """Read one dess MCAP file. Raises UsageError if it cannot be opened or is not MCAP."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise UsageError(f"cannot read {p}: {e.strerror or e}") from None
+    data = read_input(p)
     if len(data) < len(MAGIC) or data[:len(MAGIC)] != MAGIC:
         raise UsageError(f"{p} is not an MCAP file")
     if data.endswith(MAGIC) and len(data) >= 2 * len(MAGIC) + 9:

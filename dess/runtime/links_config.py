@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
@@ -227,12 +226,8 @@ def links_from_dict(d: dict, graph=None, src: str = "links") -> LinksConfig:
 
 def load_links(path: str | Path, graph=None) -> LinksConfig:
     p = Path(path)
-    try:
-        d = tomllib.loads(p.read_text())
-    except OSError as e:
-        raise UsageError(f"cannot read links file {p}: {e.strerror or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"links file {p} is not valid TOML: {e}") from None
+    from dess.config.files import read_toml
+    d = read_toml(p, "links file")
     return links_from_dict(d, graph, src=p.name)
 
 

@@ -30,7 +30,6 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -175,12 +174,8 @@ def _with_event_axis(sc, axis: str, v):
 
 def load_study(path) -> Study:
     p = Path(path)
-    try:
-        d = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except OSError as e:
-        raise UsageError(f"cannot read study file {p}: {e.strerror or e}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise UsageError(f"study file {p} is not valid TOML: {e}") from None
+    from dess.config.files import read_toml
+    d = read_toml(p, "study file")
     st = parse_study(d, p.stem)
     st.path = str(p)
     return st

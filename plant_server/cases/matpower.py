@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from dess.config.files import read_input_text
 from plant_server.cases.base import Case
 
 _ASSIGN = re.compile(r"^\s*mpc\.(\w+)\s*=\s*(.*)$")
@@ -162,8 +163,5 @@ def to_case(mpc: dict, path: str):
 
 def read_m(path):
     p = Path(path)
-    try:
-        text = p.read_text(errors="replace")
-    except OSError as e:
-        raise UsageError(f"cannot read MATPOWER file {p}: {e.strerror or e}") from None
+    text = read_input_text(p, "MATPOWER file")
     return to_case(parse_m(text, str(p)), str(p))

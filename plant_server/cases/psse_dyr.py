@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dess.config.errors import UsageError
+from dess.config.files import read_input_text
 from plant_server.cases.psse_text import split_slash
 
 # model -> (role, parameter names in file order)
@@ -156,10 +157,7 @@ def _is_number(v: str) -> bool:
 
 def read_dyr(path) -> DyrData:
     p = Path(path)
-    try:
-        text = p.read_text(errors="replace")
-    except OSError as e:
-        raise UsageError(f"cannot read dyr file {p}: {e.strerror or e}") from None
+    text = read_input_text(p, "dyr file")
     return parse_dyr(text, str(p))
 
 

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from dess.config.files import read_input_text
 from plant_server.cases.base import Case
 from plant_server.cases.psse_text import split_slash
 
@@ -348,8 +349,5 @@ def to_case(raw: dict, path: str, name: str | None = None):
 
 def read_raw(path):
     p = Path(path)
-    try:
-        text = p.read_text(errors="replace")
-    except OSError as e:
-        raise UsageError(f"cannot read raw file {p}: {e.strerror or e}") from None
+    text = read_input_text(p, "raw file")
     return to_case(parse_raw(text, str(p)), str(p))
