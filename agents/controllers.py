@@ -170,4 +170,6 @@ class Pss(Off):
     """No storage control; the MB-PSS in the plant's exciter acts (--model detailed)."""
 
 
+# the built-in laws, by the names dess.config.scenario.CONTROLLERS declares for the scenario's
+# checks (config cannot import the laws): tests/agents/test_plugins.py keeps the two the same
 BUILTINS = {"none": Off, "local": Local, "coop": Coop, "pfl": Pfl, "pss": Pss}

@@ -104,7 +104,7 @@ class Scenario:
                         "over it)", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
-    controller: str = param("coop", "control", "none | local | coop | pfl | pss (MB-PSS, no storage, --model "
+    controller: str = param("coop", "control", " | ".join(CONTROLLERS) + " (pss: MB-PSS, no storage, --model "
                             "detailed) | module:Class | a registered name (dess controllers)", flag="--controller",
                             kind="controller", metavar="NAME")
     params: dict = param({}, "control", "controller parameters ([control.params]; --param NAME=VALUE, "

@@ -129,3 +129,12 @@ def test_faults_reach_the_simulate_summary():
     from dess.studies.simulate import simulate
     res = simulate(parse("--controller", "badlaws:Raises", "--tf", "0.3", "--fault-bus", "none", "--trip", "none"))
     assert res.controller_faults["1"]["count"] == 3 and "RuntimeError: boom" in res.controller_faults["1"]["first"]
+
+
+def test_the_built_in_laws_are_named_once():
+    # the scenario's list of built-ins (config layer), the registry's classes and the
+    # --controller help name the same laws in the same order
+    from agents.controllers import BUILTINS
+    from dess.config.scenario import CONTROLLERS, PARAMS
+    assert tuple(BUILTINS) == CONTROLLERS
+    assert PARAMS["controller"].help.startswith(" | ".join(CONTROLLERS) + " ")
