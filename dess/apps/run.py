@@ -36,8 +36,8 @@ from dess.runtime import intake, wire
 from dess.runtime.process import DISK_FULL, StopFlag, is_disk_full
 from dess.runtime.supervisor import Child, Supervisor, wait_ready
 from dess.apps.run_faults import (PLANT_STOPPED_S, RECORDER_STOPPED_LOCKSTEP_S,
-                                     RECORDER_STOPPED_S, RecorderWatch, failure_summary,
-                                     log_coverage, log_part, recorder_args, stopped_for)
+                                  RECORDER_STOPPED_S, RecorderWatch, failure_summary,
+                                  log_coverage, log_part, recorder_args, stopped_for)
 
 
 @dataclass
