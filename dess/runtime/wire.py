@@ -222,6 +222,10 @@ FIELDS: dict[str, list[tuple]] = {
          "rotor electrical speed deviation, rad/s"),
         ("P_e", "float", True, -MAX_P, MAX_P, "electrical power, pu on the storage base"),
         ("P_m", "float", True, -MAX_P, MAX_P, "mechanical power, pu on the storage base"),
+        ("P_low", "float", False, -MAX_P, MAX_P, "storage's present lower limit, pu (-rating; 0 at soc_max)"),
+        ("P_high", "float", False, -MAX_P, MAX_P, "storage's present upper limit, pu (rating; 0 at soc_min)"),
+        ("P_s", "float", False, -MAX_P, MAX_P, "storage power delivered at t_k, pu (a device with states)"),
+        ("soc", "float", False, 0.0, 1.0, "storage state of charge at t_k (finite energy)"),
         ("out", "bool", False, None, None,
          "the generator is out of service (a gen_trip event): d_omega, P_e, P_m are 0 and mean nothing; "
          "its agent sends no more setpoints, its neighbours take no value from it"),
@@ -504,13 +508,26 @@ def decode_key(key, payload, run: str | None = None,
                n: int | None = None) -> tuple[str, int | None, dict]:
     """``(kind, i, msg)`` of a sample on a data key: :func:`parse_key` + :func:`decode`, and
     the id in the message must be the key's. WireError (only) else."""
-    r, kind, i = parse_key(key, n)
-    if run is not None and r != run:
-        raise WireError(f"key {str(key)!r} of another run", "run")
+    key = str(key)
+    kind, i = _KEYS.get((key, run, n)) or _key_of(key, run, n)
     msg = decode(kind, payload, run=run, n=n)
     if i is not None and msg["i"] != i:
         raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
     return kind, i, msg
+
+
+def _key_of(key: str, run, n) -> tuple[str, int | None]:
+    """(kind, i) of a data key of ``run``, kept in _KEYS once accepted (a run has a few dozen
+    keys; a forged one is parsed each time it comes, never kept)."""
+    r, kind, i = parse_key(key, n)
+    if run is not None and r != run:
+        raise WireError(f"key {key!r} of another run", "run")
+    if len(_KEYS) < 4096:
+        _KEYS[(key, run, n)] = (kind, i)
+    return kind, i
+
+
+_KEYS: dict = {}
 
 
 def check(kind: str, obj, run: str | None = None, n: int | None = None) -> dict:

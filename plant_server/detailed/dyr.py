@@ -30,12 +30,17 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   as ANDES's te/SnSb; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
+* ESDC2A -> EXC_DC1A as IEEEX1, regulator limits V_t VRMIN, V_t VRMAX (VRMAX = 0: none, as ANDES). Refused with the
+  record's line: KA, TA, TE, TF1 not positive, TR/TB/TC negative, VRMAX < VRMIN. NOT checked: a warning, refused
+  with --strict (ANDES 2.0's ESDC2A feeds its summing point the bus voltage, not the T_R transducer's output, so it
+  ignores TR: 22.9 deg apart over 5 s on Kundur with TR = 0.02; with TR = 0 on dess's side still 0.56 deg, mostly a
+  common-mode drift, not understood yet).
 * ESST3A -> EXC_ESST3A (exciters.py, as PSS/E and ANDES; THETAP in degrees; K_I, X_L on the machine-base current,
   as PSS/E: x z on the system base. ANDES's initialisation fails on Kundur (MBASE 900) with ieee14's K_I = 0.435,
   and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
   MBASE = S_b, as on ieee14). Refused with the record's line: KA, KM,
   TM not positive, a negative time constant, inverted VI/VR/VM limits.
-* ST2CUT -> PSS_ST2CUT (pss.py, as PSS/E and ANDES), speed input (MODE 1, MODE2 0; other modes refused), with
+* ST2CUT -> PSS_ST2CUT (pss.py, as PSS/E and ANDES), speed (MODE 1) or electrical-power input (MODE 3, as IEEEST), MODE2 0 (other modes refused), with
   --pss pss1a (the file's stabilisers). Not modelled (a warning): the output cut-off VCU/VCL, T3 = 0. Refused with
   the record's line: T4 <= 0, a negative time constant, LSMAX < LSMIN.
 * TGOV1 -> GOV_TGOV1 (governor.py): gain M_B/(S_b R), valve limits VMAX, VMIN x M_B/S_b, D_t x M_B/S_b, T1, T2, T3.
@@ -43,6 +48,14 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   note when they do not). Not modelled (a warning): a second machine (JBUS != 0) and the low-pressure outputs
   K2, K4, K6, K8 (dropped, as ANDES does without a second machine). Refused with the record's line: T3 <= 0, a
   negative time constant, UO < UC, PMAX < PMIN, K1..K8 summing to 0.
+
+* REGCA1 + REECA1 (ibr branch) on a generator record with no machine record -> that column an inverter-based unit
+  alone (renewables.py: currents and powers x M_B/S_b; the machine rows open: x_N = 1e12 pu, no current, rotor
+  frozen; no exciter, PSS or governor; the plant counts the column out of service from t = 0: no angle in the
+  criterion or metrics, no storage, its agent told "out"). Refused with the record's line: a zero or negative Tg, Tfltr, Trv, Tiq,
+  inverted limits (Zerox/Brkpt, Lvpnt0/Lvpnt1, PMIN/PMAX, dbd1/dbd2, Vdip/Vup, Iqrmin/Iqrmax), Imax <= 0, any
+  REECA1 flag not 0, a REGCA1 without REECA1, a REGCA1 beside a machine record. Checked against ANDES 2.0 on
+  ieee14 (validation/andes_ibr.py --case ieee14).
 
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
@@ -62,6 +75,7 @@ from dess.config.errors import UsageError
 from plant_server.detailed import layout as L
 from plant_server.detailed.exciters import quad_saturation
 from plant_server.detailed.pss import fill_pss_params
+from plant_server.detailed.renewables import fill_from_records
 
 BIG = 1e9        # "no limit"
 
@@ -79,9 +93,14 @@ class _Notes:
         self.dyr, self.strict = dyr_name, strict
         self.kinds: dict[str, list] = {}
         self.infos: dict[str, list] = {}
+        self.unchk: dict[str, list] = {}
 
     def add(self, what: str, key) -> None:
         self.kinds.setdefault(what, []).append(key)
+
+    def unchecked(self, what: str, key) -> None:
+        """A model that runs but that nothing here has checked: a warning, refused under --strict."""
+        self.unchk.setdefault(what, []).append(key)
 
     def info(self, what: str, key) -> None:
         """A data correction worth saying but not refused under --strict."""
@@ -92,6 +111,9 @@ class _Notes:
         for what, keys in self.kinds.items():
             who = ", ".join(f"{b}:{m}" for b, m in keys[:6]) + (f" and {len(keys) - 6} more" if len(keys) > 6 else "")
             out.append(f"{self.dyr}: {what}, not modelled by the detailed plant (ignored): {who}")
+        for what, keys in self.unchk.items():
+            who = ", ".join(f"{b}:{m}" for b, m in keys[:6]) + (f" and {len(keys) - 6} more" if len(keys) > 6 else "")
+            out.append(f"{self.dyr}: {what}, run unchecked (ignored): {who}")
         if self.strict and out:
             raise UsageError(out[0].replace("(ignored)", "(--strict)"))
         for what, keys in self.infos.items():
@@ -119,10 +141,20 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
     else:
         fill_pss_params(P, "none")
+    ibr_only: list[int] = []
     for k, key in enumerate(case.gen_ids):
         rec = dyn.get(key, {})
         z = sb / mb[k]
         m = rec.get("machine")
+        if "converter" in rec:                   # a REGCA1 + REECA1 unit on this generator record (ibr branch)
+            if m is not None:
+                raise UsageError(f"{dyr_name}:{rec['converter']['line']}: REGCA1 on {_name(key)}, which has a "
+                                 f"{m['model']} record too: one generator record is one machine or one unit")
+            fill_from_records(P, k, {**rec, "_bus": key[0]}, mb[k] / sb, dyr_name)
+            ibr_only.append(k)
+            used["machine"]["REGCA1 + REECA1"] += 1
+            runs[k].append("REGCA1 + REECA1")
+            continue
         if m is None:
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,
@@ -179,7 +211,7 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     if sc.exciter == "dc1a":
         out.append("--exciter dc1a names the ieee39 DC1A data: a dyr case keeps its own exciters "
                    "(--exciter none removes them)")
-    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped}, out
+    return {"H_s": H, "models": used, "runs": runs, "dropped": dropped, "ibr_only": ibr_only}, out
 
 
 def summary_lines(gen_ids, runs, dropped, dyr_name: str) -> list[str]:
@@ -287,7 +319,7 @@ def _positive(key, model, e, *names):
 
 def _exciter(P, k, key, e, notes, z) -> None:
     model = e["model"]
-    for r in (L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR):
+    for r in (L.P_ESCALE, L.P_VILIM, L.P_KF, L.P_KE, L.P_TE, L.P_SATA, L.P_SATB, L.P_TR, L.P_VRSCALE):
         P[r, k] = 0.0
     P[L.P_TF, k] = 1.0
     P[L.P_VIMAX, k], P[L.P_VIMIN, k] = BIG, -BIG
@@ -297,10 +329,20 @@ def _exciter(P, k, key, e, notes, z) -> None:
 
 
 def _dc1a(P, k, key, e, notes, z) -> None:
-    """IEEEX1, IEEET1 -> EXC_DC1A."""
+    """IEEEX1, IEEET1, ESDC2A -> EXC_DC1A."""
     model = e["model"]
     if model == "IEEET1":                       # IEEEX1 without its lead-lag
         e = {**e, "TB": 0.0, "TC": 0.0, "TF1": e["TF"], "VRMAX": e["VRMAX"] or 999.0}
+    if model == "ESDC2A":                       # IEEEX1 with V_t-scaled regulator limits; VRMAX = 0: none (ANDES)
+        where = _where(key, e, notes.dyr)
+        for nm in ("TR", "TB", "TC"):
+            if e[nm] < 0:
+                raise UsageError(f"{where}: {nm} = {e[nm]:g}: must not be negative")
+        e = {**e, "VRMAX": e["VRMAX"] or 999.0}
+        if e["VRMAX"] < e["VRMIN"]:
+            raise UsageError(f"{where}: inverted limits VRMAX {e['VRMAX']:g} < VRMIN {e['VRMIN']:g}")
+        P[L.P_VRSCALE, k] = 1.0
+        notes.unchecked("ESDC2A, not checked against ANDES (validation/andes_models.py esdc2a)", key)
     _positive(key, model, e, "KA", "TA", "TE", "TF1")
     P[L.P_EXC, k] = L.EXC_DC1A
     P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]
@@ -371,7 +413,7 @@ def _esst3a(P, k, key, e, notes, z) -> None:
     P[L.P_KI3, k], P[L.P_XL3, k], P[L.P_KC3, k], P[L.P_VBMAX, k] = e["KI"] * z, e["XL"] * z, e["KC"], e["VBMAX"]
 
 
-EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "SEXS": _static, "EXST1": _static, "ESST1A": _static,
+EXCITERS = {"IEEEX1": _dc1a, "IEEET1": _dc1a, "ESDC2A": _dc1a, "SEXS": _static, "EXST1": _static, "ESST1A": _static,
             "ESST3A": _esst3a}                  # dyr model -> its mapping (registry by name)
 
 
@@ -395,9 +437,11 @@ def _ieeest(P, k, key, s, notes, z) -> None:
 
 def _st2cut(P, k, key, s, notes, z) -> None:
     where = _where(key, s, notes.dyr)
-    if int(s["MODE"]) != 1 or int(s["MODE2"]) != 0:
+    if int(s["MODE"]) not in (1, 3) or int(s["MODE2"]) != 0:
         raise UsageError(f"{where}: MODE {int(s['MODE'])}, MODE2 {int(s['MODE2'])}: dess feeds a stabiliser the "
-                         f"machine's speed deviation only (MODE 1, MODE2 0)")
+                         f"machine's speed deviation (MODE 1) or electrical power (MODE 3) only, MODE2 0")
+    P[L.P_PSSIN, k] = 0.0 if int(s["MODE"]) == 1 else 1.0
+    P[L.P_PSSZ, k] = z
     if not s["T4"] > 0:
         raise UsageError(f"{where}: T4 = {s['T4']:g}: must be positive (the washout divides by it)")
     for nm in ("T1", "T3", "T5", "T6", "T7", "T8", "T9", "T10"):
