@@ -63,8 +63,7 @@ import numpy as np
 from dess.config.errors import UsageError
 from dess.runtime import intake, wire
 from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process
-from dess.runtime.versions import versions_metadata
-from plant_server import report
+from plant_server import report, server_info
 from plant_server.gate import SetpointGate
 from plant_server.options import PlantOptions, run_record
 from plant_server.report import PlantCounters, scenario_events
@@ -125,10 +124,11 @@ class PlantServer:
         self._events = scenario_events(sc)
         from dess.config.events import records
         self._event_records = records(sc)       # published one by one as they happen
-        self._rows_d, self._rows_w = _trace_rows(self.plant)
+        self._rows_d, self._rows_w = server_info.trace_rows(self.plant)
         self.config = {"run": self.run, "k": 0, "t": 0.0, "scenario": sc.to_dict(),
                        "options": run_record(opts, opts.transport.hub, self.ids),
-                       "versions": _versions(sc), "graph": graph_message(self.graph)}
+                       "versions": server_info.versions(sc),
+                       "graph": server_info.graph_message(self.graph)}
         self._config_payload = wire.encode("config", self.config)
         if len(self._config_payload) > wire.MAX_PAYLOAD:     # a very large graph: name and N only
             self.config["graph"] = {k: v for k, v in self.config["graph"].items() if k != "links"}
@@ -136,7 +136,7 @@ class PlantServer:
             self.warn("config", f"the graph's {len(self.graph.links)} links do not fit the config "
                                 f"message ({wire.MAX_PAYLOAD} bytes): left out")
         self._declare()
-        self.security = _security(opts.transport, session, self.run)
+        self.security = server_info.security(opts.transport, session, self.run)
 
     # ------------------------------------------------------------------ zenoh plumbing
     def _declare(self):
@@ -494,14 +494,6 @@ class PlantServer:
         return s
 
 
-def _trace_rows(plant):
-    """(rotor angles, speed deviations) of every integration row, as views of the plant's
-    history arrays (rows x generators): the classical plant's and the detailed one's."""
-    if hasattr(plant, "_d"):
-        return plant._d, plant._w
-    return plant._x[:, 0], plant._x[:, 1]
-
-
 def main(sc, opts: PlantOptions, figure=None) -> dict:
     """Run the plant process to the end of the scenario; returns the summary, also written to
     ``opts.out_dir``/summary.json (default ``logs/<run>``) with the trajectory and the figure
@@ -533,34 +525,3 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
 
 
 __all__ = ["PlantServer", "PlantOptions", "main"]
-
-
-def _security(transport, session, run: str) -> dict:
-    """What the summary says was enforced: the plant's own configuration when it is the hub;
-    as a client, what the hub answers (``dess router``), else that it is not known here."""
-    sec = transport.security
-    if transport.listen or sec.get("insecure"):
-        return sec
-    from dess.runtime.access import ask_hub_security
-    hub = ask_hub_security(session, run)
-    if hub is None:
-        return {**sec, "acl": None, "enforced_by": "the hub (it does not say what)"}
-    return {**sec, "acl": hub.get("acl"), "hub_auth": hub.get("auth"),
-            "tls": sec.get("tls") or bool(hub.get("tls")), "enforced_by": "the hub",
-            "hub_security": hub}
-
-
-def graph_message(g) -> dict:
-    """The graph as the config message carries it (``graph``): name, agents, links [j, i]."""
-    return {"name": g.name, "agents": g.n, "links": [[j, i] for j, i in sorted(g.links)]}
-
-
-def _versions(sc) -> dict:
-    """The software versions, with a plug-in controller's spec, parameters and source hash
-    (``controller``), so a recorder started by hand logs which law ran."""
-    from agents.plugins import plugin_info
-    v = versions_metadata()
-    info = plugin_info(sc)
-    if info is not None:
-        v = {**v, "controller": info}
-    return v

@@ -100,7 +100,7 @@ class _Checker:
         import zenoh
         from dess.studies.simulate import make_agents
         from plant_server.plant import make_plant
-        from plant_server.server import graph_message
+        from plant_server.server_info import graph_message
         self.z, self.o, self.sc, self.s = zenoh, o, sc, session
         self.i, self.run = o.agent, o.run
         self.plant = make_plant(sc)
