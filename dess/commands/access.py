@@ -33,7 +33,7 @@ from dess.config.errors import UsageError
 
 def _handler(args) -> int:
     from dess.runtime import access
-    from dess.runtime.transport import DEFAULT_ENDPOINT, _endpoints
+    from dess.runtime.transport import DEFAULT_ENDPOINT, split_endpoints
     from dess.runtime.wire import MAX_AGENTS, run_id_arg
     from topology.graph import GENERATED, load_graph
     run = run_id_arg(args.run)
@@ -52,8 +52,8 @@ def _handler(args) -> int:
         raise UsageError(f"--agents {len(ids)}: the case has agents 1..{g.n} (graph {g.name!r}); "
                          f"give --case, or a --topology for any N (ring, complete, none, a file)")
     default = DEFAULT_ENDPOINT.replace("tcp/", "tls/") if args.tls else DEFAULT_ENDPOINT
-    connect = _endpoints(args.connect or [default], "connect")
-    listen = _endpoints(args.listen or [default], "listen")
+    connect = split_endpoints(args.connect or [default], "connect")
+    listen = split_endpoints(args.listen or [default], "listen")
     if args.tls_host and not args.tls:
         raise UsageError("--tls-host needs --tls")
     if not args.tls and any(e.startswith("tls/") for e in connect + listen):

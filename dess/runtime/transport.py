@@ -22,7 +22,9 @@ from dess.config.errors import UsageError
 from dess.runtime.endpoints import DEFAULT_ENDPOINT, DEFAULT_PORT, MODES, parse_endpoint  # noqa: F401 (re-exported)
 
 
-def _endpoints(eps, what: str) -> list[str]:
+def split_endpoints(eps, what: str) -> list[str]:
+    """Endpoints given as a list, each possibly comma-separated, every one checked
+    (:func:`parse_endpoint`: one UsageError line naming it); ``what``: connect or listen."""
     if isinstance(eps, str):
         eps = [eps]
     out = []
@@ -47,8 +49,8 @@ def make_config(mode: str | None = "peer", connect=(), listen=(), *, timeout_s: 
 
     if mode is not None and mode not in MODES:
         raise UsageError(f"bad Zenoh mode {mode!r}: use one of {', '.join(MODES)}")
-    connect = _endpoints(connect, "connect")
-    listen = _endpoints(listen, "listen")
+    connect = split_endpoints(connect, "connect")
+    listen = split_endpoints(listen, "listen")
     if access is not None:
         from dess.runtime.access import load_access
         c = load_access(access)
@@ -165,8 +167,8 @@ class TransportOptions:
                 except Exception:
                     m = None
                 object.__setattr__(self, "mode", m if m in MODES else None)
-        object.__setattr__(self, "connect", tuple(_endpoints(self.connect, "connect")))
-        object.__setattr__(self, "listen", tuple(_endpoints(self.listen, "listen")))
+        object.__setattr__(self, "connect", tuple(split_endpoints(self.connect, "connect")))
+        object.__setattr__(self, "listen", tuple(split_endpoints(self.listen, "listen")))
         if not self.timeout_s > 0:
             raise UsageError("--connect-timeout must be > 0")
         if self.access is not None and self.insecure:
@@ -207,8 +209,8 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
     """Open a Zenoh session per :func:`make_config`; UsageError (one line) on failure."""
     import zenoh
 
-    connect = _endpoints(connect, "connect")
-    listen = _endpoints(listen, "listen")
+    connect = split_endpoints(connect, "connect")
+    listen = split_endpoints(listen, "listen")
     if mode == "client" and not connect:
         raise UsageError("a Zenoh client needs --connect (e.g. tcp/127.0.0.1:7447)")
     for ep in listen:
@@ -276,7 +278,7 @@ def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     listen = getattr(args, "listen", None)
     listen = listen if listen is not None else (
         [args._default_listen] if getattr(args, "_default_listen", None) else [])
-    return _endpoints(connect, "connect"), _endpoints(listen, "listen")
+    return split_endpoints(connect, "connect"), split_endpoints(listen, "listen")
 
 
 def close_session(session, timeout_s: float = 1.0) -> None:

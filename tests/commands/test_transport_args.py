@@ -32,3 +32,11 @@ def test_a_bad_endpoint_is_one_line_everywhere(capsys, argv):
 def test_links_set_takes_no_listen(capsys):
     rc, _out, err = cli(capsys, "links", "set", "2-3", "--run", "r1", "--listen", "tcp/0.0.0.0:1")
     assert rc == 2 and "--listen" in err
+
+
+def test_access_init_checks_its_endpoints_as_the_processes_do(tmp_path, capsys):
+    # the hub's endpoints written into the access files: the same split and check
+    rc, _out, err = cli(capsys, "access", "init", "--run", "r1", "--agents", "2", "--topology",
+                        "ring", "--out", tmp_path / "a", "--connect", "tcp/127.0.0.1:1,nonsense")
+    assert rc == 2 and err.count("\n") == 1 and "nonsense" in err, err
+    assert not (tmp_path / "a").exists()
