@@ -90,3 +90,34 @@ def sigkill_after(script: str, arg, seconds: float) -> int:
         if proc.poll() is None:
             proc.kill()
     return kill_ns
+
+
+def cli(capsys, *argv) -> tuple[int, str, str]:
+    """``dess ARGV`` in this process (``dess.cli.main``): (exit code, stdout, stderr). About 12
+    times faster than a child interpreter, for usage errors and other quick commands."""
+    from dess.cli import main
+    capsys.readouterr()
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:                 # argparse's own errors (one line, exit 2)
+        rc = e.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def run_dess(*args, cwd, timeout: float = 180):
+    """``python -m dess.cli ARGS`` as a child process in ``cwd``, to its end (the contract a
+    user sees, exit code and all): the CompletedProcess, stdout and stderr as text."""
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
+
+
+def popen_dess(*args, cwd, **kw):
+    """``python -m dess.cli ARGS`` started in the background in ``cwd`` (pipes, text)."""
+    import subprocess
+    import sys
+    return subprocess.Popen([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
+                            env=subprocess_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)

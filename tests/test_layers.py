@@ -16,6 +16,7 @@ LAYERS = [
     ("domain", ("plant_server", "agents", "topology")),
     ("log", ("dess.log",)),
     ("studies", ("dess.studies",)),
+    ("apps", ("dess.apps",)),                        # process applications: launcher, hubs, clients
     ("commands", ("dess.commands", "dess.cli")),
 ]
 RANK = {name: n for n, (name, _) in enumerate(LAYERS)}
@@ -119,6 +120,31 @@ def test_the_scan_sees_imports_inside_functions():
     assert any(d.startswith("dess.studies") for d in g["dess.commands.physics"])
 
 
+def test_process_applications_are_their_own_layer():
+    # the launcher, the conformance hub, the router and the links client are apps, not studies
+    # or commands; the commands that start them only call them
+    g = _graph()
+    assert layer_of("dess.apps.run") == "apps" and RANK["studies"] < RANK["apps"] < RANK["commands"]
+    assert {"dess.apps.run", "dess.apps.router"} <= g["dess.commands.runtime"]
+    assert "dess.apps.links" in g["dess.commands.links"]
+    assert "dess.apps.agent_check" in g["dess.commands.agent_check"]
+    assert not any(m.startswith("dess.studies.") and m.rpartition(".")[2] in
+                   ("run", "run_faults", "agent_check") for m in g)
+
+
 def test_no_module_over_about_500_lines():
     big = {m: n for m, p in modules().items() if (n := len(p.read_text().splitlines())) > 550}
     assert not big, big
+
+
+def test_topology_takes_data_not_the_plants_private_names():
+    # topology.for_case derives its graphs from the Kron |B| it is given (or builds it with the
+    # network's public classes): no `from plant_server... import _name`
+    bad = []
+    for m, p in modules().items():
+        if not m.startswith("topology"):
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and not (node.module or "").startswith("topology"):
+                bad += [f"{m}: {node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+    assert not bad, bad

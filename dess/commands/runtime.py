@@ -1,7 +1,7 @@
 """Distributed runtime subcommands: ``run``, ``plant``, ``agent``, ``router``.
 
-``dess run`` is the one-command form (plant - also the run's Zenoh hub -, ten agents and the
-recorder as OS processes); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g.
+``dess run`` is the one-command form (plant - also the run's Zenoh hub -, one agent per
+generator and the recorder as OS processes; :mod:`dess.apps.run`); ``plant`` / ``agent`` / ``router`` start one process by hand, e.g.
 on other machines (``--connect tcp/HOST:PORT``, or ``dess plant --listen ...`` as the hub).
 """
 from __future__ import annotations
@@ -50,25 +50,18 @@ def _add_run_id(p, required=True):
 
 
 def _add_zenoh(p, default_listen=None):
-    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
-    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)"
-                        + (f"; default {default_listen}" if default_listen else ""))
-    p.add_argument("--mode", choices=("client", "peer", "router"), default=None,
-                   help="Zenoh session mode (default: client when only connecting, else "
-                        "router)")
-    p.add_argument("--connect-timeout", type=positive_float("connect-timeout"), default=3.0,
-                   metavar="S", help="fail if an endpoint is unreachable after S s (default 3)")
-    from dess.runtime.transport import add_access_arguments
-    add_access_arguments(p)
+    from dess.runtime.transport import add_zenoh_arguments
+    add_zenoh_arguments(p, default_connect=None, default_listen=default_listen, mode=True)
 
 
 def _transport(args, need=True, what="this process"):
     """The TransportOptions of ``--connect`` / ``--listen`` / ``--mode`` / ``--connect-timeout``
     / ``--access`` / ``--insecure``; a listening process without --access needs --insecure."""
-    from dess.runtime.transport import TransportOptions
-    t = TransportOptions(connect=args.connect or (), listen=args.listen or (),
+    from dess.runtime.transport import TransportOptions, endpoints_from_args
+    connect, listen = endpoints_from_args(args)
+    if not args.listen:
+        listen = []                     # dess router applies its loopback default itself
+    t = TransportOptions(connect=connect, listen=listen,
                          mode=args.mode, timeout_s=args.connect_timeout,
                          access=args.access, insecure=args.insecure)
     if need and not t.connect and not t.listen:
@@ -102,7 +95,7 @@ NO_ACL_COUNT_HELP = "do not count the hub's ACL drops and refused sessions"
 
 # ---------------------------------------------------------------------------- handlers
 def _run_handler(args) -> int:
-    from dess.studies.run import LaunchOptions, launch
+    from dess.apps.run import LaunchOptions, launch
     return launch(LaunchOptions(
         scenario=scenario_from_cli(args), run=args.run, logs=args.logs, port=args.port,
         realtime=args.realtime, speed=args.speed, deadline_ms=args.deadline_ms,
@@ -210,58 +203,18 @@ def _agent_handler(args) -> int:
 
 
 def _router_handler(args) -> int:
-    import time
-    from dess.runtime.process import StopFlag, check_ready_file, write_ready_file
-    from dess.runtime.transport import DEFAULT_PORT, open_session
+    from dess.apps.router import serve
+    from dess.runtime.process import check_ready_file
+    from dess.runtime.transport import DEFAULT_PORT, TransportOptions
     check_ready_file(args.ready_file)
-    from dess.runtime.transport import TransportOptions
     t = _transport(args, need=False, what="dess router")
     if not t.listen:            # loopback only unless told otherwise
         t = TransportOptions(connect=t.connect, listen=[f"tcp/127.0.0.1:{DEFAULT_PORT}"],
                              mode=t.mode, timeout_s=t.timeout_s, access=t.access,
                              insecure=t.insecure)
     t.require_security("dess router")
-    connect, listen = list(t.connect), list(t.listen)
-    t0 = time.monotonic()
-    stop = StopFlag()
-    denials = None
-    if t.access:                               # one line per refused client, who and why
-        from dess.runtime.hub_log import Refusals
-        Refusals().start(init_log=args.no_acl_count)
-    if not args.no_acl_count and t.access:
-        from dess.runtime.acl_log import AclDenials
-        denials = AclDenials().start()         # before the session opens
-    session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
-    qbl = None
-    try:
-        sec = t.security
-        from dess.runtime.access import hub_security_key, hub_security_reply
-        qbl = session.declare_queryable(     # what it enforces and has refused, any run
-            hub_security_key("*"), lambda q: hub_security_reply(
-                q, {**sec, **({"denials": denials.summary()} if denials is not None else {})}))
-        how = ("WITHOUT authentication (--insecure)" if sec["insecure"] else
-               f"authentication {'on' if sec['dictionary'] else 'OFF'}, access control "
-               f"{'on' if sec['acl'] else 'OFF'}")
-        sys.stderr.write(f"dess router: listening on {', '.join(listen)}"
-                         + (f", connected to {', '.join(connect)}" if connect else "")
-                         + f"; {how}\n")
-        sys.stderr.flush()
-        if args.ready_file:
-            import os
-            write_ready_file(args.ready_file, {"pid": os.getpid(), "listen": listen,
-                                               "security": sec})
-        while not stop:
-            stop.event.wait(0.5)
-            if args.duration and time.monotonic() - t0 > args.duration:
-                break
-    finally:
-        stop.restore()
-        session.close()
-        if denials is not None:                 # what the ACL dropped, per identity
-            import json
-            time.sleep(0.2)                     # the reader thread's last lines
-            sys.stderr.write(f"dess router: ACL drops {json.dumps(denials.summary())}\n")
-    return 0
+    return serve(t, ready_file=args.ready_file, count_acl=not args.no_acl_count,
+                 duration_s=args.duration)
 
 
 def register(subparsers) -> None:

@@ -106,7 +106,7 @@ class Scenario:
                         "over it)", unit="s", flag="--tf", metavar="S", range=POSITIVE,
                         label="horizon tf")
     # --- control ---
-    controller: str = param("coop", "control", "none | local | coop | pfl | pss (MB-PSS, no storage, --model "
+    controller: str = param("coop", "control", " | ".join(CONTROLLERS) + " (pss: MB-PSS, no storage, --model "
                             "detailed) | module:Class | a registered name (dess controllers)", flag="--controller",
                             kind="controller", metavar="NAME")
     params: dict = param({}, "control", "controller parameters ([control.params]; --param NAME=VALUE, "
@@ -420,10 +420,8 @@ def check_detailed_options(sc) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """A scenario file: TOML (sections optional), or the JSON that ``dess run`` writes (.json)."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise UsageError(f"cannot read scenario file {p}: {e.strerror or e}") from None
+    from dess.config.files import read_input
+    raw = read_input(p, "scenario file")
     if p.suffix == ".json":
         try:
             d = json.loads(raw.decode("utf-8"))

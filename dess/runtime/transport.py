@@ -22,7 +22,9 @@ from dess.config.errors import UsageError
 from dess.runtime.endpoints import DEFAULT_ENDPOINT, DEFAULT_PORT, MODES, parse_endpoint  # noqa: F401 (re-exported)
 
 
-def _endpoints(eps, what: str) -> list[str]:
+def split_endpoints(eps, what: str) -> list[str]:
+    """Endpoints given as a list, each possibly comma-separated, every one checked
+    (:func:`parse_endpoint`: one UsageError line naming it); ``what``: connect or listen."""
     if isinstance(eps, str):
         eps = [eps]
     out = []
@@ -47,8 +49,8 @@ def make_config(mode: str | None = "peer", connect=(), listen=(), *, timeout_s: 
 
     if mode is not None and mode not in MODES:
         raise UsageError(f"bad Zenoh mode {mode!r}: use one of {', '.join(MODES)}")
-    connect = _endpoints(connect, "connect")
-    listen = _endpoints(listen, "listen")
+    connect = split_endpoints(connect, "connect")
+    listen = split_endpoints(listen, "listen")
     if access is not None:
         from dess.runtime.access import load_access
         c = load_access(access)
@@ -165,8 +167,8 @@ class TransportOptions:
                 except Exception:
                     m = None
                 object.__setattr__(self, "mode", m if m in MODES else None)
-        object.__setattr__(self, "connect", tuple(_endpoints(self.connect, "connect")))
-        object.__setattr__(self, "listen", tuple(_endpoints(self.listen, "listen")))
+        object.__setattr__(self, "connect", tuple(split_endpoints(self.connect, "connect")))
+        object.__setattr__(self, "listen", tuple(split_endpoints(self.listen, "listen")))
         if not self.timeout_s > 0:
             raise UsageError("--connect-timeout must be > 0")
         if self.access is not None and self.insecure:
@@ -207,8 +209,8 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
     """Open a Zenoh session per :func:`make_config`; UsageError (one line) on failure."""
     import zenoh
 
-    connect = _endpoints(connect, "connect")
-    listen = _endpoints(listen, "listen")
+    connect = split_endpoints(connect, "connect")
+    listen = split_endpoints(listen, "listen")
     if mode == "client" and not connect:
         raise UsageError("a Zenoh client needs --connect (e.g. tcp/127.0.0.1:7447)")
     for ep in listen:
@@ -231,15 +233,25 @@ def open_session(mode: str = "client", connect=(), listen=(), *, timeout_s: floa
 
 
 def add_zenoh_arguments(parser, *, default_connect: str | None = DEFAULT_ENDPOINT,
-                        default_listen: str | None = None) -> None:
-    """``--connect`` / ``--listen`` (repeatable, comma-separated) and ``--connect-timeout``."""
+                        default_listen: str | None = None, listen: bool = True,
+                        mode: bool = False) -> None:
+    """The transport options of every process command, declared once: ``--connect`` (and
+    ``--listen`` unless ``listen`` is False; repeatable, comma-separated), ``--mode`` if
+    ``mode``, ``--connect-timeout`` (> 0 s) and ``--access`` / ``--insecure``."""
+    from dess.config.numbers import positive_float
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                         help="Zenoh endpoint to connect to, e.g. tcp/HOST:PORT "
                              f"(repeatable; default {default_connect or 'none'})")
-    parser.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
-                             f"(repeatable; default {default_listen or 'none'})")
-    parser.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
+    if listen:
+        parser.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                            help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
+                                 f"(repeatable; default {default_listen or 'none'})")
+    if mode:
+        parser.add_argument("--mode", choices=MODES, default=None,
+                            help="Zenoh session mode (default: client when only connecting, "
+                                 "else router)")
+    parser.add_argument("--connect-timeout", type=positive_float("connect-timeout"), default=3.0,
+                        metavar="S",
                         help="give up on an unreachable endpoint after S seconds (default 3)")
     add_access_arguments(parser)
     parser.set_defaults(_default_connect=default_connect, _default_listen=default_listen)
@@ -263,9 +275,10 @@ def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     connect = args.connect if args.connect is not None else (
         [args._default_connect] if getattr(args, "_default_connect", None)
         and not getattr(args, "access", None) else [])
-    listen = args.listen if args.listen is not None else (
+    listen = getattr(args, "listen", None)
+    listen = listen if listen is not None else (
         [args._default_listen] if getattr(args, "_default_listen", None) else [])
-    return _endpoints(connect, "connect"), _endpoints(listen, "listen")
+    return split_endpoints(connect, "connect"), split_endpoints(listen, "listen")
 
 
 def close_session(session, timeout_s: float = 1.0) -> None:

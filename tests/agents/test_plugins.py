@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from agents.core import AgentCore
 from dess.config.errors import UsageError
 from dess.config.scenario import Scenario, add_scenario_arguments, load_scenario, scenario_from_args
 
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO
 EXAMPLES = REPO / "examples" / "controllers"
 DATA = REPO / "tests" / "data" / "plugins"
 
@@ -130,3 +129,12 @@ def test_faults_reach_the_simulate_summary():
     from dess.studies.simulate import simulate
     res = simulate(parse("--controller", "badlaws:Raises", "--tf", "0.3", "--fault-bus", "none", "--trip", "none"))
     assert res.controller_faults["1"]["count"] == 3 and "RuntimeError: boom" in res.controller_faults["1"]["first"]
+
+
+def test_the_built_in_laws_are_named_once():
+    # the scenario's list of built-ins (config layer), the registry's classes and the
+    # --controller help name the same laws in the same order
+    from agents.controllers import BUILTINS
+    from dess.config.scenario import CONTROLLERS, PARAMS
+    assert tuple(BUILTINS) == CONTROLLERS
+    assert PARAMS["controller"].help.startswith(" | ".join(CONTROLLERS) + " ")

@@ -18,9 +18,7 @@ from dess.runtime import wire
 from dess.cli import main
 from dess.log.reader import read_log
 from dess.log.writer import McapRecorder, publish_time_ns
-from helpers import subprocess_env
-
-REPO = Path(__file__).resolve().parents[2]
+from helpers import REPO, subprocess_env
 
 
 def _cli(capsys, *argv):
@@ -468,6 +466,8 @@ def test_replay_publishes_on_zenoh(synth, capsys):
         rc, out, err = _cli(capsys, "replay", src, "--max", "--connect", ep)
         assert rc == 0, err
         assert f"published {orig.count()} of {orig.count()} messages on 21 topics" in out
+        # progress on the one dess.runtime.progress line: its last state, whole, at the end
+        assert err.splitlines()[-1].startswith(f"dess replay: {orig.count()}/{orig.count()}  messages")
         got = []
         t_end = time.monotonic() + 3.0
         while len(got) < orig.count() and time.monotonic() < t_end:

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -21,15 +20,9 @@ from dess.log.reader import decoded, read_log
 from dess.config.scenario import Scenario
 from dess.studies.simulate import simulate
 from dess.runtime.transport import free_port
-from helpers import DessProcess, subprocess_env
+from helpers import DessProcess, REPO, run_dess as dess, subprocess_env
 
-REPO = Path(__file__).resolve().parents[2]
 TF = "3"                     # s of simulated time: 90 control steps, keeps the suite quick
-
-
-def dess(*args, cwd, timeout=60):
-    return subprocess.run([sys.executable, "-m", "dess.cli", *map(str, args)], cwd=cwd,
-                          env=subprocess_env(), capture_output=True, text=True, timeout=timeout)
 
 
 class Launch(DessProcess):
@@ -366,7 +359,7 @@ def test_plant_hub_start_failures(tmp_path, monkeypatch):
     free-port pick and the plant's bind is retried on another port."""
     from dess.config.errors import UsageError
     from dess.runtime.supervisor import Supervisor
-    from dess.studies.run import PlantStartError, _start_plant_hub
+    from dess.apps.run import PlantStartError, _start_plant_hub
     sup = Supervisor(tmp_path)
     with pytest.raises(UsageError, match="cannot read scenario|No such file|not found"):
         _start_plant_hub(sup, ["plant", str(tmp_path / "missing.toml"), "--run", "h1"], None)
