@@ -23,6 +23,7 @@ from dess.config.errors import UsageError
 from dess.config.events import entries as event_entries, parse_flag, timeline
 from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, fraction, integer, number
 from dess.config.storage import checked as storage_checked
+from dess.config.values import controller_params as _params, line_pair as _pair, shares as _shares
 
 CONTROLLERS = ("none", "local", "coop", "pfl", "pss")     # built-ins; pss: MB-PSS, no storage (detailed model)
 # a plug-in: module:Class (module importable from PYTHONPATH) or a name registered under the
@@ -361,53 +362,6 @@ def _checked(name: str, p: Param, v):
         if not ok(v):
             raise UsageError(f"{label} must {must}, got {v}")
     return v
-
-
-def _params(v) -> dict:
-    """Controller parameters: names -> numbers, booleans or text (checked against the class by
-    agents.plugins)."""
-    if v is None:
-        return {}
-    if not isinstance(v, dict):
-        raise UsageError(f"controller params must be a table of name = value, got {v!r}")
-    out = {}
-    for k, x in v.items():
-        if not isinstance(k, str) or not k.isidentifier():
-            raise UsageError(f"controller parameter name {k!r} is not an identifier")
-        if isinstance(x, float) and not math.isfinite(x):
-            raise UsageError(f"controller parameter {k} must be finite, got {x}")
-        if not isinstance(x, (bool, int, float, str)):
-            raise UsageError(f"controller parameter {k} must be a number, true/false or text, got {x!r}")
-        out[k] = x
-    return out
-
-
-def _shares(label: str, v) -> dict:
-    """{generator bus: share in [0, 1)} (TOML keys are text)."""
-    if not isinstance(v, dict):
-        raise UsageError(f"{label} must be a table {{bus = share}}, got {v!r}")
-    out = {}
-    for bus, share in v.items():
-        b = number(f"{label} bus", bus if not isinstance(bus, str) else bus.strip(), cast=integer,
-                   kind="a bus number")
-        out[b] = number(f"{label}[{b}]", share, ok=SHARE_RANGE[0], must=SHARE_RANGE[1])
-    return out
-
-
-def _pair(l) -> list:
-    """A tripped line: [A, B] or [A, B, CKT] (CKT: the circuit id as text, as PSS/E writes it)."""
-    if isinstance(l, (list, tuple)) and len(l) in (2, 3):
-        try:
-            out = [integer(l[0]), integer(l[1])]
-        except (TypeError, ValueError):
-            out = None
-        if out is not None:
-            if len(l) == 2:
-                return out
-            ckt = str(l[2]).strip().strip("'\"").strip() if isinstance(l[2], (str, int)) else ""
-            if ckt:
-                return out + [ckt]
-    raise UsageError(f"a tripped line is a pair of buses and an optional circuit id, got {l!r}")
 
 
 def check_detailed_options(sc) -> None:
