@@ -213,6 +213,7 @@ def _first_subscriber():
 
 
 SETTLE_S = 0.3              # after the first subscription: the viewer's others arrive
+FLUSH_S = 1.0               # before a non-lingering view stops: its last messages go out
 
 
 def view_log(log, opts: ServeOptions, rate: float = 1.0, run: str | None = None,
@@ -250,6 +251,8 @@ def view_log(log, opts: ServeOptions, rate: float = 1.0, run: str | None = None,
                 if wait > 0 and stop.event.wait(wait):
                     break
             view.offer(topic, payload)
+        if not linger and not stop:
+            stop.event.wait(FLUSH_S)            # the server's queues reach the viewers first
         sys.stderr.write(f"dess view: {len(msgs)} messages served"
                          + ("; serving until interrupted (Ctrl-C)\n" if linger and not stop else "\n"))
         sys.stderr.flush()

@@ -116,6 +116,8 @@ class AclDenials:
             if m:                                       # a session the hub refused
                 self.refused += 1
                 self.refused_by[m.group(1).decode(errors="replace").strip()] += 1
+            if self._out is not None:                  # the hub's line per refused client
+                os.write(self._out, line + b"\n")      # (dess.runtime.hub_log) reads it too
             return
         if TARGET.encode() not in line:
             if self._out is not None:                  # someone else's log: pass it on

@@ -67,17 +67,19 @@ def test_verify_a_real_run_with_late_setpoints_from_an_authorised_identity(tmp_p
     assert L.finish(timeout=120) == 0, "\n".join(L.lines)
     assert agent10.wait(timeout=30) == 0, agent10.stderr.read()
     summary = json.loads(L.stdout)
-    n = sent["one"] + sent["flood"]
     assert sent["one"] == 1 and sent["flood"] >= 100
+    log = read_log(out / "run.mcap")
+    forged_in_log = [m for _t, k, m in decoded(log, run=run) if k == "setpoint"
+                     and m["P_s"] == FORGED_P]
+    # the hub's rate limit (dess.runtime.access.limits) drops the flood's puts that follow another
+    # within 1/RATE_HZ: what reached the plant (and the recorder, after the hub) is what counts
+    n = len(forged_in_log)
+    assert 1 + 20 <= n <= sent["one"] + sent["flood"], (n, sent)
     assert summary["complete"] and summary["late_setpoints"] == n     # the plant ignored them
     # the clean run: the same as in process
     sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
     tr = np.load(out / "trajectory.npz")
     assert np.array_equal(tr["P_s"], simulate(sc).P_s)
-    log = read_log(out / "run.mcap")
-    forged_in_log = [m for _t, k, m in decoded(log, run=run) if k == "setpoint"
-                     and m["P_s"] == FORGED_P]
-    assert len(forged_in_log) == n                       # recorded, as the plant got them
     r = subprocess.run([sys.executable, "-m", "dess.cli", "replay", "--verify", str(out),
                         "--json"], env=subprocess_env(), capture_output=True, text=True,
                        timeout=60)
