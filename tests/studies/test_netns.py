@@ -170,7 +170,9 @@ def test_lockstep_across_namespaces_equals_in_process(lab, tmp_path):
     assert tr["delta"].shape == ref.delta.shape
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
     # every message of every step, as over loopback
-    assert len(log.messages) == 21 * n + 1      # + the plant's config message
+    n_ev = sum(1 for m in log.messages if m[0].endswith("/plant/event"))
+    assert n_ev == 3                            # fault, clearing, line opened (the timeline)
+    assert len(log.messages) == 21 * n + 1 + n_ev   # + the plant's config and event messages
     msgs = _by_kind(log, r.run)
     assert len(msgs["meas"]) == len(msgs["setpoint"]) == len(msgs["used"]) == 10 * n
     assert [m["k"] for m in msgs["status"]] == list(range(n)) and msgs["status"][-1]["done"]
@@ -268,7 +270,9 @@ def test_random_loss_lockstep_exact(lab, tmp_path):
     ref = simulate(r.scenario())
     tr = np.load(tmp_path / "out" / "trajectory.npz")
     assert np.max(np.abs(tr["delta"] - ref.delta)) < 1e-9
-    assert len(log.messages) == 21 * n + 1      # + the plant's config message
+    n_ev = sum(1 for m in log.messages if m[0].endswith("/plant/event"))
+    assert n_ev == 3                            # fault, clearing, line opened (the timeline)
+    assert len(log.messages) == 21 * n + 1 + n_ev   # + the plant's config and event messages
     msgs = _by_kind(log, r.run)
     assert all(set(m["used"].values()) == {k} for (_i, k), m in msgs["used"].items())
     # a lost segment costs a retransmission timeout (>= 200 ms on Linux) or a tail loss probe
