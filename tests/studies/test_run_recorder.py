@@ -99,7 +99,7 @@ def test_launcher_sigstop_adds_no_false_entries(tmp_path):
         L.finish(120)
         pytest.skip("the plant ended before it could be held in its outputs")
     rc = L.finish(120)
-    s = json.loads(L.stdout)
     assert rc == 0, "\n".join(L.lines)
+    s = json.loads(L.stdout)
     assert not [l for l in L.lines if "restarted" in l or "failsafe" in l], L.lines
     assert s["complete"] and s["recorder_restarts"] == [] and not s.get("process_failures")
