@@ -277,15 +277,9 @@ def export_foxglove(log, out_path, run: str | None = None) -> dict:
     import os
 
     import foxglove
+    from dess.log.export import _check_out
     out = Path(out_path)
-    try:
-        same = out.exists() and out.resolve() == Path(log.path).resolve()
-    except OSError:
-        same = False
-    if same:
-        raise UsageError(f"output {out} is the input log")
-    if out.is_dir():
-        raise UsageError(f"output {out} is a directory")
+    _check_out(out, log)                        # the input log itself, or a folder: one line
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
