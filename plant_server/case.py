@@ -53,7 +53,9 @@ def check_event(case: Case, sc) -> None:
             and (sc.fault_bus, [list(l) for l in sc.trip]) == IEEE39_DISTURBANCE):
         raise UsageError(f"case {case.name} has no default disturbance (fault at bus 17, trip 16-17 are the IEEE "
                          f"39 defaults): give --fault-bus N and --trip A-B (or --fault-bus none --trip none), or "
-                         f"--event / [[events]]")
+                         f"--event / [[events]]; to mean bus 17 and line 16-17 of this case, write the timeline: "
+                         f"--event \"fault t_s={sc.t_fault_s:g} bus=17\" --event \"clear t_s={sc.t_clear_s:g} bus=17\" "
+                         f"--event \"open t_s={sc.t_clear_s:g} branch=16-17\"")
     event_states(case, sc)
     if not ({"xdp_pu", "H_s"} <= set(case.mach)):
         raise UsageError(f"case {case.name} has no machine dynamics (x'd, H): give them in PSS/E dynamic data, "

@@ -34,6 +34,8 @@ _T_EPS = 1e-9            # events closer than this are at one instant (the plant
 # scenario fields a `set` may change during a run (plant and agents); besides these, any parameter
 # of the scenario's controller (checked against its class by plant_server.case)
 SETTABLE = ("limit_frac",)
+# other names of a settable field ([storage] p_max_frac is kept in the scenario's limit_frac)
+SET_ALIASES = {"p_max_frac": "limit_frac"}
 
 
 # ---------------------------------------------------------------------------------- state
@@ -232,6 +234,11 @@ class Set(Event):
     kind = "set"
     KEYS = {"field": ("text", ...), "value": ("value", ...)}
 
+    def __init__(self, **values):
+        if values.get("field") in SET_ALIASES:             # one name on the wire and in the log
+            values = {**values, "field": SET_ALIASES[values["field"]]}
+        super().__init__(**values)
+
     def check(self, case, sc, ctx):
         settable(self.field, self.value, ctx.get("controller_params", ()))
 
@@ -260,8 +267,8 @@ def settable(name: str, value, controller_params=()) -> None:
             raise UsageError(f"set limit_frac must be a number >= 0, got {value!r}")
         return
     if name not in controller_params:
-        raise UsageError(f"set of {name!r}: it cannot change during a run (limit_frac or a parameter of the "
-                         f"controller: {', '.join(controller_params) or 'none'})")
+        raise UsageError(f"set of {name!r}: it cannot change during a run (limit_frac, alias p_max_frac, or a "
+                         f"parameter of the controller: {', '.join(controller_params) or 'none'})")
 
 
 # ---------------------------------------------------------------------------------- reading

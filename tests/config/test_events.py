@@ -128,6 +128,7 @@ def test_a_case_file_has_no_default_disturbance(tmp_path, capsys):
     assert main(["simulate", "--case", str(REPO / "tests" / "data" / "kundur"), "--tf", "1"]) == 2
     err = capsys.readouterr().err
     assert "has no default disturbance" in err and "--fault-bus N" in err and "[[events]]" in err
+    assert "--event \"open t_s=0.6 branch=16-17\"" in err     # what to write to mean bus 17 and 16-17 there
 
 
 def test_eig_of_a_timeline_scenario_linearises_before_its_events(capsys):
@@ -136,3 +137,11 @@ def test_eig_of_a_timeline_scenario_linearises_before_its_events(capsys):
     for model in ("classical", "detailed"):
         assert main(["eig", "--model", model, "--json", "--event", "gen_trip t_s=1 gen=4"]) == 0, model
     capsys.readouterr()
+
+
+def test_set_takes_the_storage_name_p_max_frac():
+    """[storage] calls the rating p_max_frac; a `set` by that name is the set of limit_frac (one name on the
+    wire and in the log)."""
+    a = scenario_from_args(_args(["--event", "set t_s=2.0 field=p_max_frac value=0.05"]))
+    b = scenario_from_args(_args(["--event", "set t_s=2.0 field=limit_frac value=0.05"]))
+    assert a == b and a.events[0]["field"] == "limit_frac"
