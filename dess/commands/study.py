@@ -117,11 +117,13 @@ def _screen_generators(args, base, ctrls, out):
         ["cct_s", "status"] if args.with_fault else [])
     lines = table(rows, cols)
     atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
+    from dess.studies.study_plots import fig_screen_generators
+    fig_screen_generators(rows, out / "screen.png", args.rank, sc=base)
     if args.json:
         print(json.dumps({"rows": rows}))
     else:
         print("\n".join(lines))
-        print(f"wrote {out}/screen.{{csv,json,md}} ({wall:.1f} s)")
+        print(f"wrote {out}/screen.{{csv,json,md,png}} ({wall:.1f} s)")
     return 0
 
 

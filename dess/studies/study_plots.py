@@ -125,6 +125,46 @@ def fig_screen(rows: list[dict], path, title: str = "", sc=None):
     return save(fig, path)
 
 
+def fig_screen_generators(rows: list[dict], path, rank: str = "spread", sc=None):
+    """N-1 of generators: the largest angle spread (or frequency deviation, ``rank``) per tripped
+    generator (x, in the screen's ranked order, worst first) per controller, a lost synchronism as
+    a hollow marker (the 180-deg criterion dashed); with the CCT below where the screen computed it."""
+    key, ylab = (("max_angle_spread_deg", "max angle spread (deg)") if rank == "spread"
+                 else ("max_freq_dev_hz", "max |frequency deviation| (Hz)"))
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    gens = list(dict.fromkeys(r["gen"] for r in rows))
+    with_cct = any("cct_s" in r for r in rows)
+    fig, axs = plt.subplots(2 if with_cct else 1, 1, sharex=True, squeeze=False,
+                            figsize=(max(7.0, 0.22 * len(gens) + 2), 6.5 if with_cct else 4.5))
+    ax = axs[0, 0]
+    for c in ctrls:
+        look = ctrl_look(c)
+        mine = {r["gen"]: r for r in rows if r["controller"] == c}
+        y = [_val(mine[g], key) if g in mine else np.nan for g in gens]
+        lost = [g in mine and mine[g].get("stable") is False for g in gens]
+        x = np.arange(len(gens))
+        ok = ~np.array(lost)
+        ax.plot(x[ok], np.array(y)[ok], ls="none", label=ctrl_label(c), **look)
+        if any(lost):
+            hollow = {**look, "mfc": "none"}
+            ax.plot(x[~ok], np.array(y)[~ok], ls="none", label=f"{ctrl_label(c)}: synchronism lost", **hollow)
+        if with_cct:
+            axs[1, 0].plot(x, [_val(mine[g], "cct_s") if g in mine else np.nan for g in gens], ls="none", **look)
+    if rank == "spread":
+        ax.axhline(180.0, color="0.4", lw=0.8, ls="--")
+    ax.set_ylabel(ylab)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("N-1 screen of generators: each tripped, worst first"
+                 + (f"\n{scenario_text(sc, fault=False)}" if sc is not None else ""), fontsize=9)
+    if with_cct:
+        axs[1, 0].set_ylabel("CCT with the trip (s)")
+        axs[1, 0].grid(alpha=0.3)
+    low = axs[-1, 0]
+    low.set_xticks(range(len(gens)), [str(g) for g in gens], fontsize=7)
+    low.set_xlabel("generator tripped (1-based, the case's order)")
+    fig.tight_layout()
+    return save(fig, path)
 
 
 def fig_choices(combos: list[dict], axes: dict, path, near=(), title: str = "", paper_ms: dict | None = None):

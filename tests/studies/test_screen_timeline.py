@@ -51,4 +51,6 @@ def test_screen_generators_trips_each_and_ranks(tmp_path, capsys):
     assert sorted(r["gen"] for r in rows) == list(range(1, 11))
     spread = [r["max_angle_spread_deg"] for r in rows]
     assert spread == sorted(spread, reverse=True) and all(r["stable"] for r in rows)
+    png = tmp_path / "g" / "screen.png"                 # the figure beside the table
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert main(["screen", "--generators", "--reclose", "0.5", "--out", str(tmp_path / "x")]) == 2
