@@ -59,8 +59,9 @@ class SimResult:
 _CASE_CACHE: dict = {}
 
 
-def _shared_network(case: Case | None):
-    """Power flow and network factorisations are shared by all plants of one case (CCT loops)."""
+def shared_network(case: Case | None):
+    """(case, power flow, network): the power flow and network factorisations shared by all plants
+    of one case (CCT loops); ``case`` None: IEEE 39."""
     key = id(case) if case is not None else "default"
     hit = _CASE_CACHE.get(key)
     if hit is None:
@@ -69,6 +70,9 @@ def _shared_network(case: Case | None):
         hit = (case, pf, Network(case, pf))
         _CASE_CACHE[key] = hit
     return hit
+
+
+_shared_network = shared_network     # the older private name (a helper's branch may still use it)
 
 
 class PlantBase:
@@ -84,7 +88,7 @@ class PlantBase:
         """Case, power flow and network (shared per case); the event checked against the case;
         the loop counters."""
         self.sc = sc
-        self.case, self.pf, self.net = _shared_network(case if case is not None else case_for(sc))
+        self.case, self.pf, self.net = shared_network(case if case is not None else case_for(sc))
         check_event(self.case, sc)
         self._event_states = event_states(self.case, sc)
         self.n_gen = self.case.n_gen

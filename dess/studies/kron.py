@@ -8,7 +8,7 @@ def kron_data(case=None):
     matrix of the network Kron-reduced to them (pre-fault, the case's power flow; ``case``: a
     loaded case, default IEEE 39)."""
     import numpy as np
-    from plant_server.plant import _shared_network
-    case, _pf, net = _shared_network(case)
+    from plant_server.plant import shared_network
+    case, _pf, net = shared_network(case)
     Y = net.kron_terminal()
     return [int(b) for b in case.gen_buses], np.abs(Y.imag)

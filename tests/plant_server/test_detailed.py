@@ -101,8 +101,8 @@ def test_network_interface_with_saliency_and_storage_is_exact(machine):
     md = None
     if machine == "genrou_salient":                      # x''_q != x''_d (not the default data)
         from plant_server.detailed import load_machine_data
-        from plant_server.plant import _shared_network
-        md = load_machine_data(_shared_network(None)[0])
+        from plant_server.plant import shared_network
+        md = load_machine_data(shared_network(None)[0])
         md["xqpp_pu"] = np.minimum(1.6 * md["xqpp_pu"], 0.9 * md["xqp_pu"])
     p = DetailedPlant(DET.replace(controller="none", machine="twoaxis" if machine == "twoaxis" else "genrou"),
                       machine_data=md)
