@@ -64,7 +64,8 @@ BASE_DYR = AC.ANDES_CASES / "kundur" / "kundur_full.dyr"
 FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
-CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1, "st2cut3": 0.1}
+CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1, "st2cut3": 0.1,
+         "ieesgo": 0.1, "hygov": 0.1, "gast": 0.1}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
@@ -77,6 +78,25 @@ ST2CUT3 = "3 0 0 0 -1.0 0.0 0.02 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 
 ESST3A = "0.02 0.2 -0.2 8.0 1.0 5.0 20.0 0.0 99.0 -99.0 1.0 3.67 0.0 5.48 0.01 0.0 3.86 3.33 0.4 99.0 0.0"
 
 
+# ---- governors IEESGO, HYGOV, GAST (issue 24; see the module docstring for ANDES's departures from PSS/E)
+Z_KUNDUR = 9.0                # M_B / S_b of Kundur's machines (MBASE 900, S_b 100)
+# IEESGO of nordic44's N44_BC.dyr (T1 T2 T3 T4 T5 T6 K1 K2 K3 PMAX PMIN) with K1 = 20 (the file's is 0: no
+# speed feedback). ANDES 2.0 does not scale K1 to the system base: its file gets K1 x M_B/S_b.
+IEESGO = {"dess": "0.01 0.0 0.15 0.3 8.0 0.4 20.0 0.7 0.43 1.0 0.0",
+          "andes": f"0.01 0.0 0.15 0.3 8.0 0.4 {20.0 * Z_KUNDUR:g} 0.7 0.43 1.0 0.0"}
+# HYGOV of nordic44 (R r Tr Tf Tg VELM GMAX GMIN TW At Dturb qNL) with VELM 1 pu/s (out of reach; the file's 0.1),
+# and the data where ANDES 2.0's implementation equals PSS/E's: integral gain 1 (ANDES, on its system-base gate)
+# = M_B/(S_b r Tr) (PSS/E), so dess's Tr = 9/0.4 = 22.5 s (ANDES ignores Tr); ANDES's flow integrator is not
+# scaled to the system base, so its file gets TW x S_b/M_B, and its D_t is scaled twice, so D_t x S_b/M_B.
+HYGOV = {"dess": "0.06 0.4 22.5 0.05 0.2 1.0 1.0 0.0 1.0 1.0577 0.5 0.1",
+         "andes": f"0.06 0.4 22.5 0.05 0.2 1.0 1.0 0.0 {1.0 / Z_KUNDUR:.12g} 1.0577 {0.5 / Z_KUNDUR:.12g} 0.1"}
+# GAST (R T1 T2 T3 AT KT VMAX VMIN Dturb): PSS/E's example values (R 0.05, T1 0.4, T2 0.1, T3 3, AT 1, KT 2,
+# VMAX 1, VMIN -0.05, Dturb 0); the same file on both sides (ANDES scales each power to the system base as PSS/E)
+GAST = "0.05 0.4 0.1 3.0 1.0 2.0 1.0 -0.05 0.0"
+GOVERNOR_VARIANTS = {"ieesgo": ("IEESGO", IEESGO), "hygov": ("HYGOV", HYGOV), "gast": ("GAST", {"dess": GAST,
+                                                                                            "andes": GAST})}
+
+
 def _genrou_records() -> list[list[str]]:
     """Tokens of kundur_full.dyr's GENROU records (bus 'GENROU' id 14 constants)."""
     recs = [r.split() for r in BASE_DYR.read_text().split("/") if re.search(r"'\s*GENROU\s*'", r)]
@@ -84,7 +104,8 @@ def _genrou_records() -> list[list[str]]:
     return recs
 
 
-def variant_text(variant: str) -> str:
+def variant_text(variant: str, side: str = "dess") -> str:
+    """The variant's dyr; ``side`` andes: the governor variants' data as ANDES 2.0 needs it to run the same model."""
     out = []
     for tok in _genrou_records():
         tok = list(tok)
@@ -101,12 +122,15 @@ def variant_text(variant: str) -> str:
             out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT3} /")
         if variant == "ieeeg1":
             out.append(f"{tok[0]} 'IEEEG1' {tok[2]} {IEEEG1} /")
+        if variant in GOVERNOR_VARIANTS:
+            model, data = GOVERNOR_VARIANTS[variant]
+            out.append(f"{tok[0]} '{model}' {tok[2]} {data[side]} /")
     return "\n".join(out) + "\n"
 
 
-def variant_dyr(variant: str, folder: str) -> Path:
+def variant_dyr(variant: str, folder: str, side: str = "dess") -> Path:
     p = Path(folder) / f"kundur_{variant}.dyr"
-    p.write_text(variant_text(variant))
+    p.write_text(variant_text(variant, side))
     return p
 
 
@@ -115,7 +139,7 @@ def run(variant: str, clear: float, h: float = H_STEP, tf: float = TF) -> dict:
     AC._CURRENT["name"] = "kundur"
     AN._restore_angles_too()
     with tempfile.TemporaryDirectory() as tmp:
-        ss = andes.load(str(RAW), addfile=str(variant_dyr(variant, tmp)), setup=False, default_config=True,
+        ss = andes.load(str(RAW), addfile=str(variant_dyr(variant, tmp, "andes")), setup=False, default_config=True,
                         no_output=True, config_option=AC.andes_options(h))
         tc = T_FAULT + clear
         ss.add("Fault", dict(idx="F1", bus=FAULT_BUS, tf=T_FAULT, tc=tc, xf=AC.FAULT_XF, rf=0.0))
@@ -151,7 +175,9 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut", "st2cut3") else "")
         + (f", ST2CUT on every machine ({ST2CUT3})" if variant == "st2cut3" else "")
         + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "")
-        + (f", ESDC2A on every machine ({ESDC2A})" if variant == "esdc2a" else "") + "; "
+        + (f", ESDC2A on every machine ({ESDC2A})" if variant == "esdc2a" else "")
+        + (f", {GOVERNOR_VARIANTS[variant][0]} on every machine (ANDES's data: "
+           f"{GOVERNOR_VARIANTS[variant][1]['andes']})" if variant in GOVERNOR_VARIANTS else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
         f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "

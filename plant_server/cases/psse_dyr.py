@@ -59,6 +59,9 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "TGOV1": ("governor", ("R", "T1", "VMAX", "VMIN", "T2", "T3", "DT")),
     "IEEEG1": ("governor", ("JBUS", "M", "K", "T1", "T2", "T3", "UO", "UC", "PMAX", "PMIN", "T4", "K1", "K2", "T5",
                             "K3", "K4", "T6", "K5", "K6", "T7", "K7", "K8")),
+    "IEESGO": ("governor", ("T1", "T2", "T3", "T4", "T5", "T6", "K1", "K2", "K3", "PMAX", "PMIN")),
+    "HYGOV": ("governor", ("R", "r", "Tr", "Tf", "Tg", "VELM", "GMAX", "GMIN", "TW", "At", "Dturb", "qNL")),
+    "GAST": ("governor", ("R", "T1", "T2", "T3", "AT", "KT", "VMAX", "VMIN", "Dturb")),
     # WECC generic renewable models (plant_server/detailed/renewables.py; ibr branch), ANDES 2.0 psse-dyr.yaml order
     "REGCA1": ("converter", ("Lvplsw", "Tg", "Rrpwr", "Brkpt", "Zerox", "Lvpl1", "Volim", "Lvpnt1", "Lvpnt0",
                              "Iolim", "Tfltr", "Khv", "Iqrmax", "Iqrmin", "Accel")),

@@ -48,6 +48,7 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   note when they do not). Not modelled (a warning): a second machine (JBUS != 0) and the low-pressure outputs
   K2, K4, K6, K8 (dropped, as ANDES does without a second machine). Refused with the record's line: T3 <= 0, a
   negative time constant, UO < UC, PMAX < PMIN, K1..K8 summing to 0.
+* IEESGO, HYGOV, GAST -> GOV_IEESGO, GOV_HYGOV, GOV_GAST (governor_psse.py; mapped and checked in dyr_governors.py).
 
 * REGCA1 + REECA1 (ibr branch) on a generator record with no machine record -> that column an inverter-based unit
   alone (renewables.py: currents and powers x M_B/S_b; the machine rows open: x_N = 1e12 pu, no current, rotor
@@ -61,7 +62,7 @@ The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, t
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
 tables are never used); ``pss`` none (default) = the file's stabiliser records unused, pss1a = the file's
 IEEEST and ST2CUT records (IEEEST is PSS1A), pss4b = dess's MB-PSS settings on every machine with an exciter; ``governor`` off
-(default) = no governor, on = the file's TGOV1 and IEEEG1 records (machines without one keep P_m constant); ``D`` unused
+(default) = no governor, on = the file's TGOV1, IEEEG1, IEESGO, HYGOV and GAST records (machines without one keep P_m constant); ``D`` unused
 (the file's D).
 """
 from __future__ import annotations
@@ -73,6 +74,7 @@ import numpy as np
 
 from dess.config.errors import UsageError
 from plant_server.detailed import layout as L
+from plant_server.detailed.dyr_governors import PSSE_GOVERNORS
 from plant_server.detailed.exciters import quad_saturation
 from plant_server.detailed.pss import fill_pss_params
 from plant_server.detailed.renewables import fill_from_records
@@ -502,4 +504,10 @@ def _ieeeg1(P, k, key, g, zi, notes) -> None:
                                                                   ks[6] / total)
 
 
-GOVERNORS = {"TGOV1": _tgov1, "IEEEG1": _ieeeg1}     # dyr model -> its mapping (registry by name)
+def _psse_gov(fill):
+    """A dyr_governors.py mapping called as the registry calls one (its messages name the record by _where)."""
+    return lambda P, k, key, g, zi, notes: fill(P, k, _where(key, g, notes.dyr), g, zi)
+
+
+GOVERNORS = {"TGOV1": _tgov1, "IEEEG1": _ieeeg1,  # dyr model -> its mapping (registry by name)
+             **{m: _psse_gov(f) for m, f in PSSE_GOVERNORS.items()}}

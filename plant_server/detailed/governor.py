@@ -18,13 +18,17 @@ record only, plant_server/detailed/dyr.py; as ANDES 2.0 andes/models/governor/ie
 with K_1..K_8 normalised to sum 1 (as ANDES: ieee14.dyr's sum to 0.3). Powers on the system base: K, P_MAX, P_MIN,
 U_O, U_C times M_B/S_b (PSS/E: all on MBASE; ANDES scales K, P_MAX, P_MIN but not U_O, U_C, the same only where
 MBASE = S_b).
+
+IEESGO, HYGOV, GAST (dyr records only): governor_psse.py.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from plant_server.model import njit
-from plant_server.detailed.layout import (GOV1, GOV2, GOV3, GOV4, GOV5, GOV6, GOV_IEEEG1, GOV_NONE, GOV_TGOV1, P_GDT,
+from plant_server.detailed.governor_psse import gast_pm, hygov_pm, ieesgo_pm, init_psse_governors
+from plant_server.detailed.layout import (GOV1, GOV2, GOV3, GOV4, GOV5, GOV6, GOV_GAST, GOV_HYGOV, GOV_IEEEG1,
+                                         GOV_IEESGO, GOV_NONE, GOV_TGOV1, P_GDT,
                                          P_GK1, P_GK3, P_GK5, P_GK7, P_GOV, P_GT1, P_GT2, P_GT3, P_GT4, P_GT5, P_GT6,
                                          P_GREF, P_GT7, P_GUC, P_GUO, P_GVMAX, P_GVMIN, P_KGOV, P_PM0)
 
@@ -42,12 +46,14 @@ def fill_governor_params(P, on: bool, Pmax_pu: np.ndarray, base_mva: float = 100
 
 def init_governor(X, P, Pm0):
     """Governor states at P_m = Pm0 (the reference is P_ref = Pm0 for TGOV1, the valve position giving Pm0 for
-    IEEEG1). Returns warnings."""
+    IEEEG1; IEESGO, HYGOV, GAST: governor_psse.py). Returns warnings."""
     P[P_PM0] = Pm0
     X[GOV1] = Pm0
     X[GOV2] = Pm0
     warn = []
-    on = P[P_GOV] != GOV_NONE
+    psse = np.isin(P[P_GOV], (GOV_IEESGO, GOV_HYGOV, GOV_GAST))
+    warn += init_psse_governors(X, P, Pm0)
+    on = (P[P_GOV] != GOV_NONE) & ~psse
     g1 = P[P_GOV] == GOV_IEEEG1
     if np.any(g1):
         share = P[P_GK1] + P[P_GK3] + P[P_GK5] + P[P_GK7]
@@ -112,6 +118,12 @@ def governor_pm(X, P, i, dw_pu, DX):
     typ = P[P_GOV, i]
     if typ == GOV_IEEEG1:
         return _ieeeg1(X, P, i, dw_pu, DX)
+    if typ == GOV_IEESGO:
+        return ieesgo_pm(X, P, i, dw_pu, DX)
+    if typ == GOV_HYGOV:
+        return hygov_pm(X, P, i, dw_pu, DX)
+    if typ == GOV_GAST:
+        return gast_pm(X, P, i, dw_pu, DX)
     DX[GOV3, i] = 0.0
     DX[GOV4, i] = 0.0
     DX[GOV5, i] = 0.0
@@ -136,10 +148,10 @@ def governor_pm(X, P, i, dw_pu, DX):
 
 @njit()
 def project_governor(X, P, i):
-    """Clamp the valve state into its non-windup limits after an integration step."""
+    """Clamp the valve state into its non-windup limits after an integration step (IEESGO: an output limit only)."""
     typ = P[P_GOV, i]
-    if typ != GOV_NONE:
-        r = GOV2 if typ == GOV_IEEEG1 else GOV1
+    if typ != GOV_NONE and typ != GOV_IEESGO:
+        r = GOV2 if (typ == GOV_IEEEG1 or typ == GOV_HYGOV) else GOV1
         lo = P[P_GVMIN, i]
         hi = P[P_GVMAX, i]
         v = X[r, i]

@@ -38,6 +38,9 @@ STATES = {
         "GOV1",        # TGOV1 valve position;   IEEEG1 speed lead-lag state
         "GOV2",        # TGOV1 lead-lag state;   IEEEG1 valve position (integrator)
         "GOV3", "GOV4", "GOV5", "GOV6",         # IEEEG1 turbine stages (lags T4, T5, T6, T7)
+        # IEESGO: GOV1 speed lag T1, GOV2 lead-lag T2/T3, GOV3..GOV5 lags T4, T5, T6;  HYGOV: GOV1 filter e,
+        # GOV2 desired gate c, GOV3 gate g, GOV4 flow q;  GAST: GOV1 valve (T1), GOV2 lag T2, GOV3 load-limit lag T3
+        # (governor_psse.py)
     ),
     # inverter-based unit at the column's bus (renewables.py; ibr branch)
     "ibr": (
@@ -60,7 +63,8 @@ KINDS = {
             "esst3a"),      # ESST3A (compound source, inner field-voltage loop)
     "PSS": ("none", "pss4b", "pss1a",       # the order of dess.config.scenario.PSS_TYPES
             "st2cut"),                      # a dyr's ST2CUT record (speed input)
-    "GOV": ("none", "tgov1", "ieeeg1"),
+    "GOV": ("none", "tgov1", "ieeeg1",
+            "ieesgo", "hygov", "gast"),     # dyr records only (governor_psse.py)
     "IBR": ("none", "regca1"),              # inverter-based unit (REGCA1 + REECA1) at the bus; ibr branch
 }
 
@@ -107,6 +111,15 @@ PARAMS = {
         # IEEEG1: KGOV = K, GT1 = T1 (lag), GT2 = T2 (lead), GT3 = T3, GVMAX/GVMIN = PMAX/PMIN, and
         "GUO", "GUC", "GT4", "GT5", "GT6", "GT7", "GK1", "GK3", "GK5", "GK7",
         "GREF",                              # IEEEG1 valve reference (the initial valve position)
+        # governor_psse.py (GREF: each one's reference, set at initialisation):
+        # IEESGO: KGOV = K1, GT1..GT6 = T1..T6, GVMAX/GVMIN = PMAX/PMIN, and its fractions K2, K3
+        "GSK2", "GSK3",
+        # HYGOV, on the machine base: GT1 = Tf, GT2 = Tr, GT3 = Tg, GT4 = Tw, GVMAX/GVMIN = GMAX/GMIN, GDT = Dturb,
+        # permanent droop R, temporary droop r, gate velocity limit VELM, turbine gain At, no-load flow qNL, and
+        # GZI = M_B/S_b (its P_m times GZI is on the system base)
+        "GR", "GRT", "GVELM", "GAT", "GQNL", "GZI",
+        # GAST: KGOV = 1/R, GT1..GT3 = T1..T3, GVMAX/GVMIN = VMAX/VMIN, GDT = Dturb, load limit AT, its gain KT
+        "GLIM", "GKT",
     ),
     # inverter-based unit (renewables.py; ibr branch): REGCA1 then REECA1 data on the system base
     "ibr": (
