@@ -71,6 +71,10 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
                               "PMIN", "Imax", "Tpord", "Vq1", "Iq1", "Vq2", "Iq2", "Vq3", "Iq3", "Vq4", "Iq4",
                               "Vp1", "Ip1", "Vp2", "Ip2", "Vp3", "Ip3", "Vp4", "Ip4")),
 }
+# models that no reference here can check (ANDES 2.0, the independent check, has none): never guessed, dropped
+# with a warning, refused under --strict with this said
+NO_REFERENCE = {"IEEET2": "ANDES 2.0 has no IEEET2", "STAB2A": "ANDES 2.0 has no STAB2A",
+                "SCRX": "ANDES 2.0 reads SCRX as a SEXS with default data"}
 DISTURBANCES = ("TOGGLE", "FAULT")     # ANDES's event records in a dyr: ignored
 ROLES = ("machine", "exciter", "pss", "governor", "converter", "electrical")
 
@@ -85,11 +89,17 @@ class DyrData:
     unsupported: dict = field(default_factory=dict)  # model -> count
     ignored: dict = field(default_factory=dict)      # disturbance model -> count
 
+    def unsupported_text(self) -> str:
+        """``MODEL (count), ...`` of the records dess does not model, and why where no reference is available."""
+        what = ", ".join(f"{m} ({n})" for m, n in sorted(self.unsupported.items()))
+        why = [f"{m}: {NO_REFERENCE[m]}" for m in sorted(self.unsupported) if m in NO_REFERENCE]
+        return what + (f" (no reference is available to check them, so dess does not guess them; {'; '.join(why)})"
+                       if why else "")
+
     def notes(self) -> list[str]:
         out = []
         if self.unsupported:
-            what = ", ".join(f"{m} ({n})" for m, n in sorted(self.unsupported.items()))
-            out.append(f"{Path(self.path).name}: records dess does not model, ignored: {what}")
+            out.append(f"{Path(self.path).name}: records dess does not model, ignored: {self.unsupported_text()}")
         if self.ignored:
             what = ", ".join(f"{m} ({n})" for m, n in sorted(self.ignored.items()))
             out.append(f"{Path(self.path).name}: disturbance records ignored (events come from the scenario): {what}")

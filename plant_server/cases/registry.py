@@ -33,7 +33,6 @@ def load_case_file(path: str, dyr: str | None = None, strict: bool = False):
     dd = read_dyr(dyr)
     check_against(dd, case.gen_ids)
     if strict and dd.unsupported:
-        what = ", ".join(f"{m} ({n})" for m, n in sorted(dd.unsupported.items()))
-        raise UsageError(f"{dyr}: records dess does not model (--strict): {what}")
+        raise UsageError(f"{dyr}: records dess does not model (--strict): {dd.unsupported_text()}")
     mach, notes = classical_table(case, dd.dyn, Path(dyr).name)
     return dataclasses.replace(case, mach=mach, dyn=dd.dyn, notes=tuple(dd.notes() + notes))

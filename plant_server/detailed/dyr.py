@@ -73,6 +73,7 @@ from pathlib import Path
 import numpy as np
 
 from dess.config.errors import UsageError
+from plant_server.cases.psse_dyr import NO_REFERENCE
 from plant_server.detailed import layout as L
 from plant_server.detailed.dyr_governors import PSSE_GOVERNORS
 from plant_server.detailed.exciters import quad_saturation
@@ -137,7 +138,8 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
     H = np.zeros(n)
     used = {r: Counter() for r in ("machine", "exciter", "pss", "governor")}
     runs: list[list[str]] = [[] for _ in range(n)]
-    dropped: list[list[str]] = [[f"{d} (not modelled)" for d in dyn.get(key, {}).get("dropped", [])]
+    dropped: list[list[str]] = [[f"{d} (not modelled{': no reference' if d in NO_REFERENCE else ''})"
+                                 for d in dyn.get(key, {}).get("dropped", [])]
                                 for key in case.gen_ids]
     if pss_type == "pss4b":
         fill_pss_params(P, "pss4b", settings4b=pss_settings)    # dess's MB-PSS settings; switched off below where no exciter
