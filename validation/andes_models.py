@@ -24,6 +24,12 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     side 0.56 deg, mostly common-mode (frequency) drift. Not stored, not tested; dess refuses ESDC2A with --strict.
   * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
     input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
+  * ``ieesgo``, ``hygov``, ``gast``: one governor on every machine (data in GOVERNOR_VARIANTS below). Where ANDES 2.0
+    departs from PSS/E (MBASE 900 != S_b 100 here) its file gets the data that makes its implementation PSS/E's,
+    and the test reads dess's file: IEESGO's K1 x 9 (ANDES does not scale K1 to the system base); HYGOV's TW / 9
+    and Dturb / 9 (ANDES does not rescale its flow integrator, and scales Dturb twice), with dess's Tr = 9/r so that
+    PSS/E's integral gain M_B/(S_b r Tr) is ANDES's 1. Measured 2026-12-21: 0.012, 0.016, 0.008 deg over 5 s; ANDES
+    on dess's file instead is 630 deg (IEESGO) and 41 deg (HYGOV) from itself on the transformed one.
 
 Both sides: power flow NR tol 1e-10, no Q limits; loads constant impedance in the TDS; a three-phase fault (rf = 0,
 xf = 1e-8 pu) at bus 7 at t = 0.5 s, cleared after CLEAR s with line 7-8 circuit 1 opened; ANDES implicit
