@@ -36,3 +36,39 @@ def test_every_referenced_record_runs(tmp_path):
     assert p.init_residual < 1e-8
     assert any(s.startswith("  record not run, SCRX (not modelled: no reference): 3115:1") for s in p.summary)
     assert np.all(np.isfinite(p.X))
+
+
+def _andes_nordic44():
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
+    import andes_nordic44
+    return andes_nordic44
+
+
+def _run(N, dyr):
+    sc = Scenario(case=str(N.RAW), dyr=str(dyr), model="detailed", controller="none", governor=True,
+                  fault_bus=N.FAULT_BUS, trip=[list(N.TRIP)], t_fault_s=N.T_FAULT, clear_s=N.CLEAR, fault_x_pu=1e-8,
+                  tf_s=N.TF)
+    p = DetailedPlant(sc)
+    z = np.zeros(p.n_gen)
+    while not p.done:
+        p.advance(z)
+    return p, p.result()
+
+
+def test_matches_andes_with_every_referenced_record(tmp_path):
+    """Fault at bus 6500 at 0.5 s, cleared after 0.1 s with 6500-6700:1 opened, 5 s, governors on, the 174 records
+    with an ANDES reference (validation/andes_nordic44.py: GENSAL as the GENROU ANDES builds from it, HYGOV on data
+    where ANDES's implementation is PSS/E's): every rotor angle within 0.05 deg of ANDES (the issue's bound 0.5;
+    measured 0.0039). dess's PSS/E GENSAL instead is 6.4 deg away (ANDES has no GENSAL)."""
+    import pandas as pd
+    N = _andes_nordic44()
+    ref = pd.read_csv(Path(__file__).resolve().parents[1] / "data" / "andes_nordic44.csv", comment="#")
+    t = ref["t_s"].to_numpy()
+    R = ref[[c for c in ref.columns if c.startswith("delta_")]].to_numpy()
+    p, r = _run(N, N.write_dyr(tmp_path, "dess", "genrou"))
+    assert p.models["machine"] == {"GENROU": 80} and p.models["governor"] == {"IEESGO": 30, "HYGOV": 50}
+    assert p.models["exciter"] == {"SEXS": 14} and p.init_residual < 1e-8
+    ours = np.column_stack([np.interp(t, r.t, r.delta[:, i]) for i in range(r.delta.shape[1])])
+    assert np.degrees(np.abs(ours - R)).max() < 0.05
+    assert r.summary()["stable"]
