@@ -5,7 +5,11 @@
     Delta P_m (system pu) = C_pm x + D_pm u * scale   (the governors move P_m; the laws may read it)
 
 A, B, C_pe, D_pe, C_pm, D_pm by central finite differences of the compiled right-hand side (the same code the
-simulator integrates; the model is smooth at the equilibrium: no limiter is active there). The controllers
+simulator integrates). A state that sits exactly on its non-windup limit at the equilibrium (the simulator's
+projection clamps it back on one side: ieee14's bus-6 TGOV1 has P_m0 = 0.3 pu = V_MIN) is linearised on the free
+side of the limit (the limiter inactive, as ANDES's EIG takes it): its row and column take the one-sided
+difference the limit does not clip. The central difference across the kink would be the mean of the two sides'
+slopes, neither side's dynamics (ieee14: the 1-Hz mode 0.2 1/s off ANDES's). The controllers
 enter through plant_server.loop, as for the classical model: each law in the linear form of its own code
 (eqs. 17-20 for the continuous closed loop; the sampled-data loop with ZOH). The MB-PSS / PSS1A, exciters and
 governors are part of A.
@@ -17,7 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_server import loop
+from plant_server.detailed.exciters import project_exciter
+from plant_server.detailed.governor import project_governor
 from plant_server.detailed.kernel import evaluate
+from plant_server.detailed.renewables import project_ibr
 from plant_server.detailed.layout import A_PE, A_PM, DELTA, DW, ED1, EQ1, NV, P_MODEL, PSIKD, PSIKQ
 from plant_server.loop import PlantLinear
 
@@ -50,6 +57,19 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         return DX.ravel(), aux[[A_PE, A_PM]].copy()
 
     full = [(r, i) for r in range(NV) for i in range(n)]
+    # states on a non-windup limit at the equilibrium: their rows and columns take the free side's slope
+    held = np.array([_on_limit(p.P, X0, r, i, eps * max(1.0, abs(X0[r, i]))) for r, i in full])
+    f0, p0 = f(X0, zero)
+
+    def slope(fp, fm, f_0, h, free):
+        """Central difference; where ``free``, the one-sided difference of larger magnitude (the side the limit
+        does not clip: the clipped side's is zero)."""
+        d = (fp - fm) / (2 * h)
+        if np.any(free):
+            a, b = (fp - f_0) / h, (f_0 - fm) / h
+            d = np.where(free, np.where(np.abs(a) >= np.abs(b), a, b), d)
+        return d
+
     J = np.zeros((len(full), len(full)))
     Jpe = np.zeros((2 * n, len(full)))
     for c, (r, i) in enumerate(full):
@@ -57,8 +77,8 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         Xp = X0.copy(); Xp[r, i] += h
         Xm = X0.copy(); Xm[r, i] -= h
         (fp, pp), (fm, pm) = f(Xp, zero), f(Xm, zero)
-        J[:, c] = (fp - fm) / (2 * h)
-        Jpe[:, c] = (pp - pm).ravel() / (2 * h)
+        J[:, c] = slope(fp, fm, f0, h, held | held[c])
+        Jpe[:, c] = slope(pp.ravel(), pm.ravel(), p0.ravel(), h, np.full(2 * n, held[c]))
     Bs = np.zeros((len(full), n))
     Dpe = np.zeros((2 * n, n))
     for i in range(n):
@@ -66,7 +86,7 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         up = zero.copy(); up[i] = h
         um = zero.copy(); um[i] = -h
         (fp, pp), (fm, pm) = f(X0, up), f(X0, um)
-        Bs[:, i] = (fp - fm) / (2 * h)
+        Bs[:, i] = slope(fp, fm, f0, h, held)
         Dpe[:, i] = (pp - pm).ravel() / (2 * h)
     keep = np.nonzero(np.any(J != 0, axis=0) | np.any(J != 0, axis=1) | np.any(Bs != 0, axis=1))[0]
     keep = np.union1d(keep, [k for k, (r, _) in enumerate(full) if r in (DELTA, DW)])
@@ -85,6 +105,21 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
             Cd[i, c] = 1.0
     return DetailedLinearModel(A, B, Cw, Cd, Jpe[:n, keep], Dpe[:n], states, p.scale, Jpe[n:, keep], Dpe[n:],
                                p.P_m0 / p.scale, p.storage.T.copy())
+
+
+def _on_limit(P, X0, r, i, h) -> bool:
+    """True if state (r, i) perturbed by +-h is clamped back by the simulator's projections (a non-windup limit
+    at the equilibrium value)."""
+    for sign in (1.0, -1.0):
+        X = X0.copy()
+        X[r, i] += sign * h
+        v = X[r, i]
+        project_exciter(X, P, i)
+        project_governor(X, P, i)
+        project_ibr(X, P, i)
+        if X[r, i] != v:
+            return True
+    return False
 
 
 def plant_form(lm: DetailedLinearModel) -> PlantLinear:

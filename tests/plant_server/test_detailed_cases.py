@@ -415,8 +415,7 @@ def _ieee14_full(tmp_path, **kw):
 def test_ieee14_every_record_rotor_angles_match_andes_over_5_s(tmp_path):
     """5 GENROU with saturation, 4 ESST3A, 1 EXST1, 2 ST2CUT, 1 IEEEST (power input), 3 TGOV1, 2 IEEEG1, every
     record under --strict: within 0.05 deg of ANDES over 5 s (measured: 4e-6 deg at t = 0, 0.008 deg at most).
-    No CCT check: ANDES's Newton fails at the clearing instant for clearings near dess's CCT (0.5250-0.5251 s:
-    ANDES stops at 1.025 s and 1.026 s for 0.525 and 0.526 s), so it decides no bracket there."""
+    The CCT and the eigenvalues: tests/plant_server/test_ieee14_andes.py."""
     import pandas as pd
     p, r = run(_ieee14_full(tmp_path))
     assert p.models == {"machine": {"GENROU": 5}, "exciter": {"ESST3A": 4, "EXST1": 1},
