@@ -19,9 +19,15 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     (measured 2026-12-21: 0.116 deg over 5 s, ten times the speed-input variant's 0.011; not explained yet).
   * ``esdc2a``: an ESDC2A on every machine with the data of kundur_full.dyr's EXDC2 records (the same parameter
     list; KA 20, TA 0.02, VR 5.2/-4.16 times V_t, KE 1, TE 0.83, KF 0.0754, TF1 1.246), saturation off (E1 SE1 E2
-    SE2 = 0: ANDES's ExcQuadSat then has B = 0). NOT a passing check (2026-12-21): ANDES 2.0's ESDC2A sums the bus
-    voltage, not its T_R transducer's output (it ignores TR), 22.9 deg from dess over 5 s; with TR = 0 on dess's
-    side 0.56 deg, mostly common-mode (frequency) drift. Not stored, not tested; dess refuses ESDC2A with --strict.
+    SE2 = 0: ANDES's ExcQuadSat then has B = 0). Not stored: ANDES 2.0's ESDC2A sums the bus voltage, not its T_R
+    transducer's output (it has no TR; PSS/E and dess do), 22.9 deg from dess over 5 s.
+  * ``esdc2a0``: ``esdc2a`` with TR = 0, the same model on both sides up to the limits. Measured (2026-12-21):
+    0.063 deg between the machines' relative angles, 2.44 deg common-mode drift by 5 s. On a V_t-scaled limit
+    (machines 1, 2 during the fault) ANDES holds its V_R state at V_t VRMAX, as dess does (IEEE 421.5 non-windup),
+    but its stored E_fd rises faster than its own equation gives at its stored V_R, E_fd (machine 2 over the
+    fault: +0.0581 pu stored, +0.0457 integrated; machine 4, off its limits: equal), as for IEEEX1 on NPCC
+    (andes_npcc.py); the extra field energy stays in the frequency (no governor): a common-mode drift.
+  * ``esdc2aw``: ``esdc2a0`` with VRMAX 99, VRMIN -99 (out of reach): 0.010 deg over 5 s, the passing check.
   * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
     input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
 
@@ -65,11 +71,20 @@ FAULT_BUS, TRIP = 7, (7, 8, "1")
 T_FAULT, TF, GRID_DT = 0.5, 5.0, 0.01
 H_STEP = 1.0 / 1200.0
 CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1, "st2cut3": 0.1}
+# ESDC2A variants (this block): esdc2a0 = esdc2a with TR = 0 (ANDES 2.0's ESDC2A has no TR: see the docstring),
+# esdc2aw = esdc2a0 with the regulator limits out of reach (VRMAX 99, VRMIN -99, times V_t)
+CLEAR.update({"esdc2a0": 0.1, "esdc2aw": 0.1, "ieeest": 0.1})
+# IEEEST of wecc_full.dyr (all four records alike; MODE BUSR A1..A6 T1..T6 KS LSMAX LSMIN VCU VCL): power input,
+# no filter, one lag T4 0.75 s, washout T5 1 / T6 4.2 s, KS -2, output +-0.1 (variant ieeest: esst3a plus this)
+IEEEST = "3 0 0 0 0 0 0 0 0 0 0 0.75 1.0 4.2 -2.0 0.1 -0.1 0 0"
+ESDC2A_VARIANTS = {"esdc2a": "ESDC2A", "esdc2a0": "ESDC2A0", "esdc2aw": "ESDC2AW"}
 SAT = (0.09, 0.38)            # S(1.0), S(1.2) of ieee14.dyr's GENROU records
 # IEEEG1 of ieee14.dyr (JBUS M K T1 T2 T3 UO UC PMAX PMIN T4 K1 K2 T5 K3 K4 T6 K5 K6 T7 K7 K8), UO/UC +-10
 IEEEG1 = "0 0 20 0.1 0 0.2 10 -10 0.95 0 0.1 0 0 0 0 0 0 0 0 0 0.3 0"
 # ESDC2A with kundur_full.dyr's EXDC2 data (TR KA TA TB TC VRMAX VRMIN KE TE KF TF1 SWITCH E1 SE1 E2 SE2)
 ESDC2A = "0.02 20.0 0.02 1.0 1.0 5.2 -4.16 1.0 0.83 0.0754 1.246 0 0 0 0 0"
+ESDC2A0 = "0.0 20.0 0.02 1.0 1.0 5.2 -4.16 1.0 0.83 0.0754 1.246 0 0 0 0 0"     # TR = 0
+ESDC2AW = "0.0 20.0 0.02 1.0 1.0 99.0 -99.0 1.0 0.83 0.0754 1.246 0 0 0 0 0"   # TR = 0, limits out of reach
 # ST2CUT of ieee14.dyr bus 2 (MODE BUSR MODE2 BUSR2 K1 K2 T1 .. T10 LSMAX LSMIN VCU VCL)
 ST2CUT = "1 0 0 0 10.0 0.0 0.0 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"
 ST2CUT3 = "3 0 0 0 -1.0 0.0 0.02 0.0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0.0 0.0"   # MODE 3, K1 -1, T1 0.02
@@ -91,14 +106,16 @@ def variant_text(variant: str) -> str:
         if variant == "sat":
             tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
         out.append(" ".join(tok) + " /")
-        if variant in ("esst3a", "st2cut", "st2cut3"):
+        if variant in ("esst3a", "st2cut", "st2cut3", "ieeest"):
             out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
-        if variant == "esdc2a":
-            out.append(f"{tok[0]} 'ESDC2A' {tok[2]} {ESDC2A} /")
+        if variant in ESDC2A_VARIANTS:
+            out.append(f"{tok[0]} 'ESDC2A' {tok[2]} {globals()[ESDC2A_VARIANTS[variant]]} /")
         if variant == "st2cut":
             out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT} /")
         if variant == "st2cut3":
             out.append(f"{tok[0]} 'ST2CUT' {tok[2]} {ST2CUT3} /")
+        if variant == "ieeest":
+            out.append(f"{tok[0]} 'IEEEST' {tok[2]} {IEEEST} /")
         if variant == "ieeeg1":
             out.append(f"{tok[0]} 'IEEEG1' {tok[2]} {IEEEG1} /")
     return "\n".join(out) + "\n"
@@ -148,10 +165,12 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
         + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
-        + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut", "st2cut3") else "")
+        + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut", "st2cut3", "ieeest") else "")
+        + (f", IEEEST on every machine ({IEEEST})" if variant == "ieeest" else "")
         + (f", ST2CUT on every machine ({ST2CUT3})" if variant == "st2cut3" else "")
         + (f", ST2CUT on every machine ({ST2CUT})" if variant == "st2cut" else "")
-        + (f", ESDC2A on every machine ({ESDC2A})" if variant == "esdc2a" else "") + "; "
+        + (f", ESDC2A on every machine ({globals()[ESDC2A_VARIANTS[variant]]})" if variant in ESDC2A_VARIANTS
+           else "") + "; "
         "loads constant impedance in TDS (p2z=q2z=1), power flow NR tol 1e-10, no Q limits.",
         f"# Event: 3-phase fault at bus {FAULT_BUS} (rf=0, xf={AC.FAULT_XF:g} pu) at t={T_FAULT:g} s, cleared after "
         f"{clear:g} s by removing the fault and opening line {TRIP[0]}-{TRIP[1]} circuit {TRIP[2]}; pre-fault bus "

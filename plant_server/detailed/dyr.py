@@ -30,11 +30,14 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   as ANDES's te/SnSb; other modes refused): K_S T5/T6 x s T6/(1 + s T6) x
   two lead-lags T1/T2, T3/T4, output in [LSMIN, LSMAX]. Not modelled (warning): the filter A1..A6, the output
   cut-off VCU/VCL.
-* ESDC2A -> EXC_DC1A as IEEEX1, regulator limits V_t VRMIN, V_t VRMAX (VRMAX = 0: none, as ANDES). Refused with the
-  record's line: KA, TA, TE, TF1 not positive, TR/TB/TC negative, VRMAX < VRMIN. NOT checked: a warning, refused
-  with --strict (ANDES 2.0's ESDC2A feeds its summing point the bus voltage, not the T_R transducer's output, so it
-  ignores TR: 22.9 deg apart over 5 s on Kundur with TR = 0.02; with TR = 0 on dess's side still 0.56 deg, mostly a
-  common-mode drift, not understood yet).
+* ESDC2A -> EXC_DC1A as IEEEX1, regulator limits V_t VRMIN, V_t VRMAX (VRMAX = 0: none, as ANDES), the regulator
+  state held inside the moving limits (exciters.py). Refused with the record's line: KA, TA, TE, TF1 not positive,
+  TR/TB/TC negative, VRMAX < VRMIN. Checked against ANDES 2.0 on Kundur (validation/andes_models.py esdc2aw: 0.010
+  deg over 5 s) with TR = 0 and the limits out of reach; the differences left: ANDES's ESDC2A has no T_R (it sums
+  the bus voltage, not its transducer's output), and on a V_t-scaled limit ANDES's E_fd rises faster than its own
+  equation gives at its stored values (esdc2a0). Not modelled, as ANDES: PSS/E's rule for VRMAX = 0 and KE = 0
+  (VRMAX = SE2 E2, VRMIN = -VRMAX, KE = VRMAX/(10 E_fd0) - S_E(E_fd0)); dess reads VRMAX = 0 as no upper limit
+  and KE = 0 as zero, and says so in a warning.
 * ESST3A -> EXC_ESST3A (exciters.py, as PSS/E and ANDES; THETAP in degrees; K_I, X_L on the machine-base current,
   as PSS/E: x z on the system base. ANDES's initialisation fails on Kundur (MBASE 900) with ieee14's K_I = 0.435,
   and passes with K_I = X_L = 0, consistent with ANDES feeding them the system-base current: the same only where
@@ -338,11 +341,13 @@ def _dc1a(P, k, key, e, notes, z) -> None:
         for nm in ("TR", "TB", "TC"):
             if e[nm] < 0:
                 raise UsageError(f"{where}: {nm} = {e[nm]:g}: must not be negative")
+        if e["VRMAX"] == 0 or e["KE"] == 0:     # PSS/E computes both from the saturation data; ANDES does not
+            notes.info("ESDC2A VRMAX = 0 read as no upper limit and KE = 0 as zero (as ANDES; PSS/E computes them "
+                       "from SE2, E2 and the initial E_fd)", key)
         e = {**e, "VRMAX": e["VRMAX"] or 999.0}
         if e["VRMAX"] < e["VRMIN"]:
             raise UsageError(f"{where}: inverted limits VRMAX {e['VRMAX']:g} < VRMIN {e['VRMIN']:g}")
         P[L.P_VRSCALE, k] = 1.0
-        notes.unchecked("ESDC2A, not checked against ANDES (validation/andes_models.py esdc2a)", key)
     _positive(key, model, e, "KA", "TA", "TE", "TF1")
     P[L.P_EXC, k] = L.EXC_DC1A
     P[L.P_TR, k], P[L.P_KA, k], P[L.P_TA, k], P[L.P_TB, k], P[L.P_TC, k] = e["TR"], e["KA"], e["TA"], e["TB"], e["TC"]

@@ -20,8 +20,9 @@ ESST3A (``esst3a``; PSS/E / IEEE Std 421.5 ST3A, a dyr record only; as ANDES 2.0
     F_EX = 1 (I_N <= 0), 1 - 0.577 I_N (<= 0.433), sqrt(0.75 - I_N^2) (<= 0.75), 1.732 (1 - I_N) (<= 1), 0
     V_B = min(V_E F_EX, V_BMAX),  V_G = min(K_G E_fd, V_GMAX)
     T_M dV_M/dt = K_M (V_R - V_G) - V_M, V_M in [V_MMIN, V_MMAX] (non-windup),   E_fd = V_B V_M
-ESDC2A (``dc1a`` with VRSCALE = 1; PSS/E ESDC2A, as ANDES 2.0 andes/models/exciter/esdc2a.py): DC1A with the
-    regulator limits V_t V_RMIN, V_t V_RMAX (V_t the terminal voltage, not the transducer's output).
+ESDC2A (``dc1a`` with VRSCALE = 1; PSS/E ESDC2A, IEEE 421.5 DC2A; ANDES 2.0 andes/models/exciter/esdc2a.py): DC1A
+    with the regulator limits V_t V_RMIN, V_t V_RMAX (V_t the terminal voltage, not the transducer's output); the
+    V_R state is held inside the moving limits (project_exciter), as IEEE 421.5's non-windup limit and ANDES.
 ``none``: E_fd constant at its initial value.
 Options of both types for the PSS/E dyr models (plant_server/detailed/dyr.py maps the records; all off for ieee39):
     static type: E_fd = clip(V_R, s E_MIN, s E_MAX), s = V_t if ESCALE = 1 else 1 (ieee39 / SEXS: E = V_R limits);
@@ -176,12 +177,18 @@ def exciter_derivs(X, P, i, aux, Vs, DX):
 
 
 @njit()
-def project_exciter(X, P, i):
+def project_exciter(X, P, i, aux):
     """Clamp the non-windup regulator state into its limits after an integration step (a Runge-Kutta step can
-    end slightly beyond a limit; without this the state would sit outside and delay the output's return)."""
-    if P[P_EXC, i] != EXC_NONE and P[P_VRSCALE, i] == 0.0:    # V_t-scaled limits: the derivative holds them
+    end slightly beyond a limit; without this the state would sit outside and delay the output's return).
+    V_t-scaled limits (ESDC2A) move with the terminal voltage: the state is clamped into the limits at the step's
+    last V_t (aux, from its last stage), so it follows a limit that falls below it (a fault) instead of staying
+    where it stood, as a non-windup limit of PSS/E and IEEE 421.5 requires (the output was already clipped)."""
+    if P[P_EXC, i] != EXC_NONE:
         lo = P[P_VRMIN, i]
         hi = P[P_VRMAX, i]
+        if P[P_VRSCALE, i] != 0.0:
+            lo *= aux[A_VT, i]
+            hi *= aux[A_VT, i]
         v = X[VR, i]
         X[VR, i] = lo if v < lo else (hi if v > hi else v)
         if P[P_EXC, i] == EXC_ESST3A:

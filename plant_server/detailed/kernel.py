@@ -79,7 +79,7 @@ def integrate_segment(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, t0, h, nste
             for i in range(n):
                 X[r, i] += h / 6.0 * (k1[r, i] + 2.0 * k2[r, i] + 2.0 * k3[r, i] + k4[r, i])
         for i in range(n):
-            project_exciter(X, P, i)
+            project_exciter(X, P, i, aux)
             project_governor(X, P, i)
             project_ibr(X, P, i)
         if row < out_t.shape[0]:

@@ -426,19 +426,17 @@ def test_ieee14_every_record_rotor_angles_match_andes_over_5_s(tmp_path):
     assert _max_angle_difference_deg(ref, r, p.case.gen_ids) < 0.05
 
 
-def test_esdc2a_is_mapped_but_unchecked_so_strict_refuses_it(tmp_path):
-    """ESDC2A runs (DC1A with V_t-scaled regulator limits) with a warning; no ANDES check passes yet
-    (validation/andes_models.py), so --strict refuses it."""
+def test_esdc2a_runs_under_strict_in_equilibrium(tmp_path):
+    """ESDC2A (DC1A with V_t-scaled regulator limits) starts in equilibrium and, checked against ANDES
+    (tests/plant_server/test_wecc_full.py), is accepted under --strict."""
     dyr = tmp_path / "k.dyr"
     dyr.write_text(_andes_models().variant_text("esdc2a"))
-    sc = Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[], tf_s=0.5)
+    sc = Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[], tf_s=0.5,
+                  strict=True)
     p, r = run(sc)
     assert p.models["exciter"] == {"ESDC2A": 4} and p.init_residual < 1e-9 and np.all(p.P[L.P_VRSCALE] == 1)
     assert np.max(np.abs(r.delta - r.delta[0])) < 1e-9
-    assert any("ESDC2A, not checked against ANDES (validation/andes_models.py esdc2a), run unchecked" in n
-               for n in p.notes)
-    with pytest.raises(UsageError, match=r"ESDC2A, not checked against ANDES.*run unchecked \(--strict\)"):
-        DetailedPlant(sc.replace(strict=True))
+    assert not any("ESDC2A" in n for n in p.notes)
 
 
 def test_bad_esdc2a_record_is_one_line_naming_it(tmp_path):
