@@ -85,7 +85,13 @@ def _command_module(argv: list[str]) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv is None:                  # the process's own command line: its end, see end_process
+        from dess.runtime.process import end_process
+        return end_process(_main(sys.argv[1:]))
+    return _main(list(argv))
+
+
+def _main(argv: list[str]) -> int:
     mod = _command_module(argv)
     parser = build_parser([mod] if mod else None)
     args = parser.parse_args(argv)

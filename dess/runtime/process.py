@@ -171,6 +171,29 @@ def watch_parent(stop: "StopFlag", grace_s: float = CLEANUP_GRACE_S,
     return t
 
 
+CLOSE_GRACE_S = 2.0     # at its end, a process waits this long for a session close still under way
+
+
+def end_process(rc: int) -> int:
+    """The end of a dess process (``dess ...``, ``python -m dess.cli``): ``rc``, for a normal
+    exit, unless a Zenoh session's close is still under way :data:`CLOSE_GRACE_S` later (its
+    peer does not answer): then the interpreter must not finalise
+    (:func:`dess.runtime.transport.closes_pending`), so the exit handlers run, stdio is
+    flushed and the process ends here with ``os._exit(rc)``. Everything the process writes is
+    closed before its session is."""
+    transport = sys.modules.get("dess.runtime.transport")     # not imported: nothing to close
+    if transport is None or not transport.closes_pending(CLOSE_GRACE_S):
+        return rc
+    import atexit
+    atexit._run_exitfuncs()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except Exception:
+            pass
+    os._exit(rc)
+
+
 def quiet_gc():
     """Imports and setup are permanent: freeze them out of the collector, and collect the young
     generation less often (the loop allocates small short-lived dicts; measured: the collector

@@ -281,10 +281,16 @@ def endpoints_from_args(args) -> tuple[list[str], list[str]]:
     return split_endpoints(connect, "connect"), split_endpoints(listen, "listen")
 
 
+_CLOSING: list = []      # close threads still inside Zenoh after close_session gave up waiting
+
+
 def close_session(session, timeout_s: float = 1.0) -> None:
     """Close a session without hanging: zenoh-python 1.x's ``Session.close()`` blocks ~10 s (then
-    raises) when the peer is unreachable (eclipse-zenoh/zenoh#2675); everything worth keeping is
-    written before this is called, so give it ``timeout_s`` in a daemon thread and move on."""
+    raises) when the peer is unreachable (eclipse-zenoh/zenoh#2675) or does not answer (a
+    SIGSTOPped client of the hub); everything worth keeping is written before this is called,
+    so give it ``timeout_s`` in a daemon thread and move on. A close still under way then is
+    kept in ``_CLOSING``: the interpreter must not finalise while it runs (see
+    :func:`closes_pending`)."""
     import threading
 
     def _close():
@@ -296,3 +302,21 @@ def close_session(session, timeout_s: float = 1.0) -> None:
     th = threading.Thread(target=_close, name="zenoh-close", daemon=True)
     th.start()
     th.join(timeout_s)
+    if th.is_alive():
+        _CLOSING.append(th)
+
+
+def closes_pending(wait_s: float) -> bool:
+    """Whether a session's close is still under way after waiting up to ``wait_s`` more for it.
+
+    Finalising the interpreter then aborts the process (measured: SIGABRT, "FATAL: exception not
+    rethrown", the plant in 1 run of 8 of test_launcher_sigstop_adds_no_false_entries): the close's
+    thread, or a Zenoh thread delivering a callback, takes the GIL back while CPython 3.11
+    finalises; CPython ends such a thread with ``pthread_exit``, and the forced unwind meets
+    pyo3's ``catch_unwind``, which does not rethrow it, so glibc aborts."""
+    import time
+    t_end = time.monotonic() + wait_s
+    for th in _CLOSING:
+        th.join(max(0.0, t_end - time.monotonic()))
+    _CLOSING[:] = [th for th in _CLOSING if th.is_alive()]
+    return bool(_CLOSING)

@@ -60,3 +60,46 @@ def test_unreachable_is_fast_usage_error():
     assert time.monotonic() - t < 5
     with pytest.raises(UsageError, match="needs --connect"):
         open_session("client", [], [])
+
+
+_HUB_CLOSING = r"""
+import atexit, os, signal, subprocess, sys, threading
+from dess.runtime.process import end_process
+from dess.runtime.transport import close_session, closes_pending, free_port, open_session, stream_qos
+ep = f"tcp/127.0.0.1:{free_port()}"
+hub = open_session("router", [], [ep])
+client = subprocess.Popen([sys.executable, "-c",
+    "import time; from dess.runtime.transport import open_session; "
+    f"s = open_session('client', [{ep!r}], []); s.declare_subscriber('x/**', lambda s: None); "
+    "print('up', flush=True); time.sleep(60)"], stdout=subprocess.PIPE)
+client.stdout.readline()
+os.kill(client.pid, signal.SIGSTOP)             # a client that does not answer (dess run's launcher)
+pub = hub.declare_publisher("x/y", **stream_qos())
+for _ in range(100):                            # what the hub still has to send it
+    pub.put(b"z" * 20000)
+close_session(hub, 0.05)
+sys.stderr.write(f"close under way: {closes_pending(0)}\n")
+os.kill(client.pid, signal.SIGCONT)             # the close now ends, as the interpreter would finalise
+client.kill()
+atexit.register(lambda: print("exit handlers ran", flush=True))
+sys.exit(end_process(3))
+"""
+
+
+def test_process_end_waits_out_a_session_close():
+    """A hub whose close is still under way when its process ends (close_session gave up on a
+    SIGSTOPped client) ends with its own exit code, exit handlers run. Before: the close's
+    thread took the GIL back while the interpreter finalised and the process aborted
+    ("FATAL: exception not rethrown", SIGABRT: 9 of 10 runs of this script without
+    end_process whose close was still under way; the plant of
+    test_launcher_sigstop_adds_no_false_entries: 1 run in 8 alone)."""
+    import subprocess
+    import sys
+    for _ in range(4):        # until a run whose close outlives close_session's wait (~1 in 2)
+        p = subprocess.run([sys.executable, "-c", _HUB_CLOSING], capture_output=True,
+                           text=True, timeout=60)
+        assert p.returncode == 3 and "FATAL" not in p.stderr, (p.returncode, p.stderr)
+        assert p.stdout.splitlines() == ["exit handlers ran"]
+        if "close under way: True" in p.stderr:
+            return
+    pytest.skip("the hub's close ended within close_session's wait in every run")
