@@ -520,6 +520,8 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
                           ready_file=opts.ready_file,
                           ready_info={"listen": list(opts.transport.listen)},
                           ready_when="open")
+    from dess.runtime import zenoh_log
+    zenoh_log.stop()                             # the session is closed: its log's reader too
     return report.write_outputs(opts.out_dir or Path("logs") / opts.run, srv.plant.result(),
                                 summary, figure=figure, warn=srv.warn)
 

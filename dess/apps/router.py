@@ -52,8 +52,15 @@ def serve(t, ready_file: str | None = None, count_acl: bool = True,
                 break
     finally:
         stop.restore()
-        session.close()
+        if qbl is not None:
+            try:
+                qbl.undeclare()
+            except Exception:
+                pass
+        from dess.runtime import zenoh_log
+        from dess.runtime.transport import close_session
+        close_session(session)                  # bounded; the process's end waits for the rest
+        zenoh_log.stop()                        # the reader's last lines counted, then it ends
         if denials is not None:                 # what the ACL dropped, per identity
-            time.sleep(0.2)                     # the reader thread's last lines
             sys.stderr.write(f"dess router: ACL drops {json.dumps(denials.summary())}\n")
     return 0

@@ -11,12 +11,12 @@ decision on that key is ``Using cached result: <zid> is unauthorized to ...`` (t
 ``zenoh.init_log_from_env_or`` sends these lines through Rust's ``tracing`` formatter to the
 process's stdout (file descriptor 1), not to Python's ``logging``.
 
-So :class:`AclDenials` (for the hub's process, before its session opens) points fd 1 at a pipe
-(Python's own ``sys.stdout`` keeps the real one), turns on TRACE for the interceptor target
-only, and a thread reads the pipe: a ``Msg intercepted!`` line is one dropped message,
-attributed to the last decision line of the same Zenoh thread (identity from
-``Username(...)``, or from its zid seen on an earlier line) and its action and flow. Lines of
-other targets (a user's own ``RUST_LOG``) are passed on to the real stdout.
+So :class:`AclDenials` (for the hub's process, before its session opens) adds itself to the
+process's one reader of Zenoh's log (:mod:`dess.runtime.zenoh_log`, shared with
+:class:`dess.runtime.hub_log.Refusals`), turns on TRACE for the interceptor target only, and
+counts: a ``Msg intercepted!`` line is one dropped message, attributed to the last decision line
+of the same Zenoh thread (identity from ``Username(...)``, or from its zid seen on an earlier
+line) and its action and flow.
 
 Refused sessions (a wrong password, an unknown user, no credentials) are logged at DEBUG by
 ``zenoh_transport::unicast::establishment::accept`` (``UsrPwd extension - Recv OpenSyn.
@@ -24,22 +24,19 @@ Invalid password.``, ``... Invalid user.``, ``Recv InitSyn. Expected extension.`
 attempt, so that target is on too and each such line counts one refused session, by reason.
 
 The cost: Zenoh formats one trace line per message the hub routes (allowed ones too, in its
-own threads); the allowed decisions - nearly every line - are thrown away by a ``grep -v``
-child process between the pipe and Python, so Python's reader (and the GIL the plant's loop
-needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
+own threads); the allowed decisions - nearly every line - are thrown away by the reader's
+``grep -v`` child process between the pipe and Python, so Python's reader (and the GIL the
+plant's loop needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
 in every hub with access control (``benchmarks/bench_rejects.py --acl`` measures it).
 """
 from __future__ import annotations
 
 import collections
-import os
 import re
-import sys
-import threading
 
 TARGET = "zenoh::net::routing::interceptor"
 SESSIONS = "zenoh_transport::unicast::establishment::accept"
-ALLOWED = " is authorized to "            # an allowed decision: the bulk, filtered out in C
+_TARGET, _SESSIONS = TARGET.encode(), SESSIONS.encode()
 _REFUSED = re.compile(rb"UsrPwd extension - (.*?)(?: at /|$)")
 _ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 _THREAD = re.compile(rb"ThreadId\((\d+)\)")
@@ -59,72 +56,28 @@ class AclDenials:
         self.withheld: collections.Counter = collections.Counter()   # egress, by action
         self.refused = 0                              # sessions the hub refused
         self.refused_by: collections.Counter = collections.Counter()
-        self._filter = None
         self._user_of: dict[bytes, str] = {}
         self._last: dict[bytes, tuple] = {}          # Zenoh thread -> its last denial
-        self._thread = None
-        self._out = None
 
     def start(self) -> "AclDenials":
-        """Before the hub's session opens (Zenoh's log is set up once per process)."""
-        import shutil
-        import subprocess
-        import zenoh
-        r, w = os.pipe()
-        real = os.dup(1)
-        sys.stdout.flush()
-        grep = shutil.which("grep")
-        if grep:                        # the allowed decisions never reach Python
-            self._filter = subprocess.Popen(
-                [grep, "--line-buffered", "-avF", ALLOWED], stdin=subprocess.PIPE, stdout=w,
-                stderr=subprocess.DEVNULL, close_fds=True, start_new_session=True)
-            os.close(w)
-            w = os.dup(self._filter.stdin.fileno())
-            self._filter.stdin.close()
-        os.dup2(w, 1)
-        os.close(w)
-        self._out = real
-        sys.stdout = os.fdopen(os.dup(real), "w", buffering=1)   # print() as before
-        user = os.environ.get("RUST_LOG")
-        mine = f"{TARGET}=trace,{SESSIONS}=debug"
-        os.environ["RUST_LOG"] = f"{user},{mine}" if user else mine
-        zenoh.init_log_from_env_or("error")
-        self._thread = threading.Thread(target=self._read, args=(r,), name="acl-log",
-                                        daemon=True)
-        self._thread.start()
+        """Before the hub's session opens (Zenoh's log is set up here, once per process)."""
+        from dess.runtime.zenoh_log import reader
+        reader().add(self, f"{TARGET}=trace,{SESSIONS}=debug", init_log=True)
         return self
 
-    def _read(self, fd: int) -> None:
-        buf = b""
-        while True:
-            try:
-                chunk = os.read(fd, 1 << 16)
-            except OSError:
-                return
-            if not chunk:
-                return
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for line in lines:
-                self.feed(line)
-
-    def feed(self, line: bytes) -> None:
-        """One line of Zenoh's log."""
+    def feed(self, line: bytes) -> bool:
+        """One line of Zenoh's log; whether it is of this reader's targets."""
         self.lines += 1
-        if SESSIONS.encode() in line:
+        if _SESSIONS in line:
             m = _REFUSED.search(_ANSI.sub(b"", line))
             if m:                                       # a session the hub refused
                 self.refused += 1
                 self.refused_by[m.group(1).decode(errors="replace").strip()] += 1
-            if self._out is not None:                  # the hub's line per refused client
-                os.write(self._out, line + b"\n")      # (dess.runtime.hub_log) reads it too
-            return
-        if TARGET.encode() not in line:
-            if self._out is not None:                  # someone else's log: pass it on
-                os.write(self._out, line + b"\n")
-            return
+            return True                                 # (hub_log.Refusals reads it too)
+        if _TARGET not in line:
+            return False                                # someone else's log
         if b"unauthorized" not in line and b"intercepted" not in line:
-            return                                      # the common case: allowed
+            return True                                 # the common case: allowed
         line = _ANSI.sub(b"", line)
         th = _THREAD.search(line)
         th = th.group(1) if th else b""
@@ -132,14 +85,14 @@ class AclDenials:
             who, action = self._last.get(th, ("unknown", "unknown"))
             if action.endswith(" egress"):      # the hub withholding (e.g. another's
                 self.withheld[action] += 1      # declaration): not an attempt of the client
-                return
+                return True
             self.total += 1
             self.by_identity[who] += 1
             self.by_action[action] += 1
-            return
+            return True
         m = _DECISION.search(line)
         if m is None:
-            return
+            return True
         zid, subject, action, flow, _key = m.groups()
         if subject:
             u = _USER.search(subject)
@@ -148,6 +101,7 @@ class AclDenials:
         who = self._user_of.get(zid, "unknown")
         act = action.decode().strip().lower().replace(" ", "_").replace("/", "_")
         self._last[th] = (who, f"{act} {flow.decode()}")
+        return True
 
     def summary(self) -> dict:
         return {"total": self.total, "by_identity": dict(sorted(self.by_identity.items())),

@@ -12,18 +12,16 @@ all in the accepting (``acc-*``) thread of the hub:
 - ``zenoh_link_tls::unicast`` (WARN): ``invalid peer certificate: BadSignature`` (another CA),
   a certificate refused during the TLS handshake - no peer address is logged with it.
 
-:class:`Refusals` (for the hub's process, before its session opens) points fd 1 at a pipe,
-as :class:`dess.runtime.acl_log.AclDenials` does, turns these targets on, and a thread writes
+:class:`Refusals` (for the hub's process, before its session opens) adds itself to the process's
+one reader of Zenoh's log (:mod:`dess.runtime.zenoh_log`, shared with
+:class:`dess.runtime.acl_log.AclDenials`), turns these targets on, and writes
 ``<prefix>: refused a client from <addr> (certificate <cn>): <why>`` on stderr for each.
-Lines of other targets pass on to the real stdout (with ``--count-acl-drops``: on to the
-AclDenials started after it). A handful of lines per connection attempt: always on.
+A handful of lines per connection attempt: always on.
 """
 from __future__ import annotations
 
-import os
 import re
 import sys
-import threading
 
 TARGETS = ("zenoh_link_tcp::unicast=debug", "zenoh_link_tls::unicast=debug",
            "zenoh_transport::unicast::establishment::accept=debug")
@@ -42,49 +40,20 @@ class Refusals:
         self.prefix = prefix
         self.lines: list[str] = []
         self._who: dict[str, str] = {}          # Zenoh thread -> its last accepted peer
-        self._out = None
 
     def start(self, init_log: bool = True) -> "Refusals":
         """Before the hub's session opens; ``init_log=False`` when another reader (AclDenials)
         starts after this one and initialises Zenoh's log (once per process)."""
-        r, w = os.pipe()
-        real = os.dup(1)
-        sys.stdout.flush()
-        os.dup2(w, 1)
-        os.close(w)
-        self._out = real
-        sys.stdout = os.fdopen(os.dup(real), "w", buffering=1)   # print() as before
-        user = os.environ.get("RUST_LOG")
-        mine = ",".join(TARGETS)
-        os.environ["RUST_LOG"] = f"{user},{mine}" if user else mine
-        if init_log:
-            import zenoh
-            zenoh.init_log_from_env_or("error")
-        threading.Thread(target=self._read, args=(r,), name="hub-log", daemon=True).start()
+        from dess.runtime.zenoh_log import reader
+        reader().add(self, ",".join(TARGETS), init_log)
         return self
 
-    def _read(self, fd: int) -> None:
-        buf = b""
-        while True:
-            try:
-                chunk = os.read(fd, 1 << 16)
-            except OSError:
-                return
-            if not chunk:
-                return
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for line in lines:
-                self.feed(line)
-
-    def feed(self, raw: bytes) -> None:
-        """One line of Zenoh's log."""
+    def feed(self, raw: bytes) -> bool:
+        """One line of Zenoh's log; whether it is of this reader's targets."""
         line = _ANSI.sub("", raw.decode("utf-8", "replace"))
         tls = _TLS_TARGET in line
         if not (tls or _ACCEPT_TARGET in line or "zenoh_link_tcp::unicast:" in line):
-            if self._out is not None:                  # someone else's log: pass it on
-                os.write(self._out, raw + b"\n")
-            return
+            return False                               # someone else's log
         th = _THREAD.search(line)
         th = th.group(1) if th else ""
         msg = line
@@ -96,9 +65,9 @@ class Refusals:
         if m:
             proto, addr, cn = m.groups()
             self._who[th] = f"{addr}" + (f" (certificate {cn})" if cn else "")
-            return
+            return True
         if "New transport link accepted" in msg or (tls and " WARN " not in line):
-            return
+            return True
         why = msg.replace("UsrPwd extension - Recv OpenSyn. ", "")
         why = why.split(" Hint:")[0].rstrip(".")       # Zenoh's hint is about file limits
         if "early eof" in why or "close_notify" in why:
@@ -114,3 +83,4 @@ class Refusals:
         self.lines.append(text)
         sys.stderr.write(text + "\n")
         sys.stderr.flush()
+        return True

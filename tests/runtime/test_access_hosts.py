@@ -198,3 +198,44 @@ def test_hub_log_lines(capsys):
         "dess plant: refused a client from 127.0.0.1:34904: closed the connection before the handshake "
         "(a port probe?)"]
     assert capsys.readouterr().err.splitlines() == r.lines
+
+
+def test_one_reader_of_zenoh_log_for_both(tmp_path, monkeypatch, capsys):
+    """Refusals and AclDenials read the hub's Zenoh log through one pipe and one thread: each
+    gets every line, the ACL's allowed decisions never reach Python, a line neither takes goes
+    on to the real output; stop() ends the thread (nothing left to take the GIL at exit)."""
+    import os
+    import threading
+    from dess.runtime.acl_log import AclDenials
+    from dess.runtime.hub_log import Refusals
+    from dess.runtime.zenoh_log import ZenohLog
+    monkeypatch.delenv("RUST_LOG", raising=False)
+    real = tmp_path / "stdout"
+    with open(real, "wb") as f:
+        fd = os.dup(f.fileno())                          # Zenoh's "fd 1" in this test
+    log = ZenohLog(fd)
+    ref, acl = Refusals("dess plant"), AclDenials()
+    log.add(ref, "zenoh_link_tcp::unicast=debug", init_log=False)
+    log.add(acl, "zenoh::net::routing::interceptor=trace", init_log=False)
+    assert os.environ["RUST_LOG"] == ("zenoh_link_tcp::unicast=debug,"
+                                      "zenoh::net::routing::interceptor=trace")
+    assert [t.name for t in threading.enumerate()].count("zenoh-log") == 1
+    t = "2026-12-21T12:31:18.07Z DEBUG acc-0 ThreadId(05) "
+    lines = [
+        t + "zenoh_link_tcp::unicast: Accepted TCP connection on 127.0.0.1:17471: 127.0.0.1:59322",
+        t + "zenoh_transport::unicast::establishment::accept: UsrPwd extension - Recv OpenSyn. "
+            "Invalid password. at /root/.cargo/git/x/usrpwd.rs:424.",
+        t + "zenoh::net::routing::interceptor::access_control: 0a1b on Interface(lo)+Username("
+            "agent-1)+Transport(Tcp)+0a1b is authorized to Put (ingress) on dess/r/agent/1/setpoint",
+        "a user's own RUST_LOG line"]
+    os.write(fd, "".join(l + "\n" for l in lines).encode())
+    th = log._thread
+    log.stop()
+    assert not th.is_alive()
+    assert ref.lines == ["dess plant: refused a client from 127.0.0.1:59322: Invalid password"]
+    assert acl.refused_by == {"Recv OpenSyn. Invalid password.": 1}
+    assert acl.lines == 3                                  # the allowed decision was filtered
+    assert real.read_bytes() == b"a user's own RUST_LOG line\n"
+    os.write(fd, b"after the stop\n")                     # Zenoh's later lines go nowhere
+    os.close(fd)
+    assert real.read_bytes() == b"a user's own RUST_LOG line\n"
