@@ -190,7 +190,8 @@ class PlantServer:
         self.q.put((_WAKE, None))
 
     def close(self):
-        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.sub_links, self.sub_ack,
+        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.pub_event, self.sub_links,
+                    self.sub_ack,
                     self.pub_links, self.pub_config, self.qbl_config, *self.pub_meas.values(),
                     *self.pub_links_to.values()):
             try:

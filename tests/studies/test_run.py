@@ -189,35 +189,59 @@ def test_lockstep_with_link_impairments_equals_in_process(tmp_path):
     assert used4[0] is None and used4[10] == 7               # own link 4 -> 4 delayed 100 ms
 
 
+# a restarted agent whose imports are done before it is needed: ``python -c`` this, then a line
+# on its stdin starts ``dess ARGS`` (on a loaded host the imports alone took over 3 s)
+_AGENT_READY = """
+import sys
+import msgpack, numpy, zenoh
+import agents.agent, agents.controllers, dess.commands.runtime, dess.runtime.transport
+from dess.cli import main
+print("ready", flush=True)
+sys.stdin.readline()
+sys.argv = ["dess", *sys.argv[1:]]
+sys.exit(main())
+"""
+
+
 def test_agent_killed_failsafe_rejoin(tmp_path):
     """Real time, 6 s: agent 3 is SIGKILLed, the plant zeroes its setpoint after 2 missed
-    periods; a restarted agent 3 rejoins (its start can take 3 s on a loaded host); the run
-    finishes and the log is finalised."""
-    L = Launch(tmp_path, "--tf", "6", "--realtime", "--failsafe", "zero", "--failsafe-after",
-               "2", "--run", "kill1", "--no-fig", "--json")
-    hub, plant_pid, rec_pid, agents = L.pids()
-    L.wait_for(r"step \d+/180")
-    time.sleep(0.4)
-    os.kill(agents[3], signal.SIGKILL)
-    time.sleep(0.3)
-    again = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "3",
+    periods; a restarted agent 3 rejoins; the run finishes and the log is finalised. The new
+    agent 3's process is started (imports done) before the run: under load its start-up alone
+    took longer than the run (it came after the hub was gone: flaky, not the plant's fault)."""
+    again = subprocess.Popen([sys.executable, "-c", _AGENT_READY, "agent", "--id", "3",
                               str(tmp_path / "logs" / "kill1" / "scenario.json"), "--run",
                               "kill1", "--access",     # the run's identity of agent 3
                               str(tmp_path / "logs/kill1/access/agent-3.json5"),
                               "--realtime"], cwd=tmp_path, env=subprocess_env(),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    rc = L.finish()
-    out, err = again.communicate(timeout=20)
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        L = Launch(tmp_path, "--tf", "6", "--realtime", "--failsafe", "zero",
+                   "--failsafe-after", "2", "--run", "kill1", "--no-fig", "--json")
+        hub, plant_pid, rec_pid, agents = L.pids()
+        assert again.stdout.readline() == "ready\n"
+        L.wait_for(r"step \d+/180")
+        time.sleep(0.4)
+        os.kill(agents[3], signal.SIGKILL)
+        time.sleep(0.3)
+        again.stdin.write("go\n")               # dess agent --id 3 ... starts now
+        again.stdin.flush()
+        rc = L.finish()
+        out, err = again.communicate(timeout=20)
+    finally:
+        if again.poll() is None:
+            again.kill()
     assert rc == 0, "\n".join(L.lines)
     assert again.returncode == 0, err
     s = json.loads(L.stdout)
     assert s["complete"] and s["steps"] == 180
     ev = [(e["event"], e["i"], e["k"]) for e in s["presence_events"]]
     died = [k for what, i, k in ev if what == "died" and i == 3]
-    fs = [k for what, i, k in ev if what == "failsafe-zero" and i == 3]
-    back = [k for what, i, k in ev if what == "rejoined" and i == 3]
-    assert died and fs and back, ev
-    assert died[0] < fs[0] < back[0] < 179
+    assert died, ev                # (a loaded host can put agent 3 in failsafe before it dies)
+    fs = [k for what, i, k in ev if what == "failsafe-zero" and i == 3 and k > died[0]]
+    assert fs, ev
+    back = [k for what, i, k in ev if what == "rejoined" and i == 3 and k > fs[0]]
+    assert back and back[0] < 179, ev
     assert s["misses_by_agent"]["3"] >= 2 and s["deadline_misses"] >= 2
     tr = np.load(tmp_path / "logs" / "kill1" / "trajectory.npz")
     P3 = tr["P_s"][:, 2]
