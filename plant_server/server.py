@@ -190,7 +190,8 @@ class PlantServer:
         self.q.put((_WAKE, None))
 
     def close(self):
-        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.sub_links, self.sub_ack,
+        for obj in (self.sub_sp, self.sub_alive, self.pub_status, self.pub_event, self.sub_links,
+                    self.sub_ack,
                     self.pub_links, self.pub_config, self.qbl_config, *self.pub_meas.values(),
                     *self.pub_links_to.values()):
             try:
@@ -520,6 +521,8 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
                           ready_file=opts.ready_file,
                           ready_info={"listen": list(opts.transport.listen)},
                           ready_when="open")
+    from dess.runtime import zenoh_log
+    zenoh_log.stop()                             # the session is closed: its log's reader too
     return report.write_outputs(opts.out_dir or Path("logs") / opts.run, srv.plant.result(),
                                 summary, figure=figure, warn=srv.warn)
 
