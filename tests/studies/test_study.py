@@ -273,7 +273,7 @@ def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
     assert rows == _rows(capsys)
 
 
-@pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 160)])
+@pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 1920)])
 def test_shipped_paper_choices_studies_load(name, n):
     """Both measure the CCT, the stabilisation time and the spectral radius at every point."""
     from helpers import REPO
