@@ -245,7 +245,7 @@ def _replay(args) -> int:
 def _report(args) -> int:
     from plant_server.metrics import stabilisation_text
     from dess.log.index import open_log
-    from dess.log.report import events_text, ranges_text, report
+    from dess.log.report import access_text, events_text, ranges_text, report
     log = open_log(args.log)
     _warn_lost(log, "report")
     draw = None
@@ -275,6 +275,7 @@ def _report(args) -> int:
             + (f"; {ev}" if (ev := events_text(src["runtime_events"])) else "")
             + _links_text(src["link_impairments"]) + _values_text(src["neighbour_values"])
             + "".join(f"; attack {a['from_s']:g}-{a['until_s']:g} s: {a['attack']}" for a in src.get("attacks", ()))
+            + access_text(r["access"])
             + "; wrote " + ", ".join(r["files"].values()))
     sys.stdout.write(line + "\n")
     return 0

@@ -11,6 +11,16 @@ decision on that key is ``Using cached result: <zid> is unauthorized to ...`` (t
 ``zenoh.init_log_from_env_or`` sends these lines through Rust's ``tracing`` formatter to the
 process's stdout (file descriptor 1), not to Python's ``logging``.
 
+The hub's per-identity limits (dess.runtime.access.limits) drop messages too, and each such drop
+is also a ``Msg intercepted!`` line, but after an *allowed* decision: the rate limit
+(downsampling) first logs ``Message dropped by the downsampling interceptor: Push(<key>)
+from:<face>``; the size limit (low-pass filter) logs nothing of its own (measured: 100-kB and
+10-MB puts of an authorised agent give ``... Username(agent-2) ... is authorized to Put
+(ingress) on <key>`` then ``Msg intercepted!`` in the same thread). So a drop is attributed by
+the line of its thread just before it: an ``unauthorized`` decision (the ACL), a downsampling
+line (``rate_limited``), an allowed ingress decision (``oversized``: over SIZE_LIMIT), each
+per identity and key; with none of these (or one older than :data:`_NEAR_S`), ``unattributed``.
+
 So :class:`AclDenials` (for the hub's process, before its session opens) points fd 1 at a pipe
 (Python's own ``sys.stdout`` keeps the real one), turns on TRACE for the interceptor target
 only, and a thread reads the pipe: a ``Msg intercepted!`` line is one dropped message,
@@ -25,8 +35,9 @@ attempt, so that target is on too and each such line counts one refused session,
 
 The cost: Zenoh formats one trace line per message the hub routes (allowed ones too, in its
 own threads); the allowed decisions - nearly every line - are thrown away by a ``grep -v``
-child process between the pipe and Python, so Python's reader (and the GIL the plant's loop
-needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
+child process between the pipe and Python, which keeps only the few allowed lines just before
+another line (``-B``: the decision before a size or rate drop), so Python's reader (and the GIL
+the plant's loop needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
 in every hub with access control (``benchmarks/bench_rejects.py --acl`` measures it).
 """
 from __future__ import annotations
@@ -43,8 +54,12 @@ ALLOWED = " is authorized to "            # an allowed decision: the bulk, filte
 _REFUSED = re.compile(rb"UsrPwd extension - (.*?)(?: at /|$)")
 _ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 _THREAD = re.compile(rb"ThreadId\((\d+)\)")
-_DECISION = re.compile(rb"(?:Using cached result: )?([0-9a-f]+)(?: on (\S+))? is unauthorized "
+_DECISION = re.compile(rb"(?:Using cached result: )?([0-9a-f]+)(?: on (\S+))? is (un)?authorized "
                        rb"to ([A-Za-z/ ]+?) \((ingress|egress)\) on (\S+)")
+_RATE = re.compile(rb"Message dropped by the downsampling interceptor: \w+\((\S+?)\) from:\S*?/([0-9a-f]+):")
+_TIME = re.compile(rb"T(\d\d):(\d\d):(\d\d(?:\.\d+)?)Z")
+_NEAR_S = 0.5       # a drop's decision line is this close to it (measured: 57 us to 1.4 ms; a loaded host)
+_CONTEXT = "8"      # allowed lines kept before each other line (other threads' lines interleave)
 _USER = re.compile(rb"Username\(([^)]*)\)")
 
 
@@ -59,9 +74,13 @@ class AclDenials:
         self.withheld: collections.Counter = collections.Counter()   # egress, by action
         self.refused = 0                              # sessions the hub refused
         self.refused_by: collections.Counter = collections.Counter()
+        # the hub's per-identity limits: identity -> key -> messages dropped
+        self.oversized: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+        self.rate_limited: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+        self.unattributed = 0                         # a drop with no line to tell why
         self._filter = None
         self._user_of: dict[bytes, str] = {}
-        self._last: dict[bytes, tuple] = {}          # Zenoh thread -> its last denial
+        self._last: dict[bytes, tuple] = {}          # Zenoh thread -> its last decision or drop line
         self._thread = None
         self._out = None
 
@@ -76,7 +95,7 @@ class AclDenials:
         grep = shutil.which("grep")
         if grep:                        # the allowed decisions never reach Python
             self._filter = subprocess.Popen(
-                [grep, "--line-buffered", "-avF", ALLOWED], stdin=subprocess.PIPE, stdout=w,
+                [grep, "--line-buffered", "-avF", "-B", _CONTEXT, "--no-group-separator", ALLOWED], stdin=subprocess.PIPE, stdout=w,
                 stderr=subprocess.DEVNULL, close_fds=True, start_new_session=True)
             os.close(w)
             w = os.dup(self._filter.stdin.fileno())
@@ -123,35 +142,72 @@ class AclDenials:
             if self._out is not None:                  # someone else's log: pass it on
                 os.write(self._out, line + b"\n")
             return
-        if b"unauthorized" not in line and b"intercepted" not in line:
-            return                                      # the common case: allowed
+        if b"authorized" not in line and b"intercepted" not in line and b"downsampling" not in line:
+            return                                      # other interceptor lines
         line = _ANSI.sub(b"", line)
         th = _THREAD.search(line)
         th = th.group(1) if th else b""
         if b"Msg intercepted" in line:
-            who, action = self._last.get(th, ("unknown", "unknown"))
-            if action.endswith(" egress"):      # the hub withholding (e.g. another's
-                self.withheld[action] += 1      # declaration): not an attempt of the client
-                return
-            self.total += 1
-            self.by_identity[who] += 1
-            self.by_action[action] += 1
+            self._drop(self._last.pop(th, None), _seconds(line))
+            return
+        m = _RATE.search(line)
+        if m is not None:                               # the rate limit: its message's key
+            key, zid8 = m.groups()
+            who = next((u for z, u in self._user_of.items() if z.startswith(zid8)), None)
+            last = self._last.get(th)
+            if who is None and last is not None and last[0] == "allowed":
+                who = last[1]
+            self._last[th] = ("rate", who or "unknown", "", key.decode(errors="replace"), _seconds(line))
             return
         m = _DECISION.search(line)
         if m is None:
             return
-        zid, subject, action, flow, _key = m.groups()
+        zid, subject, un, action, flow, key = m.groups()
         if subject:
             u = _USER.search(subject)
             if u:
                 self._user_of[zid] = u.group(1).decode(errors="replace")
         who = self._user_of.get(zid, "unknown")
         act = action.decode().strip().lower().replace(" ", "_").replace("/", "_")
-        self._last[th] = (who, f"{act} {flow.decode()}")
+        self._last[th] = ("denied" if un else "allowed", who, f"{act} {flow.decode()}",
+                          key.decode(errors="replace"), _seconds(line))
+
+    def _drop(self, last, t) -> None:
+        """One ``Msg intercepted!``: ``last`` is its thread's line before it (None: none)."""
+        if last is not None and last[4] is not None and t is not None and abs(t - last[4]) > _NEAR_S:
+            last = None                          # a line of an earlier message: not this one's
+        why, who, action, key = last[:4] if last is not None else ("", "unknown", "unknown", "")
+        if why == "denied":
+            if action.endswith(" egress"):      # the hub withholding (e.g. another's
+                self.withheld[action] += 1      # declaration): not an attempt of the client
+                return
+            self.total += 1
+            self.by_identity[who] += 1
+            self.by_action[action] += 1
+        elif why == "rate":
+            self.rate_limited[who][key] += 1
+        elif why == "allowed" and action.endswith(" ingress"):
+            self.oversized[who][key] += 1        # allowed, then dropped: the size limit
+        else:
+            self.unattributed += 1
 
     def summary(self) -> dict:
         return {"total": self.total, "by_identity": dict(sorted(self.by_identity.items())),
                 "by_action": dict(sorted(self.by_action.items())),
                 "withheld_egress": dict(sorted(self.withheld.items())),
                 "refused_sessions": self.refused,
-                "refused_by_reason": dict(sorted(self.refused_by.items()))}
+                "refused_by_reason": dict(sorted(self.refused_by.items())),
+                "oversized": _per_key(self.oversized), "rate_limited": _per_key(self.rate_limited),
+                "unattributed_drops": self.unattributed}
+
+
+def _per_key(d: dict) -> dict:
+    """{total, by_identity: {identity: {key: n}}} of the hub's limit drops."""
+    by = {w: dict(sorted(c.items())) for w, c in sorted(d.items()) if c}
+    return {"total": sum(sum(c.values()) for c in by.values()), "by_identity": by}
+
+
+def _seconds(line: bytes):
+    """The seconds of the day of a Zenoh log line's timestamp (None: none)."""
+    m = _TIME.search(line)
+    return None if m is None else int(m.group(1)) * 3600 + int(m.group(2)) * 60 + float(m.group(3))

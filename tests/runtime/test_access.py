@@ -203,9 +203,9 @@ def test_router_counts_acl_drops(tmp_path):
     try:
         assert _wait(ready.is_file, timeout=20)
         a4 = TransportOptions(access=str(tmp_path / "a" / "agent-4.json5")).open()
-        for _ in range(5):      # spaced: the hub passes at most RATE_HZ puts/s on a key
+        for _ in range(5):      # spaced: the hub's rate limit (before its ACL) drops a put
             a4.put(wire.setpoint_key(RUN, 3), b"forged")        # denied: 5 drops
-            time.sleep(3 / access.RATE_HZ)
+            time.sleep(0.02)    # closer than 1/RATE_HZ to the last: a loaded client sends two in one batch
         a4.put(wire.setpoint_key(RUN, 4), b"own")               # allowed
         t = a4.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))   # denied
         time.sleep(0.5)
@@ -218,5 +218,10 @@ def test_router_counts_acl_drops(tmp_path):
     line = [l for l in err.splitlines() if "ACL drops" in l]
     assert line, err
     d = json.loads(line[0].split("ACL drops ", 1)[1])
-    assert d["by_identity"] == {"agent-4": 6} and d["total"] == 6
-    assert d["by_action"] == {"put ingress": 5, "liveliness_token ingress": 1}
+    # each forged put dropped by the ACL, or by the rate limit before it (counted apart, by key:
+    # before, a rate-limit drop was counted as the thread's last ACL denial)
+    rated = d["rate_limited"]["by_identity"].get("agent-4", {})
+    assert set(rated) <= {wire.setpoint_key(RUN, 3)} and d["rate_limited"]["total"] <= 2, d
+    assert d["by_action"] == {"put ingress": 5 - d["rate_limited"]["total"], "liveliness_token ingress": 1}, d
+    assert d["by_identity"] == {"agent-4": d["total"]}, d
+    assert d["oversized"]["total"] == d["unattributed_drops"] == 0, d

@@ -72,3 +72,54 @@ def test_authorised_flood_is_rate_and_size_limited_at_the_hub(tmp_path):
     log = read_log(out / "run.mcap")
     assert max(len(m[3]) for m in log.messages) <= access.SIZE_LIMIT
     assert summary["recorder_oversized"]["messages"] == 0
+
+
+def test_oversized_payloads_dropped_at_the_hub_are_counted_in_summary_and_log(tmp_path):
+    """An authorised agent's 100-kB and 10-MB payloads (over SIZE_LIMIT: the hub's low-pass filter
+    drops them, so neither the plant nor the recorder ever sees them) are counted per identity and
+    key in the plant's summary, in the log's end record and in ``dess report`` (before: dropped
+    without a trace); the ACL drop of the same session is counted apart, as an ACL drop."""
+    import zenoh
+    run = "ov1"
+    L = DessProcess(tmp_path, "run", "--run", run, "--tf", "1", "--no-fig", "--json",
+                    "--external-agent", "10")
+    L.wait_for(r"plant pid \d+, recorder pid \d+", 60)
+    out = tmp_path / "logs" / run
+    acc = out / "access"
+    s = zenoh.open(zenoh.Config.from_file(str(acc / "agent-4.json5")))   # authorised: agent 4
+    block = {"congestion_control": zenoh.CongestionControl.BLOCK}
+    # before agent 10 joins nothing runs, so no setpoint of the real agent 4 is near these puts
+    # (two puts on one key closer than 1/RATE_HZ: the rate limit, counted as rate_limited)
+    s.put(wire.setpoint_key(run, 4), b"\x00" * 100_000, **block)
+    time.sleep(0.05)
+    s.put(wire.used_key(run, 4), b"\x00" * 10_000_000, **block)
+    time.sleep(0.05)
+    s.put(wire.setpoint_key(run, 3), b"\x00" * 10, **block)              # agent 3's key: the ACL
+    time.sleep(0.5)
+    agent10 = subprocess.Popen([sys.executable, "-m", "dess.cli", "agent", "--id", "10",
+                                "--run", run, "--access", str(acc / "agent-10.json5"),
+                                "--quiet"], cwd=tmp_path, env=subprocess_env(),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        rc = L.finish(180)
+    finally:
+        s.close()
+        agent10.communicate(timeout=30)
+    summary = json.loads(L.stdout)
+    assert rc == 0 and summary["complete"], "\n".join(L.lines)
+    want = {"total": 2, "by_identity": {"agent-4": {wire.setpoint_key(run, 4): 1,
+                                                    wire.used_key(run, 4): 1}}}
+    drops = summary["acl_drops"]
+    assert drops["oversized"] == want, json.dumps(drops)
+    assert drops["total"] == 1 and drops["by_identity"] == {"agent-4": 1}, drops
+    assert drops["unattributed_drops"] == 0, drops
+    # the log: never the payloads, their count in the end record, and dess report says it
+    log = read_log(out / "run.mcap")
+    assert max(len(m[3]) for m in log.messages) <= access.SIZE_LIMIT
+    assert json.loads(log.metadata["dess.recording.end"]["access"])["oversized"] == want
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(out), "--no-fig"],
+                       cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert (f"2 payloads over the size limit (agent-4: {wire.setpoint_key(run, 4)} 1, "
+            f"{wire.used_key(run, 4)} 1)") in r.stdout, r.stdout
+    assert json.loads((out / "run.report.json").read_text())["access"]["oversized"] == want
