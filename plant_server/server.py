@@ -183,8 +183,10 @@ class PlantServer:
             return self.acl_denials.summary()
         if self.security.get("enforced_by") == "the hub":
             from dess.runtime.access import ask_hub_security
-            return (ask_hub_security(self.session, self.run, 1.0) or {}).get("denials")
-        return None
+            got = (ask_hub_security(self.session, self.run, 1.0) or {}).get("denials")
+            if got is not None:
+                return got
+        return server_info.access_not_counted(self.security, self.opts.count_acl_drops)
 
     def wake(self):
         self.q.put((_WAKE, None))

@@ -23,11 +23,29 @@ def security(transport, session, run: str) -> dict:
         return sec
     from dess.runtime.access import ask_hub_security
     hub = ask_hub_security(session, run)
-    if hub is None:
-        return {**sec, "acl": None, "enforced_by": "the hub (it does not say what)"}
+    if hub is None:                    # a hub that does not answer (not a dess router)
+        return {**sec, "acl": NOT_KNOWN, "enforced_by": "the hub (it does not say what)"}
     return {**sec, "acl": hub.get("acl"), "hub_auth": hub.get("auth"),
             "tls": sec.get("tls") or bool(hub.get("tls")), "enforced_by": "the hub",
             "hub_security": hub}
+
+
+NOT_KNOWN = "hub not a dess router: not known"
+
+
+def access_not_counted(security: dict, counting: bool) -> dict | None:
+    """What the summary and the log's end record say in place of the hub's counts (ACL drops,
+    limit drops, refused sessions) when there are none: why they are not known; None for an
+    insecure run (no access control, nothing refused)."""
+    if security.get("insecure"):
+        return None
+    if security.get("acl") == NOT_KNOWN:
+        return {"counted": False, "why": NOT_KNOWN + " (it does not answer dess/<run>/hub/security)"}
+    if security.get("enforced_by") == "the hub":
+        return {"counted": False, "why": "the dess router does not count (--no-acl-count)"}
+    if not counting:
+        return {"counted": False, "why": "not counted (--no-acl-count)"}
+    return None
 
 
 def graph_message(g) -> dict:
