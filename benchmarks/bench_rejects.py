@@ -5,8 +5,13 @@ at dess.runtime.wire.decode; prints rejects/s per kind and for the issue's messa
     PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py --acl [PAIRS]
 
 ``--acl``: the cost of counting the hub's ACL drops and refused sessions (on by default,
-dess.runtime.acl_log): lockstep ``dess run`` steps/s with and without ``--no-acl-count``,
-alternated PAIRS times (default 3), medians.
+dess.runtime.acl_log): lockstep ``dess run`` with and without ``--no-acl-count``, alternated
+PAIRS times in one run (default 5; ABBA order, so a drift of the host's load falls on both), and
+per configuration the medians of: steps/s (wall time: load-sensitive on a shared host), the
+hub's CPU per step (the plant's process over its loop - Zenoh's threads formatting the trace
+lines, the reader thread - plus its ``grep`` child, which outlives the plant and is reaped here
+as a subreaper, with its own rusage) and the whole run's CPU per step (every process of ``dess
+run``, start-up included); the costs counted vs not counted, and the host's load average.
 """
 from __future__ import annotations
 
@@ -61,28 +66,82 @@ def main(n: int = 100_000) -> None:
           f"decodes/s")
 
 
-def acl_cost(pairs: int = 3, tf: str = "20") -> None:
+def _subreaper() -> bool:
+    """Become the reaper of orphaned descendants (Linux prctl PR_SET_CHILD_SUBREAPER), so the
+    plant's grep child, which outlives the plant, is counted in RUSAGE_CHILDREN."""
+    try:
+        import ctypes
+        return ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _reap() -> float:
+    """Reap the orphans (the plant's grep child): their CPU seconds."""
+    import os
+    cpu = 0.0
+    while True:
+        try:
+            pid, _st, ru = os.wait4(-1, os.WNOHANG)
+        except ChildProcessError:
+            return cpu
+        if pid == 0:
+            time.sleep(0.05)        # one still running (grep finishing its last lines)
+        else:
+            cpu += ru.ru_utime + ru.ru_stime
+
+
+def _one(what: str, extra: list, d: str, name: str, tf: str) -> dict:
     import json
-    import statistics
+    import os
+    import resource
     import subprocess
+    load0 = os.getloadavg()[0]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = subprocess.run([sys.executable, "-m", "dess.cli", "run", "--tf", tf, "--run", name, "--logs", d,
+                        "--no-fig", "--quiet", "--json", *extra], capture_output=True, text=True)
+    grep = _reap()
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s = json.loads(r.stdout)
+    steps = s["steps_per_s"] * s["wall_s"]
+    tree = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    row = {"what": what, "steps_per_s": s["steps_per_s"],
+           # the hub's counting cost: the plant's loop (its process, every thread) and grep
+           "hub_cpu_ms_per_step": 1e3 * (s["cpu_s"] + grep) / steps, "grep_cpu_ms_per_step": 1e3 * grep / steps,
+           "run_cpu_ms_per_step": 1e3 * tree / steps, "load": (load0 + os.getloadavg()[0]) / 2}
+    print(f"{what:12s} {row['steps_per_s']:7.1f} steps/s, hub CPU {row['hub_cpu_ms_per_step']:6.3f} ms/step "
+          f"(grep {row['grep_cpu_ms_per_step']:5.3f}), whole run CPU {row['run_cpu_ms_per_step']:6.3f} ms/step "
+          f"(start-up included), load {row['load']:.1f}", flush=True)
+    return row
+
+
+def acl_cost(pairs: int = 5, tf: str = "20") -> dict:
+    import statistics
     import tempfile
-    rates: dict[str, list[float]] = {"counted": [], "not counted": []}
+    reaper = _subreaper()
+    rows: list[dict] = []
+    configs = (("counted", []), ("not counted", ["--no-acl-count"]))
     with tempfile.TemporaryDirectory() as d:
         for n in range(pairs):
-            for what, extra in (("counted", []), ("not counted", ["--no-acl-count"])):
-                r = subprocess.run([sys.executable, "-m", "dess.cli", "run", "--tf", tf, "--run",
-                                    f"b{n}{len(extra)}", "--logs", d, "--no-fig", "--quiet",
-                                    "--json", *extra], capture_output=True, text=True)
-                s = json.loads(r.stdout)
-                rates[what].append(s["steps_per_s"])
-                print(f"{what:12s} {s['steps_per_s']:7.1f} steps/s", flush=True)
-    a, b = (statistics.median(rates[k]) for k in ("counted", "not counted"))
-    print(f"median: counted {a:.1f}, not counted {b:.1f} steps/s: cost {100 * (1 - a / b):+.1f} %")
+            for what, extra in (configs if n % 2 == 0 else configs[::-1]):      # ABBA
+                rows.append(_one(what, extra, d, f"b{n}{len(extra)}", tf))
+    med = {w: {k: statistics.median(r[k] for r in rows if r["what"] == w)
+               for k in ("steps_per_s", "hub_cpu_ms_per_step", "grep_cpu_ms_per_step", "run_cpu_ms_per_step", "load")}
+           for w, _ in configs}
+    a, b = med["counted"], med["not counted"]
+    print(f"medians of {pairs} each (tf {tf} s, lockstep; load average {min(r['load'] for r in rows):.1f}-"
+          f"{max(r['load'] for r in rows):.1f}" + ("" if reaper else "; grep's CPU not counted: no subreaper") + "):")
+    for k in ("steps_per_s", "hub_cpu_ms_per_step", "run_cpu_ms_per_step"):
+        wall = k == "steps_per_s"              # a rate (cost: fewer steps/s) or CPU per step
+        cost = 1 - a[k] / b[k] if wall else a[k] / b[k] - 1
+        print(f"  {k:22s} counted {a[k]:8.3f}, not counted {b[k]:8.3f} {'steps/s' if wall else 'ms/step'}: "
+              f"cost {100 * cost:+.1f} %")
+    return med
 
 
 if __name__ == "__main__":
     if "--acl" in sys.argv:
         rest = [x for x in sys.argv[1:] if x != "--acl"]
-        acl_cost(int(rest[0]) if rest else 3)
+        acl_cost(int(rest[0]) if rest else 5)
     else:
         main()

@@ -90,6 +90,7 @@ class AclDenials:
         import subprocess
         import zenoh
         r, w = os.pipe()
+        _roomy(w)
         real = os.dup(1)
         sys.stdout.flush()
         grep = shutil.which("grep")
@@ -98,6 +99,7 @@ class AclDenials:
                 [grep, "--line-buffered", "-avF", "-B", _CONTEXT, "--no-group-separator", ALLOWED], stdin=subprocess.PIPE, stdout=w,
                 stderr=subprocess.DEVNULL, close_fds=True, start_new_session=True)
             os.close(w)
+            _roomy(self._filter.stdin.fileno())
             w = os.dup(self._filter.stdin.fileno())
             self._filter.stdin.close()
         os.dup2(w, 1)
@@ -199,6 +201,19 @@ class AclDenials:
                 "refused_by_reason": dict(sorted(self.refused_by.items())),
                 "oversized": _per_key(self.oversized), "rate_limited": _per_key(self.rate_limited),
                 "unattributed_drops": self.unattributed}
+
+
+def _roomy(fd: int) -> None:
+    """A pipe as large as the host allows (Linux F_SETPIPE_SZ, up to 1 MB; default 64 kB, a few
+    steps of trace lines): Zenoh writes its log from the threads that route the run's messages,
+    so a full pipe - grep or the reader descheduled on a loaded host - stalls the routing."""
+    try:
+        import fcntl
+        with open("/proc/sys/fs/pipe-max-size") as f:
+            size = min(int(f.read()), 1 << 20)
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), size)
+    except (OSError, ValueError):
+        pass
 
 
 def _per_key(d: dict) -> dict:
