@@ -37,8 +37,11 @@ The cost: Zenoh formats one trace line per message the hub routes (allowed ones 
 own threads); the allowed decisions - nearly every line - are thrown away by a ``grep -v``
 child process between the pipe and Python, which keeps only the few allowed lines just before
 another line (``-B``: the decision before a size or rate drop), so Python's reader (and the GIL
-the plant's loop needs) only sees denials, drops and refusals. That makes it cheap enough to be on by default
-in every hub with access control (``benchmarks/bench_rejects.py --acl`` measures it).
+the plant's loop needs) only sees denials, drops and refusals. Both pipes are 1 MB, so grep waiting
+for a core does not stall Zenoh's routing threads (which write the lines). Measured with
+``benchmarks/bench_rejects.py --acl`` (docs/performance.md): -2 % of lockstep steps/s (inside the
+host's noise; -25 % with 64-kB pipes), +0.8 ms of the hub's CPU per step: on by default in every
+hub with access control.
 """
 from __future__ import annotations
 
