@@ -7,7 +7,8 @@ per refused client) and :class:`dess.runtime.acl_log.AclDenials` (the ACL's drop
 :func:`reader` is the process's one :class:`ZenohLog` they both :meth:`ZenohLog.add`
 themselves to, before the hub's session opens: fd 1 goes into a pipe (Python's own
 ``sys.stdout`` keeps the real one) through a ``grep -v`` child that drops the ACL's allowed
-decisions (nearly every line, when the ACL's trace is on) before Python sees them; one thread
+decisions (nearly every line, when the ACL's trace is on; it keeps the few just before another
+line) before Python sees them; one thread
 reads the pipe and hands each line to every reader's ``feed`` (True: the line was its
 target's); a line no reader takes (a user's own ``RUST_LOG``) goes on to the real stdout.
 
@@ -22,6 +23,8 @@ import sys
 import threading
 
 ALLOWED = b" is authorized to "       # an ACL decision that allows: dropped before Python
+_CONTEXT = "8"      # allowed lines kept before each other line (the decision before a size or rate
+                    # drop, dess.runtime.acl_log; other threads' lines interleave)
 
 
 class ZenohLog:
@@ -54,15 +57,18 @@ class ZenohLog:
         import shutil
         import subprocess
         r, w = os.pipe()
+        _roomy(w)
         real = os.dup(self.fd)
         if self.fd == 1:
             sys.stdout.flush()
         grep = shutil.which("grep")
         if grep:                        # the allowed decisions never reach Python
             self._filter = subprocess.Popen(
-                [grep, "--line-buffered", "-avF", ALLOWED.decode()], stdin=subprocess.PIPE,
-                stdout=w, stderr=subprocess.DEVNULL, close_fds=True, start_new_session=True)
+                [grep, "--line-buffered", "-avF", "-B", _CONTEXT, "--no-group-separator", ALLOWED.decode()],
+                stdin=subprocess.PIPE, stdout=w, stderr=subprocess.DEVNULL, close_fds=True,
+                start_new_session=True)
             os.close(w)
+            _roomy(self._filter.stdin.fileno())
             w = os.dup(self._filter.stdin.fileno())
             self._filter.stdin.close()
         os.dup2(w, self.fd)
@@ -123,6 +129,20 @@ class ZenohLog:
         if self._out is not None and not th.is_alive():    # (else its fd is still in use)
             os.close(self._out)
             self._out = None
+
+
+def _roomy(fd: int) -> None:
+    """A pipe as large as the host allows (Linux F_SETPIPE_SZ, up to 1 MB; default 64 kB, a few
+    steps of trace lines): Zenoh writes its log from the threads that route the run's messages,
+    so a full pipe - grep or the reader descheduled on a loaded host - stalls the routing."""
+    try:
+        import fcntl
+        with open("/proc/sys/fs/pipe-max-size") as f:
+            size = min(int(f.read()), 1 << 20)
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), size)
+    except (OSError, ValueError):
+        pass
+
 
 
 _LOG: ZenohLog | None = None
