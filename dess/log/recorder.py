@@ -116,7 +116,9 @@ class RecorderOptions:
     flush_interval_s: float = 0.5
     flush_every_steps: int | None = 10  # also flush after this many plant steps (a killed recorder loses fewer)
     chunk_size: int = 64 * 1024
-    poll_s: float = 0.002
+    batch_s: float = 0.02           # woken by a sample: wait this long, then record the batch
+                                    # (a lockstep plant runs at most RECORDER_WINDOW = 30 steps
+                                    # ahead of the acks: 50 ms at 600 steps/s)
     segment_s: float | None = SEGMENT_S  # segment files closed this often (None: one file)
 
     @property
@@ -163,6 +165,7 @@ class _Recorder:
         if restart:
             self.resume_after = int(last) if last.isdecimal() and last.isascii() else -1
         self.n = _n_agents(meta)               # agent ids 1..n (None until the config says)
+        self._prep: dict[str, tuple] = {}      # key -> (kind, its decoder): see _prepare
         self.seen: dict[str, set] = {}         # meas / status key -> steps heard (gaps: lost)
         # every sample into an unbounded queue by Zenoh's thread (the queue's C put: no
         # Python there), so a flood never backs up into the hub, where real messages would
@@ -199,6 +202,7 @@ class _Recorder:
             self.status.n_steps = _n_steps(recs)
         if self.n is None:
             self.n = _n_agents(recs)
+            self._prep.clear()                  # the keys' decoders: ids 1..n from now on
         self.want_config = False
         self.config_from = how
 
@@ -235,12 +239,23 @@ class _Recorder:
                 self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
         return n
 
+    def _prepare(self, key: str) -> tuple:
+        """(kind, decode) of a data key of the run (:func:`dess.runtime.wire.key_decoder`),
+        kept once accepted (a run has a few dozen keys; a forged key is parsed every time it
+        comes, never kept); WireError for a key that is not the run's."""
+        kind, _i, dec = self.wire.key_decoder(key, self.opts.run, self.n)
+        prep = (kind, dec)
+        if len(self._prep) < 4096:
+            self._prep[key] = prep
+        return prep
+
     def _one(self, sample, wire, shedding: bool) -> None:
         log_ns = time.time_ns()
         key = str(sample.key_expr)
         payload = sample.payload.to_bytes()
-        try:
-            kind, _i, m = wire.decode_key(key, payload, run=self.opts.run, n=self.n)
+        try:                                    # every payload checked: the key's decoder
+            kind, dec = self._prep.get(key) or self._prepare(key)
+            m = dec(payload)
         except wire.WireError as e:
             self.rejections.add(e.reason, intake.sender_of(key, self.n), str(e))
             if shedding:                        # a flood: what the decoder rejects is not kept
@@ -254,29 +269,38 @@ class _Recorder:
                 payload = oversized_stub(payload)
             self.rec.write(key, payload, log_ns, log_ns)
             return
-        self.rec.write(key, payload, log_ns, int(round(m["t"] * 1e9)))
-        if kind == "status" and self.resume_after is not None and m["k"] > self.resume_after \
+        self.rec.write(key, payload, log_ns, round(m["t"] * 1e9))
+        if kind == "setpoint":                  # the most frequent: nothing more to note
+            return
+        if kind == "meas":
+            if m["k"] <= self.status.newest + intake.MAX_AHEAD:    # not forged far ahead
+                self.seen.setdefault(key, set()).add(m["k"])
+            return
+        if kind == "status":
+            self._on_status(key, m, payload)
+        elif kind == "config" and self.want_config:
+            self._take_config(payload, "message")
+
+    def _on_status(self, key: str, m: dict, payload: bytes) -> None:
+        """A status of the run (written): the plant's stream, the flush and ack every
+        ``flush_every_steps`` of its steps, and the end of the run."""
+        if self.resume_after is not None and m["k"] > self.resume_after \
                 and key == self.status_key:
             self.status.newest = m["k"] - 1     # resume the plant's stream here
             self.resume_after = None
-        if (kind == "meas" or kind == "status") \
-                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
+        if m["k"] <= self.status.newest + intake.MAX_AHEAD:     # not forged far ahead
             self.seen.setdefault(key, set()).add(m["k"])
-        if kind == "status" and key == self.status_key and m["done"] and "access" in m:
-            self.access = m["access"]           # what the hub refused: into the log's end
-        if kind == "status" and key == self.status_key \
-                and m["k"] <= self.status.newest + intake.MAX_AHEAD:   # not forged far ahead
-            if m["k"] > self.k_written:
+            if key == self.status_key and m["k"] > self.k_written:
                 self.k_written, self.t_written = m["k"], m["t"]
-        if kind == "status" and key == self.status_key and self.opts.flush_every_steps:
+        if key == self.status_key and m["done"] and "access" in m:
+            self.access = m["access"]           # what the hub refused: into the log's end
+        if key == self.status_key and self.opts.flush_every_steps:
             self.steps_unflushed += 1
             if self.steps_unflushed >= self.opts.flush_every_steps:
                 self.rec.flush()                # the step's meas, setpoints and status: on disk
                 self.steps_unflushed = 0
                 self._ack()
-        if kind == "config" and self.want_config:
-            self._take_config(payload, "message")
-        elif kind == "status" and self.status.offer(payload, msg=m) is not None \
+        if self.status.offer(payload, msg=m) is not None \
                 and self.status.done and self.done_seen_at is None:
             self.done_seen_at = time.monotonic()
             self.why = self.why or self.stop.name or "done"
@@ -308,20 +332,22 @@ class _Recorder:
                 out[key] = miss
         return out
 
-    def _wait(self, poll_s: float) -> None:
-        """Nothing queued: block until a sample arrives (at most IDLE_WAIT_S), record it, then
-        sleep ``poll_s`` so that the rest of its burst is drained at once - one wake-up per
-        burst instead of one every ``poll_s`` while the run is between messages (measured:
-        5-7 wake-ups per lockstep step on a loaded host, each on cold caches)."""
+    def _wait(self, batch_s: float) -> None:
+        """Nothing queued: block until a sample arrives (at most IDLE_WAIT_S), then sleep
+        ``batch_s`` before recording it, so that it and what arrives meanwhile (the rest of
+        its step, the next steps in a fast lockstep run) are recorded in one wake-up: each
+        wake-up costs the process far more than a message on warm caches (measured, one
+        lockstep run recorded by two recorders at once, load 24-27: 20 ms instead of 2 ms
+        took 15-19 % less process CPU per message, 25-31 % less in its main thread)."""
         try:
             sample = self.q.get(timeout=IDLE_WAIT_S)
         except queue.Empty:
             return
+        time.sleep(batch_s)
         try:
             self._one(sample, self.wire, False)
         except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
             self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
-        time.sleep(poll_s)
 
     def serve(self) -> None:
         try:
@@ -352,7 +378,7 @@ class _Recorder:
                 self.why = self.why or self.stop.name or "max_duration"
                 break
             if not got:
-                self._wait(o.poll_s)
+                self._wait(o.batch_s)
         t_end = time.monotonic() + FINAL_DRAIN_S  # whatever already arrived (bounded in time;
         while time.monotonic() < t_end and self._drain():     # what is left is counted)
             pass

@@ -52,7 +52,10 @@ def rebuild(log: LogData, chunk_size: int = 64 * 1024) -> bytes:
         cid = chans[topic]
         seq[cid] = (seq.get(cid, 0) + 1) & 0xFFFFFFFF
         add(cid, log_ns, payload, pub_ns, seq[cid])
-    w.finish()
+    if fast.ok:
+        fast.call(w.finish)                 # the noted messages into the last chunk first
+    else:
+        w.finish()
     return buf.getvalue()
 
 

@@ -141,14 +141,19 @@ class _FastIndex(MessageIndex):
 
 
 class _FastMessages:
-    """The mcap Writer's ``add_message`` for a chunked writer, the same bytes in one
-    ``struct.pack``: the library builds a Message object and packs its five fields one call
-    each (measured: 5.5-10 us a message in all, over half the recorder's main thread). It
-    keeps the writer's own state exactly as ``Writer.add_message`` does - file statistics,
-    the open chunk's time range, message index and size - so the chunks, indexes and summary
-    the library writes are those it would have written (tests/log/test_writer_fast.py
-    compares the files byte for byte). Uses the writer's private attributes: ``ok`` is False
-    on an mcap whose Writer does not have them, and then the library's method is used."""
+    """The mcap Writer's ``add_message`` for a chunked writer, the same bytes with less Python
+    per message: the library builds a Message object and packs its five fields one call
+    each, then updates the file statistics and the chunk's time range and index (measured:
+    5.5-10 us a message in all, over half the recorder's main thread). Here ``add`` only
+    notes the message (one tuple) and its size; :meth:`sync` writes the noted messages into
+    the open chunk in one loop - one ``struct.pack`` and one index entry each, and the
+    writer's own state exactly as ``Writer.add_message`` keeps it: file statistics, the
+    chunk's time range, message index and size - when the chunk reaches ``chunk_size`` (the
+    message at which the library would close it) and before anything else touches the
+    writer (:meth:`call`: a channel registered, a flush, the finish). So the chunks, indexes
+    and summary are those the library writes (tests/log/test_writer_fast.py compares the files
+    byte for byte). Uses the writer's private attributes: ``ok`` is False on an mcap whose
+    Writer does not have them, and then the library's method is used."""
 
     def __init__(self, writer: Writer, chunk_size: int):
         self.writer = writer
@@ -160,35 +165,66 @@ class _FastMessages:
                    and hasattr(self.chunk, "record_writer")
                    and hasattr(self.chunk.record_writer, "_buffer")
                    and hasattr(self.chunk, "message_indices"))
+        self.pending: list[tuple] = []      # (channel_id, sequence, log_time, publish_time, data)
+        self.size = 0                       # the open chunk's bytes with the pending messages
 
     def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
             sequence: int) -> None:
+        self.pending.append((channel_id, sequence, log_time, publish_time, data))
+        self.size += 9 + _MESSAGE_FIXED + len(data)
+        if self.size > self.chunk_size:         # Writer.__maybe_finalize_chunk, at this message
+            self.sync()
+            if self.size > self.chunk_size:
+                self.finalize()
+                self.size = self.chunk.record_writer._buffer.tell()
+
+    def sync(self) -> None:
+        """Write the pending messages into the open chunk, as ``Writer.add_message`` would
+        have one by one."""
+        pend = self.pending
+        if not pend:
+            return
         st, cb = self.stats, self.chunk
-        if st.message_count == 0:                         # Writer.add_message
-            st.message_start_time = log_time
-        elif log_time < st.message_start_time:
-            st.message_start_time = log_time
-        if log_time > st.message_end_time:
-            st.message_end_time = log_time
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if cb.num_messages == 0:                          # ChunkBuilder.add_message
-            cb.message_start_time = log_time
-        elif log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
         buf = cb.record_writer._buffer                    # replaced at each chunk's end
-        idx = cb.message_indices.get(channel_id)
-        if idx is None:
-            idx = cb.message_indices[channel_id] = _FastIndex(channel_id=channel_id, records=[])
-        idx.records.append((log_time, buf.tell()))
-        cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id,
-                                     sequence, log_time, publish_time))
-        buf.write(data)
-        if buf.tell() > self.chunk_size:                  # Writer.__maybe_finalize_chunk
-            self.finalize()
+        at = buf.tell()
+        indices, counts = cb.message_indices, st.channel_message_counts
+        n_file, s_lo, s_hi = st.message_count, st.message_start_time, st.message_end_time
+        n_chunk, c_lo, c_hi = cb.num_messages, cb.message_start_time, cb.message_end_time
+        pack, parts = _MESSAGE_HEAD.pack, []
+        for cid, seq, log_time, pub_time, data in pend:
+            if n_file == 0 or log_time < s_lo:            # Writer.add_message
+                s_lo = log_time
+            if log_time > s_hi:
+                s_hi = log_time
+            counts[cid] += 1
+            n_file += 1
+            if n_chunk == 0 or log_time < c_lo:           # ChunkBuilder.add_message
+                c_lo = log_time
+            if log_time > c_hi:
+                c_hi = log_time
+            idx = indices.get(cid)
+            if idx is None:
+                idx = indices[cid] = _FastIndex(channel_id=cid, records=[])
+            idx.records.append((log_time, at))
+            n_chunk += 1
+            parts.append(pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), cid, seq, log_time,
+                              pub_time))
+            parts.append(data)
+            at += 9 + _MESSAGE_FIXED + len(data)
+        buf.write(b"".join(parts))
+        st.message_count, st.message_start_time, st.message_end_time = n_file, s_lo, s_hi
+        cb.num_messages, cb.message_start_time, cb.message_end_time = n_chunk, c_lo, c_hi
+        pend.clear()
+        self.size = at
+
+    def call(self, fn, *args, **kw):
+        """``fn(*args, **kw)`` on the writer with the pending messages in the chunk first (a
+        channel record, a flush or the summary after them, as in the library's order)."""
+        self.sync()
+        try:
+            return fn(*args, **kw)
+        finally:
+            self.size = self.chunk.record_writer._buffer.tell()
 
 
 class McapRecorder:
@@ -224,15 +260,14 @@ class McapRecorder:
         from dess import __version__ as dess_version
         self._writer.start(profile="", library=f"dess {dess_version}")
         fast = _FastMessages(self._writer, int(chunk_size))
+        self._fast = fast if fast.ok else None
         self._add = fast.add if fast.ok else self._library_add
         for name, rec in meta.items():
             self._writer.add_metadata(name, rec)
         self.flush_interval_s = float(flush_interval_s)
         self._fsync = bool(fsync)
-        self._channels: dict[str, int] = {}
+        self._channels: dict[str, list] = {}     # key -> [channel id, messages written]
         self._schemas: dict[str, int] = {}
-        self._seq: dict[int, int] = {}
-        self.counts: Counter[str] = Counter()     # messages per key
         self.n_messages = 0
         self.n_flushes = 0
         self.closed = False
@@ -248,7 +283,8 @@ class McapRecorder:
             if kind:
                 schema = _wire().SCHEMAS.get(kind, {})
             data = json.dumps(schema, sort_keys=True).encode()
-            sid = self._writer.register_schema(name=name, encoding=SCHEMA_ENCODING, data=data)
+            sid = self._call(self._writer.register_schema, name=name, encoding=SCHEMA_ENCODING,
+                             data=data)
             self._schemas[name] = sid
         return sid
 
@@ -262,22 +298,28 @@ class McapRecorder:
         except ImportError:
             kind = None
         sid = self._schema_id(kind)
-        cid = self._writer.register_channel(topic=key, message_encoding=MESSAGE_ENCODING,
-                                            schema_id=sid, metadata={"kind": kind or ""})
-        self._channels[key] = cid
-        self._seq[cid] = 0
-        return cid
+        cid = self._call(self._writer.register_channel, topic=key,
+                         message_encoding=MESSAGE_ENCODING, schema_id=sid,
+                         metadata={"kind": kind or ""})
+        ch = self._channels[key] = [cid, 0]
+        return ch
+
+    def _call(self, fn, *args, **kw):
+        """A call on the mcap writer, after the messages noted by the fast path."""
+        return self._fast.call(fn, *args, **kw) if self._fast is not None else fn(*args, **kw)
+
+    @property
+    def counts(self) -> Counter:
+        """Messages written per key."""
+        return Counter({key: ch[1] for key, ch in self._channels.items()})
 
     # -- messages ------------------------------------------------------------------------------
     def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         if self.closed:
             raise ValueError("recorder is closed")
-        cid = self._channels.get(key)
-        if cid is None:
-            cid = self._channel_id(key)
-        seq = self._seq[cid] = (self._seq[cid] + 1) & 0xFFFFFFFF
-        self._add(cid, int(log_time_ns), bytes(payload), int(publish_time_ns), seq)
-        self.counts[key] += 1
+        ch = self._channels.get(key) or self._channel_id(key)
+        ch[1] = n = ch[1] + 1
+        self._add(ch[0], int(log_time_ns), bytes(payload), int(publish_time_ns), n & 0xFFFFFFFF)
         self.n_messages += 1
 
     def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
@@ -289,16 +331,16 @@ class McapRecorder:
         """One more metadata record (values that are not str are JSON-encoded)."""
         rec = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
                for k, v in data.items()}
-        self._writer.add_metadata(name, rec)
+        self._call(self._writer.add_metadata, name, rec)
 
     # -- flushing ------------------------------------------------------------------------------
     def flush(self) -> None:
         """Close the open chunk (if it holds a message) and push all bytes to the OS."""
         w = self._writer
         if hasattr(w, "flush"):                     # mcap >= 1.6: public Writer.flush()
-            w.flush()
+            self._call(w.flush)
         else:                                       # older mcap: the name-mangled privates
-            w._Writer__finalize_chunk()             # type: ignore[attr-defined]
+            self._call(w._Writer__finalize_chunk)   # type: ignore[attr-defined]
             w._Writer__flush()                      # type: ignore[attr-defined]
         self._file.flush()
         if self._fsync:
@@ -323,7 +365,7 @@ class McapRecorder:
         try:
             if end_metadata is not None:
                 self.add_metadata("dess.recording.end", end_metadata)
-            self._writer.finish()
+            self._call(self._writer.finish)
             self._file.flush()
             try:
                 os.fsync(self._file.fileno())
@@ -415,8 +457,8 @@ class SegmentedRecorder:
         self.segment_s = float(segment_s)
         self.index = next_segment_index(self.path) if first_index is None else int(first_index)
         self.files: list[Path] = []
-        self.counts: Counter[str] = Counter()
-        self.n_messages = 0
+        self._closed_counts: Counter[str] = Counter()     # messages per key, closed segments
+        self._closed_n = 0
         self.closed = False
         self._seg: McapRecorder | None = None
         self._seg_t0 = 0.0
@@ -424,13 +466,21 @@ class SegmentedRecorder:
         self.join_error = ""
         self._open()
 
-    def _open(self) -> None:
+    def _open(self) -> McapRecorder:
         p = segment_path(self.path, self.index)
         meta = {**self._meta, SEGMENT_RECORD: {"index": str(self.index), "base": self.path.name}}
         self._seg = McapRecorder(p, meta, **self._kw)
         self.files.append(p)
         self.index += 1
         self._seg_t0 = time.monotonic()
+        return self._seg
+
+    def _close_segment(self, end_metadata=None) -> None:
+        seg = self._seg
+        seg.close(end_metadata=end_metadata)        # (an OSError: still open, for abandon)
+        self._seg = None
+        self._closed_counts.update(seg.counts)
+        self._closed_n += seg.n_messages
 
     @property
     def current(self) -> Path | None:
@@ -440,11 +490,17 @@ class SegmentedRecorder:
     def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         if self.closed:
             raise ValueError("recorder is closed")
-        if self._seg is None:
-            self._open()
-        self._seg.write(key, payload, log_time_ns, publish_time_ns)
-        self.counts[key] += 1
-        self.n_messages += 1
+        (self._seg or self._open()).write(key, payload, log_time_ns, publish_time_ns)
+
+    @property
+    def counts(self) -> Counter:
+        """Messages written per key, in all segments."""
+        return self._closed_counts + self._seg.counts if self._seg is not None \
+            else Counter(self._closed_counts)
+
+    @property
+    def n_messages(self) -> int:
+        return self._closed_n + (self._seg.n_messages if self._seg is not None else 0)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         rec = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True)
@@ -460,8 +516,7 @@ class SegmentedRecorder:
     def rotate(self) -> None:
         """Close the open segment (complete, indexed); the next message opens another."""
         if self._seg is not None:
-            self._seg.close()
-            self._seg = None
+            self._close_segment()
 
     def maybe_flush(self, now: float | None = None) -> bool:
         """Every ``segment_s``: close the open segment if it holds a message; else flush the
@@ -485,8 +540,7 @@ class SegmentedRecorder:
             self._open()
         self.closed = True
         if self._seg is not None:
-            self._seg.close(end_metadata=end_metadata)
-            self._seg = None
+            self._close_segment(end_metadata)
         if join is not None:
             try:
                 self.joined = join(self.path)
@@ -498,6 +552,8 @@ class SegmentedRecorder:
         """Close the open segment without finishing it (:meth:`McapRecorder.abandon`)."""
         self.closed = True
         if self._seg is not None:
+            self._closed_counts.update(self._seg.counts)
+            self._closed_n += self._seg.n_messages
             self._seg.abandon()
             self._seg = None
 

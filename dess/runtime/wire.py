@@ -401,6 +401,41 @@ def decode_key(key, payload, run: str | None = None,
     return kind, i, msg
 
 
+def decoder(kind: str, run: str | None = None, n: int | None = None, i: int | None = None):
+    """:func:`decode` of one kind prepared once for one receiver (``run``, ``n``) and, with
+    ``i``, for one key (the message's id must be ``i``, as :func:`decode_key` checks):
+    ``decoder(kind, run, n, i)(payload)`` returns what ``decode`` returns for every payload
+    (bytes), the same map or the same WireError. The hot path of every receiver: the generated
+    fast check is bound here, so a well-formed message costs one msgpack unpack and that
+    check, without ``decode``'s per-call dispatch; anything the fast check does not accept
+    (or a payload that is not bytes) goes through ``decode`` itself for the precise answer."""
+    fast = _FAST.get(kind)
+    nn = _n(n)
+    unpack, limit = msgpack.unpackb, MAX_PAYLOAD
+
+    def dec(payload):
+        if fast is not None and type(payload) is bytes and len(payload) <= limit:
+            try:
+                out = fast(unpack(payload, raw=False, strict_map_key=False), run, nn)
+            except Exception:          # noqa: BLE001 - not msgpack: decode says why
+                out = None
+            if out is not None and (i is None or out["i"] == i):
+                return out
+        msg = decode(kind, payload, run=run, n=n)
+        if i is not None and msg["i"] != i:
+            raise WireError(f"{kind}: id {msg['i']} on the key of {i}", "id")
+        return msg
+    return dec
+
+
+def key_decoder(key, run: str | None = None, n: int | None = None):
+    """``(kind, i, decode)`` for the samples of one data key: ``decode(payload)`` is
+    ``decode_key(key, payload, run, n)[2]`` (:func:`decoder` with the key's id). WireError if
+    the key itself is not one of ``run``'s (as :func:`decode_key` raises it)."""
+    kind, i = _key_of(str(key), run, n)
+    return kind, i, decoder(kind, run, n, i)
+
+
 def _key_of(key: str, run, n) -> tuple[str, int | None]:
     """(kind, i) of a data key of ``run``, kept in _KEYS once accepted (a run has a few dozen
     keys; a forged one is parsed each time it comes, never kept)."""

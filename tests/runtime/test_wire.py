@@ -339,3 +339,49 @@ def test_decode_key_caches_accepted_keys_only():
     with pytest.raises(WireError) as e:       # the id in the message must still be the key's
         wire.decode_key(key, wire.encode("meas", {**GOOD["meas"], "i": 4}), run=RUN, n=10)
     assert e.value.reason == "id"
+
+
+def test_prepared_decoder_agrees_with_decode_on_good_and_bad_payloads():
+    """Issue 27: ``wire.decoder`` / ``key_decoder`` (the receivers' prepared hot path) return
+    what ``decode`` / ``decode_key`` return for every payload - the same map, or a WireError
+    with the same reason (random field mutations, garbage, oversized, ids not the key's)."""
+    import random
+    rnd = random.Random(27)
+    odd = [None, True, 0, -1, 2**40, 1.5, float("nan"), "x", [], [1], {}, {"3": 1}, {3: 1},
+           "x" * 257, [0.5], ["ok"]]
+    payloads = {kind: [b"", b"\xc1", msgpack.packb([1]), msgpack.packb({1: 2}),
+                       b"\x80" + bytes(wire.MAX_PAYLOAD)] for kind in GOOD}
+    for kind in GOOD:
+        names = [f[0] for f in wire.FIELDS[kind]]
+        payloads[kind].append(_packed(kind))
+        for _ in range(150):
+            obj = {**GOOD[kind], "v": 1}
+            for name in rnd.sample(names, rnd.randint(1, 2)):
+                if rnd.random() < 0.2:
+                    obj.pop(name, None)
+                else:
+                    obj[name] = rnd.choice(odd)
+            payloads[kind].append(msgpack.packb(obj))
+
+    def outcome(f, *a):
+        try:
+            return f(*a)
+        except WireError as e:
+            return ("rejected", e.reason)
+    accepted = 0
+    for kind, ps in payloads.items():
+        dec = wire.decoder(kind, RUN, 10)
+        for p in ps:
+            want = outcome(wire.decode, kind, p, RUN, 10)
+            assert outcome(dec, p) == want, (kind, p)
+            accepted += not isinstance(want, tuple)
+    assert accepted > 100
+    key = wire.meas_key(RUN, 4)
+    kind, i, dec = wire.key_decoder(key, RUN, 10)
+    assert (kind, i) == ("meas", 4)
+    for p in payloads["meas"] + [_packed("meas", i=3)]:
+        want = outcome(lambda q: wire.decode_key(key, q, run=RUN, n=10)[2], p)
+        assert outcome(dec, p) == want
+    assert outcome(dec, _packed("meas", i=3)) == ("rejected", "id")
+    with pytest.raises(WireError):
+        wire.key_decoder("dess/other/gen/4/meas", RUN, 10)
