@@ -55,6 +55,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from msgpack import packb as _packb
+
 from dess.config.errors import UsageError
 from dess.runtime import intake, wire
 from dess.runtime.process import RuntimeFailure, StopFlag, Warner, quiet_gc, run_process, stats_ms
@@ -118,6 +120,8 @@ class Agent:
         self.i, self.sc, self.run, self.session, self.opts = i, sc, opts.run, session, opts
         self.neighbours = list(g.neighbours(i))
         self.n = g.n                     # the run's agents 1..n: what the decoder accepts
+        self._decode_meas = wire.decoder("meas", opts.run, self.n)     # the hot path, prepared
+        self._id_str = {j: str(j) for j in [i, *self.neighbours]}      # used's keys
         self.core = AgentCore(i, sc, self.neighbours)
         # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
         # in-process bus does, so a lockstep run with impairments reproduces `dess simulate`
@@ -293,7 +297,7 @@ class Agent:
     def _on_meas(self, j, smp, t_arr):
         newest = self.own[-1][0]["k"] if self.own else self.last_k
         try:
-            m = wire.decode("meas", smp.payload, run=self.run, n=self.n)
+            m = self._decode_meas(smp.payload.to_bytes())
             if m["i"] != j:
                 raise wire.WireError(f"generator id {m['i']} on generator {j}'s key", "id")
             intake.check_step(m, newest, self.n_steps, self.Ts_s)
@@ -378,7 +382,7 @@ class Agent:
         own, t_arr = self.own.popleft()
         owns.append(own)
         k = own["k"]
-        run, t = self.run, own["t"]
+        t = own["t"]
         own_k = k
         if self.rx is None:
             neigh = {j: self._neighbour_value(j, k) for j in self.neighbours}
@@ -393,15 +397,31 @@ class Agent:
                 own_k = own_in["k"]
                 P_s, saturated, used = self.core.step(own_in, neigh, k)
         if not self.core.out:               # a generator out of service: its agent stops publishing
-            self.pub_sp.put(wire.encode("setpoint", {"run": run, "k": k, "t": t, "i": self.i,
-                                                     "P_s": P_s, "saturated": saturated,
-                                                     "rejected": self.rejected, "faults": self.core.faults,
-                                                     "used": {**used, self.i: own_k}}))
+            self.pub_sp.put(self._setpoint_bytes(k, t, P_s, saturated, used, own_k))
         self.response.append(time.perf_counter() - t_arr)
         self.last_k = k
         self.steps += 1
         if self.steps == 1:
             quiet_gc()                     # objects of the first step's imports / caches
+
+    def _setpoint_bytes(self, k, t, P_s, saturated, used: dict, own_k) -> bytes:
+        """``wire.encode("setpoint", ...)`` of this step's setpoint, ``used`` with the own
+        generator's step last. With the plain types the built-in laws give (float P_s, bool
+        saturated; steps are ints from the wire) the map is packed as it is - the bytes
+        ``wire.encode`` writes (tested), at half its cost; anything else goes through it."""
+        if type(P_s) is float and type(saturated) is bool and type(k) is int \
+                and type(t) is float:
+            ids = self._id_str
+            u = {ids[j]: s for j, s in used.items()}
+            u[ids[self.i]] = own_k
+            return _packb({"run": self.run, "k": k, "t": t, "i": self.i, "P_s": P_s,
+                           "saturated": saturated, "rejected": self.rejections.total,
+                           "faults": self.core.faults, "used": u, "v": wire.VERSION},
+                          use_bin_type=True)
+        return wire.encode("setpoint", {"run": self.run, "k": k, "t": t, "i": self.i,
+                                        "P_s": P_s, "saturated": saturated,
+                                        "rejected": self.rejected, "faults": self.core.faults,
+                                        "used": {**used, self.i: own_k}})
 
     def _get(self, timeout):
         try:

@@ -98,6 +98,7 @@ class PlantServer:
         self.ids = sorted(agent_ids if agent_ids is not None else self.graph.ids)
         self.n = self.plant.n_gen                # the run's agents 1..n: what the decoder accepts
         self._agent_ids = frozenset(str(i) for i in range(1, self.n + 1))
+        self._sp_dec: dict[str, tuple] = {}      # an agent's setpoint key -> (i, its decoder)
         if len(self.ids) != self.plant.n_gen or self.ids != list(range(1, self.plant.n_gen + 1)):
             raise UsageError(f"the plant needs one agent per generator 1..{self.plant.n_gen}")
         self.warn = Warner("plant")
@@ -249,12 +250,20 @@ class PlantServer:
             return
         self.recorder.ack(msg["k"])
 
+    def _setpoint_decoder(self, key: str):
+        """(i, decode) of an agent's setpoint key (:func:`dess.runtime.wire.key_decoder`),
+        kept for the run's agents' keys only; WireError for any other key."""
+        kind, i, dec = wire.key_decoder(key, self.run, self.n)
+        if kind != "setpoint" or not self.gate.knows(i):
+            raise wire.WireError(f"unexpected key {key[:wire.MAX_KEY]!r}", "key")
+        self._sp_dec[key] = (i, dec)
+        return i, dec
+
     def _on_setpoint(self, smp):
         key = str(smp.key_expr)
         try:
-            kind, i, msg = wire.decode_key(key, smp.payload, run=self.run, n=self.n)
-            if kind != "setpoint" or not self.gate.knows(i):
-                raise wire.WireError(f"unexpected key {key[:wire.MAX_KEY]!r}", "key")
+            i, dec = self._sp_dec.get(key) or self._setpoint_decoder(key)
+            msg = dec(smp.payload.to_bytes())
         except wire.WireError as e:
             self._reject(e.reason, key, str(e))
             return
