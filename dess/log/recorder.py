@@ -413,7 +413,7 @@ class _Recorder:
         counts["not_written"] = self.shed          # rejected during a flood: counted only
         counts["oversized"] = {"messages": self.oversized, "bytes": self.oversized_bytes}
         unread_by: Counter[str] = Counter()          # still queued at the stop: not recorded
-        while True:
+        for _ in range(self.q.qsize()):         # bounded: a sample arriving now cannot keep it here
             try:
                 unread_by[_kind(wire, str(self.q.get_nowait().key_expr))] += 1
             except queue.Empty:
