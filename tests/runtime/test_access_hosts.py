@@ -202,7 +202,7 @@ def test_hub_log_lines(capsys):
 
 def test_one_reader_of_zenoh_log_for_both(tmp_path, monkeypatch, capsys):
     """Refusals and AclDenials read the hub's Zenoh log through one pipe and one thread: each
-    gets every line, the ACL's allowed decisions never reach Python, a line neither takes goes
+    gets every line, the ACL's allowed decisions reach Python only just before another line, a line neither takes goes
     on to the real output; stop() ends the thread (nothing left to take the GIL at exit)."""
     import os
     import threading
@@ -228,13 +228,15 @@ def test_one_reader_of_zenoh_log_for_both(tmp_path, monkeypatch, capsys):
         t + "zenoh::net::routing::interceptor::access_control: 0a1b on Interface(lo)+Username("
             "agent-1)+Transport(Tcp)+0a1b is authorized to Put (ingress) on dess/r/agent/1/setpoint",
         "a user's own RUST_LOG line"]
-    os.write(fd, "".join(l + "\n" for l in lines).encode())
+    allowed = lines[2]                       # the bulk: allowed decisions with no line after them
+    os.write(fd, "".join(l + "\n" for l in lines + [allowed] * 12).encode())
     th = log._thread
     log.stop()
     assert not th.is_alive()
     assert ref.lines == ["dess plant: refused a client from 127.0.0.1:59322: Invalid password"]
     assert acl.refused_by == {"Recv OpenSyn. Invalid password.": 1}
-    assert acl.lines == 3                                  # the allowed decision was filtered
+    assert acl.lines == 4       # the 12 allowed decisions at the end filtered; the one before another
+                                # line kept (grep -B: the decision before a size or rate drop)
     assert real.read_bytes() == b"a user's own RUST_LOG line\n"
     os.write(fd, b"after the stop\n")                     # Zenoh's later lines go nowhere
     os.close(fd)
