@@ -31,7 +31,10 @@ StaticGen per bus with dess's power split (``_one_static_gen_per_bus``).
 
 Measured 2026-12-21 (dess's file with GENSAL as ANDES's GENROU): rotor angles within 0.0039 deg of ANDES over 5 s;
 with the file's GENSAL (PSS/E's, as dess runs it) 6.4 deg (1.3 deg at t = 0): the GENSAL model, not checked.
-No CCT comparison yet (an ANDES run takes 4-5 min here).
+CCT: dess's is 0.5903 s (search to 0.1 ms: 0.59033-0.59043 s); ANDES is stable at 0.5895 s and unstable at
+0.5913 s (``--cct-at``, tests/data/andes_nordic44_cct.csv), so the two differ by less than 1 ms. Those runs need
+another Newton guess after the clearing (``_restore_moved_angles``: with the pre-fault angles ANDES lands on a
+false root after a 0.59-s fault, bus 6500 at -0.662 pu). An ANDES run takes 2-5 min here.
 
 Stored (tests/data/andes_nordic44.csv): delta (rad, absolute) per machine in the raw's generator order on a
 0.01-s grid over 0..5 s.
@@ -198,12 +201,40 @@ def _check_power_flow(ss) -> float:
     return dv
 
 
-def run(clear: float = CLEAR, h: float = H_STEP, tf: float = TF) -> dict:
+def _restore_moved_angles() -> None:
+    """For the long faults of a CCT run (0.59 s here): the pre-fault bus angles (andes_npcc.py's guess) are too far
+    from the post-fault root once the machines have moved (measured: bus 6500 at -0.662 pu 10 ms after a 0.5894-s
+    clearing, a false root). The Newton guess of the first post-fault step is then the faulted-state angles of the
+    buses that kept a voltage (> 0.5 pu) and, for the others, their pre-fault angles moved by the mean shift of
+    those. It changes only Newton's starting point; ``run`` still checks the faulted bus's voltage. Idempotent."""
+    from andes.models.timer import Fault
+    AN._restore_angles_too()
+    if getattr(Fault, "_dess_moved", False):
+        return
+    clear1 = Fault.clear_fault
+
+    def clear_fault(self, is_time):
+        bus = self.system.Bus
+        y = self.system.dae.y
+        a_now, v_now = np.array(y[bus.a.a]), np.array(y[bus.v.a])
+        action = clear1(self, is_time)
+        if action and getattr(self, "_angles", None) is not None:
+            ok = v_now > 0.5
+            a0 = np.asarray(self._angles)
+            y[bus.a.a] = np.where(ok, a_now, a0 + np.mean(a_now[ok] - a0[ok]))
+        return action
+
+    Fault.clear_fault, Fault._dess_moved = clear_fault, True
+
+
+def run(clear: float = CLEAR, h: float = H_STEP, tf: float = TF, stop_at_180: bool = False) -> dict:
     AC._quiet_andes()
     AN._restore_angles_too()
+    if stop_at_180:
+        _restore_moved_angles()
     with tempfile.TemporaryDirectory() as tmp:
         ss = andes.load(str(RAW), addfile=str(write_dyr(tmp, "andes")), setup=False, default_config=True,
-                        no_output=True, config_option=AC.andes_options(h) + ["System.mva=1000"])
+                        no_output=True, config_option=AC.andes_options(h, stop_at_180) + ["System.mva=1000"])
         _andes_on_the_file_base(ss)
         gens = {i: ss.GENROU.gen.v[i] for i in range(ss.GENROU.n)}     # before the redirection: (bus, id) below
         where_gen = {}
@@ -220,7 +251,7 @@ def run(clear: float = CLEAR, h: float = H_STEP, tf: float = TF) -> dict:
         raise RuntimeError("ANDES power flow did not converge")
     dv = _check_power_flow(ss)
     t_raw, x, y, wall = AC.run_tds(ss, tf)
-    if t_raw[-1] < tf - 1e-9:
+    if t_raw[-1] < tf - 1e-9 and not stop_at_180:
         raise RuntimeError(f"ANDES stopped at {t_raw[-1]:.3f} s")
     k = int(np.searchsorted(t_raw, T_FAULT + clear + 0.01))
     v_after = float(y[k, ss.Bus.v.a[list(ss.Bus.idx.v).index(FAULT_BUS)]])
@@ -231,6 +262,12 @@ def run(clear: float = CLEAR, h: float = H_STEP, tf: float = TF) -> dict:
     g = ss.GENROU
     where = {where_gen[gens[i]]: int(g.delta.a[i]) for i in range(g.n)}
     d = x[:, [where[gid] for gid in case.gen_ids]]
+    spread = float(np.nanmax(np.degrees(d.max(axis=1) - d.min(axis=1))))
+    if stop_at_180:                        # a CCT run: stable = the spread stays below 180 deg to tf (as dess)
+        if t_raw[-1] < tf - 1e-9 and spread < 180:
+            raise RuntimeError(f"ANDES stopped at {t_raw[-1]:.3f} s before any loss of synchronism")
+        return {"clear": clear, "stable": bool(spread < 180 and t_raw[-1] >= tf - 1e-9), "max_spread_deg": spread,
+                "reached_s": float(t_raw[-1]), "wall_s": wall}
     t = np.round(np.arange(int(round(tf / GRID_DT)) + 1) * GRID_DT, 10)
     return {"t": t, "delta": AC._to_grid(t_raw, d, t), "wall_s": wall, "gen_ids": case.gen_ids,
             "v_after": v_after, "pf_dv": dv}
@@ -260,9 +297,34 @@ def write(res: dict, cmd: str) -> Path:
     return OUT
 
 
+CCT_OUT = REPO / "tests" / "data" / "andes_nordic44_cct.csv"
+
+
+def write_cct(rows: list[dict], cmd: str) -> Path:
+    """ANDES's stability at the given clearing times (criterion: rotor-angle spread < 180 deg over TF, as dess)."""
+    hdr = [f"# ANDES {andes.__version__} (validation/andes_nordic44.py --cct-at): the event of andes_nordic44.csv "
+           f"with the clearing time varied; stable = every machine's rotor-angle spread < 180 deg to tf={TF:g} s "
+           f"(ANDES's own 180-deg check ends an unstable run); h=1/{round(1 / H_STEP)} s.",
+           f"# Generated {_dt.date.today().isoformat()} by: {cmd}"]
+    with open(CCT_OUT, "w", newline="") as fh:
+        fh.write("\n".join(hdr) + "\n")
+        pd.DataFrame(rows)[["clear", "stable", "max_spread_deg", "reached_s"]].to_csv(
+            fh, index=False, float_format="%.6g", lineterminator="\n")
+    return CCT_OUT
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.parse_args(argv)
+    ap.add_argument("--cct-at", type=float, nargs="+", metavar="S",
+                    help="only ANDES's stability at these clearing times (s) -> tests/data/andes_nordic44_cct.csv")
+    a = ap.parse_args(argv)
+    if a.cct_at:
+        rows = [run(c, stop_at_180=True) for c in a.cct_at]
+        for r in rows:
+            print(f"clear {r['clear']:.4f} s: stable {r['stable']} (max spread {r['max_spread_deg']:.1f} deg)")
+        cmd = "python validation/andes_nordic44.py --cct-at " + " ".join(f"{c:g}" for c in a.cct_at)
+        print(write_cct(rows, cmd), flush=True)
+        return 0
     res = run()
     print(f"nordic44: ANDES TDS {res['wall_s']:.1f} s wall -> {write(res, 'python validation/andes_nordic44.py')}",
           flush=True)

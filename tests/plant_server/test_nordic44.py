@@ -72,3 +72,20 @@ def test_matches_andes_with_every_referenced_record(tmp_path):
     ours = np.column_stack([np.interp(t, r.t, r.delta[:, i]) for i in range(r.delta.shape[1])])
     assert np.degrees(np.abs(ours - R)).max() < 0.05
     assert r.summary()["stable"]
+
+
+def test_cct_within_a_millisecond_of_andes(tmp_path):
+    """ANDES is stable at a 0.5895-s clearing (its rotor-angle spread peaks at 179.2 deg) and unstable at 0.5913 s
+    (tests/data/andes_nordic44_cct.csv); so is dess at both, and dess's own CCT, 0.5903 s (its search to 0.1 ms:
+    bracket 0.59033-0.59043 s), is inside ANDES's bracket, less than 1 ms from either end."""
+    import pandas as pd
+    from dess.studies.experiments import is_stable
+    N = _andes_nordic44()
+    ref = pd.read_csv(Path(__file__).resolve().parents[1] / "data" / "andes_nordic44_cct.csv", comment="#")
+    sc = Scenario(case=str(N.RAW), dyr=str(N.write_dyr(tmp_path, "dess", "genrou")), model="detailed",
+                  controller="none", governor=True, fault_bus=N.FAULT_BUS, trip=[list(N.TRIP)], t_fault_s=N.T_FAULT,
+                  fault_x_pu=1e-8, tf_s=N.TF)
+    for clear, andes_stable in zip(ref["clear"], ref["stable"]):
+        assert is_stable(sc.replace(clear_s=float(clear))) == bool(andes_stable)
+    assert list(ref["stable"]) == [True, False] and ref["clear"].iloc[1] - ref["clear"].iloc[0] < 0.002
+    assert ref["clear"].iloc[0] > 0.59043 - 1e-3 and ref["clear"].iloc[1] < 0.59033 + 1e-3
