@@ -93,3 +93,23 @@ def test_linearisation_takes_the_governor_states(variant, tmp_path):
     lin = lm.C_d @ (expm(lm.A * 2.0) @ x0)
     nl = p.X[L.DELTA] - d0
     assert np.max(np.abs(nl - lin)) < 1e-3 * np.max(np.abs(nl))
+
+
+def test_hygov_gate_velocity_limit_holds(tmp_path):
+    """With VELM = 0.02 pu/s (the Kundur check keeps it out of reach: 1 pu/s) the desired gate c moves at most
+    VELM over each sampling period through the fault, and does reach it (ANDES bounds another quantity: not
+    compared; with VELM 1 the same fault moves it at 0.106 pu/s)."""
+    text = _andes_models().variant_text("hygov").replace("0.05 0.2 1.0 1.0 0.0", "0.05 0.2 0.02 1.0 0.0")
+    dyr = tmp_path / "k.dyr"
+    dyr.write_text(text)
+    AM = _andes_models()
+    p = DetailedPlant(Scenario(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", controller="none",
+                               governor=True, fault_bus=AM.FAULT_BUS, trip=[list(AM.TRIP)], t_fault_s=0.5,
+                               clear_s=0.1, fault_x_pu=1e-8, tf_s=2.0))
+    assert np.all(p.P[L.P_GVELM] == 0.02)
+    c = [p.X[L.GOV2].copy()]
+    while not p.done:
+        p.advance(np.zeros(p.n_gen))
+        c.append(p.X[L.GOV2].copy())
+    rate = np.abs(np.diff(np.array(c), axis=0)) / p.sc.Ts_s
+    assert rate.max() <= 0.02 * (1 + 1e-9) and rate.max() > 0.019
