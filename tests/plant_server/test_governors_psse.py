@@ -113,3 +113,22 @@ def test_hygov_gate_velocity_limit_holds(tmp_path):
         c.append(p.X[L.GOV2].copy())
     rate = np.abs(np.diff(np.array(c), axis=0)) / p.sc.Ts_s
     assert rate.max() <= 0.02 * (1 + 1e-9) and rate.max() > 0.019
+
+
+def test_gast_low_value_gate_takes_the_load_limit():
+    """GAST's valve follows min(speed-governor demand, A_T + K_T (A_T - x_3)) (PSS/E's low-value gate), and P_m is
+    x_2 - D_turb d_omega: at x_3 = 1.2 above A_T = 1 the load limit 1 - 2 x 0.2 = 0.6 wins over the demand 1.0."""
+    from plant_server.detailed.governor_psse import gast_pm
+    P = np.zeros((L.NP, 1))
+    X = np.zeros((L.NV, 1))
+    DX = np.zeros_like(X)
+    P[L.P_GOV] = L.GOV_GAST
+    P[L.P_GREF], P[L.P_KGOV], P[L.P_GLIM], P[L.P_GKT] = 1.0, 20.0, 1.0, 2.0
+    P[L.P_GT1], P[L.P_GT2], P[L.P_GT3], P[L.P_GVMAX], P[L.P_GVMIN], P[L.P_GDT] = 0.4, 0.1, 3.0, 1.5, 0.0, 0.5
+    X[L.GOV1], X[L.GOV2], X[L.GOV3] = 0.9, 0.8, 1.2
+    pm = gast_pm(X, P, 0, 0.0, DX)
+    assert pm == pytest.approx(0.8) and DX[L.GOV1, 0] == pytest.approx((0.6 - 0.9) / 0.4)
+    X[L.GOV3] = 0.5                                  # limit 2.0: the demand 1 - 20 x 0.01 = 0.8 wins
+    pm = gast_pm(X, P, 0, 0.01, DX)
+    assert pm == pytest.approx(0.8 - 0.005) and DX[L.GOV1, 0] == pytest.approx((0.8 - 0.9) / 0.4)
+    assert DX[L.GOV2, 0] == pytest.approx((0.9 - 0.8) / 0.1) and DX[L.GOV3, 0] == pytest.approx((0.8 - 0.5) / 3.0)
