@@ -230,6 +230,7 @@ def equilibrium_states(P: np.ndarray, V: np.ndarray, I: np.ndarray):
     sat = genrou & (P[P_MSB] != 0.0)
     k = np.zeros(len(V))
     se = np.zeros(len(V))
+    prev = np.inf
     for _ in range(100):
         delta = np.angle((1.0 + k) * V + 1j * (xq + k * xq2) * I)
         rot = np.exp(-1j * (delta - np.pi / 2))
@@ -243,10 +244,12 @@ def equilibrium_states(P: np.ndarray, V: np.ndarray, I: np.ndarray):
         a, b = P[P_MSA], P[P_MSB]
         se = np.where(sat & (psi > a), b * (psi - a) ** 2 / np.where(psi > 0, psi, 1.0), 0.0)
         k_new = se * P[P_GQD]
-        if np.max(np.abs(k_new - k)) < 1e-15:
+        step = np.max(np.abs(k_new - k))
+        if step < 1e-15 or (step < 1e-12 and step >= prev):    # converged, or stalled at round-off
             k = k_new
             break
         k = k_new
+        prev = step
     ed1 = (xq - xq1) * Iq - k * (vd - xq2 * Iq)
     eq1 = vq + xd1 * Id
     pkd = np.where(genrou, eq1 - (xd1 - xl) * Id, 0.0)

@@ -179,6 +179,7 @@ class DetailedPlant(PlantBase):
         Z0 = self.net.zr(Topology(), self._machine_reactance())
         I = np.conj(S / V)
         zero = np.zeros(n)
+        prev = np.inf
         for it in range(50):
             init_ibr(X, P, self.S_ibr, np.abs(V))
             rows, efd, pe = equilibrium_states(P, V, I)
@@ -189,8 +190,11 @@ class DetailedPlant(PlantBase):
             In = (aux[A_ID] + 1j * aux[A_IQ]) * np.exp(1j * (d - np.pi / 2))
             change = max(np.max(np.abs(Vn - V)), np.max(np.abs(In - I)))
             V, I = Vn, In
-            if change < 1e-14:
+            # converged, or stalled at round-off (WECC: ~2e-13 from the second pass on; without this test all 50
+            # passes ran, a third of a 10-s WECC run's cost)
+            if change < 1e-14 or (change < 1e-11 and change >= prev):
                 break
+            prev = change
         rows, efd, pe = equilibrium_states(P, V, I)
         for r, v in rows.items():
             X[r] = v

@@ -73,3 +73,54 @@ def test_esdc2a_regulator_state_follows_its_falling_vt_limit(tmp_path):
             assert np.all(p.X[L.VR] <= 5.2 * vt + 1e-3), (p.t, p.X[L.VR], 5.2 * vt)
             seen += int(np.any(p.X[L.VR] >= 5.2 * vt - 1e-3))
     assert seen > 0                               # a regulator did sit on its limit
+
+
+# WECC 179-bus with every record of wecc_full.dyr (29 GENROU with saturation, 17 EXST1, 8 ESDC2A, 4 ESST3A, 25 ST2CUT,
+# 4 IEEEST, 29 IEEEG1) against ANDES (validation/andes_wecc.py): both read one copy of the file with the ESDC2A TR
+# at 0 (ANDES has none) and the IEEEG1 valve rate limits UO/UC at +-99 pu/s (ANDES applies them to its system-base
+# valve, PSS/E and dess on the machine base); fault at bus 75 at 0.5 s, cleared after 0.1 s with 68-75:1 opened.
+def _wecc(tmp_path, variant="full", **kw):
+    import andes_wecc as AW
+    return AW.dess_scenario(tmp_path).replace(dyr=str(AW.variant_dyr(tmp_path, variant)), **kw)
+
+
+def test_wecc_every_record_under_strict_rotor_angles_match_andes_over_5_s(tmp_path):
+    """Every record, --strict: the 29 rotor angles within 0.1 deg of ANDES over 5 s (measured 0.037 deg, machine
+    139:1 at 4.76 s; 6e-4 deg at t = 0). With the file's UO/UC = +-1 pu/s ANDES is 62 deg away: on its system-base
+    valve that is 1/12 to 1/69 of the machine-base rate PSS/E defines, which dess never reaches in this event."""
+    import andes_wecc as AW
+    p, r = _run(_wecc(tmp_path))
+    assert p.models == AW.MODELS
+    assert p.init_residual < 1e-9
+    d = _difference_deg(pd.read_csv(DATA / "andes_wecc_full.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d).max() < 0.1
+
+
+def _least_damped(mu, n=10):
+    osc = mu[mu.imag > 0.1]
+    return osc[np.argsort(-osc.real / np.abs(osc))][:n]
+
+
+def _eig_distance(tmp_path, variant):
+    from plant_server.detailed.linear import linearize
+    ref = pd.read_csv(DATA / "andes_wecc_full_eig.csv", comment="#")
+    ref = ref[ref["variant"] == variant]
+    mu = _least_damped(ref["real"].to_numpy() + 1j * ref["imag"].to_numpy())
+    ev = np.linalg.eigvals(linearize(DetailedPlant(_wecc(tmp_path, variant, fault_bus=None, trip=[]))).A)
+    return np.array([np.abs(ev - z).min() for z in mu])
+
+
+@pytest.mark.parametrize("variant", ["nopss", "noesdc2a"])
+def test_wecc_least_damped_modes_match_andes_without_stabilisers(tmp_path, variant):
+    """The ten least-damped oscillatory modes of ANDES's state matrix (EIG), each within 1e-3 1/s of a dess
+    eigenvalue (measured: 4.4e-4 for nopss, 9.8e-4 for noesdc2a, the -0.080+5.915j mode), without the
+    stabilisers (nopss: ST2CUT and IEEEST removed; noesdc2a: ESDC2A too). Both have growing modes (+0.317 1/s at
+    8.08 rad/s) in ANDES and in dess alike."""
+    assert _eig_distance(tmp_path, variant).max() < 1e-3
+
+
+@pytest.mark.xfail(strict=True, reason="ANDES 2.0's EIG is not consistent with its own TDS on IEEEST (Kundur "
+                   "ieeest: dess's trajectory within 0.011 deg of ANDES's, its 4.0-rad/s mode 0.040 1/s from ANDES's "
+                   "EIG); with the stabilisers the WECC modes are up to 0.076 1/s apart (ST2CUT alone: 3.6e-3)")
+def test_wecc_least_damped_modes_match_andes_every_record(tmp_path):
+    assert _eig_distance(tmp_path, "full").max() < 1e-3
