@@ -92,6 +92,7 @@ def test_wecc_every_record_under_strict_rotor_angles_match_andes_over_5_s(tmp_pa
     p, r = _run(_wecc(tmp_path))
     assert p.models == AW.MODELS
     assert p.init_residual < 1e-9
+    assert p.init_iterations < 10        # stops at round-off (5 passes; it ran all 50 at ~2e-13 before)
     d = _difference_deg(pd.read_csv(DATA / "andes_wecc_full.csv", comment="#"), r, p.case.gen_ids)
     assert np.abs(d).max() < 0.1
 
