@@ -28,6 +28,10 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     fault: +0.0581 pu stored, +0.0457 integrated; machine 4, off its limits: equal), as for IEEEX1 on NPCC
     (andes_npcc.py); the extra field energy stays in the frequency (no governor): a common-mode drift.
   * ``esdc2aw``: ``esdc2a0`` with VRMAX 99, VRMIN -99 (out of reach): 0.010 deg over 5 s, the passing check.
+  * ``ieeest``: ``esst3a`` plus the IEEEST of wecc_full.dyr (all four alike: power input, no filter, lag T4 0.75 s,
+    washout T5/T6 1/4.2 s, KS -2, +-0.1) on every machine: 0.011 deg over 5 s (the stabiliser moves the swing by
+    143 deg), while ANDES's EIG on the same case puts the 4.0-rad/s mode 0.040 1/s from dess's (validation/
+    andes_wecc.py: ANDES's EIG and TDS disagree on IEEEST).
   * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
     input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
 

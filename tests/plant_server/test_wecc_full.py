@@ -59,6 +59,17 @@ def test_esdc2a_on_its_vt_scaled_limits_differs_from_andes_only_in_common_mode(t
     assert np.abs(d).max() < 3.0
 
 
+def test_ieeest_of_wecc_matches_andes_on_kundur(tmp_path):
+    """WECC's IEEEST record (power input, one 0.75-s lag, washout 1/4.2 s, KS -2, +-0.1) on Kundur's four machines with
+    ESST3A (validation/andes_models.py ieeest): within 0.05 deg of ANDES's TDS over 5 s (measured 0.011; the
+    stabiliser moves the swing by 143 deg). The evidence that ANDES's EIG, 0.040 1/s from dess's eigenvalues on
+    this case, is what differs on IEEEST."""
+    p, r = _run(_kundur("ieeest", tmp_path, pss="pss1a"))
+    assert p.models["pss"] == {"IEEEST": 4} and np.all(p.P[L.P_PSSIN] == 1)
+    d = _difference_deg(pd.read_csv(DATA / "andes_kundur_ieeest.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d).max() < 0.05
+
+
 def test_esdc2a_regulator_state_follows_its_falling_vt_limit(tmp_path):
     """Non-windup limit (IEEE 421.5 Annex E, PSS/E): while V_t sags in the fault the regulator state V_R is held at
     V_t VRMAX, not left where it was when it reached the limit (then the output would jump back up at the clearing
