@@ -33,6 +33,7 @@ tests/data/andes_wecc_full_eig.csv (``--eig``): ANDES's eigenvalues of the state
 equilibrium (EIG routine, after TDS initialisation).
 
 Usage:  python validation/andes_wecc.py [--no-cct] [--guess S] [--clear S]
+        python validation/andes_wecc.py --cct-at S [S ...]    (stability at these clearings -> the stored bracket)
         python validation/andes_wecc.py --eig
 """
 from __future__ import annotations
@@ -216,6 +217,22 @@ def write(res: dict, bracket, clear: float, cmd: str, cct_tol: float, variant: s
     return path
 
 
+def write_bracket(results: dict, cmd: str) -> Path:
+    """Replace the CCT line of tests/data/andes_wecc_full.csv by the bracket [largest stable, smallest unstable] of
+    ``results`` (clearing time -> stable); refuses points that do not bracket (a stable one above an unstable one)."""
+    lo = max((c for c, ok in results.items() if ok), default=None)
+    hi = min((c for c, ok in results.items() if not ok), default=None)
+    if lo is None or hi is None or lo > hi:
+        raise RuntimeError(f"no bracket in {results}")
+    path = OUT_DIR / "andes_wecc_full.csv"
+    lines = path.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("# CCT"))
+    lines[k] = (f"# CCT bracket (h=1/{round(1 / H_CCT)} s, 180-deg spread over {TF:g} s, ANDES's own 180-deg stop): "
+                f"stable {lo:.4f} s, unstable {hi:.4f} s; points {sorted(results.items())} by: {cmd}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def eigenvalues(variant: str = "full") -> np.ndarray:
     with tempfile.TemporaryDirectory() as tmp:
         ss = build(None, H_STEP, tmp=tmp, variant=variant)
@@ -265,6 +282,9 @@ def main(argv=None) -> int:
     ap.add_argument("--guess", type=float, default=None, help="CCT search in [guess - 2 ms, guess + 2 ms]")
     ap.add_argument("--clear", type=float, default=CLEAR, help="clearing of the stored trajectory, s")
     ap.add_argument("--cct-tol", type=float, default=1e-3, help="width of the CCT bracket, s (default 1 ms)")
+    ap.add_argument("--cct-at", type=float, nargs="+", default=None, metavar="S",
+                    help="only: stability at these clearing times (s), the bracket they give written into the stored "
+                         "trajectory's header (the points may be run as separate processes and merged by hand)")
     ap.add_argument("--eig", action="store_true", help="only the eigenvalues (tests/data/andes_wecc_full_eig.csv)")
     ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="--eig: (repeatable; default all); a trajectory: the first one (default full)")
     a = ap.parse_args(argv)
@@ -275,6 +295,10 @@ def main(argv=None) -> int:
             mus[v] = eigenvalues(v)
             print(f"wecc {v}: {len(mus[v])} eigenvalues, largest real part {mus[v].real.max():+.6f} 1/s", flush=True)
         print(f"wrote {write_eig(mus, cmd)}")
+        return 0
+    if a.cct_at:
+        res = {c: stable(c) for c in a.cct_at}
+        print(f"wecc: {res} -> {write_bracket(res, cmd)}")
         return 0
     variant = (a.variant or ["full"])[0]
     res = run(a.clear, variant=variant)
