@@ -19,7 +19,8 @@ classical WECC reference, validation/andes_cases.py); ANDES implicit trapezoid a
 angles as the Newton guess after the clearing (validation/andes_npcc.py's ``_restore_angles_too``, with its check
 that the faulted bus carries a voltage 10 ms after the clearing); stability = 180-deg rotor-angle spread over 5 s.
 
-Measured (2026-12-21): rotor angles within 0.037 deg of ANDES over 5 s (6e-4 deg at t = 0). Eigenvalues: the ten
+Measured (2026-12-21): rotor angles within 0.037 deg of ANDES over 5 s (6e-4 deg at t = 0); CCT: ANDES stable at
+0.2133 s, unstable at 0.2134 s (four ``--cct-at`` runs), dess 0.21318-0.21328 s. Eigenvalues: the ten
 least-damped modes within 1e-3 1/s without the stabilisers (nopss 4.4e-4, noesdc2a 9.8e-4), not with them (ST2CUT
 alone 3.6e-3, IEEEST alone 0.076, every record 0.076): on Kundur with IEEEST (validation/andes_models.py ieeest) dess's
 trajectory is within 0.011 deg of ANDES's TDS while ANDES's EIG puts the 4.0-rad/s mode 0.040 1/s from dess's, so

@@ -139,14 +139,15 @@ def test_wecc_least_damped_modes_match_andes_every_record(tmp_path):
 
 
 def test_wecc_every_record_cct_inside_andes_bracket(tmp_path):
-    """CCT (180-deg spread over 5 s) within 1 ms of ANDES's: dess's 0.1-ms bracket (0.2132-0.2133 s) against ANDES's
-    (stored in the reference's header, h = 1/600 s), whatever the CCTs inside them."""
+    """CCT (180-deg spread over 5 s) within 1 ms of ANDES's: dess's 0.1-ms bracket (0.21318-0.21328 s) against
+    ANDES's (0.2133-0.2134 s, stored in the reference's header, h = 1/600 s), whatever the CCTs inside them: at most
+    0.22 ms apart."""
     import re
     from dess.studies.experiments import cct
     header = " ".join(ln for ln in (DATA / "andes_wecc_full.csv").read_text().splitlines() if ln.startswith("#"))
     m = re.search(r"stable ([0-9.]+) s, unstable ([0-9.]+) s", header)
     lo, hi = float(m.group(1)), float(m.group(2))
-    assert hi - lo <= 3e-4 + 1e-9
+    assert hi - lo == pytest.approx(1e-4)
     c = cct(_wecc(tmp_path), tol=1e-4)
     assert c.status == "found"
     assert max(hi - c.lo_s, c.hi_s - lo) <= 1e-3, ((c.lo_s, c.hi_s), (lo, hi))
