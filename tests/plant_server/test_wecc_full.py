@@ -59,6 +59,17 @@ def test_esdc2a_on_its_vt_scaled_limits_differs_from_andes_only_in_common_mode(t
     assert np.abs(d).max() < 3.0
 
 
+def test_ieeest_of_wecc_matches_andes_on_kundur(tmp_path):
+    """WECC's IEEEST record (power input, one 0.75-s lag, washout 1/4.2 s, KS -2, +-0.1) on Kundur's four machines with
+    ESST3A (validation/andes_models.py ieeest): within 0.05 deg of ANDES's TDS over 5 s (measured 0.011; the
+    stabiliser moves the swing by 143 deg). The evidence that ANDES's EIG, 0.040 1/s from dess's eigenvalues on
+    this case, is what differs on IEEEST."""
+    p, r = _run(_kundur("ieeest", tmp_path, pss="pss1a"))
+    assert p.models["pss"] == {"IEEEST": 4} and np.all(p.P[L.P_PSSIN] == 1)
+    d = _difference_deg(pd.read_csv(DATA / "andes_kundur_ieeest.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d).max() < 0.05
+
+
 def test_esdc2a_regulator_state_follows_its_falling_vt_limit(tmp_path):
     """Non-windup limit (IEEE 421.5 Annex E, PSS/E): while V_t sags in the fault the regulator state V_R is held at
     V_t VRMAX, not left where it was when it reached the limit (then the output would jump back up at the clearing
@@ -73,3 +84,70 @@ def test_esdc2a_regulator_state_follows_its_falling_vt_limit(tmp_path):
             assert np.all(p.X[L.VR] <= 5.2 * vt + 1e-3), (p.t, p.X[L.VR], 5.2 * vt)
             seen += int(np.any(p.X[L.VR] >= 5.2 * vt - 1e-3))
     assert seen > 0                               # a regulator did sit on its limit
+
+
+# WECC 179-bus with every record of wecc_full.dyr (29 GENROU with saturation, 17 EXST1, 8 ESDC2A, 4 ESST3A, 25 ST2CUT,
+# 4 IEEEST, 29 IEEEG1) against ANDES (validation/andes_wecc.py): both read one copy of the file with the ESDC2A TR
+# at 0 (ANDES has none) and the IEEEG1 valve rate limits UO/UC at +-99 pu/s (ANDES applies them to its system-base
+# valve, PSS/E and dess on the machine base); fault at bus 75 at 0.5 s, cleared after 0.1 s with 68-75:1 opened.
+def _wecc(tmp_path, variant="full", **kw):
+    import andes_wecc as AW
+    return AW.dess_scenario(tmp_path).replace(dyr=str(AW.variant_dyr(tmp_path, variant)), **kw)
+
+
+def test_wecc_every_record_under_strict_rotor_angles_match_andes_over_5_s(tmp_path):
+    """Every record, --strict: the 29 rotor angles within 0.1 deg of ANDES over 5 s (measured 0.037 deg, machine
+    139:1 at 4.76 s; 6e-4 deg at t = 0). With the file's UO/UC = +-1 pu/s ANDES is 62 deg away: on its system-base
+    valve that is 1/12 to 1/69 of the machine-base rate PSS/E defines, which dess never reaches in this event."""
+    import andes_wecc as AW
+    p, r = _run(_wecc(tmp_path))
+    assert p.models == AW.MODELS
+    assert p.init_residual < 1e-9
+    assert p.init_iterations < 10        # stops at round-off (5 passes; it ran all 50 at ~2e-13 before)
+    d = _difference_deg(pd.read_csv(DATA / "andes_wecc_full.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d).max() < 0.1
+
+
+def _least_damped(mu, n=10):
+    osc = mu[mu.imag > 0.1]
+    return osc[np.argsort(-osc.real / np.abs(osc))][:n]
+
+
+def _eig_distance(tmp_path, variant):
+    from plant_server.detailed.linear import linearize
+    ref = pd.read_csv(DATA / "andes_wecc_full_eig.csv", comment="#")
+    ref = ref[ref["variant"] == variant]
+    mu = _least_damped(ref["real"].to_numpy() + 1j * ref["imag"].to_numpy())
+    ev = np.linalg.eigvals(linearize(DetailedPlant(_wecc(tmp_path, variant, fault_bus=None, trip=[]))).A)
+    return np.array([np.abs(ev - z).min() for z in mu])
+
+
+@pytest.mark.parametrize("variant", ["nopss", "noesdc2a"])
+def test_wecc_least_damped_modes_match_andes_without_stabilisers(tmp_path, variant):
+    """The ten least-damped oscillatory modes of ANDES's state matrix (EIG), each within 1e-3 1/s of a dess
+    eigenvalue (measured: 4.4e-4 for nopss, 9.8e-4 for noesdc2a, the -0.080+5.915j mode), without the
+    stabilisers (nopss: ST2CUT and IEEEST removed; noesdc2a: ESDC2A too). Both have growing modes (+0.317 1/s at
+    8.08 rad/s) in ANDES and in dess alike."""
+    assert _eig_distance(tmp_path, variant).max() < 1e-3
+
+
+@pytest.mark.xfail(strict=True, reason="ANDES 2.0's EIG is not consistent with its own TDS on IEEEST (Kundur "
+                   "ieeest: dess's trajectory within 0.011 deg of ANDES's, its 4.0-rad/s mode 0.040 1/s from ANDES's "
+                   "EIG); with the stabilisers the WECC modes are up to 0.076 1/s apart (ST2CUT alone: 3.6e-3)")
+def test_wecc_least_damped_modes_match_andes_every_record(tmp_path):
+    assert _eig_distance(tmp_path, "full").max() < 1e-3
+
+
+def test_wecc_every_record_cct_inside_andes_bracket(tmp_path):
+    """CCT (180-deg spread over 5 s) within 1 ms of ANDES's: dess's 0.1-ms bracket (0.21318-0.21328 s) against
+    ANDES's (0.2133-0.2134 s, stored in the reference's header, h = 1/600 s), whatever the CCTs inside them: at most
+    0.22 ms apart."""
+    import re
+    from dess.studies.experiments import cct
+    header = " ".join(ln for ln in (DATA / "andes_wecc_full.csv").read_text().splitlines() if ln.startswith("#"))
+    m = re.search(r"stable ([0-9.]+) s, unstable ([0-9.]+) s", header)
+    lo, hi = float(m.group(1)), float(m.group(2))
+    assert hi - lo == pytest.approx(1e-4)
+    c = cct(_wecc(tmp_path), tol=1e-4)
+    assert c.status == "found"
+    assert max(hi - c.lo_s, c.hi_s - lo) <= 1e-3, ((c.lo_s, c.hi_s), (lo, hi))
