@@ -44,8 +44,8 @@ def rebuild(log: LogData, chunk_size: int = 64 * 1024) -> bytes:
                 sid = schemas[skey] = w.register_schema(ch.schema_name, ch.schema_encoding,
                                                         ch.schema_data)
         chans[topic] = w.register_channel(topic, ch.message_encoding, sid, dict(ch.metadata))
-    from dess.log.writer import _FastMessages
-    fast = _FastMessages(w, chunk_size)       # the library's bytes, one pack a message
+    from dess.log.fast_messages import FastMessages
+    fast = FastMessages(w, chunk_size)       # the library's bytes, one pack a message
     add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
     seq: dict[int, int] = {}
     for topic, log_ns, pub_ns, payload in log.messages:

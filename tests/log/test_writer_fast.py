@@ -6,6 +6,7 @@ import random
 from mcap.reader import make_reader
 
 from dess.log import writer as w
+from dess.log.fast_messages import FastMessages
 from dess.runtime import wire
 
 
@@ -31,7 +32,7 @@ def _write(path, fast: bool, n: int = 3000):
 def test_fast_path_is_used_and_writes_the_library_s_bytes(tmp_path, monkeypatch):
     a, b = tmp_path / "fast.mcap", tmp_path / "lib.mcap"
     probe = w.McapRecorder(tmp_path / "p.mcap", {}, add_versions=False)
-    assert probe._add.__func__ is w._FastMessages.add      # this mcap has what it needs
+    assert probe._add.__func__ is FastMessages.add      # this mcap has what it needs
     probe.close()
     _write(a, fast=True)
     _write(b, fast=False)
