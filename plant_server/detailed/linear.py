@@ -57,8 +57,9 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
         return DX.ravel(), aux[[A_PE, A_PM]].copy()
 
     full = [(r, i) for r in range(NV) for i in range(n)]
+    aux0 = evaluate(X0, p.P, Z, zero, p.inject, p.v_floor, p.V)[1]     # the equilibrium's V_t (scaled limits)
     # states on a non-windup limit at the equilibrium: their rows and columns take the free side's slope
-    held = np.array([_on_limit(p.P, X0, r, i, eps * max(1.0, abs(X0[r, i]))) for r, i in full])
+    held = np.array([_on_limit(p.P, X0, aux0, r, i, eps * max(1.0, abs(X0[r, i]))) for r, i in full])
     f0, p0 = f(X0, zero)
 
     def slope(fp, fm, f_0, h, free):
@@ -107,14 +108,14 @@ def linearize(plant, eps: float = 1e-6) -> DetailedLinearModel:
                                p.P_m0 / p.scale, p.storage.T.copy())
 
 
-def _on_limit(P, X0, r, i, h) -> bool:
+def _on_limit(P, X0, aux0, r, i, h) -> bool:
     """True if state (r, i) perturbed by +-h is clamped back by the simulator's projections (a non-windup limit
-    at the equilibrium value)."""
+    at the equilibrium value; ``aux0``: the equilibrium's algebraic outputs, V_t for V_t-scaled limits)."""
     for sign in (1.0, -1.0):
         X = X0.copy()
         X[r, i] += sign * h
         v = X[r, i]
-        project_exciter(X, P, i)
+        project_exciter(X, P, i, aux0)
         project_governor(X, P, i)
         project_ibr(X, P, i)
         if X[r, i] != v:
