@@ -212,6 +212,17 @@ def ieee14_dyr(folder: Path, for_andes: bool = False) -> Path:
     return out
 
 
+# The ieee14 unit's 1.2-deg absolute difference (measured 2026-12-21, not fixed): ANDES's side. At the clearing
+# ANDES's Fault restores every algebraic variable to its pre-fault value as the Newton guess; REECA1's Ipmax (an
+# Algeb) then stays at that restored value, 1.0596 pu, from the clearing (0.551 s) until the voltage dip ends
+# (0.571 s), while its own equation sqrt(Imax^2 - Iqcmd^2) gives 0.38-0.80 pu there (Iqcmd 1.03-0.76 pu; dess
+# follows the equation). ANDES's I_p rises toward P_ord / v where dess's is held by Ipmax: ANDES's P is 0.3-0.6 %
+# higher for 0.3 s after the clearing (dess 0.0035-0.0062 pu lower), 5e-4 pu s of energy, and without governors
+# that becomes a common speed offset: 1.2 deg at 5 s. Checked: with Fault.restore = 0 ANDES's Ipmax follows its
+# equation (4e-12) but Newton lands on the false root (bus 4 at 0 V: the fault stays on); restoring only the faulted
+# bus (pre-fault V, neighbours' angle) also gives that root; keeping the unit's bus at the fault end's 0.17 pu gives
+# a low root (bus 4 at 0.22 pu); putting it 0.05 pu below Vdip gives the physical root (bus 4 at 0.742 pu) but ANDES's
+# P 0.025 pu below dess's after the clearing (not understood). The stored reference is the plain restore's.
 def run14(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
     import andes_cases as AC
     AC._quiet_andes()

@@ -177,7 +177,9 @@ def test_against_andes_ieee14_dyr_unit(tmp_path):
     the unit's Q within 2e-4 pu, P within 0.0062 pu (at the clearing instant); the machines' angles within 0.015 deg
     of each other (relative to their mean) and within 1.2 deg absolute at 5 s: 0.2 % of a common drift of 557 deg
     (no governors: every rotor accelerates after the trip). The same case without the unit (bus 2 a GENROU):
-    0.005 deg absolute."""
+    0.005 deg absolute. The 1.2 deg is ANDES's: its REECA1 Ipmax stays at the value its Fault restored (1.0596 pu)
+    for the 20 ms of dip after the clearing, against its own sqrt(Imax^2 - Iqcmd^2) (validation/andes_ibr.py, above
+    run14); no guess tried gave a reference without that (so the 0.5-deg bound is not asserted)."""
     import pandas as pd
     from pathlib import Path
     raw, dyr = _ieee14_dyr(tmp_path)
