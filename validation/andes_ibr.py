@@ -221,8 +221,11 @@ def ieee14_dyr(folder: Path, for_andes: bool = False) -> Path:
 # that becomes a common speed offset: 1.2 deg at 5 s. Checked: with Fault.restore = 0 ANDES's Ipmax follows its
 # equation (4e-12) but Newton lands on the false root (bus 4 at 0 V: the fault stays on); restoring only the faulted
 # bus (pre-fault V, neighbours' angle) also gives that root; keeping the unit's bus at the fault end's 0.17 pu gives
-# a low root (bus 4 at 0.22 pu); putting it 0.05 pu below Vdip gives the physical root (bus 4 at 0.742 pu) but ANDES's
-# P 0.025 pu below dess's after the clearing (not understood). The stored reference is the plain restore's.
+# a low root (bus 4 at 0.22 pu); putting it 0.05 pu below Vdip gives the physical root (bus 4 at 0.742 pu), and there
+# ANDES's Ipmax stays at 0.3275 pu (its value at the clearing) for the same 20 ms against its equation's 0.49-0.82,
+# so its P is 0.025 pu below dess's and the angles 7.1 deg off. Whatever the guess, ANDES 2.0 holds REECA1's Ipmax
+# at its first post-clearing value until the dip ends: its trajectory depends on the Newton guess, not a solution
+# of its own equations there. The stored reference is the plain restore's.
 def run14(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
     import andes_cases as AC
     AC._quiet_andes()
