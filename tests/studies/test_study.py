@@ -273,13 +273,27 @@ def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
     assert rows == _rows(capsys)
 
 
-@pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 1920)])
+@pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 1920),
+                                     ("paper_choices_detailed_reduced", 480)])
 def test_shipped_paper_choices_studies_load(name, n):
     """Both measure the CCT, the stabilisation time and the spectral radius at every point."""
     from helpers import REPO
     from dess.studies.study import load_study, points
     study = load_study(REPO / "studies" / f"{name}.toml")
     assert len(points(study)) == n and study.compute.what == ("cct", "simulate", "eig")
+
+
+def test_reduced_detailed_map_is_part_of_the_full_one():
+    """Every point of the reduced map (the README's detailed findings) is a point of the full
+    map, same cache key: the full map run into the same --out resumes from it."""
+    from helpers import REPO
+    from dess.studies.study import load_study, point_key, points
+    keys = {}
+    for name in ("paper_choices_detailed", "paper_choices_detailed_reduced"):
+        st = load_study(REPO / "studies" / f"{name}.toml")
+        keys[name] = {point_key(sc, st.compute, "v") for _, sc in points(st)}
+    assert len(keys["paper_choices_detailed_reduced"]) == 480
+    assert keys["paper_choices_detailed_reduced"] <= keys["paper_choices_detailed"]
 
 
 def test_study_figure_lines_look_different_past_ten(tmp_path):
