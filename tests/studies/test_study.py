@@ -274,7 +274,7 @@ def test_dask_worker_killed_mid_study(tmp_path, capsys, dess_env, dask_cluster):
 
 
 @pytest.mark.parametrize("name, n", [("paper_choices", 768), ("paper_choices_detailed", 1920),
-                                     ("paper_choices_detailed_reduced", 480)])
+                                     ("paper_choices_detailed_reduced", 960)])
 def test_shipped_paper_choices_studies_load(name, n):
     """Both measure the CCT, the stabilisation time and the spectral radius at every point."""
     from helpers import REPO
@@ -292,7 +292,7 @@ def test_reduced_detailed_map_is_part_of_the_full_one():
     for name in ("paper_choices_detailed", "paper_choices_detailed_reduced"):
         st = load_study(REPO / "studies" / f"{name}.toml")
         keys[name] = {point_key(sc, st.compute, "v") for _, sc in points(st)}
-    assert len(keys["paper_choices_detailed_reduced"]) == 480
+    assert len(keys["paper_choices_detailed_reduced"]) == 960
     assert keys["paper_choices_detailed_reduced"] <= keys["paper_choices_detailed"]
 
 
