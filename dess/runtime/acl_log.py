@@ -39,9 +39,10 @@ child process between the pipe and Python, which keeps only the few allowed line
 another line (``-B``: the decision before a size or rate drop), so Python's reader (and the GIL
 the plant's loop needs) only sees denials, drops and refusals. Both pipes are 1 MB, so grep waiting
 for a core does not stall Zenoh's routing threads (which write the lines). Measured with
-``benchmarks/bench_rejects.py --acl`` (docs/performance.md): -2 % of lockstep steps/s (inside the
-host's noise; -25 % with 64-kB pipes), +0.8 ms of the hub's CPU per step: on by default in every
-hub with access control.
+``benchmarks/bench_rejects.py --acl`` (docs/performance.md): about +1 ms of the hub's CPU per
+lockstep step (Zenoh's formatting and grep), -20 % of lockstep steps/s at load 8-11 (-2 % at load
+17-21, -25 % there with 64-kB pipes): more than the 5 % asked for, and on by default in every hub
+with access control (``--no-acl-count`` turns it off).
 """
 from __future__ import annotations
 
