@@ -217,7 +217,10 @@ def test_dead_agent_hidden_by_a_forged_token(tmp_path):
     assert [e["i"] for e in died] == [3], s["presence_events"]
     k_died = died[0]["k"]
     assert 20 <= k_died < n
-    assert s["dead_at_end"] == [3] and s["failsafe_at_end"] == [3]
+    # agent 3 in failsafe at the end; another agent may be too on a loaded host (measured: a
+    # real-time plant ~20 ms late per tick, 776 of 900 setpoints missed, agents 5, 7, 10 in
+    # failsafe after the last steps' misses: the gate's rule, not a fault)
+    assert s["dead_at_end"] == [3] and 3 in s["failsafe_at_end"], s["failsafe_at_end"]
     # a miss of agent 3 in every step from its death on (other agents' misses, if any, are
     # the real-time loop on a loaded host)
     assert s["misses_by_agent"]["3"] >= n - k_died - 1   # (it may have answered step k_died)
