@@ -178,13 +178,17 @@ def end_process(rc: int) -> int:
     """The end of a dess process (``dess ...``, ``python -m dess.cli``): ``rc``, for a normal
     exit, unless a Zenoh session's close is still under way :data:`CLOSE_GRACE_S` later (its
     peer does not answer): then the interpreter must not finalise
-    (:func:`dess.runtime.transport.closes_pending`), so the exit handlers run, stdio is
-    flushed and the process ends here with ``os._exit(rc)``. Everything the process writes is
+    (:func:`dess.runtime.transport.closes_pending`), so, as a normal exit would, its other
+    (non-daemon) threads are waited for and the exit handlers run, stdio is flushed, and the
+    process ends here with ``os._exit(rc)``. Everything the process writes is
     closed before its session is."""
     transport = sys.modules.get("dess.runtime.transport")     # not imported: nothing to close
     if transport is None or not transport.closes_pending(CLOSE_GRACE_S):
         return rc
     import atexit
+    for th in threading.enumerate():        # what a normal exit waits for, then its handlers
+        if th is not threading.current_thread() and not th.daemon:
+            th.join()
     atexit._run_exitfuncs()
     for f in (sys.stdout, sys.stderr):
         try:

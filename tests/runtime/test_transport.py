@@ -103,3 +103,24 @@ def test_process_end_waits_out_a_session_close():
         if "close under way: True" in p.stderr:
             return
     pytest.skip("the hub's close ended within close_session's wait in every run")
+
+
+def test_process_end_skips_finalisation_while_a_close_hangs():
+    """The same end, deterministic: a close that never ends (a thread standing for it) costs
+    the process CLOSE_GRACE_S, then it ends with its exit code, its handlers run, no waiting
+    for the close."""
+    import subprocess
+    import sys
+    code = ("import atexit, sys, threading, time\n"
+            "from dess.runtime import process, transport\n"
+            "th = threading.Thread(target=time.sleep, args=(60,), daemon=True)\n"
+            "th.start()\n"
+            "transport._CLOSING.append(th)\n"
+            "atexit.register(lambda: print('exit handlers ran', flush=True))\n"
+            "sys.exit(process.end_process(3))\n")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    from dess.runtime.process import CLOSE_GRACE_S
+    assert p.returncode == 3, p.stderr
+    assert p.stdout.splitlines() == ["exit handlers ran"]
+    assert CLOSE_GRACE_S <= time.monotonic() - t0 < 30
