@@ -113,7 +113,11 @@ def test_recorder_sigkill_is_restarted_and_the_gap_recorded(tmp_path):
     assert rc == (1 if s["log_steps"]["missing"] else 0), "\n".join(L.lines)
     assert s["log_steps"]["missing"] >= gap["missing_steps"]
     if gap["missing_steps"]:
-        assert [gap["last_step"] + 1, gap["first_step_after"] - 1] in s["log_steps"]["missing_ranges"]
+        # inside one missing range: the new recorder's first step (its first status) can lack
+        # the meas that went out just before its subscription was up (measured: [20, 36], gap
+        # 20-35)
+        a, b = gap["last_step"] + 1, gap["first_step_after"] - 1
+        assert any(lo <= a and b <= hi for lo, hi in s["log_steps"]["missing_ranges"]), s
     files = [tmp_path / f for f in s["mcap"]]
     assert files == [L.out / "run.mcap"]                # every recorder's segments, joined
     assert _default_reader_counts(files) == s["messages"] == read_log(files).count()
