@@ -236,12 +236,14 @@ def test_agent_killed_failsafe_rejoin(tmp_path):
     s = json.loads(L.stdout)
     assert s["complete"] and s["steps"] == 180
     ev = [(e["event"], e["i"], e["k"]) for e in s["presence_events"]]
+    why = json.dumps(ev)            # (the whole list: pytest shortens a repr)
     died = [k for what, i, k in ev if what == "died" and i == 3]
-    assert died, ev                # (a loaded host can put agent 3 in failsafe before it dies)
-    fs = [k for what, i, k in ev if what == "failsafe-zero" and i == 3 and k > died[0]]
-    assert fs, ev
-    back = [k for what, i, k in ev if what == "rejoined" and i == 3 and k > fs[0]]
-    assert back and back[0] < 179, ev
+    assert died, why               # (a loaded host can put agent 3 in failsafe before it dies)
+    # its failsafe from its death on (the plant may see both at one step), its return after it (a
+    # loaded host can put the rejoined agent in failsafe again later: "responding" then)
+    fs = [k for what, i, k in ev if what == "failsafe-zero" and i == 3 and k >= died[0]]
+    back = [k for what, i, k in ev if what == "rejoined" and i == 3 and k > died[0]]
+    assert fs and back and fs[0] <= back[0] < 179, why
     assert s["misses_by_agent"]["3"] >= 2 and s["deadline_misses"] >= 2
     tr = np.load(tmp_path / "logs" / "kill1" / "trajectory.npz")
     P3 = tr["P_s"][:, 2]
