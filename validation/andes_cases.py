@@ -147,6 +147,18 @@ def _to_grid(t_raw, y_raw, t_grid):
     return np.column_stack([np.interp(t_grid, t_u, y_u[:, j]) for j in range(y_u.shape[1])])
 
 
+def eigenvalues_of(ss) -> np.ndarray:
+    """ANDES's EIG of a built system (power flow, TDS initialisation, EIG: the state matrix after
+    eliminating the algebraic variables, at the initialisation): its eigenvalues."""
+    ss.PFlow.run()
+    if not ss.PFlow.converged:
+        raise RuntimeError("ANDES power flow did not converge")
+    ss.TDS.init()
+    ss.EIG.config.plot = 0
+    ss.EIG.run()
+    return np.asarray(ss.EIG.mu, complex)
+
+
 def run_tds(ss, tf: float):
     """Power flow and a TDS to ``tf`` of a built system: (t, x, y) as arrays, wall time of the TDS (s)."""
     ss.PFlow.run()

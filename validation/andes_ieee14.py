@@ -229,13 +229,7 @@ def eigenvalues(variant: str) -> np.ndarray:
         ss = andes.load(str(raw_copy(tmp)), addfile=str(variant_dyr(variant, tmp)), setup=False, default_config=True,
                         no_output=True, config_option=AC.andes_options(H_STEP))
         ss.setup()
-    ss.PFlow.run()
-    if not ss.PFlow.converged:
-        raise RuntimeError("ANDES power flow did not converge")
-    ss.TDS.init()
-    ss.EIG.config.plot = 0
-    ss.EIG.run()
-    return np.asarray(ss.EIG.mu, complex)
+    return AC.eigenvalues_of(ss)
 
 
 def write_eig(mus: dict, cmd: str) -> Path:

@@ -252,13 +252,7 @@ def write(variant: str, res: dict, bracket, clear: float, cmd: str, cct_tol: flo
 
 def eigenvalues(variant: str) -> np.ndarray:
     ss = build(variant, None, H_STEP)
-    ss.PFlow.run()
-    if not ss.PFlow.converged:
-        raise RuntimeError("ANDES power flow did not converge")
-    ss.TDS.init()
-    ss.EIG.config.plot = 0
-    ss.EIG.run()
-    return np.asarray(ss.EIG.mu, complex)
+    return AC.eigenvalues_of(ss)
 
 
 def write_eig(mus: dict, cmd: str) -> Path:

@@ -237,13 +237,7 @@ def write_bracket(results: dict, cmd: str) -> Path:
 def eigenvalues(variant: str = "full") -> np.ndarray:
     with tempfile.TemporaryDirectory() as tmp:
         ss = build(None, H_STEP, tmp=tmp, variant=variant)
-    ss.PFlow.run()
-    if not ss.PFlow.converged:
-        raise RuntimeError("ANDES power flow did not converge")
-    ss.TDS.init()
-    ss.EIG.config.plot = 0
-    ss.EIG.run()
-    return np.asarray(ss.EIG.mu, complex)
+    return AC.eigenvalues_of(ss)
 
 
 def write_eig(mus: dict, cmd: str) -> Path:
