@@ -83,7 +83,9 @@ FIELDS: dict[str, list[tuple]] = {
          "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
         ("access", "map", False, None, None,
          "on the final status: what the hub's access control refused during the run - total "
-         "ACL drops, by_identity, by_action, refused_sessions, refused_by_reason (absent: not "
+         "ACL drops, by_identity, by_action, refused_sessions, refused_by_reason; the hub's limit "
+         "drops oversized and rate_limited (total, by_identity: {identity: {key: n}}) and "
+         "unattributed_drops; {counted: false, why} where the hub cannot say (absent: not "
          "counted)"),
     ],
     "event": _COMMON + [             # k, t: the step during which the event takes effect
