@@ -152,6 +152,10 @@ def test_links_set_during_lockstep_run(tmp_path):
                 pub.put(b)
             for key, b in forged:
                 s.put(key, b)
+            # the hub passes one put per 1/LINKS_RATE_HZ on this key (Zenoh's downsampling): a
+            # burst's first; each kind leads a burst in turn (a garbage lead every time can leave
+            # the plant no bad request to count: seen once, 46 msgpack and 0 links rejections)
+            bad = bad[1:] + bad[:1]
             time.sleep(0.05)
     finally:
         s.close()
