@@ -35,6 +35,19 @@ def _run(pts, compute, out, args, label, name, meta):
     return rows, wall
 
 
+def _finish(args, rows, lines, out, name: str, wall: float) -> int:
+    """The table as NAME.md beside the other outputs, then the rows as JSON (--json) or the table
+    and what was written."""
+    from dess.config.files import atomic_write_text
+    atomic_write_text(out / f"{name}.md", "\n".join(lines) + "\n")
+    if args.json:
+        print(json.dumps({"rows": rows}))
+    else:
+        print("\n".join(lines))
+        print(f"wrote {out}/{name}.{{csv,json,md,png}} ({wall:.1f} s)")
+    return 0
+
+
 def cmd_study(args):
     from dess.studies.study import code_version, load_study, points, table
     from dess.studies.study_plots import fig_study
@@ -51,22 +64,13 @@ def cmd_study(args):
     cols = list(study.axes) + [c for c in ("cct_s", "status", "stable", "stabilization_time_s",
                                            "max_angle_spread_deg", "sampled_spectral_radius", "closed_max_real")
                                if any(c in r for r in rows)]
-    lines = table(rows, cols)
-    from dess.config.files import atomic_write_text
-    atomic_write_text(out / "study.md", "\n".join(lines) + "\n")
-    if args.json:
-        print(json.dumps({"rows": rows}))
-    else:
-        print("\n".join(lines))
-        print(f"wrote {out}/study.{{csv,json,md,png}} ({wall:.1f} s)")
-    return 0
+    return _finish(args, rows, table(rows, cols), out, "study", wall)
 
 
 def cmd_screen(args):
     from dess.studies.screen import parse_branches, ranked, screen_points
     from dess.studies.study import Compute, code_version, table
     from dess.studies.study_plots import fig_screen
-    from dess.config.files import atomic_write_text
     from agents.plugins import check
     out = _check_out(args, default=Path("logs") / "screen")
     ctrls = list(dict.fromkeys(args.controller or []))
@@ -88,20 +92,13 @@ def cmd_screen(args):
     from dess.studies.study import write_outputs
     write_outputs(out, "screen", rows, meta, ["fault_bus", "trip", "controller"])
     fig_screen(rows, out / "screen.png", title="N-1 screen: CCT per contingency", sc=base)
-    lines = table(rows, ["fault_bus", "trip", "controller", "cct_s", "status", "islands"])
-    atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
-    if args.json:
-        print(json.dumps({"rows": rows}))
-    else:
-        print("\n".join(lines))
-        print(f"wrote {out}/screen.{{csv,json,md,png}} ({wall:.1f} s)")
-    return 0
+    return _finish(args, rows, table(rows, ["fault_bus", "trip", "controller", "cct_s", "status", "islands"]),
+                   out, "screen", wall)
 
 
 def _screen_generators(args, base, ctrls, out):
     """``dess screen --generators``: every generator tripped, ranked by the largest angle spread
     (or frequency deviation), with the CCT where the base's fault is part of it (--with-fault)."""
-    from dess.config.files import atomic_write_text
     from dess.studies.screen import generator_points, ranked_generators
     from dess.studies.study import Compute, code_version, table, write_outputs
     if args.branches or args.reclose is not None:
@@ -115,16 +112,9 @@ def _screen_generators(args, base, ctrls, out):
     write_outputs(out, "screen", rows, meta)
     cols = ["gen", "controller", "stable", "max_angle_spread_deg", "max_freq_dev_hz", "final_freq_dev_hz"] + (
         ["cct_s", "status"] if args.with_fault else [])
-    lines = table(rows, cols)
-    atomic_write_text(out / "screen.md", "\n".join(lines) + "\n")
     from dess.studies.study_plots import fig_screen_generators
     fig_screen_generators(rows, out / "screen.png", args.rank, sc=base)
-    if args.json:
-        print(json.dumps({"rows": rows}))
-    else:
-        print("\n".join(lines))
-        print(f"wrote {out}/screen.{{csv,json,md,png}} ({wall:.1f} s)")
-    return 0
+    return _finish(args, rows, table(rows, cols), out, "screen", wall)
 
 
 def _executor_args(p):
