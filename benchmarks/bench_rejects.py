@@ -9,8 +9,8 @@ dess.runtime.acl_log): lockstep ``dess run`` with and without ``--no-acl-count``
 PAIRS times in one run (default 5; ABBA order, so a drift of the host's load falls on both), and
 per configuration the medians of: steps/s (wall time: load-sensitive on a shared host), the
 hub's CPU per step (the plant's process over its loop - Zenoh's threads formatting the trace
-lines, the reader thread - plus its ``grep`` child, which outlives the plant and is reaped here
-as a subreaper, with its own rusage) and the whole run's CPU per step (every process of ``dess
+lines, the log reader's thread - plus any child it leaves, e.g. the ``grep`` filter of earlier
+versions, reaped here as a subreaper with its own rusage, so old and new trees compare) and the whole run's CPU per step (every process of ``dess
 run``, start-up included); the costs counted vs not counted, and the host's load average.
 """
 from __future__ import annotations
@@ -68,7 +68,7 @@ def main(n: int = 100_000) -> None:
 
 def _subreaper() -> bool:
     """Become the reaper of orphaned descendants (Linux prctl PR_SET_CHILD_SUBREAPER), so the
-    plant's grep child, which outlives the plant, is counted in RUSAGE_CHILDREN."""
+    plant's children that outlive it (earlier versions' grep filter) are counted in RUSAGE_CHILDREN."""
     try:
         import ctypes
         return ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0
@@ -77,7 +77,7 @@ def _subreaper() -> bool:
 
 
 def _reap() -> float:
-    """Reap the orphans (the plant's grep child): their CPU seconds."""
+    """Reap the orphans (earlier versions' grep filter of the plant): their CPU seconds."""
     import os
     cpu = 0.0
     while True:

@@ -33,16 +33,17 @@ Refused sessions (a wrong password, an unknown user, no credentials) are logged 
 Invalid password.``, ``... Invalid user.``, ``Recv InitSyn. Expected extension.``): once per
 attempt, so that target is on too and each such line counts one refused session, by reason.
 
-The cost: Zenoh formats one trace line per message the hub routes (allowed ones too, in its
-own threads); the allowed decisions - nearly every line - are thrown away by the reader's
-``grep -v`` child process (:mod:`dess.runtime.zenoh_log`) between the pipe and Python, which keeps only the few allowed lines just before
-another line (``-B``: the decision before a size or rate drop), so Python's reader (and the GIL
-the plant's loop needs) only sees denials, drops and refusals. Both pipes are 1 MB, so grep waiting
-for a core does not stall Zenoh's routing threads (which write the lines). Measured with
-``benchmarks/bench_rejects.py --acl`` (docs/performance.md): about +1 ms of the hub's CPU per
-lockstep step (Zenoh's formatting and grep), -20 % of lockstep steps/s at load 8-11 (-2 % at load
-17-21, -25 % there with 64-kB pipes): more than the 5 % asked for, and on by default in every hub
-with access control (``--no-acl-count`` turns it off).
+The cost: Zenoh formats one trace line per message the hub routes and per client it goes to
+(allowed ones too, in its own threads): measured in a default lockstep ``dess run`` (IEEE 39, ten
+agents and the recorder), 73 lines per step of about 240 bytes each (ANSI colours off: 265 with them).
+The process's one reader (:mod:`dess.runtime.zenoh_log`) takes them in batches every 20 ms (so
+Zenoh's writes never wake it) and drops a batch of allowed decisions whole, keeping only the few
+allowed lines just before another line (the decision before a size or rate drop), so the readers
+here only see denials, drops and refusals. Measured with ``benchmarks/bench_rejects.py --acl``
+(docs/performance.md): what is left is Zenoh's formatting and writing of those lines, about
++0.3-0.6 ms of the hub's CPU per lockstep step - more than the 5 % asked for on a quiet host;
+zenoh 1.10.2 has no counter for its ACL and logs the allowed decisions at the level of the
+denials. On by default in every hub with access control (``--no-acl-count`` turns it off).
 """
 from __future__ import annotations
 

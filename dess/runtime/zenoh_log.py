@@ -6,11 +6,15 @@ hub learns only from that log has two readers: :class:`dess.runtime.hub_log.Refu
 per refused client) and :class:`dess.runtime.acl_log.AclDenials` (the ACL's drops, counted).
 :func:`reader` is the process's one :class:`ZenohLog` they both :meth:`ZenohLog.add`
 themselves to, before the hub's session opens: fd 1 goes into a pipe (Python's own
-``sys.stdout`` keeps the real one) through a ``grep -v`` child that drops the ACL's allowed
-decisions (nearly every line, when the ACL's trace is on; it keeps the few just before another
-line) before Python sees them; one thread
-reads the pipe and hands each line to every reader's ``feed`` (True: the line was its
-target's); a line no reader takes (a user's own ``RUST_LOG``) goes on to the real stdout.
+``sys.stdout`` keeps the real one) and one thread reads it in batches: it sleeps
+:data:`BATCH_S` between reads, so Zenoh's writes (one per routed message when the ACL's trace is
+on) never wake it - a reader blocked on the pipe is woken by every write, a context switch per
+routed message (measured: that, not the formatting, was most of the counting's cost, with a
+``grep`` child as the reader). A batch made only of the ACL's allowed decisions (nearly always)
+is dropped whole (two byte counts); otherwise each line goes to every reader's ``feed`` (True:
+the line was its target's), the allowed decisions only as the few just before another line
+(the decision before a size or rate drop). A line no reader takes (a user's own ``RUST_LOG``)
+goes on to the real stdout.
 
 :func:`stop` (once the session is closed; also at exit, before the interpreter finalises)
 points fd 1 at /dev/null, so the pipe ends, and joins the thread: no reader thread is left to
@@ -18,13 +22,17 @@ take the GIL of a finalising interpreter.
 """
 from __future__ import annotations
 
+import collections
 import os
 import sys
 import threading
+import time
 
-ALLOWED = b" is authorized to "       # an ACL decision that allows: dropped before Python
-_CONTEXT = "8"      # allowed lines kept before each other line (the decision before a size or rate
+ALLOWED = b" is authorized to "       # an ACL decision that allows: dropped unless just before another
+CONTEXT = 8         # allowed lines kept before each other line (the decision before a size or rate
                     # drop, dess.runtime.acl_log; other threads' lines interleave)
+BATCH_S = 0.02      # the reader's sleep between reads: a lockstep run's trace is ~8 MB/s, so the
+                    # 1-MB pipe holds ~0.1 s of it; Zenoh blocks only if the reader sleeps longer
 
 
 class ZenohLog:
@@ -34,9 +42,10 @@ class ZenohLog:
         self.fd = fd                             # where Zenoh writes its log
         self.readers: list = []
         self._out: int | None = None            # the real stdout
-        self._filter = None                      # the grep child
         self._thread: threading.Thread | None = None
         self._targets: list[str] = []
+        self.n_lines = 0                         # every line Zenoh wrote (allowed decisions too)
+        self.n_bytes = 0
 
     def add(self, reader, targets: str, init_log: bool = True) -> None:
         """``reader.feed(line: bytes) -> bool`` gets every line from now on; ``targets``
@@ -48,29 +57,18 @@ class ZenohLog:
         self._targets.append(targets)
         user = os.environ.get("RUST_LOG")
         os.environ["RUST_LOG"] = f"{user},{targets}" if user else targets
+        os.environ.setdefault("NO_COLOR", "1")   # no ANSI codes into the pipe: 11 % fewer bytes
         if init_log:
             import zenoh
             zenoh.init_log_from_env_or("error")
 
     def _open(self) -> None:
         import atexit
-        import shutil
-        import subprocess
         r, w = os.pipe()
         _roomy(w)
         real = os.dup(self.fd)
         if self.fd == 1:
             sys.stdout.flush()
-        grep = shutil.which("grep")
-        if grep:                        # the allowed decisions never reach Python
-            self._filter = subprocess.Popen(
-                [grep, "--line-buffered", "-avF", "-B", _CONTEXT, "--no-group-separator", ALLOWED.decode()],
-                stdin=subprocess.PIPE, stdout=w, stderr=subprocess.DEVNULL, close_fds=True,
-                start_new_session=True)
-            os.close(w)
-            _roomy(self._filter.stdin.fileno())
-            w = os.dup(self._filter.stdin.fileno())
-            self._filter.stdin.close()
         os.dup2(w, self.fd)
         os.close(w)
         self._out = real
@@ -82,23 +80,51 @@ class ZenohLog:
         atexit.register(self.stop)      # before the interpreter finalises, on every exit path
 
     def _read(self, fd: int) -> None:
-        buf = b""
+        os.set_blocking(fd, False)
+        buf, before = b"", collections.deque(maxlen=CONTEXT)
         try:
             while True:
-                try:
-                    chunk = os.read(fd, 1 << 16)
-                except OSError:
-                    return
-                if not chunk:
+                chunks, eof = [], False
+                while True:
+                    try:
+                        c = os.read(fd, 1 << 20)
+                    except BlockingIOError:
+                        break
+                    except OSError:
+                        eof = True
+                        break
+                    if not c:
+                        eof = True
+                        break
+                    chunks.append(c)
+                if chunks:
+                    buf = self._batch(buf + b"".join(chunks), before)
+                if eof:
                     if buf:
-                        self.dispatch(buf)
+                        self._batch(buf + b"\n", before)
                     return
-                buf += chunk
-                *lines, buf = buf.split(b"\n")
-                for line in lines:
-                    self.dispatch(line)
+                time.sleep(BATCH_S)
         finally:
             os.close(fd)
+
+    def _batch(self, data: bytes, before: collections.deque) -> bytes:
+        """The complete lines of ``data`` to the readers (the allowed decisions only as the
+        CONTEXT lines before another line); returns the unfinished last line."""
+        end = data.rfind(b"\n") + 1
+        lines, rest = data[:end], data[end:]
+        self.n_lines += lines.count(b"\n")
+        self.n_bytes += end
+        if lines.count(ALLOWED) == lines.count(b"\n"):     # only allowed decisions: the usual batch
+            before.extend(lines.rsplit(b"\n", CONTEXT + 1)[-CONTEXT - 1:-1])
+            return rest
+        for line in lines.split(b"\n")[:-1]:
+            if ALLOWED in line:
+                before.append(line)
+                continue
+            while before:
+                self.dispatch(before.popleft())
+            self.dispatch(line)
+        return rest
 
     def dispatch(self, line: bytes) -> None:
         """One line of Zenoh's log to every reader; on to the real stdout if none takes it."""
@@ -121,11 +147,6 @@ class ZenohLog:
         os.dup2(null, self.fd)
         os.close(null)
         th.join(timeout_s)
-        if self._filter is not None:
-            try:
-                self._filter.wait(timeout_s)
-            except Exception:
-                pass
         if self._out is not None and not th.is_alive():    # (else its fd is still in use)
             os.close(self._out)
             self._out = None
@@ -134,7 +155,7 @@ class ZenohLog:
 def _roomy(fd: int) -> None:
     """A pipe as large as the host allows (Linux F_SETPIPE_SZ, up to 1 MB; default 64 kB, a few
     steps of trace lines): Zenoh writes its log from the threads that route the run's messages,
-    so a full pipe - grep or the reader descheduled on a loaded host - stalls the routing."""
+    so a full pipe - the reader asleep or descheduled on a loaded host - stalls the routing."""
     try:
         import fcntl
         with open("/proc/sys/fs/pipe-max-size") as f:
