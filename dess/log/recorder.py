@@ -229,15 +229,20 @@ class _Recorder:
             except queue.Empty:
                 return n
             n += 1
-            try:
-                self._one(sample, wire, q.qsize() > SHED_BACKLOG)
-            except OSError as e:
-                if is_disk_full(e):          # the one thing that stops it: nowhere to write
-                    raise DiskFull(f"cannot write {self.out.parent}", e) from None
-                self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
-            except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
-                self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
+            self._record(sample, wire, q.qsize() > SHED_BACKLOG)
         return n
+
+    def _record(self, sample, wire, shed: bool) -> None:
+        """One sample into the log; a full disk stops the recorder (DiskFull), any other
+        failure is counted as an internal rejection (a sample never stops the recorder)."""
+        try:
+            self._one(sample, wire, shed)
+        except OSError as e:
+            if is_disk_full(e):          # the one thing that stops it: nowhere to write
+                raise DiskFull(f"cannot write {self.out.parent}", e) from None
+            self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
+        except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
+            self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
 
     def _prepare(self, key: str) -> tuple:
         """(kind, decode) of a data key of the run (:func:`dess.runtime.wire.key_decoder`),
@@ -344,10 +349,7 @@ class _Recorder:
         except queue.Empty:
             return
         time.sleep(batch_s)
-        try:
-            self._one(sample, self.wire, False)
-        except Exception as e:  # noqa: BLE001 - a sample never stops the recorder
-            self.rejections.add("internal", "unknown", f"{type(e).__name__}: {e}")
+        self._record(sample, self.wire, False)       # (a full disk stops it here too)
 
     def serve(self) -> None:
         try:

@@ -198,3 +198,38 @@ def test_recover_and_export_refuse_a_log_with_no_readable_message(tmp_path, caps
                             + (": nothing to recover" if argv[0] == "recover" else
                                ": nothing to export")], err
         assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("where", ["drain", "idle wait"])
+def test_a_full_disk_stops_the_recorder_on_either_path(tmp_path, where):
+    """A write that fails for a full disk stops the recorder (DiskFull: "disk full" in the run's
+    summary), whether the sample came in a batch or woke it from its idle wait (before: the idle
+    wait counted it as an "internal" rejection and went on); any other failure is counted."""
+    import errno
+    import queue as queue_
+    from collections import Counter
+    from dess.log import recorder as R
+    from dess.runtime.process import DiskFull
+
+    class Rejections:
+        def __init__(self):
+            self.n = Counter()
+
+        def add(self, reason, *_a):
+            self.n[reason] += 1
+    r = R._Recorder.__new__(R._Recorder)
+    r.q, r.wire, r.out, r.rejections = queue_.Queue(), None, tmp_path / "run.mcap", Rejections()
+
+    def full(*_a):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    r._one = full
+    r.q.put("a sample")
+    with pytest.raises(DiskFull):
+        r._drain() if where == "drain" else r._wait(0.0)
+
+    def other(*_a):
+        raise OSError(errno.EIO, "I/O error")
+    r._one = other
+    r.q.put("a sample")
+    r._drain() if where == "drain" else r._wait(0.0)
+    assert r.rejections.n == {"internal": 1}
