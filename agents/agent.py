@@ -467,6 +467,7 @@ class Agent:
     def link_stats(self, why: str) -> dict:
         """What the agent's links did (for ``dess run``'s summary)."""
         return {"i": self.i, "why": why, "steps": self.steps,
+                "mode": "realtime" if self.realtime else "lockstep",
                 "links": self.rx.stats() if self.rx is not None else None,
                 "changes_applied": self.rx.applied if self.rx is not None else [],
                 "ctl_scheduled": self.ctl_applied, "ctl_ignored": self.ctl_ignored,
@@ -477,7 +478,8 @@ class Agent:
     def report(self, why: str) -> str:
         r = stats_ms(self.response)
         links = f", links {self.rx.stats()}" if self.rx is not None else ""
-        return (f"dess agent {self.i}: exit ({why}): {self.steps} steps, rejected "
+        return (f"dess agent {self.i}: exit ({why}): {self.steps} "
+                f"{'real-time' if self.realtime else 'lockstep'} steps, rejected "
                 f"{self.rejected}, stale {self.stale}, skipped {self.skipped}, response p50 "
                 f"{r['p50']} ms p99 {r['p99']} ms, cpu "
                 f"{time.process_time() - getattr(self, 'cpu0', 0.0):.3f} s{links}"
@@ -503,16 +505,18 @@ def main(i, sc, opts: AgentOptions) -> int:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents "
                          f"1..{g.n}")
 
-    from agents.run_config import config_graph, plant_config, reconcile
+    from dataclasses import replace
+    from agents.run_config import config_graph, plant_config, reconcile, run_mode
 
     def build(session, stop):
         # one run, one scenario: the plant's; what was given here must agree with it
         config = plant_config(session, opts.run, opts.wait_plant_s, stop)
         run_sc = reconcile(sc, opts, config)
+        run_opts = replace(opts, realtime=run_mode(opts, config))    # and the plant's pacing
         graph = g if opts.graph or run_sc == sc else config_graph(config) or \
             agent_graph(run_sc, opts)
         if i not in graph.ids:
             raise UsageError(f"agent {i} is not in the plant's case: graph {graph.name!r} "
                              f"has agents 1..{graph.n}")
-        return Agent(i, run_sc, opts, session, graph=graph, stop=stop)
+        return Agent(i, run_sc, run_opts, session, graph=graph, stop=stop)
     return run_process(opts.transport, build, alive=wire.alive_key(opts.run, f"agent/{i}"))

@@ -1,7 +1,7 @@
 """One run, one scenario: an agent process takes the run's scenario from the plant's
 ``plant/config`` (:func:`plant_config`, a Zenoh query), refuses one line if what it was given
 explicitly differs (:func:`reconcile`), and takes the run's graph from the same message
-(:func:`config_graph`)."""
+(:func:`config_graph`) and its pacing (:func:`run_mode`)."""
 from __future__ import annotations
 
 import time
@@ -85,6 +85,21 @@ def reconcile(own, opts, config: dict):
     from agents.plugins import check
     check(plant)                         # the plant's law loads here too (one line if not)
     return plant
+
+
+def run_mode(opts, config: dict) -> bool:
+    """Whether the run is paced in real time, as the plant's config says (its ``options.mode``):
+    an agent started without ``--realtime`` for a real-time plant acts as a real-time agent
+    (the newest measurement, no wait for neighbours); ``--realtime`` given for a lockstep
+    plant is refused (UsageError, one line). A config without the mode: ``opts.realtime``."""
+    mode = (config.get("options") or {}).get("mode") if isinstance(config, dict) else None
+    if mode not in ("lockstep", "realtime"):
+        return bool(opts.realtime)
+    if opts.realtime and mode == "lockstep":
+        raise UsageError(f"--realtime given, but the plant of run {opts.run} runs lockstep: "
+                         f"leave it out (an agent takes the plant's pacing) or start the plant "
+                         f"with it")
+    return mode == "realtime"
 
 
 def config_graph(config: dict):

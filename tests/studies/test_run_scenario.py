@@ -63,3 +63,32 @@ def test_agent_given_another_law_refuses_in_one_line(tmp_path):
         lines = [l for l in e.splitlines() if l.strip()]
         assert len(lines) == 1 and lines[0].startswith("dess: error:"), e
         assert what in lines[0] and "the plant of run" in lines[0] and "Traceback" not in e
+
+
+def test_agents_take_the_plants_pacing(tmp_path):
+    """A real-time plant started by hand, its agents without ``--realtime``: they act as
+    real-time agents (their statistics and exit line say so; before, they waited for their
+    neighbours as in lockstep). ``--realtime`` given for a lockstep plant: one line, exit 2."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    plant = _dess("plant", "--tf", "1", "--realtime", "--run", "pace1", "--listen", ep,
+                  "--insecure", "--out", tmp_path / "out", "--no-fig", "--json", cwd=tmp_path)
+    agents = [_dess("agent", "--id", i, "--run", "pace1", "--connect", ep, "--stats-out",
+                    tmp_path / f"a{i}.json", cwd=tmp_path) for i in range(1, 11)]
+    (p_out, p_err), *rest = _finish([plant, *agents])
+    assert plant.returncode == 0, p_err
+    assert all(a.returncode == 0 for a in agents), [e for _o, e in rest]
+    assert json.loads(p_out)["mode"] == "realtime"
+    for i in range(1, 11):
+        assert json.loads((tmp_path / f"a{i}.json").read_text())["mode"] == "realtime"
+    assert all("real-time steps" in e for _o, e in rest), [e for _o, e in rest]
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    plant = _dess("plant", "--tf", "1", "--run", "pace2", "--listen", ep, "--insecure",
+                  "--out", tmp_path / "out2", "--no-fig", "--wait-agents", "20", cwd=tmp_path)
+    bad = _dess("agent", "--id", "3", "--realtime", "--run", "pace2", "--connect", ep,
+                cwd=tmp_path)
+    ((_o, err),) = _finish([bad], timeout=60)
+    plant.kill()
+    _finish([plant])
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert bad.returncode == 2 and len(lines) == 1 and lines[0].startswith("dess: error:"), err
+    assert "--realtime given" in lines[0] and "runs lockstep" in lines[0], err
