@@ -154,6 +154,15 @@ def _replay(args) -> int:
             sys.stderr.write(f"dess replay: ignored by the plant: {g['setpoints']} {why} "
                              f"setpoint{'s' if g['setpoints'] > 1 else ''} ({g['why']}; "
                              f"{g['not_reproduced']} not the law's output): not checked\n")
+        if r.get("computed_unlogged"):
+            lost = {a: v["computed_unlogged"] for a, v in r["per_agent"].items()
+                    if v.get("computed_unlogged")}
+            sys.stderr.write(f"dess replay: {r['computed_unlogged']} step"
+                             f"{'s' if r['computed_unlogged'] > 1 else ''} computed by the agents "
+                             f"whose setpoints are not in the log ("
+                             + ", ".join(f"agent {a}: {n}" for a, n in lost.items())
+                             + "; dropped before the recorder, e.g. by the hub's rate limit: the "
+                               "log's access counts): replayed, as the next setpoint shows\n")
         n_ign = sum(g["setpoints"] for g in r["ignored"].values())
         ign_s = f"; {n_ign} ignored by the plant (not checked)" if n_ign else ""
         trunc = "" if log.complete else " (log truncated)"

@@ -30,6 +30,12 @@ the sequence of calls the agent made:
   because the agent did not step either;
 * in older logs, a computed step whose setpoint is missing (but whose ``used`` is there) is
   still replayed - the state after it matters - and simply not compared;
+* a step without a setpoint may also have been computed by the agent though its setpoint never
+  reached the log (the hub's rate limit drops the second of two setpoints of one agent that
+  arrive back to back, after a stall): when the next recorded setpoint is not reproduced with
+  those steps skipped, they are replayed with the agent's recorded own meas and each
+  neighbour's value from one of its last recorded steps (:func:`_computed_unlogged`), and a
+  combination that reproduces the next setpoint bit for bit is kept (``computed_unlogged``);
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
   controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
   step and every later step of that agent are *unchecked* (counted, with the reason);
@@ -165,6 +171,51 @@ def _used_map(rm: RunMessages, i: int, k: int, sps: list, kinds: list):
     return rm.used.get((i, k))
 
 
+# the search for steps an agent computed whose setpoints are not in the log: at most this many
+# such steps in a row, each neighbour's value from one of its last UNLOGGED_AGE steps (what a
+# real-time agent had heard), and at most UNLOGGED_TRIES combinations in all
+UNLOGGED_RUN = 2
+UNLOGGED_AGE = 3
+UNLOGGED_TRIES = 512
+
+
+def _computed_unlogged(core, i: int, steps: list, k: int, own, vals, u, rm, heard, matches):
+    """The hypothesis that agent ``i`` computed ``steps`` (its controller stepped) though their
+    setpoints are not in the log: replay them on copies of ``core`` with their own recorded
+    meas and each neighbour's value from one of its last UNLOGGED_AGE recorded steps, the newest
+    first; the first for which ``matches(P_s, sat)`` of step ``k`` holds (its recorded setpoint
+    reproduced, bit for bit) is returned as (core, P_s, sat) after step ``k``; None if none does."""
+    import itertools
+    if len(steps) > UNLOGGED_RUN:
+        return None
+    owns = [rm.meas.get((i, m)) for m in steps]
+    if any(o is None for o in owns):
+        return None
+    owns = [heard(i, o) for o in owns]
+    nbrs = sorted(int(x) for x in (u["used"] if u is not None else {}) if int(x) != i)
+    choices = []
+    for m in steps:
+        for j in nbrs:
+            c = [heard(j, rm.meas[(j, s)]) for s in range(m, max(-1, m - UNLOGGED_AGE), -1)
+                 if (j, s) in rm.meas]
+            choices.append(c or [None])
+    n = 1
+    for c in choices:
+        n *= len(c)
+    if n > UNLOGGED_TRIES:
+        return None
+    for combo in itertools.product(*choices):
+        trial = copy.deepcopy(core)
+        it = iter(combo)
+        for m, o in zip(steps, owns):
+            v = {j: x for j in nbrs if (x := next(it)) is not None}
+            trial.compute(o, v, m)
+        P_s, sat = trial.compute(own, vals, k)
+        if matches(P_s, sat):
+            return trial, P_s, sat
+    return None
+
+
 def external_agents(rm: RunMessages) -> list[int]:
     """Agents whose setpoints carry no ``used`` map (and no older-log ``used`` message) while
     other agents' do: not dess agents (every dess agent sends its ``used`` map), so their inputs,
@@ -262,7 +313,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         prev_k = None
         prev_rej = None
         n_restart = 0
-        a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = 0
+        a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = a_unlogged = 0
         dsteps = dead.get(i, [])
         for k in steps:
             all_sps = rm.setpoints.get((i, k), [])
@@ -289,6 +340,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
             suspect = prev_k is not None and (
                 any(prev_k <= d < k for d in dsteps)
                 or (rej is not None and prev_rej is not None and rej < prev_rej))
+            skipped = list(range(prev_k + 1, k)) if prev_k is not None else []
             prev_k = k
             if rej is not None:
                 prev_rej = rej
@@ -358,7 +410,17 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 else:
                     a_not_stepped += 1
             else:
+                before = copy.deepcopy(core) if skipped and ref is not None else None
                 P_s, sat = core.compute(own, vals, k)
+                if before is not None and not same(ref, P_s, sat):
+                    # the agent skipped those steps (real time, the newest only), or it computed
+                    # them and their setpoints never reached the log (dropped before the
+                    # recorder: the hub's rate limit); the one that reproduces this step wins
+                    got = _computed_unlogged(before, i, skipped, k, own, vals, u, rm, heard,
+                                             lambda P, st: same(ref, P, st))
+                    if got is not None:
+                        core, P_s, sat = got
+                        a_unlogged += len(skipped)
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
                 ignored_off[c] += not same(m, P_s, sat)
             for m in sps:
@@ -378,7 +440,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
         restarts[i] = n_restart
         per_agent[str(i)] = {"steps": len(steps), "checked": a_checked, "mismatches": a_mis,
                              "unchecked": a_unchecked, "ignored": a_ignored,
-                             "not_stepped": a_not_stepped, "restarts": n_restart}
+                             "not_stepped": a_not_stepped, "restarts": n_restart,
+                             "computed_unlogged": a_unlogged}
     n_sp = sum(len(v) for v in rm.setpoints.values())
     n_ext = sum(len(v) for (i, _k), v in rm.setpoints.items() if i in external)
     for i in external:
@@ -406,6 +469,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
         "ok": n_mis == 0 and n_checked > 0,
         "per_agent": per_agent,
         "restarts": sum(restarts.values()),
+        # steps an agent computed whose setpoint is not in the log (found by replay)
+        "computed_unlogged": sum(a.get("computed_unlogged", 0) for a in per_agent.values()),
         "revisions": revisions,
         "elapsed_s": elapsed,
         "messages_per_s": len(log.messages) / elapsed if elapsed > 0 else None,

@@ -760,3 +760,33 @@ def test_verify_a_forged_setpoint_on_a_step_the_agent_skipped(tmp_path, capsys):
     r = json.loads(out)
     assert rc == 0 and r["ok"] and r["checked"] == 599, err
     assert r["per_agent"]["4"]["not_stepped"] == 1 and r["ignored"]["late"]["setpoints"] == 1
+
+
+def test_verify_a_setpoint_that_never_reached_the_log(tmp_path, capsys):
+    """Agent 4 computed step 25 but its setpoint is not in the log (the hub's rate limit drops
+    the second of two setpoints of one agent arriving back to back, after a stall): skipping
+    step 25 does not reproduce step 26, replaying it does, so verify passes and says so (before:
+    FAILED from step 26 on). A real-time skip of step 25 is still replayed as a skip."""
+    src = tmp_path / "full.mcap"
+    synth_log(src, tf_s=2.0)
+    log = read_log(src)
+    dst = tmp_path / "lost.mcap"
+    rec = McapRecorder(dst, log.metadata, add_versions=False, chunk_size=8192)
+    key = wire.setpoint_key("syn", 4)
+    for topic, log_ns, pub_ns, payload in log.messages:
+        if not (topic == key and wire.decode("setpoint", payload)["k"] == 25):
+            rec.write(topic, payload, log_ns, pub_ns)
+    rec.close()
+    rc, out, err = _cli(capsys, "replay", dst, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 599, err
+    assert r["computed_unlogged"] == 1 and r["per_agent"]["4"]["computed_unlogged"] == 1
+    assert r["per_agent"]["4"]["not_stepped"] == 0
+    rc, out, err = _cli(capsys, "replay", dst, "--verify")
+    assert rc == 0 and "1 step computed by the agents whose setpoints are not in the log " \
+                       "(agent 4: 1;" in err, err
+    p = tmp_path / "skip.mcap"
+    synth_log(p, tf_s=2.0, skip={4: {25}})
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["checked"] == 599 and r["computed_unlogged"] == 0, err
