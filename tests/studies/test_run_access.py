@@ -166,14 +166,6 @@ def test_insecure_run_says_so(tmp_path):
     assert not (tmp_path / "logs/ins1/access").exists()
 
 
-# the one test still rerun: under load the log can lack setpoints the agents published (found
-# this round, also on 33af57a, not fixed: replaying with the missing step inserted reproduces
-# every later setpoint), so replay --verify fails (measured: 3 of 7 runs with two busy loops,
-# 1 of 3 full runs of tests/studies + tests/runtime). The cause: the hub's per-key rate limit
-# (dess.runtime.access.RATE_HZ, Zenoh's downsampling) drops the second of two setpoints that a
-# descheduled agent publishes back to back (the summary's acl_drops.rate_limited counts them: 2 of
-# 2400 setpoints of an 8-s real-time run beside two busy loops); remove this once that is fixed
-@pytest.mark.flaky(reruns=2)
 def test_dead_agent_hidden_by_a_forged_token(tmp_path):
     """Agent 3 is SIGKILLed mid-run while another session holds a forged ``alive/agent/3``
     token: without credentials that session is refused; with agent 4's credentials its token
