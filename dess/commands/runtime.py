@@ -22,8 +22,9 @@ def _add_timing(p, plant: bool = True):
     g = p.add_argument_group("time and failure")
     g.add_argument("--realtime", action="store_true",
                    help="pace the plant to the wall clock; agents act asynchronously"
-                        + ("" if plant else " (give it exactly when the plant has it: an agent "
-                                            "does not learn the mode from the plant)"))
+                        + ("" if plant else " (an agent takes the plant's mode from its "
+                                            "plant/config without it; refused for a lockstep "
+                                            "plant)"))
     g.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="real-time scheduling (SCHED_FIFO, priority 1..99) for the plant and "
                         "the agents: their wake-ups no longer wait behind other processes on "
