@@ -34,6 +34,11 @@ machine, nothing else (no exciter: E_fd constant; no governor: P_m constant), so
     andes_wecc.py: ANDES's EIG and TDS disagree on IEEEST).
   * ``st2cut``: ``esst3a`` plus an ST2CUT on every machine with the data of ieee14.dyr's ST2CUT at bus 2 (speed
     input, K1 10, washout 3/3 s, three lead-lags 0.15/0.05 s, output +-0.05 pu).
+  * ``gensal``: every machine a GENSAL (PSS/E: one q-axis circuit, X''q = X''d) with Kundur's GENROU data (Td10 Td20
+    Tq20 H D Xd Xq Xd1 Xd2 Xl, no saturation). ANDES 2.0 has no GENSAL, but its GENROU with X'q = Xq is the same
+    circuit (e'_d has no drive and stays 0, and the q-axis damper obeys T''q0 dpsi''_q/dt = -psi''_q + (Xq - X''q)
+    I_q), so its file gets GENROU records with Xq1 = Xq (Tq10 then unused). Saturation (PSS/E's GENSAL saturates
+    psi''_d only, ANDES's GENROU both axes) is not in this check.
   * ``ieesgo``, ``hygov``, ``gast``: one governor on every machine (data in GOVERNOR_VARIANTS below). Where ANDES 2.0
     departs from PSS/E (MBASE 900 != S_b 100 here) its file gets the data that makes its implementation PSS/E's,
     and the test reads dess's file: IEESGO's K1 x 9 (ANDES does not scale K1 to the system base); HYGOV's TW / 9
@@ -84,7 +89,7 @@ CLEAR = {"sat": 0.1, "ieeeg1": 0.1, "esst3a": 0.1, "st2cut": 0.1, "esdc2a": 0.1,
          "ieesgo": 0.1, "hygov": 0.1, "gast": 0.1}
 # ESDC2A variants (this block): esdc2a0 = esdc2a with TR = 0 (ANDES 2.0's ESDC2A has no TR: see the docstring),
 # esdc2aw = esdc2a0 with the regulator limits out of reach (VRMAX 99, VRMIN -99, times V_t)
-CLEAR.update({"esdc2a0": 0.1, "esdc2aw": 0.1, "ieeest": 0.1})
+CLEAR.update({"esdc2a0": 0.1, "esdc2aw": 0.1, "ieeest": 0.1, "gensal": 0.1})
 # IEEEST of wecc_full.dyr (all four records alike; MODE BUSR A1..A6 T1..T6 KS LSMAX LSMIN VCU VCL): power input,
 # no filter, one lag T4 0.75 s, washout T5 1 / T6 4.2 s, KS -2, output +-0.1 (variant ieeest: esst3a plus this)
 IEEEST = "3 0 0 0 0 0 0 0 0 0 0 0.75 1.0 4.2 -2.0 0.1 -0.1 0 0"
@@ -136,6 +141,11 @@ def variant_text(variant: str, side: str = "dess") -> str:
         tok = list(tok)
         if variant == "sat":
             tok[15], tok[16] = f"{SAT[0]:g}", f"{SAT[1]:g}"
+        if variant == "gensal" and side == "andes":        # GENROU with Xq1 = Xq: GENSAL's circuit
+            tok[12] = tok[10]
+        if variant == "gensal" and side == "dess":         # bus 'GENSAL' id Td10 Td20 Tq20 H D Xd Xq Xd1 Xd2 Xl S10 S12
+            tok = [tok[0], "'GENSAL'", tok[2], tok[3], tok[4], tok[6], tok[7], tok[8], tok[9], tok[10], tok[11],
+                   tok[13], tok[14], tok[15], tok[16]]
         out.append(" ".join(tok) + " /")
         if variant in ("esst3a", "st2cut", "st2cut3", "ieeest"):
             out.append(f"{tok[0]} 'ESST3A' {tok[2]} {ESST3A} /")
@@ -198,6 +208,7 @@ def write(variant: str, res: dict, clear: float, cmd: str) -> Path:
         f"# ANDES {andes.__version__} reference, one model alone (validation/andes_models.py, variant {variant}): "
         "kundur/kundur.raw + the four GENROU records of kundur_full.dyr, no exciter, no governor"
         + (f", GENROU saturation S10={SAT[0]:g} S12={SAT[1]:g} on every machine" if variant == "sat" else "")
+        + (" as GENSAL (dess) / GENROU with Xq1 = Xq (ANDES: the same circuit)" if variant == "gensal" else "")
         + (f", IEEEG1 on every machine ({IEEEG1})" if variant == "ieeeg1" else "")
         + (f", ESST3A on every machine ({ESST3A})" if variant in ("esst3a", "st2cut", "st2cut3", "ieeest") else "")
         + (f", IEEEST on every machine ({IEEEST})" if variant == "ieeest" else "")

@@ -8,7 +8,9 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   ``--machine twoaxis``: MODEL 1 with the same x_d, x_q, x'_d, x'_q, T'_d0, T'_q0 (sub-transient dropped).
 * GENSAL -> MODEL 0 with x'_q = x_q (and T'_q0 = 1 s, unused): e'_d then stays 0 and the q-axis damper obeys
   T''_q0 dpsi''_q/dt = -psi''_q + (x_q - x''_q) I_q, GENSAL's single q-axis circuit; x''_q = x''_d; the d axis is
-  GENROU's. Not checked against ANDES (ANDES 2.0 has no GENSAL).
+  GENROU's. ANDES 2.0 has no GENSAL, but its GENROU with X'q = Xq is this circuit: checked against it without
+  saturation (validation/andes_models.py, variant gensal). GENSAL's saturation (psi''_d only) is checked by
+  nothing: it runs with a warning and is refused under --strict.
 * GENCLS -> MODEL 2: constant emf behind x'_d = the raw's ZSORCE X (as ANDES), H and D from the record; no exciter
   or stabiliser even if the file gives one (a warning); a TGOV1 acts on its P_m as on any machine (as ANDES).
 * Saturation (GENROU/GENSAL S10 = S(1.0), S12 = S(1.2)): quadratic S_e(psi) = B (psi - A)^2 / psi through
@@ -277,6 +279,9 @@ def _machine(P, k, key, m, z, zi, zx, zr, choice, omega_s, notes) -> float:
     if sb and choice == "twoaxis":
         notes.add("machine saturation (S10, S12) under --machine twoaxis", key)
         sa = sb = 0.0
+    if sb and model == "GENSAL":
+        notes.unchecked("GENSAL saturation (on psi''_d only, as PSS/E; no reference here: ANDES 2.0 has no GENSAL "
+                        "and its GENROU saturates both axes)", key)
     P[L.P_MSA, k], P[L.P_MSB, k] = sa, sb
     P[L.P_GQD, k] = (xq - xl) / (xd - xl) if model == "GENROU" else 0.0
     P[L.P_SATD, k] = 1.0 if model == "GENSAL" else 0.0

@@ -276,6 +276,29 @@ def test_genrou_saturation_matches_andes_on_kundur(tmp_path):
     assert np.degrees(np.abs(p0.X[L.DELTA] - p.X[L.DELTA])).min() > 2.5
 
 
+def test_gensal_matches_andes_genrou_with_xq1_equal_xq_on_kundur(tmp_path):
+    """Kundur's four machines as GENSAL (PSS/E: one q-axis circuit) against ANDES's GENROU with X'q = Xq, the same
+    circuit (validation/andes_models.py, variant gensal; no saturation): initial rotor angles within 1e-4 deg
+    (measured 5e-5), the 5-s swing within 0.05 deg (measured 0.023; the same data as GENROU is 186 deg away)."""
+    p, r = _models_run("gensal", tmp_path)
+    assert p.models["machine"] == {"GENSAL": 4} and p.init_residual < 1e-9 and not p.notes
+    d = _models_difference_deg("gensal", r)
+    assert d[0].max() < 1e-4 and d.max() < 0.05
+
+
+def test_gensal_saturation_runs_unchecked_and_is_refused_under_strict(tmp_path):
+    """GENSAL's saturation (psi''_d only) has no reference here: a warning naming the machines, refused under
+    --strict in one line."""
+    text = _andes_models().variant_text("gensal").replace("0.60000E-01 0.0000 0.0000 /", "0.60000E-01 0.1 0.3 /")
+    dyr = tmp_path / "gensal_sat.dyr"
+    dyr.write_text(text)
+    sc = dict(case=str(KUNDUR_RAW), dyr=str(dyr), model="detailed", fault_bus=None, trip=[], tf_s=0.1)
+    p = DetailedPlant(Scenario(**sc))
+    assert any("GENSAL saturation" in n and "run unchecked" in n and "1:1" in n for n in p.notes), p.notes
+    with pytest.raises(UsageError, match=r"gensal_sat.dyr: GENSAL saturation .* \(--strict\)"):
+        DetailedPlant(Scenario(**sc, strict=True))
+
+
 def _plain_dyr(tmp_path):
     return _andes_models().variant_dyr("plain", tmp_path)
 
