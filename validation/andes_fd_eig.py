@@ -189,6 +189,58 @@ def andes_eig(ss) -> np.ndarray:
     return np.asarray(ss.EIG.mu, complex)
 
 
+def andes_jacobian(ss) -> np.ndarray:
+    """ANDES's own J = [[fx, fy], [gx, gy]] (its j_update, as EIG reads it), dense."""
+    from kvxopt import matrix
+    d = ss.dae
+    return np.block([[np.array(matrix(d.fx)), np.array(matrix(d.fy))], [np.array(matrix(d.gx)), np.array(matrix(d.gy))]])
+
+
+def eig_reduction(ss, J: np.ndarray) -> np.ndarray:
+    """ANDES's EIG routine (calc_As and its eigenvalues) run on ``J`` put in place of dae.fx, fy, gx, gy (restored
+    after): EIG's reduction alone, on the residual's derivative."""
+    from kvxopt import sparse, matrix
+    d = ss.dae
+    n = d.n
+    saved = (d.fx, d.fy, d.gx, d.gy)
+    try:
+        d.fx, d.fy = sparse(matrix(J[:n, :n])), sparse(matrix(J[:n, n:]))
+        d.gx, d.gy = sparse(matrix(J[n:, :n])), sparse(matrix(J[n:, n:]))
+        As = ss.EIG.calc_As()
+        return np.linalg.eigvals(np.array(matrix(As)))
+    finally:
+        d.fx, d.fy, d.gx, d.gy = saved
+
+
+def explain(case: str, variant: str, top: int = 12) -> None:
+    """Where ANDES's EIG parts from the FD reference: (1) the entries of ANDES's Jacobian that differ from the
+    residual's derivative, (2) ANDES's own Jacobian in the same pencil: if its eigenvalues are EIG's, the entries
+    are the cause; if they are the FD reference's, EIG's reduction (folding, dead rows, regularised columns) is."""
+    with tempfile.TemporaryDirectory() as tmp:
+        ss = equilibrium(case, variant, tmp)
+        mu = andes_eig(ss)
+        Ja = andes_jacobian(ss)
+        J = fd_jacobian(ss)
+        fd, _ = pencil_eigenvalues(ss, J)
+        pa, _ = pencil_eigenvalues(ss, Ja)
+        # EIG's own reduction (folding, dead rows, state constraints, regularised columns) of the FD Jacobian
+        pr = eig_reduction(ss, J)
+    names = list(ss.dae.x_name) + list(ss.dae.y_name)
+    D = np.abs(J - Ja)
+    print(f"{case}:{variant}: {int(np.sum(D > 1e-6))} Jacobian entries differ by more than 1e-6; the largest:")
+    for k in np.argsort(-D.ravel())[:top]:
+        i, j = divmod(int(k), D.shape[1])
+        print(f"  d({names[i]})/d({names[j]}): residual {J[i, j]:+.6f}, ANDES {Ja[i, j]:+.6f}")
+    ld = least_damped(fd)
+    ld_of = least_damped
+    for label, ev in (("ANDES EIG", mu), ("ANDES's Jacobian in the pencil", pa),
+                      ("EIG's reduction of the FD Jacobian", pr)):
+        d = np.array([np.abs(ev - z).min() for z in ld])
+        e = np.array([np.abs(mu - z).min() for z in ld_of(ev)])
+        print(f"  ten least-damped modes: {label} up to {d.max():.2e} from FD (at {ld[int(np.argmax(d))]:.4f}), "
+              f"its own up to {e.max():.2e} from EIG's")
+
+
 def reference(case: str, variant: str) -> dict:
     """ANDES's EIG and the FD reference of one case and variant, from one build."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -199,6 +251,12 @@ def reference(case: str, variant: str) -> dict:
         mu_fd, info = pencil_eigenvalues(ss, J)
     info["wall_s"] = round(time.perf_counter() - t0, 1)
     return {"fd": mu_fd, "eig": mu_eig, "info": info}
+
+
+def least_damped(mu: np.ndarray, k: int = 10) -> np.ndarray:
+    """The ``k`` oscillatory eigenvalues (imag > 0.1 rad/s) of smallest damping ratio."""
+    osc = mu[mu.imag > 0.1]
+    return osc[np.argsort(-osc.real / np.abs(osc))][:k]
 
 
 def matched_distance(ref: np.ndarray, ev: np.ndarray) -> np.ndarray:
@@ -238,17 +296,25 @@ def write(rows: list[tuple], cmd: str) -> Path:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("which", nargs="*", metavar="CASE:VARIANT", help=f"default: {' '.join(STORED)}")
+    ap.add_argument("--explain", action="store_true", help="the Jacobian entries and the reduction where EIG parts")
     ap.add_argument("--check", action="store_true", help=f"the method where ANDES's EIG is exact: {' '.join(CHECKS)}")
     a = ap.parse_args(argv)
     cmd = "python validation/andes_fd_eig.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    if a.explain:
+        for cv in a.which:
+            explain(*cv.split(":"))
+        return 0
     todo = list(CHECKS) if a.check else (a.which or list(STORED))
     rows = []
     for cv in todo:
         case, variant = cv.split(":")
         r = reference(case, variant)
-        d = matched_distance(r["eig"], r["fd"])
+        d = matched_distance(r["eig"], r["fd"]) if len(r["eig"]) == len(r["fd"]) else np.array([np.nan])
+        ld = least_damped(r["fd"])
+        e = np.array([np.abs(r["eig"] - z).min() for z in ld])
         print(f"{cv}: {r['info']}; EIG vs FD: {len(r['eig'])} / {len(r['fd'])} eigenvalues, largest distance "
-              f"{d.max():.3e} (at {r['eig'][int(np.argmax(d))]:.5f})", flush=True)
+              f"{np.nanmax(d):.3e}; ten least-damped FD modes: EIG up to {e.max():.3e} away (at "
+              f"{ld[int(np.argmax(e))]:.5f})", flush=True)
         rows += [(case, variant, src, z.real, z.imag) for src in ("fd", "eig")
                  for z in sorted(r[src], key=lambda z: (-z.real, z.imag))]
     if not a.check:
