@@ -72,8 +72,34 @@ def _ieee14(variant: str, tmp: str):
 
 
 def _wecc(variant: str, tmp: str):
+    """validation/andes_wecc.py's build; variant NAME_psse: NAME with ESST3A on the PSS/E base (esst3a_psse)."""
     import andes_wecc as AW
-    return AW.build(None, AW.H_STEP, tmp=tmp, variant=variant)
+    base, psse = variant.removesuffix("_psse"), variant.endswith("_psse")
+    if not psse:
+        return AW.build(None, AW.H_STEP, tmp=tmp, variant=base)
+    AC._quiet_andes()
+    AC._CURRENT["name"] = "wecc"
+    ss = andes.load(str(AW.RAW), addfile=str(AW.variant_dyr(tmp, base)), setup=False, default_config=True,
+                    no_output=True, config_option=AC.andes_options(AW.H_STEP))
+    esst3a_psse(ss)
+    ss.setup()
+    return ss
+
+
+def esst3a_psse(ss) -> list[float]:
+    """ANDES 2.0's ESST3A takes its machine's Id, Iq (ExtAlgeb of the SynGen) on the system base, the record's K_I
+    and X_L being on the machine base, as PSS/E's I_T (andes/models/exciter/esst3a.py, VE): its
+    (K_I + K_P X_L) I is MBASE/S_b times PSS/E's. With K_I and X_L times S_b/MBASE, ANDES's equation is PSS/E's
+    (and dess's). Before setup; returns the machines' MBASE/S_b."""
+    g = ss.GENROU
+    zs = []
+    for i in range(ss.ESST3A.n):
+        k = list(g.idx.v).index(ss.ESST3A.syn.v[i])
+        z = float(g.Sn.v[k]) / float(ss.config.mva)
+        ss.ESST3A.KI.v[i] /= z
+        ss.ESST3A.XL.v[i] /= z
+        zs.append(z)
+    return zs
 
 
 def _npcc(variant: str, tmp: str):
@@ -94,7 +120,8 @@ def _nordic44(variant: str, tmp: str):
 
 
 BUILDS = {"ieee14": _ieee14, "wecc": _wecc, "npcc": _npcc, "nordic44": _nordic44}
-STORED = ("ieee14:full", "ieee14:no_esst3a", "wecc:full", "wecc:nopss", "nordic44:referenced")
+STORED = ("ieee14:full", "ieee14:no_esst3a", "wecc:full", "wecc:nopss", "wecc:full_psse", "wecc:nopss_psse",
+          "nordic44:referenced")
 CHECKS = ("ieee14:no_esst3a", "npcc:full", "npcc:noexc", "npcc:nogov", "npcc:bare")
 
 

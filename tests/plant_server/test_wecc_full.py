@@ -11,6 +11,7 @@ import pytest
 from dess.config.scenario import Scenario
 from plant_server.detailed import DetailedPlant
 from plant_server.detailed import layout as L
+from plant_server.detailed.linear import linearize
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
@@ -127,15 +128,72 @@ def test_wecc_least_damped_modes_match_andes_without_stabilisers(tmp_path, varia
     """The ten least-damped oscillatory modes of ANDES's state matrix (EIG), each within 1e-3 1/s of a dess
     eigenvalue (measured: 4.4e-4 for nopss, 9.8e-4 for noesdc2a, the -0.080+5.915j mode), without the
     stabilisers (nopss: ST2CUT and IEEEST removed; noesdc2a: ESDC2A too). Both have growing modes (+0.317 1/s at
-    8.08 rad/s) in ANDES and in dess alike."""
+    8.08 rad/s) in ANDES and in dess alike. ANDES's EIG holds ESST3A's V_E constant; with PSS/E's (machine-base)
+    current V_E moves little, hence the 1e-3 here; the reference from ANDES's residual is 1e-5 away (below)."""
     assert _eig_distance(tmp_path, variant).max() < 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason="ANDES 2.0's EIG is not consistent with its own TDS on IEEEST (Kundur "
-                   "ieeest: dess's trajectory within 0.011 deg of ANDES's, its 4.0-rad/s mode 0.040 1/s from ANDES's "
-                   "EIG); with the stabilisers the WECC modes are up to 0.076 1/s apart (ST2CUT alone: 3.6e-3)")
-def test_wecc_least_damped_modes_match_andes_every_record(tmp_path):
-    assert _eig_distance(tmp_path, "full").max() < 1e-3
+def _fd_reference(variant, source="fd"):
+    """validation/andes_fd_eig.py: the eigenvalues from ANDES's own residual (central differences at its initialised
+    equilibrium, the linearised DAE's pencil), ANDES's BusFreq modes (-10, -50 1/s; IEEEST's unused frequency
+    measurement) left out; source eig: ANDES's EIG of the same build."""
+    ref = pd.read_csv(DATA / "andes_fd_eig.csv", comment="#")
+    ref = ref[(ref["case"] == "wecc") & (ref["variant"] == variant) & (ref["source"] == source)]
+    mu = ref["real"].to_numpy() + 1j * ref["imag"].to_numpy()
+    return mu[~(np.isclose(mu, -10.0, atol=1e-7) | np.isclose(mu, -50.0, atol=1e-7))]
+
+
+def _nearest(ref, ev):
+    return np.array([np.abs(ev - z).min() for z in ref])
+
+
+def test_wecc_least_damped_modes_match_the_andes_residual_every_record(tmp_path):
+    """Every record: the ten least-damped oscillatory modes of the linearisation of ANDES's own residual, each within
+    1e-3 1/s of a dess eigenvalue (measured 7.5e-6; every reference eigenvalue within 2e-4, measured 8.5e-5). The
+    reference's ANDES side has ESST3A on the PSS/E base (variant full_psse; andes_fd_eig.esst3a_psse: ANDES 2.0's
+    V_E takes its machine's current on the system base, 16-53 times PSS/E's on these machines). ANDES's EIG of
+    that build is 0.076 1/s off on those ten (the old xfail): it holds V_E constant, and its reduction of
+    IEEEST's zero-constant filter (0 = u - y, y a state) regularises that row's unknown with a 1 on the diagonal
+    (validation/andes_fd_eig.py --explain; the same on ieee14, tests/plant_server/test_fd_eig.py)."""
+    fd, eig = _fd_reference("full_psse"), _fd_reference("full_psse", "eig")
+    mu = _least_damped(fd)
+    ev = np.linalg.eigvals(linearize_wecc(tmp_path, "full"))
+    assert _nearest(mu, ev).max() < 1e-3
+    assert _nearest(fd, ev).max() < 2e-4
+    assert _nearest(mu, eig).max() > 0.05                    # ANDES's EIG: another linearisation (0.076)
+
+
+def test_wecc_without_stabilisers_matches_the_andes_residual_and_the_base_is_the_cause(tmp_path):
+    """Without ST2CUT and IEEEST (nopss): dess within 1e-5 of the reference with ESST3A on the PSS/E base (measured
+    4.9e-6, the ten least-damped); against ANDES's file as it is (variant nopss) 2.8e-3, and dess with K_I and X_L
+    of its ESST3A records times MBASE/S_b (ANDES's system-base current put into dess's data) within 1e-5 again
+    (measured 4.9e-6): the base of the current is the whole difference."""
+    import re
+    import andes_wecc as AW
+    from plant_server.cases.psse_raw import read_raw
+    ev = np.linalg.eigvals(linearize_wecc(tmp_path, "nopss"))
+    assert _nearest(_least_damped(_fd_reference("nopss_psse")), ev).max() < 1e-5
+    as_is = _least_damped(_fd_reference("nopss"))
+    assert _nearest(as_is, ev).max() > 2e-3
+    c = read_raw(AW.RAW)
+    z = {g: float(m) / float(c.base_mva) for g, m in zip(c.gen_ids, c.gen["mBase_MVA"])}
+    out = []
+    for r in AW.variant_text("nopss").split("/"):
+        if re.search(r"'\s*ESST3A\s*'", r):
+            tok = r.split()                # bus 'ESST3A' id TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL
+            k = z[(int(tok[0]), tok[2].strip("'").strip())]
+            tok[15], tok[18] = repr(float(tok[15]) * k), repr(float(tok[18]) * k)
+            r = "\n " + " ".join(tok) + " "
+        out.append(r)
+    dyr = tmp_path / "wecc_nopss_esst3a_system_base.dyr"
+    dyr.write_text("/".join(out))
+    sc = AW.dess_scenario(tmp_path).replace(dyr=str(dyr), fault_bus=None, trip=[])
+    ev_andes_base = np.linalg.eigvals(linearize(DetailedPlant(sc)).A)
+    assert _nearest(as_is, ev_andes_base).max() < 1e-5
+
+
+def linearize_wecc(tmp_path, variant):
+    return linearize(DetailedPlant(_wecc(tmp_path, variant, fault_bus=None, trip=[]))).A
 
 
 def test_wecc_every_record_cct_inside_andes_bracket(tmp_path):
