@@ -119,9 +119,20 @@ def _nordic44(variant: str, tmp: str):
     return ss
 
 
-BUILDS = {"ieee14": _ieee14, "wecc": _wecc, "npcc": _npcc, "nordic44": _nordic44}
+def _kundur(variant: str, tmp: str):
+    """validation/andes_models.py's Kundur variant (the ANDES side's dyr), without the fault."""
+    import andes_models as AM
+    AC._quiet_andes()
+    AC._CURRENT["name"] = "kundur"
+    ss = andes.load(str(AM.RAW), addfile=str(AM.variant_dyr(variant, tmp, "andes")), setup=False, default_config=True,
+                    no_output=True, config_option=AC.andes_options(AM.H_STEP))
+    ss.setup()
+    return ss
+
+
+BUILDS = {"kundur": _kundur, "ieee14": _ieee14, "wecc": _wecc, "npcc": _npcc, "nordic44": _nordic44}
 STORED = ("ieee14:full", "ieee14:no_esst3a", "wecc:full", "wecc:nopss", "wecc:full_psse", "wecc:nopss_psse",
-          "nordic44:referenced")
+          "nordic44:referenced", "kundur:ieeest", "kundur:esst3a")
 CHECKS = ("ieee14:no_esst3a", "npcc:full", "npcc:noexc", "npcc:nogov", "npcc:bare")
 
 
@@ -252,6 +263,15 @@ def explain(case: str, variant: str, top: int = 12) -> None:
         pa, _ = pencil_eigenvalues(ss, Ja)
         # EIG's own reduction (folding, dead rows, state constraints, regularised columns) of the FD Jacobian
         pr = eig_reduction(ss, J)
+        # EIG's _regularize_dead_columns alone: 1 on the diagonal of an unknown (zero-T state or algebraic) that is
+        # in no algebraic equation while its own row is one (IEEEST's F1_x with A1 = A2 = 0: 0 = u - y, dy/dt = x)
+        n, m = ss.dae.n, ss.dae.m
+        a = np.concatenate([np.where(np.array(ss.dae.Tf) == 0)[0], n + np.arange(m)])
+        blk = J[np.ix_(a, a)]
+        reg = np.setdiff1d(a[np.abs(blk).max(axis=0) < 1e-6], a[np.abs(blk).max(axis=1) < 1e-6])
+        Jr = J.copy()
+        Jr[reg, reg] = 1.0
+        pg, _ = pencil_eigenvalues(ss, Jr)
     names = list(ss.dae.x_name) + list(ss.dae.y_name)
     D = np.abs(J - Ja)
     print(f"{case}:{variant}: {int(np.sum(D > 1e-6))} Jacobian entries differ by more than 1e-6; the largest:")
@@ -261,7 +281,9 @@ def explain(case: str, variant: str, top: int = 12) -> None:
     ld = least_damped(fd)
     ld_of = least_damped
     for label, ev in (("ANDES EIG", mu), ("ANDES's Jacobian in the pencil", pa),
-                      ("EIG's reduction of the FD Jacobian", pr)):
+                      ("EIG's reduction of the FD Jacobian", pr),
+                      ("the FD Jacobian with 1 on the diagonal of " + (", ".join(names[i] for i in reg) or "nothing")
+                       + ", in the pencil", pg)):
         d = np.array([np.abs(ev - z).min() for z in ld])
         e = np.array([np.abs(mu - z).min() for z in ld_of(ev)])
         print(f"  ten least-damped modes: {label} up to {d.max():.2e} from FD (at {ld[int(np.argmax(d))]:.4f}), "
@@ -310,7 +332,8 @@ def write(rows: list[tuple], cmd: str) -> Path:
         f"{EPS:g}) of ANDES's residual TDS._fg_wrapper, discrete states held; source eig = ANDES's EIG routine on "
         "the same build. validation/andes_fd_eig.py.",
         "# Builds: ieee14 = validation/andes_ieee14.py (variants full, no_esst3a), wecc = validation/andes_wecc.py "
-        "(full, nopss), nordic44 = validation/andes_nordic44.py (referenced: every record with an ANDES reference). "
+        "(full, nopss; NAME_psse: NAME with ESST3A's K_I, X_L times S_b/MBASE, andes_fd_eig.esst3a_psse), kundur = "
+        "validation/andes_models.py (ieeest, esst3a), nordic44 = validation/andes_nordic44.py (referenced: every record with an ANDES reference). "
         "Units 1/s.",
         f"# Generated {_dt.date.today().isoformat()} by: {cmd}",
     ]

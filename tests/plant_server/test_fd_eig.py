@@ -99,3 +99,23 @@ def test_nordic44_every_referenced_record_matches_the_reference(tmp_path):
     assert matched(fd, ev).max() < 1e-5
     assert nearest(least_damped(fd), ev).max() < 1e-6
     assert nearest(least_damped(fd), eig).max() < 1e-8
+
+
+def test_kundur_ieeest_matches_the_reference_where_andes_eig_is_0_19_off(tmp_path):
+    """Kundur with ESST3A (K_I = X_L = 0) and WECC's IEEEST on every machine (validation/andes_models.py ieeest:
+    dess's trajectory within 0.011 deg of ANDES's TDS): the ten least-damped modes of the reference within 1e-5 of
+    dess's (measured 1.5e-6; every eigenvalue within 1e-4, measured 7.3e-5). ANDES's EIG is 0.19 1/s off
+    (-0.576+0.976j): 4.7e-3 from its Jacobian (V_E = |K_P V| held constant, e.g. d(VB_x)/d(vd) 2.75 in the residual,
+    0 in ANDES's Jacobian) and 0.186 from its reduction of IEEEST's filter with A1..A6 = 0: 0 = u - y with y a
+    state, whose unknown x (dy/dt = x) is in no algebraic equation; EIG's _regularize_dead_columns puts 1 on its
+    diagonal, turning the constraint y = u into dy/dt = y - u (validation/andes_fd_eig.py --explain).
+    Without IEEEST (esst3a) dess is within 1e-5 too (measured 1.5e-6) and EIG 4.8e-3 off (V_E alone)."""
+    import andes_models as AM
+    for variant, kw, eig_off in (("ieeest", dict(pss="pss1a"), 0.15), ("esst3a", {}, 4e-3)):
+        sc = Scenario(case=str(AM.RAW), dyr=str(AM.variant_dyr(variant, tmp_path)), model="detailed",
+                      controller="none", strict=True, fault_bus=None, trip=[], tf_s=0.1, **kw)
+        fd, eig = reference("kundur", variant), reference("kundur", variant, "eig")
+        ev = eigenvalues(sc)
+        assert nearest(least_damped(fd), ev).max() < 1e-5
+        assert nearest(fd, ev).max() < 1e-4
+        assert nearest(least_damped(fd), eig).max() > eig_off
