@@ -14,8 +14,9 @@ are held at their values of the equilibrium (the System's ``l_update_var`` / ``l
 columns are taken): this is the linearisation with the active set of the equilibrium, as ANDES's EIG has it
 (its ``j_update`` reads the flags; a limiter sitting exactly on its bound, ieee14's bus-6 TGOV1 at V_MIN, stays
 inactive, its free side). An anti-windup state pegged on its limit at the equilibrium (ANDES's TDS holds it
-there: its equation is reset to 0 and its value to the limit) gets a zero row and column: none is pegged in the
-cases here (reported) but the kink just named. Then, with the dense Jacobian J = [[fx, fy], [gx, gy]] and
+there: its equation is reset to 0 and its value to the limit) gets a zero row and column if its equation pushes
+it into the limit; one with its equation at 0 is on the kink and keeps its free side (the bus-6 TGOV1 lag, the only
+pegged state in these cases: "pegged" 1, "held" 0 in the report). Then, with the dense Jacobian J = [[fx, fy], [gx, gy]] and
 E = diag(T, 0) (T: dae.Tf, the states' time constants, 0 for the algebraic rows), the modes are the finite
 generalized eigenvalues of the pencil (J, E), E dz/dt = J z, by QZ: no Schur complement, so nothing depends on how
 ANDES folds zero-T states, removes "dead" algebraic rows or turns them into constraints on states
@@ -23,15 +24,21 @@ ANDES folds zero-T states, removes "dead" algebraic rows or turns them into cons
 constants 0 (ieee14, WECC): its Lag2ndOrd F1 is then 0 = u - y with y a state, an algebraic constraint on a state
 (an index-2 piece), whose reduction is where ANDES's EIG and this pencil part.
 
-The method is checked where ANDES's Jacobian is exact: ieee14 without ESST3A (variant no_esst3a) and NPCC (the
-four variants of tests/data/andes_npcc_eig.csv): every ANDES EIG eigenvalue within 1e-6 of an FD one (``--check``).
+The method is checked where ANDES's Jacobian is exact (``--check``): NPCC's four variants (tests/data/andes_npcc_eig.csv's
+builds) within 2.0e-7 of ANDES's EIG, eigenvalue for eigenvalue; ieee14 without ESST3A (no_esst3a) within 8.9e-6
+(ANDES adds 1e-8 to some Jacobian diagonals, ``diag_eps``); nordic44 1.0e-7.
+
+Where EIG parts from it (``--explain``; measured 2026-12-21, validation/README.md): ESST3A's V_E (a VarService) is a
+constant to ANDES's Jacobian (the V_B row's vd, vq, Id, Iq entries are 0), and EIG's ``_regularize_dead_columns``
+puts 1 on the diagonal of IEEEST's F1_x when A1 = A2 = 0 (0 = u - y becomes dy/dt = y - u). ANDES 2.0's ESST3A also
+takes the system-base current with the machine-base K_I, X_L (``esst3a_psse``; WECC variants NAME_psse).
 
 Stored (tests/data/andes_fd_eig.csv): case, variant, source (fd: this reference; eig: ANDES's EIG, the same build
-and process), real, imag. Cases: ieee14 (full, no_esst3a; validation/andes_ieee14.py), wecc (full, nopss;
-validation/andes_wecc.py), nordic44 (every record with an ANDES reference; validation/andes_nordic44.py).
+and process), real, imag, for STORED.
 
 Usage:  python validation/andes_fd_eig.py [CASE:VARIANT ...]     (default: every one; the file keeps the others)
         python validation/andes_fd_eig.py --check                 (the method against EIG where EIG is exact)
+        python validation/andes_fd_eig.py --explain CASE:VARIANT  (the Jacobian entries and the reduction)
 """
 from __future__ import annotations
 

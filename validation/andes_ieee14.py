@@ -37,7 +37,10 @@ no_esst3a within 1e-6. (2) ANDES 2.0's ESST3A computes V_E = |K_P V + j(K_I + K_
 (andes/models/exciter/esst3a.py), which its Jacobian holds constant: its EIG leaves out V_E's dependence on V and I
 that its TDS has (and dess's linearisation keeps). With K_I = X_L = 0 the ESST3A-only case is within 9e-4, with
 ieee14's K_I, X_L 0.04 (the fast exciter modes); in the full variant the slowest modes differ by up to 0.03 1/s.
-So "full" is ANDES's linearisation of a slightly different model, not a reference within 1e-3.
+So "full" is ANDES's linearisation of a slightly different model, not a reference within 1e-3. The reference is
+validation/andes_fd_eig.py (the linearisation of ANDES's residual): dess within 1.1e-6 of it with every record. Of
+EIG's 0.030 on the ten least-damped modes 1.9e-3 is V_E and 2.9e-2 EIG's reduction of the IEEEST filter with all
+constants 0 (a 1 put on the diagonal of its F1_x).
 
 Stored (tests/data/andes_ieee14_full.csv): delta (rad, absolute, slack-bus voltage angle 0 at t = 0) per machine in
 the raw's generator order on a 0.01-s grid over 0..5 s; the header names the event and the CCT bracket.

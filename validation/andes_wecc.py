@@ -22,10 +22,12 @@ that the faulted bus carries a voltage 10 ms after the clearing); stability = 18
 Measured (2026-12-21): rotor angles within 0.037 deg of ANDES over 5 s (6e-4 deg at t = 0); CCT: ANDES stable at
 0.2133 s, unstable at 0.2134 s (four ``--cct-at`` runs), dess 0.21318-0.21328 s. Eigenvalues: the ten
 least-damped modes within 1e-3 1/s without the stabilisers (nopss 4.4e-4, noesdc2a 9.8e-4), not with them (ST2CUT
-alone 3.6e-3, IEEEST alone 0.076, every record 0.076): on Kundur with IEEEST (validation/andes_models.py ieeest) dess's
-trajectory is within 0.011 deg of ANDES's TDS while ANDES's EIG puts the 4.0-rad/s mode 0.040 1/s from dess's, so
-ANDES's EIG is not consistent with its own TDS there (its IEEEST has a second-order filter with all constants 0,
-folded into the algebraic system by the EIG routine), and the stabilised modes are not checked. ANDES's TDS took
+alone 3.6e-3, IEEEST alone 0.076, every record 0.076). ANDES's EIG is not the linearisation of ANDES's own
+equations there; validation/andes_fd_eig.py builds that one (central differences of the residual its TDS solves) and
+shows why: EIG puts a 1 on the diagonal of the unknown of IEEEST's zero-constant filter (0 = u - y, y a state:
+``_regularize_dead_columns``) and holds ESST3A's V_E constant. Against that reference, with ESST3A's K_I and X_L
+times S_b/MBASE on the ANDES side (ANDES 2.0's V_E takes the system-base current, 16-53 times PSS/E's here), the ten
+least-damped modes of dess with every record are within 7.5e-6 (tests/plant_server/test_wecc_full.py). ANDES's TDS took
 5.5-11.5 min wall per run on the loaded 2-core host.
 
 Stored: tests/data/andes_wecc_full.csv, delta (rad, absolute, slack-bus voltage angle 0 at t = 0) per machine in

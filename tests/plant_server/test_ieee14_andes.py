@@ -73,7 +73,8 @@ def test_eigenvalues_with_every_record_against_andes(tmp_path):
     """Every record: each ANDES eigenvalue within 0.05 1/s of its own dess eigenvalue (measured 0.043, the fast
     exciter modes) and the least-damped ones (real part above -1 1/s) within 0.03 (measured 0.023). Not 1e-3:
     ANDES 2.0's ESST3A holds V_E (a VarService) constant in its Jacobian, so its EIG leaves out V_E's dependence on
-    the terminal voltage and current that its TDS (and dess) have (validation/andes_ieee14.py)."""
+    the terminal voltage and current that its TDS (and dess) have (validation/andes_ieee14.py), and its EIG reduction
+    of IEEEST's zero-constant filter differs (the reference within 1e-6: tests/plant_server/test_fd_eig.py)."""
     left, d, mu = _eig_match("full", tmp_path)
     assert np.all(np.abs(left) < 1e-9)
     assert d.max() < 0.05
