@@ -334,7 +334,7 @@ def write(rows: list[tuple], cmd: str) -> Path:
         old = old[[(c, v) not in done for c, v in zip(old["case"], old["variant"])]]
         new = pd.concat([old, new], ignore_index=True)
     hdr = [
-        f"# ANDES {andes.__version__} at its initialised equilibrium (PFlow + TDS.init): source fd = eigenvalues of "
+        f"# ANDES {andes.__version__} at its initialised equilibrium (PFlow + TDS.init): source fd = "
         "the finite generalized eigenvalues of (J, diag(T, 0)), J the central finite differences (relative step "
         f"{EPS:g}) of ANDES's residual TDS._fg_wrapper, discrete states held; source eig = ANDES's EIG routine on "
         "the same build. validation/andes_fd_eig.py.",
