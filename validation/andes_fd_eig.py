@@ -16,17 +16,17 @@ columns are taken): this is the linearisation with the active set of the equilib
 inactive, its free side). An anti-windup state pegged on its limit at the equilibrium (ANDES's TDS holds it
 there: its equation is reset to 0 and its value to the limit) gets a zero row and column if its equation pushes
 it into the limit; one with its equation at 0 is on the kink and keeps its free side (the bus-6 TGOV1 lag, the only
-pegged state in these cases: "pegged" 1, "held" 0 in the report). Then, with the dense Jacobian J = [[fx, fy], [gx, gy]] and
-E = diag(T, 0) (T: dae.Tf, the states' time constants, 0 for the algebraic rows), the modes are the finite
-generalized eigenvalues of the pencil (J, E), E dz/dt = J z, by QZ: no Schur complement, so nothing depends on how
-ANDES folds zero-T states, removes "dead" algebraic rows or turns them into constraints on states
-(``_fold_zstates``, ``find_dead_algebs``, ``_apply_state_constraints``). That matters for IEEEST with all filter
+pegged state in these cases: "pegged" 1, "held" 0 in the report). Then, with the dense Jacobian
+J = [[fx, fy], [gx, gy]] and E = diag(T, 0) (T: dae.Tf, the states' time constants, 0 for the algebraic rows), the
+modes are the finite generalized eigenvalues of the pencil (J, E), E dz/dt = J z, by QZ: no Schur complement, so
+nothing depends on how ANDES folds zero-T states, removes "dead" algebraic rows or turns them into constraints on
+states (``_fold_zstates``, ``find_dead_algebs``, ``_apply_state_constraints``). That matters for IEEEST with all filter
 constants 0 (ieee14, WECC): its Lag2ndOrd F1 is then 0 = u - y with y a state, an algebraic constraint on a state
 (an index-2 piece), whose reduction is where ANDES's EIG and this pencil part.
 
-The method is checked where ANDES's Jacobian is exact (``--check``): NPCC's four variants (tests/data/andes_npcc_eig.csv's
-builds) within 2.0e-7 of ANDES's EIG, eigenvalue for eigenvalue; ieee14 without ESST3A (no_esst3a) within 8.9e-6
-(ANDES adds 1e-8 to some Jacobian diagonals, ``diag_eps``); nordic44 1.0e-7.
+The method is checked where ANDES's Jacobian is exact (``--check``): NPCC's four variants
+(tests/data/andes_npcc_eig.csv's builds) within 2.0e-7 of ANDES's EIG, eigenvalue for eigenvalue; ieee14 without
+ESST3A (no_esst3a) within 8.9e-6 (ANDES adds 1e-8 to some Jacobian diagonals, ``diag_eps``); nordic44 1.0e-7.
 
 Where EIG parts from it (``--explain``; measured 2026-12-21, validation/README.md): ESST3A's V_E (a VarService) is a
 constant to ANDES's Jacobian (the V_B row's vd, vq, Id, Iq entries are 0), and EIG's ``_regularize_dead_columns``
@@ -238,7 +238,8 @@ def andes_jacobian(ss) -> np.ndarray:
     """ANDES's own J = [[fx, fy], [gx, gy]] (its j_update, as EIG reads it), dense."""
     from kvxopt import matrix
     d = ss.dae
-    return np.block([[np.array(matrix(d.fx)), np.array(matrix(d.fy))], [np.array(matrix(d.gx)), np.array(matrix(d.gy))]])
+    fx, fy, gx, gy = (np.array(matrix(m)) for m in (d.fx, d.fy, d.gx, d.gy))
+    return np.block([[fx, fy], [gx, gy]])
 
 
 def eig_reduction(ss, J: np.ndarray) -> np.ndarray:
@@ -340,8 +341,8 @@ def write(rows: list[tuple], cmd: str) -> Path:
         "the same build. validation/andes_fd_eig.py.",
         "# Builds: ieee14 = validation/andes_ieee14.py (variants full, no_esst3a), wecc = validation/andes_wecc.py "
         "(full, nopss; NAME_psse: NAME with ESST3A's K_I, X_L times S_b/MBASE, andes_fd_eig.esst3a_psse), kundur = "
-        "validation/andes_models.py (ieeest, esst3a), nordic44 = validation/andes_nordic44.py (referenced: every record with an ANDES reference). "
-        "Units 1/s.",
+        "validation/andes_models.py (ieeest, esst3a), nordic44 = validation/andes_nordic44.py (referenced: every "
+        "record with an ANDES reference). Units 1/s.",
         f"# Generated {_dt.date.today().isoformat()} by: {cmd}",
     ]
     with open(OUT, "w", newline="") as fh:

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from dess.config.scenario import Scenario
 from plant_server.detailed import DetailedPlant

@@ -180,7 +180,7 @@ def test_wecc_without_stabilisers_matches_the_andes_residual_and_the_base_is_the
     out = []
     for r in AW.variant_text("nopss").split("/"):
         if re.search(r"'\s*ESST3A\s*'", r):
-            tok = r.split()                # bus 'ESST3A' id TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL
+            tok = r.split()         # bus 'ESST3A' id TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL
             k = z[(int(tok[0]), tok[2].strip("'").strip())]
             tok[15], tok[18] = repr(float(tok[15]) * k), repr(float(tok[18]) * k)
             r = "\n " + " ".join(tok) + " "
