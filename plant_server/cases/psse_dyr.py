@@ -70,13 +70,18 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
                               "VMAX", "VMIN", "Kqp", "Kqi", "Kvp", "Kvi", "Vbias", "Tiq", "dPmax", "dPmin", "PMAX",
                               "PMIN", "Imax", "Tpord", "Vq1", "Iq1", "Vq2", "Iq2", "Vq3", "Iq3", "Vq4", "Iq4",
                               "Vp1", "Ip1", "Vp2", "Ip2", "Vp3", "Ip3", "Vp4", "Ip4")),
+    # its plant controller (plant_server/detailed/plant_control.py); ICONs BUSR, BUS1, BUS2, CKTID (quoted or not),
+    # VCFlag, RefFlag, Fflag, then the CONs, as PSS/E and ANDES 2.0's psse-dyr.yaml
+    "REPCA1": ("plant", ("BUSR", "BUS1", "BUS2", "CKTID", "VCFlag", "RefFlag", "Fflag", "Tfltr", "Kp", "Ki", "Tft",
+                         "Tfv", "Vfrz", "Rc", "Xc", "Kc", "emax", "emin", "dbd1", "dbd2", "Qmax", "Qmin", "Kpg", "Kig",
+                         "Tp", "fdbd1", "fdbd2", "femax", "femin", "Pmax", "Pmin", "Tg", "Ddn", "Dup")),
 }
 # models that no reference here can check (ANDES 2.0, the independent check, has none): never guessed, dropped
 # with a warning, refused under --strict with this said
 NO_REFERENCE = {"IEEET2": "ANDES 2.0 has no IEEET2", "STAB2A": "ANDES 2.0 has no STAB2A",
                 "SCRX": "ANDES 2.0 reads SCRX as a SEXS with default data"}
 DISTURBANCES = ("TOGGLE", "FAULT")     # ANDES's event records in a dyr: ignored
-ROLES = ("machine", "exciter", "pss", "governor", "converter", "electrical")
+ROLES = ("machine", "exciter", "pss", "governor", "converter", "electrical", "plant")
 
 _TOKEN = re.compile(r"'[^']*'|\"[^\"]*\"|[^\s,']+")
 
@@ -156,9 +161,9 @@ def parse_dyr(text: str, path: str = "<dyr>") -> DyrData:
             raise UsageError(f"{where}: {model} has {len(names)} parameters ({', '.join(names)}), "
                              f"got {len(vals)}")
         try:
-            nums = [float(v.replace("D", "E").replace("d", "e")) for v in vals]
+            nums = [float(_unquote(v).replace("D", "E").replace("d", "e")) for v in vals]   # '1' (a CKTID) is 1
         except ValueError:
-            bad = next(v for v in vals if not _is_number(v))
+            bad = next(v for v in vals if not _is_number(_unquote(v)))
             raise UsageError(f"{where}: {model} parameter is not a number: {bad!r}") from None
         key = (bus, mid)
         entry = out.dyn.setdefault(key, {})

@@ -60,6 +60,11 @@ Per machine, what each record becomes (S_b: system base, M_B: the machine's MBAS
   inverted limits (Zerox/Brkpt, Lvpnt0/Lvpnt1, PMIN/PMAX, dbd1/dbd2, Vdip/Vup, Iqrmin/Iqrmax), Imax <= 0, any
   REECA1 flag not 0, a REGCA1 without REECA1, a REGCA1 beside a machine record. Checked against ANDES 2.0 on
   ieee14 (validation/andes_ibr.py --case ieee14).
+* REPCA1 on such a unit -> its plant controller (plant_control.py: REECA1's Q_ext, P_ext; the regulated bus BUSR and
+  the branch BUS1-BUS2 must carry generators, the network being reduced to the generator buses). Refused with the
+  record's line: flags not 0/1, Tfltr, Tfv, Tp, Tg not positive, negative gains, inverted limits or limits not
+  holding 0, a measured bus without a generator, a branch not ending at the unit's bus, a REPCA1 without its
+  unit. Checked against ANDES 2.0 on ieee14 (validation/andes_repca1.py).
 
 The scenario's fields on a dyr case: ``machine`` genrou = the file's machines, twoaxis = GENROU/GENSAL reduced to
 two-axis; ``exciter`` none = every exciter removed, sexs (default) or dc1a = the file's exciters (the ieee39
@@ -82,6 +87,7 @@ from plant_server.detailed.dyr_governors import PSSE_GOVERNORS
 from plant_server.detailed.exciters import quad_saturation
 from plant_server.detailed.pss import fill_pss_params
 from plant_server.detailed.renewables import fill_from_records
+from plant_server.detailed.plant_control import fill_from_record as fill_plant_control
 
 BIG = 1e9        # "no limit"
 
@@ -161,7 +167,13 @@ def fill_from_dyr(P: np.ndarray, case, sc, pss_type: str, omega_s: float,
             ibr_only.append(k)
             used["machine"]["REGCA1 + REECA1"] += 1
             runs[k].append("REGCA1 + REECA1")
+            if "plant" in rec:                   # its REPCA1 plant controller (plant_control.py)
+                runs[k].append(fill_plant_control(P, k, rec["plant"], case, key[0], mb[k] / sb, dyr_name))
+                used["machine"]["REPCA1"] += 1
             continue
+        if "plant" in rec:
+            raise UsageError(f"{dyr_name}:{rec['plant']['line']}: REPCA1 on {_name(key)}, which has no REGCA1 + "
+                             f"REECA1 unit: a plant controller drives an inverter-based unit")
         if m is None:
             raise UsageError(f"dyr: no machine record ({', '.join(MACHINE_MODELS)}) for {_name(key)}")
         H[k] = _machine(P, k, key, m, z, mb[k] / sb, case.gen["zx_pu"][k], case.gen["zr_pu"][k], sc.machine,

@@ -16,6 +16,7 @@ from plant_server.detailed.governor import governor_pm, project_governor
 from plant_server.detailed.layout import A_EFD, A_ID, A_IQ, A_PE, A_PM, A_VS, DW, NA, P_PSSIN, P_PSSZ
 from plant_server.detailed.machines import machine_derivs, network_solve
 from plant_server.detailed.renewables import ibr_derivs, ibr_out, project_ibr      # ibr branch
+from plant_server.detailed.plant_control import plant_control                         # REPCA1
 from plant_server.detailed.layout import A_PI, A_QI, A_VT, IBR_NONE, P_IBR         # ibr branch
 from plant_server.detailed.pss import pss_output_and_derivs
 
@@ -37,13 +38,16 @@ def rhs(X, P, Zre, Zim, Ps, inject, v_floor, Vre, Vim, DX, aux, ws):
         aux[A_VS, i] = vs
         aux[A_EFD, i] = efd
         aux[A_PM, i] = pm
-        ibr_derivs(X, P, i, aux[A_VT, i], DX)    # inverter-based unit at the bus (renewables.py)
         if P[P_IBR, i] != IBR_NONE:
+            pext, qext = plant_control(X, P, i, Vre, Vim, DX)       # its REPCA1 (plant_control.py), or 0, 0
+            ibr_derivs(X, P, i, aux[A_VT, i], pext, qext, DX)    # inverter-based unit at the bus (renewables.py)
             v = aux[A_VT, i]
             ip, iq = ibr_out(X, P, i, v)
             aux[A_PI, i] = ip * v
             aux[A_QI, i] = iq * v
         else:
+            plant_control(X, P, i, Vre, Vim, DX)
+            ibr_derivs(X, P, i, aux[A_VT, i], 0.0, 0.0, DX)
             aux[A_PI, i] = 0.0
             aux[A_QI, i] = 0.0
 

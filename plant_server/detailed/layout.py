@@ -49,6 +49,19 @@ STATES = {
         "IB_IP",       # REGCA1 S0: active current
         "IB_IQ",       # REGCA1 S1: reactive current
         "IB_VL",       # REGCA1 S2: LVPL voltage filter
+        "IB_PFLT",     # REECA1 pfilt: P reference lag (ANDES's tpfilt; IB_TPFILT = 0: none, as PSS/E)
+        "IB_PORD",     # REECA1 s5: P_ord (lag T_pord, rate dPmin..dPmax, held in PMIN..PMAX, frozen in a dip)
+    ),
+    # plant controller of the column's inverter-based unit (plant_control.py: REPCA1)
+    "plant": (
+        "PC_S0",       # s0 (RefFlag 1: V filter) or s1 (RefFlag 0: Q_line filter), T_fltr
+        "PC_S2",       # s2: V/Q PI integrator (tracking anti-windup, frozen below V_frz)
+        "PC_S3",       # s3: lead-lag T_ft/T_fv state; its output is Q_ext
+        "PC_S4",       # s4: P_line filter T_p
+        "PC_S5",       # s5: P PI integrator (tracking anti-windup)
+        "PC_S6",       # s6: lag T_g; its output is P_ext
+        "PC_FL",       # bus-frequency measurement: angle lag T_f (ANDES BusFreq L)
+        "PC_FW",       # bus-frequency measurement: washout T_w state (ANDES BusFreq WO)
     ),
 }
 
@@ -66,6 +79,7 @@ KINDS = {
     "GOV": ("none", "tgov1", "ieeeg1",
             "ieesgo", "hygov", "gast"),     # dyr records only (governor_psse.py)
     "IBR": ("none", "regca1"),              # inverter-based unit (REGCA1 + REECA1) at the bus; ibr branch
+    "PC": ("none", "repca1"),               # its plant controller (a dyr REPCA1 record; plant_control.py)
 }
 
 # ---------------------------------------------------------------- parameter rows, by family
@@ -124,11 +138,26 @@ PARAMS = {
     # inverter-based unit (renewables.py; ibr branch): REGCA1 then REECA1 data on the system base
     "ibr": (
         "IBR",                               # selector (KINDS["IBR"])
-        "IB_P0", "IB_Q0", "IB_PORD", "IB_PMIN", "IB_PMAX",
+        "IB_P0", "IB_Q0", "IB_PMIN", "IB_PMAX",
+        "IB_TPFILT", "IB_TPORD", "IB_DPMAX", "IB_DPMIN", "IB_QMAX", "IB_QMIN",   # P path and Q_ref limits (REPCA1 drives them)
         "IB_TG", "IB_RRPWR", "IB_BRKPT", "IB_ZEROX", "IB_LVPLSW", "IB_KLVPL", "IB_VOLIM", "IB_LVPNT1", "IB_LVPNT0",
         "IB_IOLIM", "IB_TFLTR", "IB_KHV", "IB_IQRMAX", "IB_IQRMIN",
         "IB_VDIP", "IB_VUP", "IB_TRV", "IB_DBD1", "IB_DBD2", "IB_KQV", "IB_VREF0", "IB_TIQ", "IB_IMAX",
         "IB_ZDL", "IB_VQ1", "IB_VQ2", "IB_VQ3", "IB_VQ4", "IB_IQ1", "IB_IQ2", "IB_IQ3", "IB_IQ4",
+    ),
+    # REPCA1 (plant_control.py), system base; columns of the measured buses (-1: none)
+    "plant": (
+        "PC",                                # selector (KINDS["PC"])
+        "PC_CB", "PC_C1", "PC_C2",           # column of the regulated bus; of the branch's BUS1, BUS2 (-1: no branch)
+        "PC_ISIGN", "PC_R", "PC_X",          # +1 unit at BUS1, -1 at BUS2; the branch's series r, x (pu)
+        "PC_VCF", "PC_REFF", "PC_FF",        # VCFlag, RefFlag, Fflag
+        "PC_TFLTR", "PC_KP", "PC_KI", "PC_TFT", "PC_TFV", "PC_VFRZ", "PC_RC", "PC_XC", "PC_KC",
+        "PC_EMAX", "PC_EMIN", "PC_DBD1", "PC_DBD2", "PC_QMAX", "PC_QMIN",
+        "PC_KPG", "PC_KIG", "PC_TP", "PC_FDBD1", "PC_FDBD2", "PC_FEMAX", "PC_FEMIN", "PC_PMAX", "PC_PMIN",
+        "PC_TG", "PC_DDN", "PC_DUP",
+        "PC_KQS", "PC_KSG",                  # tracking gains of the PI anti-windup (ANDES kqs, ksg)
+        "PC_TFB", "PC_TWB",                  # bus-frequency measurement T_f, T_w (ANDES BusFreq defaults)
+        "PC_VREF0", "PC_QREF0", "PC_PREF0", "PC_A0",   # at the equilibrium: V_ref, Q_line0, P_line0, bus angle
     ),
 }
 

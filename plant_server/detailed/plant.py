@@ -37,6 +37,7 @@ from plant_server.detailed.layout import (A_EFD, A_ID, A_IQ, A_PE, A_PI, A_PM, A
 from plant_server.detailed.dyr import fill_from_dyr, summary_lines
 from plant_server.detailed.machines import equilibrium_states, fill_machine_params
 from plant_server.detailed.renewables import init_ibr
+from plant_server.detailed.plant_control import init_plant_control
 from plant_server.detailed.pss import fill_pss_params, init_pss
 from plant_server.detailed import displacement          # [model] ibr_share (ibr branch)
 
@@ -204,6 +205,7 @@ class DetailedPlant(PlantBase):
         self.warnings += init_exciters(X, P, efd, np.abs(V), aux_eq)
         self.warnings += init_governor(X, P, pe)
         init_pss(X, P, pe)
+        init_plant_control(X, P, V)                     # REPCA1 at rest at this network solution
         DX, aux, Vn = evaluate(X, P, Z0, zero, True, self.v_floor, V)
         self.init_residual = float(np.max(np.abs(DX)))
         self.V = Vn

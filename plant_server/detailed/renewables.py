@@ -20,14 +20,19 @@ REECA1 (electrical control), the flags PFFLAG = VFLAG = QFLAG = PFLAG = PQFLAG =
 reference, Q priority; other flags are refused), states IB_VF (s0), IB_IQF (s4):
     T_rv dV_F/dt = v - V_F                                                               s0
     dip = v < Vdip or v > Vup       (REECA1 Volt_dip; freezes s4 and P_ord)
-    T_iq dI_QF/dt = Q_0/v_p - I_QF  (0 during a dip),  v_p = max(v, 0.01)               s4
+    T_iq dI_QF/dt = Q_ref/v_p - I_QF  (0 during a dip),  v_p = max(v, 0.01)              s4
+    Q_ref = clip(Q_0 + Q_ext, QMin, QMax)   (PFFLAG = 0; Q_ext from the plant controller REPCA1, else 0)
     I_qinj = Kqv db(V_ref0 - V_F) during a dip, else 0  (db: deadband [dbd1, dbd2]; Thld = 0; ANDES 2.0 applies
              no Iqh1/Iql1 limit to it, nor does this)
     I_qmax = min(VDL1(V_F), Imax) (VDL1: the piecewise-linear Vq-Iq table),
     I_pmax = sqrt(max(Imax^2 - I_qcmd^2, 0))
     I_qcmd = clip(I_QF + I_qinj, -I_qmax, I_qmax),   I_pcmd = clip(P_ord/v_p, 0, I_pmax)
-    P_ord = clip(P_0, PMIN, PMAX): with a constant P reference (PFLAG = 0, no external setpoint) the filters pfilt
-            and s5 start at P_0 and their input is P_0, so they never move; they are not integrated.
+    P_ref = P_0 + P_ext   (PFLAG = 0; P_ext from REPCA1, else 0)
+    T_pfilt dP_filt/dt = P_ref - P_filt, rate in [dPmin, dPmax]   (ANDES's pfilt, its config tpfilt = 0.02 s;
+            PSS/E's REECA1 has no such lag: T_pfilt = 0 (dess's default) is P_filt = P_ref, the rate limit then acting
+            on P_ord)                                                                    pfilt
+    T_pord dP_ord/dt = P_filt - P_ord, held in [PMIN, PMAX] (anti-windup), 0 during a dip         s5
+    Without a plant controller P_ref = P_0 and both start at rest (P_ord = clip(P_0, PMIN, PMAX)).
 Powers and currents on the 100 MVA system base: a record's Sn-base values times Sn/S_b, as ANDES, and (as PSS/E,
 where ANDES 2.0 leaves them unscaled) the LVPL gain Lvpl1 and the ramp Rrpwr too: the same where Sn = S_b.
 """
@@ -41,7 +46,9 @@ from plant_server.model import njit
 from plant_server.detailed.layout import (IBR_NONE, IB_IP, IB_IQ, IB_IQF, IB_VF, IB_VL, P_IBR, P_IB_BRKPT,
                                          P_IB_DBD1, P_IB_DBD2, P_IB_IMAX, P_IB_IOLIM, P_IB_IQ1, P_IB_IQ2, P_IB_IQ3,
                                          P_IB_IQ4, P_IB_IQRMAX, P_IB_IQRMIN, P_IB_KHV, P_IB_KLVPL, P_IB_KQV,
-                                         P_IB_LVPLSW, P_IB_LVPNT0, P_IB_LVPNT1, P_IB_P0, P_IB_PMAX, P_IB_PMIN, P_IB_PORD, P_IB_Q0,
+                                         P_IB_LVPLSW, P_IB_LVPNT0, P_IB_LVPNT1, P_IB_P0, P_IB_PMAX, P_IB_PMIN, P_IB_Q0,
+                                         IB_PFLT, IB_PORD, P_IB_TPFILT, P_IB_TPORD, P_IB_DPMAX, P_IB_DPMIN,
+                                         P_IB_QMAX, P_IB_QMIN,
                                          P_IB_RRPWR, P_IB_TFLTR, P_IB_TG, P_IB_TIQ, P_IB_TRV, P_IB_VDIP, P_IB_VOLIM,
                                          P_IB_VQ1, P_IB_VQ2, P_IB_VQ3, P_IB_VQ4, P_IB_VREF0, P_IB_VUP, P_IB_ZDL,
                                          P_IB_ZEROX, code)
@@ -72,11 +79,12 @@ class IbrDataError(ValueError):
 
 def check_data(gc: dict, ec: dict) -> None:
     """Refuse values the equations divide by or limits that are inverted (IbrDataError, one line)."""
-    for name, d in (("Tg", gc), ("Tfltr", gc), ("Trv", ec), ("Tiq", ec)):
+    for name, d in (("Tg", gc), ("Tfltr", gc), ("Trv", ec), ("Tiq", ec), ("Tpord", ec)):
         if not d[name] > 0:
             raise IbrDataError(f"{name} = {d[name]:g}: the model divides by it (must be positive)")
     for lo, hi, d in (("Zerox", "Brkpt", gc), ("Lvpnt0", "Lvpnt1", gc), ("PMIN", "PMAX", ec),
-                      ("dbd1", "dbd2", ec), ("Vdip", "Vup", ec), ("Iqrmin", "Iqrmax", gc)):
+                      ("dbd1", "dbd2", ec), ("Vdip", "Vup", ec), ("Iqrmin", "Iqrmax", gc), ("QMin", "QMax", ec),
+                      ("dPmin", "dPmax", ec)):
         if not d[lo] < d[hi]:
             raise IbrDataError(f"{lo} = {d[lo]:g} is not below {hi} = {d[hi]:g} (limits inverted)")
     if not ec["Imax"] > 0:
@@ -112,6 +120,9 @@ def fill_ibr_params(P: np.ndarray, k: int, gc: dict, ec: dict, sn_over_sb: float
     for row, v in zip((P_IB_IQ1, P_IB_IQ2, P_IB_IQ3, P_IB_IQ4), iq):
         P[row, k] = v * z
     P[P_IB_PMIN, k], P[P_IB_PMAX, k] = ec["PMIN"] * z, ec["PMAX"] * z
+    P[P_IB_QMIN, k], P[P_IB_QMAX, k] = ec["QMin"] * z, ec["QMax"] * z
+    P[P_IB_DPMIN, k], P[P_IB_DPMAX, k] = ec["dPmin"] * z, ec["dPmax"] * z
+    P[P_IB_TPORD, k], P[P_IB_TPFILT, k] = ec["Tpord"], 0.0       # T_pfilt: PSS/E has none (module docstring)
 
 
 def init_ibr(X: np.ndarray, P: np.ndarray, S_ibr: np.ndarray, v0: np.ndarray) -> list[str]:
@@ -127,8 +138,12 @@ def init_ibr(X: np.ndarray, P: np.ndarray, S_ibr: np.ndarray, v0: np.ndarray) ->
         if p0 / v > _lvpl(P, k, v):
             raise IbrDataError(f"unit at generator column {k + 1}: initial active current {p0 / v:.4f} pu is above "
                                f"its LVPL limit at {v:.4f} pu")
+        if not P[P_IB_QMIN, k] <= q0 <= P[P_IB_QMAX, k]:
+            raise IbrDataError(f"unit at generator column {k + 1}: initial Q {q0:.4f} pu outside REECA1's "
+                               f"[QMin, QMax] = [{P[P_IB_QMIN, k]:g}, {P[P_IB_QMAX, k]:g}]")
         P[P_IB_P0, k], P[P_IB_Q0, k] = p0, q0
-        P[P_IB_PORD, k] = min(max(p0, pmin), pmax)
+        X[IB_PFLT, k] = p0
+        X[IB_PORD, k] = min(max(p0, pmin), pmax)
         if P[P_IB_VREF0, k] == 0.0:
             P[P_IB_VREF0, k] = v                   # PSS/E: Vref0 = 0 is the initial bus voltage
         X[IB_VF, k] = X[IB_VL, k] = v
@@ -199,22 +214,27 @@ def _vdl1(P, i, vf):
 
 
 @njit()
-def ibr_derivs(X, P, i, v, DX):
-    """REECA1 + REGCA1 state derivatives of unit i at bus voltage magnitude v (module docstring); zero rows for a
-    column without a unit."""
+def ibr_derivs(X, P, i, v, pext, qext, DX):
+    """REECA1 + REGCA1 state derivatives of unit i at bus voltage magnitude v with the plant controller's P_ext,
+    Q_ext (0, 0 without one; module docstring); zero rows for a column without a unit."""
     if P[P_IBR, i] == IBR_NONE:
         DX[IB_VF, i] = 0.0
         DX[IB_IQF, i] = 0.0
         DX[IB_IP, i] = 0.0
         DX[IB_IQ, i] = 0.0
         DX[IB_VL, i] = 0.0
+        DX[IB_PFLT, i] = 0.0
+        DX[IB_PORD, i] = 0.0
         return
     dip = v < P[P_IB_VDIP, i] or v > P[P_IB_VUP, i]
     vp = v if v > 0.01 else 0.01
     vf = X[IB_VF, i]
     DX[IB_VF, i] = (v - vf) / P[P_IB_TRV, i]
     q0 = P[P_IB_Q0, i]
-    DX[IB_IQF, i] = 0.0 if dip else (q0 / vp - X[IB_IQF, i]) / P[P_IB_TIQ, i]
+    qref = q0 + qext
+    qref = P[P_IB_QMIN, i] if qref < P[P_IB_QMIN, i] else (P[P_IB_QMAX, i] if qref > P[P_IB_QMAX, i] else qref)
+    DX[IB_IQF, i] = 0.0 if dip else (qref / vp - X[IB_IQF, i]) / P[P_IB_TIQ, i]
+    _p_path(X, P, i, P[P_IB_P0, i] + pext, dip, DX)
     iqinj = 0.0
     if dip:
         e = P[P_IB_VREF0, i] - vf
@@ -233,7 +253,7 @@ def ibr_derivs(X, P, i, v, DX):
     iqc = -iqmax if iqc < -iqmax else (iqmax if iqc > iqmax else iqc)
     r = imax * imax - iqc * iqc
     ipmax = math.sqrt(r) if r > 0.0 else 0.0
-    ipc = P[P_IB_PORD, i] / vp
+    ipc = X[IB_PORD, i] / vp
     ipc = 0.0 if ipc < 0.0 else (ipmax if ipc > ipmax else ipc)
     # REGCA1 S0: rate limit up, anti-windup upper limit LVPL(V_L)
     ip = X[IB_IP, i]
@@ -254,12 +274,46 @@ def ibr_derivs(X, P, i, v, DX):
 
 
 @njit()
+def _rate(P, i, f):
+    """f held in REECA1's ramp limits [dPmin, dPmax] (pu/s)."""
+    if f > P[P_IB_DPMAX, i]:
+        return P[P_IB_DPMAX, i]
+    if f < P[P_IB_DPMIN, i]:
+        return P[P_IB_DPMIN, i]
+    return f
+
+
+@njit()
+def _p_path(X, P, i, pref, dip, DX):
+    """REECA1's active-power path pfilt -> s5 (P_ord) for the reference P_ref (module docstring)."""
+    tpf = P[P_IB_TPFILT, i]
+    if tpf > 0.0:                                    # ANDES's pfilt: a lag with its rate limits
+        DX[IB_PFLT, i] = _rate(P, i, (pref - X[IB_PFLT, i]) / tpf)
+        psel = X[IB_PFLT, i]
+    else:                                            # PSS/E: no lag, the rate limit on P_ord
+        DX[IB_PFLT, i] = 0.0
+        psel = pref
+    po = X[IB_PORD, i]
+    f = 0.0 if dip else (psel - po) / P[P_IB_TPORD, i]
+    if tpf <= 0.0:
+        f = _rate(P, i, f)
+    if (po >= P[P_IB_PMAX, i] and f > 0.0) or (po <= P[P_IB_PMIN, i] and f < 0.0):
+        f = 0.0                                      # anti-windup at PMAX, PMIN
+    DX[IB_PORD, i] = f
+
+
+@njit()
 def project_ibr(X, P, i):
-    """REGCA1 S0's anti-windup: I_p held at or below LVPL(V_L) after an integration step."""
+    """REGCA1 S0's anti-windup: I_p held at or below LVPL(V_L) after an integration step; REECA1's P_ord held in
+    [PMIN, PMAX]."""
     if P[P_IBR, i] != IBR_NONE:
         lim = _lvpl(P, i, X[IB_VL, i])
         if X[IB_IP, i] > lim:
             X[IB_IP, i] = lim
+        if X[IB_PORD, i] > P[P_IB_PMAX, i]:
+            X[IB_PORD, i] = P[P_IB_PMAX, i]
+        elif X[IB_PORD, i] < P[P_IB_PMIN, i]:
+            X[IB_PORD, i] = P[P_IB_PMIN, i]
 
 
 def fill_from_records(P: np.ndarray, k: int, rec: dict, sn_over_sb: float, where: str) -> None:
