@@ -114,8 +114,9 @@ def run(folder: Path, h: float = A.H_STEP, tf: float = TF) -> dict:
     t = np.round(np.arange(n + 1) * A.GRID_DT, 10)
     g = lambda a: A._to_grid(t_raw, y[:, a], t)[:, 0]          # noqa: E731
     out = {"t": t, "buses": buses, "delta": A._to_grid(t_raw, x[:, ss.GENROU.delta.a], t),
-           "P": g(ss.REGCA1.Pe.a), "Q": g(ss.REGCA1.Qe.a), "Pext": g(ss.REPCA1.Pext.a),
-           "Qext": g(ss.REPCA1.Qext.a)}
+           "P": g(ss.REGCA1.Pe.a), "Q": g(ss.REGCA1.Qe.a),
+           # REPCA1's own outputs (its Pext/Qext are REECA1's Pref/Qref, P_0 + P_ext and Q_0 + Q_ext)
+           "Pext": A._to_grid(t_raw, x[:, ss.REPCA1.s6_y.a], t)[:, 0], "Qext": g(ss.REPCA1.s3_y.a)}
     out["kirchhoff"] = _kirchhoff(ss, t_raw, y)
     return out
 

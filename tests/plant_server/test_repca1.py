@@ -63,16 +63,16 @@ def test_rests_at_the_power_flow_equilibrium(tmp_path):
 
 def test_against_andes_load_step(tmp_path):
     """The stored ANDES 2.0 reference (validation/andes_repca1.py): 25 MW + 10 Mvar at bus 4, REPCA1 in voltage
-    control with the branch-1-2 droop and in frequency control; machines' angles within 0.5 deg over 5 s (issue 24's
-    target), the unit's P and Q close, and REPCA1 acting (its P PI at Pmax, Q_ext well away from 0)."""
+    control with the branch-1-2 droop and in frequency control: machines' angles, the unit's P and Q over 5 s, with
+    REPCA1 acting (its P PI reaching Pmax, Q_ext up to 0.088 pu)."""
     ref = pd.read_csv(REF, comment="#")
     p = _plant(_dyr(tmp_path), tf=5.0, events=[R.load_event()])
     while not p.done:
         p.advance(np.zeros(p.n_gen))
     d = R.compare(ref, p.result())
-    assert d["delta_deg"] < 0.5
-    assert d["P_pu"] < 5e-3 and d["Q_pu"] < 5e-3
-    assert ref["Pext"].abs().max() > 0.05 and ref["Qext"].abs().max() > 0.05    # the reference exercises REPCA1
+    assert d["delta_deg"] < 0.05                       # measured 0.0063 deg (issue 24's target: 0.5)
+    assert d["P_pu"] < 1e-4 and d["Q_pu"] < 1e-4       # measured 4.3e-6, 7.5e-6 pu
+    assert abs(ref["Pext"].max() - 0.2) < 1e-9 and ref["Qext"].max() > 0.05     # REPCA1 acts, its P PI at Pmax
 
 
 def test_strict_cli_runs_and_the_summary_names_repca1(tmp_path, capsys):
