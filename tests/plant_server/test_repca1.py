@@ -39,10 +39,13 @@ def _plant(dyr: Path, tf=1.0, events=()):
     return DetailedPlant(sc, param_overrides=R.DESS_OVERRIDES)
 
 
-def test_rests_at_the_power_flow_equilibrium(tmp_path):
-    """No event: REPCA1's references are its measurements at the power flow, its outputs 0; nothing moves."""
+@pytest.mark.parametrize("flags", [{}, {"RefFlag": 0, "dbd1": -0.01, "dbd2": 0.01},
+                                   {"VCFlag": 1, "Rc": 0.01, "Xc": 0.05, "Fflag": 0}])
+def test_rests_at_the_power_flow_equilibrium(tmp_path, flags):
+    """No event: REPCA1's references are its measurements at the power flow, its outputs 0; nothing moves (V control
+    with the Q droop, Q control of the branch, line-drop compensation without the frequency path)."""
     from plant_server.detailed import layout as L
-    p = _plant(_dyr(tmp_path), tf=2.0)
+    p = _plant(_dyr(tmp_path, **flags), tf=2.0)
     k = list(p.case.gen_buses).index(R.UNIT_BUS)
     assert p.P[L.P_PC, k] == L.PC_REPCA1
     x0 = p.X.copy()
@@ -117,3 +120,28 @@ def test_repca1_on_a_machine_is_refused(tmp_path):
     dyr.write_text(text)
     with pytest.raises(UsageError, match=r"REPCA1 on machine '1' at bus 3, which has no REGCA1 \+ REECA1 unit"):
         _plant(dyr)
+
+
+def test_pi_frozen_below_vfrz(tmp_path):
+    """A bus-4 fault pulls bus 2 below Vfrz = 0.9 pu: the V PI's integrator s2 stands still over every control period
+    spent below Vfrz (PSS/E's freeze), and moves before the fault is over."""
+    from plant_server.detailed import layout as L
+    from dess.config.scenario import Scenario
+    from plant_server.detailed.plant import DetailedPlant
+    sc = Scenario(model="detailed", controller="none", case=str(R.IB.AC_CASES / "ieee14" / "ieee14.raw"),
+                  dyr=str(_dyr(tmp_path, Vfrz=0.9)), fault_bus=4, trip=[[4, 5]], clear_s=0.1, tf_s=1.0,
+                  strict=True).validate()
+    p = DetailedPlant(sc, param_overrides=R.DESS_OVERRIDES)
+    k = list(p.case.gen_buses).index(R.UNIT_BUS)
+    s2, low = [p.X[L.PC_S2, k]], []
+    while not p.done:
+        p.advance(np.zeros(p.n_gen))
+        s2.append(p.X[L.PC_S2, k])
+        r = p.result()
+        seg = r.detail["V_t"][-int(round(p.sc.Ts_s / p.h_max)) - 1:, k]
+        low.append(bool(np.all(seg < 0.9)))
+    s2 = np.array(s2)
+    frozen = np.nonzero(low)[0]
+    assert len(frozen) >= 2                                     # the dip lasts a few control periods
+    assert np.all(s2[frozen + 1] == s2[frozen])                 # not one step of s2 while below Vfrz
+    assert np.max(np.abs(np.diff(s2))) > 1e-4                   # and it does integrate otherwise
