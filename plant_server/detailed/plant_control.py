@@ -5,6 +5,8 @@ Q_ext and P_ext (renewables.py: Q_ref = Q_0 + Q_ext, P_ref = P_0 + P_ext).
 
 Measured (the network is reduced to the generator buses, so every measured bus must carry a generator):
     V = the voltage of the regulated bus (BUSR, 0: the unit's own bus), v = |V|, theta = its angle
+    (ANDES finds the branch only in the raw's orientation, BUS1 its from bus, and else runs without it; dess takes
+    either orientation, V_1 at the record's BUS1)
     I_line = I_sign (V_1 - V_2)/(r + j x)          the branch BUS1-BUS2 (series r, x on the system base;
     S_line = I_sign V_1 conj((V_1 - V_2)/(r + j x))   I_sign = +1 with the unit at BUS1, -1 at BUS2; BUS1 = BUS2 = 0:
                                                       no branch, S_line = 0), as ANDES (V_1 at BUS1 in both cases:
@@ -52,11 +54,29 @@ from plant_server.detailed.layout import (PC_FL, PC_FW, PC_S0, PC_S2, PC_S3, PC_
 FN_HZ = 60.0                 # nominal frequency of the bus-frequency measurement (the cases here are 60 Hz)
 BUSFREQ = {"Tf": 0.02, "Tw": 0.1}          # ANDES 2.0 BusFreq defaults (s)
 TRACKING = {"kqs": 2.0, "ksg": 2.0}        # ANDES 2.0 REPCA1 config: PI tracking anti-windup gains
-FLAGS = ("VCFlag", "RefFlag", "Fflag")
-POSITIVE = ("Tfltr", "Tfv", "Tp", "Tg")     # divided by
-NON_NEGATIVE = ("Tft", "Kp", "Ki", "Kpg", "Kig")
+# The record's parameters (PSS/E names and order, plant_server/cases/psse_dyr.py), each once: unit (pu on MBASE
+# unless said) and the rule check_data applies ("flag": 0 or 1, "T": a time constant the model divides by,
+# "nonneg": not negative, "": none; and the limit pairs below)
+PARAMS = {
+    "BUSR": ("bus number, 0: the unit's bus", "nonneg"), "BUS1": ("bus number, 0: no branch", "nonneg"),
+    "BUS2": ("bus number, 0: no branch", "nonneg"), "CKTID": ("the branch's circuit", ""),
+    "VCFlag": ("1: line-drop compensation, 0: Q droop Kc", "flag"), "RefFlag": ("1: V control, 0: Q control", "flag"),
+    "Fflag": ("1: frequency control, 0: P_ext = 0", "flag"),
+    "Tfltr": ("s, V or Q filter", "T"), "Kp": ("pu/pu, V/Q PI", "nonneg"), "Ki": ("pu/pu/s, V/Q PI", "nonneg"),
+    "Tft": ("s, lead", "nonneg"), "Tfv": ("s, lag", "T"), "Vfrz": ("pu V, PI frozen below", ""),
+    "Rc": ("pu, compensation R", ""), "Xc": ("pu, compensation X", ""), "Kc": ("pu V / pu Q, droop", ""),
+    "emax": ("pu, error upper limit", ""), "emin": ("pu, error lower limit", ""),
+    "dbd1": ("pu, error deadband low (<= 0)", ""), "dbd2": ("pu, error deadband high (>= 0)", ""),
+    "Qmax": ("pu, Q_ext upper limit", ""), "Qmin": ("pu, Q_ext lower limit", ""),
+    "Kpg": ("pu/pu, P PI", "nonneg"), "Kig": ("pu/pu/s, P PI", "nonneg"), "Tp": ("s, P_line filter", "T"),
+    "fdbd1": ("pu f, deadband low", ""), "fdbd2": ("pu f, deadband high", ""),
+    "femax": ("pu, P error upper limit", ""), "femin": ("pu, P error lower limit", ""),
+    "Pmax": ("pu, P PI upper limit", ""), "Pmin": ("pu, P PI lower limit", ""), "Tg": ("s, P_ext lag", "T"),
+    "Ddn": ("pu P / pu f, over-frequency droop", "nonneg"), "Dup": ("pu P / pu f, under-frequency droop", "nonneg"),
+}
 ORDERED = (("emin", "emax"), ("dbd1", "dbd2"), ("Qmin", "Qmax"), ("fdbd1", "fdbd2"), ("femin", "femax"),
            ("Pmin", "Pmax"))
+HOLD_ZERO = ("emin", "Qmin", "femin", "Pmin")     # limit pairs that must hold the resting output 0
 
 
 class PlantControlError(ValueError):
@@ -66,19 +86,18 @@ class PlantControlError(ValueError):
 def check_data(r: dict) -> None:
     """Refuse flags other than 0/1, zero time constants where divided, negative gains, inverted limits and limits
     that do not hold the resting output 0 (PlantControlError, one line)."""
-    for f in FLAGS:
-        if r[f] not in (0.0, 1.0):
-            raise PlantControlError(f"{f} = {r[f]:g}: must be 0 or 1")
-    for nm in POSITIVE:
-        if not r[nm] > 0:
-            raise PlantControlError(f"{nm} = {r[nm]:g}: the model divides by it (must be positive)")
-    for nm in NON_NEGATIVE:
-        if r[nm] < 0:
-            raise PlantControlError(f"{nm} = {r[nm]:g}: must not be negative")
+    for nm, (_unit, rule) in PARAMS.items():
+        v = r[nm]
+        if rule == "flag" and v not in (0.0, 1.0):
+            raise PlantControlError(f"{nm} = {v:g}: must be 0 or 1")
+        if rule == "T" and not v > 0:
+            raise PlantControlError(f"{nm} = {v:g}: the model divides by it (must be positive)")
+        if rule == "nonneg" and v < 0:
+            raise PlantControlError(f"{nm} = {v:g}: must not be negative")
     for lo, hi in ORDERED:
         if not r[lo] <= r[hi]:
             raise PlantControlError(f"{lo} = {r[lo]:g} is above {hi} = {r[hi]:g} (limits inverted)")
-        if not r[lo] <= 0.0 <= r[hi] and lo not in ("dbd1", "fdbd1"):
+        if lo in HOLD_ZERO and not r[lo] <= 0.0 <= r[hi]:
             raise PlantControlError(f"[{lo}, {hi}] = [{r[lo]:g}, {r[hi]:g}] does not hold 0, the output at rest")
 
 

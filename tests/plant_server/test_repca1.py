@@ -145,3 +145,10 @@ def test_pi_frozen_below_vfrz(tmp_path):
     assert len(frozen) >= 2                                     # the dip lasts a few control periods
     assert np.all(s2[frozen + 1] == s2[frozen])                 # not one step of s2 while below Vfrz
     assert np.max(np.abs(np.diff(s2))) > 1e-4                   # and it does integrate otherwise
+
+
+def test_parameters_declared_once_in_the_record_order():
+    """plant_control.PARAMS (units, rules) names the dyr reader's REPCA1 parameters, in PSS/E order."""
+    from plant_server.cases.psse_dyr import MODELS
+    from plant_server.detailed.plant_control import PARAMS
+    assert tuple(PARAMS) == MODELS["REPCA1"][1]
