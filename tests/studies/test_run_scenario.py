@@ -71,11 +71,12 @@ def test_agents_take_the_plants_pacing(tmp_path):
     neighbours as in lockstep). ``--realtime`` given for a lockstep plant: one line, exit 2."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     plant = _dess("plant", "--tf", "1", "--realtime", "--run", "pace1", "--listen", ep,
-                  "--insecure", "--out", tmp_path / "out", "--no-fig", "--json", cwd=tmp_path)
+                  "--insecure", "--out", tmp_path / "out", "--no-fig", "--json", "--wait-agents", "90",
+                  cwd=tmp_path)          # (eleven processes starting at once on a loaded host)
     agents = [_dess("agent", "--id", i, "--run", "pace1", "--connect", ep, "--stats-out",
                     tmp_path / f"a{i}.json", cwd=tmp_path) for i in range(1, 11)]
-    (p_out, p_err), *rest = _finish([plant, *agents])
-    assert plant.returncode == 0, p_err
+    (p_out, p_err), *rest = _finish([plant, *agents], timeout=180)
+    assert plant.returncode == 0, p_err + "\n".join(e for _o, e in rest)
     assert all(a.returncode == 0 for a in agents), [e for _o, e in rest]
     assert json.loads(p_out)["mode"] == "realtime"
     for i in range(1, 11):
