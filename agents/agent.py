@@ -8,9 +8,13 @@ is over. Callbacks only queue samples; one loop does the work:
 
 * on its own meas(k): lockstep - wait (at most ``neighbour_wait_ms``) until every neighbour's
   meas(k) has arrived too, then compute; real time - compute at once with whatever has arrived.
-  The samples go straight into the loop's queue (the callback is the queue's C ``put``); the
-  loop takes everything that has arrived each time it wakes (the plant sends a step's
-  measurements as one burst, so that is usually the whole burst).
+  The samples go straight into queues (the callback is the queue's C ``put``): the own
+  generator's and the control items into the loop's queue, each neighbour's into a queue of its
+  own, which wakes the loop only while it waits for that neighbour (own meas(k) taken, the
+  neighbour's meas(k) not yet: it waits on the missing neighbour with the highest id, the
+  plant's last in a burst). Each time it wakes the loop takes everything that has arrived, own
+  first (the plant sends a step's measurements as one burst, so that is usually the whole
+  burst); a neighbour's sample arriving before the own one costs no wake-up (issue 27).
   Each neighbour contributes its newest value from a step <= k (``AgentCore`` holds the last
   value heard when there is none).
 * publish setpoint(k) on ``agent/<i>/setpoint``, with the count of rejected messages and
@@ -66,6 +70,7 @@ _ALIVE, _WAKE, _CTL = 1, 2, 3
 DEFAULT_NEIGHBOUR_WAIT_MS = 200.0
 DEFAULT_WAIT_PLANT_S = 120.0
 _HISTORY = 8                      # neighbour values kept per neighbour (by step)
+_NB_SLICE_S = 0.02                # waiting on a neighbour's queue: the own one seen this often
 
 
 def parse_agent_id(value, n: int | None = None) -> int:
@@ -120,7 +125,9 @@ class Agent:
         self.i, self.sc, self.run, self.session, self.opts = i, sc, opts.run, session, opts
         self.neighbours = list(g.neighbours(i))
         self.n = g.n                     # the run's agents 1..n: what the decoder accepts
-        self._decode_meas = wire.decoder("meas", opts.run, self.n)     # the hot path, prepared
+        self._decode_meas = wire.decoder("meas", opts.run, self.n)     # the hot path, prepared:
+        self._dec = {j: wire.decoder("meas", opts.run, self.n, j)      # per key, its id bound
+                     for j in [i, *self.neighbours]}
         self._id_str = {j: str(j) for j in [i, *self.neighbours]}      # used's keys
         self.core = AgentCore(i, sc, self.neighbours)
         # link impairments (dess.runtime.links): applied on this receiving side, exactly as the
@@ -140,7 +147,8 @@ class Agent:
         self.wait_plant_s = opts.wait_plant_s
         self.stop = stop
         self.warn = Warner(f"agent {i}")
-        self.q: queue.SimpleQueue = queue.SimpleQueue()      # samples; (kind, x): the rest
+        self.q: queue.SimpleQueue = queue.SimpleQueue()      # own samples; (kind, x): the rest
+        self.nq = {j: queue.SimpleQueue() for j in self.neighbours}   # each neighbour's samples
         self.hist = {j: collections.deque(maxlen=_HISTORY) for j in self.neighbours}
         self.newest = {j: -1 for j in self.neighbours}       # newest step heard per neighbour
         self.own: collections.deque = collections.deque()     # own meas waiting to be computed
@@ -160,13 +168,12 @@ class Agent:
 
     def _declare(self):
         z, s, run, q = self._zenoh, self.session, self.run, self.q
-        # own + neighbours, nothing else. The samples go straight into the loop's queue: the
-        # callback is the queue's own (C) put, so no Python runs in Zenoh's thread per sample
-        ids = [self.i, *self.neighbours]
-        self._key_j = {wire.meas_key(run, j): j for j in ids}
-        self.subs = [s.declare_subscriber(wire.meas_key(run, j),
-                                          z.handlers.Callback(q.put, indirect=False))
-                     for j in ids]
+        # own + neighbours, nothing else, each on its exact key (so a queue's samples are that
+        # generator's). The samples go straight into queues: the callback is the queue's own (C)
+        # put, so no Python runs in Zenoh's thread per sample
+        self.subs = [s.declare_subscriber(wire.meas_key(run, j), z.handlers.Callback(
+            (q if j == self.i else self.nq[j]).put, indirect=False))
+            for j in [self.i, *self.neighbours]]
         self.subs.append(s.liveliness().declare_subscriber(
             wire.alive_key(run, "plant"),
             z.handlers.Callback(lambda smp: q.put((_ALIVE, smp)), indirect=False), history=True))
@@ -177,7 +184,8 @@ class Agent:
         self.pub_sp = s.declare_publisher(wire.setpoint_key(run, self.i), **stream_qos())
 
     def wake(self):
-        self.q.put((_WAKE, None))
+        for q in (self.q, *self.nq.values()):     # whichever the loop waits on
+            q.put((_WAKE, None))
 
     def close(self):
         """Undeclare; write the link statistics (``stats_out``), also after an error."""
@@ -210,15 +218,24 @@ class Agent:
         self.rejections.add(e.reason, intake.sender_of(key, self.n), str(e))
         self.warn(what, f"rejected message on {key}: {e}")
 
-    def _take(self, item, now: float):
-        """One queued item: a measurement sample (arrived by ``now``), or (kind, x)."""
+    def _take(self, item, now: float, j: int):
+        """One queued item: a measurement sample of generator ``j`` (arrived by ``now``), or
+        (kind, x). A measurement is decoded (its id must be ``j``, the key's) and its step
+        checked (:func:`dess.runtime.intake.check_step`) here, inline: the hot path."""
         try:
             if type(item) is tuple:
                 self._handle(item)
                 return
-            j = self._key_j.get(str(item.key_expr))
-            if j is not None:
-                self._on_meas(j, item, now)
+            own = self.own
+            newest = own[-1][0]["k"] if own else self.last_k
+            try:
+                m = self._dec[j](item.payload.to_bytes())
+                intake.check_step(m, newest, self.n_steps, self.Ts_s)
+            except wire.WireError as e:
+                if not (e.reason == "ahead" and j == self.i and self._resync(m)):
+                    self._reject(e, wire.meas_key(self.run, j))
+                    return
+            self._on_meas(j, m, now)
         except Exception as e:    # noqa: BLE001 - the last line: a sample never stops the agent
             self._reject(wire.WireError(f"{type(e).__name__} handling a sample: {e}",
                                         "internal"), "")
@@ -294,17 +311,8 @@ class Agent:
             self.unoffered[j] = collections.deque(
                 sorted((m for m in self.hist[j] if m["k"] > self.last_k), key=lambda m: m["k"]))
 
-    def _on_meas(self, j, smp, t_arr):
-        newest = self.own[-1][0]["k"] if self.own else self.last_k
-        try:
-            m = self._decode_meas(smp.payload.to_bytes())
-            if m["i"] != j:
-                raise wire.WireError(f"generator id {m['i']} on generator {j}'s key", "id")
-            intake.check_step(m, newest, self.n_steps, self.Ts_s)
-        except wire.WireError as e:
-            if not (e.reason == "ahead" and j == self.i and self._resync(m)):
-                self._reject(e, wire.meas_key(self.run, j))
-                return
+    def _on_meas(self, j, m, t_arr):
+        """Generator ``j``'s measurement ``m`` (decoded and checked) taken."""
         if j == self.i:
             if m["k"] <= self.last_k or (self.own and m["k"] <= self.own[-1][0]["k"]):
                 self.stale += 1
@@ -423,11 +431,32 @@ class Agent:
                                         "rejected": self.rejected, "faults": self.core.faults,
                                         "used": {**used, self.i: own_k}})
 
-    def _get(self, timeout):
+    def _get(self, q, timeout):
         try:
-            return self.q.get(timeout=max(0.0, timeout))
+            return q.get(timeout=max(0.0, timeout))
         except queue.Empty:
             return None
+
+    def _waited_for(self) -> int:
+        """The neighbour own meas(k) waits for: the highest id of those missing."""
+        k, newest = self.own[0][0]["k"], self.newest
+        return max((j for j in self.neighbours if newest[j] < k), default=self.i)
+
+    def _take_all(self, now: float):
+        """Everything that has arrived: the own queue first (own steps, control items), then
+        each neighbour's."""
+        q, i = self.q, self.i
+        while not q.empty():
+            try:
+                self._take(q.get_nowait(), now, i)
+            except queue.Empty:
+                break
+        for j, q in self.nq.items():
+            while not q.empty():
+                try:
+                    self._take(q.get_nowait(), now, j)
+                except queue.Empty:
+                    break
 
     # ------------------------------------------------------------------ loop
     def run_loop(self) -> str:
@@ -451,18 +480,17 @@ class Agent:
             while self._ready():
                 self._compute()
             if self.own:                        # own meas(k) waits for a neighbour's
+                j = self._waited_for()
                 timeout = self.neighbour_wait_s - (time.perf_counter() - self.own[0][1])
+                if j != self.i:                 # and looks at its own queue now and then
+                    timeout = min(timeout, _NB_SLICE_S)
             else:
-                timeout = 0.5
-            item = self._get(timeout)
+                j, timeout = self.i, 0.5
+            item = self._get(self.q if j == self.i else self.nq[j], timeout)
+            now = time.perf_counter()
             if item is not None:                # it and everything already delivered
-                q, now = self.q, time.perf_counter()
-                self._take(item, now)
-                while not q.empty():
-                    try:
-                        self._take(q.get_nowait(), now)
-                    except queue.Empty:
-                        break
+                self._take(item, now, j)
+            self._take_all(now)
 
     def link_stats(self, why: str) -> dict:
         """What the agent's links did (for ``dess run``'s summary)."""
