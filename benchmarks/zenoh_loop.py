@@ -10,7 +10,9 @@ machine's message rate that dess keeps (the machines are shared and noisy: compa
 
 Each process also reports the CPU its loop took (process time, Zenoh's threads included, from
 its first message to its last), so the CPU one step costs - per role and in all - can be set
-beside dess's and beside the machine's budget (``os.cpu_count()`` cores / steps per second).
+beside dess's and beside the machine's budget (``os.cpu_count()`` cores / steps per second),
+and how that splits between its main thread and Zenoh's, with the context switches of each
+(:func:`thread_times`; ``benchmarks/profile_runtime.py --no-profile`` gives dess's the same way).
 
     python benchmarks/zenoh_loop.py [--steps 3000] [--no-recorder]
 """
@@ -25,6 +27,39 @@ import sys
 import time
 
 REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+SPLIT = ("main_s", "zenoh_s", "main_vol", "main_invol", "zenoh_vol", "zenoh_invol")
+
+
+def thread_times() -> dict:
+    """This process's threads now: {tid: (name, CPU s, voluntary, involuntary context
+    switches)} from /proc/self/task (10-ms CPU ticks)."""
+    tck = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                raw = f.read()
+            with open(f"/proc/self/task/{tid}/status") as f:
+                st = dict(line.split(":", 1) for line in f.read().splitlines() if ":" in line)
+            v = raw.rsplit(")", 1)[1].split()
+            out[tid] = (raw[raw.index("(") + 1:raw.rindex(")")], (int(v[11]) + int(v[12])) / tck,
+                        int(st["voluntary_ctxt_switches"]), int(st["nonvoluntary_ctxt_switches"]))
+        except (OSError, ValueError, KeyError):
+            pass
+    return out
+
+
+def split(t0: dict, t1: dict) -> dict:
+    """What the main thread and Zenoh's threads took between two :func:`thread_times`:
+    CPU s and context switches (the main thread's id is the process's)."""
+    me, out = str(os.getpid()), dict.fromkeys(SPLIT, 0)
+    for tid, (name, cpu, vol, inv) in t1.items():
+        _n, c0, v0, i0 = t0.get(tid, (name, 0.0, 0, 0))
+        who = "main" if tid == me else "zenoh"
+        out[f"{who}_s"] += cpu - c0
+        out[f"{who}_vol"] += vol - v0
+        out[f"{who}_invol"] += inv - i0
+    return out
 
 
 def _session(mode, connect=(), listen=()):
@@ -51,12 +86,13 @@ def agent(i: int, neighbours: list[int], ep: str) -> None:
     while True:
         m = msgpack.unpackb(q.get().payload.to_bytes())
         if cpu0 is None:
-            cpu0 = time.process_time()
+            cpu0, th0 = time.process_time(), thread_times()
         seen.clear()
         if m["k"] < 0:
             break
         pub.put(msgpack.packb({"k": m["k"], "i": i, "P_s": 0.0}))
-    print(json.dumps({"role": "agent", "cpu_s": time.process_time() - cpu0}), flush=True)
+    print(json.dumps({"role": "agent", "cpu_s": time.process_time() - cpu0,
+                      "threads": split(th0, thread_times())}), flush=True)
     del subs, token
     s.close()
 
@@ -69,8 +105,9 @@ def recorder(ep: str) -> None:
     cpu0 = None
     while str(sub.recv().key_expr) != "zl/stop":
         if cpu0 is None:
-            cpu0 = time.process_time()
-    print(json.dumps({"role": "recorder", "cpu_s": time.process_time() - cpu0}), flush=True)
+            cpu0, th0 = time.process_time(), thread_times()
+    print(json.dumps({"role": "recorder", "cpu_s": time.process_time() - cpu0,
+                      "threads": split(th0, thread_times())}), flush=True)
     del token
     s.close()
 
@@ -94,7 +131,7 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
         present.add(alive.get(timeout=max(0.01, t_end - time.monotonic())))
     time.sleep(0.3)
     rtt = []
-    t0, cpu0 = time.perf_counter(), time.process_time()
+    t0, cpu0, th0 = time.perf_counter(), time.process_time(), thread_times()
     for k in range(steps):
         ts = time.perf_counter()
         for i in range(1, 11):
@@ -106,6 +143,7 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
                 got += 1
         rtt.append(time.perf_counter() - ts)
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    threads = split(th0, thread_times())
     for i in range(1, 11):
         pubs[i].put(msgpack.packb({"k": -1}))
     stop.put(b"")
@@ -113,7 +151,7 @@ def plant(steps: int, ep: str, with_recorder: bool) -> dict:
     del sub, live
     s.close()
     rtt.sort()
-    return {"steps": steps, "steps_per_s": steps / wall, "cpu_s": cpu,
+    return {"steps": steps, "steps_per_s": steps / wall, "cpu_s": cpu, "threads": threads,
             "rtt_p50_ms": rtt[len(rtt) // 2] * 1e3, "rtt_p99_ms": rtt[int(len(rtt) * 0.99)] * 1e3}
 
 
@@ -147,6 +185,7 @@ def run(steps: int = 3000, with_recorder: bool = True, topology: str = "paper") 
         kids.append(subprocess.Popen([py, me, "--role", "recorder", "--ep", ep],
                                      stdout=subprocess.PIPE, text=True))
     cpu = {"agents": 0.0, "recorder": 0.0}
+    threads = {role: dict.fromkeys(SPLIT, 0) for role in ("plant", "agents", "recorder")}
     try:
         out, _ = pl.communicate(timeout=600)
     finally:
@@ -155,14 +194,20 @@ def run(steps: int = 3000, with_recorder: bool = True, topology: str = "paper") 
                 kid_out, _ = c.communicate(timeout=5)
                 for line in kid_out.splitlines():
                     r = json.loads(line)
-                    cpu["agents" if r["role"] == "agent" else "recorder"] += r["cpu_s"]
+                    role = "agents" if r["role"] == "agent" else "recorder"
+                    cpu[role] += r["cpu_s"]
+                    for k, v in r["threads"].items():
+                        threads[role][k] += v
             except subprocess.TimeoutExpired:
                 c.kill()
     if pl.returncode != 0:
         raise RuntimeError(f"bare Zenoh loop failed (exit {pl.returncode})")
     res = json.loads(out)
     cpu["plant"] = res.pop("cpu_s")
+    threads["plant"] = res.pop("threads")
     res["cpu_ms_per_step"] = {k: v / res["steps"] * 1e3 for k, v in cpu.items()}
+    res["threads_per_step"] = {role: {k: v / res["steps"] * (1e6 if k.endswith("_s") else 1)
+                                      for k, v in t.items()} for role, t in threads.items()}
     return res
 
 
@@ -189,6 +234,10 @@ def main(argv=None):
         c = r["cpu_ms_per_step"]
         print(f"  CPU per step: plant (hub) {c['plant']:.2f} ms, 10 agents {c['agents']:.2f} ms, "
               f"recorder {c['recorder']:.2f} ms, in all {sum(c.values()):.2f} ms")
+        for role, t in r["threads_per_step"].items():
+            print(f"  {role}: main thread {t['main_s']:.0f} us/step ({t['main_vol']:.2f} voluntary, "
+                  f"{t['main_invol']:.2f} involuntary switches), Zenoh's threads "
+                  f"{t['zenoh_s']:.0f} us/step ({t['zenoh_vol']:.2f}, {t['zenoh_invol']:.2f})")
 
 
 if __name__ == "__main__":

@@ -110,6 +110,7 @@ def summary(srv) -> dict:
         # lockstep: the steps that waited for a new recorder (k, t, wall_s, resumed)
         "recorder_pauses": srv.recorder.pauses,
         "recorder_ack_waits": srv.recorder.ack_waits,
+        "scheduling": _scheduling(),    # this process's: "batch" in a dess run's lockstep
     })
     if o.realtime:
         s["realtime"] = {"period_ms": round(srv.period_s * 1e3, 4),

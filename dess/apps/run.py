@@ -61,6 +61,7 @@ class LaunchOptions:
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
     count_acl_drops: bool = True        # the plant (hub) counts ACL drops, refused sessions
     rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
+    batch: bool = True                  # lockstep: the children under SCHED_BATCH (realtime.batch)
     live_port: int | None = None        # --live: a Foxglove view of the run (dess view) on this port
     live_host: str = "127.0.0.1"
     live_allow_remote: bool = False
@@ -415,9 +416,12 @@ def _launch(o: LaunchOptions) -> int:
     hub = status_sub = recw = None
     finished = False
     try:
-        plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
-                                     stop=stop, access=_access_writer(o, g, run, out),
-                                     proto="tls" if o.tls else "tcp")
+        from dess.runtime.realtime import batch
+        in_batch = o.batch and not o.realtime and o.rt_priority is None
+        with batch(in_batch):
+            plant, ep = _start_plant_hub(sup, _plant_args(o, scen_path, run, out), o.port,
+                                         stop=stop, access=_access_writer(o, g, run, out),
+                                         proto="tls" if o.tls else "tcp")
         meta = {"dess.scenario": sc.to_dict(), "dess.run": run_record(popts, ep, g.ids)}
         from agents.plugins import plugin_info
         if plugin_info(sc) is not None:         # spec, parameters, source hash of a plug-in
@@ -431,7 +435,8 @@ def _launch(o: LaunchOptions) -> int:
                                             zenoh.handlers.FifoChannel(4096))
         if o.live_port is not None:
             _start_view(sup, o, run, ep, out, progress)
-        rec = _start_clients(sup, o, g, run, ep, out, scen_path)
+        with batch(in_batch):
+            rec = _start_clients(sup, o, g, run, ep, out, scen_path)
         recw = RecorderWatch(sup, rec, run, out, _hub_args(o, ep, out, "recorder"))
         ids = _own_agents(o, g)
         sec = ("INSECURE: no authentication" if o.insecure

@@ -103,7 +103,7 @@ def _run_handler(args) -> int:
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
         insecure=args.insecure, tls=args.tls, count_acl_drops=not args.no_acl_count,
-        rt_priority=args.rt_priority, **_live_options(args)))
+        rt_priority=args.rt_priority, batch=not args.no_batch, **_live_options(args)))
 
 
 def _live_options(args) -> dict:
@@ -240,6 +240,10 @@ def register(subparsers) -> None:
                    help="do not start agent N (1..N of the case): an agent you start yourself (any language, "
                         "docs/protocol.md) connects to the hub (give --port) and takes its "
                         "place; the plant waits --wait-agents s for it (repeatable)")
+    p.add_argument("--no-batch", action="store_true",
+                   help="lockstep: the plant, agents and recorder under normal scheduling "
+                        "(default: SCHED_BATCH, whose wake-ups do not preempt the running "
+                        "process: less CPU per step; real time never uses it)")
     p.add_argument("--insecure", action="store_true",
                    help="no authentication and no access control (by default every process "
                         "gets fresh credentials in logs/<run>/access/ and the hub admits only "

@@ -73,6 +73,7 @@ def test_lockstep_equals_in_process(lockstep_run):
         assert key in s, key
     assert s["steps"] == 90 and s["complete"] and s["deadline_misses"] == 0
     assert s["rejected_messages"] == 0
+    assert s["scheduling"]["policy"] == "batch"          # lockstep's children (issue 27)
     assert sorted(map(int, s["agents"])) == list(range(1, 11))
     assert len(set(s["agents"].values())) == 10
     out = cwd / "logs" / "ls1"
@@ -171,10 +172,11 @@ def test_lockstep_with_link_impairments_equals_in_process(tmp_path):
     applied on the receiving side by the same code (dess.runtime.links) as the in-process bus."""
     (tmp_path / "links.toml").write_text(LINKS)
     r = dess("run", "--tf", "2", "--links", "links.toml", "--run", "imp1", "--json",
-             "--no-fig", "--quiet", cwd=tmp_path, timeout=90)
+             "--no-fig", "--quiet", "--no-batch", cwd=tmp_path, timeout=90)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["deadline_misses"] == 0 and s["complete"]
+    assert s["scheduling"]["policy"] == "other"          # --no-batch: equal all the same
     assert s["setpoint_links"]["3->0"]["dropped"] > 0
     out = tmp_path / "logs" / "imp1"
     sc = Scenario.from_dict(json.loads((out / "scenario.json").read_text()))
