@@ -203,6 +203,8 @@ def main(argv=None):
                     help="run only the bare loop, the lockstep run and the recorder figures")
     ap.add_argument("--bare-steps", type=int, default=3000,
                     help="steps of the bare Zenoh loop (default 3000)")
+    ap.add_argument("--no-batch", action="store_true",
+                    help="the lockstep run with dess run --no-batch (SCHED_OTHER)")
     a = ap.parse_args(argv)
     if a.only_security:
         with tempfile.TemporaryDirectory() as d:
@@ -229,7 +231,8 @@ def main(argv=None):
         # 1. lockstep throughput (no figure: the loop only)
         best = None
         for _ in range(a.repeat):
-            s, wall, rec = dess_run(cwd, "--tf", a.lockstep_tf, "--no-fig")
+            s, wall, rec = dess_run(cwd, "--tf", a.lockstep_tf, "--no-fig",
+                                    *(["--no-batch"] if a.no_batch else []))
             if best is None or s["steps_per_s"] > best[0]["steps_per_s"]:
                 best = (s, wall, rec)
         s, wall, rec = best
