@@ -123,6 +123,8 @@ def main(argv=None):
     ap.add_argument("--no-profile", action="store_true",
                     help="no cProfile: the thread CPU and context switches per step only")
     ap.add_argument("--no-batch", action="store_true", help="dess run --no-batch")
+    ap.add_argument("--dess-arg", action="append", default=[], metavar="ARG",
+                    help="one more argument for dess run (repeatable), e.g. --dess-arg=--no-acl-count")
     a = ap.parse_args(argv)
     work = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="dess-prof-"))
     prof = work / "prof"
@@ -133,7 +135,7 @@ def main(argv=None):
     env = dict(os.environ, DESS_CPROFILE_DIR=str(prof), DESS_CPROFILE_OFF=str(int(a.no_profile)),
                PYTHONPATH=os.pathsep.join([str(site), str(REPO), os.environ.get("PYTHONPATH", "")]))
     p = subprocess.run([sys.executable, "-m", "dess.cli", "run", "--json", "--quiet", "--no-fig",
-                        "--tf", str(a.tf), *(["--no-batch"] if a.no_batch else [])],
+                        "--tf", str(a.tf), *(["--no-batch"] if a.no_batch else []), *a.dess_arg],
                        cwd=work, env=env, capture_output=True, text=True)
     if p.returncode != 0:
         sys.exit(f"dess run failed ({p.returncode}): {p.stderr[-2000:]}")
