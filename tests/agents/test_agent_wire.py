@@ -49,3 +49,64 @@ def test_meas_decoder_is_the_run_s():
                                      "P_e": 1.0, "P_m": 1.0})):
         with pytest.raises(wire.WireError):
             a._decode_meas(bad)
+
+
+class _Recording:
+    """A Zenoh session that keeps each subscriber's handler by key and each put."""
+
+    def __init__(self):
+        self.handlers, self.puts = {}, []
+
+    def declare_subscriber(self, key, handler, **_k):
+        self.handlers[str(key)] = handler
+        return _Session()
+
+    def declare_publisher(self, key, **_k):
+        rec = self
+
+        class _Pub:
+            def put(self, payload):
+                rec.puts.append((str(key), payload))
+        return _Pub()
+
+    def __getattr__(self, name):
+        return lambda *a, **k: _Session()
+
+
+class _Sample:
+    def __init__(self, key, payload):
+        self.key_expr, self.payload = key, type("Z", (), {"to_bytes": lambda s: payload})()
+
+
+def test_a_neighbours_sample_does_not_wake_the_loop_its_own_does(monkeypatch):
+    """Issue 27: each neighbour's measurements go into a queue of their own (the loop waits on
+    it only while its own meas(k) waits for that neighbour); the own ones into the loop's."""
+    import zenoh
+
+    from agents.agent import Agent, AgentOptions
+    from dess.config.scenario import Scenario
+    monkeypatch.setattr(zenoh.handlers, "Callback", lambda f, indirect=True: f)
+    s = _Recording()
+    a = Agent(9, Scenario(), AgentOptions(run="r27"), session=s)
+
+    def meas(j, k=0):
+        key = wire.meas_key("r27", j)
+        return key, _Sample(key, wire.encode("meas", {"run": "r27", "k": k, "t": k / 30, "i": j,
+                                                     "d_omega": 0.01 * j, "P_e": 1.0,
+                                                     "P_m": 1.0}))
+    nb = a.neighbours
+    for j in nb:                                      # the neighbours' meas(0) first
+        key, smp = meas(j)
+        s.handlers[key](smp)
+    assert a.q.empty() and all(a.nq[j].qsize() == 1 for j in nb)
+    key, smp = meas(9)
+    s.handlers[key](smp)
+    assert a.q.qsize() == 1
+    a._take_all(0.0)                                  # own first, then each neighbour's
+    assert a.q.empty() and all(a.nq[j].empty() for j in nb) and a._ready()
+    a._compute()
+    (key, payload), = s.puts
+    sp = wire.decode("setpoint", payload, run="r27", n=10)
+    assert key == wire.setpoint_key("r27", 9) and sp["k"] == 0
+    assert sp["used"] == {str(j): 0 for j in [*nb, 9]}    # every neighbour's meas(0) went in
+    assert a.rejected == 0
