@@ -4,7 +4,8 @@
 one parity run checkout A's code, the others checkout B's, all under the same load at the same
 moment, and the next run swaps the parities, so each agent id (its neighbours, its place in the
 plant's burst) runs both codes. Each agent's CPU is its exit report's (process time of its loop,
-Zenoh's threads included). The host's noise moves both halves of a run together, so the ratio
+Zenoh's threads included). The agents run under SCHED_BATCH as ``dess run``'s own do in lockstep
+(``--no-batch``: both the run and the agents under normal scheduling). The host's noise moves both halves of a run together, so the ratio
 B / A of a pair of runs is the comparison (the benchmark's ratio to the bare loop moves with the
 host by more than one change moves it).
 
@@ -26,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 N = 10
 
 
-def one(a: Path, b: Path, tf: float, a_parity: int) -> dict:
+def one(a: Path, b: Path, tf: float, a_parity: int, in_batch: bool = True) -> dict:
     """One run; agents with ``i % 2 == a_parity`` from checkout ``a``, the others from ``b``:
     {"load", "steps", "a_ms", "b_ms"} (CPU per step summed over each half's five agents)."""
     d = Path(tempfile.mkdtemp(prefix="dess-agents-ab-"))
@@ -34,18 +35,22 @@ def one(a: Path, b: Path, tf: float, a_parity: int) -> dict:
     env = lambda tree: dict(os.environ, PYTHONPATH=str(tree))    # noqa: E731
     ext = [x for i in range(1, N + 1) for x in ("--external-agent", str(i))]
     p = subprocess.Popen([sys.executable, "-m", "dess.cli", "run", "--run", run, "--json",
-                          "--no-fig", "--quiet", "--tf", str(tf), *ext], cwd=d, env=env(REPO),
+                          "--no-fig", "--quiet", "--tf", str(tf), *ext,
+                          *([] if in_batch else ["--no-batch"])], cwd=d, env=env(REPO),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     access = d / "logs" / run / "access"
     t_end = time.monotonic() + 60
     while not (access / f"agent-{N}.json5").exists() and p.poll() is None \
             and time.monotonic() < t_end:
         time.sleep(0.05)
-    agents = {i: subprocess.Popen(
-        [sys.executable, "-m", "dess.cli", "agent", "--id", str(i), "--run", run,
-         "--access", str(access / f"agent-{i}.json5")], cwd=d,
-        env=env(a if i % 2 == a_parity else b), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True) for i in range(1, N + 1)}
+    sys.path.insert(0, str(REPO))
+    from dess.runtime.realtime import batch
+    with batch(in_batch):
+        agents = {i: subprocess.Popen(
+            [sys.executable, "-m", "dess.cli", "agent", "--id", str(i), "--run", run,
+             "--access", str(access / f"agent-{i}.json5")], cwd=d,
+            env=env(a if i % 2 == a_parity else b), stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True) for i in range(1, N + 1)}
     out, err = p.communicate(timeout=600)
     if p.returncode != 0:
         sys.exit(f"dess run failed ({p.returncode}): {err.strip()[-400:]}")
@@ -67,10 +72,11 @@ def main(argv=None) -> None:
     ap.add_argument("--b", type=Path, required=True, help="checkout B")
     ap.add_argument("--tf", type=float, default=20.0, help="simulated seconds (default 20)")
     ap.add_argument("--pairs", type=int, default=1, help="pairs of runs, the parities swapped")
+    ap.add_argument("--no-batch", action="store_true", help="normal scheduling (see above)")
     o = ap.parse_args(argv)
     tot = {"a_ms": 0.0, "b_ms": 0.0}
     for n in range(2 * o.pairs):
-        r = one(o.a, o.b, o.tf, n % 2)
+        r = one(o.a, o.b, o.tf, n % 2, not o.no_batch)
         tot["a_ms"] += r["a_ms"]
         tot["b_ms"] += r["b_ms"]
         print(f"load {r['load']:.1f}, {r['steps']} steps: five agents' CPU per step, A "
