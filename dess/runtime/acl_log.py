@@ -41,7 +41,8 @@ Zenoh's writes never wake it) and drops a batch of allowed decisions whole, keep
 allowed lines just before another line (the decision before a size or rate drop), so the readers
 here only see denials, drops and refusals. Measured with ``benchmarks/bench_rejects.py --acl``
 (docs/performance.md): what is left is Zenoh's formatting and writing of those lines, about
-+0.3-0.6 ms of the hub's CPU per lockstep step - more than the 5 % asked for on a quiet host;
++0.5 ms of the hub's CPU per lockstep step and 17-23 % of lockstep steps/s in a quiet window - more
+than the 5 % asked for;
 zenoh 1.10.2 has no counter for its ACL and logs the allowed decisions at the level of the
 denials. On by default in every hub with access control (``--no-acl-count`` turns it off).
 """
