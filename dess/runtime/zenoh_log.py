@@ -9,8 +9,9 @@ themselves to, before the hub's session opens: fd 1 goes into a pipe (Python's o
 ``sys.stdout`` keeps the real one) and one thread reads it in batches: it sleeps
 :data:`BATCH_S` between reads, so Zenoh's writes (one per routed message when the ACL's trace is
 on) never wake it - a reader blocked on the pipe is woken by every write, a context switch per
-routed message (measured: that, not the formatting, was most of the counting's cost, with a
-``grep`` child as the reader). A batch made only of the ACL's allowed decisions (nearly always)
+routed message (the ``grep`` child of earlier versions was; measured, the batches save about
+0.1 ms of the hub's CPU per lockstep step, the rest of the counting's cost being Zenoh's own
+formatting and writing of the lines: docs/performance.md). A batch made only of the ACL's allowed decisions (nearly always)
 is dropped whole (two byte counts); otherwise each line goes to every reader's ``feed`` (True:
 the line was its target's), the allowed decisions only as the few just before another line
 (the decision before a size or rate drop). A line no reader takes (a user's own ``RUST_LOG``)
@@ -44,8 +45,6 @@ class ZenohLog:
         self._out: int | None = None            # the real stdout
         self._thread: threading.Thread | None = None
         self._targets: list[str] = []
-        self.n_lines = 0                         # every line Zenoh wrote (allowed decisions too)
-        self.n_bytes = 0
 
     def add(self, reader, targets: str, init_log: bool = True) -> None:
         """``reader.feed(line: bytes) -> bool`` gets every line from now on; ``targets``
@@ -112,8 +111,6 @@ class ZenohLog:
         CONTEXT lines before another line); returns the unfinished last line."""
         end = data.rfind(b"\n") + 1
         lines, rest = data[:end], data[end:]
-        self.n_lines += lines.count(b"\n")
-        self.n_bytes += end
         if lines.count(ALLOWED) == lines.count(b"\n"):     # only allowed decisions: the usual batch
             before.extend(lines.rsplit(b"\n", CONTEXT + 1)[-CONTEXT - 1:-1])
             return rest
