@@ -104,7 +104,10 @@ def variant_dyr(folder, variant: str = "full") -> Path:
     return p
 
 
-def build(clear: float | None, h: float, stop_at_180: bool = False, tmp: str | None = None, variant: str = "full"):
+def build(clear: float | None, h: float, stop_at_180: bool = False, tmp: str | None = None, variant: str = "full",
+          esst3a_psse: bool = False):
+    """ANDES's system for ``variant``; ``esst3a_psse``: ESST3A's K_I, X_L times S_b/MBASE (andes_fd_eig.esst3a_psse:
+    ANDES 2.0 feeds them the system-base current, PSS/E the machine base), so its ESST3A is PSS/E's (and dess's)."""
     AC._quiet_andes()
     AC._CURRENT["name"] = "wecc"
     AN._restore_angles_too()
@@ -114,6 +117,9 @@ def build(clear: float | None, h: float, stop_at_180: bool = False, tmp: str | N
         tc = T_FAULT + clear
         ss.add("Fault", dict(idx="F1", bus=FAULT_BUS, tf=T_FAULT, tc=tc, xf=AC.FAULT_XF, rf=0.0))
         ss.add("Toggle", dict(idx="T1", model="Line", dev=AC._line_idx(ss, *TRIP), t=tc))
+    if esst3a_psse:
+        import andes_fd_eig
+        andes_fd_eig.esst3a_psse(ss)
     ss.setup()
     return ss
 
@@ -145,9 +151,10 @@ def _check_fault_cleared(ss, t, y, clear: float) -> float:
     return float(v)
 
 
-def run(clear: float, h: float = H_STEP, tf: float = TF, stop_at_180: bool = False, variant: str = "full") -> dict:
+def run(clear: float, h: float = H_STEP, tf: float = TF, stop_at_180: bool = False, variant: str = "full",
+        esst3a_psse: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        ss = build(clear, h, stop_at_180, tmp, variant)
+        ss = build(clear, h, stop_at_180, tmp, variant, esst3a_psse)
     t_raw, x, y, wall = AC.run_tds(ss, tf)
     v_after = _check_fault_cleared(ss, t_raw, y, clear)
     cols, gen_ids = _delta_addresses(ss)
@@ -199,7 +206,8 @@ def _header(clear: float) -> list[str]:
     ]
 
 
-def write(res: dict, bracket, clear: float, cmd: str, cct_tol: float, variant: str = "full") -> Path:
+def write(res: dict, bracket, clear: float, cmd: str, cct_tol: float, variant: str = "full",
+          esst3a_psse: bool = False) -> Path:
     cols = {"t_s": res["t"]}
     for j, (b, m) in enumerate(res["gen_ids"]):
         cols[f"delta_{b}_{m}_rad"] = res["delta"][:, j]
@@ -211,9 +219,14 @@ def write(res: dict, bracket, clear: float, cmd: str, cct_tol: float, variant: s
          f"stable {bracket[0]:.4f} s, unstable {bracket[1]:.4f} s" if bracket else "# CCT: not searched (--no-cct)"),
         f"# Generated {_dt.date.today().isoformat()} by: {cmd}",
     ]
-    path = OUT_DIR / ("andes_wecc_full.csv" if variant == "full" else f"andes_wecc_full_{variant}.csv")
+    name = "andes_wecc_full" + ("" if variant == "full" else f"_{variant}") + ("_psse" if esst3a_psse else "")
+    path = OUT_DIR / f"{name}.csv"
     if variant != "full":
         hdr.insert(1, f"# Variant {variant}: records removed: {'+'.join(VARIANTS[variant])}")
+    if esst3a_psse:
+        hdr.insert(1, "# ESST3A's K_I, X_L times S_b/MBASE on the ANDES side (andes_fd_eig.esst3a_psse): ANDES 2.0 feeds "
+                      "them the system-base machine current, PSS/E (and dess) the machine base; with this its ESST3A "
+                      "is PSS/E's. dess reads the file as it is.")
     with open(path, "w", newline="") as fh:
         fh.write("\n".join(hdr) + "\n")
         pd.DataFrame(cols).to_csv(fh, index=False, float_format="%.10g", lineterminator="\n")
@@ -284,6 +297,8 @@ def main(argv=None) -> int:
                          "trajectory's header (the points may be run as separate processes and merged by hand)")
     ap.add_argument("--eig", action="store_true", help="only the eigenvalues (tests/data/andes_wecc_full_eig.csv)")
     ap.add_argument("--variant", action="append", choices=list(VARIANTS), help="--eig: (repeatable; default all); a trajectory: the first one (default full)")
+    ap.add_argument("--esst3a-psse", action="store_true",
+                    help="a trajectory with ESST3A on the PSS/E base on the ANDES side (tests/data/andes_wecc_full_psse.csv)")
     a = ap.parse_args(argv)
     cmd = ("python validation/andes_wecc.py " + " ".join(sys.argv[1:] if argv is None else argv)).strip()
     if a.eig:
@@ -298,7 +313,7 @@ def main(argv=None) -> int:
         print(f"wecc: {res} -> {write_bracket(res, cmd)}")
         return 0
     variant = (a.variant or ["full"])[0]
-    res = run(a.clear, variant=variant)
+    res = run(a.clear, variant=variant, esst3a_psse=a.esst3a_psse)
     if res["delta"] is None:
         raise RuntimeError(f"ANDES stopped at {res['reached_s']:.3f} s")
     print(f"wecc: ANDES TDS {res['wall_s']:.1f} s wall, max spread {res['max_spread_deg']:.1f} deg, bus "
@@ -307,7 +322,7 @@ def main(argv=None) -> int:
     if not a.no_cct:
         g = a.guess if a.guess is not None else 0.2
         bracket = cct_bracket(g - 0.002, g + 0.002, a.cct_tol)
-    print(f"wecc: CCT bracket {bracket} -> {write(res, bracket, a.clear, cmd, a.cct_tol, variant)}")
+    print(f"wecc: CCT bracket {bracket} -> {write(res, bracket, a.clear, cmd, a.cct_tol, variant, a.esst3a_psse)}")
     return 0
 
 

@@ -109,6 +109,17 @@ def test_wecc_every_record_under_strict_rotor_angles_match_andes_over_5_s(tmp_pa
     assert np.abs(d).max() < 0.1
 
 
+def test_wecc_every_record_matches_andes_with_its_esst3a_on_the_psse_base(tmp_path):
+    """The same run against ANDES with ESST3A's K_I, X_L times S_b/MBASE (validation/andes_wecc.py --esst3a-psse:
+    ANDES 2.0 feeds them the system-base current), where its ESST3A is PSS/E's as dess's is: within 0.02 deg over 5 s
+    (measured 0.012; 0.037 against the file as ANDES reads it, that base being the rest of the difference)."""
+    p, r = _run(_wecc(tmp_path))
+    d = _difference_deg(pd.read_csv(DATA / "andes_wecc_full_psse.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d).max() < 0.02
+    d0 = _difference_deg(pd.read_csv(DATA / "andes_wecc_full.csv", comment="#"), r, p.case.gen_ids)
+    assert np.abs(d0).max() > 0.03
+
+
 def _least_damped(mu, n=10):
     osc = mu[mu.imag > 0.1]
     return osc[np.argsort(-osc.real / np.abs(osc))][:n]
