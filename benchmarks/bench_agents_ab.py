@@ -58,7 +58,7 @@ def one(a: Path, b: Path, tf: float, a_parity: int, in_batch: bool = True) -> di
     cpu = {"a": 0.0, "b": 0.0}
     for i, ag in agents.items():
         _o, e = ag.communicate(timeout=60)
-        m = re.search(r"(\d+) steps, .*cpu ([0-9.]+) s", e)
+        m = re.search(r"(\d+) (?:lockstep |real-time )?steps, .*cpu ([0-9.]+) s", e)
         if ag.returncode != 0 or m is None or int(m[1]) != steps:
             sys.exit(f"agent {i} failed ({ag.returncode}): {e.strip()[-400:]}")
         cpu["a" if i % 2 == a_parity else "b"] += float(m[2])
