@@ -33,9 +33,17 @@ the sequence of calls the agent made:
 * a step without a setpoint may also have been computed by the agent though its setpoint never
   reached the log (the hub's rate limit drops the second of two setpoints of one agent that
   arrive back to back, after a stall): when the next recorded setpoint is not reproduced with
-  those steps skipped, they are replayed with the agent's recorded own meas and each
-  neighbour's value from one of its last recorded steps (:func:`_computed_unlogged`), and a
-  combination that reproduces the next setpoint bit for bit is kept (``computed_unlogged``);
+  those steps skipped - or reproduced only as a clipped output, which a different controller
+  state can give as well - some of them (at most UNLOGGED_RUN) are replayed as computed with the
+  agent's recorded own meas and each neighbour's value from one of its last recorded steps
+  (:func:`_unlogged`), and every combination that reproduces the next setpoint bit for bit is
+  kept (``computed_unlogged``);
+* while the recorded setpoints are clipped (saturated) they cannot tell such controller states
+  apart (measured: a step's setpoint dropped just before agent 10 saturated, its integral a step
+  ahead of the "skipped" replay, the same clipped output for three steps): up to MAX_STATES
+  states that reproduced every setpoint so far are stepped side by side, the first one reported,
+  and the first unclipped setpoint keeps those that reproduce it; a step is a mismatch only if
+  none does;
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
   controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
   step and every later step of that agent are *unchecked* (counted, with the reason);
@@ -172,48 +180,82 @@ def _used_map(rm: RunMessages, i: int, k: int, sps: list, kinds: list):
 
 
 # the search for steps an agent computed whose setpoints are not in the log: at most this many
-# such steps in a row, each neighbour's value from one of its last UNLOGGED_AGE steps (what a
-# real-time agent had heard), and at most UNLOGGED_TRIES combinations in all
+# such steps between two recorded ones, each neighbour's value from one of its last
+# UNLOGGED_AGE steps (what a real-time agent had heard), at most UNLOGGED_TRIES combinations
+# per search; at most MAX_STATES controller states kept while clipped setpoints cannot tell them
+# apart
 UNLOGGED_RUN = 2
 UNLOGGED_AGE = 3
 UNLOGGED_TRIES = 512
+MAX_STATES = 8
 
 
-def _computed_unlogged(core, i: int, steps: list, k: int, own, vals, u, rm, heard, matches):
-    """The hypothesis that agent ``i`` computed ``steps`` (its controller stepped) though their
-    setpoints are not in the log: replay them on copies of ``core`` with their own recorded
-    meas and each neighbour's value from one of its last UNLOGGED_AGE recorded steps, the newest
-    first; the first for which ``matches(P_s, sat)`` of step ``k`` holds (its recorded setpoint
-    reproduced, bit for bit) is returned as (core, P_s, sat) after step ``k``; None if none does."""
+def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard):
+    """The hypotheses that agent ``i`` computed some of the steps ``skipped`` (its controller
+    stepped) though their setpoints are not in the log: for each subset of at most UNLOGGED_RUN
+    of them (the most steps first) and each choice of every neighbour's value among its last
+    UNLOGGED_AGE recorded steps (the newest first), a copy of ``core`` replayed through them with
+    their own recorded meas, then through step ``k``. Yields (core, P_s, sat, steps computed);
+    at most UNLOGGED_TRIES replays in all."""
     import itertools
-    if len(steps) > UNLOGGED_RUN:
-        return None
-    owns = [rm.meas.get((i, m)) for m in steps]
-    if any(o is None for o in owns):
-        return None
-    owns = [heard(i, o) for o in owns]
     nbrs = sorted(int(x) for x in (u["used"] if u is not None else {}) if int(x) != i)
-    choices = []
-    for m in steps:
-        for j in nbrs:
-            c = [heard(j, rm.meas[(j, s)]) for s in range(m, max(-1, m - UNLOGGED_AGE), -1)
-                 if (j, s) in rm.meas]
-            choices.append(c or [None])
-    n = 1
-    for c in choices:
-        n *= len(c)
-    if n > UNLOGGED_TRIES:
-        return None
-    for combo in itertools.product(*choices):
-        trial = copy.deepcopy(core)
-        it = iter(combo)
-        for m, o in zip(steps, owns):
-            v = {j: x for j in nbrs if (x := next(it)) is not None}
-            trial.compute(o, v, m)
-        P_s, sat = trial.compute(own, vals, k)
-        if matches(P_s, sat):
-            return trial, P_s, sat
-    return None
+    left = UNLOGGED_TRIES
+    for r in range(min(len(skipped), UNLOGGED_RUN), 0, -1):
+        for steps in itertools.combinations(reversed(skipped), r):
+            steps = sorted(steps)
+            owns = [rm.meas.get((i, m)) for m in steps]
+            if any(o is None for o in owns):
+                continue
+            owns = [heard(i, o) for o in owns]
+            choices = []
+            for m in steps:
+                for j in nbrs:
+                    c = [heard(j, rm.meas[(j, s)]) for s in range(m, max(-1, m - UNLOGGED_AGE), -1)
+                         if (j, s) in rm.meas]
+                    choices.append(c or [None])
+            n = 1
+            for c in choices:
+                n *= len(c)
+            if n > left:
+                continue
+            left -= n
+            for combo in itertools.product(*choices):
+                trial = copy.deepcopy(core)
+                it = iter(combo)
+                for m, o in zip(steps, owns):
+                    v = {j: x for j in nbrs if (x := next(it)) is not None}
+                    trial.compute(o, v, m)
+                P_s, sat = trial.compute(own, vals, k)
+                yield trial, P_s, sat, len(steps)
+
+
+def _step_states(states: list, i: int, k: int, own, vals, ref, skipped: list, u, rm, heard, same):
+    """Every candidate controller state of agent ``i`` - ``states``: [(core, steps computed
+    unlogged so far)], the reported one first - stepped at ``k``: as it is (the ``skipped``
+    steps not computed) and, when that does not reproduce the recorded setpoint ``ref`` or
+    reproduces it only clipped, with some of them computed (:func:`_unlogged`). Returns
+    (kept, first): the stepped states that reproduce ``ref`` (all of them without a ``ref``),
+    in that order, at most MAX_STATES, as (core, P_s, sat, unlogged); and the first state's
+    own result, for the mismatch when none does."""
+    search = bool(skipped) and ref is not None
+    kept, first = [], None
+    for c, n_c in states:
+        t = copy.deepcopy(c) if search else c
+        P_s, sat = t.compute(own, vals, k)
+        if first is None:
+            first = (t, P_s, sat, n_c)
+        ok = ref is None or same(ref, P_s, sat)
+        if ok:
+            kept.append((t, P_s, sat, n_c))
+        if search and (not ok or sat):          # a clipped output hides the state behind it
+            for t2, P2, sat2, n2 in _unlogged(c, i, skipped, k, own, vals, u, rm, heard):
+                if same(ref, P2, sat2):
+                    kept.append((t2, P2, sat2, n_c + n2))
+                    if not sat2 or len(kept) >= MAX_STATES:   # unclipped: it is the state
+                        break
+        if len(kept) >= MAX_STATES:
+            break
+    return kept[:MAX_STATES], first
 
 
 def external_agents(rm: RunMessages) -> list[int]:
@@ -313,7 +355,9 @@ def verify(log: LogData, run: str | None = None) -> dict:
         prev_k = None
         prev_rej = None
         n_restart = 0
-        a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = a_unlogged = 0
+        a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = 0
+        unlogged = 0            # steps computed unlogged in the reported state's history
+        alts: list = []         # other states that reproduced every setpoint so far
         dsteps = dead.get(i, [])
         for k in steps:
             all_sps = rm.setpoints.get((i, k), [])
@@ -399,6 +443,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 else:
                     core, P_s, sat = fresh, P_f, sat_f
                     n_restart += 1
+                alts = []
             elif off and not sps:
                 # only ignored setpoints of this step: the agent's own (late) answer if one of
                 # them is the law's output, then its controller stepped; else none is its own
@@ -409,18 +454,21 @@ def verify(log: LogData, run: str | None = None) -> dict:
                     core = trial
                 else:
                     a_not_stepped += 1
+                for n_a, (alt, n_u) in enumerate(alts):     # each other state the same way
+                    t_a = copy.deepcopy(alt)
+                    if any(same(m, *t_a.compute(own, vals, k)) for m, _c in off):
+                        alts[n_a] = (t_a, n_u)
+            elif not alts and not (skipped and ref is not None):
+                P_s, sat = core.compute(own, vals, k)           # the usual step
             else:
-                before = copy.deepcopy(core) if skipped and ref is not None else None
-                P_s, sat = core.compute(own, vals, k)
-                if before is not None and not same(ref, P_s, sat):
-                    # the agent skipped those steps (real time, the newest only), or it computed
-                    # them and their setpoints never reached the log (dropped before the
-                    # recorder: the hub's rate limit); the one that reproduces this step wins
-                    got = _computed_unlogged(before, i, skipped, k, own, vals, u, rm, heard,
-                                             lambda P, st: same(ref, P, st))
-                    if got is not None:
-                        core, P_s, sat = got
-                        a_unlogged += len(skipped)
+                # the agent skipped the steps without a setpoint (real time, the newest only),
+                # or computed some of them and their setpoints never reached the log (dropped
+                # before the recorder: the hub's rate limit); every state that reproduces this
+                # step is kept, the first reported (module docstring)
+                kept, first_try = _step_states([(core, unlogged), *alts], i, k, own, vals, ref,
+                                               skipped, u, rm, heard, same)
+                core, P_s, sat, unlogged = kept[0] if kept else first_try
+                alts = [(c, n) for c, _P, _s, n in kept[1:]]
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
                 ignored_off[c] += not same(m, P_s, sat)
             for m in sps:
@@ -441,7 +489,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         per_agent[str(i)] = {"steps": len(steps), "checked": a_checked, "mismatches": a_mis,
                              "unchecked": a_unchecked, "ignored": a_ignored,
                              "not_stepped": a_not_stepped, "restarts": n_restart,
-                             "computed_unlogged": a_unlogged}
+                             "computed_unlogged": unlogged}
     n_sp = sum(len(v) for v in rm.setpoints.values())
     n_ext = sum(len(v) for (i, _k), v in rm.setpoints.items() if i in external)
     for i in external:

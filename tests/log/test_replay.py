@@ -790,3 +790,35 @@ def test_verify_a_setpoint_that_never_reached_the_log(tmp_path, capsys):
     rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
     r = json.loads(out)
     assert rc == 0 and r["ok"] and r["checked"] == 599 and r["computed_unlogged"] == 0, err
+
+
+def test_verify_a_lost_setpoint_hidden_by_saturation(tmp_path, capsys):
+    """Agent 10's setpoint of step 17 never reached the log, the step before its storage
+    saturates: skipping step 17 and computing it give the same clipped setpoint at step 18
+    (and 19), and only step 20's tells the two controller states apart. Verify keeps both
+    while the clipped setpoints cannot tell (before: it kept the skip and failed from step 20
+    on, 15 of 899 setpoints differing; seen in a full test run, real time under load, on
+    test_dead_agent_hidden_by_a_forged_token's log)."""
+    src = tmp_path / "full.mcap"
+    synth_log(src, tf_s=3.0)
+    log = read_log(src)
+    key = wire.setpoint_key("syn", 10)
+    sp = {wire.decode("setpoint", p)["k"]: wire.decode("setpoint", p)
+          for t, _l, _p, p in log.messages if t == key}
+    assert not sp[17]["saturated"] and all(sp[k]["saturated"] for k in (18, 19, 20))
+    dst = tmp_path / "lost.mcap"
+    rec = McapRecorder(dst, log.metadata, add_versions=False, chunk_size=8192)
+    for topic, log_ns, pub_ns, payload in log.messages:
+        if not (topic == key and wire.decode("setpoint", payload)["k"] == 17):
+            rec.write(topic, payload, log_ns, pub_ns)
+    rec.close()
+    rc, out, err = _cli(capsys, "replay", dst, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 899, err
+    assert r["per_agent"]["10"]["computed_unlogged"] == 1 and r["computed_unlogged"] == 1
+    # a real-time skip of step 17 (no setpoint, the controller not stepped) still verifies
+    p = tmp_path / "skip.mcap"
+    synth_log(p, tf_s=3.0, skip={10: {17}})
+    rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
+    r = json.loads(out)
+    assert rc == 0 and r["ok"] and r["checked"] == 899 and r["computed_unlogged"] == 0, err
