@@ -35,9 +35,9 @@ the sequence of calls the agent made:
   arrive back to back, after a stall): when the next recorded setpoint is not reproduced with
   those steps skipped - or reproduced only as a clipped output, which a different controller
   state can give as well - some of them (at most UNLOGGED_RUN) are replayed as computed with the
-  agent's recorded own meas and each neighbour's value from one of its last recorded steps
-  (:func:`_unlogged`), and every combination that reproduces the next setpoint bit for bit is
-  kept (``computed_unlogged``);
+  agent's recorded own meas and each neighbour's value from a step between those it used at
+  the recorded steps around them (:func:`_unlogged`), and every combination that reproduces
+  the next setpoint bit for bit is kept (``computed_unlogged``);
 * while the recorded setpoints are clipped (saturated) they cannot tell such controller states
   apart (measured: a step's setpoint dropped just before agent 10 saturated, its integral a step
   ahead of the "skipped" replay, the same clipped output for three steps): up to MAX_STATES
@@ -190,15 +190,31 @@ UNLOGGED_TRIES = 512
 MAX_STATES = 8
 
 
-def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard):
+def _neighbour_steps(rm, j: int, m: int, lo, hi) -> list:
+    """The steps of neighbour j's value agent i may have used at step m, the newest first: an
+    agent takes each neighbour's newest value from a step <= m, and that newest only grows, so
+    it lies between the step used at the agent's previous recorded step (``lo``) and the one
+    used at the next (``hi``); at most UNLOGGED_AGE of them, those in the log. Without both
+    bounds (or none in the log between them): the last UNLOGGED_AGE recorded steps <= m."""
+    if lo is not None and hi is not None and lo <= min(m, hi):
+        c = [s for s in range(min(m, hi), lo - 1, -1) if (j, s) in rm.meas][:UNLOGGED_AGE]
+        if c:
+            return c
+    return [s for s in range(m, max(-1, m - UNLOGGED_AGE), -1) if (j, s) in rm.meas]
+
+
+def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard, u_before=None):
     """The hypotheses that agent ``i`` computed some of the steps ``skipped`` (its controller
     stepped) though their setpoints are not in the log: for each subset of at most UNLOGGED_RUN
-    of them (the most steps first) and each choice of every neighbour's value among its last
-    UNLOGGED_AGE recorded steps (the newest first), a copy of ``core`` replayed through them with
-    their own recorded meas, then through step ``k``. Yields (core, P_s, sat, steps computed);
-    at most UNLOGGED_TRIES replays in all."""
+    of them (the most steps first) and each choice of every neighbour's value among the steps
+    it may have been from (:func:`_neighbour_steps`, between the ``used`` records ``u_before``
+    of the previous recorded step and ``u`` of step ``k``; the newest first), a copy of
+    ``core`` replayed through them with their own recorded meas, then through step ``k``.
+    Yields (core, P_s, sat, steps computed); at most UNLOGGED_TRIES replays in all."""
     import itertools
-    nbrs = sorted(int(x) for x in (u["used"] if u is not None else {}) if int(x) != i)
+    used = u["used"] if u is not None else {}
+    before = u_before["used"] if u_before is not None else {}
+    nbrs = sorted(int(x) for x in used if int(x) != i)
     left = UNLOGGED_TRIES
     for r in range(min(len(skipped), UNLOGGED_RUN), 0, -1):
         for steps in itertools.combinations(reversed(skipped), r):
@@ -210,8 +226,8 @@ def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard):
             choices = []
             for m in steps:
                 for j in nbrs:
-                    c = [heard(j, rm.meas[(j, s)]) for s in range(m, max(-1, m - UNLOGGED_AGE), -1)
-                         if (j, s) in rm.meas]
+                    c = [heard(j, rm.meas[(j, s)])
+                         for s in _neighbour_steps(rm, j, m, before.get(str(j)), used.get(str(j)))]
                     choices.append(c or [None])
             n = 1
             for c in choices:
@@ -229,7 +245,8 @@ def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard):
                 yield trial, P_s, sat, len(steps)
 
 
-def _step_states(states: list, i: int, k: int, own, vals, ref, skipped: list, u, rm, heard, same):
+def _step_states(states: list, i: int, k: int, own, vals, ref, skipped: list, u, rm, heard, same,
+                 u_before=None):
     """Every candidate controller state of agent ``i`` - ``states``: [(core, steps computed
     unlogged so far)], the reported one first - stepped at ``k``: as it is (the ``skipped``
     steps not computed) and, when that does not reproduce the recorded setpoint ``ref`` or
@@ -248,7 +265,8 @@ def _step_states(states: list, i: int, k: int, own, vals, ref, skipped: list, u,
         if ok:
             kept.append((t, P_s, sat, n_c))
         if search and (not ok or sat):          # a clipped output hides the state behind it
-            for t2, P2, sat2, n2 in _unlogged(c, i, skipped, k, own, vals, u, rm, heard):
+            for t2, P2, sat2, n2 in _unlogged(c, i, skipped, k, own, vals, u, rm, heard,
+                                              u_before):
                 if same(ref, P2, sat2):
                     kept.append((t2, P2, sat2, n_c + n2))
                     if not sat2 or len(kept) >= MAX_STATES:   # unclipped: it is the state
@@ -358,6 +376,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         a_checked = a_mis = a_unchecked = a_ignored = a_not_stepped = 0
         unlogged = 0            # steps computed unlogged in the reported state's history
         alts: list = []         # other states that reproduced every setpoint so far
+        u_prev = None           # the used record of the previous step
         dsteps = dead.get(i, [])
         for k in steps:
             all_sps = rm.setpoints.get((i, k), [])
@@ -389,6 +408,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
             if rej is not None:
                 prev_rej = rej
             u = _used_map(rm, i, k, all_sps, kinds)
+            u_before, u_prev = u_prev, u
             own_k = k
             if u is not None and str(i) in u["used"] and u["used"][str(i)] is None:
                 # the agent had never heard its own generator (impaired own link): it sent 0
@@ -466,7 +486,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 # before the recorder: the hub's rate limit); every state that reproduces this
                 # step is kept, the first reported (module docstring)
                 kept, first_try = _step_states([(core, unlogged), *alts], i, k, own, vals, ref,
-                                               skipped, u, rm, heard, same)
+                                               skipped, u, rm, heard, same, u_before)
                 core, P_s, sat, unlogged = kept[0] if kept else first_try
                 alts = [(c, n) for c, _P, _s, n in kept[1:]]
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
