@@ -288,10 +288,12 @@ def _access_writer(o: LaunchOptions, g, run: str, out: Path):
 
 
 def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_sub, progress,
-               stop, run: str, out: Path, realtime: bool = False) -> tuple[str | None, int]:
+               stop, run: str, out: Path, realtime: bool = False,
+               in_batch: bool = False) -> tuple[str | None, int]:
     """Follow the run until the plant exits or something fails: (error or None, exit code).
-    A recorder that dies (or stays stopped) before the run's end is restarted; in lockstep a
-    stopped one is waited for longer (the plant waits for its acks: nothing is lost)."""
+    A recorder that dies (or stays stopped) before the run's end is restarted (under the
+    run's scheduling: ``in_batch``, as the first one); in lockstep a stopped one is waited for
+    longer (the plant waits for its acks: nothing is lost)."""
     rec_limit = RECORDER_STOPPED_S if realtime else RECORDER_STOPPED_LOCKSTEP_S
     stream = intake.StatusStream(run, progress.n)      # done only from the plant's own stream
     since: dict = {}
@@ -332,7 +334,9 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
             rec_stopped = False
             if rec.rc == 2 and not progress.started:
                 return f"recorder {why}", 2
-            new = recw.restart(progress.k, why)
+            from dess.runtime.realtime import batch
+            with batch(in_batch):
+                new = recw.restart(progress.k, why)
             if new is None:
                 return f"recorder {why} (not restarted: {recw.restarts[-1]['not_restarted']})", 1
             progress.note(f"recorder {why} at step {progress.k + 1}: restarted (pid {new.pid})")
@@ -450,7 +454,7 @@ def _launch(o: LaunchOptions) -> int:
             progress.note(f"agent {i} is external: the plant waits {o.wait_agents_s:g} s for "
                           f"its token {wire.alive_key(run, f'agent/{i}')} ({how})")
         error, rc = _supervise(sup, plant, recw, ids, status_sub, progress, stop, run, out,
-                               o.realtime)
+                               o.realtime, in_batch)
         if error is None:
             summary, error, rc = finish(sup, plant, recw, ids, ep, out, t_start, o.external,
                                          o.insecure, sc.n_steps)

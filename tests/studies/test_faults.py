@@ -142,8 +142,11 @@ def test_lockstep_waits_for_the_restarted_recorder(tmp_path):
     L = Launch(tmp_path, "lk1", "--tf", "30")
     pid = L.pids()
     L.going(0.5)
+    assert os.sched_getscheduler(pid["recorder"]) == os.SCHED_BATCH      # lockstep's children
     os.kill(pid["recorder"], signal.SIGKILL)
-    L.wait_for(r"recorder killed by SIGKILL .*restarted \(pid \d+\)")
+    m = L.wait_for(r"recorder killed by SIGKILL .*restarted \(pid (\d+)\)")
+    # the new one as the first (before: normal scheduling for the rest of the run)
+    assert os.sched_getscheduler(int(m[1])) == os.SCHED_BATCH
     rc = L.finish()
     s = json.loads(L.stdout)
     assert s["steps"] == 900 and s["mode"] == "lockstep"
