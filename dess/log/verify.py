@@ -34,14 +34,14 @@ the sequence of calls the agent made:
   reached the log (the hub's rate limit drops the second of two setpoints of one agent that
   arrive back to back, after a stall): when the next recorded setpoint is not reproduced with
   those steps skipped - or reproduced only as a clipped output, which a different controller
-  state can give as well - some of them (at most UNLOGGED_RUN) are replayed as computed with the
+  state can give as well - some of them (at most two) are replayed as computed with the
   agent's recorded own meas and each neighbour's value from a step between those it used at
-  the recorded steps around them (:func:`_unlogged`), and every combination that reproduces
+  the recorded steps around them (:func:`dess.log.verify_states.unlogged`), and every combination that reproduces
   the next setpoint bit for bit is kept (``computed_unlogged``);
 * while the recorded setpoints are clipped (saturated) they cannot tell such controller states
   apart (measured: a step's setpoint dropped just before agent 10 saturated, its integral a step
-  ahead of the "skipped" replay, the same clipped output for three steps): up to MAX_STATES
-  states that reproduced every setpoint so far are stepped side by side, the first one reported,
+  ahead of the "skipped" replay, the same clipped output for three steps): up to 8 states
+  (:mod:`dess.log.verify_states`) that reproduced every setpoint so far are stepped side by side, the first one reported,
   and the first unclipped setpoint keeps those that reproduce it; a step is a mismatch only if
   none does;
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
@@ -90,6 +90,7 @@ from dataclasses import dataclass
 from dess.config.errors import UsageError
 from dess.log.index import RunMessages, index_run, pick_run, scenario_of
 from dess.log.reader import LogData
+from dess.log.verify_states import step_states
 
 
 def _bits(x: float) -> str:
@@ -177,103 +178,6 @@ def _used_map(rm: RunMessages, i: int, k: int, sps: list, kinds: list):
         if "used" in m:
             return m
     return rm.used.get((i, k))
-
-
-# the search for steps an agent computed whose setpoints are not in the log: at most this many
-# such steps between two recorded ones, each neighbour's value from one of its last
-# UNLOGGED_AGE steps (what a real-time agent had heard), at most UNLOGGED_TRIES combinations
-# per search; at most MAX_STATES controller states kept while clipped setpoints cannot tell them
-# apart
-UNLOGGED_RUN = 2
-UNLOGGED_AGE = 3
-UNLOGGED_TRIES = 512
-MAX_STATES = 8
-
-
-def _neighbour_steps(rm, j: int, m: int, lo, hi) -> list:
-    """The steps of neighbour j's value agent i may have used at step m, the newest first: an
-    agent takes each neighbour's newest value from a step <= m, and that newest only grows, so
-    it lies between the step used at the agent's previous recorded step (``lo``) and the one
-    used at the next (``hi``); at most UNLOGGED_AGE of them, those in the log. Without both
-    bounds (or none in the log between them): the last UNLOGGED_AGE recorded steps <= m."""
-    if lo is not None and hi is not None and lo <= min(m, hi):
-        c = [s for s in range(min(m, hi), lo - 1, -1) if (j, s) in rm.meas][:UNLOGGED_AGE]
-        if c:
-            return c
-    return [s for s in range(m, max(-1, m - UNLOGGED_AGE), -1) if (j, s) in rm.meas]
-
-
-def _unlogged(core, i: int, skipped: list, k: int, own, vals, u, rm, heard, u_before=None):
-    """The hypotheses that agent ``i`` computed some of the steps ``skipped`` (its controller
-    stepped) though their setpoints are not in the log: for each subset of at most UNLOGGED_RUN
-    of them (the most steps first) and each choice of every neighbour's value among the steps
-    it may have been from (:func:`_neighbour_steps`, between the ``used`` records ``u_before``
-    of the previous recorded step and ``u`` of step ``k``; the newest first), a copy of
-    ``core`` replayed through them with their own recorded meas, then through step ``k``.
-    Yields (core, P_s, sat, steps computed); at most UNLOGGED_TRIES replays in all."""
-    import itertools
-    used = u["used"] if u is not None else {}
-    before = u_before["used"] if u_before is not None else {}
-    nbrs = sorted(int(x) for x in used if int(x) != i)
-    left = UNLOGGED_TRIES
-    for r in range(min(len(skipped), UNLOGGED_RUN), 0, -1):
-        for steps in itertools.combinations(reversed(skipped), r):
-            steps = sorted(steps)
-            owns = [rm.meas.get((i, m)) for m in steps]
-            if any(o is None for o in owns):
-                continue
-            owns = [heard(i, o) for o in owns]
-            choices = []
-            for m in steps:
-                for j in nbrs:
-                    c = [heard(j, rm.meas[(j, s)])
-                         for s in _neighbour_steps(rm, j, m, before.get(str(j)), used.get(str(j)))]
-                    choices.append(c or [None])
-            n = 1
-            for c in choices:
-                n *= len(c)
-            if n > left:
-                continue
-            left -= n
-            for combo in itertools.product(*choices):
-                trial = copy.deepcopy(core)
-                it = iter(combo)
-                for m, o in zip(steps, owns):
-                    v = {j: x for j in nbrs if (x := next(it)) is not None}
-                    trial.compute(o, v, m)
-                P_s, sat = trial.compute(own, vals, k)
-                yield trial, P_s, sat, len(steps)
-
-
-def _step_states(states: list, i: int, k: int, own, vals, ref, skipped: list, u, rm, heard, same,
-                 u_before=None):
-    """Every candidate controller state of agent ``i`` - ``states``: [(core, steps computed
-    unlogged so far)], the reported one first - stepped at ``k``: as it is (the ``skipped``
-    steps not computed) and, when that does not reproduce the recorded setpoint ``ref`` or
-    reproduces it only clipped, with some of them computed (:func:`_unlogged`). Returns
-    (kept, first): the stepped states that reproduce ``ref`` (all of them without a ``ref``),
-    in that order, at most MAX_STATES, as (core, P_s, sat, unlogged); and the first state's
-    own result, for the mismatch when none does."""
-    search = bool(skipped) and ref is not None
-    kept, first = [], None
-    for c, n_c in states:
-        t = copy.deepcopy(c) if search else c
-        P_s, sat = t.compute(own, vals, k)
-        if first is None:
-            first = (t, P_s, sat, n_c)
-        ok = ref is None or same(ref, P_s, sat)
-        if ok:
-            kept.append((t, P_s, sat, n_c))
-        if search and (not ok or sat):          # a clipped output hides the state behind it
-            for t2, P2, sat2, n2 in _unlogged(c, i, skipped, k, own, vals, u, rm, heard,
-                                              u_before):
-                if same(ref, P2, sat2):
-                    kept.append((t2, P2, sat2, n_c + n2))
-                    if not sat2 or len(kept) >= MAX_STATES:   # unclipped: it is the state
-                        break
-        if len(kept) >= MAX_STATES:
-            break
-    return kept[:MAX_STATES], first
 
 
 def external_agents(rm: RunMessages) -> list[int]:
@@ -485,7 +389,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
                 # or computed some of them and their setpoints never reached the log (dropped
                 # before the recorder: the hub's rate limit); every state that reproduces this
                 # step is kept, the first reported (module docstring)
-                kept, first_try = _step_states([(core, unlogged), *alts], i, k, own, vals, ref,
+                kept, first_try = step_states([(core, unlogged), *alts], i, k, own, vals, ref,
                                                skipped, u, rm, heard, same, u_before)
                 core, P_s, sat, unlogged = kept[0] if kept else first_try
                 alts = [(c, n) for c, _P, _s, n in kept[1:]]
