@@ -36,14 +36,14 @@ the sequence of calls the agent made:
   those steps skipped - or reproduced only as a clipped output, which a different controller
   state can give as well - some of them (at most two) are replayed as computed with the
   agent's recorded own meas and each neighbour's value from a step between those it used at
-  the recorded steps around them (:func:`dess.log.verify_states.unlogged`), and every combination that reproduces
-  the next setpoint bit for bit is kept (``computed_unlogged``);
+  the recorded steps around them (:func:`dess.log.verify_states.unlogged`), and every
+  combination that reproduces the next setpoint bit for bit is kept (``computed_unlogged``);
 * while the recorded setpoints are clipped (saturated) they cannot tell such controller states
   apart (measured: a step's setpoint dropped just before agent 10 saturated, its integral a step
   ahead of the "skipped" replay, the same clipped output for three steps): up to 8 states
-  (:mod:`dess.log.verify_states`) that reproduced every setpoint so far are stepped side by side, the first one reported,
-  and the first unclipped setpoint keeps those that reproduce it; a step is a mismatch only if
-  none does;
+  (:mod:`dess.log.verify_states`) that reproduced every setpoint so far are stepped side by
+  side, the first one reported, and the first unclipped setpoint keeps those that reproduce it;
+  a step is a mismatch only if none does;
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
   controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
   step and every later step of that agent are *unchecked* (counted, with the reason);
