@@ -49,6 +49,18 @@ class AgentCore:
             self.attacks = of_agent(from_scenario(sc), self.i)
         self._Ts = sc.Ts_s
 
+    def __deepcopy__(self, memo):
+        """A copy with its own controller and history, sharing the scenario (read only here;
+        copying it was most of a copy's cost: ``dess replay --verify`` copies cores to try
+        hypotheses)."""
+        import copy
+        memo[id(self.sc)] = self.sc
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for name, value in self.__dict__.items():
+            setattr(new, name, copy.deepcopy(value, memo))
+        return new
+
     def apply_set(self, values: dict) -> None:
         """Parameters a `set` event changed (meas ``set``): limit_frac here; any other name is
         the controller's: its ``set_parameter(name, value)`` if it has one, else the attribute

@@ -40,10 +40,11 @@ the sequence of calls the agent made:
   combination that reproduces the next setpoint bit for bit is kept (``computed_unlogged``);
 * while the recorded setpoints are clipped (saturated) they cannot tell such controller states
   apart (measured: a step's setpoint dropped just before agent 10 saturated, its integral a step
-  ahead of the "skipped" replay, the same clipped output for three steps): up to 8 states
+  ahead of the "skipped" replay, the same clipped output for three steps): up to 64 states
   (:mod:`dess.log.verify_states`) that reproduced every setpoint so far are stepped side by
   side, the first one reported, and the first unclipped setpoint keeps those that reproduce it;
-  a step is a mismatch only if none does;
+  a step is a mismatch only if none does - or, when a state may have been left out (more than
+  64, or the search's budget spent), the agent is unchecked from there (the log does not tell);
 * a computed step whose inputs are missing (no ``used`` record for a neighbour-using
   controller, or a referenced ``meas`` not in the log) leaves the controller state unknown: that
   step and every later step of that agent are *unchecked* (counted, with the reason);
@@ -281,6 +282,7 @@ def verify(log: LogData, run: str | None = None) -> dict:
         unlogged = 0            # steps computed unlogged in the reported state's history
         alts: list = []         # other states that reproduced every setpoint so far
         u_prev = None           # the used record of the previous step
+        undecided = False       # a state may have been left out since the last unclipped step
         dsteps = dead.get(i, [])
         for k in steps:
             all_sps = rm.setpoints.get((i, k), [])
@@ -382,17 +384,29 @@ def verify(log: LogData, run: str | None = None) -> dict:
                     t_a = copy.deepcopy(alt)
                     if any(same(m, *t_a.compute(own, vals, k)) for m, _c in off):
                         alts[n_a] = (t_a, n_u)
-            elif not alts and not (skipped and ref is not None):
+            elif not alts and not undecided and not (skipped and ref is not None):
                 P_s, sat = core.compute(own, vals, k)           # the usual step
             else:
                 # the agent skipped the steps without a setpoint (real time, the newest only),
                 # or computed some of them and their setpoints never reached the log (dropped
                 # before the recorder: the hub's rate limit); every state that reproduces this
                 # step is kept, the first reported (module docstring)
-                kept, first_try = step_states([(core, unlogged), *alts], i, k, own, vals, ref,
-                                               skipped, u, rm, heard, same, u_before)
+                kept, first_try, overflow = step_states([(core, unlogged), *alts], i, k, own,
+                                                        vals, ref, skipped, u, rm, heard, same,
+                                                        u_before)
+                undecided = undecided or overflow
+                if not kept and undecided:
+                    # more states than verify follows, none of those it kept reproduces this
+                    # step: the log does not tell the agent's state from here on
+                    lost_at = k
+                    reasons[i] = (f"agent {i} from step {k}: more controller states fit its "
+                                  f"log than verify follows (setpoints lost while clipped)")
+                    a_unchecked += len(sps)
+                    continue
                 core, P_s, sat, unlogged = kept[0] if kept else first_try
                 alts = [(c, n) for c, _P, _s, n in kept[1:]]
+                if ref is not None and not ref["saturated"] and kept:
+                    undecided = False          # an unclipped setpoint reproduced: the state
             for m, c in off:                  # ignored by the plant: counted, never a mismatch
                 ignored_off[c] += not same(m, P_s, sat)
             for m in sps:

@@ -822,3 +822,36 @@ def test_verify_a_lost_setpoint_hidden_by_saturation(tmp_path, capsys):
     rc, out, err = _cli(capsys, "replay", p, "--verify", "--json")
     r = json.loads(out)
     assert rc == 0 and r["ok"] and r["checked"] == 899 and r["computed_unlogged"] == 0, err
+
+
+# two logs of test_dead_agent_hidden_by_a_forged_token (tests/studies/test_run_access.py) from full
+# test runs beside other sessions' work: real time, ten agents, the hub's rate limit dropping
+# setpoints (29 and 6 in the run), some of them just before or while an agent was saturated
+RT_LOGS = {"verify_rt_lost_setpoint_1.mcap": {"10": 1},
+           "verify_rt_lost_setpoint_2.mcap": {"1": 1, "4": 1, "8": 1, "9": 1}}
+
+
+@pytest.mark.parametrize("name", sorted(RT_LOGS))
+def test_verify_real_time_logs_with_lost_setpoints(name, capsys):
+    """Both verify OK, each computed-unlogged step found (before: FAILED, 12 of 758 and 7 of
+    824 setpoints "not reproduced"; in the second, agent 1 had computed its lost step 42 with
+    its three neighbours' values of step 41, the last of the 1 + 8 states a clipped step 43
+    left, so verify had to keep more than 8)."""
+    from dess.log.verify import verify
+    r = verify(read_log(REPO / "tests" / "data" / name))
+    assert r["ok"] and r["mismatches"] == 0 and r["unchecked"] == 0, r["first_mismatch_line"]
+    assert {a: v["computed_unlogged"] for a, v in r["per_agent"].items()
+            if v.get("computed_unlogged")} == RT_LOGS[name]
+
+
+def test_verify_says_unchecked_when_it_follows_too_few_states(monkeypatch):
+    """With fewer states followed than the clipped steps leave (MAX_STATES 2 on the second log),
+    the agent's state is unknown from the step none of the kept ones reproduces: unchecked from
+    there, with the reason - not a mismatch of a correct run."""
+    from dess.log import verify_states
+    from dess.log.verify import verify
+    monkeypatch.setattr(verify_states, "MAX_STATES", 2)
+    r = verify(read_log(REPO / "tests" / "data" / "verify_rt_lost_setpoint_2.mcap"))
+    assert r["ok"] and r["mismatches"] == 0 and r["unchecked"] > 0, r["first_mismatch_line"]
+    assert any("agent 1 from step 44: more controller states fit its log than verify follows"
+               in x for x in r["unchecked_reasons"]), r["unchecked_reasons"]
