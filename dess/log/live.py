@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass
 
 from dess.config.errors import UsageError
+from dess.runtime.process import SignalSafeEvent
 
 DEFAULT_PORT = 8765
 QUEUE_MAX = 50_000                  # samples the view may fall behind before it drops the oldest
@@ -98,7 +99,7 @@ class LiveView:
         self.exit_after_done = exit_after_done
         self.q: collections.deque = collections.deque(maxlen=QUEUE_MAX)
         self.dropped = 0
-        self.wakeup = threading.Event()
+        self.wakeup = SignalSafeEvent()         # set by the stop flag's signal handler
         self.ctx = foxglove.Context()
         self.view = View(self.ctx, run)
         self.config_key = wire.config_key(run)

@@ -101,11 +101,24 @@ def write_ready_file(path, info: dict) -> None:
         raise UsageError(f"cannot write ready file {path}: {e.strerror or e}") from None
 
 
+class SignalSafeEvent(threading.Event):
+    """A ``threading.Event`` a signal handler may set: its condition's lock is reentrant. A
+    Python signal handler runs in the main thread between two bytecodes, possibly inside that
+    event's own ``wait`` while it holds the lock; with ``threading.Event``'s plain lock,
+    ``set()`` there waits for itself forever (seen: ``dess replay`` hung on Ctrl-C in
+    ``Event.wait``, 2 of 80 tries four at a time). The handler may still come just before the
+    waiter sleeps: that wait then lasts its timeout (every wait on a stop flag here has one)."""
+
+    def __init__(self):
+        super().__init__()
+        self._cond = threading.Condition(threading.RLock())
+
+
 class StopFlag:
     """Set by SIGINT / SIGTERM (handlers installed only in the main thread)."""
 
     def __init__(self, wake=None, event: threading.Event | None = None):
-        self.event = event if event is not None else threading.Event()
+        self.event = event if event is not None else SignalSafeEvent()
         self.signum: int | None = None
         self._wake = wake
         self._old = {}
