@@ -382,7 +382,8 @@ def verify(log: LogData, run: str | None = None) -> dict:
                     a_not_stepped += 1
                 for n_a, (alt, n_u) in enumerate(alts):     # each other state the same way
                     t_a = copy.deepcopy(alt)
-                    if any(same(m, *t_a.compute(own, vals, k)) for m, _c in off):
+                    P_a, sat_a = t_a.compute(own, vals, k)
+                    if any(same(m, P_a, sat_a) for m, _c in off):
                         alts[n_a] = (t_a, n_u)
             elif not alts and not undecided and not (skipped and ref is not None):
                 P_s, sat = core.compute(own, vals, k)           # the usual step
