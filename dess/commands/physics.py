@@ -74,12 +74,12 @@ def _prepare(args, controllers=None):
 
 # ------------------------------------------------------------------------------ simulate
 def cmd_simulate(args):
+    out = _check_out(args)
+    sc = _prepare(args, controllers=True)      # bad input refused before the heavy imports
     from dess.studies.plots import fig4
     from dess.studies.simulate import simulate
     from dess.studies.experiments import islanding_message, post_fault_islands
     from dess.studies.trajectories import write_trajectories
-    out = _check_out(args)
-    sc = _prepare(args, controllers=True)
     parts = post_fault_islands(sc)
     if parts is not None:
         sys.stderr.write(f"dess simulate: warning: {islanding_message(sc, parts)}; the angle-spread "
@@ -118,8 +118,8 @@ def cmd_simulate(args):
 
 # ------------------------------------------------------------------------------ cct
 def cmd_cct(args):
-    from dess.studies.experiments import cct, islanding_message, stderr_progress
     sc = _prepare(args, controllers=True)
+    from dess.studies.experiments import cct, islanding_message, stderr_progress
     prog = None if args.quiet else stderr_progress(f"CCT {_label(sc)}")
     r = cct(sc, tol=args.tol, t_max=args.t_max, progress=prog)
     if prog:
@@ -151,10 +151,10 @@ def cmd_cct(args):
 
 # ------------------------------------------------------------------------------ eig
 def cmd_eig(args):
-    from dess.studies.experiments import eig
-    from dess.studies.plots import fig6
     out = _check_out(args)
     sc = _prepare(args, controllers=True)
+    from dess.studies.experiments import eig
+    from dess.studies.plots import fig6
     d = eig(sc, form=args.form)
     from agents.plugins import effective_params
     integ = effective_params(sc).get("integrator")      # the law's own, --param or --integrator

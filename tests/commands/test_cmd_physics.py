@@ -92,3 +92,20 @@ def test_out_check_leaves_no_probe_and_accepts_new_nested_dir(tmp_path, capsys):
     assert main(["simulate", "--tf", "0.5", "--fault-bus", "none", "--out", str(out), "--json"]) == 0
     assert (out / "summary.json").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["a"]
+
+
+@pytest.mark.parametrize("argv", [["simulate", "--tf", "0.1"], ["cct", "--D", "-1"],
+                                  ["eig", "--D", "-1"]])
+def test_bad_input_is_refused_before_the_studies_load(argv):
+    """A bad scenario is refused (one line, exit 2) before the study, its plots (matplotlib)
+    and the integrator are imported: a fresh process, so nothing is loaded yet (before: the
+    refusal came after about 2 s of imports)."""
+    import subprocess
+    import sys
+    from helpers import REPO, subprocess_env
+    code = ("import sys\nfrom dess.cli import main\nrc = main(sys.argv[1:])\n"
+            "print(rc, 'matplotlib.pyplot' in sys.modules, 'dess.studies.simulate' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, *argv], cwd=REPO, env=subprocess_env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.stdout.split() == ["2", "False", "False"], r.stdout + r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("dess: error:"), r.stderr
