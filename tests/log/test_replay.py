@@ -762,6 +762,18 @@ def test_verify_a_forged_setpoint_on_a_step_the_agent_skipped(tmp_path, capsys):
     assert r["per_agent"]["4"]["not_stepped"] == 1 and r["ignored"]["late"]["setpoints"] == 1
 
 
+def _without_setpoint(log, dst, i: int, k: int):
+    """``log`` written again to ``dst`` without agent i's setpoint of step k (one the hub's rate
+    limit dropped before the recorder); returns ``dst``."""
+    rec = McapRecorder(dst, log.metadata, add_versions=False, chunk_size=8192)
+    key = wire.setpoint_key("syn", i)
+    for topic, log_ns, pub_ns, payload in log.messages:
+        if not (topic == key and wire.decode("setpoint", payload)["k"] == k):
+            rec.write(topic, payload, log_ns, pub_ns)
+    rec.close()
+    return dst
+
+
 def test_verify_a_setpoint_that_never_reached_the_log(tmp_path, capsys):
     """Agent 4 computed step 25 but its setpoint is not in the log (the hub's rate limit drops
     the second of two setpoints of one agent arriving back to back, after a stall): skipping
@@ -769,14 +781,7 @@ def test_verify_a_setpoint_that_never_reached_the_log(tmp_path, capsys):
     FAILED from step 26 on). A real-time skip of step 25 is still replayed as a skip."""
     src = tmp_path / "full.mcap"
     synth_log(src, tf_s=2.0)
-    log = read_log(src)
-    dst = tmp_path / "lost.mcap"
-    rec = McapRecorder(dst, log.metadata, add_versions=False, chunk_size=8192)
-    key = wire.setpoint_key("syn", 4)
-    for topic, log_ns, pub_ns, payload in log.messages:
-        if not (topic == key and wire.decode("setpoint", payload)["k"] == 25):
-            rec.write(topic, payload, log_ns, pub_ns)
-    rec.close()
+    dst = _without_setpoint(read_log(src), tmp_path / "lost.mcap", 4, 25)
     rc, out, err = _cli(capsys, "replay", dst, "--verify", "--json")
     r = json.loads(out)
     assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 599, err
@@ -806,12 +811,7 @@ def test_verify_a_lost_setpoint_hidden_by_saturation(tmp_path, capsys):
     sp = {wire.decode("setpoint", p)["k"]: wire.decode("setpoint", p)
           for t, _l, _p, p in log.messages if t == key}
     assert not sp[17]["saturated"] and all(sp[k]["saturated"] for k in (18, 19, 20))
-    dst = tmp_path / "lost.mcap"
-    rec = McapRecorder(dst, log.metadata, add_versions=False, chunk_size=8192)
-    for topic, log_ns, pub_ns, payload in log.messages:
-        if not (topic == key and wire.decode("setpoint", payload)["k"] == 17):
-            rec.write(topic, payload, log_ns, pub_ns)
-    rec.close()
+    dst = _without_setpoint(log, tmp_path / "lost.mcap", 10, 17)
     rc, out, err = _cli(capsys, "replay", dst, "--verify", "--json")
     r = json.loads(out)
     assert rc == 0 and r["ok"] and r["mismatches"] == 0 and r["checked"] == 899, err
