@@ -104,15 +104,20 @@ def test_live_viewer_receives_the_logs_values(live_run):
     for topic, ns, v in a.messages[:200]:
         if not topic.startswith("/") and isinstance(v, dict) and "t" in v:
             assert ns == round(v["t"] * 1e9)
-    # derived channels: the angle spread of the status' own angles
+    # derived channels: the angle spread of the status' own angles, every step from the first
+    # one this viewer got (it subscribes to them when they are advertised, at the first status:
+    # under load that can be well into a 0.3-s lockstep run, which does not wait for viewers)
     ang = b.topic("/dess/angles")
-    assert len(ang) >= 40
     st = {v["k"]: v for (t, _k), v in want.items() if t.endswith("/plant/status")}
     last = max(st)
+    t_first = min(v["t"] for _ns, v in ang)
+    assert len(ang) >= sum(1 for v in st.values() if v["t"] + 1 / 30 >= t_first - 1e-9) - 1
     d = [math.degrees(x) for x in st[last]["delta"]]
     spreads = {round(v["t"], 9): v["spread_deg"] for _ns, v in ang}
     assert math.isclose(spreads[round(st[last]["t"] + 1 / 30, 9)], max(d) - min(d), abs_tol=1e-9)
-    assert len(b.topic("/dess/frequency")) >= 40
+    freq = b.topic("/dess/frequency")
+    t_f = min(v["t"] for _ns, v in freq)
+    assert len(freq) >= sum(1 for v in st.values() if v["t"] + 1 / 30 >= t_f - 1e-9) - 1
     assert {f"/dess/storage/{i}" for i in range(1, 11)} <= {t for t, _n, _v in b.messages}
     ev = [v for _ns, v in b.topic("/dess/events")]
     assert any(b"fault at bus 17" in x for x in ev)
