@@ -317,15 +317,17 @@ def _supervise(sup: Supervisor, plant: Child, recw: RecorderWatch, ids, status_s
                 return f"plant {plant.cause()}", 2 if prc == 2 else 1
             return None, 1
         rec = recw.child
-        if not progress.done and rec.poll() == 0 and _saw_done(rec):
+        rec_rc = rec.poll()             # once: it may exit between two looks (then its end
+        #                                 is judged in the next round, "done" line first)
+        if not progress.done and rec_rc == 0 and _saw_done(rec):
             progress.done = True        # the recorder saw the plant's last status: the end
             # (the launcher can miss it: paused past its session's lease, its queue full)
         if not progress.done and stopped_for(rec, since, rec_limit):
             rec_stopped = True
-        if rec.poll() is not None and rec.last_line().startswith(DISK_FULL):
+        if rec_rc is not None and rec.last_line().startswith(DISK_FULL):
             recw.repair()                # no space: stop the run cleanly, never a restart loop
             return f"recorder: {rec.last_line()}", 1
-        if rec.poll() is not None and not (progress.done and rec.rc == 0):
+        if rec_rc is not None and not (progress.done and rec.rc == 0):
             if progress.done:            # after the run's end: nothing left to record
                 recw.repair()
                 return f"recorder {rec.cause()}", 2 if rec.rc == 2 else 1
