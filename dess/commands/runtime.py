@@ -134,14 +134,16 @@ def _agent_ids(values) -> list[int]:
 
 
 def _figure(fig: bool):
-    """Fig. 4 of the plant's result (``dess.studies.plots.fig4``), None if not drawn."""
+    """Fig. 4 of the plant's result (``dess.studies.plots.fig4``), None if not drawn. The
+    plots (matplotlib, 0.75 s) are imported when the figure is drawn, at the run's end: not
+    before the plant's session opens, which every other process of ``dess run`` waits for."""
     if not fig:
         return None
-    try:
+
+    def fig4(res, path):
         from dess.studies import plots
-    except ImportError:
-        return None
-    return getattr(plots, "fig4", None)
+        return plots.fig4(res, path)
+    return fig4
 
 
 def _plant_handler(args) -> int:

@@ -36,7 +36,9 @@ class Child:
     def __init__(self, name: str, args: list[str], log_path: Path, env: dict):
         self.name, self.args, self.log_path = name, args, log_path
         self.log = open(log_path, "wb")
-        cmd = [sys.executable, "-c", _WRAPPER, str(os.getpid()), *args]
+        # -S: the wrapper needs no site (its .pth files cost ~50 ms a child); the dess
+        # process it execs has it
+        cmd = [sys.executable, "-S", "-c", _WRAPPER, str(os.getpid()), *args]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self.log,
                                      stderr=subprocess.STDOUT, start_new_session=True,
                                      env=env, close_fds=True)
