@@ -2,10 +2,11 @@
 at dess.runtime.wire.decode; prints rejects/s per kind and for the issue's messages.
 
     PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py
-    PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py --acl [PAIRS]
+    PYTHONPATH=.:tests python3 benchmarks/bench_rejects.py --acl [PAIRS] [--traced]
 
 ``--acl``: the cost of counting the hub's ACL drops and refused sessions (on by default,
-dess.runtime.acl_log): lockstep ``dess run`` with and without ``--no-acl-count``, alternated
+dess.runtime.acl_log; ``--traced``: also with ``--count-acl-drops``, every ACL decision traced):
+lockstep ``dess run`` with and without ``--no-acl-count``, alternated
 PAIRS times in one run (default 5; ABBA order, so a drift of the host's load falls on both), and
 per configuration the medians of: steps/s (wall time: load-sensitive on a shared host), the
 hub's CPU per step (the plant's process over its loop - Zenoh's threads formatting the trace
@@ -115,33 +116,38 @@ def _one(what: str, extra: list, d: str, name: str, tf: str) -> dict:
     return row
 
 
-def acl_cost(pairs: int = 5, tf: str = "20") -> dict:
+def acl_cost(pairs: int = 5, tf: str = "20", traced: bool = False) -> dict:
     import statistics
     import tempfile
     reaper = _subreaper()
     rows: list[dict] = []
-    configs = (("counted", []), ("not counted", ["--no-acl-count"]))
+    # "counted": the default (acl_log detail "drops"); "traced": --count-acl-drops (every ACL
+    # decision traced: detail "identities"); each against "not counted" (--no-acl-count)
+    configs = (("counted", []), ("not counted", ["--no-acl-count"])) + (
+        (("traced", ["--count-acl-drops"]),) if traced else ())
     with tempfile.TemporaryDirectory() as d:
         for n in range(pairs):
             for what, extra in (configs if n % 2 == 0 else configs[::-1]):      # ABBA
-                rows.append(_one(what, extra, d, f"b{n}{len(extra)}", tf))
+                rows.append(_one(what, extra, d, f"b{n}{len(extra)}{what[0]}", tf))
     med = {w: {k: statistics.median(r[k] for r in rows if r["what"] == w)
                for k in ("steps_per_s", "hub_cpu_ms_per_step", "grep_cpu_ms_per_step", "run_cpu_ms_per_step", "load")}
            for w, _ in configs}
-    a, b = med["counted"], med["not counted"]
+    b = med["not counted"]
     print(f"medians of {pairs} each (tf {tf} s, lockstep; load average {min(r['load'] for r in rows):.1f}-"
           f"{max(r['load'] for r in rows):.1f}" + ("" if reaper else "; grep's CPU not counted: no subreaper") + "):")
-    for k in ("steps_per_s", "hub_cpu_ms_per_step", "run_cpu_ms_per_step"):
-        wall = k == "steps_per_s"              # a rate (cost: fewer steps/s) or CPU per step
-        cost = 1 - a[k] / b[k] if wall else a[k] / b[k] - 1
-        print(f"  {k:22s} counted {a[k]:8.3f}, not counted {b[k]:8.3f} {'steps/s' if wall else 'ms/step'}: "
-              f"cost {100 * cost:+.1f} %")
+    for what in [w for w, _ in configs if w != "not counted"]:
+        a = med[what]
+        for k in ("steps_per_s", "hub_cpu_ms_per_step", "run_cpu_ms_per_step"):
+            wall = k == "steps_per_s"              # a rate (cost: fewer steps/s) or CPU per step
+            cost = 1 - a[k] / b[k] if wall else a[k] / b[k] - 1
+            print(f"  {k:22s} {what} {a[k]:8.3f}, not counted {b[k]:8.3f} {'steps/s' if wall else 'ms/step'}: "
+                  f"cost {100 * cost:+.1f} %")
     return med
 
 
 if __name__ == "__main__":
     if "--acl" in sys.argv:
-        rest = [x for x in sys.argv[1:] if x != "--acl"]
-        acl_cost(int(rest[0]) if rest else 5)
+        rest = [x for x in sys.argv[1:] if x not in ("--acl", "--traced")]
+        acl_cost(int(rest[0]) if rest else 5, traced="--traced" in sys.argv)
     else:
         main()

@@ -45,6 +45,7 @@ class PlantOptions:
     progress: bool = False
     ready_file: str | None = None
     count_acl_drops: bool = True        # the hub's ACL drops and refused sessions (acl_log)
+    acl_detail: str = "drops"           # how much of them (acl_log.DETAILS; --count-acl-drops: identities)
 
     def check(self) -> "PlantOptions":
         run_id_arg(self.run)

@@ -518,7 +518,7 @@ def main(sc, opts: PlantOptions, figure=None) -> dict:
     denials = None
     if opts.count_acl_drops and opts.transport.access and opts.transport.listen:
         from dess.runtime.acl_log import AclDenials
-        denials = AclDenials().start()      # before the session opens
+        denials = AclDenials(opts.acl_detail).start()      # before the session opens
 
     def build(session, stop):
         nonlocal srv

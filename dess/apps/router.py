@@ -14,7 +14,7 @@ from dess.runtime.process import StopFlag, write_ready_file
 
 
 def serve(t, ready_file: str | None = None, count_acl: bool = True,
-          duration_s: float | None = None) -> int:
+          duration_s: float | None = None, acl_detail: str = "drops") -> int:
     """Route over TransportOptions ``t`` (listen endpoints given) until SIGINT/SIGTERM or
     ``duration_s``; 0."""
     from dess.runtime.transport import open_session
@@ -27,7 +27,7 @@ def serve(t, ready_file: str | None = None, count_acl: bool = True,
         Refusals().start(init_log=not count_acl)
     if count_acl and t.access:
         from dess.runtime.acl_log import AclDenials
-        denials = AclDenials().start()         # before the session opens
+        denials = AclDenials(acl_detail).start()         # before the session opens
     session = open_session("router", connect, listen, timeout_s=t.timeout_s, access=t.access)
     qbl = None
     try:

@@ -60,6 +60,7 @@ class LaunchOptions:
     insecure: bool = False              # no authentication / access control (explicit)
     tls: bool = False                   # the hub on tls/, per-run certificates (mutual TLS)
     count_acl_drops: bool = True        # the plant (hub) counts ACL drops, refused sessions
+    acl_detail: str = "drops"           # how much of them (acl_log.DETAILS; --count-acl-drops: identities)
     rt_priority: int | None = None      # SCHED_FIFO priority of the plant and the agents
     batch: bool = True                  # lockstep: the children under SCHED_BATCH (realtime.batch)
     live_port: int | None = None        # --live: a Foxglove view of the run (dess view) on this port
@@ -219,6 +220,8 @@ def _plant_args(o: LaunchOptions, scen_path: Path, run: str, out: Path) -> list[
         args.append("--no-fig")
     if not o.count_acl_drops:
         args.append("--no-acl-count")
+    elif o.acl_detail == "identities":
+        args.append("--count-acl-drops")
     if o.rt_priority is not None:
         args += ["--rt-priority", str(o.rt_priority)]
     return args

@@ -254,7 +254,8 @@ def _replay(args) -> int:
 def _report(args) -> int:
     from plant_server.metrics import stabilisation_text
     from dess.log.index import open_log
-    from dess.log.report import access_text, events_text, ranges_text, report
+    from dess.log.access_report import access_text
+    from dess.log.report import events_text, ranges_text, report
     log = open_log(args.log)
     _warn_lost(log, "report")
     draw = None

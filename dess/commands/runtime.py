@@ -88,10 +88,16 @@ def _check_topology(sc):
     return graph_for(sc)
 
 
-ACL_DROPS_HELP = ("count what the hub's access control drops, per identity, and the sessions "
-                  "it refuses, from Zenoh's log (acl_drops in the summary and the log): the "
-                  "default; kept for older scripts")
-NO_ACL_COUNT_HELP = "do not count the hub's ACL drops and refused sessions"
+ACL_DROPS_HELP = ("tell who sent each message the hub drops (its access control, size and rate "
+                  "limits), by identity, action and key (acl_drops in the summary and the log); "
+                  "by default the drops are counted (the rate limit's per key) and the refused "
+                  "sessions per reason, not their senders: for those Zenoh traces every ACL "
+                  "decision, 17-23 %% fewer lockstep steps/s")
+NO_ACL_COUNT_HELP = "do not count the hub's drops and refused sessions"
+
+
+def _acl_detail(args) -> str:
+    return "identities" if getattr(args, "count_acl_drops", False) else "drops"
 
 
 # ---------------------------------------------------------------------------- handlers
@@ -104,7 +110,7 @@ def _run_handler(args) -> int:
         wait_agents_s=args.wait_agents, json=args.json, quiet=args.quiet, fig=not args.no_fig,
         external=tuple(sorted(set(_agent_ids(args.external_agent)))),
         insecure=args.insecure, tls=args.tls, count_acl_drops=not args.no_acl_count,
-        rt_priority=args.rt_priority, batch=not args.no_batch, **_live_options(args)))
+        acl_detail=_acl_detail(args), rt_priority=args.rt_priority, batch=not args.no_batch, **_live_options(args)))
 
 
 def _live_options(args) -> dict:
@@ -161,7 +167,7 @@ def _plant_handler(args) -> int:
                         realtime=args.realtime, speed=args.speed,
                         wait_agents_s=args.wait_agents, wait_recorder=args.wait_recorder,
                         out_dir=args.out, progress=args.progress, ready_file=args.ready_file,
-                        count_acl_drops=not args.no_acl_count)
+                        count_acl_drops=not args.no_acl_count, acl_detail=_acl_detail(args))
     if opts.transport.access and opts.transport.listen:     # the hub: a line per refused client
         from dess.runtime.hub_log import Refusals
         Refusals("dess plant").start(init_log=args.no_acl_count)
@@ -217,7 +223,7 @@ def _router_handler(args) -> int:
                              insecure=t.insecure)
     t.require_security("dess router")
     return serve(t, ready_file=args.ready_file, count_acl=not args.no_acl_count,
-                 duration_s=args.duration)
+                 duration_s=args.duration, acl_detail=_acl_detail(args))
 
 
 def register(subparsers) -> None:

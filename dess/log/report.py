@@ -25,6 +25,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.log.index import index_run, pick_run, scenario_of
+from dess.log.access_report import recorded_access
 from dess.log.reader import LogData
 
 
@@ -507,42 +508,3 @@ def recorded_controller(log: LogData) -> dict | None:
         except json.JSONDecodeError:
             rec = None
     return rec if isinstance(rec, dict) else None
-
-
-def recorded_access(log: LogData) -> dict | None:
-    """What the hub refused during the run as the log's end record holds it (the plant's final
-    status ``access``: ACL drops, ``oversized`` and ``rate_limited`` payloads per identity and
-    key, refused sessions; or ``counted: false`` and why), else why the log cannot say; None when
-    the final status had nothing to say (an insecure run) or the log has no final status."""
-    import json
-    end = log.metadata.get("dess.recording.end")
-    if not isinstance(end, dict) or "access" not in end:
-        return {"counted": False, "in_log": False, "why": "the log has no end record (the hub's counts are in it)"}
-    try:
-        acc = json.loads(end["access"]) if isinstance(end["access"], str) else end["access"]
-    except json.JSONDecodeError:
-        acc = None
-    if acc is None:               # an insecure run (nothing enforced), or no final status
-        return None
-    return acc if isinstance(acc, dict) else {"counted": False, "why": f"unreadable: {acc!r}"[:200]}
-
-
-def access_text(acc: dict | None) -> str:
-    """'; hub dropped ...' for the report's line ('' if it refused nothing or nothing is said)."""
-    if acc is None or acc.get("in_log") is False:      # a log without its end: said apart
-        return ""
-    if acc.get("counted") is False:
-        return f"; hub's refusals: {acc.get('why')}"
-    parts = []
-    if acc.get("total"):
-        parts.append(f"{acc['total']} ACL drops (" + ", ".join(
-            f"{w} {n}" for w, n in (acc.get("by_identity") or {}).items()) + ")")
-    for name, what in (("oversized", "payloads over the size limit"), ("rate_limited", "puts over the rate limit")):
-        d = acc.get(name) or {}
-        if d.get("total"):
-            parts.append(f"{d['total']} {what} (" + ", ".join(
-                f"{w}: " + ", ".join(f"{k} {n}" for k, n in keys.items())
-                for w, keys in (d.get("by_identity") or {}).items()) + ")")
-    if acc.get("refused_sessions"):
-        parts.append(f"{acc['refused_sessions']} refused sessions")
-    return "; hub dropped " + "; ".join(parts) if parts else ""

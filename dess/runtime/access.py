@@ -211,7 +211,12 @@ SIZE_LIMIT = 64 * 1024 + 4096    # bytes: wire.MAX_PAYLOAD and room for the mess
 def limits(run: str, ids, rate_hz: float = RATE_HZ) -> dict:
     """The hub's ``downsampling`` (a rate limit per key of each client: a flood from one
     authorised agent reaches nobody faster than ``rate_hz``) and ``low_pass_filter`` (no put
-    over SIZE_LIMIT passes the hub: a 10-MB payload reaches neither the plant nor the log)."""
+    over SIZE_LIMIT passes the hub: a 10-MB payload reaches neither the plant nor the log).
+    Also a ``qos`` network rule that changes nothing and only marks a put whose payload is over
+    SIZE_LIMIT: Zenoh traces each message it matches ("Overwriting QoS for Put"), just before
+    the size limit drops it, so :mod:`dess.runtime.acl_log` tells a size-limit drop from an ACL
+    denial without the trace of every ACL decision (Zenoh's interceptors run in the order rate
+    limit, ACL, qos, size limit; measured with zenoh 1.10.2)."""
     d = f"dess/{run}"
     rules = [{"key_expr": f"{d}/agent/{i}/{what}", "freq": float(rate_hz)}
              for i in ids for what in ("setpoint", "used")]
@@ -221,7 +226,13 @@ def limits(run: str, ids, rate_hz: float = RATE_HZ) -> dict:
                               "rules": rules}],
             "low_pass_filter": [{"id": "dess-size", "flows": ["ingress"],
                                  "messages": ["put", "reply"], "key_exprs": [f"{d}/**"],
-                                 "size_limit": SIZE_LIMIT}]}
+                                 "size_limit": SIZE_LIMIT}],
+            "qos": {"network": [{"id": SIZE_MARK_ID, "flows": ["ingress"], "messages": ["put"],
+                                 "key_exprs": [f"{d}/**"], "payload_size": f"{SIZE_LIMIT + 1}..",
+                                 "overwrite": {}}]}}
+
+
+SIZE_MARK_ID = "dess-size-mark"
 
 
 def hub_config(run: str, ids, neighbours: dict, creds: dict, listen, dictionary: Path,

@@ -1,50 +1,49 @@
-"""What the hub's access control dropped, per identity, counted from Zenoh's own log.
+"""What the hub's access control dropped, counted from Zenoh's own log.
 
-zenoh-python 1.x exposes no ACL counter. What there is (measured with 1.10.2): the ACL
-interceptor logs every decision at TRACE level under the target
-``zenoh::net::routing::interceptor::access_control`` - ``<zid> on Interface(lo)+Username(agent-4)
-+Transport(Tcp)+<zid> is unauthorized to Put (ingress) on <key>``, or ``is authorized to`` for
-every allowed message - and ``zenoh::net::routing::interceptor`` logs ``Msg intercepted!`` for each
-message it actually drops. The first time a key expression is seen it also logs a table of
-every action's decision ("caching permissions for ..."), which are not attempts; a later
-decision on that key is ``Using cached result: <zid> is unauthorized to ...`` (the zid only).
-``zenoh.init_log_from_env_or`` sends these lines through Rust's ``tracing`` formatter to the
-process's stdout (file descriptor 1), not to Python's ``logging``.
+zenoh-python 1.x exposes no ACL counter (1.10.2: no ``stats`` feature in the wheel). What there
+is: Zenoh's interceptors (in the order rate limit, ACL, qos, size limit) trace under the target
+``zenoh::net::routing::interceptor`` - ``Msg intercepted!`` for each message one of them drops;
+the rate limit (downsampling) first ``Message dropped by the downsampling interceptor:
+Push(<key>) from:<face>``; the ACL (``...::access_control``) every decision, allowed ones too -
+``<zid> on Interface(lo)+Username(agent-4)+Transport(Tcp)+<zid> is unauthorized to Put
+(ingress) on <key>`` or ``is authorized to`` (``Using cached result: <zid> is ...`` later, and a
+table "caching permissions for ..." the first time a key is seen, which are not attempts); the
+size limit (low-pass filter) nothing of its own, so dess's hub config adds a qos rule that
+changes nothing and matches a put whose payload is over the limit: ``Overwriting QoS for Put``
+just before its drop (:func:`dess.runtime.access.limits`). ``zenoh.init_log_from_env_or``
+sends these lines to the process's stdout (file descriptor 1), not to Python's ``logging``.
 
-The hub's per-identity limits (dess.runtime.access.limits) drop messages too, and each such drop
-is also a ``Msg intercepted!`` line, but after an *allowed* decision: the rate limit
-(downsampling) first logs ``Message dropped by the downsampling interceptor: Push(<key>)
-from:<face>``; the size limit (low-pass filter) logs nothing of its own (measured: 100-kB and
-10-MB puts of an authorised agent give ``... Username(agent-2) ... is authorized to Put
-(ingress) on <key>`` then ``Msg intercepted!`` in the same thread). So a drop is attributed by
-the line of its thread just before it: an ``unauthorized`` decision (the ACL), a downsampling
-line (``rate_limited``), an allowed ingress decision (``oversized``: over SIZE_LIMIT), each
-per identity and key; with none of these (or one older than :data:`_NEAR_S`), ``unattributed``.
-
-So :class:`AclDenials` (for the hub's process, before its session opens) adds itself to the
+:class:`AclDenials` (for the hub's process, before its session opens) adds itself to the
 process's one reader of Zenoh's log (:mod:`dess.runtime.zenoh_log`, shared with
-:class:`dess.runtime.hub_log.Refusals`), turns on TRACE for the interceptor target only, and
-counts: a ``Msg intercepted!`` line is one dropped message, attributed to the last decision line
-of the same Zenoh thread (identity from ``Username(...)``, or from its zid seen on an earlier
-line) and its action and flow.
+:class:`dess.runtime.hub_log.Refusals`) and counts: a ``Msg intercepted!`` line is one dropped
+message, told by the line of its Zenoh thread just before it (within :data:`_NEAR_S`): a rate
+line (``rate_limited``, per key and identity: the sender's zid seen on an ACL decision, or
+``unknown``; the rate limit acts before the ACL, so the key's owner is not necessarily the
+sender), the size mark or an allowed ingress decision (``oversized``), an ``unauthorized``
+decision (``total``: the ACL). Two levels of detail (:data:`DETAILS`):
+
+* ``"drops"``, the default: the ACL's decisions are not traced, so a drop with no rate line or
+  size mark before it is an ACL drop of unknown sender (``total``; a put whose payload and
+  attachment, not its payload alone, exceed the size limit is counted there too, and the hub
+  withholding a declaration from a client, and every oversized put at a hub whose config has no
+  size mark: one written before dess 2026-12-22); oversized payloads are counted without their
+  sender, the rate limit's drops by key with the sender ``unknown``. A run without drops makes Zenoh write no line at all: the counting costs nothing
+  measurable (``benchmarks/bench_rejects.py --acl``: steps/s and the hub's CPU per step within
+  1 % counted or not, lockstep, load 2-5).
+* ``"identities"`` (``--count-acl-drops``): every decision is traced too, so each ACL drop is
+  told by identity (``Username(...)``, or its zid seen on an earlier line), action and flow
+  (``by_identity``, ``by_action``; egress ones apart: ``withheld_egress``) and each oversized
+  payload by identity and key. Zenoh then formats one line per message it routes and per
+  client it goes to (allowed ones too, in its own threads): 73 lines of about 240 bytes per
+  default lockstep step; the reader takes them in 20-ms batches and drops a batch of allowed
+  decisions whole, keeping only those just before another line, and what is left - Zenoh's
+  formatting - costs 17-23 % of lockstep steps/s in a quiet window (docs/performance.md).
 
 Refused sessions (a wrong password, an unknown user, no credentials) are logged at DEBUG by
 ``zenoh_transport::unicast::establishment::accept`` (``UsrPwd extension - Recv OpenSyn.
 Invalid password.``, ``... Invalid user.``, ``Recv InitSyn. Expected extension.``): once per
-attempt, so that target is on too and each such line counts one refused session, by reason.
-
-The cost: Zenoh formats one trace line per message the hub routes and per client it goes to
-(allowed ones too, in its own threads): measured in a default lockstep ``dess run`` (IEEE 39, ten
-agents and the recorder), 73 lines per step of about 240 bytes each (ANSI colours off: 265 with them).
-The process's one reader (:mod:`dess.runtime.zenoh_log`) takes them in batches every 20 ms (so
-Zenoh's writes never wake it) and drops a batch of allowed decisions whole, keeping only the few
-allowed lines just before another line (the decision before a size or rate drop), so the readers
-here only see denials, drops and refusals. Measured with ``benchmarks/bench_rejects.py --acl``
-(docs/performance.md): what is left is Zenoh's formatting and writing of those lines, about
-+0.5 ms of the hub's CPU per lockstep step and 17-23 % of lockstep steps/s in a quiet window - more
-than the 5 % asked for;
-zenoh 1.10.2 has no counter for its ACL and logs the allowed decisions at the level of the
-denials. On by default in every hub with access control (``--no-acl-count`` turns it off).
+attempt, at both levels; each such line counts one refused session, by reason. On by default in
+every hub with access control (``--no-acl-count`` turns it off).
 """
 from __future__ import annotations
 
@@ -52,8 +51,18 @@ import collections
 import re
 
 TARGET = "zenoh::net::routing::interceptor"
+DECISIONS = TARGET + "::access_control"
 SESSIONS = "zenoh_transport::unicast::establishment::accept"
 _TARGET, _SESSIONS = TARGET.encode(), SESSIONS.encode()
+_SIZE_MARK = b"Overwriting QoS for"     # dess.runtime.access.limits' mark of a put over the size limit
+
+# the levels of detail (the RUST_LOG directives each turns on): "drops" (the default) every
+# message the hub drops and why (ACL, size, rate; the rate limit's by identity and key), not the
+# ACL's decisions; "identities" (--count-acl-drops) also every ACL decision, so each ACL and
+# size drop is told by identity, action and key, at the cost of one line per routed message
+DETAILS = {"drops": f"{TARGET}=trace,{DECISIONS}=off,{SESSIONS}=debug",
+           "identities": f"{TARGET}=trace,{SESSIONS}=debug"}
+DEFAULT_DETAIL = "drops"
 _REFUSED = re.compile(rb"UsrPwd extension - (.*?)(?: at /|$)")
 _ANSI = re.compile(rb"\x1b\[[0-9;]*m")
 _THREAD = re.compile(rb"ThreadId\((\d+)\)")
@@ -68,7 +77,10 @@ _USER = re.compile(rb"Username\(([^)]*)\)")
 class AclDenials:
     """Counts the hub's ACL drops (see the module docstring); :meth:`summary` any time."""
 
-    def __init__(self):
+    def __init__(self, detail: str = DEFAULT_DETAIL):
+        if detail not in DETAILS:
+            raise ValueError(f"unknown detail {detail!r} (one of {', '.join(DETAILS)})")
+        self.detail = detail
         self.total = 0
         self.by_identity: collections.Counter = collections.Counter()
         self.by_action: collections.Counter = collections.Counter()
@@ -80,13 +92,14 @@ class AclDenials:
         self.oversized: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
         self.rate_limited: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
         self.unattributed = 0                         # a drop with no line to tell why
+        self.oversized_unknown = 0                    # size drops of no known identity ("drops")
         self._user_of: dict[bytes, str] = {}
         self._last: dict[bytes, tuple] = {}          # Zenoh thread -> its last decision or drop line
 
     def start(self) -> "AclDenials":
         """Before the hub's session opens (Zenoh's log is set up here, once per process)."""
         from dess.runtime.zenoh_log import reader
-        reader().add(self, f"{TARGET}=trace,{SESSIONS}=debug", init_log=True)
+        reader().add(self, DETAILS[self.detail], init_log=True)
         return self
 
     def feed(self, line: bytes) -> bool:
@@ -100,7 +113,8 @@ class AclDenials:
             return True                                 # (hub_log.Refusals reads it too)
         if _TARGET not in line:
             return False                                # someone else's log
-        if b"authorized" not in line and b"intercepted" not in line and b"downsampling" not in line:
+        if (b"authorized" not in line and b"intercepted" not in line and b"downsampling" not in line
+                and _SIZE_MARK not in line):
             return True                                 # other interceptor lines
         line = _ANSI.sub(b"", line)
         th = _THREAD.search(line)
@@ -108,14 +122,20 @@ class AclDenials:
         if b"Msg intercepted" in line:
             self._drop(self._last.pop(th, None), _seconds(line))
             return True
+        if _SIZE_MARK in line:                          # a put over the size limit, passed by the
+            last = self._last.get(th)                   # ACL (whose decision says who and where)
+            if last is None or last[0] != "allowed":
+                self._last[th] = ("size", "", "put ingress", "", _seconds(line))
+            return True
         m = _RATE.search(line)
         if m is not None:                               # the rate limit: its message's key
             key, zid8 = m.groups()
+            key = key.decode(errors="replace")
             who = next((u for z, u in self._user_of.items() if z.startswith(zid8)), None)
             last = self._last.get(th)
             if who is None and last is not None and last[0] == "allowed":
                 who = last[1]
-            self._last[th] = ("rate", who or "unknown", "", key.decode(errors="replace"), _seconds(line))
+            self._last[th] = ("rate", who or "unknown", "", key, _seconds(line))
             return True
         m = _DECISION.search(line)
         if m is None:
@@ -147,17 +167,31 @@ class AclDenials:
             self.rate_limited[who][key] += 1
         elif why == "allowed" and action.endswith(" ingress"):
             self.oversized[who][key] += 1        # allowed, then dropped: the size limit
-        else:
+        elif why == "size":
+            self.oversized_unknown += 1          # marked over the size limit, no decision line
+        elif self.detail == "drops":
+            self.total += 1                      # neither rate nor size: the ACL (no decision
+        else:                                    # lines at this detail to say whose)
             self.unattributed += 1
 
     def summary(self) -> dict:
-        return {"total": self.total, "by_identity": dict(sorted(self.by_identity.items())),
-                "by_action": dict(sorted(self.by_action.items())),
-                "withheld_egress": dict(sorted(self.withheld.items())),
-                "refused_sessions": self.refused,
-                "refused_by_reason": dict(sorted(self.refused_by.items())),
-                "oversized": _per_key(self.oversized), "rate_limited": _per_key(self.rate_limited),
-                "unattributed_drops": self.unattributed}
+        """The counts (the ``access`` map of the final status, ``acl_drops`` in the summary).
+        At detail "drops" ``total`` is every ACL drop - the hub withholding a declaration from
+        a client included, and a put whose payload and attachment together, not its payload,
+        are over the size limit - and who sent them is not known (no by_identity, by_action,
+        withheld_egress)."""
+        oversized = _per_key(self.oversized)
+        oversized["total"] += self.oversized_unknown
+        out = {"detail": self.detail, "total": self.total,
+               "refused_sessions": self.refused,
+               "refused_by_reason": dict(sorted(self.refused_by.items())),
+               "oversized": oversized, "rate_limited": _per_key(self.rate_limited),
+               "unattributed_drops": self.unattributed}
+        if self.detail == "identities":
+            out.update(by_identity=dict(sorted(self.by_identity.items())),
+                       by_action=dict(sorted(self.by_action.items())),
+                       withheld_egress=dict(sorted(self.withheld.items())))
+        return out
 
 
 def _per_key(d: dict) -> dict:

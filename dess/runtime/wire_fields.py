@@ -82,11 +82,12 @@ FIELDS: dict[str, list[tuple]] = {
         ("d_omega_max", "float", False, 0.0, MAX_D_OMEGA,
          "largest |d_omega| of any generator over the integration steps of [t_k, t_(k+1)], rad/s"),
         ("access", "map", False, None, None,
-         "on the final status: what the hub's access control refused during the run - total "
-         "ACL drops, by_identity, by_action, refused_sessions, refused_by_reason; the hub's limit "
-         "drops oversized and rate_limited (total, by_identity: {identity: {key: n}}) and "
-         "unattributed_drops; {counted: false, why} where the hub cannot say (absent: not "
-         "counted)"),
+         "on the final status: what the hub's access control refused during the run - detail "
+         "(drops, or identities with --count-acl-drops), total ACL drops, refused_sessions, "
+         "refused_by_reason; the hub's limit drops oversized and rate_limited (total, "
+         "by_identity: {identity: {key: n}}) and unattributed_drops; at detail identities also "
+         "by_identity, by_action, withheld_egress of the ACL drops; {counted: false, why} where "
+         "the hub cannot say (absent: not counted)"),
     ],
     "event": _COMMON + [             # k, t: the step during which the event takes effect
         ("kind", "str", True, None, None, "the event's kind: fault, clear, open, close, gen_trip, load, set, link_attack, sensor_attack, agent_attack"),

@@ -188,16 +188,18 @@ def test_listening_needs_access_or_insecure(tmp_path):
     assert "WITHOUT authentication" in r.stderr
 
 
-def test_router_counts_acl_drops(tmp_path):
-    """``dess router --count-acl-drops``: what its ACL dropped, per identity, on stderr at exit
-    (from Zenoh's own trace log: dess.runtime.acl_log)."""
+def _router_drops(tmp_path, *flags):
+    """A ``dess router`` (with ``flags``) and, from a separate session with agent 4's
+    credentials, 5 forged puts on agent 3's key, one of its own, an oversized one, two of its
+    own back to back (the second over the rate limit) and a token of agent 3: the router's
+    counts at exit."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     r = dess("access", "init", "--run", RUN, "--agents", "4", "--out", tmp_path / "a",
              "--connect", ep, "--listen", ep, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     ready = tmp_path / "ready.json"
     p = subprocess.Popen([sys.executable, "-m", "dess.cli", "router", "--access",
-                          str(tmp_path / "a" / "hub.json5"), "--count-acl-drops", "--duration",
+                          str(tmp_path / "a" / "hub.json5"), *flags, "--duration",
                           "4", "--ready-file", str(ready)], cwd=tmp_path, env=subprocess_env(),
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -207,6 +209,11 @@ def test_router_counts_acl_drops(tmp_path):
             a4.put(wire.setpoint_key(RUN, 3), b"forged")        # denied: 5 drops
             time.sleep(0.02)    # closer than 1/RATE_HZ to the last: a loaded client sends two in one batch
         a4.put(wire.setpoint_key(RUN, 4), b"own")               # allowed
+        time.sleep(0.02)
+        a4.put(wire.used_key(RUN, 4), b"\0" * 100_000)        # over the size limit
+        time.sleep(0.02)
+        a4.put(wire.setpoint_key(RUN, 4), b"a")                # back to back: the second
+        a4.put(wire.setpoint_key(RUN, 4), b"b")                # within 1/RATE_HZ (unless late)
         t = a4.liveliness().declare_token(wire.alive_key(RUN, "agent/3"))   # denied
         time.sleep(0.5)
         t.undeclare()
@@ -217,11 +224,42 @@ def test_router_counts_acl_drops(tmp_path):
             p.kill()
     line = [l for l in err.splitlines() if "ACL drops" in l]
     assert line, err
-    d = json.loads(line[0].split("ACL drops ", 1)[1])
-    # each forged put dropped by the ACL, or by the rate limit before it (counted apart, by key:
-    # before, a rate-limit drop was counted as the thread's last ACL denial)
-    rated = d["rate_limited"]["by_identity"].get("agent-4", {})
-    assert set(rated) <= {wire.setpoint_key(RUN, 3)} and d["rate_limited"]["total"] <= 2, d
-    assert d["by_action"] == {"put ingress": 5 - d["rate_limited"]["total"], "liveliness_token ingress": 1}, d
+    return json.loads(line[0].split("ACL drops ", 1)[1])
+
+
+def _rated(d, who) -> int:
+    # a rate-limit drop is counted by key and sender; which puts it hits depends on timing
+    rated = d["rate_limited"]["by_identity"]
+    assert set(rated) <= {who}, d
+    assert set(rated.get("agent-4", {})) <= {wire.setpoint_key(RUN, 3), wire.setpoint_key(RUN, 4)}, d
+    assert d["rate_limited"]["total"] <= 3, d
+    return d["rate_limited"]["total"]
+
+
+def test_router_counts_drops_by_default(tmp_path):
+    """``dess router``'s default counts (detail "drops": Zenoh traces the drops, not the ACL's
+    decisions, so a clean run costs nothing): the ACL drops (the forged puts and the token), the
+    oversized payload (told by the hub config's qos mark, without its sender) and the rate
+    limit's drops by key (before, every decision was traced by default)."""
+    d = _router_drops(tmp_path)
+    assert d["detail"] == "drops" and "by_identity" not in d and "by_action" not in d, d
+    forged_rated = sum(n for k, n in d["rate_limited"]["by_identity"].get("unknown", {}).items()
+                       if k == wire.setpoint_key(RUN, 3))
+    _rated(d, "unknown")                          # the sender of a rate-limit drop: not traced
+    assert d["total"] == 5 - forged_rated + 1, d                 # puts and the token
+    assert d["oversized"] == {"total": 1, "by_identity": {}}, d
+    assert d["unattributed_drops"] == 0, d
+
+
+def test_router_counts_acl_drops(tmp_path):
+    """``dess router --count-acl-drops``: what its ACL dropped, per identity, on stderr at exit
+    (from Zenoh's own trace log: dess.runtime.acl_log); the oversized payload by identity and key
+    (its allowed decision, not the qos mark after it)."""
+    d = _router_drops(tmp_path, "--count-acl-drops")
+    assert d["detail"] == "identities", d
+    forged_rated = _rated(d, "agent-4") - sum(n for k, n in d["rate_limited"]["by_identity"].get(
+        "agent-4", {}).items() if k == wire.setpoint_key(RUN, 4))
+    assert d["by_action"] == {"put ingress": 5 - forged_rated, "liveliness_token ingress": 1}, d
     assert d["by_identity"] == {"agent-4": d["total"]}, d
-    assert d["oversized"]["total"] == d["unattributed_drops"] == 0, d
+    assert d["oversized"] == {"total": 1, "by_identity": {"agent-4": {wire.used_key(RUN, 4): 1}}}, d
+    assert d["unattributed_drops"] == 0, d

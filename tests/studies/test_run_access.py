@@ -48,7 +48,8 @@ def test_attacks_on_a_real_run(tmp_path):
     run = "atk1"
     # agent 10 is started by this test (with its own access file) once the attacker is in:
     # the plant waits for it, so the attacks cannot miss the run however fast lockstep goes
-    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10")
+    L = Launch(tmp_path, "--tf", "4", "--run", run, "--json", "--no-fig", "--external-agent", "10",
+               "--count-acl-drops")
     hub, _plant, _rec, _agents = L.pids()
     acc = tmp_path / "logs" / run / "access"
     roles = {"plant", "recorder", "links", *(f"agent-{i}" for i in range(1, 11))}
@@ -120,6 +121,7 @@ def test_attacks_on_a_real_run(tmp_path):
     # three forbidden subscribers, and the puts it made while the plant ran (it went on
     # putting until the launcher exited, after the plant's summary)
     drops = summary["acl_drops"]
+    assert drops["detail"] == "identities"
     assert drops["by_identity"] == {"agent-4": drops["total"]}
     assert drops["by_action"]["liveliness_token ingress"] == 2
     assert drops["by_action"]["declare_subscriber ingress"] == 3

@@ -74,15 +74,18 @@ def test_authorised_flood_is_rate_and_size_limited_at_the_hub(tmp_path):
     assert summary["recorder_oversized"]["messages"] == 0
 
 
-def test_oversized_payloads_dropped_at_the_hub_are_counted_in_summary_and_log(tmp_path):
+@pytest.mark.parametrize("flags", [(), ("--count-acl-drops",)], ids=["drops", "identities"])
+def test_oversized_payloads_dropped_at_the_hub_are_counted_in_summary_and_log(tmp_path, flags):
     """An authorised agent's 100-kB and 10-MB payloads (over SIZE_LIMIT: the hub's low-pass filter
-    drops them, so neither the plant nor the recorder ever sees them) are counted per identity and
-    key in the plant's summary, in the log's end record and in ``dess report`` (before: dropped
-    without a trace); the ACL drop of the same session is counted apart, as an ACL drop."""
+    drops them, so neither the plant nor the recorder ever sees them) are counted in the plant's
+    summary, in the log's end record and in ``dess report`` (before: dropped without a trace) -
+    by default without their sender (the hub traces its drops, not every ACL decision), with
+    ``--count-acl-drops`` per identity and key; the ACL drop of the same session is counted
+    apart, as an ACL drop."""
     import zenoh
     run = "ov1"
     L = DessProcess(tmp_path, "run", "--run", run, "--tf", "1", "--no-fig", "--json",
-                    "--external-agent", "10")
+                    "--external-agent", "10", *flags)
     L.wait_for(r"plant pid \d+, recorder pid \d+", 60)
     out = tmp_path / "logs" / run
     acc = out / "access"
@@ -107,11 +110,13 @@ def test_oversized_payloads_dropped_at_the_hub_are_counted_in_summary_and_log(tm
         agent10.communicate(timeout=30)
     summary = json.loads(L.stdout)
     assert rc == 0 and summary["complete"], "\n".join(L.lines)
+    told = bool(flags)
     want = {"total": 2, "by_identity": {"agent-4": {wire.setpoint_key(run, 4): 1,
-                                                    wire.used_key(run, 4): 1}}}
+                                                    wire.used_key(run, 4): 1}} if told else {}}
     drops = summary["acl_drops"]
+    assert drops["detail"] == ("identities" if told else "drops"), drops
     assert drops["oversized"] == want, json.dumps(drops)
-    assert drops["total"] == 1 and drops["by_identity"] == {"agent-4": 1}, drops
+    assert drops["total"] == 1 and drops.get("by_identity") == ({"agent-4": 1} if told else None), drops
     assert drops["unattributed_drops"] == 0, drops
     # the log: never the payloads, their count in the end record, and dess report says it
     log = read_log(out / "run.mcap")
@@ -120,6 +125,8 @@ def test_oversized_payloads_dropped_at_the_hub_are_counted_in_summary_and_log(tm
     r = subprocess.run([sys.executable, "-m", "dess.cli", "report", str(out), "--no-fig"],
                        cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert (f"2 payloads over the size limit (agent-4: {wire.setpoint_key(run, 4)} 1, "
-            f"{wire.used_key(run, 4)} 1)") in r.stdout, r.stdout
+    assert ((f"2 payloads over the size limit (agent-4: {wire.setpoint_key(run, 4)} 1, "
+             f"{wire.used_key(run, 4)} 1)") if told else
+            "1 ACL drops (senders not traced: --count-acl-drops traces them); 2 payloads over the "
+            "size limit (senders not traced: --count-acl-drops traces them)") in r.stdout, r.stdout
     assert json.loads((out / "run.report.json").read_text())["access"]["oversized"] == want
