@@ -185,6 +185,7 @@ class _Recorder:
         self.pub_ack = session.declare_publisher(wire.ack_key(run))
         self.k_written, self.t_written = -1, 0.0   # the newest plant status step written
         self.k_acked = -1
+        self.ack_due = False              # a flush of flush_every_steps to acknowledge (_serve)
 
     def wake(self) -> None:
         pass                            # the loop polls the stop flag
@@ -304,7 +305,8 @@ class _Recorder:
             if self.steps_unflushed >= self.opts.flush_every_steps:
                 self.rec.flush()                # the step's meas, setpoints and status: on disk
                 self.steps_unflushed = 0
-                self._ack()
+                self.ack_due = True             # sent once per loop (_serve): two acks back to
+                                                # back, the hub's rate limit drops the second
         if self.status.offer(payload, msg=m) is not None \
                 and self.status.done and self.done_seen_at is None:
             self.done_seen_at = time.monotonic()
@@ -368,7 +370,8 @@ class _Recorder:
         t_start = time.monotonic()
         while not stop:
             got = self._drain()
-            if self.rec.maybe_flush():
+            if self.rec.maybe_flush() or self.ack_due:
+                self.ack_due = False
                 self._ack()
             now = time.monotonic()
             if self.want_config:
