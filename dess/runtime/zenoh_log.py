@@ -45,6 +45,7 @@ class ZenohLog:
         self._out: int | None = None            # the real stdout
         self._thread: threading.Thread | None = None
         self._targets: list[str] = []
+        self.lines_read = 0                     # every line Zenoh wrote, taken or not
 
     def add(self, reader, targets: str, init_log: bool = True) -> None:
         """``reader.feed(line: bytes) -> bool`` gets every line from now on; ``targets``
@@ -111,7 +112,9 @@ class ZenohLog:
         CONTEXT lines before another line); returns the unfinished last line."""
         end = data.rfind(b"\n") + 1
         lines, rest = data[:end], data[end:]
-        if lines.count(ALLOWED) == lines.count(b"\n"):     # only allowed decisions: the usual batch
+        n = lines.count(b"\n")
+        self.lines_read += n
+        if lines.count(ALLOWED) == n:                       # only allowed decisions: the usual batch
             before.extend(lines.rsplit(b"\n", CONTEXT + 1)[-CONTEXT - 1:-1])
             return rest
         for line in lines.split(b"\n")[:-1]:

@@ -188,9 +188,9 @@ def test_listening_needs_access_or_insecure(tmp_path):
     assert "WITHOUT authentication" in r.stderr
 
 
-def _router_drops(tmp_path, *flags):
+def _router_drops(tmp_path, *flags, own=1):
     """A ``dess router`` (with ``flags``) and, from a separate session with agent 4's
-    credentials, 5 forged puts on agent 3's key, one of its own, an oversized one, two of its
+    credentials, 5 forged puts on agent 3's key, ``own`` of its own, an oversized one, two of its
     own back to back (the second over the rate limit) and a token of agent 3: the router's
     counts at exit."""
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -208,7 +208,9 @@ def _router_drops(tmp_path, *flags):
         for _ in range(5):      # spaced: the hub's rate limit (before its ACL) drops a put
             a4.put(wire.setpoint_key(RUN, 3), b"forged")        # denied: 5 drops
             time.sleep(0.02)    # closer than 1/RATE_HZ to the last: a loaded client sends two in one batch
-        a4.put(wire.setpoint_key(RUN, 4), b"own")               # allowed
+        for _ in range(own):
+            a4.put(wire.setpoint_key(RUN, 4), b"own")           # allowed
+            time.sleep(0.002)
         time.sleep(0.02)
         a4.put(wire.used_key(RUN, 4), b"\0" * 100_000)        # over the size limit
         time.sleep(0.02)
@@ -241,8 +243,10 @@ def test_router_counts_drops_by_default(tmp_path):
     decisions, so a clean run costs nothing): the ACL drops (the forged puts and the token), the
     oversized payload (told by the hub config's qos mark, without its sender) and the rate
     limit's drops by key (before, every decision was traced by default)."""
-    d = _router_drops(tmp_path)
+    d = _router_drops(tmp_path, own=300)
     assert d["detail"] == "drops" and "by_identity" not in d and "by_action" not in d, d
+    # no line per allowed message: what Zenoh wrote is a few lines per session and per drop
+    assert d["log_lines"] < 100, d
     forged_rated = sum(n for k, n in d["rate_limited"]["by_identity"].get("unknown", {}).items()
                        if k == wire.setpoint_key(RUN, 3))
     _rated(d, "unknown")                          # the sender of a rate-limit drop: not traced
@@ -255,8 +259,9 @@ def test_router_counts_acl_drops(tmp_path):
     """``dess router --count-acl-drops``: what its ACL dropped, per identity, on stderr at exit
     (from Zenoh's own trace log: dess.runtime.acl_log); the oversized payload by identity and key
     (its allowed decision, not the qos mark after it)."""
-    d = _router_drops(tmp_path, "--count-acl-drops")
+    d = _router_drops(tmp_path, "--count-acl-drops", own=300)
     assert d["detail"] == "identities", d
+    assert d["log_lines"] > 300, d                      # a decision per message
     forged_rated = _rated(d, "agent-4") - sum(n for k, n in d["rate_limited"]["by_identity"].get(
         "agent-4", {}).items() if k == wire.setpoint_key(RUN, 4))
     assert d["by_action"] == {"put ingress": 5 - forged_rated, "liveliness_token ingress": 1}, d
