@@ -40,10 +40,11 @@ def access_text(acc: dict | None) -> str:
         d = acc.get(name) or {}
         if d.get("total"):
             by = d.get("by_identity") or {}
-            told = sum(sum(keys.values()) for keys in by.values())
+            told = sum(sum(keys.values()) for w, keys in by.items() if w != "unknown")
             parts.append(f"{d['total']} {what} (" + ", ".join(
-                [f"{w}: " + ", ".join(f"{k} {n}" for k, n in keys.items()) for w, keys in by.items()]
-                + ([who if not told else f"{d['total'] - told} more, {who}"]
+                [("" if w == "unknown" else f"{w}: ") + ", ".join(f"{k} {n}" for k, n in keys.items())
+                 for w, keys in by.items()]
+                + ([who if not told else f"{d['total'] - told} of them {who}"]
                    if told < d["total"] else [])) + ")")
     if acc.get("refused_sessions"):
         parts.append(f"{acc['refused_sessions']} refused sessions")
