@@ -27,9 +27,10 @@ decision (``total``: the ACL). Two levels of detail (:data:`DETAILS`):
   attachment, not its payload alone, exceed the size limit is counted there too, and the hub
   withholding a declaration from a client, and every oversized put at a hub whose config has no
   size mark: one written before dess 2026-12-22); oversized payloads are counted without their
-  sender, the rate limit's drops by key with the sender ``unknown``. A run without drops makes Zenoh write no line at all: the counting costs nothing
-  measurable (``benchmarks/bench_rejects.py --acl``: steps/s and the hub's CPU per step within
-  1 % counted or not, lockstep, load 2-5).
+  sender, the rate limit's drops by key with the sender ``unknown``. A run without drops makes
+  Zenoh write no line for the counts (only a few DEBUG lines per session): the counting costs
+  nothing the host's noise lets one measure (``benchmarks/bench_rejects.py --acl``, four sets of
+  lockstep pairs: the hub's CPU per step -4.4 to +4.4 % counted against not; docs/performance.md).
 * ``"identities"`` (``--count-acl-drops``): every decision is traced too, so each ACL drop is
   told by identity (``Username(...)``, or its zid seen on an earlier line), action and flow
   (``by_identity``, ``by_action``; egress ones apart: ``withheld_egress``) and each oversized
@@ -57,9 +58,9 @@ _TARGET, _SESSIONS = TARGET.encode(), SESSIONS.encode()
 _SIZE_MARK = b"Overwriting QoS for"     # dess.runtime.access.limits' mark of a put over the size limit
 
 # the levels of detail (the RUST_LOG directives each turns on): "drops" (the default) every
-# message the hub drops and why (ACL, size, rate; the rate limit's by identity and key), not the
-# ACL's decisions; "identities" (--count-acl-drops) also every ACL decision, so each ACL and
-# size drop is told by identity, action and key, at the cost of one line per routed message
+# message the hub drops and why (ACL, size, rate; the rate limit's by key), not the ACL's
+# decisions; "identities" (--count-acl-drops) also every ACL decision, so each drop is told by
+# identity, action and key, at the cost of one line per routed message
 DETAILS = {"drops": f"{TARGET}=trace,{DECISIONS}=off,{SESSIONS}=debug",
            "identities": f"{TARGET}=trace,{SESSIONS}=debug"}
 DEFAULT_DETAIL = "drops"
