@@ -163,6 +163,33 @@ _RECORD_HEAD = struct.Struct("<BQ")      # every record: opcode, length
 _MESSAGE_FIELDS = struct.Struct("<HIQQ")  # Message: channel_id, sequence, log_time, publish_time
 
 
+def chunk_records(data: bytes, pos: int) -> bytes | None:
+    """The records of the chunk at byte ``pos`` of ``data``, decompressed, its size and CRC
+    checked as the mcap library checks them (ValueError if wrong); None for a compression other
+    than zstd or none."""
+    import zlib
+    opcode, _length = _RECORD_HEAD.unpack_from(data, pos)
+    if opcode != Opcode.CHUNK:
+        raise ValueError(f"no chunk at byte {pos}")
+    start = pos
+    _t0, _t1, size, crc, n_comp = _CHUNK_HEAD.unpack_from(data, pos + 9)
+    pos += 9 + _CHUNK_HEAD.size
+    compression = data[pos:pos + n_comp].decode()
+    pos += n_comp
+    (n_rec,) = struct.unpack_from("<Q", data, pos)
+    raw = data[pos + 8:pos + 8 + n_rec]
+    if compression == "zstd":
+        import zstandard
+        buf = zstandard.decompress(raw, size)
+    elif compression == "":
+        buf = bytes(raw)
+    else:
+        return None
+    if len(buf) != size or (crc != 0 and zlib.crc32(buf) != crc):
+        raise ValueError(f"chunk at byte {start}: bad size or CRC")
+    return buf
+
+
 def _chunk_messages(data: bytes, summary) -> list[tuple[str, int, int, bytes]] | None:
     """Every message of the chunks ``summary`` indexes, in file order (what the mcap reader's
     ``iter_messages(log_time_order=False)`` yields), read with one ``struct`` unpack per
@@ -170,30 +197,13 @@ def _chunk_messages(data: bytes, summary) -> list[tuple[str, int, int, bytes]] |
     own: about half of the recorder's join of its segments at the close). The chunk's CRC is
     checked as the library checks it; anything unexpected raises (the caller falls back to
     the tolerant linear reader); None for a compression other than zstd or none."""
-    import zlib
     topics = {cid: ch.topic for cid, ch in summary.channels.items()}
     out: list[tuple[str, int, int, bytes]] = []
     unpack_rec, unpack_msg = _RECORD_HEAD.unpack_from, _MESSAGE_FIELDS.unpack_from
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        pos = ci.chunk_start_offset
-        opcode, _length = unpack_rec(data, pos)
-        if opcode != Opcode.CHUNK:
-            raise ValueError(f"no chunk at byte {pos}")
-        _t0, _t1, size, crc, n_comp = _CHUNK_HEAD.unpack_from(data, pos + 9)
-        pos += 9 + _CHUNK_HEAD.size
-        compression = data[pos:pos + n_comp].decode()
-        pos += n_comp
-        (n_rec,) = struct.unpack_from("<Q", data, pos)
-        raw = data[pos + 8:pos + 8 + n_rec]
-        if compression == "zstd":
-            import zstandard
-            buf = zstandard.decompress(raw, size)
-        elif compression == "":
-            buf = bytes(raw)
-        else:
+        buf = chunk_records(data, ci.chunk_start_offset)
+        if buf is None:
             return None
-        if len(buf) != size or (crc != 0 and zlib.crc32(buf) != crc):
-            raise ValueError(f"chunk at byte {ci.chunk_start_offset}: bad size or CRC")
         at, end = 0, len(buf)
         while at < end:
             opcode, length = unpack_rec(buf, at)

@@ -1,15 +1,25 @@
-"""Joining a run's segment files into one standard MCAP file (the recorder's clean close)."""
+"""Joining a run's segment files into one standard MCAP file (the recorder's clean close).
+
+A segment written by :class:`dess.log.writer.SegmentedRecorder` registers, before anything
+else, every channel of the segments before it in the same order, so one recorder's segments
+give each key the same channel (and schema) id, and continue its sequence numbers. Their chunks
+- compressed bytes and message indexes - are then copied into the joined file as they are
+(after a check of each chunk's CRC), not read back and written again message by message: the
+join of a clean run costs a fraction of a microsecond a message instead of about 3-6. A segment
+that cannot be copied so - truncated (a killed writer), no summary, a damaged chunk, or ids that
+disagree with the segments before it (another recorder's, after a restart) - is read message by
+message (:func:`dess.log.reader.read_file`, to its last complete chunk) and written anew.
+"""
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
 
 from dess.config.files import atomic_write_bytes
-from dess.log.reader import read_log
-from dess.log.recover import rebuild
+from dess.log.reader import chunk_records, read_file
 from dess.log.writer import segment_files
-
 
 JOINED_RECORD = "dess.joined"
 
@@ -24,10 +34,159 @@ def join_segments(base: str | os.PathLike) -> Path:
     segs = [f for f in segment_files(b) if f != b]
     if not segs:
         return b
-    log = read_log(([b] if b.is_file() else []) + segs)
-    log.metadata[JOINED_RECORD] = {"segments": json.dumps([f.name for f in segs]),
-                                   "lost": log.lost}
-    atomic_write_bytes(b, rebuild(log))
+    files = ([b] if b.is_file() else []) + segs
+    atomic_write_bytes(b, joined_bytes(files, [f.name for f in segs]))
     for f in segs:
         f.unlink(missing_ok=True)
     return b
+
+
+class _Copied:
+    """A complete segment whose chunks can be copied: its bytes, summary, metadata, library."""
+
+    def __init__(self, path: Path, data: bytes, summary, metadata: dict, library: str):
+        self.path, self.data, self.summary = path, data, summary
+        self.metadata, self.library = metadata, library
+
+
+def _copyable(path: Path) -> _Copied | None:
+    """``path`` as a segment to copy chunk by chunk, or None (then it is read message by
+    message): a summary with chunk indexes, every chunk's CRC right, its message indexes right
+    after it."""
+    from mcap.reader import make_reader
+    try:
+        data = path.read_bytes()
+        reader = make_reader(io.BytesIO(data))
+        summary = reader.get_summary()
+        if summary is None or not summary.chunk_indexes or summary.statistics is None:
+            return None
+        for ci in summary.chunk_indexes:
+            offs = ci.message_index_offsets.values()
+            if offs and min(offs) != ci.chunk_start_offset + ci.chunk_length:
+                return None
+            if chunk_records(data, ci.chunk_start_offset) is None:
+                return None
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        return _Copied(path, data, summary, meta, reader.get_header().library)
+    except Exception:       # anything unexpected: the message-by-message path decides
+        return None
+
+
+def _ids_agree(part: _Copied, channels: dict, schemas: dict) -> bool:
+    """The segment's schema and channel ids mean what they mean in the file so far, and its new
+    ones come next in order (the writer numbers them 1, 2, ...)."""
+    s = part.summary
+    for table, mine in ((schemas, {i: (x.name, x.encoding, bytes(x.data)) for i, x in s.schemas.items()}),
+                        (channels, {i: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
+                                    for i, c in s.channels.items()})):
+        new = sorted(i for i in mine if i not in table)
+        if new and new != list(range(len(table) + 1, len(table) + 1 + len(new))):
+            return False
+        if any(table[i] != v for i, v in mine.items() if i in table):
+            return False
+        keys = {v[0] if table is channels else v for v in table.values()}
+        if any((v[0] if table is channels else v) in keys for i, v in mine.items() if i not in table):
+            return False                    # a topic (schema) already there under another id
+    return True
+
+
+def joined_bytes(files: list[Path], segment_names: list[str]) -> bytes:
+    """The bytes of one indexed MCAP file holding ``files`` in order (see the module
+    docstring); its metadata merged (a later record of a name wins), ``dess.segment`` left out,
+    ``dess.joined`` naming ``segment_names`` and what a damaged one lost."""
+    from mcap.writer import CompressionType, Writer
+    from dess.log.fast_messages import FastMessages
+    parts, lost = [], []
+    for f in files:
+        part = _copyable(f)
+        if part is None:
+            part = read_file(f)
+            if not part.complete:
+                lost.append(f"segment {f.name}: {part.lost}")
+        parts.append(part)
+    meta: dict = {}
+    for part in parts:
+        meta.update(part.metadata)
+    meta.pop("dess.segment", None)
+    meta[JOINED_RECORD] = {"segments": json.dumps(segment_names), "lost": "; ".join(lost)}
+
+    buf = io.BytesIO()
+    chunk_size = 64 * 1024
+    w = Writer(buf, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    w.start(profile="", library=parts[0].library or "dess join")
+    for name, rec in meta.items():          # first, as the recorder writes them
+        w.add_metadata(name, dict(rec))
+    fast = FastMessages(w, chunk_size)
+    add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
+    call = fast.call if fast.ok else (lambda fn, *a, **k: fn(*a, **k))
+    stats = w._Writer__statistics                       # noqa: SLF001 - see _copy
+    schemas: dict[int, tuple] = {}                      # id -> (name, encoding, data)
+    channels: dict[int, tuple] = {}                     # id -> (topic, encoding, schema id, metadata)
+    by_topic: dict[str, int] = {}
+    seq: dict[int, int] = {}
+    for part in parts:
+        if isinstance(part, _Copied) and fast.ok and _ids_agree(part, channels, schemas):
+            s = part.summary
+            for i in sorted(i for i in s.schemas if i not in schemas):
+                x = s.schemas[i]
+                schemas[i] = (x.name, x.encoding, bytes(x.data))
+                assert call(w.register_schema, x.name, x.encoding, bytes(x.data)) == i
+            for i in sorted(i for i in s.channels if i not in channels):
+                c = s.channels[i]
+                channels[i] = (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
+                by_topic[c.topic] = i
+                assert call(w.register_channel, c.topic, c.message_encoding, c.schema_id,
+                            dict(c.metadata)) == i
+            call(w.flush)                   # the open chunk out: the copies go after it
+            _copy(w, buf, part, stats, seq)
+            continue
+        log = read_file(part.path) if isinstance(part, _Copied) else part
+        for topic, log_ns, pub_ns, payload in log.messages:
+            cid = by_topic.get(topic)
+            if cid is None:
+                ch = log.channels[topic]
+                sid = 0
+                if ch.schema_name or ch.schema_encoding or ch.schema_data:
+                    key = (ch.schema_name, ch.schema_encoding, ch.schema_data)
+                    sid = next((i for i, v in schemas.items() if v == key), 0)
+                    if not sid:
+                        sid = call(w.register_schema, *key)
+                        schemas[sid] = key
+                cid = call(w.register_channel, topic, ch.message_encoding, sid, dict(ch.metadata))
+                channels[cid] = (topic, ch.message_encoding, sid, dict(ch.metadata))
+                by_topic[topic] = cid
+            seq[cid] = (seq.get(cid, 0) + 1) & 0xFFFFFFFF
+            add(cid, log_ns, payload, pub_ns, seq[cid])
+    call(w.finish)                          # the noted messages into the last chunk first
+    return buf.getvalue()
+
+
+def _copy(w, buf: io.BytesIO, part: _Copied, stats, seq: dict) -> None:
+    """``part``'s chunks and their message indexes, byte for byte, at the end of ``buf``; the
+    writer's chunk indexes and statistics as if it had written them (the mcap Writer's private
+    state, as :class:`dess.log.fast_messages.FastMessages` uses it: ``fast.ok`` said it is there)."""
+    from mcap.records import ChunkIndex
+    indexes = w._Writer__chunk_indices                  # noqa: SLF001
+    for ci in sorted(part.summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        start = buf.tell()
+        end = ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
+        buf.write(part.data[ci.chunk_start_offset:end])
+        shift = start - ci.chunk_start_offset
+        indexes.append(ChunkIndex(
+            message_start_time=ci.message_start_time, message_end_time=ci.message_end_time,
+            chunk_start_offset=start, chunk_length=ci.chunk_length,
+            message_index_offsets={c: o + shift for c, o in ci.message_index_offsets.items()},
+            message_index_length=ci.message_index_length, compression=ci.compression,
+            compressed_size=ci.compressed_size, uncompressed_size=ci.uncompressed_size))
+        stats.chunk_count += 1
+    st = part.summary.statistics
+    if st.message_count:
+        if stats.message_count == 0:
+            stats.message_start_time = st.message_start_time
+        else:
+            stats.message_start_time = min(stats.message_start_time, st.message_start_time)
+        stats.message_end_time = max(stats.message_end_time, st.message_end_time)
+    stats.message_count += st.message_count
+    for c, n in st.channel_message_counts.items():
+        stats.channel_message_counts[c] += n
+        seq[c] = (seq.get(c, 0) + n) & 0xFFFFFFFF

@@ -132,7 +132,8 @@ class McapRecorder:
 
     def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Mapping[str, str]] | None = None,
                  chunk_size: int = 64 * 1024, flush_interval_s: float = 0.5, *,
-                 fsync: bool = False, add_versions: bool = True):
+                 fsync: bool = False, add_versions: bool = True,
+                 channels: Mapping[str, int] | None = None):
         if not (flush_interval_s > 0 and math.isfinite(flush_interval_s)):
             raise UsageError(f"flush interval must be a positive number of seconds, got {flush_interval_s!r}")
         self.path = Path(path)
@@ -158,8 +159,13 @@ class McapRecorder:
             self._writer.add_metadata(name, rec)
         self.flush_interval_s = float(flush_interval_s)
         self._fsync = bool(fsync)
-        self._channels: dict[str, list] = {}     # key -> [channel id, messages written]
+        self._channels: dict[str, list] = {}     # key -> [channel id, messages written, sequence base]
         self._schemas: dict[str, int] = {}
+        # the channels of the segments before this one, in their order, with their message counts:
+        # the same ids (and schema ids), and the sequence numbers go on (dess.log.segments copies
+        # the segments' chunks as they are)
+        for key, n in (channels or {}).items():
+            self._channel_id(key)[2] = int(n)
         self.n_messages = 0
         self.n_flushes = 0
         self.closed = False
@@ -193,7 +199,7 @@ class McapRecorder:
         cid = self._call(self._writer.register_channel, topic=key,
                          message_encoding=MESSAGE_ENCODING, schema_id=sid,
                          metadata={"kind": kind or ""})
-        ch = self._channels[key] = [cid, 0]
+        ch = self._channels[key] = [cid, 0, 0]
         return ch
 
     def _call(self, fn, *args, **kw):
@@ -203,7 +209,11 @@ class McapRecorder:
     @property
     def counts(self) -> Counter:
         """Messages written per key."""
-        return Counter({key: ch[1] for key, ch in self._channels.items()})
+        return Counter({key: ch[1] for key, ch in self._channels.items() if ch[1]})
+
+    def keys(self) -> list[str]:
+        """The keys of the file's channels, in channel-id order."""
+        return list(self._channels)
 
     # -- messages ------------------------------------------------------------------------------
     def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
@@ -211,7 +221,8 @@ class McapRecorder:
             raise ValueError("recorder is closed")
         ch = self._channels.get(key) or self._channel_id(key)
         ch[1] = n = ch[1] + 1
-        self._add(ch[0], int(log_time_ns), bytes(payload), int(publish_time_ns), n & 0xFFFFFFFF)
+        self._add(ch[0], int(log_time_ns), bytes(payload), int(publish_time_ns),
+                  (ch[2] + n) & 0xFFFFFFFF)
         self.n_messages += 1
 
     def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
@@ -351,6 +362,7 @@ class SegmentedRecorder:
         self.files: list[Path] = []
         self._closed_counts: Counter[str] = Counter()     # messages per key, closed segments
         self._closed_n = 0
+        self._keys: dict[str, int] = {}                  # key -> its messages, closed segments
         self.closed = False
         self._seg: McapRecorder | None = None
         self._seg_t0 = 0.0
@@ -361,7 +373,7 @@ class SegmentedRecorder:
     def _open(self) -> McapRecorder:
         p = segment_path(self.path, self.index)
         meta = {**self._meta, SEGMENT_RECORD: {"index": str(self.index), "base": self.path.name}}
-        self._seg = McapRecorder(p, meta, **self._kw)
+        self._seg = McapRecorder(p, meta, **self._kw, channels=self._keys)
         self.files.append(p)
         self.index += 1
         self._seg_t0 = time.monotonic()
@@ -373,6 +385,8 @@ class SegmentedRecorder:
         self._seg = None
         self._closed_counts.update(seg.counts)
         self._closed_n += seg.n_messages
+        for key in seg.keys():              # every key so far, in its channel order
+            self._keys[key] = self._closed_counts[key]
 
     @property
     def current(self) -> Path | None:

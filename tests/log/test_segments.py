@@ -233,3 +233,72 @@ def test_a_full_disk_stops_the_recorder_on_either_path(tmp_path, where):
     r.q.put("a sample")
     r._drain() if where == "drain" else r._wait(0.0)
     assert r.rejections.n == {"internal": 1}
+
+
+def _chunks(path) -> list[bytes]:
+    """Each chunk record of an MCAP file with its message indexes, as bytes."""
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    return [data[c.chunk_start_offset:c.chunk_start_offset + c.chunk_length + c.message_index_length]
+            for c in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)]
+
+
+def _sequences(path) -> dict[str, list[int]]:
+    with open(path, "rb") as f:
+        out: dict[str, list[int]] = {}
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(ch.topic, []).append(m.sequence)
+    return out
+
+
+def test_join_copies_the_chunks_of_one_recorders_segments(tmp_path):
+    """One recorder's segments give each key the same channel id and go on with its sequence
+    numbers, so the join copies their chunks byte for byte (before: every message read back and
+    written again, 3-6 us a message); the joined file reads as the segments did."""
+    rec = _seq_log(tmp_path / "run.mcap", 0, seg=0.05)
+    n = 0
+    for k in range(5):
+        for _ in range(40):                 # a new key in the third segment
+            key = "dess/s1/plant/status" if k != 2 or n % 2 else "dess/s1/agent/1/setpoint"
+            rec.write(key, n.to_bytes(8, "little"), 1_700_000_000_000_000_000 + n, n)
+            n += 1
+        time.sleep(0.06)
+        rec.maybe_flush()
+    segs = segment_files(tmp_path / "run.mcap")
+    assert len(segs) >= 5
+    before = read_log(tmp_path / "run.mcap")
+    seg_chunks = [c for f in segs for c in _chunks(f)]
+    rec.close(end_metadata={"messages": str(n)}, join=join_segments)
+    joined = tmp_path / "run.mcap"
+    assert _chunks(joined) == seg_chunks              # copied as they are
+    assert _default_read(joined) == list(range(n))
+    after = read_log(joined)
+    assert after.complete and after.messages == before.messages
+    assert {t: s == list(range(1, len(s) + 1)) for t, s in _sequences(joined).items()} == \
+        {t: True for t in after.topics()}              # each key's sequence goes on
+
+
+def test_join_reads_what_it_cannot_copy(tmp_path):
+    """A truncated segment (a killed writer) and the segments of a restarted recorder (its own
+    channel ids) are read message by message and written anew: every message kept, in order."""
+    a = SegmentedRecorder(tmp_path / "run.mcap", {"x": {"y": "z"}}, chunk_size=1024, segment_s=60)
+    for i in range(30):
+        a.write(f"dess/s1/gen/{i % 3 + 1}/meas", i.to_bytes(8, "little"), i, i)
+    a.rotate()
+    for i in range(30, 60):
+        a.write("dess/s1/plant/status", i.to_bytes(8, "little"), i, i)
+    a.flush()
+    a.abandon()                                 # killed: its second segment is truncated
+    data = (tmp_path / "run-001.mcap").read_bytes()
+    (tmp_path / "run-001.mcap").write_bytes(data[:len(data) - 5])
+    b = SegmentedRecorder(tmp_path / "run.mcap", {"x": {"y": "z"}}, chunk_size=1024, segment_s=60)
+    for i in range(60, 90):                     # a restarted recorder: other keys first
+        b.write("dess/s1/plant/status" if i % 2 else "dess/s1/gen/2/meas", i.to_bytes(8, "little"), i, i)
+    b.close(end_metadata={}, join=join_segments)
+    joined = read_log(tmp_path / "run.mcap")
+    assert joined.complete and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+    assert [int.from_bytes(m[3], "little") for m in joined.messages] == list(range(90))
+    assert _default_read(tmp_path / "run.mcap") == list(range(90))
+    assert json.loads(joined.metadata["dess.joined"]["segments"]) == [
+        "run-000.mcap", "run-001.mcap", "run-002.mcap"]
