@@ -23,10 +23,12 @@ File layout (read back with :mod:`dess.log.reader`):
 file closed every ``segment_s`` (default 1 s): after a SIGKILL every closed segment is readable by
 any MCAP reader (``mcap.reader.make_reader``), and only the open one is truncated (read by
 :mod:`dess.log.reader` to its last flushed chunk, rebuilt by ``dess recover``). Every segment
-holds all metadata records known when it opens, plus ``dess.segment`` (its index); a restarted
-recorder continues after the highest index on disk. :func:`segment_files` lists a run's files.
+holds all metadata records known when it opens, plus ``dess.segment`` (its index), and first the
+channels of the segments before it, in their order (the same ids; sequence numbers go on); a
+restarted recorder continues after the highest index on disk. :func:`segment_files` lists a run's files.
 At a clean close the segments (every recorder's, after a restart) are joined into the one
-standard MCAP file ``run.mcap`` (:func:`dess.log.segments.join_segments`: written atomically,
+standard MCAP file ``run.mcap`` (:func:`dess.log.segments.join_segments`: one recorder's chunks
+copied as they are, written atomically,
 then the segments are removed), so after a clean run the log is that one file, which the mcap CLI and Foxglove
 open; segments stay only after a crash (``dess recover`` joins them).
 """
