@@ -233,8 +233,8 @@ def _rated(d, who) -> int:
     # a rate-limit drop is counted by key and sender; which puts it hits depends on timing
     rated = d["rate_limited"]["by_identity"]
     assert set(rated) <= {who}, d
-    assert set(rated.get("agent-4", {})) <= {wire.setpoint_key(RUN, 3), wire.setpoint_key(RUN, 4)}, d
-    assert d["rate_limited"]["total"] <= 3, d
+    assert set(rated.get(who, {})) <= {wire.setpoint_key(RUN, 3), wire.setpoint_key(RUN, 4)}, d
+    # (how many of the 300 own puts 2 ms apart a loaded client sends in one batch: any number)
     return d["rate_limited"]["total"]
 
 
@@ -246,7 +246,8 @@ def test_router_counts_drops_by_default(tmp_path):
     d = _router_drops(tmp_path, own=300)
     assert d["detail"] == "drops" and "by_identity" not in d and "by_action" not in d, d
     # no line per allowed message: what Zenoh wrote is a few lines per session and per drop
-    assert d["log_lines"] < 100, d
+    drops = d["total"] + d["oversized"]["total"] + d["rate_limited"]["total"]
+    assert d["log_lines"] < 60 + 3 * drops < 300, d
     forged_rated = sum(n for k, n in d["rate_limited"]["by_identity"].get("unknown", {}).items()
                        if k == wire.setpoint_key(RUN, 3))
     _rated(d, "unknown")                          # the sender of a rate-limit drop: not traced
