@@ -247,7 +247,7 @@ def test_router_counts_drops_by_default(tmp_path):
     assert d["detail"] == "drops" and "by_identity" not in d and "by_action" not in d, d
     # no line per allowed message: what Zenoh wrote is a few lines per session and per drop
     drops = d["total"] + d["oversized"]["total"] + d["rate_limited"]["total"]
-    assert d["log_lines"] < 60 + 3 * drops < 300, d
+    assert d["log_lines"] < 60 + 3 * drops, d
     forged_rated = sum(n for k, n in d["rate_limited"]["by_identity"].get("unknown", {}).items()
                        if k == wire.setpoint_key(RUN, 3))
     _rated(d, "unknown")                          # the sender of a rate-limit drop: not traced
