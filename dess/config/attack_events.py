@@ -73,7 +73,7 @@ class LinkAttack(_Attack):
     man in the middle controls)."""
     kind = "link_attack"
     KEYS = {"until_s": ("float", ...), "link": ("text", ...), "mode": ("text", ...),
-            "value": ("float", 0.0), "seed": ("int", 0)}
+            "value": ("float", 0.0), "seed": ("seed", 0)}
 
     def check(self, case, sc, ctx):
         attack_link(self.link)
@@ -88,7 +88,7 @@ class SensorAttack(_Attack):
     """Agent i's own speed measurement is tampered with (the sensor or its path)."""
     kind = "sensor_attack"
     KEYS = {"until_s": ("float", ...), "agent": ("gen", ...), "mode": ("text", ...),
-            "value": ("float", 0.0), "seed": ("int", 0)}
+            "value": ("float", 0.0), "seed": ("seed", 0)}
 
     def text(self):
         return f"sensor of agent {self.agent} attacked ({self._how()}) until {self.until_s:g} s"

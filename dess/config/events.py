@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from dess.config.attack_events import AgentAttack, LinkAttack, SensorAttack, attack_link  # noqa: F401
 from dess.config.errors import UsageError
 from dess.config.event_base import Event
-from dess.config.numbers import integer, number
+from dess.config.numbers import integer, number, seed
 
 _T_EPS = 1e-9            # events closer than this are at one instant (the plants' _EPS_T)
 # scenario fields a `set` may change during a run (plant and agents); besides these, any parameter
@@ -98,6 +98,7 @@ _VALUE = {
     "text": _text,
     "value": _value,
     "int": lambda k, v: number(k, v, cast=integer, kind="an integer"),
+    "seed": lambda k, v: seed(k, v),
 }
 
 

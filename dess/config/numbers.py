@@ -21,7 +21,10 @@ def number(name: str, value, *, cast=float, ok=None, must: str = "", kind: str =
            error: type[Exception] = UsageError):
     """``cast(value)``, finite and (with ``ok``) in range, else ``error`` with one line:
     "{name} must be {kind}", "{name} must be finite" (no ``ok``) or "{name} must {must}"
-    (``ok`` given: a non-finite value fails the range too), each with ", got {value!r}"."""
+    (``ok`` given: a non-finite value fails the range too), each with ", got {value!r}".
+    A bool is no number (``tf_s = true`` is refused, not read as 1.0)."""
+    if isinstance(value, bool):
+        raise error(f"{name} must be {kind}, got {value!r}")
     try:
         v = cast(value)
     except (TypeError, ValueError, OverflowError):
@@ -32,6 +35,13 @@ def number(name: str, value, *, cast=float, ok=None, must: str = "", kind: str =
     elif not (math.isfinite(v) and ok(v)):
         raise error(f"{name} must {must}, got {value!r}")
     return v
+
+
+def seed(name: str, value, error: type[Exception] = UsageError) -> int:
+    """A random seed: a whole number >= 0 (numpy's SeedSequence takes no negative entropy), else
+    ``error`` with one line. The one check of every seed (scenario, links file, attack events)."""
+    return number(name, value, cast=integer, ok=lambda v: v >= 0, must="be a whole number >= 0",
+                  kind="a whole number >= 0", error=error)
 
 
 def integer(value) -> int:

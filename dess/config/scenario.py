@@ -155,7 +155,7 @@ class Scenario:
     jitter_dist: str | None = param(None, "links", "jitter distribution", flag="--jitter-dist", kind="str",
                                     optional=True, choices=JITTER_DISTS, label="jitter distribution")
     seed: int | None = param(None, "links", "impairment random seed", flag="--seed", kind="int", optional=True,
-                             metavar="N")
+                             metavar="N", range=NONNEG)
     stale_limit_s: float = param(0.5, "links", "a neighbour value older than this leaves the consensus terms",
                                  unit="s", flag="--stale-limit-s", range=POSITIVE, metavar="S")
     # --- model ---

@@ -29,7 +29,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.numbers import NONNEG, PROBABILITY, number
+from dess.config.numbers import NONNEG, PROBABILITY, number, seed as number_seed
 from dess.runtime.links import (ALL, JITTER_DISTS, PLANT, LinkChange, LinksConfig, LinkSpec,
                                 _SPEC_KEYS)
 
@@ -199,19 +199,23 @@ def links_from_dict(d: dict, graph=None, src: str = "links") -> LinksConfig:
     bad = set(d) - {"seed", "default", "link", "change"}
     if bad:
         raise UsageError(f"{src}: unknown key(s) {', '.join(sorted(bad))}")
-    seed = d.get("seed", 0)
-    if not isinstance(seed, int):
-        raise UsageError(f"{src}: seed must be an integer")
+    seed = number_seed(f"{src}: seed", d.get("seed", 0))
     default = spec_from_dict(d.get("default", {}), src=f"{src} [default]")
     ov = {}
-    for n, entry in enumerate(d.get("link", [])):
+    links = d.get("link", [])
+    if not isinstance(links, list):
+        raise UsageError(f"{src}: link must be an array of tables ([[link]])")
+    for n, entry in enumerate(links):
+        if not isinstance(entry, dict):
+            raise UsageError(f"{src}: [[link]] #{n + 1} must be a table (from, to and settings), got {entry!r}")
         e = dict(entry)
         try:
             j, i = e.pop("from"), e.pop("to")
         except KeyError:
             raise UsageError(f"{src}: [[link]] #{n + 1} needs from and to") from None
         i = PLANT if i == "plant" else i
-        if not isinstance(j, int) or not isinstance(i, int):
+        if (isinstance(j, bool) or isinstance(i, bool) or not isinstance(j, int)
+                or not isinstance(i, int)):
             raise UsageError(f"{src}: [[link]] #{n + 1}: from/to are agent ids (to may be \"plant\")")
         _check_link(j, i, graph, src)
         base = default if (i != j and i != PLANT) else LinkSpec()
