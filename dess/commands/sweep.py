@@ -2,15 +2,19 @@
 and figure, print."""
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
 from dess.commands.physics import _check_out, _prepare
 from dess.config.errors import UsageError
-from dess.config.numbers import positive_float, whole
+from dess.config.numbers import count_text, positive_float, whole
 from dess.config.files import atomic_write_json, atomic_write_text
 
 DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
+# values in one sweep: each is a CCT search (10-20 runs) per controller, so 1000 values are
+# hours; 0:1e9:1 built a list of 10^9 floats (32 GB) before any check
+MAX_VALUES = 1000
 
 
 def _values(spec: str, what: str) -> list[float]:
@@ -18,11 +22,15 @@ def _values(spec: str, what: str) -> list[float]:
     try:
         if ":" in spec:
             a, b, s = (float(x) for x in spec.split(":"))
-            if s <= 0 or b < a:
+            if not (s > 0 and b >= a):          # NaN fails too
                 raise ValueError
+            n = math.floor((b - a) / s + 0.5) + 1    # OverflowError for inf
+            if n > MAX_VALUES:
+                raise UsageError(f"--values {spec} gives {count_text(n)} values, over the limit of {MAX_VALUES:,}: "
+                                 f"take a larger STEP")
             return [round(v, 10) for v in np.arange(a, b + s / 2, s)]
         return [float(x) for x in spec.split(",")]
-    except ValueError:
+    except (ValueError, OverflowError):
         raise UsageError(f"--values for {what} is START:STOP:STEP or a comma list, got {spec!r}") from None
 
 
@@ -35,7 +43,7 @@ def cmd_sweep(args):
     out = _check_out(args, default=Path("logs") / f"sweep-{args.what}")
     ctrls = [c.strip() for c in args.controllers.split(",")]
     base = _prepare(args, controllers=ctrls)
-    vals = _values(args.values or DEFAULTS[args.what], args.what)
+    vals = _values(DEFAULTS[args.what] if args.values is None else args.values, args.what)
     if args.what == "drop" and any(not 0 <= v <= 1 for v in vals):
         raise UsageError("drop values must be probabilities in [0, 1]")
     if args.what == "delay" and any(v < 0 for v in vals):

@@ -44,6 +44,12 @@ def seed(name: str, value, error: type[Exception] = UsageError) -> int:
                   kind="a whole number >= 0", error=error)
 
 
+def count_text(n) -> str:
+    """A count for a message: 1,000,000 (digits grouped) below 10^15, else 1e+300 (a 300-digit
+    number is no one-line message)."""
+    return f"{n:,.0f}" if n < 1e15 else f"{float(n):.3g}"
+
+
 def integer(value) -> int:
     """An int from an int, a whole float or the text of an int; ValueError for anything else
     (a bool, 2.5, "x")."""

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.events import entries as event_entries, parse_flag, timeline
-from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, fraction, integer, number
+from dess.config.numbers import NONNEG, POSITIVE, PROBABILITY, count_text, fraction, integer, number
 from dess.config.storage import checked as storage_checked
 from dess.config.values import controller_params as _params, line_pair as _pair, shares as _shares
 
@@ -284,14 +284,19 @@ class Scenario:
                 raise UsageError(f"clearing must come after the fault (clear = {self.clear_s} s)")
             if self.t_fault_s >= self.tf_s:
                 raise UsageError(f"fault at {self.t_fault_s} s is not inside the horizon {self.tf_s} s")
+        if self.Ts_s > self.tf_s:
+            # round(tf/Ts) = 0 control steps: nothing after t = 0 was simulated, and the summary
+            # said "stable", max |delta f| 0.000 Hz, for a fault it never saw
+            raise UsageError(f"sample period Ts = {self.Ts_s:g} s is longer than the horizon tf = {self.tf_s:g} s: "
+                             f"the run would hold no control step")
         samples = self.tf_s / self.Ts_s
         if samples > MAX_SAMPLES:
-            raise UsageError(f"tf/Ts = {self.tf_s:g} s / {self.Ts_s:g} s = {samples:,.0f} samples is over the "
+            raise UsageError(f"tf/Ts = {self.tf_s:g} s / {self.Ts_s:g} s = {count_text(samples)} samples is over the "
                              f"limit of {MAX_SAMPLES:,} (~2.3 GB of memory per million): shorten --tf "
                              f"or lengthen --Ts")
         steps = self.n_steps * max(1, math.ceil(self.Ts_s / self.dt_max_s - 1e-9))
         if steps > MAX_INTEGRATOR_STEPS:
-            raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {steps:,} integrator steps "
+            raise UsageError(f"tf/dt_max = {self.tf_s:g} s / {self.dt_max_s:g} s = {count_text(steps)} integrator steps "
                              f"is over the limit of {MAX_INTEGRATOR_STEPS:,} (248 B each in memory): shorten "
                              f"--tf or raise dt_max_s")
         self.storage = storage_checked(self.storage, self.limit_frac, self.dt_max_s)

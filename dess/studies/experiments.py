@@ -77,7 +77,8 @@ class CCTResult:
         if self.status == "islanded":
             return (f"none: the trip islands the network into {len(self.islands or [])} parts "
                     f"({'; '.join(' '.join(map(str, b)) for b in self.islands or [])})")
-        return "none found (unstable at every clearing time tried)"
+        down_to = f", down to {self.hi_s:.3f} s" if self.hi_s is not None else ""
+        return f"none found (unstable at every clearing time tried{down_to})"
 
     def to_dict(self) -> dict:
         d = {"cct_s": self.cct_s, "status": self.status, "bracket_s": [self.lo_s, self.hi_s],
@@ -172,6 +173,11 @@ def cct(sc: Scenario, tol: float = 1e-3, t_max: float = 1.0, progress=None, case
     asked = t_max
     t_max = min(t_max, sc.tf_s - fault.values["t_s"] - later - (1e-6 if later else 0.0))   # all inside tf
     asked = asked if t_max < asked else None
+    if tol >= t_max:
+        # the search halves down only while above tol: with --tol 10 it tried 1 s alone and said
+        # "none found (unstable at every clearing time tried)" of a fault coop clears in 0.2 s
+        raise UsageError(f"--tol {tol:g} s is not below the search limit {t_max:g} s"
+                         f"{' (cut by the horizon tf)' if asked is not None else ''}: give a finer --tol")
     parts = post_fault_islands(sc, case)
     if parts is not None:
         # generators in different islands have no common frequency: the angle-spread criterion

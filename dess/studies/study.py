@@ -51,6 +51,13 @@ class Compute:
     tol: float = 1e-3
     t_max: float = 1.0
 
+    def __post_init__(self):
+        # as dess cct --tol (dess.studies.experiments.cct): refused before any point is computed
+        # or any output written (a study's [compute], screen's --tol / --t-max)
+        if "cct" in self.what and self.tol >= self.t_max:
+            raise UsageError(f"the CCT resolution tol {self.tol:g} s is not below the search limit t_max "
+                             f"{self.t_max:g} s: give a finer tol")
+
     def to_dict(self) -> dict:
         return {"what": list(self.what), "tol": self.tol, "t_max": self.t_max}
 

@@ -5,13 +5,13 @@ import pytest
 from tests.helpers import cli
 
 
-def _refused(capsys, tmp_path, *argv, says: str):
-    """``dess ARGV --out OUT`` (OUT not created): exit 2, one line naming ``says``, OUT absent."""
-    out = tmp_path / "out"
-    rc, _, err = cli(capsys, *argv, "--out", out)
+def _refused(capsys, tmp_path, *argv, says: str, out: bool = True):
+    """``dess ARGV [--out OUT]`` (OUT not created): exit 2, one line naming ``says``, OUT absent."""
+    d = tmp_path / "out"
+    rc, _, err = cli(capsys, *argv, *(["--out", d] if out else []))
     assert rc == 2, err
     assert err.count("\n") == 1 and err.startswith("dess: error: ") and says in err, err
-    assert not out.exists()
+    assert not d.exists()
     return err
 
 
@@ -53,3 +53,59 @@ def test_ill_typed_links_files(capsys, tmp_path, text, says):
     f = tmp_path / "links.toml"
     f.write_text(text)
     _refused(capsys, tmp_path, "simulate", "--tf", "1", "--links", f, says=says)
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "eig"])
+def test_a_sample_period_longer_than_the_horizon_is_refused(capsys, tmp_path, cmd):
+    """--tf 1 --Ts 100 ran round(1/100) = 0 control steps: "stable", max |delta f| 0.000 Hz, for a
+    fault at 0.5 s it never simulated (t_end_s 0.0)."""
+    _refused(capsys, tmp_path, cmd, "--tf", "1", "--Ts", "100", says="longer than the horizon tf = 1 s",
+             out=cmd == "simulate")
+
+
+def test_a_huge_count_in_a_message_is_not_300_digits(capsys, tmp_path):
+    err = _refused(capsys, tmp_path, "simulate", "--tf", "1e300", says="3e+301 samples is over the limit")
+    assert len(err) < 200, err
+
+
+@pytest.mark.parametrize("values,says", [
+    ("0:1e9:1", "gives 1,000,000,001 values, over the limit of 1,000"),   # was 10^9 floats built (32 GB)
+    ("0:1e300:1", "gives 1e+300 values"),
+    ("", "START:STOP:STEP or a comma list, got ''"),                     # was the default sweep, 39 cells
+])
+def test_sweep_values_beyond_reason_are_refused_before_any_work(capsys, tmp_path, values, says):
+    _refused(capsys, tmp_path, "sweep", "delay", "--tf", "1", "--values", values, says=says)
+
+
+def test_sweep_the_largest_range_allowed_is_counted_right():
+    from dess.commands.sweep import MAX_VALUES, _values
+    assert len(_values(f"0:{MAX_VALUES - 1}:1", "delay")) == MAX_VALUES
+    assert _values("0:300:25", "delay")[-1] == 300.0
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["--tol", "10"], "--tol 10 s is not below the search limit 1 s"),
+    (["--tf", "0.8", "--tol", "0.5"], "--tol 0.5 s is not below the search limit 0.3 s (cut by the horizon tf)"),
+])
+def test_cct_tolerance_not_below_the_search_limit_is_refused(capsys, tmp_path, argv, says):
+    """With --tol 10 the search tried 1 s alone and said "none found (unstable at every clearing
+    time tried)" of a fault coop clears in about 0.2 s."""
+    _refused(capsys, tmp_path, "cct", "--quiet", *argv, says=says, out=False)
+
+
+def test_cct_none_found_says_how_far_down_it_looked(capsys):
+    rc, out, err = cli(capsys, "cct", "--quiet", "--tf", "1.5", "--tol", "0.4")
+    assert rc == 0, err
+    assert "none found (unstable at every clearing time tried, down to 0.400 s)" in out, out
+
+
+def test_study_tolerance_not_below_t_max_is_refused_before_any_point(capsys, tmp_path):
+    f = tmp_path / "st.toml"
+    f.write_text('[base]\ntf_s = 1.5\n[axes]\ncontroller = ["coop"]\n[compute]\ntol = 2\n')
+    _refused(capsys, tmp_path, "study", f, says="tol 2 s is not below the search limit t_max 1 s")
+
+
+@pytest.mark.parametrize("extra", [[], ["--generators", "--with-fault"]])
+def test_screen_tolerance_not_below_t_max_is_refused_before_any_output(capsys, tmp_path, extra):
+    _refused(capsys, tmp_path, "screen", "--tol", "2", "--tf", "1.5", *extra,
+             *(["--branches", "16-17"] if not extra else []), says="tol 2 s is not below the search limit t_max 1 s")
