@@ -122,6 +122,10 @@ def graph_from_dict(d: dict, src: str = "graph", n: int | None = None) -> Graph:
         links.add((a, b)); links.add((b, a))
     one_way = _pairs(d.get("links", []), "links", src, n)
     links.update(one_way)
+    if n is None and not links:
+        # no case and no agents = N: a graph of no agent, which the agent was then "not in"
+        # ("graph 'empty.toml' has agents 1..0")
+        raise UsageError(f"{src}: names no agent: give agents = N (or edges / links)")
     if d.get("two_way", True):
         for j, i in one_way:
             if (i, j) not in links:

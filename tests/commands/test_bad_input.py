@@ -109,3 +109,12 @@ def test_study_tolerance_not_below_t_max_is_refused_before_any_point(capsys, tmp
 def test_screen_tolerance_not_below_t_max_is_refused_before_any_output(capsys, tmp_path, extra):
     _refused(capsys, tmp_path, "screen", "--tol", "2", "--tf", "1.5", *extra,
              *(["--branches", "16-17"] if not extra else []), says="tol 2 s is not below the search limit t_max 1 s")
+
+
+def test_an_agent_given_an_empty_graph_file_is_told_it_names_no_agent(capsys, tmp_path):
+    """It said "agent 1 is not in the case: graph 'empty.toml' has agents 1..0"."""
+    g = tmp_path / "empty.toml"
+    g.write_text("")
+    rc, _, err = cli(capsys, "agent", "--id", "1", "--run", "r1", "--insecure", "--graph", g)
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "empty.toml: names no agent: give agents = N" in err, err
