@@ -89,14 +89,30 @@ def stream_qos() -> dict:
 
 def port_in_use(host: str, port: int) -> bool:
     """True if a TCP listener could not bind ``host:port`` right now."""
+    return bind_problem(host, port) is not None
+
+
+def bind_problem(host: str, port: int) -> str | None:
+    """Why a TCP listener could not bind ``host:port`` right now (None: it could): the port
+    taken (:data:`PORT_IN_USE`), or the host not an address of this machine, unknown, or the
+    port privileged. Every bind error used to read "already in use"."""
+    import errno
     fam = socket.AF_INET6 if ":" in host else socket.AF_INET
     s = socket.socket(fam, socket.SOCK_STREAM)
     try:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind((host, port))
-        return False
-    except OSError:
-        return True
+        return None
+    except socket.gaierror:
+        return f"unknown host {host!r}"
+    except OSError as e:
+        if e.errno == errno.EADDRNOTAVAIL:
+            return f"{host} is not an address of this machine"
+        if e.errno == errno.EACCES:
+            return f"no permission to listen on port {port} (below 1024 needs root)"
+        if e.errno == errno.EADDRINUSE:
+            return f"port {port} {PORT_IN_USE}"
+        return f"{e.strerror or e}"
     finally:
         s.close()
 
@@ -115,10 +131,12 @@ PORT_IN_USE = "already in use"         # in every "port taken" message (dess run
 
 
 def check_listen_free(ep: str) -> None:
-    """UsageError (one line) if ``ep`` is a TCP (or TLS) endpoint whose port is taken now."""
+    """UsageError (one line) if ``ep`` is a TCP (or TLS) endpoint no listener could bind now
+    (its port taken, its host not this machine's: :func:`bind_problem`)."""
     proto, host, port = parse_endpoint(ep)
-    if proto in ("tcp", "tls") and port and port_in_use(host, port):
-        raise UsageError(f"cannot listen on {ep}: port {port} {PORT_IN_USE}")
+    why = bind_problem(host, port) if proto in ("tcp", "tls") and port else None
+    if why:
+        raise UsageError(f"cannot listen on {ep}: {why}")
 
 
 def default_mode(connect, listen, listening: str = "router") -> str:

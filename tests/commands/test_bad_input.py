@@ -118,3 +118,22 @@ def test_an_agent_given_an_empty_graph_file_is_told_it_names_no_agent(capsys, tm
     rc, _, err = cli(capsys, "agent", "--id", "1", "--run", "r1", "--insecure", "--graph", g)
     assert rc == 2 and err.count("\n") == 1, err
     assert "empty.toml: names no agent: give agents = N" in err, err
+
+
+@pytest.mark.parametrize("host,says", [("192.0.2.1", "192.0.2.1 is not an address of this machine"),
+                                       ("nosuchhost.invalid", "unknown host 'nosuchhost.invalid'")])
+def test_listening_on_an_address_not_this_machines_says_so(capsys, host, says):
+    """Every bind error read "port 17447 already in use" (a TEST-NET address, an unknown name)."""
+    rc, _, err = cli(capsys, "router", "--insecure", "--listen", f"tcp/{host}:17447", "--duration", "1")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert f"cannot listen on tcp/{host}:17447: {says}" in err, err
+
+
+def test_a_port_taken_is_still_said_to_be_in_use(capsys):
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        rc, _, err = cli(capsys, "router", "--insecure", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "1")
+    assert rc == 2 and f"port {port} already in use" in err, err
