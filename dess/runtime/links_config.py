@@ -140,6 +140,7 @@ def _settings_out(spec: LinkSpec, keys) -> dict:
 
 
 _CHANGE_KEYS = {"link", "from", "to", "at_s", "reset"}
+MAX_AT_S = 1e7       # a change's time: beyond any run (10^6 samples at most, dess.config.scenario)
 
 
 def change_from_dict(d, graph=None, src: str = "change", need_at: bool = False,
@@ -170,8 +171,8 @@ def change_from_dict(d, graph=None, src: str = "change", need_at: bool = False,
             raise UsageError(f"{src}: needs at_s (simulated time from which it applies)")
     else:
         if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
-                or not 0 <= at <= 1e7:
-            raise UsageError(f"{src}: at_s must be a time >= 0 s, got {at!r}")
+                or not 0 <= at <= MAX_AT_S:
+            raise UsageError(f"{src}: at_s must be a simulated time in [0, {MAX_AT_S:g}] s, got {at!r}")
         at = float(at)
     reset = d.get("reset", False)
     if not isinstance(reset, bool):

@@ -137,3 +137,11 @@ def test_a_port_taken_is_still_said_to_be_in_use(capsys):
         port = s.getsockname()[1]
         rc, _, err = cli(capsys, "router", "--insecure", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "1")
     assert rc == 2 and f"port {port} already in use" in err, err
+
+
+def test_a_link_change_too_late_is_told_the_range(capsys):
+    """--at 1e300 was refused as "at_s must be a time >= 0 s" (it is >= 0): the bound is said."""
+    rc, _, err = cli(capsys, "links", "set", "--all", "--drop", "0.1", "--at", "1e300", "--run", "r1",
+                     "--insecure", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "at_s must be a simulated time in [0, 1e+07] s, got 1e+300" in err, err
