@@ -36,9 +36,13 @@ def _schemas_handler(args) -> int:
     from dess.config.errors import UsageError
     from dess.runtime import schemas
     if args.check:
+        from pathlib import Path
+        if not Path(args.out).is_dir():      # said "differs" of every file of a folder that is not there
+            raise UsageError(f"cannot check {args.out}: " + ("not a folder" if Path(args.out).exists() else "no such folder"))
         bad = schemas.differences(args.out)
         for name in bad:
-            sys.stderr.write(f"dess schemas: {args.out}/{name} differs from the wire module\n")
+            how = "differs from" if (Path(args.out) / name).exists() else "is missing; it is in"
+            sys.stderr.write(f"dess schemas: {args.out}/{name} {how} the wire module\n")
         return 1 if bad else 0
     try:
         paths = schemas.export(args.out)

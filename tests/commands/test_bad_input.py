@@ -145,3 +145,23 @@ def test_a_link_change_too_late_is_told_the_range(capsys):
                      "--insecure", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1")
     assert rc == 2 and err.count("\n") == 1, err
     assert "at_s must be a simulated time in [0, 1e+07] s, got 1e+300" in err, err
+
+
+def test_schemas_check_of_a_folder_that_is_not_there(capsys, tmp_path):
+    """It said "differs from the wire module" of each of the 8 files and exited 1."""
+    rc, _, err = cli(capsys, "schemas", "--check", "--out", tmp_path / "nope")
+    assert rc == 2 and err.count("\n") == 1 and "no such folder" in err, err
+    (tmp_path / "f").write_text("")
+    rc, _, err = cli(capsys, "schemas", "--check", "--out", tmp_path / "f")
+    assert rc == 2 and err.count("\n") == 1 and "not a folder" in err, err
+
+
+def test_schemas_check_says_missing_apart_from_differs(capsys, tmp_path):
+    assert cli(capsys, "schemas", "--out", tmp_path)[0] == 0
+    (tmp_path / "meas.schema.json").unlink()
+    (tmp_path / "ack.schema.json").write_text("{}")
+    rc, _, err = cli(capsys, "schemas", "--check", "--out", tmp_path)
+    assert rc == 1, err
+    assert f"{tmp_path}/meas.schema.json is missing; it is in the wire module" in err, err
+    assert f"{tmp_path}/ack.schema.json differs from the wire module" in err, err
+    assert err.count("\n") == 2, err
