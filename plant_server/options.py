@@ -25,6 +25,9 @@ def check_options(deadline_ms, failsafe, failsafe_after, realtime, speed, wait_a
         raise UsageError(f"--deadline-ms must be > 0, got {deadline_ms!r}")
     if not (math.isfinite(speed) and speed > 0):
         raise UsageError(f"--speed must be > 0, got {speed!r}")
+    if speed != 1.0 and not realtime:      # was ignored without a word: lockstep has no wall clock to pace to
+        raise UsageError(f"--speed {speed:g} paces a real-time run: give --realtime too (a lockstep run goes "
+                         f"as fast as its processes answer)")
     if not (math.isfinite(wait_agents_s) and wait_agents_s > 0):
         raise UsageError(f"--wait-agents must be > 0 s, got {wait_agents_s!r}")
 

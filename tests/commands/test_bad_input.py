@@ -165,3 +165,14 @@ def test_schemas_check_says_missing_apart_from_differs(capsys, tmp_path):
     assert f"{tmp_path}/meas.schema.json is missing; it is in the wire module" in err, err
     assert f"{tmp_path}/ack.schema.json differs from the wire module" in err, err
     assert err.count("\n") == 2, err
+
+
+@pytest.mark.parametrize("cmd", [["run", "--logs"], ["plant", "--run", "p1", "--insecure", "--connect", "tcp/127.0.0.1:1", "--out"]])
+def test_speed_without_realtime_is_refused_not_ignored(capsys, tmp_path, cmd):
+    """A lockstep run took --speed 2 without a word and ran as fast as ever (as a gain flag the
+    law does not take, issue 20)."""
+    d = tmp_path / "d"
+    rc, _, err = cli(capsys, *cmd, d, "--tf", "0.3", "--t-fault", "0.1", "--speed", "2")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "--speed 2 paces a real-time run: give --realtime too" in err, err
+    assert not d.exists()
