@@ -136,6 +136,12 @@ def prepare(base: Scenario, path=None):
     if path is None:
         return None
     study = load_study(path)
+    if "controller" not in study.axes:
+        # the section compares the controllers per combination: without the axis it ran the
+        # whole paper first, then failed on a KeyError: 'controller' traceback
+        from dess.config.errors import UsageError
+        raise UsageError(f"--choices {path}: the study needs a controller axis (e.g. controller = "
+                         f"[\"coop\", \"pfl\"]): the section compares the controllers")
     study.base = base.replace(**study.base_fields)
     study.path = str(path)
     points(study)

@@ -176,3 +176,12 @@ def test_speed_without_realtime_is_refused_not_ignored(capsys, tmp_path, cmd):
     assert rc == 2 and err.count("\n") == 1, err
     assert "--speed 2 paces a real-time run: give --realtime too" in err, err
     assert not d.exists()
+
+
+@pytest.mark.parametrize("text", ["", "[axes]\nTs_s = [0.02]\n"])
+def test_paper_choices_study_without_a_controller_axis_is_refused_before_any_work(capsys, tmp_path, text):
+    """An empty --choices file ran the whole paper (its tables and figures written), then failed
+    with a KeyError: 'controller' traceback in the choices section."""
+    f = tmp_path / "ch.toml"
+    f.write_text(text)
+    _refused(capsys, tmp_path, "paper", "--choices", f, says="the study needs a controller axis")
