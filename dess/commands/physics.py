@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.files import atomic_write_json
+from dess.config.files import atomic_write_json, check_out_dir
 from dess.config.numbers import positive_float, whole
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
@@ -16,32 +16,6 @@ from plant_server.metrics import stabilisation_text
 
 def _json_out(obj):
     sys.stdout.write(json.dumps(obj, indent=None, allow_nan=False) + "\n")
-
-
-def check_out_dir(out) -> Path:
-    """``out`` as a Path once it is known that a directory can be made and written there: the
-    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
-    before any work, with a probe file that is removed at once (nothing stays behind)."""
-    import errno
-    import tempfile
-    p = Path(out)
-    if p.exists() and not p.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
-    base = p
-    while not base.exists():
-        if base.parent == base:
-            break
-        base = base.parent
-    if not base.is_dir():
-        raise UsageError(f"--out {out}: {base} is a file, not a directory")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
-    except OSError as e:
-        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
-        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
-    os.close(fd)
-    os.unlink(probe)
-    return p
 
 
 def _label(sc) -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import sys
+from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.numbers import positive_float, whole
@@ -154,6 +155,10 @@ def _plant_handler(args) -> int:
     from dess.runtime.process import RuntimeFailure, check_ready_file
     sc = scenario_from_cli(args)
     check_ready_file(args.ready_file)
+    # --out (default logs/<run>) writable before the session: the plant wrote its summary there
+    # only after the whole run, and an unwritable one failed then
+    from dess.config.files import check_out_dir
+    check_out_dir(args.out or Path("logs") / args.run)
     _check_topology(sc)
     opts = PlantOptions(run=args.run, transport=_transport(args, what="dess plant"),
                         deadline_ms=args.deadline_ms,

@@ -98,3 +98,30 @@ def read_toml(path, what: str) -> dict:
         return tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UsageError(f"{what} {path} is not valid TOML: {e}") from None
+
+
+def check_out_dir(out) -> Path:
+    """``out`` as a Path once it is known that a directory can be made and written there: the
+    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
+    before any work, with a probe file that is removed at once (nothing stays behind)."""
+    import errno
+    import tempfile
+    from dess.config.errors import UsageError
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    base = p
+    while not base.exists():
+        if base.parent == base:
+            break
+        base = base.parent
+    if not base.is_dir():
+        raise UsageError(f"--out {out}: {base} is a file, not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+    except OSError as e:
+        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
+        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return p

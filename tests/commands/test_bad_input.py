@@ -185,3 +185,14 @@ def test_paper_choices_study_without_a_controller_axis_is_refused_before_any_wor
     f = tmp_path / "ch.toml"
     f.write_text(text)
     _refused(capsys, tmp_path, "paper", "--choices", f, says="the study needs a controller axis")
+
+
+def test_plant_out_that_cannot_be_written_is_refused_before_the_session(capsys, tmp_path):
+    """dess plant wrote summary.json into --out only after the whole run; an unwritable --out was
+    not looked at before (here the plant waited for its agents and failed on them, exit 1)."""
+    f = tmp_path / "file"
+    f.write_text("")
+    for out, says in (("/proc/x", "cannot write in /proc"), (f, "exists and is not a directory")):
+        rc, _, err = cli(capsys, "plant", "--run", "p1", "--insecure", "--listen", "tcp/127.0.0.1:0",
+                         "--wait-agents", "1", "--tf", "0.3", "--t-fault", "0.1", "--out", out)
+        assert rc == 2 and err.count("\n") == 1 and says in err, err
