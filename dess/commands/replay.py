@@ -82,11 +82,12 @@ def register(subparsers) -> None:
     p.add_argument("log", metavar="LOG.mcap", help="the log (or a run directory with run.mcap)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (default: beside the log)")
-    p.add_argument("--format", choices=("all", "json", "foxglove", "csv"), default=None,
+    what = p.add_mutually_exclusive_group()       # --foxglove --format csv wrote the CSV only, without a word
+    what.add_argument("--format", choices=("all", "json", "foxglove", "csv"), default=None,
                    help="what to write: all (default), json (the MCAP copy, receive times), "
                         "foxglove (<stem>.foxglove.mcap: simulated time, derived channels, "
                         "events) or csv")
-    p.add_argument("--foxglove", action="store_const", dest="format", const="foxglove",
+    what.add_argument("--foxglove", action="store_const", dest="format", const="foxglove",
                    help="only the Foxglove-ready MCAP (= --format foxglove)")
     p.add_argument("--json", dest="json_out", metavar="OUT.mcap", default=None,
                    help="deprecated: write the JSON-encoded MCAP copy to this file "

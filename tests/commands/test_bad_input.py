@@ -196,3 +196,11 @@ def test_plant_out_that_cannot_be_written_is_refused_before_the_session(capsys, 
         rc, _, err = cli(capsys, "plant", "--run", "p1", "--insecure", "--listen", "tcp/127.0.0.1:0",
                          "--wait-agents", "1", "--tf", "0.3", "--t-fault", "0.1", "--out", out)
         assert rc == 2 and err.count("\n") == 1 and says in err, err
+
+
+@pytest.mark.parametrize("order", [["--foxglove", "--format", "csv"], ["--format", "csv", "--foxglove"]])
+def test_export_foxglove_and_format_together_are_refused(capsys, tmp_path, order):
+    """--foxglove --format csv wrote the CSV files only (the last of the two won), without a word."""
+    rc, _, err = cli(capsys, "export", tmp_path / "run.mcap", *order, "--out", tmp_path / "o")
+    assert rc == 2 and err.count("\n") == 1 and "not allowed with argument" in err, err
+    assert not (tmp_path / "o").exists()
