@@ -234,7 +234,8 @@ def view_log(log, opts: ServeOptions, rate: float = 1.0, run: str | None = None,
     first_sub = _first_subscriber()
     server = start_server(ctx, opts, f"dess {run} (log)", listener=first_sub)
     try:
-        _announce(opts, server, f"serving {log.path} (run {run}) at {rate:g}x")
+        pace = f"at {rate:g}x" if rate > 0 else "as fast as possible (--rate 0)"    # not "at 0x"
+        _announce(opts, server, f"serving {log.path} (run {run}) {pace}")
         if wait_viewer_s > 0:
             t_end = time.monotonic() + wait_viewer_s
             while not first_sub.event.wait(0.1) and not stop and time.monotonic() < t_end:

@@ -204,3 +204,13 @@ def test_export_foxglove_and_format_together_are_refused(capsys, tmp_path, order
     rc, _, err = cli(capsys, "export", tmp_path / "run.mcap", *order, "--out", tmp_path / "o")
     assert rc == 2 and err.count("\n") == 1 and "not allowed with argument" in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_view_of_a_log_at_rate_zero_says_as_fast_as_possible_not_0x(capsys, tmp_path):
+    """--rate 0 (as fast as possible) was announced as "serving LOG (run R) at 0x"."""
+    from tests.log.test_replay import synth_log
+    log = tmp_path / "run.mcap"
+    synth_log(log, tf_s=0.6)
+    rc, _, err = cli(capsys, "view", log, "--port", "0", "--rate", "0", "--no-linger")
+    assert rc == 0, err
+    assert "(run syn) as fast as possible (--rate 0)" in err and " at 0x" not in err, err
