@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from dess.config.errors import UsageError
@@ -52,7 +53,17 @@ COMMANDS = {
 }
 
 
+# a negative number as an option's value, exponent included: argparse's own pattern has none, so
+# "--beta -1e-3" was "argument --beta: expected one argument" (-inf and -nan too: the value's
+# check then says what is wrong with it)
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
     def error(self, message):  # one line, exit 2 (argparse's default prints usage too)
         sys.stderr.write(f"dess: error: {message}\n")
         raise SystemExit(2)

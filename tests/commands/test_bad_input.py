@@ -214,3 +214,11 @@ def test_view_of_a_log_at_rate_zero_says_as_fast_as_possible_not_0x(capsys, tmp_
     rc, _, err = cli(capsys, "view", log, "--port", "0", "--rate", "0", "--no-linger")
     assert rc == 0, err
     assert "(run syn) as fast as possible (--rate 0)" in err and " at 0x" not in err, err
+
+
+def test_a_negative_value_with_an_exponent_is_a_value_not_an_option(capsys):
+    """argparse took "-1e-3" for an option: "argument --beta: expected one argument"."""
+    rc, _, err = cli(capsys, "eig", "--controller", "pfl", "--beta", "-1e-3", "--json")
+    assert rc == 0, err
+    rc, _, err = cli(capsys, "simulate", "--controller", "pfl", "--beta", "-inf")
+    assert rc == 2 and err == "dess: error: --beta must be finite, got '-inf'\n", err
