@@ -238,6 +238,9 @@ def effective_params(sc, plugin: Plugin | None = None) -> dict:
     for q in p.parameters:
         if q.name in given:
             out[q.name] = _value(p.spec, q, given[q.name])
+            if q.name in fields:          # a built-in's scenario field: its declared range too
+                from dess.config.scenario import check_field
+                out[q.name] = check_field(q.name, out[q.name])
         elif q.name in fields:
             out[q.name] = getattr(sc, q.name)
         elif q.required:

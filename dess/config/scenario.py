@@ -369,6 +369,12 @@ def _checked(name: str, p: Param, v):
     return v
 
 
+def check_field(name: str, v):
+    """``v`` checked as scenario field ``name`` is declared (kind and range), or UsageError: a
+    built-in law's --param k_cp=-1 meets the same check as --k-cp -1 (agents.plugins)."""
+    return _checked(name, PARAMS[name], v)
+
+
 def check_detailed_options(sc) -> None:
     """UsageError unless machine, exciter and pss name known models (Scenario.validate and the
     detailed plant, which may get a Scenario built without validate)."""

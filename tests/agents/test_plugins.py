@@ -105,7 +105,7 @@ def test_params_from_toml_and_flags_and_builtins_keep_their_fields(tmp_path):
     (["--controller", "mylaws:PConsensus", "--param", "k_p=fast"], "parameter k_p must be float, got 'fast'"),
     (["--controller", "badlaws:NoLinear", "--param", "on=3"], "parameter on must be bool"),
     (["--controller", "badlaws:NoLinear", "--param", "n=1.5"], "parameter n must be int"),
-    (["--controller", "coop", "--param", "integrator=sideways"], "integrator is forward or backward"),
+    (["--controller", "coop", "--param", "integrator=sideways"], "unknown integrator 'sideways' (forward or backward)"),
     (["--controller", "none", "--param", "k=1"], "takes no parameter 'k' (it takes no parameters)"),
 ])
 def test_bad_controller_input_is_one_line(argv, msg):

@@ -222,3 +222,12 @@ def test_a_negative_value_with_an_exponent_is_a_value_not_an_option(capsys):
     assert rc == 0, err
     rc, _, err = cli(capsys, "simulate", "--controller", "pfl", "--beta", "-inf")
     assert rc == 2 and err == "dess: error: --beta must be finite, got '-inf'\n", err
+
+
+@pytest.mark.parametrize("argv,says", [(["--param", "k_cp=-1"], "k_cp must not be negative, got -1.0"),
+                                       (["--controller", "pfl", "--param", "alpha=-1"], "alpha must not be negative"),
+                                       (["--param", "anti_windup=bogus"], "unknown anti_windup 'bogus' (none or clamp)")])
+def test_a_builtin_param_meets_its_flags_range(capsys, argv, says):
+    """--k-cp -1 was refused, --param k_cp=-1 ran (a negative gain): the same field, one check."""
+    rc, _, err = cli(capsys, "eig", *argv)
+    assert rc == 2 and err.count("\n") == 1 and says in err, err
