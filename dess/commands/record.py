@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from dess.config.errors import UsageError
 
@@ -60,6 +61,9 @@ def _handler(args: argparse.Namespace) -> int:
     from dess.runtime.transport import TransportOptions, endpoints_from_args
     from dess.runtime.wire import run_id_arg
     run_id_arg(args.run)
+    if args.out and Path(args.out).is_dir():
+        # recorded into segments beside it, then "could not join the segments into DIR" at the end
+        raise UsageError(f"--out {args.out} is a folder: give the log file (e.g. {Path(args.out) / 'run.mcap'})")
     check_ready_file(args.ready_file)
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:

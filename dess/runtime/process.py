@@ -82,8 +82,12 @@ def check_ready_file(path) -> Path | None:
     else:
         try:
             p.parent.mkdir(parents=True, exist_ok=True)
-            if not os.access(p.parent, os.W_OK):
-                why = f"{p.parent} is not writable"
+            # a probe file, removed at once: os.access says yes to root in /proc, and the ready
+            # file then failed only once the process was up (a recorder's log already written)
+            import tempfile
+            fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=p.parent)
+            os.close(fd)
+            os.unlink(probe)
         except FileExistsError:
             why = "a part of its path is a file, not a folder"
         except OSError as e:

@@ -231,3 +231,20 @@ def test_a_builtin_param_meets_its_flags_range(capsys, argv, says):
     """--k-cp -1 was refused, --param k_cp=-1 ran (a negative gain): the same field, one check."""
     rc, _, err = cli(capsys, "eig", *argv)
     assert rc == 2 and err.count("\n") == 1 and says in err, err
+
+
+def test_an_unwritable_ready_file_is_refused_before_the_process_starts(capsys):
+    """os.access says yes to root in /proc: the router listened, then failed on the ready file
+    (a recorder had its log written by then)."""
+    rc, _, err = cli(capsys, "router", "--insecure", "--listen", "tcp/127.0.0.1:0", "--duration", "1",
+                     "--ready-file", "/proc/x")
+    assert rc == 2 and err.count("\n") == 1 and err.startswith("dess: error: cannot write ready file /proc/x"), err
+
+
+def test_record_out_that_is_a_folder_is_refused_at_once(capsys, tmp_path):
+    """It recorded segments beside the folder and said "could not join the segments into DIR"
+    only at the end."""
+    rc, _, err = cli(capsys, "record", "--run", "r1", "--insecure", "--connect", "tcp/127.0.0.1:1",
+                     "--connect-timeout", "1", "--out", tmp_path)
+    assert rc == 2 and err.count("\n") == 1 and f"--out {tmp_path} is a folder" in err, err
+    assert list(tmp_path.parent.glob(f"{tmp_path.name}-*.mcap")) == []
