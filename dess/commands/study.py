@@ -83,6 +83,8 @@ def cmd_screen(args):
         return _screen_generators(args, base, ctrls, out)
     if args.with_fault:
         raise UsageError("--with-fault goes with --generators")
+    if args.rank is not None:            # was ignored: the branch screen ranks by CCT
+        raise UsageError("--rank goes with --generators (the branch screen ranks by CCT)")
     pts = screen_points(base, ctrls, parse_branches(args.branches), args.reclose)
     compute = Compute(("cct",), args.tol, args.t_max)
     meta = {"screen": "N-1", "base": base.to_dict(), "controllers": ctrls, "compute": compute.to_dict(),
@@ -101,8 +103,9 @@ def _screen_generators(args, base, ctrls, out):
     (or frequency deviation), with the CCT where the base's fault is part of it (--with-fault)."""
     from dess.studies.screen import generator_points, ranked_generators
     from dess.studies.study import Compute, code_version, table, write_outputs
-    if args.branches or args.reclose is not None:
+    if args.branches is not None or args.reclose is not None:
         raise UsageError("--generators screens the generators: --branches and --reclose are for branches")
+    args.rank = args.rank or "spread"
     pts = generator_points(base, ctrls, args.with_fault)
     compute = Compute(("cct", "simulate") if args.with_fault else ("simulate",), args.tol, args.t_max)
     meta = {"screen": "N-1 generators", "base": base.to_dict(), "controllers": ctrls, "compute": compute.to_dict(),
@@ -144,7 +147,7 @@ def register(sub):
                    help="N-1 of generators instead: each tripped at --t-fault, ranked by --rank")
     s.add_argument("--with-fault", dest="with_fault", action="store_true",
                    help="--generators: with the scenario's fault, the generator tripped at its clearing; CCT too")
-    s.add_argument("--rank", choices=("spread", "freq"), default="spread",
+    s.add_argument("--rank", choices=("spread", "freq"), default=None,
                    help="--generators: rank by the largest angle spread or frequency deviation (default spread)")
     s.add_argument("--tol", type=positive_float("tol"), default=1e-3, help="CCT resolution, s (default 0.001)")
     s.add_argument("--t-max", dest="t_max", type=positive_float("t-max"), default=1.0,

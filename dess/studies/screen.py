@@ -95,7 +95,7 @@ def ranked(rows: list[dict]) -> list[dict]:
 
 
 def parse_branches(spec: str | None) -> list[tuple[int, int]] | None:
-    if not spec:
+    if spec is None:                     # not given: every branch ("" is refused: it ran them all)
         return None
     out = []
     for s in spec.split(","):

@@ -248,3 +248,12 @@ def test_record_out_that_is_a_folder_is_refused_at_once(capsys, tmp_path):
                      "--connect-timeout", "1", "--out", tmp_path)
     assert rc == 2 and err.count("\n") == 1 and f"--out {tmp_path} is a folder" in err, err
     assert list(tmp_path.parent.glob(f"{tmp_path.name}-*.mcap")) == []
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["--branches", ""], "--branches is a comma list of A-B or A-B:CKT"),      # ran all 46 branches
+    (["--branches", "16-17", "--rank", "freq"], "--rank goes with --generators"),   # was ignored
+    (["--generators", "--branches", ""], "--branches and --reclose are for branches"),
+])
+def test_screen_options_that_did_nothing_are_refused(capsys, tmp_path, argv, says):
+    _refused(capsys, tmp_path, "screen", "--tf", "1.5", *argv, says=says)
