@@ -66,7 +66,7 @@ def check_event(case: Case, sc) -> None:
 def event_states(case: Case, sc) -> list:
     """[(t, dess.config.events.GridState)] of the scenario's timeline on ``case`` (checked)."""
     from dess.config.events import states
-    return states(sc, case, controller_params=_controller_params(sc))
+    return states(sc, case, controller_params=_controller_params(sc), check_param=_param_check(sc))
 
 
 def _controller_params(sc) -> tuple:
@@ -77,6 +77,18 @@ def _controller_params(sc) -> tuple:
         return tuple(p.name for p in resolve(sc.controller).parameters)
     except UsageError:
         return ()
+
+
+def _param_check(sc):
+    """check(name, value): UsageError unless the scenario's controller takes ``value`` for its
+    parameter ``name`` as it takes --param name=value (agents.plugins.effective_params)."""
+    def check(name, value):
+        from agents.plugins import effective_params
+        try:
+            effective_params(replace(sc, params={**(sc.params or {}), name: value}))
+        except UsageError as e:
+            raise UsageError(f"set of {name!r}: {e}") from None
+    return check
 
 
 _SAID: set = set()

@@ -242,6 +242,10 @@ class Set(Event):
 
     def check(self, case, sc, ctx):
         settable(self.field, self.value, ctx.get("controller_params", ()))
+        if "check_param" in ctx and self.field not in SETTABLE:
+            # the value as --param would take it (type, a built-in's declared range): a set of
+            # k_cp = -1 or anti_windup = "bogus" was accepted where --param refuses it
+            ctx["check_param"](self.field, self.value)
 
     def apply(self, state, case):
         state.params[self.field] = self.value

@@ -257,3 +257,16 @@ def test_record_out_that_is_a_folder_is_refused_at_once(capsys, tmp_path):
 ])
 def test_screen_options_that_did_nothing_are_refused(capsys, tmp_path, argv, says):
     _refused(capsys, tmp_path, "screen", "--tf", "1.5", *argv, says=says)
+
+
+@pytest.mark.parametrize("value,says", [("-1", "set of 'k_cp': k_cp must not be negative"),
+                                        ("x", "set of 'k_cp': controller 'coop': parameter k_cp must be float")])
+def test_a_set_event_takes_a_parameter_as_param_does(capsys, tmp_path, value, says):
+    """set field=k_cp value=-1 ran a negative gain from t_s on; --param k_cp=-1 is refused."""
+    _refused(capsys, tmp_path, "simulate", "--tf", "1", "--event", f"set field=k_cp value={value} t_s=0.5",
+             says=says)
+
+
+def test_a_set_event_with_a_good_value_still_runs(capsys):
+    rc, _, err = cli(capsys, "simulate", "--tf", "0.6", "--event", "set field=k_cp value=0.5 t_s=0.3")
+    assert rc == 0, err
