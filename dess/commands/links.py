@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.numbers import NONNEG, number
+from dess.config.numbers import NONNEG, number, positive_float
 
 
 def _graph(args):
@@ -171,7 +171,7 @@ def register(subparsers) -> None:
                    help="graph to check LINK against (default: the run's scenario.json under "
                         "--logs, else paper)")
     s.add_argument("--logs", default="logs", metavar="DIR", help="where runs are (default logs)")
-    s.add_argument("--timeout", type=float, default=5.0, metavar="S",
+    s.add_argument("--timeout", type=positive_float("timeout"), default=5.0, metavar="S",
                    help="wait at most S s for the plant's status / confirmation (default 5)")
     s.add_argument("--json", action="store_true", help="print the plant's confirmation as JSON")
     s.set_defaults(func=cmd_links_set)

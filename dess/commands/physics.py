@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.files import atomic_write_json, check_out_dir
-from dess.config.numbers import positive_float, whole
+from dess.config.numbers import jobs as jobs_type, positive_float, whole
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
 from plant_server.metrics import stabilisation_text
@@ -252,7 +252,7 @@ def register(sub):
     g.add_argument("--no-choices", action="store_true", help="leave the section out (quick runs)")
     g.add_argument("--choices", metavar="FILE", help="the study to run (default: studies/paper_choices.toml, "
                    "or paper_choices_detailed.toml with --model detailed)")
-    g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
+    g.add_argument("--jobs", type=jobs_type(), default=1, help="local worker processes for it (default 1)")
     g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
     scheduler_timeout_arg(g)
     p.set_defaults(func=cmd_paper)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from dess.commands.physics import _check_out, _prepare, scheduler_timeout_arg
 from dess.config.errors import UsageError
-from dess.config.numbers import whole
+from dess.config.numbers import jobs as jobs_type, whole
 
 
 def _run(pts, compute, out, args, label, name, meta):
@@ -121,7 +121,7 @@ def _screen_generators(args, base, ctrls, out):
 
 
 def _executor_args(p):
-    p.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes (default 1)")
+    p.add_argument("--jobs", type=jobs_type(), default=1, help="local worker processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDR", help="a Dask scheduler, tcp://HOST:8786 (instead of --jobs)")
     scheduler_timeout_arg(p)
     p.add_argument("--out", metavar="DIR")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dess.commands.physics import _check_out, _prepare
 from dess.config.errors import UsageError
-from dess.config.numbers import count_text, positive_float, whole
+from dess.config.numbers import count_text, jobs as jobs_type, positive_float, whole
 from dess.config.files import atomic_write_json, atomic_write_text
 
 DEFAULTS = {"delay": "0:300:25", "drop": "0:0.5:0.05"}
@@ -80,7 +80,7 @@ def register(sub):
     p.add_argument("--values", help="START:STOP:STEP or a comma list (ms for delay, probability for drop)")
     p.add_argument("--controllers", default="coop,local,pfl",
                    help="comma list of controllers (built-ins, module:Class); --param applies to --controller's")
-    p.add_argument("--jobs", type=whole("jobs"), default=1, help="worker processes (2 uses both cores)")
+    p.add_argument("--jobs", type=jobs_type(), default=1, help="worker processes (2 uses both cores)")
     p.add_argument("--tol", type=positive_float("tol"), default=0.001, help="CCT resolution, s (default 0.001)")
     p.add_argument("--out", metavar="DIR", help="default logs/sweep-<what>")
     p.add_argument("--json", action="store_true")

@@ -78,13 +78,35 @@ def _number_type(name: str, cast, ok, must: str, kind: str = "a number"):
     return conv
 
 
+# The largest value of a command option (seconds, milliseconds, factors, resolutions): none means
+# anything above 10^9, and a larger one broke what it set: --deadline-ms 1e300 crashed the plant
+# (OverflowError: a queue wait beyond threading.TIMEOUT_MAX, 9.2e9 s), --connect-timeout 1e300 was
+# a Zenoh traceback (its timeout_ms is an integer), 1e12 s hung.
+MAX_OPTION = 1e9
+# local worker processes: a fork-based process pool starts all of them at once (--jobs 100000
+# would fork 100,000 interpreters)
+JOBS_PER_CORE = 4
+
+
 def positive_float(name: str):
-    return _number_type(name, float, lambda v: v > 0, "be > 0")
+    return _number_type(name, float, lambda v: 0 < v <= MAX_OPTION, f"be > 0 and at most {MAX_OPTION:g}")
 
 
 def nonneg_float(name: str):
-    return _number_type(name, float, lambda v: v >= 0, "be >= 0")
+    return _number_type(name, float, lambda v: 0 <= v <= MAX_OPTION, f"be >= 0 and at most {MAX_OPTION:g}")
 
 
 def whole(name: str):
     return _number_type(name, int, lambda v: v >= 1, "be >= 1", "a whole number")
+
+
+def max_jobs() -> int:
+    import os
+    return JOBS_PER_CORE * (os.cpu_count() or 1)
+
+
+def jobs(name: str = "jobs"):
+    """--jobs N: a whole number from 1 to JOBS_PER_CORE x the machine's cores."""
+    n = max_jobs()
+    return _number_type(name, int, lambda v: 1 <= v <= n, f"be 1..{n} ({JOBS_PER_CORE} per core)",
+                        "a whole number")

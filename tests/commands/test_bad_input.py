@@ -270,3 +270,20 @@ def test_a_set_event_takes_a_parameter_as_param_does(capsys, tmp_path, value, sa
 def test_a_set_event_with_a_good_value_still_runs(capsys):
     rc, _, err = cli(capsys, "simulate", "--tf", "0.6", "--event", "set field=k_cp value=0.5 t_s=0.3")
     assert rc == 0, err
+
+
+@pytest.mark.parametrize("argv", [["run", "--deadline-ms", "1e300"],          # the plant: OverflowError
+                                  ["agent", "--id", "1", "--run", "r1", "--insecure", "--connect",
+                                   "tcp/127.0.0.1:1", "--connect-timeout", "1e300"],   # Zenoh's Json5Err
+                                  ["links", "set", "--all", "--drop", "0.1", "--run", "r1", "--timeout", "1e300"]])
+def test_option_values_beyond_any_meaning_are_refused(capsys, argv):
+    rc, _, err = cli(capsys, *argv)
+    assert rc == 2 and err.count("\n") == 1 and "at most 1e+09, got '1e300'" in err, err
+
+
+def test_jobs_beyond_the_cores_are_refused(capsys):
+    """A fork-based pool starts all its workers at once: --jobs 100000 forked 100,000 interpreters."""
+    from dess.config.numbers import max_jobs
+    for cmd in (["sweep", "drop"], ["screen"], ["paper"], ["study", "x.toml"]):
+        rc, _, err = cli(capsys, *cmd, "--jobs", str(max_jobs() + 1))
+        assert rc == 2 and err.count("\n") == 1 and f"--jobs must be 1..{max_jobs()}" in err, (cmd, err)

@@ -74,7 +74,7 @@ def test_cct_eig_kron_json(capsys):
     (["cct", "--tol", "-1"], "--tol"),
     (["cct", "--t-max", "abc"], "--t-max must be a number"),
     (["paper", "--tol", "x"], "--tol must be a number"),
-    (["sweep", "delay", "--jobs", "0"], "--jobs must be >= 1"),
+    (["sweep", "delay", "--jobs", "0"], "--jobs must be 1.."),
     (["sweep", "delay", "--tol", "nan"], "--tol must be > 0"),
 ])
 def test_bad_input_one_line_exit_2_writes_nothing(tmp_path, capsys, args, msg):

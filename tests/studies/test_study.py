@@ -158,7 +158,7 @@ def test_screen_ranked_with_islands(tmp_path, capsys):
     (["--branches", "1-x"], "--branches is a comma list of A-B"),
     (["--controller", "nosuch"], "unknown controller 'nosuch'"),
     (["--tf", "abc"], "--tf must be a number"),
-    (["--jobs", "0"], "--jobs must be >= 1"),
+    (["--jobs", "0"], "--jobs must be 1.."),
     (["--scheduler", "localhost"], "--scheduler is an address like tcp://HOST:8786"),
     (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler at tcp://127.0.0.1:9"),
 ])
