@@ -20,6 +20,8 @@ still never enter the band: ``final_freq_dev_hz`` shows the drift.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from plant_server.case import case_name
@@ -77,17 +79,33 @@ def in_service(res) -> np.ndarray | None:
     return res.t[:, None] < out[None, :] - 1e-12
 
 
+def diverged_row(res, on=None) -> int | None:
+    """The first row at which an in-service machine's angle or speed is not finite (the explicit
+    integrator diverged: e.g. --D 1e6 is far stiffer than the RK4 step dt_max_s integrates), else
+    None. The angle and frequency metrics are then nan (null in JSON: dess.config.files.to_json),
+    not numbers of the rows before it, which are already the blow-up (1e300 deg); the run is not
+    stable, and ``diverged_at_s`` says when."""
+    bad = ~(np.isfinite(res.delta) & np.isfinite(res.d_omega))
+    if on is not None:
+        bad &= on
+    rows = bad.any(axis=1)
+    return int(np.argmax(rows)) if rows.any() else None
+
+
 def summarize(res) -> dict:
     from dess.config.events import first_event_time
     sc = res.scenario
     on = in_service(res)                        # a tripped machine leaves the metrics with the grid
-    delta = res.delta if on is None else np.where(on, res.delta, np.nan)
+    bad = diverged_row(res, on)
+    n = len(res.t) if bad is None else max(bad, 1)      # the rows the metrics are taken over
+    t, d_omega = res.t[:n], res.d_omega[:n]
+    delta = res.delta[:n] if on is None else np.where(on[:n], res.delta[:n], np.nan)
     spread = np.nanmax(delta, axis=1) - np.nanmin(delta, axis=1)
     max_spread_deg = float(np.rad2deg(np.max(spread)))
-    stable = bool(res.unstable_time_s is None and max_spread_deg < sc.max_angle_deg)
+    stable = bool(bad is None and res.unstable_time_s is None and max_spread_deg < sc.max_angle_deg)
     t_first = first_event_time(sc)
     t_ref = t_first if t_first is not None else 0.0
-    st = stabilization_time(res.t, res.d_omega, t_ref, sc.freq_band_hz, sc.settle_dwell_s) if stable else None
+    st = stabilization_time(t, d_omega, t_ref, sc.freq_band_hz, sc.settle_dwell_s) if stable else None
     Ps = res.P_s                                # (n_steps, n_gen) storage pu, as applied
     lim_k = getattr(res, "limit_k", None)         # a timeline that changed the limit: each step's
     lim = res.limit_pu[None, :] if lim_k is None else lim_k
@@ -97,13 +115,16 @@ def summarize(res) -> dict:
     Ts = sc.Ts_s
     H = res.inertia_s
     Hon = H if on is None else H * on[-1]                # the centre of inertia of the machines in service
-    coi = (res.d_omega[-1] @ Hon) / Hon.sum()
+    coi = (d_omega[-1] @ Hon) / Hon.sum()
+    if bad is not None:
+        max_spread_deg = coi = math.nan
     return {
         **storage_fields(res),
+        **({} if bad is None else {"diverged_at_s": float(res.t[bad])}),
         "stable": stable,
         "stabilization_time_s": st,
         "max_angle_spread_deg": max_spread_deg,
-        "max_freq_dev_hz": float(np.max(np.abs(res.d_omega)) / TWO_PI),
+        "max_freq_dev_hz": math.nan if bad is not None else float(np.max(np.abs(d_omega)) / TWO_PI),
         "final_freq_dev_hz": float(coi / TWO_PI),
         "unstable_at_s": res.unstable_time_s,
         "t_end_s": float(res.t[-1]),

@@ -15,7 +15,8 @@ from plant_server.metrics import stabilisation_text
 
 
 def _json_out(obj):
-    sys.stdout.write(json.dumps(obj, indent=None, allow_nan=False) + "\n")
+    from dess.config.files import to_json          # NaN / inf as null: a number that is none is no traceback
+    sys.stdout.write(to_json(obj, indent=None, allow_nan=False) + "\n")
 
 
 def _label(sc) -> str:
@@ -81,6 +82,11 @@ def cmd_simulate(args):
         _json_out(s)
     else:
         st = s["stabilization_time_s"]
+        if "diverged_at_s" in s:
+            print(f"{_label(sc)}: UNSTABLE: the integration diverged at t = {s['diverged_at_s']:g} s (a state not "
+                  f"finite; the RK4 step dt_max_s = {sc.dt_max_s:g} s is too long for this system): no angle or "
+                  f"frequency metric")
+            return 0
         print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
               f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "

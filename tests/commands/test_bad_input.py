@@ -287,3 +287,23 @@ def test_jobs_beyond_the_cores_are_refused(capsys):
     for cmd in (["sweep", "drop"], ["screen"], ["paper"], ["study", "x.toml"]):
         rc, _, err = cli(capsys, *cmd, "--jobs", str(max_jobs() + 1))
         assert rc == 2 and err.count("\n") == 1 and f"--jobs must be 1..{max_jobs()}" in err, (cmd, err)
+
+
+def test_a_diverged_integration_is_said_not_printed_as_nan(capsys):
+    """--D 1e6 (far stiffer than the RK4 step integrates) went to nan: the text said "max angle
+    spread nan deg" (or 1e300 deg just before) and --json was a ValueError traceback (NaN is not
+    JSON)."""
+    import json
+    rc, out, err = cli(capsys, "simulate", "--tf", "1", "--D", "1e6", "--json")
+    assert rc == 0, err
+    s = json.loads(out)
+    assert s["stable"] is False and 0.5 < s["diverged_at_s"] < 1.0
+    assert s["max_angle_spread_deg"] is None and s["max_freq_dev_hz"] is None
+    rc, out, err = cli(capsys, "simulate", "--tf", "1", "--D", "1e6")
+    assert rc == 0 and "UNSTABLE: the integration diverged at t = " in out and "nan" not in out, out
+
+
+def test_a_run_that_does_not_diverge_has_no_diverged_field(capsys):
+    import json
+    rc, out, err = cli(capsys, "simulate", "--tf", "1", "--D", "1e4", "--json")
+    assert rc == 0 and "diverged_at_s" not in json.loads(out), err
