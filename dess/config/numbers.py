@@ -11,6 +11,12 @@ import math
 
 from dess.config.errors import UsageError
 
+# The largest magnitude of a real number from the user (scenario fields, events, links, options):
+# none means anything beyond 10^9 in its unit, and larger ones broke what they set (--D 1e150:
+# dess eig's LinAlgError traceback, a matrix of inf; --k-p 1e300: a 300-digit spectral radius).
+# Integers (seeds, bus numbers) are not bounded by it.
+MAX_MAGNITUDE = 1e9
+
 # common ranges: (test, the words after "must")
 POSITIVE = (lambda v: v > 0, "be positive")
 NONNEG = (lambda v: v >= 0, "not be negative")
@@ -34,6 +40,8 @@ def number(name: str, value, *, cast=float, ok=None, must: str = "", kind: str =
             raise error(f"{name} must be finite, got {value!r}")
     elif not (math.isfinite(v) and ok(v)):
         raise error(f"{name} must {must}, got {value!r}")
+    if isinstance(v, float) and abs(v) > MAX_MAGNITUDE:
+        raise error(f"{name} must be at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}")
     return v
 
 
@@ -82,7 +90,7 @@ def _number_type(name: str, cast, ok, must: str, kind: str = "a number"):
 # anything above 10^9, and a larger one broke what it set: --deadline-ms 1e300 crashed the plant
 # (OverflowError: a queue wait beyond threading.TIMEOUT_MAX, 9.2e9 s), --connect-timeout 1e300 was
 # a Zenoh traceback (its timeout_ms is an integer), 1e12 s hung.
-MAX_OPTION = 1e9
+MAX_OPTION = MAX_MAGNITUDE
 # local worker processes: a fork-based process pool starts all of them at once (--jobs 100000
 # would fork 100,000 interpreters)
 JOBS_PER_CORE = 4

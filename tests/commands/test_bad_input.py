@@ -64,7 +64,9 @@ def test_a_sample_period_longer_than_the_horizon_is_refused(capsys, tmp_path, cm
 
 
 def test_a_huge_count_in_a_message_is_not_300_digits(capsys, tmp_path):
-    err = _refused(capsys, tmp_path, "simulate", "--tf", "1e300", says="3e+301 samples is over the limit")
+    f = tmp_path / "dt.toml"
+    f.write_text("dt_max_s = 1e-300\n")
+    err = _refused(capsys, tmp_path, "simulate", f, says="1e+301 integrator steps is over the limit")
     assert len(err) < 200, err
 
 
@@ -140,11 +142,11 @@ def test_a_port_taken_is_still_said_to_be_in_use(capsys):
 
 
 def test_a_link_change_too_late_is_told_the_range(capsys):
-    """--at 1e300 was refused as "at_s must be a time >= 0 s" (it is >= 0): the bound is said."""
-    rc, _, err = cli(capsys, "links", "set", "--all", "--drop", "0.1", "--at", "1e300", "--run", "r1",
+    """--at 1e8 was refused as "at_s must be a time >= 0 s" (it is >= 0): the bound is said."""
+    rc, _, err = cli(capsys, "links", "set", "--all", "--drop", "0.1", "--at", "1e8", "--run", "r1",
                      "--insecure", "--connect", "tcp/127.0.0.1:1", "--connect-timeout", "1")
     assert rc == 2 and err.count("\n") == 1, err
-    assert "at_s must be a simulated time in [0, 1e+07] s, got 1e+300" in err, err
+    assert "at_s must be a simulated time in [0, 1e+07] s, got 100000000.0" in err, err
 
 
 def test_schemas_check_of_a_folder_that_is_not_there(capsys, tmp_path):
@@ -307,3 +309,19 @@ def test_a_run_that_does_not_diverge_has_no_diverged_field(capsys):
     import json
     rc, out, err = cli(capsys, "simulate", "--tf", "1", "--D", "1e4", "--json")
     assert rc == 0 and "diverged_at_s" not in json.loads(out), err
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["eig", "--D", "1e150"], "--D must be at most 1e+09 in magnitude"),          # was LinAlgError
+    (["eig", "--k-p", "1e300"], "--k-p must be at most 1e+09 in magnitude"),      # a 300-digit radius
+    (["simulate", "--tf", "1", "--event", "load bus=17 p_mw=1e300 t_s=0.5"], "p_mw must be at most 1e+09"),
+])
+def test_a_real_number_beyond_1e9_is_refused(capsys, argv, says):
+    rc, _, err = cli(capsys, *argv)
+    assert rc == 2 and err.count("\n") == 1 and says in err, err
+
+
+def test_a_large_seed_is_still_a_seed(capsys):
+    """Integers are not bounded by the magnitude limit (SeedSequence takes any whole number >= 0)."""
+    rc, _, err = cli(capsys, "simulate", "--tf", "0.6", "--t-fault", "0.1", "--drop", "0.1", "--seed", str(2**40))
+    assert rc == 0, err
