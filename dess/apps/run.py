@@ -205,6 +205,11 @@ def _prepare(o: LaunchOptions):
     if o.port is not None:
         from dess.runtime.transport import check_listen_free
         check_listen_free(f"tcp/127.0.0.1:{o.port}")        # before anything is written
+    if o.live_port:                 # --live PORT taken: the view failed in its child, said only without --quiet
+        from dess.runtime.transport import bind_problem
+        why = bind_problem(o.live_host, o.live_port)
+        if why:
+            raise UsageError(f"--live {o.live_port}: cannot serve the live view on {o.live_host}:{o.live_port}: {why}")
     return sc, g, _plant_options(o, run), out
 
 

@@ -325,3 +325,16 @@ def test_a_large_seed_is_still_a_seed(capsys):
     """Integers are not bounded by the magnitude limit (SeedSequence takes any whole number >= 0)."""
     rc, _, err = cli(capsys, "simulate", "--tf", "0.6", "--t-fault", "0.1", "--drop", "0.1", "--seed", str(2**40))
     assert rc == 0, err
+
+
+def test_run_live_on_a_taken_port_is_refused_before_the_run(capsys, tmp_path):
+    """The view failed in its child process; with --quiet the run said nothing and exited 0."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        rc, _, err = cli(capsys, "run", "--tf", "0.3", "--t-fault", "0.1", "--quiet", "--no-fig",
+                         "--logs", tmp_path / "logs", "--live", str(port))
+    assert rc == 2 and err.count("\n") == 1 and f"port {port} already in use" in err, err
+    assert not (tmp_path / "logs").exists()
