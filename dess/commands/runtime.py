@@ -196,6 +196,9 @@ def _agent_handler(args) -> int:
     g = agent_graph(sc, AgentOptions(run=args.run, graph=args.graph))
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
+    if args.stats_out:               # written at exit: an unwritable one was a warning after the whole run
+        from dess.config.files import check_out_file
+        check_out_file(args.stats_out, "--stats-out")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
                         quiet=args.quiet, stats_out=args.stats_out, graph=args.graph,

@@ -125,3 +125,27 @@ def check_out_dir(out) -> Path:
     os.close(fd)
     os.unlink(probe)
     return p
+
+
+def check_out_file(path, what: str) -> Path:
+    """An output file a process writes only at its end (e.g. an agent's --stats-out), checked
+    before it starts and without making anything: not a folder, and the nearest existing folder
+    on its path writable (a probe file, removed at once). UsageError "cannot write WHAT PATH:
+    why" otherwise."""
+    import tempfile
+    from dess.config.errors import UsageError
+    p = Path(path)
+    base = p.parent
+    while not base.exists() and base.parent != base:
+        base = base.parent
+    try:
+        if p.is_dir():
+            raise IsADirectoryError(21, "it is a folder")
+        if not base.is_dir():
+            raise NotADirectoryError(20, f"{base} is a file, not a folder")
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"cannot write {what} {p}: {e.strerror or e}") from None
+    return p

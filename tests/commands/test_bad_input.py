@@ -338,3 +338,13 @@ def test_run_live_on_a_taken_port_is_refused_before_the_run(capsys, tmp_path):
                          "--logs", tmp_path / "logs", "--live", str(port))
     assert rc == 2 and err.count("\n") == 1 and f"port {port} already in use" in err, err
     assert not (tmp_path / "logs").exists()
+
+
+def test_agent_stats_out_that_cannot_be_written_is_refused_before_the_session(capsys, tmp_path):
+    """The agent wrote --stats-out only at exit: an unwritable one was a warning after the whole run."""
+    f = tmp_path / "file"
+    f.write_text("")
+    for out, says in (("/proc/x", "cannot write --stats-out /proc/x"), (tmp_path, "it is a folder"),
+                      (f / "s.json", "is a file, not a folder")):
+        rc, _, err = cli(capsys, "agent", "--id", "1", "--run", "r1", "--insecure", "--stats-out", out)
+        assert rc == 2 and err.count("\n") == 1 and says in err, err
