@@ -7,41 +7,16 @@ import sys
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.files import atomic_write_json
-from dess.config.numbers import positive_float, whole
+from dess.config.files import atomic_write_json, check_out_dir
+from dess.config.numbers import jobs as jobs_type, positive_float, whole
 from dess.config.scenario import add_scenario_arguments, scenario_from_args
 from dess.studies.kron import kron_data
 from plant_server.metrics import stabilisation_text
 
 
 def _json_out(obj):
-    sys.stdout.write(json.dumps(obj, indent=None, allow_nan=False) + "\n")
-
-
-def check_out_dir(out) -> Path:
-    """``out`` as a Path once it is known that a directory can be made and written there: the
-    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
-    before any work, with a probe file that is removed at once (nothing stays behind)."""
-    import errno
-    import tempfile
-    p = Path(out)
-    if p.exists() and not p.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
-    base = p
-    while not base.exists():
-        if base.parent == base:
-            break
-        base = base.parent
-    if not base.is_dir():
-        raise UsageError(f"--out {out}: {base} is a file, not a directory")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
-    except OSError as e:
-        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
-        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
-    os.close(fd)
-    os.unlink(probe)
-    return p
+    from dess.config.files import to_json          # NaN / inf as null: a number that is none is no traceback
+    sys.stdout.write(to_json(obj, indent=None, allow_nan=False) + "\n")
 
 
 def _label(sc) -> str:
@@ -107,6 +82,11 @@ def cmd_simulate(args):
         _json_out(s)
     else:
         st = s["stabilization_time_s"]
+        if "diverged_at_s" in s:
+            print(f"{_label(sc)}: UNSTABLE: the integration diverged at t = {s['diverged_at_s']:g} s (a state not "
+                  f"finite; the RK4 step dt_max_s = {sc.dt_max_s:g} s is too long for this system): no angle or "
+                  f"frequency metric")
+            return 0
         print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
               f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
@@ -278,7 +258,7 @@ def register(sub):
     g.add_argument("--no-choices", action="store_true", help="leave the section out (quick runs)")
     g.add_argument("--choices", metavar="FILE", help="the study to run (default: studies/paper_choices.toml, "
                    "or paper_choices_detailed.toml with --model detailed)")
-    g.add_argument("--jobs", type=whole("jobs"), default=1, help="local worker processes for it (default 1)")
+    g.add_argument("--jobs", type=jobs_type(), default=1, help="local worker processes for it (default 1)")
     g.add_argument("--scheduler", metavar="ADDR", help="or a Dask scheduler, tcp://HOST:8786")
     scheduler_timeout_arg(g)
     p.set_defaults(func=cmd_paper)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import sys
+from pathlib import Path
 
 from dess.config.errors import UsageError
 from dess.config.numbers import positive_float, whole
@@ -160,6 +161,10 @@ def _plant_handler(args) -> int:
     from dess.runtime.process import RuntimeFailure, check_ready_file
     sc = scenario_from_cli(args)
     check_ready_file(args.ready_file)
+    # --out (default logs/<run>) writable before the session: the plant wrote its summary there
+    # only after the whole run, and an unwritable one failed then
+    from dess.config.files import check_out_dir
+    check_out_dir(args.out or Path("logs") / args.run)
     _check_topology(sc)
     opts = PlantOptions(run=args.run, transport=_transport(args, what="dess plant"),
                         deadline_ms=args.deadline_ms,
@@ -197,6 +202,9 @@ def _agent_handler(args) -> int:
     g = agent_graph(sc, AgentOptions(run=args.run, graph=args.graph))
     if i not in g.ids:
         raise UsageError(f"agent {i} is not in the case: graph {g.name!r} has agents 1..{g.n}")
+    if args.stats_out:               # written at exit: an unwritable one was a warning after the whole run
+        from dess.config.files import check_out_file
+        check_out_file(args.stats_out, "--stats-out")
     opts = AgentOptions(run=args.run, transport=_transport(args), realtime=args.realtime,
                         neighbour_wait_ms=args.neighbour_wait_ms, wait_plant_s=args.wait_plant,
                         quiet=args.quiet, stats_out=args.stats_out, graph=args.graph,

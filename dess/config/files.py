@@ -98,3 +98,54 @@ def read_toml(path, what: str) -> dict:
         return tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UsageError(f"{what} {path} is not valid TOML: {e}") from None
+
+
+def check_out_dir(out) -> Path:
+    """``out`` as a Path once it is known that a directory can be made and written there: the
+    path, or its nearest existing ancestor, is a directory we can create a file in. Checked
+    before any work, with a probe file that is removed at once (nothing stays behind)."""
+    import errno
+    import tempfile
+    from dess.config.errors import UsageError
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    base = p
+    while not base.exists():
+        if base.parent == base:
+            break
+        base = base.parent
+    if not base.is_dir():
+        raise UsageError(f"--out {out}: {base} is a file, not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+    except OSError as e:
+        why = "not writable" if e.errno == errno.ENOENT else (e.strerror or str(e))
+        raise UsageError(f"--out {out}: cannot write in {base} ({why})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
+
+
+def check_out_file(path, what: str) -> Path:
+    """An output file a process writes only at its end (e.g. an agent's --stats-out), checked
+    before it starts and without making anything: not a folder, and the nearest existing folder
+    on its path writable (a probe file, removed at once). UsageError "cannot write WHAT PATH:
+    why" otherwise."""
+    import tempfile
+    from dess.config.errors import UsageError
+    p = Path(path)
+    base = p.parent
+    while not base.exists() and base.parent != base:
+        base = base.parent
+    try:
+        if p.is_dir():
+            raise IsADirectoryError(21, "it is a folder")
+        if not base.is_dir():
+            raise NotADirectoryError(20, f"{base} is a file, not a folder")
+        fd, probe = tempfile.mkstemp(prefix=".dess-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"cannot write {what} {p}: {e.strerror or e}") from None
+    return p

@@ -29,7 +29,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from dess.config.errors import UsageError
-from dess.config.numbers import NONNEG, PROBABILITY, number
+from dess.config.numbers import NONNEG, PROBABILITY, number, seed as number_seed
 from dess.runtime.links import (ALL, JITTER_DISTS, PLANT, LinkChange, LinksConfig, LinkSpec,
                                 _SPEC_KEYS)
 
@@ -140,6 +140,7 @@ def _settings_out(spec: LinkSpec, keys) -> dict:
 
 
 _CHANGE_KEYS = {"link", "from", "to", "at_s", "reset"}
+MAX_AT_S = 1e7       # a change's time: beyond any run (10^6 samples at most, dess.config.scenario)
 
 
 def change_from_dict(d, graph=None, src: str = "change", need_at: bool = False,
@@ -170,8 +171,8 @@ def change_from_dict(d, graph=None, src: str = "change", need_at: bool = False,
             raise UsageError(f"{src}: needs at_s (simulated time from which it applies)")
     else:
         if isinstance(at, bool) or not isinstance(at, (int, float)) or not math.isfinite(at) \
-                or not 0 <= at <= 1e7:
-            raise UsageError(f"{src}: at_s must be a time >= 0 s, got {at!r}")
+                or not 0 <= at <= MAX_AT_S:
+            raise UsageError(f"{src}: at_s must be a simulated time in [0, {MAX_AT_S:g}] s, got {at!r}")
         at = float(at)
     reset = d.get("reset", False)
     if not isinstance(reset, bool):
@@ -199,19 +200,23 @@ def links_from_dict(d: dict, graph=None, src: str = "links") -> LinksConfig:
     bad = set(d) - {"seed", "default", "link", "change"}
     if bad:
         raise UsageError(f"{src}: unknown key(s) {', '.join(sorted(bad))}")
-    seed = d.get("seed", 0)
-    if not isinstance(seed, int):
-        raise UsageError(f"{src}: seed must be an integer")
+    seed = number_seed(f"{src}: seed", d.get("seed", 0))
     default = spec_from_dict(d.get("default", {}), src=f"{src} [default]")
     ov = {}
-    for n, entry in enumerate(d.get("link", [])):
+    links = d.get("link", [])
+    if not isinstance(links, list):
+        raise UsageError(f"{src}: link must be an array of tables ([[link]])")
+    for n, entry in enumerate(links):
+        if not isinstance(entry, dict):
+            raise UsageError(f"{src}: [[link]] #{n + 1} must be a table (from, to and settings), got {entry!r}")
         e = dict(entry)
         try:
             j, i = e.pop("from"), e.pop("to")
         except KeyError:
             raise UsageError(f"{src}: [[link]] #{n + 1} needs from and to") from None
         i = PLANT if i == "plant" else i
-        if not isinstance(j, int) or not isinstance(i, int):
+        if (isinstance(j, bool) or isinstance(i, bool) or not isinstance(j, int)
+                or not isinstance(i, int)):
             raise UsageError(f"{src}: [[link]] #{n + 1}: from/to are agent ids (to may be \"plant\")")
         _check_link(j, i, graph, src)
         base = default if (i != j and i != PLANT) else LinkSpec()
