@@ -87,7 +87,7 @@ def cmd_simulate(args):
                   f"finite; the RK4 step dt_max_s = {sc.dt_max_s:g} s is too long for this system): no angle or "
                   f"frequency metric")
             return 0
-        print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} ({s['criterion']}); "
+        print(f"{_label(sc)}: {'stable' if s['stable'] else 'UNSTABLE'} (criterion: {s['criterion']}); "
               f"stabilisation time {stabilisation_text(st, sc)}; "
               f"max angle spread {s['max_angle_spread_deg']:.1f} deg; max |Δf| {s['max_freq_dev_hz']:.3f} Hz; "
               f"final COI Δf {s['final_freq_dev_hz']:+.3f} Hz; storage saturated {s['saturated_time_s']:.2f} agent-s")
