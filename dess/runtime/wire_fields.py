@@ -85,7 +85,8 @@ FIELDS: dict[str, list[tuple]] = {
          "on the final status: what the hub's access control refused during the run - detail "
          "(drops, or identities with --count-acl-drops), total ACL drops, refused_sessions, "
          "refused_by_reason; the hub's limit drops oversized and rate_limited (total, "
-         "by_identity: {identity: {key: n}}) and unattributed_drops; at detail identities also "
+         "by_identity: {identity: {key: n}}), unattributed_drops and log_lines (the lines of "
+         "Zenoh's log the hub read for them); at detail identities also "
          "by_identity, by_action, withheld_egress of the ACL drops; {counted: false, why} where "
          "the hub cannot say (absent: not counted)"),
     ],
