@@ -64,6 +64,7 @@ def _handler(args: argparse.Namespace) -> int:
     if args.out and Path(args.out).is_dir():
         # recorded into segments beside it, then "could not join the segments into DIR" at the end
         raise UsageError(f"--out {args.out} is a folder: give the log file (e.g. {Path(args.out) / 'run.mcap'})")
+    _check_not_overwritten(args.out, _segment_s(args.segment_s))
     check_ready_file(args.ready_file)
     connect, listen = endpoints_from_args(args)
     if args.connect is None and args.listen:
@@ -77,6 +78,24 @@ def _handler(args: argparse.Namespace) -> int:
         run=args.run, transport=transport, out=args.out, metadata=metadata,
         ready_file=args.ready_file, stop_after_done=args.stop_after_done,
         print_counts=args.print_counts, segment_s=_segment_s(args.segment_s)))
+
+
+def _check_not_overwritten(out, segment_s) -> None:
+    """An existing --out that is not an MCAP log, or any existing --out with --segment-s 0 (one
+    file, opened for writing), would be lost: refused (segments join an existing log in)."""
+    if not out or not Path(out).is_file():
+        return
+    from dess.log.reader import MAGIC
+    try:
+        with open(out, "rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as e:
+        raise UsageError(f"cannot read --out {out}: {e.strerror or e}") from None
+    if head != MAGIC:
+        raise UsageError(f"--out {out} exists and is not an MCAP log: not overwritten (give another file)")
+    if segment_s is None:
+        raise UsageError(f"--out {out} exists: --segment-s 0 would overwrite it (give another file, or "
+                         f"record in segments, which join it in)")
 
 
 def _segment_s(v: float) -> float | None:

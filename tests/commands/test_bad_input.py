@@ -348,3 +348,18 @@ def test_agent_stats_out_that_cannot_be_written_is_refused_before_the_session(ca
                       (f / "s.json", "is a file, not a folder")):
         rc, _, err = cli(capsys, "agent", "--id", "1", "--run", "r1", "--insecure", "--stats-out", out)
         assert rc == 2 and err.count("\n") == 1 and says in err, err
+
+
+@pytest.mark.parametrize("content,seg,says", [
+    (b"notes I keep\n", [], "exists and is not an MCAP log: not overwritten"),
+    (b"\x89MCAP0\r\n" + b"\0" * 20, ["--segment-s", "0"], "--segment-s 0 would overwrite it"),
+])
+def test_record_does_not_overwrite_an_existing_file(capsys, tmp_path, content, seg, says):
+    """``dess record --out FILE`` over a file that is not a log (or, writing one file, over any
+    file) opened it for writing: lost (noticed by the bad-input hunt)."""
+    f = tmp_path / "keep.mcap"
+    f.write_bytes(content)
+    rc, _, err = cli(capsys, "record", "--run", "r1", "--insecure", "--connect", "tcp/127.0.0.1:1",
+                     "--connect-timeout", "1", "--out", f, *seg)
+    assert rc == 2 and err.count("\n") == 1 and says in err, err
+    assert f.read_bytes() == content and sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap"]
