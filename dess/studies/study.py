@@ -167,7 +167,16 @@ def parse_study(d: dict, name: str = "study") -> Study:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise UsageError(f"study {name}: [compute] {k} must be a positive number, got {v!r}")
         opts[k] = float(v)
+    n = math.prod(len(v) for v in axes.values())
+    if n > MAX_POINTS:              # each point is validated up front: 10^12 of them never end
+        from dess.config.numbers import count_text
+        raise UsageError(f"study {name}: {count_text(n)} points ("
+                         + " x ".join(f"{k} {len(v)}" for k, v in axes.items())
+                         + f"); at most {MAX_POINTS:,}: split it into studies")
     return Study(name, base, axes, Compute(tuple(dict.fromkeys(what)), **opts), dict(base_d))
+
+
+MAX_POINTS = 100_000    # a study's points (the paper-choices study has 768)
 
 
 def _event_axis_value(axis: str, v, where: str):

@@ -363,3 +363,14 @@ def test_record_does_not_overwrite_an_existing_file(capsys, tmp_path, content, s
                      "--connect-timeout", "1", "--out", f, *seg)
     assert rc == 2 and err.count("\n") == 1 and says in err, err
     assert f.read_bytes() == content and sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap"]
+
+
+def test_a_study_too_large_to_finish_is_refused(capsys, tmp_path):
+    """A grid of 10^12 points was validated point by point before any work (it never ended)."""
+    f = tmp_path / "big.toml"
+    vals = ", ".join(str(1.0 + 0.001 * k) for k in range(1000))
+    f.write_text(f"[axes]\ntf_s = [{vals}]\nk_cp = [{vals}]\nk_ci = [{vals}]\nk_p = [{vals}]\n")
+    rc, _, err = cli(capsys, "study", f, "--out", tmp_path / "o")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "1,000,000,000,000 points (tf_s 1000 x k_cp 1000 x k_ci 1000 x k_p 1000); at most 100,000" in err, err
+    assert not (tmp_path / "o").exists()
