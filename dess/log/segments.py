@@ -130,13 +130,13 @@ def joined_bytes(files: list[Path], segment_names: list[str]) -> bytes:
             for i in sorted(i for i in s.schemas if i not in schemas):
                 x = s.schemas[i]
                 schemas[i] = (x.name, x.encoding, bytes(x.data))
-                assert call(w.register_schema, x.name, x.encoding, bytes(x.data)) == i
+                _same_id(call(w.register_schema, x.name, x.encoding, bytes(x.data)), i, part)
             for i in sorted(i for i in s.channels if i not in channels):
                 c = s.channels[i]
                 channels[i] = (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
                 by_topic[c.topic] = i
-                assert call(w.register_channel, c.topic, c.message_encoding, c.schema_id,
-                            dict(c.metadata)) == i
+                _same_id(call(w.register_channel, c.topic, c.message_encoding, c.schema_id,
+                              dict(c.metadata)), i, part)
             call(w.flush)                   # the open chunk out: the copies go after it
             _copy(w, buf, part, stats, seq)
             continue
@@ -159,6 +159,14 @@ def joined_bytes(files: list[Path], segment_names: list[str]) -> bytes:
             add(cid, log_ns, payload, pub_ns, seq[cid])
     call(w.finish)                          # the noted messages into the last chunk first
     return buf.getvalue()
+
+
+def _same_id(got: int, want: int, part: _Copied) -> None:
+    """The writer gave a schema or channel the id its segment's chunks use (_ids_agree made sure
+    it would); else the join fails as a write does (the segments stay, the recorder says why)."""
+    if got != want:
+        from dess.config.errors import UsageError
+        raise UsageError(f"joining {part.path.name}: id {got} where its chunks use {want}")
 
 
 def _copy(w, buf: io.BytesIO, part: _Copied, stats, seq: dict) -> None:
