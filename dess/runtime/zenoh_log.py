@@ -6,10 +6,11 @@ hub learns only from that log has two readers: :class:`dess.runtime.hub_log.Refu
 per refused client) and :class:`dess.runtime.acl_log.AclDenials` (the ACL's drops, counted).
 :func:`reader` is the process's one :class:`ZenohLog` they both :meth:`ZenohLog.add`
 themselves to, before the hub's session opens: fd 1 goes into a pipe (Python's own
-``sys.stdout`` keeps the real one) and one thread reads it in batches: it sleeps
-:data:`BATCH_S` between reads, so Zenoh's writes (one per routed message when the ACL's trace is
-on) never wake it - a reader blocked on the pipe is woken by every write, a context switch per
-routed message (the ``grep`` child of earlier versions was; measured, the batches save about
+``sys.stdout`` keeps the real one) and one thread reads it in batches: it waits until the pipe
+has something (idle: a run without drops writes nothing for the default counts), then sleeps
+:data:`BATCH_S` and reads what came, so Zenoh's writes (one per routed message when the ACL's
+trace is on, ``--count-acl-drops``) do not wake it each - a reader blocked on the pipe is woken
+by every write, a context switch per routed message (the ``grep`` child of earlier versions was; measured, the batches save about
 0.1 ms of the hub's CPU per lockstep step, the rest of the counting's cost being Zenoh's own
 formatting and writing of the lines: docs/performance.md). A batch made only of the ACL's allowed decisions (nearly always)
 is dropped whole (two byte counts); otherwise each line goes to every reader's ``feed`` (True:
@@ -80,10 +81,18 @@ class ZenohLog:
         atexit.register(self.stop)      # before the interpreter finalises, on every exit path
 
     def _read(self, fd: int) -> None:
+        import select
         os.set_blocking(fd, False)
         buf, before = b"", collections.deque(maxlen=CONTEXT)
+        poll = select.poll()                    # (not select: any fd number)
+        poll.register(fd, select.POLLIN)
         try:
             while True:
+                # idle until Zenoh writes (a run without drops: its counts write nothing), then
+                # BATCH_S for what follows to gather (the trace of every ACL decision: a line per
+                # routed message), read in one go
+                poll.poll()
+                time.sleep(BATCH_S)
                 chunks, eof = [], False
                 while True:
                     try:
@@ -103,7 +112,6 @@ class ZenohLog:
                     if buf:
                         self._batch(buf + b"\n", before)
                     return
-                time.sleep(BATCH_S)
         finally:
             os.close(fd)
 

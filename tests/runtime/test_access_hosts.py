@@ -241,3 +241,41 @@ def test_one_reader_of_zenoh_log_for_both(tmp_path, monkeypatch, capsys):
     os.write(fd, b"after the stop\n")                     # Zenoh's later lines go nowhere
     os.close(fd)
     assert real.read_bytes() == b"a user's own RUST_LOG line\n"
+
+
+def test_zenoh_log_reader_sleeps_while_nothing_is_written(tmp_path, monkeypatch):
+    """The reader of the hub's Zenoh log waits on the pipe while Zenoh writes nothing (the
+    default counts: no line in a run without drops), instead of waking every BATCH_S (50 times
+    a second, each time taking the GIL from the plant's loop); a line still reaches its reader."""
+    import os
+    import time
+    from dess.runtime.zenoh_log import ZenohLog
+    monkeypatch.delenv("RUST_LOG", raising=False)
+    with open(tmp_path / "stdout", "wb") as f:
+        fd = os.dup(f.fileno())
+    got = []
+
+    class Reader:
+        def feed(self, line):
+            got.append(line)
+            return True
+    log = ZenohLog(fd)
+    log.add(Reader(), "zenoh_link_tcp::unicast=debug", init_log=False)
+    tid = log._thread.native_id
+
+    def switches():
+        for row in open(f"/proc/self/task/{tid}/status"):
+            if row.startswith("voluntary_ctxt_switches"):
+                return int(row.split()[1])
+    time.sleep(0.1)
+    n0 = switches()
+    time.sleep(0.5)
+    idle = switches() - n0
+    os.write(fd, b"a line\n")
+    t_end = time.monotonic() + 2
+    while not got and time.monotonic() < t_end:
+        time.sleep(0.01)
+    log.stop()
+    os.close(fd)
+    assert idle <= 2, idle                  # before: 25 wake-ups in the 0.5 s
+    assert got == [b"a line"]
