@@ -107,7 +107,10 @@ class FastMessages:
 
     def call(self, fn, *args, **kw):
         """``fn(*args, **kw)`` on the writer with the pending messages in the chunk first (a
-        channel record, a flush or the summary after them, as in the library's order)."""
+        channel record, a flush or the summary after them, as in the library's order); just
+        ``fn`` on an mcap without the private state (``ok`` False)."""
+        if not self.ok:
+            return fn(*args, **kw)
         self.sync()
         try:
             return fn(*args, **kw)

@@ -28,35 +28,39 @@ def default_out(src: Path) -> Path:
 def rebuild(log: LogData, chunk_size: int = 64 * 1024) -> bytes:
     """The bytes of a complete indexed MCAP file holding ``log`` (messages in their order)."""
     import io
+    from dess.log.fast_messages import FastMessages
     buf = io.BytesIO()
     w = Writer(buf, chunk_size=chunk_size, compression=CompressionType.ZSTD)
     w.start(profile="", library=log.library or "dess recover")
     for name, rec in log.metadata.items():      # first, as the recorder writes them
         w.add_metadata(name, dict(rec))
-    schemas: dict[tuple, int] = {}
-    chans: dict[str, int] = {}
+    fast = FastMessages(w, chunk_size)       # the library's bytes, one pack a message
+    write_log(w, fast, log, {}, {}, {})
+    fast.call(w.finish)                     # the noted messages into the last chunk first
+    return buf.getvalue()
+
+
+def write_log(w: Writer, fast, log: LogData, schema_ids: dict, channel_ids: dict, seq: dict) -> None:
+    """``log``'s channels not yet in ``channel_ids`` (topic -> id) registered on ``w``, their
+    schemas through ``schema_ids`` ((name, encoding, data) -> id), then its messages in order,
+    each with its channel's next sequence number (``seq``: id -> the last one); through
+    ``fast`` (:class:`dess.log.fast_messages.FastMessages`) when it works, else the library."""
+    add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
     for topic, ch in log.channels.items():
+        if topic in channel_ids:
+            continue
         skey = (ch.schema_name, ch.schema_encoding, ch.schema_data)
         sid = 0
         if ch.schema_name or ch.schema_encoding or ch.schema_data:
-            sid = schemas.get(skey)
+            sid = schema_ids.get(skey)
             if sid is None:
-                sid = schemas[skey] = w.register_schema(ch.schema_name, ch.schema_encoding,
-                                                        ch.schema_data)
-        chans[topic] = w.register_channel(topic, ch.message_encoding, sid, dict(ch.metadata))
-    from dess.log.fast_messages import FastMessages
-    fast = FastMessages(w, chunk_size)       # the library's bytes, one pack a message
-    add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
-    seq: dict[int, int] = {}
+                sid = schema_ids[skey] = fast.call(w.register_schema, *skey)
+        channel_ids[topic] = fast.call(w.register_channel, topic, ch.message_encoding, sid,
+                                       dict(ch.metadata))
     for topic, log_ns, pub_ns, payload in log.messages:
-        cid = chans[topic]
+        cid = channel_ids[topic]
         seq[cid] = (seq.get(cid, 0) + 1) & 0xFFFFFFFF
         add(cid, log_ns, payload, pub_ns, seq[cid])
-    if fast.ok:
-        fast.call(w.finish)                 # the noted messages into the last chunk first
-    else:
-        w.finish()
-    return buf.getvalue()
 
 
 def recover(src, out=None, *, in_place: bool = False, require_messages: bool = False) -> dict:

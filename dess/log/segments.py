@@ -72,21 +72,36 @@ def _copyable(path: Path) -> _Copied | None:
         return None
 
 
-def _ids_agree(part: _Copied, channels: dict, schemas: dict) -> bool:
-    """The segment's schema and channel ids mean what they mean in the file so far, and its new
-    ones come next in order (the writer numbers them 1, 2, ...)."""
+def _tables_known(w) -> bool:
+    return hasattr(w, "_Writer__schemas") and hasattr(w, "_Writer__channels")
+
+
+def _tables(w) -> tuple[dict, dict]:
+    """The writer's schemas and channels so far, id -> what it is (the mcap Writer's private
+    tables; ``{}`` on an mcap without them: then nothing is copied)."""
+    if not _tables_known(w):
+        return {}, {}
+    return ({i: (x.name, x.encoding, bytes(x.data)) for i, x in w._Writer__schemas.items()},
+            {i: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
+             for i, c in w._Writer__channels.items()})
+
+
+def _ids_agree(part: _Copied, schemas: dict, channels: dict) -> bool:
+    """The segment's schema and channel ids mean what they mean in the file so far (``schemas``,
+    ``channels``: :func:`_tables`), and its new ones come next in order (the writer numbers them
+    1, 2, ...), none of them a schema or topic already there under another id."""
     s = part.summary
-    for table, mine in ((schemas, {i: (x.name, x.encoding, bytes(x.data)) for i, x in s.schemas.items()}),
-                        (channels, {i: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
-                                    for i, c in s.channels.items()})):
+    mine_s = {i: (x.name, x.encoding, bytes(x.data)) for i, x in s.schemas.items()}
+    mine_c = {i: (c.topic, c.message_encoding, c.schema_id, dict(c.metadata)) for i, c in s.channels.items()}
+    for table, mine, what in ((schemas, mine_s, lambda v: v), (channels, mine_c, lambda v: v[0])):
         new = sorted(i for i in mine if i not in table)
-        if new and new != list(range(len(table) + 1, len(table) + 1 + len(new))):
+        if new != list(range(len(table) + 1, len(table) + 1 + len(new))):
             return False
         if any(table[i] != v for i, v in mine.items() if i in table):
             return False
-        keys = {v[0] if table is channels else v for v in table.values()}
-        if any((v[0] if table is channels else v) in keys for i, v in mine.items() if i not in table):
-            return False                    # a topic (schema) already there under another id
+        have = {what(v) for v in table.values()}
+        if any(what(mine[i]) in have for i in new):
+            return False
     return True
 
 
@@ -96,6 +111,7 @@ def joined_bytes(files: list[Path], segment_names: list[str]) -> bytes:
     ``dess.joined`` naming ``segment_names`` and what a damaged one lost."""
     from mcap.writer import CompressionType, Writer
     from dess.log.fast_messages import FastMessages
+    from dess.log.recover import write_log
     parts, lost = [], []
     for f in files:
         part = _copyable(f)
@@ -117,46 +133,30 @@ def joined_bytes(files: list[Path], segment_names: list[str]) -> bytes:
     for name, rec in meta.items():          # first, as the recorder writes them
         w.add_metadata(name, dict(rec))
     fast = FastMessages(w, chunk_size)
-    add = fast.add if fast.ok else (lambda c, t, d, p, s: w.add_message(c, t, d, p, s))
-    call = fast.call if fast.ok else (lambda fn, *a, **k: fn(*a, **k))
-    stats = w._Writer__statistics                       # noqa: SLF001 - see _copy
-    schemas: dict[int, tuple] = {}                      # id -> (name, encoding, data)
-    channels: dict[int, tuple] = {}                     # id -> (topic, encoding, schema id, metadata)
-    by_topic: dict[str, int] = {}
-    seq: dict[int, int] = {}
+    call = fast.call
+    copy_ok = fast.ok and _tables_known(w)              # the writer's state _copy keeps
+    schema_ids: dict = {}                               # (name, encoding, data) -> id
+    channel_ids: dict = {}                              # topic -> id
+    seq: dict = {}                                      # channel id -> its last sequence number
     for part in parts:
-        if isinstance(part, _Copied) and fast.ok and _ids_agree(part, channels, schemas):
+        schemas, channels = _tables(w)
+        if isinstance(part, _Copied) and copy_ok and _ids_agree(part, schemas, channels):
             s = part.summary
-            for i in sorted(i for i in s.schemas if i not in schemas):
+            for i in sorted(set(s.schemas) - set(schemas)):
                 x = s.schemas[i]
-                schemas[i] = (x.name, x.encoding, bytes(x.data))
                 _same_id(call(w.register_schema, x.name, x.encoding, bytes(x.data)), i, part)
-            for i in sorted(i for i in s.channels if i not in channels):
+            for i in sorted(set(s.channels) - set(channels)):
                 c = s.channels[i]
-                channels[i] = (c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
-                by_topic[c.topic] = i
                 _same_id(call(w.register_channel, c.topic, c.message_encoding, c.schema_id,
                               dict(c.metadata)), i, part)
             call(w.flush)                   # the open chunk out: the copies go after it
-            _copy(w, buf, part, stats, seq)
+            _copy(w, buf, part, w._Writer__statistics, seq)   # noqa: SLF001 - see _copy
+            schemas, channels = _tables(w)
+            schema_ids.update((v, i) for i, v in schemas.items())
+            channel_ids.update((v[0], i) for i, v in channels.items())
             continue
         log = read_file(part.path) if isinstance(part, _Copied) else part
-        for topic, log_ns, pub_ns, payload in log.messages:
-            cid = by_topic.get(topic)
-            if cid is None:
-                ch = log.channels[topic]
-                sid = 0
-                if ch.schema_name or ch.schema_encoding or ch.schema_data:
-                    key = (ch.schema_name, ch.schema_encoding, ch.schema_data)
-                    sid = next((i for i, v in schemas.items() if v == key), 0)
-                    if not sid:
-                        sid = call(w.register_schema, *key)
-                        schemas[sid] = key
-                cid = call(w.register_channel, topic, ch.message_encoding, sid, dict(ch.metadata))
-                channels[cid] = (topic, ch.message_encoding, sid, dict(ch.metadata))
-                by_topic[topic] = cid
-            seq[cid] = (seq.get(cid, 0) + 1) & 0xFFFFFFFF
-            add(cid, log_ns, payload, pub_ns, seq[cid])
+        write_log(w, fast, log, schema_ids, channel_ids, seq)
     call(w.finish)                          # the noted messages into the last chunk first
     return buf.getvalue()
 

@@ -175,19 +175,13 @@ class AclDenials:
         else:                                    # lines at this detail to say whose)
             self.unattributed += 1
 
-    @staticmethod
-    def _log_lines() -> int:
-        """The lines of Zenoh's log the process read (its cost: one per routed message and
-        client at detail "identities", none in a run without drops at "drops")."""
-        from dess.runtime import zenoh_log
-        return zenoh_log._LOG.lines_read if zenoh_log._LOG is not None else 0
-
     def summary(self) -> dict:
         """The counts (the ``access`` map of the final status, ``acl_drops`` in the summary).
         At detail "drops" ``total`` is every ACL drop - the hub withholding a declaration from
         a client included, and a put whose payload and attachment together, not its payload,
         are over the size limit - and who sent them is not known (no by_identity, by_action,
         withheld_egress)."""
+        from dess.runtime import zenoh_log
         oversized = _per_key(self.oversized)
         oversized["total"] += self.oversized_unknown
         out = {"detail": self.detail, "total": self.total,
@@ -195,7 +189,9 @@ class AclDenials:
                "refused_by_reason": dict(sorted(self.refused_by.items())),
                "oversized": oversized, "rate_limited": _per_key(self.rate_limited),
                "unattributed_drops": self.unattributed,
-               "log_lines": self._log_lines()}
+               # its cost: a line per routed message and client at "identities", none in a
+               # run without drops at "drops"
+               "log_lines": zenoh_log.lines_read()}
         if self.detail == "identities":
             out.update(by_identity=dict(sorted(self.by_identity.items())),
                        by_action=dict(sorted(self.by_action.items())),

@@ -189,3 +189,8 @@ def stop(timeout_s: float = 1.0) -> None:
     """Stop the reader, if one was started (once the hub's session is closed)."""
     if _LOG is not None:
         _LOG.stop(timeout_s)
+
+
+def lines_read() -> int:
+    """The lines of Zenoh's log this process's reader has read (0: none started)."""
+    return _LOG.lines_read if _LOG is not None else 0
